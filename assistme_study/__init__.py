@@ -1,0 +1,80 @@
+"""assistme_study: analyse, model and plan assist-as-needed wheelchair-control studies.
+
+The public names below are imported lazily (on first use), so that ``import assistme_study``
+and the command line's ``--help`` stay fast; pandas, scipy and friends load only when a
+function that needs them is called.
+
+>>> import assistme_study as am
+>>> res = am.analyse(am.load_trials("data/paper_trials_long.csv"), alpha=5)
+>>> round(res["score"].friedman.pvalue, 4)
+0.0183
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+__version__ = "0.1.0"
+
+#: public name -> defining module (explicit re-exports, resolved on first access)
+_EXPORTS = {
+    # errors
+    "AssistmeError": "errors", "DataError": "errors", "ParameterError": "errors",
+    "SolverError": "errors", "AssistmeWarning": "errors",
+    "IncompleteBlocksWarning": "errors", "ConvergenceWarning": "errors",
+    # ingestion
+    "TrialTable": "ingest", "load_trials": "ingest", "trials_from_frame": "ingest",
+    # scoring
+    "penalised_score": "scoring", "score_table": "scoring",
+    # statistics
+    "describe": "stats", "normality": "stats", "friedman": "stats",
+    "durbin_conover": "stats", "friedman_arrays": "stats", "conover_arrays": "stats",
+    "exact_friedman_pvalue": "stats", "FriedmanResult": "stats", "NormalityResult": "stats",
+    "PosthocResult": "stats",
+    # analysis
+    "analyse": "analysis", "alpha_sensitivity": "analysis", "StudyAnalysis": "analysis",
+    "MetricAnalysis": "analysis",
+}
+
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'assistme_study' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(__all__)
+
+
+if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
+    from .analysis import MetricAnalysis, StudyAnalysis, alpha_sensitivity, analyse
+    from .errors import (
+        AssistmeError,
+        AssistmeWarning,
+        ConvergenceWarning,
+        DataError,
+        IncompleteBlocksWarning,
+        ParameterError,
+        SolverError,
+    )
+    from .ingest import TrialTable, load_trials, trials_from_frame
+    from .scoring import penalised_score, score_table
+    from .stats import (
+        FriedmanResult,
+        NormalityResult,
+        PosthocResult,
+        conover_arrays,
+        describe,
+        durbin_conover,
+        exact_friedman_pvalue,
+        friedman,
+        friedman_arrays,
+        normality,
+    )

@@ -1,0 +1,246 @@
+"""Command line: ``assistme-study analyse|solve|controller|report``.
+
+A thin front end over the functions a notebook calls. Heavy libraries are imported inside the
+commands, so ``assistme-study --help`` starts instantly. Bad input (a malformed file, an
+impossible parameter) prints one ``error: ...`` line to stderr and exits with code 2, without
+a traceback and without writing anything.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import sys
+import warnings
+
+import click
+
+from . import __version__
+from .errors import AssistmeError
+
+__all__ = ["main", "cli"]
+
+_P_ADJUST = ("none", "holm", "bonferroni", "fdr_bh", "single-step")
+
+
+def _handle_errors(fn):
+    """Turn AssistmeError into one stderr line and exit 2; print our warnings as one line."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from .errors import AssistmeWarning
+
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", AssistmeWarning)
+            try:
+                result = fn(*args, **kwargs)
+            except AssistmeError as exc:
+                _flush_warnings(caught)
+                click.echo(f"error: {exc}", err=True)
+                sys.exit(2)
+        _flush_warnings(caught)
+        return result
+
+    return wrapper
+
+
+def _flush_warnings(caught) -> None:
+    for w in caught:
+        click.echo(f"warning: {w.message}", err=True)
+
+
+def _floats(text: str, name: str) -> list[float]:
+    from .errors import ParameterError
+
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ParameterError(f"{name} must be comma-separated numbers, got {text!r}") from None
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, "--version", prog_name="assistme-study")
+def cli() -> None:
+    """Analyse, model and plan assist-as-needed wheelchair-control studies.
+
+    \b
+    assistme-study analyse data/paper_trials_long.csv --alpha 5
+    assistme-study solve --driver all --both --out maps/
+    assistme-study controller --driver naughty --threshold 4 --out ctl/
+    """
+
+
+@cli.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--alpha", default="5", show_default=True,
+              help="Seconds added per collision in s = t + alpha*c.")
+@click.option("--metric", type=click.Choice(["score", "time", "collisions", "all"]),
+              default="all", show_default=True)
+@click.option("--p-adjust", "p_adjust", type=click.Choice(_P_ADJUST), default="none",
+              show_default=True, help="Multiple-comparison adjustment of the pairwise tests.")
+@click.option("--format", "fmt", type=click.Choice(["text", "markdown", "json"]),
+              default="text", show_default=True)
+@click.option("--out", "out", type=click.Path(file_okay=False), default=None,
+              help="Also write one CSV per table into this folder.")
+@click.option("--strict", is_flag=True, help="Make incomplete blocks an error.")
+@click.option("--aggregate", default=None,
+              help="Combine several trials per participant x condition: mean, median, sum, "
+                   "min, max, first, last; or time=mean,collisions=sum.")
+@click.option("--conditions", default=None,
+              help="Comma-separated condition order, e.g. NA,RB,ASC (default: order seen).")
+@click.option("--outliers", "outlier_rule", type=click.Choice(["tukey", "quantile"]),
+              default="tukey", show_default=True, help="Boxplot fences for outliers.")
+@click.option("--sensitivity", default="0,5,10", show_default=True,
+              help="Alphas of the sensitivity table (text/markdown output and --out).")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of Monte Carlo permutation p-values (large designs only).")
+@_handle_errors
+def analyse(files, alpha, metric, p_adjust, fmt, out, strict, aggregate, conditions,
+            outlier_rule, sensitivity, seed) -> None:
+    """Friedman + Durbin-Conover analysis of trial FILES (long, wide or log CSV)."""
+    from .analysis import alpha_sensitivity
+    from .analysis import analyse as run
+    from .errors import ParameterError
+    from .ingest import load_trials
+
+    try:
+        a = float(alpha)
+    except ValueError:
+        raise ParameterError(f"alpha must be a number >= 0, got {alpha!r}") from None
+    agg = aggregate
+    if aggregate and "=" in aggregate:
+        agg = {}
+        for part in aggregate.split(","):
+            key, _, how = part.partition("=")
+            key = {"time": "time_s"}.get(key.strip(), key.strip())
+            agg[key] = how.strip()
+    conds = [c.strip() for c in conditions.split(",")] if conditions else None
+    alphas = _floats(sensitivity, "--sensitivity")
+    trials = load_trials(list(files), aggregate=agg, conditions=conds)
+    res = run(trials, alpha=a, metrics=metric, p_adjust=p_adjust, strict=strict,
+              outlier_rule=outlier_rule, seed=seed)
+    sens = None
+    if fmt != "json" or out:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # already reported once by the main analysis
+            sens = alpha_sensitivity(trials, alphas, p_adjust=p_adjust, strict=strict,
+                                     seed=seed)
+    # everything is computed: only now write
+    if out:
+        from ._io import write_csv
+
+        for name, frame in res.tables().items():
+            write_csv(os.path.join(out, f"{name}.csv"), frame)
+        write_csv(os.path.join(out, "alpha_sensitivity.csv"), sens)
+    if fmt == "json":
+        click.echo(json.dumps(res.to_dict(), indent=2, allow_nan=False))
+    elif fmt == "markdown":
+        from .report.tables import analysis_markdown, markdown_table
+
+        click.echo(analysis_markdown(res))
+        click.echo("\n## Sensitivity to alpha\n\n" + markdown_table(sens))
+    else:
+        _print_text(res, sens)
+
+
+def _print_text(res, sens) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from .report.tables import analysis_text_tables, fmt
+
+    console = Console(width=None if sys.stdout.isatty() else 140, highlight=False,
+                      soft_wrap=False)
+    console.print(f"[bold]Study analysis[/bold]: alpha = {fmt(res.alpha)} s per collision; "
+                  f"conditions {', '.join(res.conditions)}; {len(res.participants)} "
+                  f"participants")
+    if res.dropped_participants:
+        console.print(f"dropped (incomplete blocks): {', '.join(res.dropped_participants)}")
+    sections = [*analysis_text_tables(res), ("score: sensitivity to alpha", sens, [])]
+    for title, frame, notes in sections:
+        table = Table(title=title, title_justify="left", show_edge=False, pad_edge=False)
+        for col in frame.columns:
+            table.add_column(str(col), justify="left" if col in ("condition", "a", "b",
+                                                                  "exact_method") else "right")
+        for row in frame.itertuples(index=False):
+            table.add_row(*[fmt(v, c) for v, c in zip(row, frame.columns, strict=True)])
+        console.print()
+        console.print(table)
+        for n in notes:
+            console.print(f"  note: {n}")
+
+
+@cli.command()
+@click.option("--driver", type=click.Choice(["expert", "naughty", "blind", "all"]),
+              default="all", show_default=True)
+@click.option("--penalty/--no-penalty", "penalty", default=None,
+              help="Solve with (or without) the boundary penalty; default both.")
+@click.option("--both", is_flag=True, help="Solve with and without the penalty (default).")
+@click.option("--beta", type=float, default=10.0, show_default=True,
+              help="Penalty factor on the unsafe stage cost.")
+@click.option("--refine", type=int, default=1, show_default=True,
+              help="Grid refinement factor r (divides the control step).")
+@click.option("--method", type=click.Choice(["policy", "value"]), default="policy",
+              show_default=True)
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True)
+@_handle_errors
+def solve(driver, penalty, both, beta, refine, method, out) -> None:
+    """Cost maps (expected time to a safe stop) and optimal policies by policy iteration."""
+    from .errors import ParameterError
+
+    if refine < 1:
+        raise ParameterError(f"refine must be an integer >= 1, got {refine}")
+    if not beta >= 1:
+        raise ParameterError(f"beta must be >= 1, got {beta}")
+    from .solver import write_maps
+
+    drivers = ["expert", "naughty", "blind"] if driver == "all" else [driver]
+    penalties = [False, True] if (both or penalty is None) else [penalty]
+    progress = None
+    if sys.stderr.isatty():
+        def progress(msg: str) -> None:
+            click.echo(f"  {msg}", err=True)
+    summary = write_maps(out, drivers=drivers, penalties=penalties, beta=beta, refine=refine,
+                         method=method, progress=progress)
+    from .report.tables import markdown_table
+
+    click.echo(markdown_table(summary))
+    click.echo(f"\nwrote {len(summary)} maps and summary.csv to {out}")
+
+
+@cli.command()
+@click.option("--driver", type=click.Choice(["expert", "naughty", "blind"]),
+              default="naughty", show_default=True)
+@click.option("--threshold", type=float, default=None,
+              help="Threshold tau (s) on the no-penalty map (default: the package default).")
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True)
+@_handle_errors
+def controller(driver, threshold, out) -> None:
+    """ASC boundary lookup table as CSV and a C header for an embedded node."""
+    from .control import write_controller
+
+    kwargs = {} if threshold is None else {"threshold": threshold}
+    written = write_controller(out, driver=driver, **kwargs)
+    for path in (written if isinstance(written, list | tuple) else [written]):
+        click.echo(f"wrote {path}")
+
+
+@cli.command()
+@click.option("--data", default="data", show_default=True, type=click.Path(file_okay=False))
+@click.option("--out", default="reports", show_default=True, type=click.Path(file_okay=False))
+@click.option("--alpha", type=float, default=5.0, show_default=True)
+def report(data, out, alpha) -> None:
+    """Regenerate the report (tables, figures, report.md/.html) from DATA."""
+    from .report.build import main as build_main
+
+    sys.exit(build_main(["--data", data, "--out", out, "--alpha", str(alpha)]))
+
+
+def main(argv=None) -> None:
+    """Console-script entry point."""
+    cli.main(args=argv, prog_name="assistme-study")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

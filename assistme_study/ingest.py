@@ -1,0 +1,552 @@
+"""Read trial files into one validated long table.
+
+Three formats are recognised from the header (see the README, "Data formats"):
+
+``long``
+    one row per trial: ``participant, condition, time_s, collisions`` (+ optional ``trial``,
+    ``order``). Header names are case-insensitive and common aliases are accepted
+    (``time``, ``completion_time_s``, ``n_collisions``, ``subject`` ...).
+``wide``
+    the table as printed in a paper: first column the participant, one column per condition,
+    each cell ``TIME (COLLISIONS)``, e.g. ``111 (0)``. An empty cell is a missing value.
+``log``
+    a per-sample trial log (what a wheelchair logger or the simulator writes):
+    ``participant, condition, trial, t_s, contact`` and optionally ``x_m, y_m, heading_rad,
+    v_mps, omega_radps, vd_mps, omegad_radps``. The completion time of a trial is the last
+    ``t_s`` minus the first; its collisions are the number of contact *episodes* (a contact
+    lasting several samples counts once).
+
+Condition labels are always strings: ``NA`` (no assistance) is never read as a missing value.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from .errors import DataError, ParameterError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+
+__all__ = ["TrialTable", "load_trials", "trials_from_frame", "AGGREGATIONS"]
+
+#: Header aliases (lower case, spaces and dashes folded to ``_``) -> canonical column.
+_ALIASES: dict[str, tuple[str, ...]] = {
+    "participant": ("participant", "participant_id", "subject", "subject_id", "pid", "id",
+                    "block", "user", "driver"),
+    "condition": ("condition", "cond", "treatment", "mode", "assistance", "group"),
+    "time_s": ("time_s", "time", "completion_time_s", "completion_time", "time_sec",
+               "duration_s", "duration", "seconds", "t_complete_s"),
+    "collisions": ("collisions", "collision", "n_collisions", "collisions_n", "hits",
+                   "n_hits", "bumps", "contacts"),
+    "trial": ("trial", "trial_id", "run", "repetition", "rep"),
+    "order": ("order", "session_order", "position", "sequence"),
+    "t_s": ("t_s", "t", "timestamp_s", "sample_time_s"),
+    "contact": ("contact", "bump", "in_contact"),
+}
+_LOG_OPTIONAL = ("x_m", "y_m", "heading_rad", "v_mps", "omega_radps", "vd_mps", "omegad_radps")
+
+#: Accepted names of ``aggregate`` (applied to time and collisions alike), or a mapping
+#: ``{"time_s": ..., "collisions": ...}`` for different rules per column.
+AGGREGATIONS = ("mean", "median", "sum", "min", "max", "first", "last")
+
+_WIDE_CELL = re.compile(r"^(?P<t>[^()]*?)\s*\(\s*(?P<c>[^()]*?)\s*\)$")
+
+
+def _fold(name: str) -> str:
+    return re.sub(r"[\s\-]+", "_", name.strip().lower())
+
+
+_LOOKUP = {alias: canon for canon, aliases in _ALIASES.items() for alias in aliases}
+
+
+@dataclass(frozen=True)
+class _Raw:
+    """One trial as read, with where it came from."""
+
+    participant: str
+    condition: str
+    trial: str | None
+    time_s: float
+    collisions: float
+    order: str | None
+    where: str  # "file:line"
+
+
+@dataclass(frozen=True)
+class TrialTable:
+    """A validated long table of trials: one row per participant x condition.
+
+    Attributes
+    ----------
+    data : pandas.DataFrame
+        Columns ``participant`` (str), ``condition`` (ordered categorical), ``time_s`` (float),
+        ``collisions`` (float; integer-valued unless averaged), ``n_trials`` (int).
+    trials : pandas.DataFrame
+        Every trial as read, before aggregation, with ``trial``, ``order`` and ``source``
+        (``file:line`` of the row, or of the first sample of a logged trial).
+    conditions : tuple of str
+        Condition labels in analysis order (order first seen unless given).
+    participants : tuple of str
+        Participant labels in order first seen.
+    sources : tuple of str
+        The files read.
+    formats : tuple of str
+        The format detected for each file (``long``, ``wide`` or ``log``).
+    aggregate : str or dict or None
+        How several trials per participant x condition were combined (None: one each).
+    """
+
+    data: pd.DataFrame
+    trials: pd.DataFrame
+    conditions: tuple[str, ...]
+    participants: tuple[str, ...]
+    sources: tuple[str, ...] = ()
+    formats: tuple[str, ...] = ()
+    aggregate: str | Mapping[str, str] | None = None
+    notes: tuple[str, ...] = field(default=())
+
+    def to_frame(self) -> pd.DataFrame:
+        """The aggregated long table (a copy)."""
+        return self.data.copy()
+
+    def wide(self, column: str = "time_s") -> pd.DataFrame:
+        """One row per participant, one column per condition (NaN where missing)."""
+        w = self.data.pivot(index="participant", columns="condition", values=column)
+        w = w.reindex(index=list(self.participants), columns=list(self.conditions))
+        w.columns = w.columns.astype(str)
+        w.columns.name = None
+        return w
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def _repr_html_(self) -> str:  # pragma: no cover - notebook display
+        head = (f"<p><b>TrialTable</b>: {len(self.participants)} participants x "
+                f"{len(self.conditions)} conditions ({', '.join(self.conditions)})</p>")
+        return head + self.data.to_html(index=False)
+
+
+# --------------------------------------------------------------------------------------------
+# reading
+# --------------------------------------------------------------------------------------------
+def _read_rows(path: str) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """Header and (line number, cells) of every non-blank data row."""
+    if not os.path.exists(path):
+        raise DataError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise DataError(f"{path}: is a directory, not a data file")
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    if not text.strip():
+        raise DataError(f"{path}: file is empty")
+    first = text.lstrip("\r\n").splitlines()[0]
+    delim = max((",", ";", "\t"), key=first.count)
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delim)
+    header: list[str] | None = None
+    rows: list[tuple[int, list[str]]] = []
+    start = 1
+    for cells in reader:
+        line = start
+        start = reader.line_num + 1
+        cells = [c.strip() for c in cells]
+        if not any(cells):
+            continue
+        if header is None:
+            header = cells
+            continue
+        rows.append((line, cells))
+    if header is None:  # pragma: no cover - caught by the strip() test above
+        raise DataError(f"{path}: file is empty")
+    if not rows:
+        raise DataError(f"{path}: file is empty (a header but no data rows)")
+    return header, rows
+
+
+def _number(path: str, line: int, col: str, text: str, *, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value < 0:
+        got = f"'{text}'" if text else "an empty cell"
+        raise DataError(f"{path}:{line}: column '{col}': expected {what}, got {got}")
+    return value
+
+
+def _time(path: str, line: int, col: str, text: str) -> float:
+    return _number(path, line, col, text, what="a non-negative number of seconds")
+
+
+def _count(path: str, line: int, col: str, text: str) -> float:
+    value = _number(path, line, col, text, what="a non-negative integer")
+    if value != int(value):
+        raise DataError(f"{path}:{line}: column '{col}': expected a non-negative integer, "
+                        f"got '{text}'")
+    return value
+
+
+def _map_header(header: Sequence[str]) -> dict[str, int]:
+    """Canonical column -> index (first occurrence wins; duplicates are an error later)."""
+    found: dict[str, int] = {}
+    for i, name in enumerate(header):
+        canon = _LOOKUP.get(_fold(name))
+        if canon is not None and canon not in found:
+            found[canon] = i
+    return found
+
+
+def _require(path: str, header: Sequence[str], cols: dict[str, int], need: Iterable[str],
+             fmt: str) -> None:
+    missing = [c for c in need if c not in cols]
+    if missing:
+        names = ", ".join(f"'{m}'" for m in missing)
+        raise DataError(f"{path}:1: missing required column {names} for the {fmt} format "
+                        f"(header: {', '.join(header)})")
+
+
+def _cell(path: str, line: int, cells: list[str], idx: int, header: Sequence[str]) -> str:
+    if idx >= len(cells):
+        raise DataError(f"{path}:{line}: column '{header[idx]}': missing value "
+                        f"(row has {len(cells)} fields, header {len(header)})")
+    return cells[idx]
+
+
+def _label(path: str, line: int, col: str, text: str) -> str:
+    if not text:
+        raise DataError(f"{path}:{line}: column '{col}': expected a label, got an empty cell")
+    return text
+
+
+def _read_long(path, header, rows, cols) -> list[_Raw]:
+    _require(path, header, cols, ("participant", "condition", "time_s", "collisions"), "long")
+    out = []
+    for line, cells in rows:
+        def get(key, line=line, cells=cells):
+            return _cell(path, line, cells, cols[key], header)
+
+        out.append(_Raw(
+            participant=_label(path, line, header[cols["participant"]], get("participant")),
+            condition=_label(path, line, header[cols["condition"]], get("condition")),
+            trial=get("trial") or None if "trial" in cols else None,
+            time_s=_time(path, line, header[cols["time_s"]], get("time_s")),
+            collisions=_count(path, line, header[cols["collisions"]], get("collisions")),
+            order=get("order") or None if "order" in cols else None,
+            where=f"{path}:{line}",
+        ))
+    return out
+
+
+def _read_wide(path, header, rows) -> list[_Raw]:
+    conds = header[1:]
+    for j, c in enumerate(conds):
+        if not c:
+            raise DataError(f"{path}:1: column {j + 2}: empty condition name in the header")
+    out = []
+    for line, cells in rows:
+        who = _label(path, line, header[0], cells[0])
+        for j, cond in enumerate(conds, start=1):
+            text = cells[j] if j < len(cells) else ""
+            if not text:
+                continue  # missing value: an incomplete block, handled by the analysis
+            m = _WIDE_CELL.match(text)
+            if m is None:
+                raise DataError(f"{path}:{line}: column '{cond}': malformed cell '{text}', "
+                                f"expected 'TIME (COLLISIONS)' such as '111 (0)'")
+            out.append(_Raw(
+                participant=who, condition=cond, trial=None,
+                time_s=_time(path, line, cond, m["t"]),
+                collisions=_count(path, line, cond, m["c"]),
+                order=None, where=f"{path}:{line}",
+            ))
+    return out
+
+
+def _read_log(path, header, rows, cols) -> list[_Raw]:
+    _require(path, header, cols, ("participant", "condition", "trial", "t_s", "contact"), "log")
+    opt = {_fold(h): i for i, h in enumerate(header) if _fold(h) in _LOG_OPTIONAL}
+    trials: dict[tuple[str, str, str], dict[str, Any]] = {}
+    for line, cells in rows:
+        def get(key, line=line, cells=cells):
+            return _cell(path, line, cells, cols[key], header)
+
+        key = (_label(path, line, header[cols["participant"]], get("participant")),
+               _label(path, line, header[cols["condition"]], get("condition")),
+               _label(path, line, header[cols["trial"]], get("trial")))
+        t_col = header[cols["t_s"]]
+        text = get("t_s")
+        try:
+            t = float(text)
+        except ValueError:
+            t = math.nan
+        if not math.isfinite(t):
+            raise DataError(f"{path}:{line}: column '{t_col}': expected a time in seconds, "
+                            f"got '{text}'")
+        c_text = get("contact")
+        if c_text not in ("0", "1", "0.0", "1.0"):
+            raise DataError(f"{path}:{line}: column '{header[cols['contact']]}': expected 0 "
+                            f"or 1, got '{c_text}'")
+        for i in opt.values():
+            val = cells[i] if i < len(cells) else ""
+            try:
+                ok = val == "" or math.isfinite(float(val))
+            except ValueError:
+                ok = False
+            if not ok:
+                raise DataError(f"{path}:{line}: column '{header[i]}': expected a number, "
+                                f"got '{val}'")
+        contact = c_text.startswith("1")
+        rec = trials.get(key)
+        if rec is None:
+            trials[key] = {"t0": t, "t1": t, "episodes": int(contact), "prev": contact,
+                           "line": line}
+            continue
+        if t < rec["t1"]:
+            raise DataError(f"{path}:{line}: column '{t_col}': time goes backwards within "
+                            f"trial {key[2]!r} of participant {key[0]!r}, condition {key[1]!r} "
+                            f"({t} after {rec['t1']})")
+        rec["t1"] = t
+        rec["episodes"] += int(contact and not rec["prev"])
+        rec["prev"] = contact
+    return [
+        _Raw(participant=p, condition=c, trial=tr, time_s=rec["t1"] - rec["t0"],
+             collisions=float(rec["episodes"]), order=None, where=f"{path}:{rec['line']}")
+        for (p, c, tr), rec in trials.items()
+    ]
+
+
+def _read_file(path: str) -> tuple[str, list[_Raw]]:
+    header, rows = _read_rows(path)
+    cols = _map_header(header)
+    if "condition" in cols or "t_s" in cols or "contact" in cols:
+        if "t_s" in cols or "contact" in cols:
+            return "log", _read_log(path, header, rows, cols)
+        return "long", _read_long(path, header, rows, cols)
+    if "time_s" in cols or "collisions" in cols:
+        _require(path, header, cols, ("participant", "condition", "time_s", "collisions"),
+                 "long")
+    if len(header) >= 2 and _fold(header[0]) in _ALIASES["participant"]:
+        return "wide", _read_wide(path, header, rows)
+    raise DataError(
+        f"{path}:1: unknown format: header '{', '.join(header)}' matches none of long "
+        f"(participant, condition, time_s, collisions), wide (participant, one column per "
+        f"condition with 'TIME (COLLISIONS)' cells) or log (participant, condition, trial, "
+        f"t_s, contact)")
+
+
+# --------------------------------------------------------------------------------------------
+# assembling
+# --------------------------------------------------------------------------------------------
+def _check_aggregate(aggregate) -> dict[str, str] | None:
+    if aggregate is None:
+        return None
+    if isinstance(aggregate, str):
+        rule = {"time_s": aggregate, "collisions": aggregate}
+    elif isinstance(aggregate, Mapping):
+        unknown = set(aggregate) - {"time_s", "collisions"}
+        if unknown:
+            raise ParameterError(f"aggregate: unknown column(s) {sorted(unknown)}, "
+                                 f"expected 'time_s' and/or 'collisions'")
+        rule = {"time_s": aggregate.get("time_s", "mean"),
+                "collisions": aggregate.get("collisions", "mean")}
+    else:
+        raise ParameterError(f"aggregate must be None, a name or a mapping, got {aggregate!r}")
+    for col, how in rule.items():
+        if how not in AGGREGATIONS:
+            raise ParameterError(f"aggregate[{col!r}] must be one of {', '.join(AGGREGATIONS)}, "
+                                 f"got {how!r}")
+    return rule
+
+
+def _match_conditions(raws: list[_Raw], conditions: Sequence[str] | None) -> tuple[str, ...]:
+    """Canonical labels: given ones (matched case-insensitively) or the first spelling seen."""
+    if conditions is not None:
+        if isinstance(conditions, str):
+            conditions = [c.strip() for c in conditions.split(",")]
+        canon = {}
+        for c in conditions:
+            if not isinstance(c, str) or not c:
+                raise ParameterError(f"conditions must be non-empty strings, got {c!r}")
+            if c.casefold() in canon:
+                raise ParameterError(f"conditions: {c!r} is given twice")
+            canon[c.casefold()] = c
+        for r in raws:
+            if r.condition.casefold() not in canon:
+                raise DataError(f"{r.where}: condition '{r.condition}' is not one of the "
+                                f"conditions given ({', '.join(conditions)})")
+        return tuple(conditions)
+    seen: dict[str, str] = {}
+    for r in raws:
+        seen.setdefault(r.condition.casefold(), r.condition)
+    return tuple(seen.values())
+
+
+def _assemble(raws: list[_Raw], *, conditions, aggregate, sources, formats,
+              notes=()) -> TrialTable:
+    import pandas as pd
+
+    conds = _match_conditions(raws, conditions)
+    canon = {c.casefold(): c for c in conds}
+    rule = _check_aggregate(aggregate)
+    participants: dict[str, None] = {}
+    cells: dict[tuple[str, str], list[_Raw]] = {}
+    for r in raws:
+        participants.setdefault(r.participant, None)
+        cells.setdefault((r.participant, canon[r.condition.casefold()]), []).append(r)
+    if rule is None:
+        for (p, c), rs in cells.items():
+            if len(rs) > 1:
+                where = ", ".join(x.where for x in rs[1:4])
+                raise DataError(
+                    f"{where}: duplicate rows for participant '{p}', condition '{c}' (first at "
+                    f"{rs[0].where}); name how to combine several trials with aggregate= "
+                    f"(--aggregate {'|'.join(AGGREGATIONS)})")
+    trials = pd.DataFrame({
+        "participant": [r.participant for r in raws],
+        "condition": pd.Categorical([canon[r.condition.casefold()] for r in raws],
+                                    categories=list(conds), ordered=True),
+        "trial": pd.array([r.trial for r in raws], dtype="string"),
+        "order": pd.array([r.order for r in raws], dtype="string"),
+        "time_s": [r.time_s for r in raws],
+        "collisions": [r.collisions for r in raws],
+        "source": [r.where for r in raws],
+    })
+    order = {p: i for i, p in enumerate(participants)}
+    rows = []
+    for (p, c), rs in cells.items():
+        t = [x.time_s for x in rs]
+        k = [x.collisions for x in rs]
+        if rule is not None and len(rs) > 1:
+            t_val, k_val = _agg(t, rule["time_s"]), _agg(k, rule["collisions"])
+        else:
+            t_val, k_val = t[0], k[0]
+        rows.append((order[p], conds.index(c), p, c, t_val, k_val, len(rs)))
+    rows.sort()
+    data = pd.DataFrame({
+        "participant": [r[2] for r in rows],
+        "condition": pd.Categorical([r[3] for r in rows], categories=list(conds), ordered=True),
+        "time_s": [float(r[4]) for r in rows],
+        "collisions": [float(r[5]) for r in rows],
+        "n_trials": [int(r[6]) for r in rows],
+    })
+    return TrialTable(data=data, trials=trials, conditions=conds,
+                      participants=tuple(participants), sources=tuple(sources),
+                      formats=tuple(formats), aggregate=aggregate, notes=tuple(notes))
+
+
+def _agg(values: list[float], how: str) -> float:
+    import statistics
+
+    if how == "mean":
+        return math.fsum(values) / len(values)
+    if how == "sum":
+        return math.fsum(values)
+    if how == "median":
+        return float(statistics.median(values))
+    if how == "min":
+        return min(values)
+    if how == "max":
+        return max(values)
+    if how == "first":
+        return values[0]
+    return values[-1]
+
+
+def load_trials(paths: str | os.PathLike | Iterable[str | os.PathLike], *,
+                aggregate: str | Mapping[str, str] | None = None,
+                conditions: Sequence[str] | None = None) -> TrialTable:
+    """Read one or several trial files into a validated :class:`TrialTable`.
+
+    Parameters
+    ----------
+    paths : path or iterable of paths
+        CSV files in the long, wide or log format (detected per file from its header; the
+        delimiter ``,``, ``;`` or tab is detected too). Several files are concatenated.
+    aggregate : {'mean', 'median', 'sum', 'min', 'max', 'first', 'last'} or dict, optional
+        How to combine several trials of one participant x condition, for time and collisions
+        alike, or per column as ``{"time_s": "mean", "collisions": "sum"}``. ``None`` (default)
+        makes several trials an error: averaging is never silent. ``"mean"`` gives the mean
+        time and mean collisions, so the penalised score is the mean of the per-trial scores.
+    conditions : sequence of str, optional
+        Condition labels in the order to analyse them (matched case-insensitively; the given
+        spelling is used). Default: the order first seen, spelled as first seen.
+
+    Returns
+    -------
+    TrialTable
+
+    Raises
+    ------
+    DataError
+        A missing, empty or unreadable file; an unknown format; a missing required column; a
+        non-numeric or negative time; negative or non-integer collisions; a malformed
+        ``T (C)`` cell; duplicate participant x condition rows without ``aggregate``. The
+        message names the file, the line and the column.
+
+    Notes
+    -----
+    Incomplete blocks (a participant without a value for some condition) are kept here; the
+    analysis drops them listwise, with a warning (see :func:`assistme_study.analyse`).
+
+    Examples
+    --------
+    >>> import assistme_study as am
+    >>> trials = am.load_trials("data/paper_trials_long.csv")
+    >>> trials.conditions
+    ('NA', 'RB', 'ASC')
+    >>> trials.wide("time_s").loc["4"].tolist()
+    [110.0, 172.0, 148.0]
+    """
+    if isinstance(paths, str | os.PathLike):
+        paths = [paths]
+    paths = [os.fspath(p) for p in paths]
+    if not paths:
+        raise ParameterError("paths: no file given")
+    raws: list[_Raw] = []
+    formats = []
+    for p in paths:
+        fmt, rs = _read_file(p)
+        formats.append(fmt)
+        raws.extend(rs)
+    return _assemble(raws, conditions=conditions, aggregate=aggregate, sources=paths,
+                     formats=formats)
+
+
+def trials_from_frame(frame: pd.DataFrame, *, participant: str = "participant",
+                      condition: str = "condition", time: str = "time_s",
+                      collisions: str = "collisions", aggregate=None,
+                      conditions: Sequence[str] | None = None,
+                      name: str = "<frame>") -> TrialTable:
+    """Build a :class:`TrialTable` from an in-memory long DataFrame (same validation).
+
+    Row numbers in messages are 0-based DataFrame positions, shown as ``<frame>:row N``.
+    """
+    for col in (participant, condition, time, collisions):
+        if col not in frame.columns:
+            raise DataError(f"{name}: missing required column '{col}'")
+    raws = []
+    for i, (p, c, t, k) in enumerate(zip(frame[participant], frame[condition], frame[time],
+                                         frame[collisions], strict=True)):
+        where = f"{name}:row {i}"
+        raws.append(_Raw(participant=str(p), condition=str(c), trial=None,
+                         time_s=_time(name, f"row {i}", time, str(t)),
+                         collisions=_count(name, f"row {i}", collisions, str(k)),
+                         order=None, where=where))
+    if not raws:
+        raise DataError(f"{name}: no rows")
+    return _assemble(raws, conditions=conditions, aggregate=aggregate, sources=(name,),
+                     formats=("frame",))

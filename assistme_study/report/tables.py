@@ -1,0 +1,102 @@
+"""Rounding and rendering of result tables (text, Markdown, HTML).
+
+This is the only place numbers get rounded: results keep full precision, the renderers format
+them. Infinite statistics print as ``inf``; missing values as ``—``; p-values of exactly zero
+from a degenerate test print as ``0 (degenerate)`` so a reader does not take them for
+"p < .001" evidence.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+
+    from ..analysis import StudyAnalysis
+
+__all__ = ["fmt", "markdown_table", "html_table", "analysis_markdown", "analysis_text_tables"]
+
+_P_COLUMNS = {"pvalue", "p_adj", "f_pvalue", "exact_pvalue", "posthoc_min_p"}
+
+
+def fmt(value: Any, column: str = "", digits: int = 4) -> str:
+    """Format one cell for display."""
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, list | tuple):
+        return ", ".join(fmt(v, "", digits) for v in value) if value else "none"
+    if isinstance(value, int) and not isinstance(value, bool):
+        return str(value)
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    if math.isnan(x):
+        return "—"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    if column in _P_COLUMNS:
+        if x == 0:
+            return "0 (degenerate)"
+        return f"{x:.3g}" if x < 0.001 else f"{x:.4f}"
+    if x == int(x) and abs(x) < 1e12:
+        return str(int(x))
+    return f"{x:.{digits}g}" if abs(x) < 1e-3 or abs(x) >= 1e5 else f"{x:.{digits}f}".rstrip(
+        "0").rstrip(".")
+
+
+def markdown_table(df: pd.DataFrame) -> str:
+    """A GitHub-flavoured Markdown table (no extra dependency)."""
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(map(str, cols)) + " |",
+             "|" + "|".join("---" for _ in cols) + "|"]
+    for row in df.itertuples(index=False):
+        lines.append("| " + " | ".join(fmt(v, c).replace("|", "\\|")
+                                        for v, c in zip(row, cols, strict=True)) + " |")
+    return "\n".join(lines)
+
+
+def html_table(df: pd.DataFrame) -> str:
+    cols = list(df.columns)
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in cols)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(fmt(v, c))}</td>"
+                         for v, c in zip(row, cols, strict=True)) + "</tr>"
+        for row in df.itertuples(index=False))
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def analysis_text_tables(res: StudyAnalysis) -> list[tuple[str, pd.DataFrame, list[str]]]:
+    """(title, table, notes) triples in reading order, shared by text, Markdown and HTML."""
+    out = []
+    for name, m in res.metrics.items():
+        out.append((f"{name}: descriptives", m.descriptives, []))
+        out.append((f"{name}: normality", m.normality.table, []))
+        out.append((f"{name}: Friedman", m.to_frame().drop(columns="metric"), []))
+        if m.posthoc is not None:
+            out.append((f"{name}: Durbin-Conover pairwise (p_adjust={m.posthoc.p_adjust})",
+                        m.posthoc.table.drop(columns="p_adjust"), []))
+        if m.notes:
+            out[-1] = (out[-1][0], out[-1][1], list(m.notes))
+    return out
+
+
+def analysis_markdown(res: StudyAnalysis, *, heading: str = "##") -> str:
+    """The whole analysis as Markdown sections."""
+    parts = [f"{heading} Study analysis (alpha = {fmt(res.alpha)} s per collision)", "",
+             f"Conditions: {', '.join(res.conditions)}; participants: "
+             f"{', '.join(res.participants)}."]
+    if res.dropped_participants:
+        parts.append(f"Dropped (incomplete blocks): {', '.join(res.dropped_participants)}.")
+    parts.append("")
+    for title, table, notes in analysis_text_tables(res):
+        parts += [f"{heading}# {title}", "", markdown_table(table), ""]
+        parts += [f"> {n}" for n in notes]
+        if notes:
+            parts.append("")
+    return "\n".join(parts)

@@ -1,0 +1,148 @@
+"""`assistme-study` in a subprocess: exit codes, stdout, stderr, files written."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[1]
+LONG = str(ROOT / "data" / "paper_trials_long.csv")
+WIDE = str(ROOT / "data" / "paper_trials_wide.csv")
+
+
+def run(*args, cwd=None):
+    exe = Path(sys.executable).with_name("assistme-study")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "assistme_study"]
+    env = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning"}
+    return subprocess.run([*cmd, *args], capture_output=True, text=True, cwd=cwd, env=env,
+                          timeout=120)
+
+
+def test_help_and_version():
+    r = run("--help")
+    assert r.returncode == 0
+    assert "analyse" in r.stdout and "solve" in r.stdout
+    v = run("--version")
+    assert v.returncode == 0 and "0.1.0" in v.stdout
+
+
+def test_python_dash_m():
+    r = subprocess.run([sys.executable, "-m", "assistme_study", "--help"], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0 and "analyse" in r.stdout
+
+
+def test_long_and_wide_give_identical_json():
+    a = run("analyse", LONG, "--format", "json")
+    b = run("analyse", WIDE, "--format", "json")
+    assert a.returncode == b.returncode == 0, a.stderr + b.stderr
+    assert a.stdout == b.stdout
+    d = json.loads(a.stdout)
+    assert d["alpha"] == 5.0
+    assert d["conditions"] == ["NA", "RB", "ASC"]
+    assert d["dropped_participants"] == []
+    f = d["metrics"]["score"]["friedman"]
+    assert f["statistic"] == pytest.approx(8.0) and round(f["pvalue"], 4) == 0.0183
+    assert set(d["metrics"]["score"]["normality"][0]) >= {
+        "condition", "W", "pvalue", "skewness", "skewness_se", "outliers", "normal"}
+    assert set(d["metrics"]["score"]["posthoc"][0]) >= {
+        "a", "b", "statistic", "df", "pvalue", "p_adj", "p_adjust"}
+    assert d["metrics"]["collisions"]["friedman"]["kendall_w"] == pytest.approx(0.375)
+
+
+def test_text_output_is_readable():
+    r = run("analyse", LONG)
+    assert r.returncode == 0, r.stderr
+    assert "Friedman" in r.stdout and "Durbin-Conover" in r.stdout
+    assert "degenerate" in r.stdout
+    assert r.stderr == ""
+
+
+def test_markdown_and_options():
+    r = run("analyse", LONG, "--format", "markdown", "--alpha", "10", "--metric", "score",
+            "--p-adjust", "holm")
+    assert r.returncode == 0, r.stderr
+    assert "| condition |" in r.stdout and "alpha = 10" in r.stdout
+
+
+def test_out_writes_one_csv_per_table(tmp_path):
+    out = tmp_path / "tables"
+    r = run("analyse", LONG, "--out", str(out), "--format", "json")
+    assert r.returncode == 0, r.stderr
+    names = sorted(p.name for p in out.iterdir())
+    assert "friedman.csv" in names and "score_posthoc.csv" in names
+    assert "alpha_sensitivity.csv" in names
+    assert not [n for n in names if n.startswith(".tmp")]
+
+
+BAD = [
+    ("participant,condition,time_s,collisions\n1,NA,abc,0\n", "line 2", "column 'time_s'"),
+    ("participant,condition,time_s,collisions\n1,NA,3,-1\n", "line 2", "column 'collisions'"),
+    ("participant,condition,time_s\n1,NA,3\n", "line 1", "missing required column"),
+    ("participant,NA,RB\n1,1 (0),2 [0]\n", "line 2", "malformed cell"),
+    ("participant,condition,time_s,collisions\n1,NA,3,0\n1,NA,4,0\n", "line 3", "duplicate"),
+    ("a,b\n1,2\n", "line 1", "unknown format"),
+    ("", "", "file is empty"),
+]
+
+
+@pytest.mark.parametrize(("text", "line", "what"), BAD)
+def test_bad_input_exit_code_2_one_line_nothing_written(tmp_path, text, line, what):
+    p = tmp_path / "bad.csv"
+    p.write_text(text)
+    out = tmp_path / "out"
+    r = run("analyse", str(p), "--out", str(out))
+    assert r.returncode == 2
+    assert r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    assert lines[0].startswith("error: ") and "bad.csv" in lines[0] and what in lines[0]
+    if line:
+        assert f"bad.csv:{line.split()[1]}:" in lines[0]
+    assert not out.exists()
+
+
+def test_missing_file_exit_2(tmp_path):
+    r = run("analyse", str(tmp_path / "nope.csv"))
+    assert r.returncode == 2
+    assert r.stderr.strip() == f"error: {tmp_path / 'nope.csv'}: no such file"
+
+
+@pytest.mark.parametrize(("args", "what"), [
+    (["--alpha", "-5"], "alpha must be >= 0, got -5"),
+    (["--alpha", "abc"], "alpha must be a number"),
+    (["--aggregate", "avg"], "aggregate"),
+])
+def test_bad_parameters_exit_2(args, what):
+    r = run("analyse", LONG, *args)
+    assert r.returncode == 2
+    assert what in r.stderr and "Traceback" not in r.stderr
+
+
+def test_incomplete_blocks_warn_and_strict_fails(tmp_path):
+    p = tmp_path / "inc.csv"
+    p.write_text("participant,NA,RB,ASC\n1,1 (0),2 (0),3 (0)\n2,1 (0),,3 (0)\n"
+                 "3,3 (0),2 (0),1 (0)\n")
+    r = run("analyse", str(p), "--format", "json")
+    assert r.returncode == 0, r.stderr
+    assert "warning: incomplete blocks" in r.stderr
+    assert json.loads(r.stdout)["dropped_participants"] == ["2"]
+    s = run("analyse", str(p), "--strict")
+    assert s.returncode == 2 and "--strict" in s.stderr
+
+
+def test_aggregate_option(tmp_path):
+    p = tmp_path / "trials.csv"
+    p.write_text("participant,condition,trial,time_s,collisions\n"
+                 + "".join(f"{i},{c},{t},{100 + i + 10 * j + t},{t % 2}\n"
+                           for i in range(3) for j, c in enumerate(["NA", "RB"])
+                           for t in (1, 2)))
+    assert run("analyse", str(p)).returncode == 2
+    r = run("analyse", str(p), "--aggregate", "time=mean,collisions=sum", "--format", "json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["metrics"]["collisions"]["descriptives"][0]["mean"] == 1.0
