@@ -312,7 +312,7 @@ def friedman_arrays(values: np.ndarray) -> dict[str, np.ndarray]:
             "f_pvalue": f_p, "all_tied": all_tied, "perfect": perfect}
 
 
-def exact_friedman_pvalue(values: np.ndarray, *, max_states: int = 2_000_000,
+def exact_friedman_pvalue(values: np.ndarray, *, max_states: int = 1_000_000,
                           n_resamples: int = 20_000, seed: int | None = 0) -> tuple[float, str]:
     """Permutation p-value of Friedman's statistic under within-block exchangeability.
 
@@ -334,24 +334,31 @@ def exact_friedman_pvalue(values: np.ndarray, *, max_states: int = 2_000_000,
     r2 = _rank_rows(values)
     obs = int((r2.sum(axis=0) ** 2).sum())  # chi2 is increasing in sum R^2 given the ranks
     perms = np.array(list(itertools.permutations(range(k))))
+    # Each block's set of arrangements is invariant under any relabelling of the conditions,
+    # so the distribution of the rank-sum vector is too: states are kept sorted (one
+    # representative per orbit) and encoded as one integer in base 2bk + 1 for a fast unique.
+    base = 2 * b * k + 1
+    weights = base ** np.arange(k, dtype=np.int64)
+    exact = k * math.log(base) < math.log(2**62)
     states = np.zeros((1, k), dtype=np.int64)
     prob = np.ones(1)
-    exact = True
-    for i in range(b):
+    for i in range(b if exact else 0):
         rows = np.unique(r2[i][perms], axis=0)    # distinct arrangements of this block
-        # multiplicity: each distinct arrangement stands for k!/len(rows) permutations
+        # every distinct arrangement stands for the same number of the k! permutations
         if states.shape[0] * rows.shape[0] > max_states:
             exact = False
             break
-        new = (states[:, None, :] + rows[None, :, :]).reshape(-1, k)
+        new = np.sort((states[:, None, :] + rows[None, :, :]).reshape(-1, k), axis=1)
         newp = np.repeat(prob / rows.shape[0], rows.shape[0])
-        states, inv = np.unique(new, axis=0, return_inverse=True)
-        prob = np.bincount(inv.ravel(), weights=newp, minlength=states.shape[0])
+        keys, first, inv = np.unique(new @ weights, return_index=True, return_inverse=True)
+        states = new[first]
+        prob = np.bincount(inv.ravel(), weights=newp, minlength=keys.size)
     if exact:
         stat = (states**2).sum(axis=1)
         p = float(prob[stat >= obs].sum())
         total = math.factorial(k) ** b
-        return min(1.0, p), f"exact ({total:,} arrangements)"
+        count = f"{total:,}" if total < 10**12 else f"{k}!^{b}"
+        return min(1.0, p), f"exact ({count} arrangements)"
     rng = np.random.default_rng(seed)
     count = 0
     chunk = max(1, min(n_resamples, 2_000_000 // max(1, b * k)))

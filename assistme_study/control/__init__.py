@@ -1,0 +1,68 @@
+"""Assist-as-needed controllers: safety areas, ASC boundary, NA / RB / ASC, 2-D extension.
+
+Importing this package does not import matplotlib (figures live in :mod:`.plots`) nor solve
+any map (use :meth:`MapPair.from_solver`).
+"""
+
+from .boundary import (
+    DEFAULT_THRESHOLD,
+    AscBoundary,
+    BoundaryFit,
+    PowerBoundary,
+    TableBoundary,
+    asc_boundary,
+    fit_power_boundary,
+)
+from .closedloop import ClosedLoopResult, closed_loop, closed_loop_frame, simulate_episodes
+from .controllers import (
+    ASC,
+    NA,
+    RB,
+    Controller,
+    LimiterParams,
+    Observation,
+    limit_command,
+    load_controller,
+    save_controller,
+)
+from .export import write_controller
+from .regions import MapPair, PlantParams, SafetyAreas, safety_areas
+from .sensors import RANGE_MAX, RANGE_MIN, RangeHold, hold_last_valid, valid_ranges
+from .twod import ASC2D, SensorLayout, distance_to_go, parabola_arc_length
+
+__all__ = [
+    "ASC",
+    "ASC2D",
+    "DEFAULT_THRESHOLD",
+    "NA",
+    "RANGE_MAX",
+    "RANGE_MIN",
+    "RB",
+    "AscBoundary",
+    "BoundaryFit",
+    "ClosedLoopResult",
+    "Controller",
+    "LimiterParams",
+    "MapPair",
+    "Observation",
+    "PlantParams",
+    "PowerBoundary",
+    "RangeHold",
+    "SafetyAreas",
+    "SensorLayout",
+    "TableBoundary",
+    "asc_boundary",
+    "closed_loop",
+    "closed_loop_frame",
+    "distance_to_go",
+    "fit_power_boundary",
+    "hold_last_valid",
+    "limit_command",
+    "load_controller",
+    "parabola_arc_length",
+    "safety_areas",
+    "save_controller",
+    "simulate_episodes",
+    "valid_ranges",
+    "write_controller",
+]

@@ -1,0 +1,59 @@
+"""Timings of the controllers, for ``make bench`` (no assertions here)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .boundary import PowerBoundary
+from .controllers import ASC, Observation
+
+__all__ = ["controller_bench"]
+
+
+def _best_of(fn, repeat: int, number: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / number)
+    return best
+
+
+def controller_bench(n_samples: int = 1_000_000, maps=None) -> list[tuple[str, str]]:
+    """Measure one ``command`` call and the vectorised ``command_many`` throughput.
+
+    Parameters
+    ----------
+    n_samples : int
+        Samples per vectorised call.
+    maps : MapPair, optional
+        If given, the map-derived ASC boundary of these maps is timed; otherwise a 25-point
+        table of the same shape (timing depends only on the table size).
+
+    Returns
+    -------
+    list of (label, value) rows, values formatted with units.
+    """
+    if maps is not None:
+        from .boundary import asc_boundary
+
+        boundary = asc_boundary(maps).table
+    else:
+        boundary = PowerBoundary(delta_s=0.85, exponent=2.0, v_top=0.536448).table(25)
+    ctrl = ASC(boundary)
+    obs = Observation(distance=0.3, v=0.4, v_d=0.3, omega_d=0.2)
+    t_one = _best_of(lambda: ctrl.command(obs), repeat=5, number=2000)
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0, 2.9, n_samples)
+    v = rng.uniform(-0.35, 0.53, n_samples)
+    vd = rng.uniform(-0.36, 0.54, n_samples)
+    wd = rng.uniform(-1.3, 1.3, n_samples)
+    t_many = _best_of(lambda: ctrl.command_many(s, v, vd, wd), repeat=3, number=1)
+    return [
+        ("control: one ASC.command call", f"{t_one * 1e6:.1f} us"),
+        (f"control: ASC.command_many ({n_samples:,} samples)", f"{t_many * 1e3:.1f} ms"),
+        ("control: vectorised throughput", f"{n_samples / t_many:.3g} samples/s"),
+    ]

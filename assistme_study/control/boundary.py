@@ -1,0 +1,532 @@
+r"""Speed boundaries ``v_bnd(s)`` for the assist-as-needed controller.
+
+Every boundary here is a function of the *distance to go* ``s`` (m) to the obstacle: in the 1-D
+model ``s = x_hi - x``; on the wheelchair ``s`` is the nearest valid front range reading
+(the authors' node used ``x = d_max - reading``, i.e. the same quantity). A boundary is 0 at
+the obstacle, increases with ``s`` and reaches the profile speed ``v_top`` at ``s = delta_s``,
+the depth of the assist region (the paper's ``d_max - x_A``). Outside the assist region
+(``s >= delta_s``) there is no limit.
+
+Three families:
+
+- :class:`TableBoundary` -- piecewise linear through a table, e.g. the map-derived
+  boundary of :func:`asc_boundary`;
+- :class:`PowerBoundary` -- the closed form the authors deployed,
+  :math:`v_\text{bnd} = v_\text{top}\,(s/\Delta s)^N` (N = 2, Delta s = 0.85 m in their node);
+  with N = 1 it is our rule-based (RB) linear limiter;
+- :func:`fit_power_boundary` -- least-squares fit of the closed form to a table boundary.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ParameterError
+from .regions import FEASIBLE, MapPair, SafetyAreas, safety_areas
+
+__all__ = [
+    "TableBoundary",
+    "PowerBoundary",
+    "AscBoundary",
+    "BoundaryFit",
+    "asc_boundary",
+    "fit_power_boundary",
+    "DEFAULT_THRESHOLD",
+]
+
+#: Default threshold tau (s) on the no-penalty map. On the naughty child's map it puts A at
+#: x_A ~ 2.15 m, i.e. an assist region ~0.78 m deep, close to the authors' deployed 0.85 m.
+DEFAULT_THRESHOLD = 7.0
+
+
+def _check_positive(name: str, value: float) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a number > 0, got {value!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise ParameterError(f"{name} must be a number > 0, got {value!r}")
+    return value
+
+
+class _BoundaryMixin:
+    """Shared evaluation: ``speed`` (finite everywhere) and ``limit`` (inf outside)."""
+
+    delta_s: float
+    v_top: float
+
+    def _shape(self, s: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def speed(self, s):
+        """Boundary speed at distance to go ``s`` (v_top beyond ``delta_s``, 0 for s <= 0)."""
+        s = np.asarray(s, dtype=float)
+        inside = np.clip(s, 0.0, self.delta_s)
+        return np.where(s >= self.delta_s, self.v_top, self._shape(inside))
+
+    def limit(self, s):
+        """Speed limit the controller applies: :meth:`speed` inside the assist region, inf out.
+
+        A NaN distance (no information) gives NaN; the controller handles it by its fallback.
+        """
+        s = np.asarray(s, dtype=float)
+        out = np.where(s < self.delta_s, self.speed(s), np.inf)
+        return np.where(np.isnan(s), np.nan, out)
+
+    def __call__(self, s):
+        return self.speed(s)
+
+
+@dataclass(frozen=True)
+class PowerBoundary(_BoundaryMixin):
+    r"""Closed-form boundary :math:`v_\text{top}\,(s/\Delta s)^N` for ``0 <= s < delta_s``.
+
+    In the authors' coordinates (``x = d_max - s``, ``x_A = d_max - delta_s``) this is
+    :math:`v_\text{max}\,((x - d_\text{max})/(x_A - d_\text{max}))^N`.
+
+    Parameters
+    ----------
+    delta_s : float
+        Depth of the assist region, ``d_max - x_A`` (m), > 0.
+    exponent : float
+        N > 0 (2 in the authors' node; 1 for the linear RB limiter).
+    v_top : float
+        Speed at ``s = delta_s`` (m/s), the profile's maximum forward speed.
+
+    Examples
+    --------
+    >>> b = PowerBoundary(delta_s=0.85, exponent=2.0, v_top=0.536448)
+    >>> [round(float(b(s)), 4) for s in (0.0, 0.425, 0.85, 2.0)]
+    [0.0, 0.1341, 0.5364, 0.5364]
+    """
+
+    delta_s: float
+    exponent: float
+    v_top: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "delta_s", _check_positive("delta_s", self.delta_s))
+        object.__setattr__(self, "exponent", _check_positive("exponent", self.exponent))
+        object.__setattr__(self, "v_top", _check_positive("v_top", self.v_top))
+
+    def _shape(self, s: np.ndarray) -> np.ndarray:
+        return self.v_top * (s / self.delta_s) ** self.exponent
+
+    def table(self, n: int = 101) -> TableBoundary:
+        """Sample into a :class:`TableBoundary` of ``n`` points (for export)."""
+        s = np.linspace(0.0, self.delta_s, int(n))
+        return TableBoundary(s=s, v=self.speed(s), v_top=self.v_top)
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": "power",
+            "delta_s": self.delta_s,
+            "exponent": self.exponent,
+            "v_top": self.v_top,
+        }
+
+
+@dataclass(frozen=True)
+class TableBoundary(_BoundaryMixin):
+    """Piecewise-linear boundary through ``(s[i], v[i])``.
+
+    Parameters
+    ----------
+    s : array_like
+        Increasing distances to go, starting at 0 (m).
+    v : array_like
+        Boundary speeds, non-decreasing, ``v[0] == 0``, ``v[-1] == v_top``.
+    v_top : float
+        Speed beyond the table; ``delta_s`` is ``s[-1]``.
+
+    Examples
+    --------
+    >>> b = TableBoundary(s=[0.0, 0.5, 1.0], v=[0.0, 0.1, 0.5], v_top=0.5)
+    >>> round(float(b(0.75)), 6), float(b.limit(2.0))
+    (0.3, inf)
+    """
+
+    s: np.ndarray
+    v: np.ndarray
+    v_top: float
+    delta_s: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        s = np.array(self.s, dtype=float)
+        v = np.array(self.v, dtype=float)
+        v_top = _check_positive("v_top", self.v_top)
+        if s.ndim != 1 or s.shape != v.shape or s.size < 2:
+            raise ParameterError("s and v must be 1-D arrays of the same length >= 2")
+        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(v))):
+            raise ParameterError("the boundary table must be finite")
+        if s[0] != 0.0 or np.any(np.diff(s) <= 0):
+            raise ParameterError("s must start at 0 and increase strictly")
+        if v[0] != 0.0 or np.any(np.diff(v) < 0):
+            raise ParameterError("v must start at 0 and never decrease with s")
+        if not math.isclose(v[-1], v_top, rel_tol=0, abs_tol=1e-12):
+            raise ParameterError(f"the table must end at v_top = {v_top!r}, got {v[-1]!r}")
+        for arr in (s, v):
+            arr.setflags(write=False)
+        object.__setattr__(self, "s", s)
+        object.__setattr__(self, "v", v)
+        object.__setattr__(self, "v_top", v_top)
+        object.__setattr__(self, "delta_s", float(s[-1]))
+
+    def _shape(self, s: np.ndarray) -> np.ndarray:
+        return np.interp(s, self.s, self.v)
+
+    def table(self, n: int | None = None) -> TableBoundary:
+        """The table itself (or resampled to ``n`` points)."""
+        if n is None:
+            return self
+        s = np.linspace(0.0, self.delta_s, int(n))
+        return TableBoundary(s=s, v=self.speed(s), v_top=self.v_top)
+
+    def to_dict(self) -> dict:
+        return {"kind": "table", "s": self.s.tolist(), "v": self.v.tolist(), "v_top": self.v_top}
+
+
+@dataclass(frozen=True)
+class AscBoundary(_BoundaryMixin):
+    """The map-derived ASC boundary and the ingredients it was built from.
+
+    Attributes
+    ----------
+    table : TableBoundary
+        The boundary the controller uses, from A ``(x_A, v_top)`` to C ``(x_C, 0)``.
+    threshold : float
+        tau (s) on the no-penalty map.
+    x_A, x_C : float
+        Start of the assist region and the terminal state's distance (map coordinates).
+    x_A_level : float
+        Where the level set ``J_nopen = tau`` (feasible states only) crosses the top speed row;
+        NaN if it does not.
+    x_F : float
+        Where the upper edge of the feasibility region leaves ``v_top``.
+    edge_x, edge_v : ndarray
+        The monotone upper edge of the feasibility region per grid column.
+    level_v, level_x : ndarray
+        The level set ``J_nopen = tau`` inside the feasibility region, per positive speed row
+        (NaN where the row has no crossing).
+    areas : SafetyAreas
+        The classification used.
+    edge_table : TableBoundary
+        The boundary from ingredients 1 and 2 only (before the stopping cap).
+    cap_slope : float
+        kappa_c of the stopping cap in 1/s (``inf`` when ``stop_cap=False``).
+    """
+
+    table: TableBoundary
+    edge_table: TableBoundary
+    cap_slope: float
+    threshold: float
+    x_A: float
+    x_C: float
+    x_A_level: float
+    x_F: float
+    edge_x: np.ndarray
+    edge_v: np.ndarray
+    level_v: np.ndarray
+    level_x: np.ndarray
+    areas: SafetyAreas
+    notes: tuple[str, ...] = ()
+
+    @property
+    def delta_s(self) -> float:  # type: ignore[override]
+        return self.table.delta_s
+
+    @property
+    def v_top(self) -> float:  # type: ignore[override]
+        return self.table.v_top
+
+    def _shape(self, s: np.ndarray) -> np.ndarray:
+        return self.table._shape(s)
+
+    def speed_at_x(self, x):
+        """Boundary speed in map coordinates ``x`` (``s = x_C - x``)."""
+        return self.speed(self.x_C - np.asarray(x, dtype=float))
+
+    def to_dict(self) -> dict:
+        return self.table.to_dict()
+
+
+def _row_crossing(x: np.ndarray, row: np.ndarray, tau: float) -> float:
+    """Smallest x from which the finite values of ``row`` stay <= tau (linear interpolation)."""
+    finite = np.isfinite(row)
+    if not np.any(finite & (row <= tau)):
+        return math.nan
+    above = np.flatnonzero(finite & (row > tau))
+    if above.size == 0:
+        return float(x[np.flatnonzero(finite)[0]])
+    k = int(above[-1])  # last column still above tau; crossing lies after it
+    nxt = np.flatnonzero(finite[k + 1 :])
+    if nxt.size == 0:
+        return math.nan
+    j = k + 1 + int(nxt[0])
+    frac = (row[k] - tau) / (row[k] - row[j])
+    return float(x[k] + frac * (x[j] - x[k]))
+
+
+def asc_boundary(
+    maps: MapPair,
+    *,
+    threshold: float = DEFAULT_THRESHOLD,
+    delta: float | None = None,
+    areas: SafetyAreas | None = None,
+    stop_cap: bool = True,
+) -> AscBoundary:
+    r"""The ASC speed boundary AC of one driver, from the threshold tau and the safety areas.
+
+    Parameters
+    ----------
+    maps : MapPair
+        The driver's maps without and with penalty.
+    threshold : float, default :data:`DEFAULT_THRESHOLD`
+        tau in seconds on the no-penalty map (expected time to a safe stop).
+    delta : float, optional
+        Safety-area threshold passed to :func:`safety_areas` (ignored if ``areas`` is given).
+    areas : SafetyAreas, optional
+        A precomputed classification of ``maps``.
+    stop_cap : bool, default True
+        Apply ingredient 3 below (the sampled-loop stopping cap). ``False`` gives the boundary
+        of ingredients 1 and 2 alone, kept as :attr:`AscBoundary.edge_table` either way.
+
+    Returns
+    -------
+    AscBoundary
+
+    Notes
+    -----
+    What the paper's construction alone gives: near the obstacle the no-penalty map is almost
+    flat in ``v`` (bumping is free without the penalty), so the level set
+    :math:`J_\text{nopen} = \tau` runs nearly vertically and reaches ``v = 0`` well short of the
+    terminal state (:attr:`AscBoundary.level_x`); used as a boundary it is a brake wall.
+    The boundary is therefore built from two ingredients:
+
+    1. **Feasibility edge (from the penalty map).** For each column ``x`` the highest grid
+       speed ``v_F(x)`` below which every state with ``v > 0`` is feasible
+       (:func:`safety_areas`), made non-increasing in ``x`` by a running minimum and forced to
+       0 at the terminal column. It supplies the *shape* of the boundary, its end at C
+       ``(x_C, 0)``, and the safety guarantee: the boundary never enters a safety area.
+    2. **Threshold (from the no-penalty map).** A is where the level set
+       :math:`J_\text{nopen} = \tau`, restricted to feasible states, crosses the top speed row:
+       ``x_A = min(x_A_level, x_F)``, where ``x_F`` is where the feasibility edge leaves
+       ``v_top``. It supplies *how early* assistance starts (a larger tau, an earlier A). If the
+       level set misses the top row, or crosses it inside the unsafe area, A falls back to
+       ``x_F`` (recorded in ``notes``).
+
+    The boundary is the feasibility edge stretched affinely from ``[x_F, x_C]`` onto
+    ``[x_A, x_C]``:
+
+    .. math::
+
+        v_\text{bnd}(x) = v_F\!\left(x_F + (x - x_A)\,\frac{x_C - x_F}{x_C - x_A}\right),
+        \quad x_A \le x \le x_C,
+
+    which is continuous (piecewise linear), non-increasing to 0 at C, and never above the
+    feasibility edge because ``x_A <= x_F``.
+
+    3. **Stopping cap (from the vehicle model).** Near C the speed loop is sampled every
+       ``dt``: with the limiter active, ``s_{k+1} = s_k - v_k dt`` and
+       ``v_{k+1} = sigma1 v_k + sigma2 kappa s_k`` on a boundary of slope ``kappa``. This
+       linear loop approaches the wall without overshoot only while its eigenvalues are real,
+       i.e. for
+
+       .. math:: \kappa \le \kappa_c = \frac{(1-\sigma_1)^2}{4\,\sigma_2\,\Delta t}
+                 \approx 0.239\ \mathrm{s^{-1}}\ \text{(paper's setting)}.
+
+       The feasibility edge is steeper than that next to C, so on its own the closed loop
+       overshoots into the obstacle (measured: hit rate 100 % for the expert and the naughty
+       child, as without assistance). The boundary is therefore ``min(v_edge(s),
+       kappa_c s)``. The cap is derived from sigma1, sigma2 and dt, not fitted to any outcome.
+    """
+    tau = _check_positive("threshold", threshold)
+    if areas is None:
+        areas = safety_areas(maps, delta=delta)
+    elif areas.maps is not maps:
+        raise ParameterError("areas must be computed from the same maps")
+    x, v = maps.x, maps.v
+    v_top = float(maps.plant.v_max)
+    pos = np.flatnonzero(v > 0)
+    feas = areas.label[pos] == FEASIBLE  # rows: increasing positive speeds
+    notes = []
+    edge = np.empty(x.size)
+    for j in range(x.size):
+        bad = np.flatnonzero(~feas[:, j])
+        if bad.size == 0:
+            edge[j] = v_top
+        elif bad[0] == 0:
+            edge[j] = 0.0
+        else:
+            edge[j] = v[pos[bad[0] - 1]]
+    if edge[-1] != 0.0:
+        notes.append("the terminal column had feasible positive speeds; its edge set to 0")
+        edge[-1] = 0.0
+    edge = np.minimum.accumulate(edge)
+    top = np.flatnonzero(edge >= v_top)
+    if top.size == 0:
+        notes.append("the feasibility edge is below v_top in every column; x_F = x_lo")
+        x_F = float(x[0])
+        knots_x = np.r_[x[0], x]
+        knots_v = np.r_[v_top, edge]
+    else:
+        jf = int(top[-1])
+        x_F = float(x[jf])
+        knots_x = x[jf:]
+        knots_v = edge[jf:]
+    x_C = float(x[-1])
+
+    j0 = np.where(areas.label == FEASIBLE, maps.J_nopen, np.nan)
+    level_x = np.array([_row_crossing(x, j0[i], tau) for i in pos])
+    x_A_level = _row_crossing(x, j0[-1], tau)
+    if math.isnan(x_A_level):
+        notes.append(f"the level set J_nopen = {tau:g} s misses the top speed row; x_A = x_F")
+        x_A = x_F
+    elif x_A_level > x_F:
+        notes.append(
+            f"the level set J_nopen = {tau:g} s meets the top row at x = {x_A_level:.4f} m, "
+            f"beyond the feasibility edge; x_A = x_F = {x_F:.4f} m"
+        )
+        x_A = x_F
+    else:
+        x_A = x_A_level
+    # pre-images of the edge knots under the affine stretch [x_A, x_C] -> [x_F, x_C]
+    if x_C - knots_x[0] <= 0:
+        raise ParameterError("degenerate feasibility edge (no room before the terminal state)")
+    pre = x_A + (knots_x - knots_x[0]) * (x_C - x_A) / (x_C - knots_x[0])
+    s_tab = (x_C - pre)[::-1]
+    v_tab = knots_v[::-1].astype(float)
+    s_tab[0] = 0.0
+    keep = np.r_[True, np.diff(s_tab) > 1e-12]
+    edge_table = TableBoundary(s=s_tab[keep], v=v_tab[keep], v_top=v_top)
+    plant = maps.plant
+    kappa = (1.0 - plant.sigma1) ** 2 / (4.0 * plant.sigma2 * plant.dt)
+    table = edge_table
+    if stop_cap:
+        # min of two piecewise-linear functions, on the edge's knots, a fine grid and the
+        # crossings of the cap line with each edge segment (so the table is exact)
+        es, ev = edge_table.s, edge_table.v
+        ds, dv = np.diff(es), np.diff(ev)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (ev[:-1] - kappa * es[:-1]) / (kappa * ds - dv)
+        cross = es[:-1] + ds * np.where((t > 0) & (t < 1), t, np.nan)
+        s_top = max(es[-1], v_top / kappa)   # where the capped boundary reaches v_top
+        grid = np.unique(np.r_[es, cross[np.isfinite(cross)], s_top])
+        grid = grid[grid <= s_top]
+        capped = np.minimum(edge_table.speed(grid), kappa * grid)
+        capped[-1] = v_top
+        table = TableBoundary(s=grid, v=capped, v_top=v_top)
+        if s_top > es[-1] + 1e-12:
+            notes.append(
+                f"stopping cap kappa_c = {kappa:.4f} 1/s: the boundary reaches v_top only "
+                f"{s_top:.3f} m before C (x = {x_C - s_top:.3f} m), earlier than the "
+                f"threshold's A at x = {x_A:.3f} m; tau no longer sets where assistance starts")
+    return AscBoundary(
+        table=table,
+        edge_table=edge_table,
+        cap_slope=float(kappa) if stop_cap else math.inf,
+        threshold=tau,
+        x_A=float(x_A),
+        x_C=x_C,
+        x_A_level=float(x_A_level),
+        x_F=x_F,
+        edge_x=x.copy(),
+        edge_v=edge,
+        level_v=v[pos].copy(),
+        level_x=level_x,
+        areas=areas,
+        notes=tuple(notes),
+    )
+
+
+@dataclass(frozen=True)
+class BoundaryFit:
+    """Least-squares fit of :class:`PowerBoundary` to a table boundary.
+
+    Attributes
+    ----------
+    boundary : PowerBoundary
+        The fitted closed form.
+    x_A : float
+        ``x_C - delta_s`` in map coordinates (NaN if the target had no ``x_C``).
+    rmse, max_abs_error : float
+        Errors (m/s) over the evaluation grid ``s in [0, span]``.
+    authors_rmse : float
+        RMSE of the authors' deployed form (delta_s = 0.85 m, N = 2) on the same grid.
+    """
+
+    boundary: PowerBoundary
+    x_A: float
+    rmse: float
+    max_abs_error: float
+    authors_rmse: float
+    span: float
+    n_points: int
+
+    @property
+    def exponent(self) -> float:
+        return self.boundary.exponent
+
+    @property
+    def delta_s(self) -> float:
+        return self.boundary.delta_s
+
+
+def fit_power_boundary(
+    target: TableBoundary | AscBoundary, *, span: float | None = None, n_points: int = 400
+) -> BoundaryFit:
+    r"""Fit :math:`v_\text{top}(s/\Delta s)^N` to ``target`` by least squares over Delta s, N.
+
+    Parameters
+    ----------
+    target : TableBoundary or AscBoundary
+        The map-derived boundary.
+    span : float, optional
+        Residuals are taken on ``n_points`` equally spaced ``s`` in ``[0, span]``;
+        default ``1.5 * target.delta_s`` (so that a too-shallow region is penalised too).
+    n_points : int, default 400
+
+    Returns
+    -------
+    BoundaryFit
+
+    Notes
+    -----
+    Solved with :func:`scipy.optimize.least_squares` (trust-region reflective, bounds
+    ``0.01 <= delta_s <= 10 * target.delta_s``, ``0.1 <= N <= 10``), started from
+    ``(target.delta_s, 2)``.
+    """
+    from scipy.optimize import least_squares
+
+    if span is None:
+        span = 1.5 * target.delta_s
+    span = _check_positive("span", span)
+    if int(n_points) < 3:
+        raise ParameterError(f"n_points must be >= 3, got {n_points!r}")
+    s = np.linspace(0.0, span, int(n_points))
+    y = target.speed(s)
+    v_top = target.v_top
+
+    def resid(p):
+        return PowerBoundary(delta_s=p[0], exponent=p[1], v_top=v_top).speed(s) - y
+
+    d0 = target.delta_s
+    res = least_squares(
+        resid, x0=[d0, 2.0], bounds=([0.01, 0.1], [10 * d0, 10.0]), method="trf", x_scale=[d0, 1]
+    )
+    best = PowerBoundary(delta_s=float(res.x[0]), exponent=float(res.x[1]), v_top=v_top)
+    err = best.speed(s) - y
+    authors = PowerBoundary(delta_s=0.85, exponent=2.0, v_top=v_top).speed(s) - y
+    x_C = getattr(target, "x_C", math.nan)
+    return BoundaryFit(
+        boundary=best,
+        x_A=float(x_C - best.delta_s),
+        rmse=float(np.sqrt(np.mean(err**2))),
+        max_abs_error=float(np.max(np.abs(err))),
+        authors_rmse=float(np.sqrt(np.mean(authors**2))),
+        span=span,
+        n_points=int(n_points),
+    )

@@ -1,0 +1,122 @@
+"""Report figures of the controller package (matplotlib imported inside each function).
+
+Each function writes one small PNG atomically (temporary file + ``os.replace``) with the Agg
+backend and returns its path.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .boundary import AscBoundary, BoundaryFit, PowerBoundary
+from .regions import LABEL_NAMES, SafetyAreas
+
+__all__ = [
+    "plot_safety_areas",
+    "plot_threshold_plane",
+    "plot_boundary_fits",
+    "plot_joystick_scaling",
+]
+
+
+def _figure(figsize=(5.0, 3.6)):
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt, *plt.subplots(figsize=figsize, dpi=100)
+
+
+def _save(plt, fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.tight_layout()
+        fig.savefig(tmp, format="png")
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        Path(tmp).unlink(missing_ok=True)
+    return path
+
+
+def plot_safety_areas(areas: SafetyAreas, path) -> Path:
+    """The computed version of the paper's conceptual drawing (safety areas vs feasible)."""
+    from matplotlib.colors import ListedColormap
+
+    plt, fig, ax = _figure()
+    m = areas.maps
+    cmap = ListedColormap(["white", "tab:red", "tab:orange", "black", "lightgrey"])
+    ax.pcolormesh(m.x, m.v, areas.label, cmap=cmap, vmin=-0.5, vmax=4.5, shading="nearest")
+    counts = areas.counts()
+    handles = [
+        plt.Rectangle((0, 0), 1, 1, fc=c, ec="k", lw=0.3)
+        for c in ("white", "tab:red", "tab:orange")
+    ]
+    labels = [f"{LABEL_NAMES[k]} ({counts[LABEL_NAMES[k]]})" for k in (0, 1, 2)]
+    ax.legend(handles, labels, loc="lower left", fontsize=7)
+    ax.set(xlabel="x (m)", ylabel="v (m/s)",
+           title=f"{m.driver}: safety areas, delta = {areas.delta:g} s")
+    return _save(plt, fig, path)
+
+
+def plot_threshold_plane(boundary: AscBoundary, path) -> Path:
+    """Level set J_nopen = tau over the no-penalty map, feasibility edge and boundary AC."""
+    plt, fig, ax = _figure()
+    m = boundary.areas.maps
+    lo = max(0, np.searchsorted(m.x, boundary.x_A - 0.4))
+    pos = m.v > 0
+    xs, vs, j = m.x[lo:], m.v[pos], m.J_nopen[pos][:, lo:]
+    cs = ax.contourf(xs, vs, j, levels=15, cmap="Blues_r")
+    fig.colorbar(cs, ax=ax, label="J no penalty (s)")
+    ax.contour(xs, vs, j, levels=[boundary.threshold], colors="cyan", linewidths=1.2)
+    ax.plot(boundary.edge_x[lo:], boundary.edge_v[lo:], "r--", lw=1, label="feasibility edge")
+    xb = np.linspace(xs[0], boundary.x_C, 300)
+    ax.plot(xb, boundary.speed_at_x(xb), "k", lw=2, label="boundary AC")
+    ax.plot([boundary.x_A], [boundary.v_top], "ko")
+    ax.annotate("A", (boundary.x_A, boundary.v_top), xytext=(-10, -12), textcoords="offset points")
+    ax.annotate("C", (boundary.x_C, 0), xytext=(-10, 4), textcoords="offset points")
+    ax.plot([], [], color="cyan", label=f"J = tau = {boundary.threshold:g} s")
+    ax.legend(loc="lower left", fontsize=7)
+    ax.set(xlabel="x (m)", ylabel="v (m/s)", title=f"{m.driver}: threshold plane and AC")
+    return _save(plt, fig, path)
+
+
+def plot_boundary_fits(boundary: AscBoundary, fit: BoundaryFit, path) -> Path:
+    """Map-derived boundary, its closed-form fit, the authors' N = 2 and our linear RB."""
+    plt, fig, ax = _figure()
+    s = np.linspace(0, 1.5 * max(boundary.delta_s, 0.85), 400)
+    ax.plot(s, boundary.speed(s), "k", lw=2, label="from maps")
+    ax.plot(s, fit.boundary.speed(s), "C0--",
+            label=f"fit: N = {fit.exponent:.2f}, delta_s = {fit.delta_s:.2f} m "
+                  f"(RMSE {fit.rmse:.3f})")
+    auth = PowerBoundary(0.85, 2.0, boundary.v_top)
+    ax.plot(s, auth.speed(s), "C1:", label="authors: N = 2, delta_s = 0.85 m")
+    ax.plot(s, PowerBoundary(0.85, 1.0, boundary.v_top).speed(s), "C2-.", label="RB (linear)")
+    ax.set(xlabel="distance to go s (m)", ylabel="v_bnd (m/s)", title="speed boundaries")
+    ax.legend(fontsize=7)
+    return _save(plt, fig, path)
+
+
+def plot_joystick_scaling(path, *, v_d: float = 0.45, omega_d: float = 0.8,
+                          v_bnd: float = 0.2) -> Path:
+    """The joystick plane: a demand reduced along its ray from the centre to v_r = v_bnd."""
+    plt, fig, ax = _figure((4.0, 3.6))
+    ratio = min(1.0, v_bnd / v_d) if v_d > 0 else 1.0
+    ax.plot([0, omega_d], [0, v_d], "r--", lw=1)
+    ax.plot(omega_d, v_d, "ro", ms=9, label=f"demand ({omega_d:g}, {v_d:g})")
+    ax.plot(omega_d * ratio, v_d * ratio, "go", ms=9, label=f"command, ratio {ratio:.2f}")
+    ax.axhline(v_bnd, color="k", lw=0.8, ls=":", label="v_bnd")
+    ax.axhline(0, color="grey", lw=0.5)
+    ax.axvline(0, color="grey", lw=0.5)
+    ax.set(xlabel="omega (rad/s)", ylabel="v (m/s)", title="joystick-plane scaling")
+    ax.legend(fontsize=7, loc="lower right")
+    return _save(plt, fig, path)
