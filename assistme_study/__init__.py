@@ -35,6 +35,17 @@ _EXPORTS = {
     # analysis
     "analyse": "analysis", "alpha_sensitivity": "analysis", "StudyAnalysis": "analysis",
     "MetricAnalysis": "analysis",
+    # solver
+    "solve": "solver", "solve_all": "solver", "CostMap": "solver", "write_maps": "solver",
+    "WheelchairParams": "solver", "DriverModel": "solver", "driver_model": "solver",
+    "refinement_study": "solver",
+    # controllers
+    "NA": "control", "RB": "control", "ASC": "control", "ASC2D": "control",
+    "LimiterParams": "control", "MapPair": "control", "safety_areas": "control",
+    "asc_boundary": "control", "fit_power_boundary": "control", "closed_loop": "control",
+    "write_controller": "control",
+    # report
+    "build_report": "report",
 }
 
 __all__ = ["__version__", *_EXPORTS]
@@ -55,6 +66,19 @@ def __dir__():
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from .analysis import MetricAnalysis, StudyAnalysis, alpha_sensitivity, analyse
+    from .control import (
+        ASC,
+        ASC2D,
+        NA,
+        RB,
+        LimiterParams,
+        MapPair,
+        asc_boundary,
+        closed_loop,
+        fit_power_boundary,
+        safety_areas,
+        write_controller,
+    )
     from .errors import (
         AssistmeError,
         AssistmeWarning,
@@ -65,7 +89,18 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         SolverError,
     )
     from .ingest import TrialTable, load_trials, trials_from_frame
+    from .report import build_report
     from .scoring import penalised_score, score_table
+    from .solver import (
+        CostMap,
+        DriverModel,
+        WheelchairParams,
+        driver_model,
+        refinement_study,
+        solve,
+        solve_all,
+        write_maps,
+    )
     from .stats import (
         FriedmanResult,
         NormalityResult,

@@ -7,7 +7,10 @@ import os
 import tempfile
 from collections.abc import Callable, Iterator
 
-__all__ = ["atomic_path", "write_text", "write_csv"]
+__all__ = ["atomic_path", "write_text", "write_csv", "write_with"]
+
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 
 
 @contextlib.contextmanager
@@ -24,6 +27,7 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[str]:
     os.close(fd)
     try:
         yield tmp
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual file mode
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):

@@ -212,18 +212,31 @@ def solve(driver, penalty, both, beta, refine, method, out) -> None:
 @cli.command()
 @click.option("--driver", type=click.Choice(["expert", "naughty", "blind"]),
               default="naughty", show_default=True)
-@click.option("--threshold", type=float, default=None,
-              help="Threshold tau (s) on the no-penalty map (default: the package default).")
+@click.option("--threshold", type=float, default=7.0, show_default=True,
+              help="Threshold tau (s) on the driver's no-penalty map.")
+@click.option("--beta", type=float, default=10.0, show_default=True,
+              help="Penalty factor of the penalty map (safety areas).")
+@click.option("--delta", type=float, default=None,
+              help="Safety-area criterion (s above the plateau); default (beta-1)*dt/2.")
+@click.option("--gate", type=click.Choice(["state", "demand"]), default="state",
+              show_default=True, help="Reduce when speed and demand exceed the boundary "
+                                      "(state, the paper's law) or when the demand does.")
+@click.option("--fallback", type=click.Choice(["creep", "passthrough"]), default="creep",
+              show_default=True, help="Without any valid range reading.")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
-def controller(driver, threshold, out) -> None:
-    """ASC boundary lookup table as CSV and a C header for an embedded node."""
-    from .control import write_controller
+def controller(driver, threshold, beta, delta, gate, fallback, out) -> None:
+    """ASC boundary lookup table (CSV), C header and controller JSON for an embedded node."""
+    from .control import LimiterParams, write_controller
 
-    kwargs = {} if threshold is None else {"threshold": threshold}
-    written = write_controller(out, driver=driver, **kwargs)
-    for path in (written if isinstance(written, list | tuple) else [written]):
-        click.echo(f"wrote {path}")
+    params = LimiterParams(gate=gate, fallback=fallback)
+    written = write_controller(out, driver=driver, threshold=threshold, beta=beta,
+                               delta=delta, params=params)
+    for key in ("csv", "header", "json"):
+        click.echo(f"wrote {written[key]}")
+    summary = written["summary"]
+    click.echo(", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
+                         for k, v in summary.items()))
 
 
 @cli.command()

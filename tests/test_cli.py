@@ -146,3 +146,39 @@ def test_aggregate_option(tmp_path):
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["metrics"]["collisions"]["descriptives"][0]["mean"] == 1.0
+
+
+def test_solve_writes_maps_and_summary(tmp_path):
+    r = run("solve", "--driver", "expert", "--no-penalty", "--out", str(tmp_path / "maps"))
+    assert r.returncode == 0, r.stderr
+    names = sorted(p.name for p in (tmp_path / "maps").iterdir())
+    assert "summary.csv" in names
+    assert any(n.endswith(".npz") for n in names) and any(n.endswith(".csv") for n in names)
+    assert "6.29" in r.stdout  # spec: mean J of the expert without penalty 6.291 s
+
+
+@pytest.mark.parametrize(("args", "what"), [
+    (["--refine", "0"], "refine must be an integer >= 1"),
+    (["--beta", "0.5"], "beta must be >= 1"),
+])
+def test_solve_bad_parameters(tmp_path, args, what):
+    r = run("solve", *args, "--out", str(tmp_path / "m"))
+    assert r.returncode == 2
+    assert what in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "m").exists()
+
+
+def test_controller_writes_table_and_header(tmp_path):
+    r = run("controller", "--driver", "naughty", "--threshold", "7", "--out",
+            str(tmp_path / "ctl"))
+    assert r.returncode == 0, r.stderr
+    names = sorted(p.name for p in (tmp_path / "ctl").iterdir())
+    assert names == ["asc_boundary.h", "boundary.csv", "controller.json"]
+    assert "fit_N" in r.stdout
+
+
+def test_controller_bad_threshold(tmp_path):
+    r = run("controller", "--threshold", "-1", "--out", str(tmp_path / "ctl"))
+    assert r.returncode == 2
+    assert "threshold" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "ctl").exists()

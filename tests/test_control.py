@@ -395,6 +395,26 @@ def test_write_controller_files(tmp_path, toy):
     ]
 
 
+def test_c_header_float_literals_are_valid_c(tmp_path, toy):
+    import re
+    import shutil
+
+    out = write_controller(tmp_path / "ctl", maps=toy, threshold=2.0)
+    header = out["header"].read_text()
+    # every float literal has a point or an exponent: "0f" is not C
+    assert not re.search(r"(?<![\w.])\d+f\b", header)
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler on this machine")
+    src = tmp_path / "t.c"
+    src.write_text('#include "asc_boundary.h"\n'
+                   "int main(void) { return (int)(ASC_BOUNDARY_V[0] + ASC_FIT_N); }\n")
+    r = subprocess.run([cc, "-std=c99", "-Wall", "-Werror", "-pedantic", "-c", str(src),
+                        "-I", str(tmp_path / "ctl"), "-o", str(tmp_path / "t.o")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+
+
 # ---------------------------------------------------------------- closed loop
 
 

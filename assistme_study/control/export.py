@@ -15,6 +15,14 @@ from .regions import MapPair
 __all__ = ["boundary_csv", "boundary_c_header", "write_controller"]
 
 
+def _cfloat(x: float) -> str:
+    """A C float literal: always with a decimal point or exponent (``0`` -> ``0.0f``)."""
+    text = f"{float(x):.9g}"
+    if not any(c in text for c in ".e"):
+        text += ".0"
+    return text + "f"
+
+
 def boundary_csv(boundary: AscBoundary) -> str:
     """The boundary table as CSV: ``s_m`` (distance to go), ``x_m`` (map x), ``v_bnd_mps``."""
     t = boundary.table
@@ -31,7 +39,7 @@ def boundary_c_header(boundary: AscBoundary, fit: BoundaryFit, *, name: str = "A
     t = boundary.table
 
     def arr(a: np.ndarray) -> str:
-        body = ", ".join(f"{float(x):.9g}f" for x in a)
+        body = ", ".join(f"{_cfloat(float(x))}" for x in a)
         return "{" + body + "}"
 
     guard = f"{n}_BOUNDARY_H"
@@ -48,16 +56,16 @@ def boundary_c_header(boundary: AscBoundary, fit: BoundaryFit, *, name: str = "A
             f"#define {n}_BOUNDARY_N {t.s.size}",
             f"static const float {n}_BOUNDARY_S[{n}_BOUNDARY_N] = {arr(t.s)};",
             f"static const float {n}_BOUNDARY_V[{n}_BOUNDARY_N] = {arr(t.v)};",
-            f"#define {n}_DELTA_S {t.delta_s:.9g}f",
-            f"#define {n}_V_TOP {t.v_top:.9g}f",
+            f"#define {n}_DELTA_S {_cfloat(t.delta_s)}",
+            f"#define {n}_V_TOP {_cfloat(t.v_top)}",
             "",
             "/* Closed form v = V_TOP * (s / FIT_DELTA_S)^FIT_N, least-squares fit of the table;",
             "   FIT_X_A is in map coordinates (x_A = x_C - FIT_DELTA_S). */",
-            f"#define {n}_FIT_X_A {fit.x_A:.9g}f",
-            f"#define {n}_FIT_N {fit.exponent:.9g}f",
-            f"#define {n}_FIT_DELTA_S {fit.delta_s:.9g}f",
-            f"#define {n}_FIT_RMSE {fit.rmse:.9g}f",
-            f"#define {n}_X_C {boundary.x_C:.9g}f",
+            f"#define {n}_FIT_X_A {_cfloat(fit.x_A)}",
+            f"#define {n}_FIT_N {_cfloat(fit.exponent)}",
+            f"#define {n}_FIT_DELTA_S {_cfloat(fit.delta_s)}",
+            f"#define {n}_FIT_RMSE {_cfloat(fit.rmse)}",
+            f"#define {n}_X_C {_cfloat(boundary.x_C)}",
             f"#define {n}_RANGE_MIN 0.040f",
             f"#define {n}_RANGE_MAX 2.838f",
             "",

@@ -72,7 +72,8 @@ def plot_threshold_plane(boundary: AscBoundary, path) -> Path:
     """Level set J_nopen = tau over the no-penalty map, feasibility edge and boundary AC."""
     plt, fig, ax = _figure()
     m = boundary.areas.maps
-    lo = max(0, np.searchsorted(m.x, boundary.x_A - 0.4))
+    start = min(boundary.x_A, boundary.x_C - boundary.delta_s)
+    lo = max(0, np.searchsorted(m.x, start - 0.2))
     pos = m.v > 0
     xs, vs, j = m.x[lo:], m.v[pos], m.J_nopen[pos][:, lo:]
     cs = ax.contourf(xs, vs, j, levels=15, cmap="Blues_r")
@@ -80,7 +81,11 @@ def plot_threshold_plane(boundary: AscBoundary, path) -> Path:
     ax.contour(xs, vs, j, levels=[boundary.threshold], colors="cyan", linewidths=1.2)
     ax.plot(boundary.edge_x[lo:], boundary.edge_v[lo:], "r--", lw=1, label="feasibility edge")
     xb = np.linspace(xs[0], boundary.x_C, 300)
-    ax.plot(xb, boundary.speed_at_x(xb), "k", lw=2, label="boundary AC")
+    ax.plot(xb, boundary.edge_table.speed(boundary.x_C - xb), color="orange", lw=1.5,
+            label="edge + threshold (paper's construction)")
+    ax.plot(xb, boundary.speed_at_x(xb), "k", lw=2,
+            label=f"boundary with stopping cap ({boundary.cap_slope:.3f}/s)"
+            if np.isfinite(boundary.cap_slope) else "boundary AC")
     ax.plot([boundary.x_A], [boundary.v_top], "ko")
     ax.annotate("A", (boundary.x_A, boundary.v_top), xytext=(-10, -12), textcoords="offset points")
     ax.annotate("C", (boundary.x_C, 0), xytext=(-10, 4), textcoords="offset points")
@@ -90,11 +95,22 @@ def plot_threshold_plane(boundary: AscBoundary, path) -> Path:
     return _save(plt, fig, path)
 
 
-def plot_boundary_fits(boundary: AscBoundary, fit: BoundaryFit, path) -> Path:
-    """Map-derived boundary, its closed-form fit, the authors' N = 2 and our linear RB."""
+def plot_boundary_fits(boundary: AscBoundary, fit: BoundaryFit, path, *,
+                       edge_fit: BoundaryFit | None = None) -> Path:
+    """Map-derived boundary, its closed-form fit, the authors' N = 2 and our linear RB.
+
+    With ``edge_fit`` (a fit of ``boundary.edge_table``), the boundary of the paper's
+    construction alone and its fit are drawn too.
+    """
     plt, fig, ax = _figure()
-    s = np.linspace(0, 1.5 * max(boundary.delta_s, 0.85), 400)
-    ax.plot(s, boundary.speed(s), "k", lw=2, label="from maps")
+    s = np.linspace(0, 1.1 * max(boundary.delta_s, 0.85), 400)
+    ax.plot(s, boundary.speed(s), "k", lw=2, label="from maps (used)")
+    if edge_fit is not None:
+        ax.plot(s, boundary.edge_table.speed(s), color="orange", lw=1.5,
+                label="edge + threshold only")
+        ax.plot(s, edge_fit.boundary.speed(s), color="orange", ls="--", lw=1,
+                label=f"its fit: N = {edge_fit.exponent:.2f}, delta_s = "
+                      f"{edge_fit.delta_s:.2f} m (RMSE {edge_fit.rmse:.3f})")
     ax.plot(s, fit.boundary.speed(s), "C0--",
             label=f"fit: N = {fit.exponent:.2f}, delta_s = {fit.delta_s:.2f} m "
                   f"(RMSE {fit.rmse:.3f})")

@@ -63,7 +63,7 @@ def scores_boxplot(scores: pd.DataFrame, path: str | os.PathLike, *, dv: str = "
                 label=f"P{who}")
     ax.set_ylabel(f"score s = t + {alpha:g}·c  (s)" if dv == "score" else dv)
     ax.set_title("Penalised completion time per condition (lower is better)", fontsize=10)
-    ax.legend(fontsize=7, ncols=min(4, len(wide)), loc="upper left", frameon=False)
+    ax.legend(fontsize=7, ncols=2, loc="upper right", frameon=False)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     save_figure(fig, path)
