@@ -6,7 +6,7 @@ import html
 import os
 
 from .build import ReportContext, register_section
-from .tables import fmt, html_table, markdown_table
+from .tables import html_table, markdown_table
 
 __all__ = ["solver_section"]
 
