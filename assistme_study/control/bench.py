@@ -7,19 +7,22 @@ import time
 import numpy as np
 
 from .boundary import PowerBoundary
-from .controllers import ASC, Observation
+from .controllers import ASC, NA, Observation
 
 __all__ = ["controller_bench"]
 
 
-def _best_of(fn, repeat: int, number: int) -> float:
-    best = float("inf")
+def _median_of(fn, repeat: int, number: int) -> float:
+    """Median over ``repeat`` runs of the mean time of ``number`` calls."""
+    import statistics
+
+    times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         for _ in range(number):
             fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
+        times.append((time.perf_counter() - t0) / number)
+    return statistics.median(times)
 
 
 def controller_bench(n_samples: int = 1_000_000, maps=None) -> list[tuple[str, str]]:
@@ -45,15 +48,19 @@ def controller_bench(n_samples: int = 1_000_000, maps=None) -> list[tuple[str, s
         boundary = PowerBoundary(delta_s=0.85, exponent=2.0, v_top=0.536448).table(25)
     ctrl = ASC(boundary)
     obs = Observation(distance=0.3, v=0.4, v_d=0.3, omega_d=0.2)
-    t_one = _best_of(lambda: ctrl.command(obs), repeat=5, number=2000)
+    t_one = _median_of(lambda: ctrl.command(obs), repeat=7, number=2000)
+    na = NA()
+    t_na = _median_of(lambda: na.command(obs), repeat=7, number=2000)
     rng = np.random.default_rng(0)
     s = rng.uniform(0, 2.9, n_samples)
     v = rng.uniform(-0.35, 0.53, n_samples)
     vd = rng.uniform(-0.36, 0.54, n_samples)
     wd = rng.uniform(-1.3, 1.3, n_samples)
-    t_many = _best_of(lambda: ctrl.command_many(s, v, vd, wd), repeat=3, number=1)
+    t_many = _median_of(lambda: ctrl.command_many(s, v, vd, wd), repeat=5, number=1)
     return [
-        ("control: one ASC.command call", f"{t_one * 1e6:.1f} us"),
+        ("control: one ASC.command call (median of 7 x 2,000)", f"{t_one * 1e6:.1f} us"),
+        ("control: one NA.command call (baseline: pass-through)", f"{t_na * 1e6:.2f} us"),
+        ("control: ASC / NA per call", f"{t_one / t_na:.1f}x"),
         (f"control: ASC.command_many ({n_samples:,} samples)", f"{t_many * 1e3:.1f} ms"),
         ("control: vectorised throughput", f"{n_samples / t_many:.3g} samples/s"),
     ]

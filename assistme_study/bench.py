@@ -1,0 +1,295 @@
+"""``make bench``: timings of assistme_study, written to BENCHMARKS.md.
+
+Usage::
+
+    python -m assistme_study.bench --out BENCHMARKS.md [--quick] [--only solver]
+
+The report is a list of sections. Each section is a callable ``section(ctx) -> str``
+returning Markdown; append yours to :data:`SECTIONS` (see the hook below). ``ctx`` is a
+dict with ``quick`` (bool) and ``repeats`` (int).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import math
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+import tracemalloc
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["SECTIONS", "main", "solver_section", "controller_section"]
+
+
+def _median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[float], object]:
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), times, out
+
+
+def _peak_memory(fn: Callable[[], object]) -> tuple[float, float, object]:
+    """Run ``fn`` once under tracemalloc; return (seconds, peak MiB, result)."""
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    try:
+        out = fn()
+        sec = time.perf_counter() - t0
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return sec, peak / 2**20, out
+
+
+def _pymdptoolbox_vi(model, epsilon: float = 1e-12, max_iter: int = 1_000_000):
+    """pymdptoolbox ValueIteration on the identical MDP; returns (seconds, J, iterations)."""
+    import mdptoolbox.mdp as mdp
+    import mdptoolbox.util as util
+
+    t0 = time.perf_counter()
+    P = model.control_matrices()
+    R = -np.repeat(model.cost.ravel()[:, None], len(P), axis=1)
+    check, util.check = util.check, (lambda *a, **k: None)  # == skip_check=True (newer API)
+    try:
+        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+            warnings.simplefilter("ignore")
+            vi = mdp.ValueIteration(P, R, 1.0, epsilon=epsilon, max_iter=max_iter)
+            vi.run()
+    finally:
+        util.check = check
+    sec = time.perf_counter() - t0
+    return sec, -np.asarray(vi.V).reshape(model.shape), vi.iter
+
+
+def solver_section(ctx: dict) -> str:
+    """Benchmarks of the dynamic-programming solver (issue 3 §4)."""
+    from assistme_study import solver as am
+
+    quick = ctx.get("quick", False)
+    repeats = ctx.get("repeats", 7)
+    lines = ["## Solver (issue 3 §4)", ""]
+
+    # 1. six paper maps, model building included ------------------------------------------
+    am.solve_all()  # warm-up (imports, caches)
+    med, times, maps = _median_time(am.solve_all, repeats)
+    lines += [
+        "### Six paper maps (r = 1, policy iteration, model building included)",
+        "",
+        f"Median of {repeats} runs: **{med:.3f} s** total for all six maps "
+        f"(target <= 0.25 s); runs: {', '.join(f'{t:.3f}' for t in times)} s.",
+        "",
+        "| driver | penalty | mean J (s) | J(0,0) (s) | PI evaluations | excluded |",
+        "|---|---|---|---|---|---|",
+    ]
+    for (d, pen), m in maps.items():
+        lines.append(f"| {d} | {pen} | {m.mean_J:.9f} | {m.J00:.9f} | {m.iterations} | "
+                     f"{m.excluded_states} |")
+    lines.append("")
+
+    # 2. refinement: time and peak memory per map ------------------------------------------
+    refines = (2, 4) if quick else (2, 4, 8)
+    lines += [
+        "### Refinement: time and peak memory per map",
+        "",
+        "Driver supports unrefined (the drivers' values kept), single-cell terminal. Time: "
+        "`solve()` end to end, median of 3 runs (1 run at r = 8); peak memory: a separate "
+        "run under `tracemalloc` (peak of Python/numpy allocations during the solve; "
+        "tracemalloc slows the solve, so its time is not reported). Target: expert, "
+        "r = 8 in <= 30 s and <= 4 GB.",
+        "",
+        "| r | driver | penalty | states | controls | seconds | peak MiB | PI evaluations "
+        "| mean J (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    scaling: dict[int, float] = {1: maps[("expert", True)].timings["total"]}
+    state_counts = {1: maps[("expert", True)].J.size}
+    for r in refines:
+        for d in am.PAPER_DRIVERS:
+            for pen in (False, True):
+                if quick and r > 2 and d != "expert":
+                    continue
+                def run(d=d, pen=pen, r=r):
+                    return am.solve(d, penalty=pen, refine=r)
+
+                sec, _, m = _median_time(run, 3 if r < 8 else 1)
+                _, peak, _ = _peak_memory(run)
+                if d == "expert" and pen:
+                    scaling[r] = sec
+                    state_counts[r] = m.J.size
+                lines.append(f"| {r} | {d} | {pen} | {m.J.size} | {m.u.size} | {sec:.2f} | "
+                             f"{peak:.0f} | {m.iterations} | {m.mean_J:.4f} |")
+    lines.append("")
+    rs = sorted(scaling)
+    if len(rs) >= 2:
+        xs = np.log([state_counts[r] for r in rs])
+        ys = np.log([scaling[r] for r in rs])
+        slope = float(np.polyfit(xs, ys, 1)[0])
+        slope_hi = float(np.polyfit(xs[1:], ys[1:], 1)[0]) if len(rs) > 2 else math.nan
+        lines += [
+            f"Scaling (expert, penalty, median solve time versus states, "
+            f"r = {', '.join(map(str, rs))}): time ∝ states^{slope:.2f} "
+            f"(fit over r >= 2: states^{slope_hi:.2f}).",
+            "",
+        ]
+
+    # 3. pymdptoolbox side by side ---------------------------------------------------------
+    lines += ["### Side by side with pymdptoolbox (identical MDP)", ""]
+    try:
+        import mdptoolbox  # noqa: F401
+    except ImportError:
+        lines += ["pymdptoolbox is not installed (`pip install -e '.[bench]'`); skipped.", ""]
+    else:
+        lines += [
+            "pymdptoolbox 4.0b3 (the PyPI release) has no `skip_check` argument; the "
+            "equivalent is used: `mdptoolbox.util.check` is replaced by a no-op for the "
+            "call. It maximises reward, so R = −g; the terminal state is absorbing with "
+            "reward 0 (P[u][T, T] = 1). Discount 1 is accepted (it prints a convergence "
+            "warning, silenced); with discount 1 its stopping rule is span(V_n − V_{n−1}) "
+            "< ε, used with ε = 1e-12. P is the list of per-control scipy.sparse matrices "
+            "from `MDPModel.control_matrices()`. Its time includes building those matrices "
+            "and its own set-up; ours is `solve()` end to end (model, reachability, PI). "
+            "Median of 3 runs each.",
+            "",
+            "| r | driver | penalty | states | ours (s) | pymdptoolbox VI (s) | VI iterations "
+            "| ours / theirs | max abs ΔJ |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in ((1, 2) if quick else (1, 2, 4)):
+            for d, pen in (("expert", True), ("blind", False), ("naughty", True)):
+                if r == 4 and d == "blind":
+                    continue
+                ours, _, m = _median_time(lambda d=d, pen=pen, r=r: am.solve(d, penalty=pen,
+                                                                              refine=r), 3)
+                grid = am.make_grid(refine=r)
+                model = am.build_model(grid, am.DRIVERS[d], penalty=pen)
+                runs = [_pymdptoolbox_vi(model) for _ in range(3 if r < 4 else 1)]
+                theirs = statistics.median(t for t, _, _ in runs)
+                _, J_theirs, iters = runs[-1]
+                dj = float(np.nanmax(np.abs(J_theirs - m.J)))
+                lines.append(f"| {r} | {d} | {pen} | {m.J.size} | {ours:.3f} | {theirs:.3f} | "
+                             f"{iters} | {ours / theirs:.3f} (speed-up {theirs / ours:.2f}×) | "
+                             f"{dj:.1e} |")
+        lines.append("")
+
+    # 4. refinement study: mean J versus r, both terminal definitions ----------------------
+    lines += [
+        "### Mean J versus refinement (blind driver, support refined, no penalty)",
+        "",
+        "`cell`: the single grid cell (x_hi, 0) — it shrinks with r, so the problem "
+        "changes. `physical`: the closed set x_hi − x <= Δx₁/2, |v| <= Δv₁/2 (the "
+        "paper-grid cell), the same physical target at every r.",
+        "",
+    ]
+    t0 = time.perf_counter()
+    study = am.refinement_study("blind", refines=(1, 2) if quick else (1, 2, 4))
+    lines.append(study[["terminal", "refine", "n_states", "n_terminal", "n_controls",
+                        "n_demands", "mean_J", "J00", "iterations", "seconds"]]
+                 .to_markdown(index=False, floatfmt=".4f")
+                 if _has_tabulate() else "```\n" + study.to_string(index=False) + "\n```")
+    lines += ["", f"(study time {time.perf_counter() - t0:.1f} s)", ""]
+    return "\n".join(lines)
+
+
+def _has_tabulate() -> bool:
+    try:
+        import tabulate  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def controller_section(ctx: dict) -> str:
+    """Cost of the controllers' control law (issue 4 §7)."""
+    from assistme_study.control import MapPair
+    from assistme_study.control.bench import controller_bench
+
+    n = 100_000 if ctx.get("quick") else 1_000_000
+    rows = controller_bench(n_samples=n, maps=MapPair.from_solver("naughty"))
+    lines = ["## Controller (issue 4 §7)", "",
+             "The ASC of the naughty child's maps (boundary table of the default threshold). "
+             "Targets: one `command` call well under 1 ms (the deployed node runs at sensor "
+             "rate on a Raspberry Pi 3B+); vectorised form >= 1e6 samples/s.", "",
+             "| measurement | value |", "|---|---|"]
+    lines += [f"| {label} | {value} |" for label, value in rows]
+    return "\n".join([*lines, ""])
+
+
+# ---------------------------------------------------------------------------------------
+# HOOK: sections of BENCHMARKS.md, in order. Append ``(name, callable)`` pairs here
+# (e.g. ("controller", controller_section)); each callable takes ``ctx`` and returns
+# Markdown starting with a "## " heading.
+SECTIONS: list[tuple[str, Callable[[dict], str]]] = [
+    ("solver", solver_section),
+    ("controller", controller_section),
+]
+# ---------------------------------------------------------------------------------------
+
+
+def _header(argv: list[str]) -> str:
+    import scipy
+
+    cmd = "python -m assistme_study.bench " + " ".join(argv)
+    return "\n".join([
+        "# Benchmarks",
+        "",
+        f"- command: `{cmd.strip()}` (`make bench`)",
+        f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} CPUs",
+        f"- python {platform.python_version()}, numpy {np.__version__}, scipy "
+        f"{scipy.__version__}",
+        f"- date: {time.strftime('%Y-%m-%d %H:%M:%S %Z')}",
+        "",
+        "Times are wall-clock seconds (`time.perf_counter`); medians where stated.",
+        "",
+    ])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark sections and write the Markdown report atomically."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ap = argparse.ArgumentParser(prog="python -m assistme_study.bench")
+    ap.add_argument("--out", default="BENCHMARKS.md", help="Markdown file to write")
+    ap.add_argument("--quick", action="store_true", help="smaller grids (a smoke run)")
+    ap.add_argument("--repeats", type=int, default=7, help="runs per median")
+    ap.add_argument("--only", action="append", default=None,
+                    help="run only the named section(s)")
+    args = ap.parse_args(argv)
+    ctx = {"quick": args.quick, "repeats": max(1, args.repeats)}
+    parts = [_header(argv)]
+    for name, section in SECTIONS:
+        if args.only and name not in args.only:
+            continue
+        t0 = time.perf_counter()
+        print(f"bench: {name} ...", file=sys.stderr, flush=True)
+        parts.append(section(ctx))
+        print(f"bench: {name} done in {time.perf_counter() - t0:.1f} s", file=sys.stderr,
+              flush=True)
+    text = "\n".join(parts).rstrip() + "\n"
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent or ".")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    print(f"bench: wrote {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
