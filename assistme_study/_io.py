@@ -7,7 +7,7 @@ import os
 import tempfile
 from collections.abc import Callable, Iterator
 
-__all__ = ["atomic_path", "write_text", "write_csv", "write_with"]
+__all__ = ["atomic_path", "write_text", "write_csv", "write_with", "save_png"]
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -46,6 +46,14 @@ def write_csv(path: str | os.PathLike, frame, **kwargs) -> None:
     kwargs.setdefault("lineterminator", "\n")
     with atomic_path(path) as tmp:
         frame.to_csv(tmp, **kwargs)
+
+
+def save_png(fig, path: str | os.PathLike, dpi: int = 100) -> str:
+    """Save a matplotlib figure as PNG atomically, without a creation date in its metadata
+    (the same figure gives the same bytes). Returns the path."""
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png", metadata={"Software": None})
+    return os.fspath(path)
 
 
 def write_with(path: str | os.PathLike, writer: Callable[[str], None]) -> None:

@@ -97,6 +97,21 @@ def block_matrix(data: pd.DataFrame, *, dv: str, within: str = "condition",
     return values[ok], kept, conds, dropped
 
 
+def _complete_blocks(data, dv, within, subject, test: str, min_blocks: int):
+    """Complete blocks for a rank test: (values, conditions, notes); errors name the test."""
+    values, _, conds, dropped = block_matrix(data, dv=dv, within=within, subject=subject)
+    b, k = values.shape
+    notes = []
+    if dropped:
+        notes.append(f"incomplete blocks dropped listwise: {', '.join(map(str, dropped))}")
+    if k < 2:
+        raise DataError(f"{test}: need at least 2 conditions, got {k}")
+    if b < min_blocks:
+        raise DataError(f"{test}: need at least {min_blocks} complete block"
+                        f"{'s' if min_blocks > 1 else ''}, got {b}")
+    return values, conds, notes
+
+
 def _rank_rows(values: np.ndarray) -> np.ndarray:
     """Average ranks within each block, times two (exact integers even with ties)."""
     from scipy.stats import rankdata
@@ -453,15 +468,8 @@ def friedman(data: pd.DataFrame, *, dv: str = "score", within: str = "condition"
     >>> round(r.statistic, 3), r.df, round(r.pvalue, 4), r.kendall_w
     (8.0, 2, 0.0183, 1.0)
     """
-    values, kept, conds, dropped = block_matrix(data, dv=dv, within=within, subject=subject)
+    values, conds, notes = _complete_blocks(data, dv, within, subject, "friedman", 1)
     b, k = values.shape
-    notes = []
-    if dropped:
-        notes.append(f"incomplete blocks dropped listwise: {', '.join(map(str, dropped))}")
-    if k < 2:
-        raise DataError(f"friedman: need at least 2 conditions, got {k}")
-    if b < 1:
-        raise DataError("friedman: no complete block (every participant misses a condition)")
     out = friedman_arrays(values)
     chi2, p = float(out["statistic"]), float(out["pvalue"])
     if bool(out["all_tied"]):
@@ -604,15 +612,8 @@ def durbin_conover(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
     import pandas as pd
 
     method = _check_p_adjust(p_adjust)
-    values, kept, conds, dropped = block_matrix(data, dv=dv, within=within, subject=subject)
+    values, conds, notes = _complete_blocks(data, dv, within, subject, "durbin_conover", 2)
     b, k = values.shape
-    notes = []
-    if dropped:
-        notes.append(f"incomplete blocks dropped listwise: {', '.join(map(str, dropped))}")
-    if k < 2:
-        raise DataError(f"durbin_conover: need at least 2 conditions, got {k}")
-    if b < 2:
-        raise DataError(f"durbin_conover: need at least 2 complete blocks, got {b}")
     out = conover_arrays(values)
     t, p = out["statistic"], out["pvalue"]
     if bool(out["degenerate"]):

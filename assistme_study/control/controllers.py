@@ -41,14 +41,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .._io import write_text
 from ..errors import DataError, ParameterError
 from .boundary import PowerBoundary, TableBoundary
 
@@ -300,20 +299,6 @@ class ASC(_Limiter):
             raise ParameterError("boundary must provide limit(s) (a boundary object)")
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_controller(controller, path) -> Path:
     """Write a controller as JSON (parameters and the boundary table or closed form).
 
@@ -321,7 +306,7 @@ def save_controller(controller, path) -> Path:
     """
     doc = {"format": "assistme_study.controller", "version": 1, **controller.to_dict()}
     path = Path(path)
-    _atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+    write_text(path, json.dumps(doc, indent=2) + "\n")
     return path
 
 

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .._io import write_text
 from ..errors import ParameterError
 from .boundary import DEFAULT_THRESHOLD, AscBoundary, BoundaryFit, asc_boundary, fit_power_boundary
-from .controllers import ASC, LimiterParams, _atomic_write_text, save_controller
+from .controllers import ASC, LimiterParams, save_controller
 from .regions import MapPair
 
 __all__ = ["boundary_csv", "boundary_c_header", "write_controller"]
@@ -117,8 +118,8 @@ def write_controller(
     out.mkdir(parents=True, exist_ok=True)
     csv_path = out / "boundary.csv"
     h_path = out / "asc_boundary.h"
-    _atomic_write_text(csv_path, boundary_csv(b))
-    _atomic_write_text(h_path, boundary_c_header(b, fit))
+    write_text(csv_path, boundary_csv(b))
+    write_text(h_path, boundary_c_header(b, fit))
     ctrl = ASC(boundary=b.table, params=params or LimiterParams())
     js = save_controller(ctrl, out / "controller.json")
     summary = {

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from typing import TYPE_CHECKING
 
-from .._io import atomic_path
+from .._io import save_png
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -25,8 +25,7 @@ def new_figure(**kwargs):
 
 def save_figure(fig, path: str | os.PathLike, dpi: int = 100) -> None:
     """Save a PNG atomically, without a creation date (same data -> same bytes)."""
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png", metadata={"Software": None})
+    save_png(fig, path, dpi)
 
 
 def scores_boxplot(scores: pd.DataFrame, path: str | os.PathLike, *, dv: str = "score",

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass, field
@@ -265,16 +264,11 @@ def map_key(driver: str, penalty: bool, refine: int = 1) -> str:
 
 
 def _atomic_write(path: Path, write: Callable, *, binary: bool = False) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from .._io import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb" if binary else "w",
+                                        **({} if binary else {"newline": ""})) as fh:
+        write(fh)
 
 
 def _bilinear(xg, vg, Z, x, v) -> np.ndarray:

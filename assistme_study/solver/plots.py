@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -49,18 +47,13 @@ def _pyplot():
 
 def _save(fig, path) -> Path:
     plt = _pyplot()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
-    os.close(fd)
+    from .._io import save_png
+
     try:
-        fig.savefig(tmp, dpi=_DPI, format="png")
-        os.replace(tmp, path)
+        save_png(fig, path, dpi=_DPI)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return Path(path)
 
 
 def _by_penalty(maps):
@@ -98,8 +91,8 @@ def plot_cost_maps(maps, path) -> Path:
     return _save(fig, path)
 
 
-def plot_cost_heatmaps(maps, path) -> Path:
-    """Heat maps of J(x, v): rows = penalty setting, columns = drivers (PNG)."""
+def _panels(maps, path, field: str, cmap: str, label: str, *, fixed_range: bool) -> Path:
+    """One pcolormesh panel per map: rows = penalty setting, columns = drivers."""
     plt = _pyplot()
     groups = _by_penalty(_maps(maps))
     ncol = max(len(ms) for _, ms in groups)
@@ -108,8 +101,9 @@ def plot_cost_heatmaps(maps, path) -> Path:
     for r, (pen, ms) in enumerate(groups):
         for c, m in enumerate(ms):
             ax = axes[r, c]
-            im = ax.pcolormesh(m.x, m.v, m.J, shading="nearest", cmap="viridis")
-            fig.colorbar(im, ax=ax, label="J (s)")
+            lim = {"vmin": m.u.min(), "vmax": m.u.max()} if fixed_range else {}
+            im = ax.pcolormesh(m.x, m.v, getattr(m, field), shading="nearest", cmap=cmap, **lim)
+            fig.colorbar(im, ax=ax, label=label)
             ax.set_title(f"{m.driver.name}, {'penalty' if pen else 'no penalty'}", fontsize=9)
             ax.set_xlabel("x (m)")
             ax.set_ylabel("v (m/s)")
@@ -117,28 +111,16 @@ def plot_cost_heatmaps(maps, path) -> Path:
             axes[r, c].set_visible(False)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_cost_heatmaps(maps, path) -> Path:
+    """Heat maps of J(x, v): rows = penalty setting, columns = drivers (PNG)."""
+    return _panels(maps, path, "J", "viridis", "J (s)", fixed_range=False)
 
 
 def plot_policies(maps, path) -> Path:
     """Optimal supervisory control u(x, v) per map (PNG)."""
-    plt = _pyplot()
-    groups = _by_penalty(_maps(maps))
-    ncol = max(len(ms) for _, ms in groups)
-    fig, axes = plt.subplots(len(groups), ncol, figsize=(4 * ncol, 3 * len(groups)),
-                             squeeze=False)
-    for r, (pen, ms) in enumerate(groups):
-        for c, m in enumerate(ms):
-            ax = axes[r, c]
-            im = ax.pcolormesh(m.x, m.v, m.policy, shading="nearest", cmap="coolwarm",
-                               vmin=m.u.min(), vmax=m.u.max())
-            fig.colorbar(im, ax=ax, label="u (m/s)")
-            ax.set_title(f"{m.driver.name}, {'penalty' if pen else 'no penalty'}", fontsize=9)
-            ax.set_xlabel("x (m)")
-            ax.set_ylabel("v (m/s)")
-        for c in range(len(ms), ncol):
-            axes[r, c].set_visible(False)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _panels(maps, path, "policy", "coolwarm", "u (m/s)", fixed_range=True)
 
 
 def plot_convergence(maps, path) -> Path:
