@@ -183,16 +183,15 @@ def _print_text(res, sens) -> None:
               help="Grid refinement factor r (divides the control step).")
 @click.option("--method", type=click.Choice(["policy", "value"]), default="policy",
               show_default=True)
+@click.option("--terminal", type=click.Choice(["cell", "physical"]), default="cell",
+              show_default=True, help="Terminal set: the single grid cell (paper) or a set "
+                                      "of fixed physical size (refined grids, same problem).")
+@click.option("--refine-support", is_flag=True,
+              help="Refine the drivers' demand distributions along with the grid.")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
-def solve(driver, penalty, both, beta, refine, method, out) -> None:
+def solve(driver, penalty, both, beta, refine, method, terminal, refine_support, out) -> None:
     """Cost maps (expected time to a safe stop) and optimal policies by policy iteration."""
-    from .errors import ParameterError
-
-    if refine < 1:
-        raise ParameterError(f"refine must be an integer >= 1, got {refine}")
-    if not beta >= 1:
-        raise ParameterError(f"beta must be >= 1, got {beta}")
     from .solver import write_maps
 
     drivers = ["expert", "naughty", "blind"] if driver == "all" else [driver]
@@ -202,7 +201,8 @@ def solve(driver, penalty, both, beta, refine, method, out) -> None:
         def progress(msg: str) -> None:
             click.echo(f"  {msg}", err=True)
     summary = write_maps(out, drivers=drivers, penalties=penalties, beta=beta, refine=refine,
-                         method=method, progress=progress)
+                         method=method, progress=progress, terminal=terminal,
+                         refine_support=refine_support)
     from .report.tables import markdown_table
 
     click.echo(markdown_table(summary))

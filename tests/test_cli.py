@@ -158,8 +158,8 @@ def test_solve_writes_maps_and_summary(tmp_path):
 
 
 @pytest.mark.parametrize(("args", "what"), [
-    (["--refine", "0"], "refine must be an integer >= 1"),
-    (["--beta", "0.5"], "beta must be >= 1"),
+    (["--refine", "0"], "refine must be a positive integer, got 0"),
+    (["--beta", "-1"], "beta must be a finite number >= 0, got -1"),
 ])
 def test_solve_bad_parameters(tmp_path, args, what):
     r = run("solve", *args, "--out", str(tmp_path / "m"))

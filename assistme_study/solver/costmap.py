@@ -466,16 +466,16 @@ def write_maps(
     import pandas as pd
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     rows = []
+    maps = []
     jobs = [(d, bool(p)) for d in drivers for p in penalties]
+    # solve everything first: a bad parameter or an ill-posed map writes nothing
     for n, (d, pen) in enumerate(jobs, start=1):
         name = d if isinstance(d, str) else driver_model(d).name
         if progress is not None:
             progress(f"[{n}/{len(jobs)}] solving {map_key(name, pen, refine)} ...")
         m = solve(d, penalty=pen, beta=beta, refine=refine, method=method, **kwargs)
-        m.save(out / f"{m.label}.npz")
-        m.to_csv(out / f"{m.label}.csv")
+        maps.append(m)
         rows.append(m.summary())
         if progress is not None:
             progress(
@@ -483,6 +483,10 @@ def write_maps(
                 f"{m.iterations} iterations, {m.excluded_states} excluded, "
                 f"{m.timings['total']:.2f} s"
             )
+    out.mkdir(parents=True, exist_ok=True)
+    for m in maps:
+        m.save(out / f"{m.label}.npz")
+        m.to_csv(out / f"{m.label}.csv")
     cols = ["driver", "penalty", "beta", "refine", "mean_J", "J00", "iterations",
             "excluded_states", "seconds", "terminal", "method", "n_states"]
     summary = pd.DataFrame(rows, columns=cols)
