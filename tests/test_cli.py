@@ -81,6 +81,11 @@ def test_out_writes_one_csv_per_table(tmp_path):
 BAD = [
     ("participant,condition,time_s,collisions\n1,NA,abc,0\n", "line 2", "column 'time_s'"),
     ("participant,condition,time_s,collisions\n1,NA,3,-1\n", "line 2", "column 'collisions'"),
+    ("participant,condition,time_s,collisions\n1,NA,-3,0\n", "line 2",
+     "expected a non-negative number of seconds, got '-3'"),
+    ("participant,condition,time_s,collisions\n1,NA,3,0.5\n", "line 2",
+     "expected a non-negative integer, got '0.5'"),
+    ("participant,condition,time_s\n", "", "file is empty"),
     ("participant,condition,time_s\n1,NA,3\n", "line 1", "missing required column"),
     ("participant,NA,RB\n1,1 (0),2 [0]\n", "line 2", "malformed cell"),
     ("participant,condition,time_s,collisions\n1,NA,3,0\n1,NA,4,0\n", "line 3", "duplicate"),
