@@ -422,3 +422,38 @@ def test_plots_write_png(maps, tmp_path, name):
     path = getattr(plots, name)(maps, tmp_path / f"{name}.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert [p.name for p in tmp_path.iterdir()] == [f"{name}.png"]  # no temp file left
+
+
+# -- topological (strong-component) policy evaluation -----------------------------------
+@pytest.mark.parametrize(("driver", "penalty"), [("expert", True), ("blind", True),
+                                                 ("naughty", True)])
+def test_topological_evaluation_matches_lu(driver, penalty):
+    from assistme_study.solver import evaluate_policy, policy_iteration
+
+    model = build_model(make_grid(), DRIVERS[driver], penalty=penalty)
+    reach = reachability(model)
+    opt = policy_iteration(model, reach=reach).policy
+    for pol in (reach.policy, np.where(reach.active, opt, reach.policy)):
+        J, res = evaluate_policy(model, pol, reach.active)
+        J_lu, res_lu = evaluate_policy(model, pol, reach.active, method="lu")
+        assert res < 1e-12 and res_lu < 1e-12
+        np.testing.assert_allclose(J, J_lu, rtol=0, atol=1e-10)
+
+
+def test_topological_evaluation_of_cyclic_policy_is_exact():
+    # the optimal expert policy with penalty has non-trivial strong components
+    from scipy.sparse.csgraph import connected_components
+
+    from assistme_study.solver import evaluate_policy, policy_iteration
+
+    model = build_model(make_grid(), DRIVERS["expert"], penalty=True)
+    reach = reachability(model)
+    pol = policy_iteration(model, reach=reach).policy
+    P = model.policy_matrix(np.where(reach.active, pol, 0))
+    n_comp, _ = connected_components(P, directed=True, connection="strong")
+    assert n_comp < model.n_states  # there is a cycle to handle
+    J, res = evaluate_policy(model, pol, reach.active)
+    Jz = np.nan_to_num(J).ravel()
+    resid = (model.cost.ravel() + P @ Jz - Jz)[reach.active.ravel()]
+    assert res < 1e-12
+    assert np.abs(resid).max() < 1e-12

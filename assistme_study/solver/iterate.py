@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import connected_components
 
 from ..errors import ConvergenceWarning, SolverError
 from .model import MDPModel
@@ -191,10 +192,13 @@ def evaluate_policy(
     """Exact cost of a stationary policy on the ``active`` states (0 on terminal states).
 
     Solves (I − P_π) J = g over the active states until the residual
-    max|J − g − P_π J| is below ``tol``: by BiCGSTAB on a gather-based operator
-    (warm-started from ``x0``, stopped on the recomputed sup-norm residual) when
-    ``method="auto"``, falling back to a sparse LU with iterative refinement when the
-    Krylov solve does not reach ``tol``; ``method="lu"`` goes straight to the LU.
+    max|J − g − P_π J| is below ``tol``. With ``method="auto"`` the system is ordered
+    by the strongly connected components of the policy graph (topologically), which
+    makes it block lower triangular: a sparse triangular substitution, plus an exact
+    sparse / dense solve of each non-trivial component (see :class:`_TopoSolver`). If
+    that does not reach ``tol``, a BiCGSTAB on a gather-based operator (warm-started
+    from ``x0``) and then a sparse LU with iterative refinement are tried;
+    ``method="lu"`` goes straight to the LU.
 
     Returns
     -------
@@ -211,27 +215,41 @@ def evaluate_policy(
     """
     if method not in ("auto", "lu"):
         raise ValueError(f"method must be 'auto' or 'lu', got {method!r}")
+    return _evaluate(model, policy, active, tol, x0, method, None)
+
+
+def _evaluate(model, policy, active, tol, x0, method, topo):
+    """:func:`evaluate_policy` with an optional prebuilt :class:`_TopoSolver`."""
     n = model.n_states
     act = active.ravel()
-    op = _PolicyOperator(model, policy, active)
-    raw = model.post_index[model.c_index[np.asarray(policy).ravel()[act][None, :],
-                                         np.flatnonzero(model.driver.probabilities > 0)[:, None]],
-                           np.flatnonzero(act)[None, :]]
-    if np.any(~act[raw] & ~model.terminal_mask.ravel()[raw]):
-        raise SolverError("the policy leaves the solvable set: it is improper")
-    b = np.zeros(n + 1)
-    b[:n][act] = model.cost.ravel()[act]
-    x = np.zeros(n + 1)
-    if x0 is not None:
-        x[:n][act] = np.nan_to_num(np.asarray(x0, dtype=float).ravel()[act])
+    x = None
     res = np.inf
     if method == "auto":
-        x, res = _bicgstab(op, b, x, tol)
-    if not res < tol:  # direct fallback (or the requested method)
-        xa, res = _lu_solve(op.matrix(active), b[:n][act], tol)
-        x = np.zeros(n + 1)
-        x[:n][act] = xa
-    xa = x[:n][act]
+        topo = _TopoSolver(model, active) if topo is None else topo
+        x, res = topo.solve(policy)  # raises SolverError on an improper policy
+    if not res < tol:
+        op = _PolicyOperator(model, policy, active)
+        raw = model.post_index[model.c_index[np.asarray(policy).ravel()[act][None, :],
+                                             np.flatnonzero(model.driver.probabilities > 0)
+                                             [:, None]],
+                               np.flatnonzero(act)[None, :]]
+        if np.any(~act[raw] & ~model.terminal_mask.ravel()[raw]):
+            raise SolverError("the policy leaves the solvable set: it is improper")
+        b = np.zeros(n + 1)
+        b[:n][act] = model.cost.ravel()[act]
+        if method == "auto":
+            xs = np.zeros(n + 1)
+            if x is not None and np.all(np.isfinite(x)):
+                xs[:n][act] = x[act]
+            elif x0 is not None:
+                xs[:n][act] = np.nan_to_num(np.asarray(x0, dtype=float).ravel()[act])
+            xs, res = _bicgstab(op, b, xs, tol)
+            x = xs[:n]
+        if not res < tol:  # direct fallback (or the requested method)
+            xa, res = _lu_solve(op.matrix(active), b[:n][act], tol)
+            x = np.zeros(n)
+            x[act] = xa
+    xa = x[act]
     if not (np.all(np.isfinite(xa)) and np.all(xa > 0)) or not np.isfinite(res):
         raise SolverError("policy evaluation gave non-finite or non-positive costs: the "
                           "policy is improper or the system is singular")
@@ -241,6 +259,207 @@ def evaluate_policy(
     return J.reshape(model.shape), res
 
 
+try:  # the triangular kernel behind scipy.sparse.linalg.spsolve_triangular, minus its set-up
+    from scipy.sparse.linalg._dsolve._superlu import gstrs as _gstrs
+except ImportError:  # pragma: no cover - other scipy layouts
+    _gstrs = None
+
+#: Components up to this size are solved densely, larger ones by a sparse LU.
+_DENSE_BLOCK = 96
+#: More non-trivial components than this, or one with more back edges than
+#: ``_MAX_UPPER``: leave the system to the iterative solver.
+_MAX_BLOCKS = 16
+_MAX_UPPER = 4096
+
+
+class _TopoSolver:
+    """Exact policy evaluation by topological (strongly-connected-component) ordering.
+
+    The graph of a policy is almost acyclic. SciPy numbers the strongly connected
+    components in reverse topological order (checked on every call: any edge that
+    breaks it sends the system to the iterative fallback), so ordering the states by
+    component makes (I − P_π) block lower triangular with unit diagonal once each row
+    is divided by 1 − p_self (self-loops). The strictly-upper entries E lie inside the
+    non-trivial components; writing the ordered matrix as L − E:
+
+    1. solve L y = b by sparse substitution (exact on every state upstream of the first
+       non-trivial component);
+    2. for each non-trivial component S in topological order, its exact values solve
+       the small system (I − P)_SS x_S = b_S + P_{S,up} x_up with the upstream values
+       already exact; its E entries then move to the right-hand side, and a new
+       substitution makes the values exact up to the next component;
+    3. a last substitution with all E entries on the right-hand side gives x.
+
+    Every step is a direct solve, so x is exact up to rounding; the residual is checked
+    by the caller's criterion. The graph and operator layouts (fixed ``n_k`` entries
+    per row, a dummy node per demand for duplicate / inactive entries) do not change
+    between policies and are built once.
+    """
+
+    def __init__(self, model: MDPModel, active: np.ndarray) -> None:
+        n = model.n_states
+        act = active.ravel()
+        a = np.flatnonzero(act)
+        m = a.size
+        ks = np.flatnonzero(model.driver.probabilities > 0)
+        nk = ks.size
+        self.n, self.m, self.nk, self.nt = n, m, nk, m + nk
+        self.a = a
+        self.p = model.driver.probabilities[ks]
+        self.g = model.cost.ravel()[a]
+        # successors of the active states as compact indices: terminal -1, excluded -2
+        idx = np.where(model.terminal_mask.ravel(), -1, -2).astype(np.int32)
+        idx[a] = np.arange(m, dtype=np.int32)
+        self.post = idx[model.post_index[:, a]].ravel()  # (n_c · m)
+        self.offsets = [model.c_index[:, k].astype(np.intp) * m for k in ks]  # per demand
+        self.ar = np.arange(m, dtype=np.int32)
+        self.sinks = np.arange(m, m + nk, dtype=np.int32)  # one sink node per demand
+        nt = self.nt
+        self.g_indptr = np.concatenate([np.arange(0, m * nk + 1, nk),
+                                        np.full(nk, m * nk)]).astype(np.int32)
+        self.g_data = np.ones(m * nk)
+        self.indptr = np.arange(0, nt * nk + 1, nk, dtype=np.intc)
+        self.eye = (np.ones(nt), np.arange(nt, dtype=np.intc),
+                    np.arange(nt + 1, dtype=np.intc))
+        self.rowpos = np.arange(nt, dtype=np.intc)[:, None]
+        self.vals0 = np.broadcast_to(-self.p, (nt, nk)).copy()
+
+    def _tri(self, data: np.ndarray, cols: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Solve (I + D) x = b, D strictly lower (CSR: ``nk`` entries a row)."""
+        nt = self.nt
+        if _gstrs is not None:
+            x, info = _gstrs("T", nt, nt, *self.eye, nt, data.size, data.ravel(),
+                             cols.ravel(), self.indptr, b)
+            if info:  # pragma: no cover - unit diagonal: cannot be singular
+                raise SolverError("singular policy-evaluation system (improper policy)")
+            return x
+        A = sp.csr_matrix((data.ravel(), cols.ravel(), self.indptr),  # pragma: no cover
+                          shape=(nt, nt))
+        A.eliminate_zeros()  # pragma: no cover
+        return spla.spsolve_triangular(A, b, lower=True, unit_diagonal=True)  # pragma: no cover
+
+    def solve(self, policy: np.ndarray) -> tuple[np.ndarray | None, float]:
+        """Return (J on the N states, residual), or (None, inf) when not applicable."""
+        m, nk, nt = self.m, self.nk, self.nt
+        pol_a = np.asarray(policy).ravel()[self.a]
+        succ = np.empty((nk, m), dtype=np.int32)
+        for k in range(nk):
+            sk = self.post[self.offsets[k][pol_a] + self.ar]
+            if m and sk.min() < -1:
+                raise SolverError("the policy leaves the solvable set: it is improper")
+            succ[k] = np.where(sk < 0, m + k, sk)
+        selfm = succ == self.ar
+        loops = np.flatnonzero(selfm.any(axis=0))
+        g = self.g
+        if loops.size:
+            sl = selfm[:, loops]
+            if np.any(sl.all(axis=0)):
+                raise SolverError("singular policy-evaluation system (improper policy): a "
+                                  "state's only successor is itself")
+            scale = 1.0 / (1.0 - self.p @ sl)
+            g = g.copy()
+            g[loops] *= scale
+        # graph without duplicate edges: SciPy's strong-component search does not
+        # terminate on a CSR with duplicate entries (seen with SciPy 1.17)
+        gind = np.empty((m, nk), dtype=np.int32)
+        for k in range(nk):
+            dup = np.zeros(m, dtype=bool)
+            for j in range(k):
+                dup |= succ[k] == succ[j]
+            gind[:, k] = np.where(dup, m + k, succ[k]) if k else succ[k]
+        graph = sp.csr_matrix((self.g_data, gind.ravel(), self.g_indptr), shape=(nt, nt))
+        ncomp, lab = connected_components(graph, directed=True, connection="strong")
+        if ncomp == nt:  # all singletons: the label is the position
+            inv = lab.astype(np.intc, copy=False)
+        else:
+            perm = np.argsort(lab, kind="stable")
+            inv = np.empty(nt, dtype=np.intc)
+            inv[perm] = np.arange(nt, dtype=np.intc)
+        rows = inv[:m]
+        colp = np.zeros((nt, nk), dtype=np.intc)
+        for k in range(nk):
+            colp[rows, k] = inv[succ[k]]
+        datap = self.vals0.copy()
+        datap[inv[m:]] = 0.0
+        if loops.size:
+            datap[rows[loops]] = np.where(sl, 0.0, -self.p[:, None]).T * scale[:, None]
+        bp = np.zeros(nt)
+        bp[rows] = g
+        upper = colp > self.rowpos
+        if upper.any():
+            ur, uc = np.nonzero(upper & (datap != 0.0))
+            lab_p = np.empty(nt, dtype=lab.dtype)
+            lab_p[inv] = lab
+            if np.any(lab_p[ur] != lab_p[colp[ur, uc]]):
+                return None, np.inf  # not block triangular: leave it to the iterative solver
+            blocks, counts = np.unique(lab_p[ur], return_counts=True)
+            if blocks.size > _MAX_BLOCKS or (counts.size and counts.max() > _MAX_UPPER):
+                return None, np.inf  # many or large cycles: leave it to the iterative solver
+            x = self._blocks(datap, colp, bp, ur, uc, lab_p, blocks)
+        else:
+            x = self._tri(datap, colp, bp)
+        xa = x[rows]
+        J = np.zeros(self.n)
+        J[self.a] = xa
+        return J, self.residual(xa, succ)
+
+    def _blocks(self, datap, colp, bp, ur, uc, lab_p, blocks):
+        starts = np.searchsorted(lab_p, blocks)
+        ends = np.searchsorted(lab_p, blocks, side="right")
+        ucol = colp[ur, uc]
+        ev = datap[ur, uc]
+        dlow = datap.copy()
+        dlow[ur, uc] = 0.0
+        rhs = bp.copy()
+        x = None
+        for s0, s1 in zip(starts, ends, strict=True):
+            x = self._tri(dlow, colp, rhs)  # exact up to this component
+            c = colp[s0:s1]
+            d = datap[s0:s1]
+            inside = (c >= s0) & (c < s1)
+            up = np.where(inside, 0.0, d)
+            r = bp[s0:s1] - (up * x[np.where(inside, 0, c)]).sum(axis=1)
+            xs = _block_solve(d, c - s0, inside)(r)
+            sel = (ur >= s0) & (ur < s1)
+            np.add.at(rhs, ur[sel], -ev[sel] * xs[ucol[sel] - s0])
+        return self._tri(dlow, colp, rhs)
+
+    def residual(self, xa: np.ndarray, succ: np.ndarray) -> float:
+        """max |g + P x − x| over the active states (sinks hold 0)."""
+        if not self.m:
+            return 0.0
+        ext = np.concatenate([xa, np.zeros(self.nk)])
+        ex = self.g - xa
+        for k in range(self.nk):
+            ex += self.p[k] * ext[succ[k]]
+        return float(np.max(np.abs(ex)))
+
+
+def _block_solve(d: np.ndarray, c: np.ndarray, inside: np.ndarray):
+    """Solver of (I + D) x = r on one component (D: entries ``d`` at local columns ``c``)."""
+    size = d.shape[0]
+    rows = np.broadcast_to(np.arange(size)[:, None], d.shape)[inside]
+    cols, vals = c[inside], d[inside]
+    if size <= _DENSE_BLOCK:
+        M = np.eye(size)
+        np.add.at(M, (rows, cols), vals)
+
+        def dense(r: np.ndarray) -> np.ndarray:
+            try:
+                return np.linalg.solve(M, r)
+            except np.linalg.LinAlgError as exc:
+                raise SolverError(f"singular policy-evaluation system (improper policy): "
+                                  f"{exc}") from exc
+
+        return dense
+    M = sp.csc_matrix((np.concatenate([np.ones(size), vals]),
+                       (np.concatenate([np.arange(size), rows]),
+                        np.concatenate([np.arange(size), cols]))), shape=(size, size))
+    try:
+        lu = spla.splu(M, permc_spec="COLAMD")
+    except RuntimeError as exc:
+        raise SolverError(f"singular policy-evaluation system (improper policy): {exc}") from exc
+    return lu.solve
 def _lu_solve(A: sp.csr_matrix, b: np.ndarray, tol: float) -> tuple[np.ndarray, float]:
     try:
         lu = spla.splu(A.tocsc(), permc_spec="COLAMD")
@@ -322,6 +541,36 @@ def _q_masked(model: MDPModel, J: np.ndarray, reach: Reachability) -> np.ndarray
     return Q
 
 
+class _Improver:
+    """Fused masked Q-values + :func:`greedy`, computed in the tie-break order.
+
+    The rows of Q are formed directly in ``model.preference`` order (``mix[pref] @ H``),
+    so the first tie along axis 0 is the preferred control without reordering Q; the
+    unsafe controls are masked with one ``copyto``. Same values and decisions as
+    ``greedy(_q_masked(...), preference)``.
+    """
+
+    def __init__(self, model: MDPModel, reach: Reachability) -> None:
+        pref = model.preference
+        self.model = model
+        self.pref = pref
+        self.mix = np.ascontiguousarray(model.mix[pref])
+        self.unsafe = ~reach.safe[pref].reshape(pref.size, -1)
+        self.cost = model.cost.ravel()
+
+    def __call__(self, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return (greedy policy, min_u Q) as (n_v, n_x) arrays."""
+        H = self.model.post_decision(np.where(np.isnan(J), 0.0, J))
+        Q = self.mix @ H
+        Q += self.cost
+        np.copyto(Q, np.inf, where=self.unsafe)
+        qmin = Q.min(axis=0)
+        ties = Q <= qmin + TIE_RTOL * np.abs(qmin)
+        pol = self.pref[np.argmax(ties, axis=0)]
+        shape = self.model.shape
+        return pol.reshape(shape), qmin.reshape(shape)
+
+
 def _bellman_residual(model, J, reach) -> float:
     Q = _q_masked(model, J, reach)
     res = np.abs(Q.min(axis=0) - J)[reach.active]
@@ -352,10 +601,14 @@ def policy_iteration(
     policy = reach.policy.copy()
     trace: list[dict] = []
     converged = False
+    if eval_method not in ("auto", "lu"):
+        raise ValueError(f"method must be 'auto' or 'lu', got {eval_method!r}")
+    topo = _TopoSolver(model, act) if eval_method == "auto" else None
+    improve = _Improver(model, reach)
     J = res = None
     for it in range(1, max_iter + 1):
-        J, res = evaluate_policy(model, policy, act, x0=J, method=eval_method)
-        new = greedy(_q_masked(model, J, reach), model.preference)
+        J, res = _evaluate(model, policy, act, EVAL_TOL, J, eval_method, topo)
+        new, _ = improve(J)
         changed = int(np.count_nonzero((new != policy) & act))
         trace.append({"iteration": it, "mean_J": float(J[act].mean()), "changed": changed})
         if changed == 0:
@@ -398,10 +651,10 @@ def value_iteration(
     prev_pol = None
     trace: list[dict] = []
     converged = False
+    improve = _Improver(model, reach)
     for it in range(1, max_iter + 1):
-        Q = _q_masked(model, J, reach)
-        pol = greedy(Q, model.preference)
-        Jn = np.where(act, Q.min(axis=0), J)
+        pol, qmin = improve(J)
+        Jn = np.where(act, qmin, J)
         delta = float(np.max(np.abs(Jn - J)[act]))
         changed = -1 if prev_pol is None else int(np.count_nonzero((pol != prev_pol) & act))
         J, prev_pol = Jn, pol
@@ -417,7 +670,7 @@ def value_iteration(
             ConvergenceWarning,
             stacklevel=3,
         )
-    policy = greedy(_q_masked(model, J, reach), model.preference)
+    policy, _ = improve(J)
     policy = np.where(act, policy, -1)
     res = _bellman_residual(model, J, reach)
     return IterationResult(J, policy, trace, len(trace), converged, reach, res)
