@@ -50,7 +50,7 @@ def solver_section(ctx: ReportContext) -> tuple[str, str]:
                           "mean_J_s": step["mean_J"], "changed_actions": step["changed"]}
                          for (d, p), m in maps.items() for step in m.trace])
     ctx.table("solver_convergence", conv)
-    refine = refinement_study("blind", refines=(1, 2, 4))
+    refine = refinement_study("blind", refines=(1, 2, 4)).drop(columns="seconds")
     ctx.table("solver_refinement_blind", refine)
     figs = [plot_cost_maps(maps, ctx.figure("solver_cost_maps_3d.png")),
             plot_cost_heatmaps(maps, ctx.figure("solver_cost_heatmaps.png")),
