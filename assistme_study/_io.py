@@ -7,7 +7,7 @@ import os
 import tempfile
 from collections.abc import Callable, Iterator
 
-__all__ = ["atomic_path", "write_text", "write_csv", "write_with", "save_png"]
+__all__ = ["atomic_path", "write_text", "write_csv", "write_csvs", "write_with", "save_png"]
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -46,6 +46,34 @@ def write_csv(path: str | os.PathLike, frame, **kwargs) -> None:
     kwargs.setdefault("lineterminator", "\n")
     with atomic_path(path) as tmp:
         frame.to_csv(tmp, **kwargs)
+
+
+def write_csvs(folder: str | os.PathLike, frames, **kwargs) -> list[str]:
+    """Write several DataFrames as ``folder/<name>.csv``, all or nothing.
+
+    Every table is first written to a temporary file in ``folder``; only when all are written
+    are they renamed into place, so a failure leaves no partial set of tables behind.
+    """
+    kwargs.setdefault("index", False)
+    kwargs.setdefault("lineterminator", "\n")
+    folder = os.fspath(folder)
+    os.makedirs(folder, exist_ok=True)
+    done: list[tuple[str, str]] = []
+    try:
+        for name, frame in frames.items():
+            fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".csv", dir=folder)
+            os.close(fd)
+            done.append((tmp, os.path.join(folder, f"{name}.csv")))
+            frame.to_csv(tmp, **kwargs)
+            os.chmod(tmp, 0o666 & ~_UMASK)
+    except BaseException:
+        for tmp, _ in done:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        raise
+    for tmp, path in done:
+        os.replace(tmp, path)
+    return [path for _, path in done]
 
 
 def save_png(fig, path: str | os.PathLike, dpi: int = 100) -> str:

@@ -230,7 +230,9 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
     method = _check_p_adjust(p_adjust)
     complete, dropped = _complete(trials, strict)
     if len(complete.participants) < 1:
-        raise DataError("no complete block: every participant misses some condition")
+        where = ", ".join(trials.sources) or "data"
+        raise DataError(f"{where}: no complete block: every participant misses some condition "
+                        f"({', '.join(trials.conditions)})")
     scores = score_table(complete, a)
     scores = scores.rename(columns={"time_s": "time"})
     notes = list(complete.notes)
@@ -296,6 +298,8 @@ def alpha_sensitivity(trials: TrialTable, alphas: Sequence[float] = (0, 5, 10), 
                 row[f"mean_{c}"] = m
             ph = res["score"].posthoc
             row["posthoc_min_p"] = float(ph.table["p_adj"].min()) if ph is not None else None
+            row["posthoc_degenerate"] = bool(ph is not None and any(
+                "degenerate" in n for n in ph.notes))
             rows.append(row)
     if rows and res.dropped_participants:
         warnings.warn(f"alpha sensitivity: dropped incomplete blocks "

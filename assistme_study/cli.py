@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import json
-import os
 import sys
 import warnings
 
@@ -38,6 +37,11 @@ def _handle_errors(fn):
             except AssistmeError as exc:
                 _flush_warnings(caught)
                 click.echo(f"error: {exc}", err=True)
+                sys.exit(2)
+            except OSError as exc:  # an output folder that cannot be written
+                _flush_warnings(caught)
+                where = exc.filename or "output"
+                click.echo(f"error: cannot write {where}: {exc.strerror or exc}", err=True)
                 sys.exit(2)
         _flush_warnings(caught)
         return result
@@ -117,6 +121,8 @@ def analyse(files, alpha, metric, p_adjust, fmt, out, strict, aggregate, conditi
             agg[key] = how.strip()
     conds = [c.strip() for c in conditions.split(",")] if conditions else None
     alphas = _floats(sensitivity, "--sensitivity")
+    if not alphas:
+        raise ParameterError(f"--sensitivity needs at least one alpha, got {sensitivity!r}")
     trials = load_trials(list(files), aggregate=agg, conditions=conds)
     res = run(trials, alpha=a, metrics=metric, p_adjust=p_adjust, strict=strict,
               outlier_rule=outlier_rule, seed=seed)
@@ -128,11 +134,9 @@ def analyse(files, alpha, metric, p_adjust, fmt, out, strict, aggregate, conditi
                                      seed=seed)
     # everything is computed: only now write
     if out:
-        from ._io import write_csv
+        from ._io import write_csvs
 
-        for name, frame in res.tables().items():
-            write_csv(os.path.join(out, f"{name}.csv"), frame)
-        write_csv(os.path.join(out, "alpha_sensitivity.csv"), sens)
+        write_csvs(out, {**res.tables(), "alpha_sensitivity": sens})
     if fmt == "json":
         click.echo(json.dumps(res.to_dict(), indent=2, allow_nan=False))
     elif fmt == "markdown":
@@ -163,8 +167,8 @@ def _print_text(res, sens) -> None:
         for col in frame.columns:
             table.add_column(str(col), justify="left" if col in ("condition", "a", "b",
                                                                   "exact_method") else "right")
-        for row in frame.itertuples(index=False):
-            table.add_row(*[fmt(v, c) for v, c in zip(row, frame.columns, strict=True)])
+        for row in frame.to_dict(orient="records"):
+            table.add_row(*[fmt(row[c], c, row=row) for c in frame.columns])
         console.print()
         console.print(table)
         for n in notes:

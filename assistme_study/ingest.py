@@ -137,8 +137,12 @@ class TrialTable:
 # --------------------------------------------------------------------------------------------
 # reading
 # --------------------------------------------------------------------------------------------
-def _read_rows(path: str) -> tuple[list[str], list[tuple[int, list[str]]]]:
-    """Header and (line number, cells) of every non-blank data row."""
+def _read_rows(path: str) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
+    """Header, its line number and (line number, cells) of every non-blank data row.
+
+    Trailing empty fields (a delimiter at the end of every line, as spreadsheets export) are
+    dropped; a row with more non-empty fields than the header is an error, never truncated.
+    """
     if not os.path.exists(path):
         raise DataError(f"{path}: no such file")
     if os.path.isdir(path):
@@ -151,13 +155,16 @@ def _read_rows(path: str) -> tuple[list[str], list[tuple[int, list[str]]]]:
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise DataError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+        line = raw[:exc.start].count(b"\n") + 1
+        raise DataError(f"{path}:{line}: not UTF-8 text (byte {exc.start}); save the file "
+                        f"as UTF-8") from None
     if not text.strip():
         raise DataError(f"{path}: file is empty")
     first = text.lstrip("\r\n").splitlines()[0]
     delim = max((",", ";", "\t"), key=first.count)
     reader = csv.reader(io.StringIO(text, newline=""), delimiter=delim)
     header: list[str] | None = None
+    header_line = 1
     rows: list[tuple[int, list[str]]] = []
     start = 1
     for cells in reader:
@@ -167,19 +174,28 @@ def _read_rows(path: str) -> tuple[list[str], list[tuple[int, list[str]]]]:
         if not any(cells):
             continue
         if header is None:
-            header = cells
+            while cells and not cells[-1]:
+                cells.pop()
+            header, header_line = cells, line
             continue
+        if len(cells) > len(header):
+            if any(cells[len(header):]):
+                raise DataError(
+                    f"{path}:{line}: {len(cells)} fields but the header (line {header_line}) "
+                    f"has {len(header)}: '{delim.join(cells[len(header):])}' left over (a "
+                    f"decimal comma or a missing quote?)")
+            cells = cells[:len(header)]
         rows.append((line, cells))
     if header is None:  # pragma: no cover - caught by the strip() test above
         raise DataError(f"{path}: file is empty")
     if not rows:
         raise DataError(f"{path}: file is empty (a header but no data rows)")
-    return header, rows
+    return header, header_line, rows
 
 
 def _number(path: str, line: int, col: str, text: str, *, what: str) -> float:
     try:
-        value = float(text)
+        value = float(text) if "_" not in text else math.nan
     except ValueError:
         value = math.nan
     if not math.isfinite(value) or value < 0:
@@ -200,22 +216,26 @@ def _count(path: str, line: int, col: str, text: str) -> float:
     return value
 
 
-def _map_header(header: Sequence[str]) -> dict[str, int]:
-    """Canonical column -> index (first occurrence wins; duplicates are an error later)."""
+def _map_header(hloc: str, header: Sequence[str]) -> dict[str, int]:
+    """Canonical column -> index; two header names for one column are an error."""
     found: dict[str, int] = {}
     for i, name in enumerate(header):
         canon = _LOOKUP.get(_fold(name))
-        if canon is not None and canon not in found:
-            found[canon] = i
+        if canon is None:
+            continue
+        if canon in found:
+            raise DataError(f"{hloc}: columns '{header[found[canon]]}' and '{name}' both read "
+                            f"as '{canon}'; rename or remove one")
+        found[canon] = i
     return found
 
 
-def _require(path: str, header: Sequence[str], cols: dict[str, int], need: Iterable[str],
+def _require(hloc: str, header: Sequence[str], cols: dict[str, int], need: Iterable[str],
              fmt: str) -> None:
     missing = [c for c in need if c not in cols]
     if missing:
         names = ", ".join(f"'{m}'" for m in missing)
-        raise DataError(f"{path}:1: missing required column {names} for the {fmt} format "
+        raise DataError(f"{hloc}: missing required column {names} for the {fmt} format "
                         f"(header: {', '.join(header)})")
 
 
@@ -232,8 +252,8 @@ def _label(path: str, line: int, col: str, text: str) -> str:
     return text
 
 
-def _read_long(path, header, rows, cols) -> list[_Raw]:
-    _require(path, header, cols, ("participant", "condition", "time_s", "collisions"), "long")
+def _read_long(path, hloc, header, rows, cols) -> list[_Raw]:
+    _require(hloc, header, cols, ("participant", "condition", "time_s", "collisions"), "long")
     out = []
     for line, cells in rows:
         def get(key, line=line, cells=cells):
@@ -251,11 +271,16 @@ def _read_long(path, header, rows, cols) -> list[_Raw]:
     return out
 
 
-def _read_wide(path, header, rows) -> list[_Raw]:
+def _read_wide(path, hloc, header, rows) -> list[_Raw]:
     conds = header[1:]
+    seen: dict[str, str] = {}
     for j, c in enumerate(conds):
         if not c:
-            raise DataError(f"{path}:1: column {j + 2}: empty condition name in the header")
+            raise DataError(f"{hloc}: column {j + 2}: empty condition name in the header")
+        if c.casefold() in seen:
+            raise DataError(f"{hloc}: conditions '{seen[c.casefold()]}' and '{c}' are the "
+                            f"same (condition names are matched case-insensitively)")
+        seen[c.casefold()] = c
     out = []
     for line, cells in rows:
         who = _label(path, line, header[0], cells[0])
@@ -276,16 +301,17 @@ def _read_wide(path, header, rows) -> list[_Raw]:
     return out
 
 
-def _read_log(path, header, rows, cols) -> list[_Raw]:
-    _require(path, header, cols, ("participant", "condition", "trial", "t_s", "contact"), "log")
+def _read_log(path, hloc, header, rows, cols) -> list[_Raw]:
+    _require(hloc, header, cols, ("participant", "condition", "trial", "t_s", "contact"), "log")
     opt = {_fold(h): i for i, h in enumerate(header) if _fold(h) in _LOG_OPTIONAL}
     trials: dict[tuple[str, str, str], dict[str, Any]] = {}
     for line, cells in rows:
         def get(key, line=line, cells=cells):
             return _cell(path, line, cells, cols[key], header)
 
+        cond = _label(path, line, header[cols["condition"]], get("condition"))
         key = (_label(path, line, header[cols["participant"]], get("participant")),
-               _label(path, line, header[cols["condition"]], get("condition")),
+               cond.casefold(),
                _label(path, line, header[cols["trial"]], get("trial")))
         t_col = header[cols["t_s"]]
         text = get("t_s")
@@ -313,36 +339,44 @@ def _read_log(path, header, rows, cols) -> list[_Raw]:
         rec = trials.get(key)
         if rec is None:
             trials[key] = {"t0": t, "t1": t, "episodes": int(contact), "prev": contact,
-                           "line": line}
+                           "line": line, "n": 1, "cond": cond}
             continue
+        rec["n"] += 1
         if t < rec["t1"]:
             raise DataError(f"{path}:{line}: column '{t_col}': time goes backwards within "
-                            f"trial {key[2]!r} of participant {key[0]!r}, condition {key[1]!r} "
-                            f"({t} after {rec['t1']})")
+                            f"trial {key[2]!r} of participant {key[0]!r}, condition "
+                            f"{rec['cond']!r} ({t} after {rec['t1']})")
         rec["t1"] = t
         rec["episodes"] += int(contact and not rec["prev"])
         rec["prev"] = contact
+    for (p, _, tr), rec in trials.items():
+        if rec["n"] < 2:
+            raise DataError(f"{path}:{rec['line']}: trial {tr!r} of participant {p!r}, "
+                            f"condition {rec['cond']!r} has a single sample: its completion "
+                            f"time (last t_s - first t_s) is undefined")
     return [
-        _Raw(participant=p, condition=c, trial=tr, time_s=rec["t1"] - rec["t0"],
+        _Raw(participant=p, condition=rec["cond"], trial=tr, time_s=rec["t1"] - rec["t0"],
              collisions=float(rec["episodes"]), order=None, where=f"{path}:{rec['line']}")
-        for (p, c, tr), rec in trials.items()
+        for (p, _, tr), rec in trials.items()
     ]
 
 
 def _read_file(path: str) -> tuple[str, list[_Raw]]:
-    header, rows = _read_rows(path)
-    cols = _map_header(header)
+    header, header_line, rows = _read_rows(path)
+    hloc = f"{path}:{header_line}"
+    if len(header) >= 2 and _fold(header[0]) in _ALIASES["participant"] and not (
+            set(map(_fold, header[1:])) & set(_LOOKUP)):
+        return "wide", _read_wide(path, hloc, header, rows)
+    cols = _map_header(hloc, header)
     if "condition" in cols or "t_s" in cols or "contact" in cols:
         if "t_s" in cols or "contact" in cols:
-            return "log", _read_log(path, header, rows, cols)
-        return "long", _read_long(path, header, rows, cols)
+            return "log", _read_log(path, hloc, header, rows, cols)
+        return "long", _read_long(path, hloc, header, rows, cols)
     if "time_s" in cols or "collisions" in cols:
-        _require(path, header, cols, ("participant", "condition", "time_s", "collisions"),
+        _require(hloc, header, cols, ("participant", "condition", "time_s", "collisions"),
                  "long")
-    if len(header) >= 2 and _fold(header[0]) in _ALIASES["participant"]:
-        return "wide", _read_wide(path, header, rows)
     raise DataError(
-        f"{path}:1: unknown format: header '{', '.join(header)}' matches none of long "
+        f"{hloc}: unknown format: header '{', '.join(header)}' matches none of long "
         f"(participant, condition, time_s, collisions), wide (participant, one column per "
         f"condition with 'TIME (COLLISIONS)' cells) or log (participant, condition, trial, "
         f"t_s, contact)")

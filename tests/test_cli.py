@@ -187,3 +187,14 @@ def test_controller_bad_threshold(tmp_path):
     assert r.returncode == 2
     assert "threshold" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "ctl").exists()
+
+
+def test_unwritable_out_is_one_error_line(tmp_path):
+    r = run("analyse", LONG, "--out", "/dev/null/x")
+    assert r.returncode == 2
+    assert r.stderr.startswith("error: cannot write") and "Traceback" not in r.stderr
+
+
+def test_empty_sensitivity_is_a_parameter_error():
+    r = run("analyse", LONG, "--sensitivity", "")
+    assert r.returncode == 2 and "--sensitivity" in r.stderr

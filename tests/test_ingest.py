@@ -222,3 +222,44 @@ def test_wide_and_long_give_the_same_analysis(tmp_path_factory, table):
         a = am.analyse(am.load_trials(d / "l.csv"), metrics="score", exact=False)
         b = am.analyse(am.load_trials(d / "w.csv"), metrics="score", exact=False)
     assert a.to_dict() == b.to_dict()
+
+
+# --------------------------------------------------------------------------- review findings
+@pytest.mark.parametrize(("text", "match"), [
+    # a decimal comma must not be silently read as "5 collisions"
+    (HEADER + "1,NA,111,5,0\n", r"t\.csv:2: 5 fields but the header \(line 1\) has 4"),
+    ("participant,NA,RB\n1,111 (0),143 (0),999 (9)\n", r"t\.csv:2: 4 fields but the header"),
+    ("participant,condition,time_s,time_s,collisions\n1,NA,1,2,0\n",
+     r"t\.csv:1: columns 'time_s' and 'time_s' both read as 'time_s'"),
+    ("participant,group,condition,time_s,collisions\n1,young,NA,1,0\n",
+     r"t\.csv:1: columns 'group' and 'condition' both read as 'condition'"),
+    ("participant,NA,na\n1,1 (0),2 (0)\n", r"t\.csv:1: conditions 'NA' and 'na' are the same"),
+    (HEADER + "1,NA,1_000,0\n", r"t\.csv:2: column 'time_s': expected a non-negative number"),
+    ("\n\nparticipant,condition,time_s\n1,NA,3\n", r"t\.csv:3: missing required column"),
+    ("participant,condition,trial,t_s,contact\n1,NA,1,0.0,1\n1,RB,1,0.0,0\n1,RB,1,2.0,0\n",
+     r"t\.csv:2: trial '1' of participant '1', condition 'NA' has a single sample"),
+])
+def test_review_findings_are_errors(tmp_path, text, match):
+    with pytest.raises(DataError, match=match):
+        am.load_trials(write(tmp_path, text))
+
+
+def test_trailing_delimiters_are_accepted_in_long_and_wide(tmp_path):
+    long = am.load_trials(write(tmp_path, "participant,condition,time_s,collisions,\n"
+                                          "1,NA,3,0,\n1,RB,4,1,\n", "l.csv"))
+    wide = am.load_trials(write(tmp_path, "participant,NA,RB,\n1,3 (0),4 (1),\n", "w.csv"))
+    assert long.data.equals(wide.data)
+
+
+def test_log_condition_case_does_not_split_a_trial(tmp_path):
+    p = write(tmp_path, "participant,condition,trial,t_s,contact\n1,NA,1,0,0\n1,na,1,4,0\n")
+    t = am.load_trials(p)
+    assert t.data["time_s"].tolist() == [4.0]
+    assert t.conditions == ("NA",)
+
+
+def test_non_utf8_file_names_the_line(tmp_path):
+    p = tmp_path / "cp.csv"
+    p.write_bytes(HEADER.encode() + "1,caf\xe9,3,0\n".encode("cp1252"))
+    with pytest.raises(DataError, match=r"cp\.csv:2: not UTF-8 text"):
+        am.load_trials(p)

@@ -364,3 +364,14 @@ def test_bad_p_adjust_is_named():
 def test_posthoc_needs_two_blocks():
     with pytest.raises(DataError, match="at least 2 complete blocks"):
         am.durbin_conover(to_long(np.array([[1.0, 2.0, 3.0]])), dv="y")
+
+
+def test_underflowing_p_is_not_called_degenerate():
+    from assistme_study.report.tables import markdown_table
+
+    x = np.tile([1.0, 2.0, 3.0], (800, 1))
+    x[0] = [3.0, 2.0, 1.0]  # one block disagrees: W < 1, the test is not degenerate
+    f = am.friedman(to_long(x), dv="y", exact=False)
+    assert f.pvalue == 0.0 and math.isfinite(f.f_statistic)
+    text = markdown_table(f.to_frame())
+    assert "< 1e-300" in text and "degenerate" not in text

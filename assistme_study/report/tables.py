@@ -22,8 +22,17 @@ __all__ = ["fmt", "markdown_table", "html_table", "analysis_markdown", "analysis
 _P_COLUMNS = {"pvalue", "p_adj", "f_pvalue", "exact_pvalue", "posthoc_min_p"}
 
 
-def fmt(value: Any, column: str = "", digits: int = 4) -> str:
-    """Format one cell for display."""
+#: p-value column -> the statistic column whose infinity makes a p of 0 "degenerate"
+_P_STAT = {"pvalue": "statistic", "p_adj": "statistic", "f_pvalue": "f_statistic",
+           "posthoc_min_p": "posthoc_degenerate"}
+
+
+def fmt(value: Any, column: str = "", digits: int = 4, row: dict | None = None) -> str:
+    """Format one cell for display.
+
+    A p-value of exactly 0 prints as ``0 (degenerate)`` when its statistic in the same
+    ``row`` is infinite (a zero-variance test), and as ``< 1e-300`` otherwise (underflow).
+    """
     if value is None:
         return "—"
     if isinstance(value, bool):
@@ -42,7 +51,10 @@ def fmt(value: Any, column: str = "", digits: int = 4) -> str:
         return "inf" if x > 0 else "-inf"
     if column in _P_COLUMNS:
         if x == 0:
-            return "0 (degenerate)"
+            stat = (row or {}).get(_P_STAT.get(column, ""))
+            degenerate = stat is True or (isinstance(stat, int | float)
+                                          and not isinstance(stat, bool) and math.isinf(stat))
+            return "0 (degenerate)" if degenerate else "< 1e-300"
         return f"{x:.3g}" if x < 0.001 else f"{x:.4f}"
     if x == int(x) and abs(x) < 1e12:
         return str(int(x))
@@ -55,9 +67,9 @@ def markdown_table(df: pd.DataFrame) -> str:
     cols = list(df.columns)
     lines = ["| " + " | ".join(map(str, cols)) + " |",
              "|" + "|".join("---" for _ in cols) + "|"]
-    for row in df.itertuples(index=False):
-        lines.append("| " + " | ".join(fmt(v, c).replace("|", "\\|")
-                                        for v, c in zip(row, cols, strict=True)) + " |")
+    for row in df.to_dict(orient="records"):
+        lines.append("| " + " | ".join(fmt(row[c], c, row=row).replace("|", "\\|")
+                                        for c in cols) + " |")
     return "\n".join(lines)
 
 
@@ -65,9 +77,9 @@ def html_table(df: pd.DataFrame) -> str:
     cols = list(df.columns)
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in cols)
     body = "".join(
-        "<tr>" + "".join(f"<td>{html.escape(fmt(v, c))}</td>"
-                         for v, c in zip(row, cols, strict=True)) + "</tr>"
-        for row in df.itertuples(index=False))
+        "<tr>" + "".join(f"<td>{html.escape(fmt(row[c], c, row=row))}</td>" for c in cols)
+        + "</tr>"
+        for row in df.to_dict(orient="records"))
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
