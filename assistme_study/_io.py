@@ -5,9 +5,9 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
-__all__ = ["atomic_path", "write_text", "write_csv", "write_csvs", "write_with", "save_png"]
+__all__ = ["atomic_path", "write_text", "write_csv", "write_csvs", "save_png"]
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -82,9 +82,3 @@ def save_png(fig, path: str | os.PathLike, dpi: int = 100) -> str:
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=dpi, format="png", metadata={"Software": None})
     return os.fspath(path)
-
-
-def write_with(path: str | os.PathLike, writer: Callable[[str], None]) -> None:
-    """Call ``writer(tmp_path)`` and move the result to ``path`` atomically."""
-    with atomic_path(path) as tmp:
-        writer(tmp)

@@ -263,3 +263,15 @@ def test_non_utf8_file_names_the_line(tmp_path):
     p.write_bytes(HEADER.encode() + "1,caf\xe9,3,0\n".encode("cp1252"))
     with pytest.raises(DataError, match=r"cp\.csv:2: not UTF-8 text"):
         am.load_trials(p)
+
+
+def test_trials_from_frame_validates_like_files():
+    import pandas as pd
+
+    df = pd.DataFrame({"participant": [1, 1], "condition": ["NA", "RB"],
+                       "time_s": [3.0, 4.0], "collisions": [0, 1]})
+    t = am.trials_from_frame(df)
+    assert t.conditions == ("NA", "RB") and t.participants == ("1",)
+    bad = df.assign(collisions=[0, -1])
+    with pytest.raises(DataError, match=r"<frame>:row 1: column 'collisions'"):
+        am.trials_from_frame(bad)
