@@ -457,3 +457,13 @@ def test_topological_evaluation_of_cyclic_policy_is_exact():
     resid = (model.cost.ravel() + P @ Jz - Jz)[reach.active.ravel()]
     assert res < 1e-12
     assert np.abs(resid).max() < 1e-12
+
+
+def test_solve_all_equals_solving_each_map_alone():
+    # solve_all shares the grid and each driver's reachability between penalty settings
+    both = solve_all(drivers=("blind",))
+    for pen in (False, True):
+        alone = solve("blind", penalty=pen)
+        np.testing.assert_array_equal(both[("blind", pen)].J, alone.J)
+        np.testing.assert_array_equal(both[("blind", pen)].policy, alone.policy)
+        assert both[("blind", pen)].trace == alone.trace

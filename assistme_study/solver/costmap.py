@@ -305,12 +305,19 @@ def _as_terminal(terminal) -> TerminalSet:
 
 
 def solve_model(model: MDPModel, *, method: str = "policy", max_iter: int | None = None,
-                build_seconds: float = 0.0, refine_support: bool = False) -> CostMap:
-    """Solve a prebuilt :class:`MDPModel` and wrap the result as a :class:`CostMap`."""
+                build_seconds: float = 0.0, refine_support: bool = False,
+                reach=None) -> CostMap:
+    """Solve a prebuilt :class:`MDPModel` and wrap the result as a :class:`CostMap`.
+
+    ``reach`` may pass the :func:`~assistme_study.solver.reachability` of a model with the same
+    grid, driver and terminal set: it depends on the transitions only, not on the stage cost,
+    so the maps with and without penalty share it.
+    """
     if method not in ("policy", "value"):
         raise ParameterError(f"method must be 'policy' or 'value', got {method!r}")
     t0 = time.perf_counter()
-    reach = reachability(model)
+    if reach is None:
+        reach = reachability(model)
     t1 = time.perf_counter()
     if method == "policy":
         res = policy_iteration(model, reach=reach, max_iter=max_iter or 100)
@@ -416,9 +423,19 @@ def solve_all(
     *,
     drivers: Iterable = PAPER_DRIVERS,
     penalties: Iterable[bool] = (False, True),
-    **kwargs,
+    beta: float = 10.0,
+    refine: int = 1,
+    method: str = "policy",
+    params: WheelchairParams | None = None,
+    terminal: str | TerminalSet = "cell",
+    refine_support: bool = False,
+    max_iter: int | None = None,
 ) -> dict[tuple[str, bool], CostMap]:
     """Solve every (driver, penalty) pair — by default the paper's six maps.
+
+    The same maps as :func:`solve` one by one; the grid is built once and each driver's
+    reachability analysis (independent of the stage cost) is shared by its penalty settings
+    (its time is counted in the first map's ``timings["build"]``).
 
     Returns
     -------
@@ -427,9 +444,23 @@ def solve_all(
     """
     out: dict[tuple[str, bool], CostMap] = {}
     penalties = tuple(penalties)
+    t0 = time.perf_counter()
+    grid = make_grid(params, refine)
+    term = _as_terminal(terminal)
+    grid_seconds = time.perf_counter() - t0
     for d in drivers:
+        reach = None
         for pen in penalties:
-            m = solve(d, penalty=pen, **kwargs)
+            t0 = time.perf_counter()
+            drv = driver_model(d)
+            if refine_support:
+                drv = drv.refined(grid)
+            model = build_model(grid, drv, penalty=pen, beta=beta, terminal=term)
+            if reach is None:
+                reach = reachability(model)
+            build = time.perf_counter() - t0 + grid_seconds
+            m = solve_model(model, method=method, max_iter=max_iter, build_seconds=build,
+                            refine_support=refine_support, reach=reach)
             out[(m.driver.name, bool(pen))] = m
     return out
 
