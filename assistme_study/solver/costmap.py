@@ -346,6 +346,15 @@ def solve_model(model: MDPModel, *, method: str = "policy", max_iter: int | None
     )
 
 
+def _model(grid, driver, penalty: bool, beta: float, terminal: TerminalSet,
+           refine_support: bool) -> MDPModel:
+    """The MDP of one driver on ``grid`` (its support refined with the grid if asked)."""
+    drv = driver_model(driver)
+    if refine_support:
+        drv = drv.refined(grid)
+    return build_model(grid, drv, penalty=penalty, beta=beta, terminal=terminal)
+
+
 def solve(
     driver: str | DriverModel | tuple = "expert",
     *,
@@ -409,11 +418,8 @@ def solve(
     (6.291, 9.25, 0)
     """
     t0 = time.perf_counter()
-    drv = driver_model(driver)
     grid = make_grid(params, refine)
-    if refine_support:
-        drv = drv.refined(grid)
-    model = build_model(grid, drv, penalty=penalty, beta=beta, terminal=_as_terminal(terminal))
+    model = _model(grid, driver, penalty, beta, _as_terminal(terminal), refine_support)
     build = time.perf_counter() - t0
     return solve_model(model, method=method, max_iter=max_iter, build_seconds=build,
                        refine_support=refine_support)
@@ -452,10 +458,7 @@ def solve_all(
         reach = None
         for pen in penalties:
             t0 = time.perf_counter()
-            drv = driver_model(d)
-            if refine_support:
-                drv = drv.refined(grid)
-            model = build_model(grid, drv, penalty=pen, beta=beta, terminal=term)
+            model = _model(grid, d, pen, beta, term, refine_support)
             if reach is None:
                 reach = reachability(model)
             build = time.perf_counter() - t0 + grid_seconds
