@@ -11,6 +11,7 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import ConvergenceWarning, SolverError
+from . import _fast
 from .model import MDPModel
 
 __all__ = [
@@ -45,10 +46,16 @@ class Reachability:
     safe : ndarray of bool, (n_u, n_v, n_x)
         Controls whose every successor stays in the solvable set.
     policy : ndarray of int, (n_v, n_x)
-        A proper initial policy (control indices): from a state first reached at BFS
-        layer ℓ it takes a safe control with a successor in a layer < ℓ.
+        A proper initial policy (control indices): from a state at BFS layer ℓ it takes,
+        among the safe controls with a successor in a layer < ℓ, one whose expected
+        successor layer is smallest (ties: the tie rule of :func:`greedy`). Each step has
+        a positive probability of lowering the layer, so the policy terminates with
+        probability 1.
     layers : int
         Number of BFS layers.
+    layer : ndarray of int, (n_v, n_x)
+        BFS layer of each state (0 on the terminal set, -1 on excluded states): the
+        fewest steps in which some policy can reach the terminal set.
     """
 
     active: np.ndarray
@@ -56,6 +63,7 @@ class Reachability:
     safe: np.ndarray
     policy: np.ndarray
     layers: int
+    layer: np.ndarray
 
 
 def _combine(model: MDPModel, H: np.ndarray, ks: np.ndarray, op) -> np.ndarray:
@@ -66,14 +74,16 @@ def _combine(model: MDPModel, H: np.ndarray, ks: np.ndarray, op) -> np.ndarray:
     return out
 
 
-def reachability(model: MDPModel) -> Reachability:
+def reachability(model: MDPModel, *, backend: str = "auto") -> Reachability:
     """Find the states that can reach the terminal set almost surely, and a proper policy.
 
     Nested fixed point (almost-sure reachability in an MDP): with S the candidate set,
     keep the controls whose successors all stay in S, collect by backward breadth-first
     search the states that reach the terminal set with positive probability using only
     those controls; repeat with S replaced by that set until it no longer shrinks. The
-    BFS is vectorised over states, one pass per layer.
+    BFS is vectorised over states, one pass per layer (``backend="numpy"``), or runs in
+    the compiled kernel over the predecessors of each layer (``"c"``; ``"auto"`` takes it
+    when installed): both give the same sets, safe controls and policy.
 
     Raises
     ------
@@ -81,20 +91,23 @@ def reachability(model: MDPModel) -> Reachability:
         If no non-terminal state can reach the terminal set almost surely (no proper
         policy exists).
     """
+    if _fast.backend(backend) == "c":
+        in_s, safe, policy, layer = _fast.Kernels(model).reach(TIE_RTOL)
+        return _reach_result(model, in_s, safe, policy, layer)
     term = model.terminal_mask.ravel()
     n = term.size
     ks = np.flatnonzero(model.driver.probabilities > 0)
     pref = model.preference
     in_s = np.ones(n, dtype=bool)
+    unreached = np.iinfo(np.int32).max
     while True:
         safe = ~_combine(model, ~model.post_decision(in_s), ks, np.logical_or)
         safe_pref = safe[pref]
-        reached = term.copy()
-        policy = np.full(n, pref[0], dtype=np.intp)
-        layers = 0
+        layer = np.where(term, 0, unreached).astype(np.int32)
         cand = np.flatnonzero(in_s & ~term)
+        level = 0
         while cand.size:
-            hit = reached[model.post_index[:, cand]]  # (n_c, n_cand)
+            hit = layer[model.post_index[:, cand]] <= level  # (n_c, n_cand): reached
             good = hit[model.c_index[pref, ks[0]]]
             for k in ks[1:]:
                 good |= hit[model.c_index[pref, k]]
@@ -102,14 +115,35 @@ def reachability(model: MDPModel) -> Reachability:
             ok = good.any(axis=0)
             if not ok.any():
                 break
-            layers += 1
-            new = cand[ok]
-            policy[new] = pref[np.argmax(good[:, ok], axis=0)]
-            reached[new] = True
+            level += 1
+            layer[cand[ok]] = level
             cand = cand[~ok]
+        reached = layer != unreached
         if np.array_equal(reached, in_s):
             break
         in_s = reached
+    policy = _initial_policy(model, layer, safe, ks)
+    return _reach_result(model, in_s, safe, policy, np.where(in_s, layer, -1))
+
+
+def _initial_policy(model, layer: np.ndarray, safe: np.ndarray, ks: np.ndarray) -> np.ndarray:
+    """Proper policy from the BFS layers: a lower layer is possible, the expected one least."""
+    pref = model.preference
+    succ_layer = layer[model.post_index].astype(float)  # (n_c, N)
+    down = np.zeros(safe.shape, dtype=bool)
+    expected = np.zeros(safe.shape)
+    for k, pk in zip(ks, model.driver.probabilities[ks], strict=True):
+        lk = succ_layer[model.c_index[:, k]]
+        down |= lk < layer
+        expected += pk * lk
+    expected[~(down & safe)] = np.inf
+    policy = greedy(expected, pref)
+    policy[~np.isfinite(expected.min(axis=0))] = pref[0]  # terminal or unreached
+    return policy
+
+
+def _reach_result(model, in_s, safe, policy, layer) -> Reachability:
+    term = model.terminal_mask.ravel()
     shape = model.shape
     active = (in_s & ~term).reshape(shape)
     if not active.any():
@@ -118,8 +152,9 @@ def reachability(model: MDPModel) -> Reachability:
             "exists for this driver and grid"
         )
     excluded = (~in_s).reshape(shape)
+    layer = layer.reshape(shape)
     return Reachability(active, excluded, safe.reshape((-1, *shape)), policy.reshape(shape),
-                        layers)
+                        int(layer.max()), layer)
 
 
 def greedy(Q: np.ndarray, preference: np.ndarray, rtol: float = TIE_RTOL) -> np.ndarray:
@@ -583,6 +618,7 @@ def policy_iteration(
     max_iter: int = 100,
     reach: Reachability | None = None,
     eval_method: str = "auto",
+    backend: str = "auto",
 ) -> IterationResult:
     """Policy iteration from the proper BFS policy, with exact evaluation.
 
@@ -591,30 +627,41 @@ def policy_iteration(
     changes, and improves with :func:`greedy`. Stops when the improvement changes
     nothing.
 
+    ``backend="c"`` runs evaluation and improvement in the compiled kernels (the same
+    algorithm: strongly connected components solved in topological order, Gauss-Seidel
+    on a component too large for a dense solve; the same tie rule); an evaluation they
+    cannot bring below the residual tolerance falls back to the NumPy path.
+    ``"auto"`` takes them when installed; ``eval_method="lu"`` always runs the NumPy path.
+
     Warns
     -----
     ConvergenceWarning
         If ``max_iter`` evaluations pass without a stable policy.
     """
-    reach = reachability(model) if reach is None else reach
+    if eval_method not in ("auto", "lu"):
+        raise ValueError(f"method must be 'auto' or 'lu', got {eval_method!r}")
+    use_c = _fast.backend(backend) == "c" and eval_method == "auto"
+    reach = reachability(model, backend=backend) if reach is None else reach
     act = reach.active
     policy = reach.policy.copy()
     trace: list[dict] = []
     converged = False
-    if eval_method not in ("auto", "lu"):
-        raise ValueError(f"method must be 'auto' or 'lu', got {eval_method!r}")
-    topo = _TopoSolver(model, act) if eval_method == "auto" else None
-    improve = _Improver(model, reach)
-    J = res = None
-    for it in range(1, max_iter + 1):
-        J, res = _evaluate(model, policy, act, EVAL_TOL, J, eval_method, topo)
-        new, _ = improve(J)
-        changed = int(np.count_nonzero((new != policy) & act))
-        trace.append({"iteration": it, "mean_J": float(J[act].mean()), "changed": changed})
-        if changed == 0:
-            converged = True
-            break
-        policy = np.where(act, new, policy)
+    if use_c:
+        J, policy, trace, converged, res = _pi_compiled(model, reach, max_iter, eval_method)
+    else:
+        topo = _TopoSolver(model, act) if eval_method == "auto" else None
+        improve = _Improver(model, reach)
+        J = res = None
+        for it in range(1, max_iter + 1):
+            J, res = _evaluate(model, policy, act, EVAL_TOL, J, eval_method, topo)
+            new, _ = improve(J)
+            changed = int(np.count_nonzero((new != policy) & act))
+            trace.append({"iteration": it, "mean_J": float(J[act].mean()),
+                          "changed": changed})
+            if changed == 0:
+                converged = True
+                break
+            policy = np.where(act, new, policy)
     if not converged:
         warnings.warn(
             f"policy iteration stopped at max_iter={max_iter} before the policy was stable",
@@ -623,6 +670,64 @@ def policy_iteration(
         )
     policy = np.where(act, policy, -1)
     return IterationResult(J, policy, trace, len(trace), converged, reach, res)
+
+
+#: Work budget of the compiled Gauss-Seidel, in state updates per state of the model.
+_GS_WORK_PER_STATE = 2000
+
+
+def _pi_compiled(model: MDPModel, reach: Reachability, max_iter: int, eval_method: str):
+    """The loop of :func:`policy_iteration` in the compiled kernel.
+
+    Same steps and records as the NumPy loop, run in one call; the working arrays stay
+    flat (int32 policy, float values with 0 outside the solvable set). An evaluation the
+    kernel cannot bring below :data:`EVAL_TOL` (its Gauss-Seidel budget on a very large
+    cyclic component) is redone by the NumPy path, and the kernel carries on from there.
+    """
+    act = reach.active
+    act_flat = act.ravel()
+    n_act = int(act_flat.sum())
+    kern = _fast.Kernels(model)
+    kern.bind(act, reach.safe)
+    max_work = _GS_WORK_PER_STATE * model.n_states
+    policy = np.ascontiguousarray(reach.policy.ravel(), dtype=np.int32)
+    x = np.zeros(model.n_states)
+    trace: list[dict] = []
+    topo = None
+    res = np.inf
+    while True:
+        left = max_iter - len(trace)
+        status, rows, res, _ = kern.policy_iteration(policy, x, EVAL_TOL, TIE_RTOL, max_work,
+                                                     left)
+        trace += rows
+        if status in (0, 4):
+            break
+        if status == 1:
+            raise SolverError("the policy leaves the solvable set: it is improper")
+        if status == 2:
+            raise SolverError("singular policy-evaluation system (improper policy): a set "
+                              "of states never reaches the terminal state")
+        if status == 5:
+            raise SolverError("policy evaluation gave non-finite or non-positive costs: the "
+                              "policy is improper or the system is singular")
+        # status 3: this evaluation by the NumPy path, then one improvement here
+        if topo is None:
+            topo = _TopoSolver(model, act)
+        J, res = _evaluate(model, policy.reshape(model.shape).astype(np.intp), act, EVAL_TOL,
+                           x.reshape(model.shape), eval_method, topo)
+        x = np.ascontiguousarray(np.where(act, J, 0.0).ravel())
+        changed = kern.improve(x, policy, np.empty(model.n_states), TIE_RTOL)
+        trace.append({"mean_J": float(x[act_flat].sum()) / n_act, "changed": changed})
+        if changed == 0 or len(trace) >= max_iter:
+            status = 0 if changed == 0 else 4
+            break
+    for i, row in enumerate(trace, start=1):
+        row["iteration"] = i
+    trace = [{"iteration": r["iteration"], "mean_J": r["mean_J"], "changed": r["changed"]}
+             for r in trace]
+    J = x.reshape(model.shape).copy()
+    J[reach.excluded] = np.nan
+    return J, policy.reshape(model.shape).astype(np.intp), trace, status == 0, res
 
 
 def value_iteration(
