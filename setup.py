@@ -20,7 +20,7 @@ setup(
             "assistme_study.solver._kernels",
             sources=[SOURCE],
             define_macros=[("AMK_SOURCE_SHA256", f'"{DIGEST}"')],
-            extra_compile_args=["-O3", "-std=c99"],
+            extra_compile_args=["-O3", "-std=c99", "-ffp-contract=off"],
             optional=True,
         )
     ]

@@ -192,11 +192,16 @@ def _print_text(res, sens) -> None:
                                       "of fixed physical size (refined grids, same problem).")
 @click.option("--refine-support", is_flag=True,
               help="Refine the drivers' demand distributions along with the grid.")
+@click.option("--backend", type=click.Choice(["auto", "c", "numpy"]), default="auto",
+              show_default=True, help="Compiled kernels (c), the NumPy reference, or c when "
+                                      "installed (auto). Same maps.")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
-def solve(driver, penalty, both, beta, refine, method, terminal, refine_support, out) -> None:
+def solve(driver, penalty, both, beta, refine, method, terminal, refine_support, backend,
+          out) -> None:
     """Cost maps (expected time to a safe stop) and optimal policies by policy iteration."""
     from .solver import write_maps
+    from .solver._fast import describe
 
     drivers = ["expert", "naughty", "blind"] if driver == "all" else [driver]
     penalties = [False, True] if (both or penalty is None) else [penalty]
@@ -206,11 +211,12 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
             click.echo(f"  {msg}", err=True)
     summary = write_maps(out, drivers=drivers, penalties=penalties, beta=beta, refine=refine,
                          method=method, progress=progress, terminal=terminal,
-                         refine_support=refine_support)
+                         refine_support=refine_support, backend=backend)
     from .report.tables import markdown_table
 
     click.echo(markdown_table(summary))
-    click.echo(f"\nwrote {len(summary)} maps and summary.csv to {out}")
+    click.echo(f"\nwrote {len(summary)} maps and summary.csv to {out} "
+               f"(solver: {describe(backend)})")
 
 
 @cli.command()

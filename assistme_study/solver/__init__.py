@@ -13,6 +13,7 @@ Examples
 (50.033, 52.807)
 """
 
+from ._fast import status as backend_status
 from .costmap import (
     PAPER_DRIVERS,
     CostMap,
@@ -37,6 +38,7 @@ from .plots import (
 )
 
 __all__ = [
+    "backend_status",
     "WheelchairParams",
     "Grid",
     "make_grid",

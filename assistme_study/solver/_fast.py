@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["available", "backend", "status", "Kernels"]
+__all__ = ["available", "backend", "status", "describe", "Kernels"]
 
 _I32 = np.int32
 _PTR = ctypes.c_void_p
@@ -101,6 +101,15 @@ def backend(requested: str = "auto") -> str:
                                  "installed (reinstall with a C compiler present)")
         return "c"
     return "c" if available() else "numpy"
+
+
+def describe(requested: str = "auto") -> str:
+    """Short description of the backend that ``requested`` runs (for messages)."""
+    if backend(requested) == "c":
+        return "compiled kernels"
+    if requested == "numpy":
+        return "NumPy reference (requested)"
+    return status()
 
 
 def _p(a: np.ndarray) -> int:

@@ -112,25 +112,38 @@ HOT static i64 greedy_rows(i32 N, i32 n_x, i32 n_c, i32 n_u, i32 nk,
             best[i] = INFINITY;
             win[i] = -1;
         }
+        const double *g = add ? add + r0 : NULL;
+        const double *lv = level ? level + r0 : NULL;
         for (i32 p = 0; p < n_u; p++) {
             double *q = Q + (i64)p * n_x;
             const double *h0 = hb + (i64)pc[p * nk] * n_x;
             const double p0 = prob[0];
-            for (i32 i = 0; i < n_x; i++) q[i] = p0 * h0[i];
-            if (level)
-                for (i32 i = 0; i < n_x; i++) lo[i] = h0[i];
-            for (i32 k = 1; k < nk; k++) {
-                const double *hk = hb + (i64)pc[p * nk + k] * n_x;
-                const double pk = prob[k];
-                for (i32 i = 0; i < n_x; i++) q[i] += pk * hk[i];
-                if (level)
-                    for (i32 i = 0; i < n_x; i++) lo[i] = hk[i] < lo[i] ? hk[i] : lo[i];
+            if (nk == 2 && g && !lv) { /* the common case, fused into one pass */
+                const double *h1 = hb + (i64)pc[p * nk + 1] * n_x;
+                const double p1 = prob[1];
+                for (i32 i = 0; i < n_x; i++) {
+                    double v = p0 * h0[i];
+                    v += p1 * h1[i];
+                    v += g[i];
+                    q[i] = v;
+                }
+            } else {
+                for (i32 i = 0; i < n_x; i++) q[i] = p0 * h0[i];
+                if (lv)
+                    for (i32 i = 0; i < n_x; i++) lo[i] = h0[i];
+                for (i32 k = 1; k < nk; k++) {
+                    const double *hk = hb + (i64)pc[p * nk + k] * n_x;
+                    const double pk = prob[k];
+                    for (i32 i = 0; i < n_x; i++) q[i] += pk * hk[i];
+                    if (lv)
+                        for (i32 i = 0; i < n_x; i++) lo[i] = hk[i] < lo[i] ? hk[i] : lo[i];
+                }
+                if (g)
+                    for (i32 i = 0; i < n_x; i++) q[i] += g[i];
+                if (lv)
+                    for (i32 i = 0; i < n_x; i++)
+                        if (!(lo[i] < lv[i])) q[i] = INFINITY;
             }
-            if (add)
-                for (i32 i = 0; i < n_x; i++) q[i] += add[r0 + i];
-            if (level)
-                for (i32 i = 0; i < n_x; i++)
-                    if (!(lo[i] < level[r0 + i])) q[i] = INFINITY;
             if (!all_safe) {
                 const i32 a = pref[p];
                 for (i32 i = 0; i < n_x; i++)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import ParameterError
+from . import _fast
 from .drivers import DriverModel, driver_model
 from .grid import TerminalSet, make_grid
 from .iterate import policy_iteration, reachability, value_iteration
@@ -75,6 +76,8 @@ class CostMap:
         Bellman / evaluation residual max|J − g − P J| on the solved states (s).
     refine_support : bool
         Whether the driver's support was refined with the grid.
+    backend : {"c", "numpy"}
+        Which implementation solved it (the same maps; see ``solve(backend=...)``).
     """
 
     J: np.ndarray = field(repr=False)
@@ -97,6 +100,7 @@ class CostMap:
     converged: bool
     residual: float
     refine_support: bool = False
+    backend: str = "numpy"
 
     # -- summaries ------------------------------------------------------------------------
     @property
@@ -207,6 +211,7 @@ class CostMap:
             "converged": self.converged,
             "residual": self.residual,
             "refine_support": self.refine_support,
+            "backend": self.backend,
         }
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -248,6 +253,7 @@ class CostMap:
             converged=bool(meta["converged"]),
             residual=float(meta["residual"]),
             refine_support=bool(meta["refine_support"]),
+            backend=str(meta.get("backend", "numpy")),
         )
 
     def to_csv(self, path: str | os.PathLike) -> Path:
@@ -306,23 +312,25 @@ def _as_terminal(terminal) -> TerminalSet:
 
 def solve_model(model: MDPModel, *, method: str = "policy", max_iter: int | None = None,
                 build_seconds: float = 0.0, refine_support: bool = False,
-                reach=None) -> CostMap:
+                reach=None, backend: str = "auto") -> CostMap:
     """Solve a prebuilt :class:`MDPModel` and wrap the result as a :class:`CostMap`.
 
     ``reach`` may pass the :func:`~assistme_study.solver.reachability` of a model with the same
     grid, driver and terminal set: it depends on the transitions only, not on the stage cost,
-    so the maps with and without penalty share it.
+    so the maps with and without penalty share it. ``backend``: see :func:`solve`.
     """
     if method not in ("policy", "value"):
         raise ParameterError(f"method must be 'policy' or 'value', got {method!r}")
+    backend = _fast.backend(backend)
     t0 = time.perf_counter()
     if reach is None:
-        reach = reachability(model)
+        reach = reachability(model, backend=backend)
     t1 = time.perf_counter()
     if method == "policy":
-        res = policy_iteration(model, reach=reach, max_iter=max_iter or 100)
+        res = policy_iteration(model, reach=reach, max_iter=max_iter or 100, backend=backend)
     else:
-        res = value_iteration(model, reach=reach, max_iter=max_iter or 100_000)
+        res = value_iteration(model, reach=reach, max_iter=max_iter or 100_000,
+                              backend=backend)
     t2 = time.perf_counter()
     grid = model.grid
     J = np.where(reach.excluded, np.nan, res.J)
@@ -343,6 +351,7 @@ def solve_model(model: MDPModel, *, method: str = "policy", max_iter: int | None
         refine=grid.refine, method=method, trace=tuple(res.trace), timings=timings,
         excluded_states=int(reach.excluded.sum()), iterations=res.iterations,
         converged=res.converged, residual=res.residual, refine_support=refine_support,
+        backend=backend,
     )
 
 
@@ -366,6 +375,7 @@ def solve(
     terminal: str | TerminalSet = "cell",
     refine_support: bool = False,
     max_iter: int | None = None,
+    backend: str = "auto",
 ) -> CostMap:
     """Solve the stochastic shortest-path problem for one driver.
 
@@ -387,6 +397,13 @@ def solve(
     max_iter : int, optional
         Iteration limit (default 100 for PI, 100 000 for VI); reaching it warns
         :class:`~assistme_study.errors.ConvergenceWarning`.
+    backend : {"auto", "c", "numpy"}, default "auto"
+        ``"c"``: the compiled kernels (built at install when a C compiler is present;
+        :func:`assistme_study.solver.backend_status` says whether they are);
+        ``"numpy"``: the pure NumPy / SciPy implementation, the reference the kernels
+        are tested against (same maps to rounding, same policies and iteration counts);
+        ``"auto"``: compiled when available. ``ASSISTME_SOLVER_BACKEND=numpy`` in the
+        environment makes ``"auto"`` pick NumPy.
 
     Returns
     -------
@@ -422,7 +439,7 @@ def solve(
     model = _model(grid, driver, penalty, beta, _as_terminal(terminal), refine_support)
     build = time.perf_counter() - t0
     return solve_model(model, method=method, max_iter=max_iter, build_seconds=build,
-                       refine_support=refine_support)
+                       refine_support=refine_support, backend=backend)
 
 
 def solve_all(
@@ -436,6 +453,7 @@ def solve_all(
     terminal: str | TerminalSet = "cell",
     refine_support: bool = False,
     max_iter: int | None = None,
+    backend: str = "auto",
 ) -> dict[tuple[str, bool], CostMap]:
     """Solve every (driver, penalty) pair — by default the paper's six maps.
 
@@ -450,6 +468,7 @@ def solve_all(
     """
     out: dict[tuple[str, bool], CostMap] = {}
     penalties = tuple(penalties)
+    backend = _fast.backend(backend)
     t0 = time.perf_counter()
     grid = make_grid(params, refine)
     term = _as_terminal(terminal)
@@ -460,10 +479,10 @@ def solve_all(
             t0 = time.perf_counter()
             model = _model(grid, d, pen, beta, term, refine_support)
             if reach is None:
-                reach = reachability(model)
+                reach = reachability(model, backend=backend)
             build = time.perf_counter() - t0 + grid_seconds
             m = solve_model(model, method=method, max_iter=max_iter, build_seconds=build,
-                            refine_support=refine_support, reach=reach)
+                            refine_support=refine_support, reach=reach, backend=backend)
             out[(m.driver.name, bool(pen))] = m
     return out
 

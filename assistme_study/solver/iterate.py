@@ -606,6 +606,24 @@ class _Improver:
         return pol.reshape(shape), qmin.reshape(shape)
 
 
+class _CImprover:
+    """:class:`_Improver` on the compiled greedy kernel (values on the active states)."""
+
+    def __init__(self, model: MDPModel, reach: Reachability) -> None:
+        self.shape = model.shape
+        self.kern = _fast.Kernels(model)
+        self.kern.bind(reach.active, reach.safe)
+        self.base = np.full(model.n_states, model.preference[0], dtype=np.int32)
+        self.qmin = np.zeros(model.n_states)
+
+    def __call__(self, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return (greedy policy, min_u Q); outside the active set: pref[0] and 0."""
+        pol = self.base.copy()
+        x = np.ascontiguousarray(J, dtype=float).ravel()
+        self.kern.improve(x, pol, self.qmin, TIE_RTOL)
+        return pol.reshape(self.shape).astype(np.intp), self.qmin.reshape(self.shape).copy()
+
+
 def _bellman_residual(model, J, reach) -> float:
     Q = _q_masked(model, J, reach)
     res = np.abs(Q.min(axis=0) - J)[reach.active]
@@ -736,6 +754,7 @@ def value_iteration(
     tol: float = 1e-12,
     max_iter: int = 100_000,
     reach: Reachability | None = None,
+    backend: str = "auto",
 ) -> IterationResult:
     """Value iteration J ← min_u (g + E J) from J = 0, on the solvable states.
 
@@ -743,20 +762,25 @@ def value_iteration(
     sup-norm change and ρ the observed contraction δ_n/δ_{n−1}, and δ_n itself are
     below ``tol``. The policy is greedy (tie rule) on the final J. The trace records
     the mean of J every iteration and the number of greedy controls that changed.
+    ``backend`` picks the Bellman operator: NumPy, or the compiled greedy kernel of
+    policy iteration (``"auto"``: compiled when installed).
 
     Warns
     -----
     ConvergenceWarning
         If ``max_iter`` iterations pass first.
     """
-    reach = reachability(model) if reach is None else reach
+    reach = reachability(model, backend=backend) if reach is None else reach
     act = reach.active
     J = np.where(reach.excluded, np.nan, 0.0)
     prev_delta = np.inf
     prev_pol = None
     trace: list[dict] = []
     converged = False
-    improve = _Improver(model, reach)
+    if _fast.backend(backend) == "c":
+        improve = _CImprover(model, reach)
+    else:
+        improve = _Improver(model, reach)
     for it in range(1, max_iter + 1):
         pol, qmin = improve(J)
         Jn = np.where(act, qmin, J)
