@@ -20,7 +20,6 @@ import platform
 import statistics
 import sys
 import time
-import tracemalloc
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -39,17 +38,37 @@ def _median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[fl
     return statistics.median(times), times, out
 
 
-def _peak_memory(fn: Callable[[], object]) -> tuple[float, float, object]:
-    """Run ``fn`` once under tracemalloc; return (seconds, peak MiB, result)."""
-    tracemalloc.start()
-    t0 = time.perf_counter()
-    try:
-        out = fn()
-        sec = time.perf_counter() - t0
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    return sec, peak / 2**20, out
+_RSS_PROBE = """
+import json, resource, sys, time
+import assistme_study.solver as am
+grid = am.make_grid(refine={r})
+am.solve("expert", penalty=False, refine=1, backend={backend!r})  # warm the imports
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t0 = time.perf_counter()
+m = am.solve({driver!r}, penalty={penalty!r}, refine={r}, backend={backend!r})
+sec = time.perf_counter() - t0
+after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({{"before_kib": before, "after_kib": after, "seconds": sec}}))
+"""
+
+
+def _peak_rss(driver: str, penalty: bool, r: int, backend: str = "auto") -> dict:
+    """Solve one map in a fresh interpreter; its peak resident set size (MiB).
+
+    ``peak`` is the process's high-water mark (interpreter and imports included);
+    ``growth`` is how far the solve raised it above the mark reached by the imports and a
+    warm-up solve of the paper grid. Unlike tracemalloc, this counts the compiled
+    kernels' own allocations.
+    """
+    import json
+    import subprocess
+
+    code = _RSS_PROBE.format(r=r, driver=driver, penalty=penalty, backend=backend)
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True).stdout
+    row = json.loads(out.strip().splitlines()[-1])
+    return {"peak": row["after_kib"] / 1024, "growth": (row["after_kib"] - row["before_kib"])
+            / 1024, "seconds": row["seconds"]}
 
 
 def _pymdptoolbox_vi(model, epsilon: float = 1e-12, max_iter: int = 1_000_000):
@@ -75,19 +94,30 @@ def _pymdptoolbox_vi(model, epsilon: float = 1e-12, max_iter: int = 1_000_000):
 def solver_section(ctx: dict) -> str:
     """Benchmarks of the dynamic-programming solver (issue 3 §4)."""
     from assistme_study import solver as am
+    from assistme_study.solver import _fast
 
     quick = ctx.get("quick", False)
     repeats = ctx.get("repeats", 7)
-    lines = ["## Solver (issue 3 §4)", ""]
+    compiled = _fast.available()
+    lines = ["## Solver (issue 3 §4)", "",
+             f"Backend of `solve()` (`backend=\"auto\"`): {_fast.status()}. "
+             "The compiled kernels (`assistme_study/solver/_kernels.c`, built by "
+             "`pip install` where a C compiler exists) and the NumPy/SciPy reference "
+             "(`backend=\"numpy\"`) give the same maps, policies and iteration counts "
+             "(tests/test_solver_kernels.py); both are timed below.", ""]
 
     # 1. six paper maps, model building included ------------------------------------------
     am.solve_all()  # warm-up (imports, caches)
     med, times, maps = _median_time(am.solve_all, repeats)
+    am.solve_all(backend="numpy")
+    med_np, times_np, _ = _median_time(lambda: am.solve_all(backend="numpy"), repeats)
     lines += [
         "### Six paper maps (r = 1, policy iteration, model building included)",
         "",
-        f"Median of {repeats} runs: **{med:.3f} s** total for all six maps "
-        f"(target <= 0.25 s); runs: {', '.join(f'{t:.3f}' for t in times)} s.",
+        f"`solve_all()`, median of {repeats} runs: **{med * 1e3:.1f} ms** total for all six "
+        f"maps (target <= 250 ms; runs: {', '.join(f'{t * 1e3:.1f}' for t in times)} ms). "
+        f"NumPy reference backend in the same run: {med_np * 1e3:.1f} ms "
+        f"(compiled / NumPy = {med / med_np:.3f}, {med_np / med:.1f}× faster).",
         "",
         "| driver | penalty | mean J (s) | J(0,0) (s) | PI evaluations | excluded |",
         "|---|---|---|---|---|---|",
@@ -103,32 +133,39 @@ def solver_section(ctx: dict) -> str:
         "### Refinement: time and peak memory per map",
         "",
         "Driver supports unrefined (the drivers' values kept), single-cell terminal. Time: "
-        "`solve()` end to end, median of 3 runs (1 run at r = 8); peak memory: a separate "
-        "run under `tracemalloc` (peak of Python/numpy allocations during the solve; "
-        "tracemalloc slows the solve, so its time is not reported). Target: expert, "
-        "r = 8 in <= 30 s and <= 4 GB.",
+        "`solve()` end to end (model, reachability, PI), median of 3 runs (1 at r = 8). "
+        "Memory: the same map solved once more in a fresh interpreter; `peak RSS` is that "
+        "process's high-water mark (interpreter, numpy/scipy and a warm-up solve "
+        "included), `growth` how far this solve raised it (counts the compiled kernels' "
+        "allocations, which tracemalloc would not see). Target: expert, r = 8 in <= 30 s "
+        "and <= 4 GB.",
         "",
-        "| r | driver | penalty | states | controls | seconds | peak MiB | PI evaluations "
-        "| mean J (s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| r | driver | penalty | states | controls | seconds | peak RSS MiB | growth MiB "
+        "| PI evaluations | mean J (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    scaling: dict[int, float] = {1: maps[("expert", True)].timings["total"]}
-    state_counts = {1: maps[("expert", True)].J.size}
-    for r in refines:
+    scaling: dict[int, float] = {}
+    state_counts: dict[int, int] = {}
+    for r in (1, *refines):
         for d in am.PAPER_DRIVERS:
             for pen in (False, True):
-                if quick and r > 2 and d != "expert":
+                if (quick and r > 2 and d != "expert") or (r == 1 and not (d == "expert"
+                                                                           and pen)):
                     continue
+
                 def run(d=d, pen=pen, r=r):
                     return am.solve(d, penalty=pen, refine=r)
 
                 sec, _, m = _median_time(run, 3 if r < 8 else 1)
-                _, peak, _ = _peak_memory(run)
                 if d == "expert" and pen:
                     scaling[r] = sec
                     state_counts[r] = m.J.size
-                lines.append(f"| {r} | {d} | {pen} | {m.J.size} | {m.u.size} | {sec:.2f} | "
-                             f"{peak:.0f} | {m.iterations} | {m.mean_J:.4f} |")
+                if r == 1:
+                    continue
+                mem = _peak_rss(d, pen, r)
+                lines.append(f"| {r} | {d} | {pen} | {m.J.size} | {m.u.size} | {sec:.3f} | "
+                             f"{mem['peak']:.0f} | {mem['growth']:.0f} | {m.iterations} | "
+                             f"{m.mean_J:.4f} |")
     lines.append("")
     rs = sorted(scaling)
     if len(rs) >= 2:
@@ -137,9 +174,10 @@ def solver_section(ctx: dict) -> str:
         slope = float(np.polyfit(xs, ys, 1)[0])
         slope_hi = float(np.polyfit(xs[1:], ys[1:], 1)[0]) if len(rs) > 2 else math.nan
         lines += [
-            f"Scaling (expert, penalty, median solve time versus states, "
-            f"r = {', '.join(map(str, rs))}): time ∝ states^{slope:.2f} "
-            f"(fit over r >= 2: states^{slope_hi:.2f}).",
+            f"Scaling (expert, penalty, median `solve()` time versus states, "
+            f"r = {', '.join(map(str, rs))}: "
+            f"{', '.join(f'{scaling[r] * 1e3:.1f} ms' for r in rs)}): time ∝ "
+            f"states^{slope:.2f} (fit over r >= 2: states^{slope_hi:.2f}).",
             "",
         ]
 
@@ -158,29 +196,39 @@ def solver_section(ctx: dict) -> str:
             "warning, silenced); with discount 1 its stopping rule is span(V_n − V_{n−1}) "
             "< ε, used with ε = 1e-12. P is the list of per-control scipy.sparse matrices "
             "from `MDPModel.control_matrices()`. Its time includes building those matrices "
-            "and its own set-up; ours is `solve()` end to end (model, reachability, PI). "
-            "Median of 3 runs each.",
+            "and its own set-up, not our `build_model`; ours is `solve()` end to end "
+            "(grid, model, reachability, PI). The runs alternate: ours (compiled, median of "
+            "7), ours (NumPy backend, median of 3), then pymdptoolbox (median of 3; 1 run "
+            "where one takes over 10 s). Speed-up = pymdptoolbox / ours (compiled). "
+            "Target >= 10× at r = 1, 2, 4; same J to 1e-8.",
             "",
-            "| r | driver | penalty | states | ours (s) | pymdptoolbox VI (s) | VI iterations "
-            "| ours / theirs | max abs ΔJ |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| r | driver | penalty | states | ours (ms) | ours, NumPy (ms) "
+            "| pymdptoolbox VI (ms) | VI iterations | speed-up | max abs ΔJ |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
+        speedups = []
         for r in ((1, 2) if quick else (1, 2, 4)):
             for d, pen in (("expert", True), ("blind", False), ("naughty", True)):
-                if r == 4 and d == "blind":
-                    continue
                 ours, _, m = _median_time(lambda d=d, pen=pen, r=r: am.solve(d, penalty=pen,
-                                                                              refine=r), 3)
+                                                                              refine=r), 7)
+                ours_np, _, _ = _median_time(
+                    lambda d=d, pen=pen, r=r: am.solve(d, penalty=pen, refine=r,
+                                                       backend="numpy"), 3)
                 grid = am.make_grid(refine=r)
                 model = am.build_model(grid, am.DRIVERS[d], penalty=pen)
-                runs = [_pymdptoolbox_vi(model) for _ in range(3 if r < 4 else 1)]
+                runs = [_pymdptoolbox_vi(model)]
+                if runs[0][0] < 10:
+                    runs += [_pymdptoolbox_vi(model) for _ in range(2)]
                 theirs = statistics.median(t for t, _, _ in runs)
                 _, J_theirs, iters = runs[-1]
                 dj = float(np.nanmax(np.abs(J_theirs - m.J)))
-                lines.append(f"| {r} | {d} | {pen} | {m.J.size} | {ours:.3f} | {theirs:.3f} | "
-                             f"{iters} | {ours / theirs:.3f} (speed-up {theirs / ours:.2f}×) | "
-                             f"{dj:.1e} |")
-        lines.append("")
+                speedups.append(theirs / ours)
+                lines.append(f"| {r} | {d} | {pen} | {m.J.size} | {ours * 1e3:.1f} | "
+                             f"{ours_np * 1e3:.1f} | {theirs * 1e3:.1f} | {iters} | "
+                             f"**{theirs / ours:.1f}×** | {dj:.1e} |")
+        lines += ["", f"Smallest speed-up in this run: {min(speedups):.1f}× "
+                  f"({'target met' if min(speedups) >= 10 else 'TARGET MISSED'}"
+                  f"{'' if compiled else '; the compiled kernels are not installed'}).", ""]
 
     # 4. refinement study: mean J versus r, both terminal definitions ----------------------
     lines += [

@@ -17,6 +17,7 @@ from assistme_study.solver import (
     DRIVERS,
     DriverModel,
     TerminalSet,
+    _fast,
     backend_status,
     build_model,
     evaluate_policy,
@@ -25,7 +26,6 @@ from assistme_study.solver import (
     solve,
     solve_all,
 )
-from assistme_study.solver import _fast
 from assistme_study.solver import iterate as it
 
 needs_kernels = pytest.mark.skipif(not _fast.available(), reason=_fast.status())

@@ -18,6 +18,12 @@ SPEC_TABLE = {
 }
 
 
+def _steps_to_flat(trace, rel: float = 0.01) -> int:
+    """First policy-iteration step whose mean J is within ``rel`` of the final one."""
+    final = trace[-1]["mean_J"]
+    return next(t["iteration"] for t in trace if abs(t["mean_J"] - final) <= rel * abs(final))
+
+
 @register_section
 def solver_section(ctx: ReportContext) -> tuple[str, str]:
     """Cost maps of the paper's setting and how they compare with the paper's text."""
@@ -57,6 +63,11 @@ def solver_section(ctx: ReportContext) -> tuple[str, str]:
             plot_policies(maps, ctx.figure("solver_policies.png")),
             plot_convergence(maps, ctx.figure("solver_convergence.png"))]
     rel = [os.path.relpath(str(p), ctx.out) for p in figs]
+    iters_lo = min(m.iterations for m in maps.values())
+    iters_hi = max(m.iterations for m in maps.values())
+    flat = max(_steps_to_flat(m.trace) for m in maps.values())
+    paper_flat = ("the paper: flat after about four" if flat <= 4 else
+                  "the paper says about four: this model needs more")
     nopen = order[~order["penalty"]].iloc[0]
     ok = bool(summary["agrees_to_1e-3"].all())
     text = [
@@ -70,8 +81,12 @@ def solver_section(ctx: ReportContext) -> tuple[str, str]:
         f"{nopen['paper_ordering']}. With the published driver definitions the paper's "
         f"ordering does not follow from the model: the naughty child's demands (0.30 m/s "
         f"with probability 0.8) make it the slowest to bring to a safe stop, not the fastest.",
-        "Convergence: the mean of J per policy-iteration step is flat after about four "
-        "steps, as the paper says (table solver_convergence).",
+        f"Convergence: policy iteration starts from a proper policy found by backward "
+        f"reachability (in each state, of the controls that can lower the breadth-first "
+        f"distance to the terminal state, the one with the smallest expected distance) "
+        f"and stops after {iters_lo}-{iters_hi} evaluations; the mean of J per step is "
+        f"within 1% of its final value after at most {flat} steps ({paper_flat}; table "
+        f"solver_convergence, figure solver_convergence).",
         "Refinement: with a single-cell terminal state a finer grid shrinks the target, so J "
         "grows with r; with a terminal set of fixed physical size the refined maps resolve "
         "the same problem (table solver_refinement_blind).",

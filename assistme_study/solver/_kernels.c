@@ -448,21 +448,25 @@ HOT int amk_evaluate(i32 N, i32 n_x, i32 n_c, i32 nk, const i32 *X, const i32 *v
                      const u8 *active, const u8 *term, const i32 *policy, double *x,
                      i32 dense_max, double tol, i64 max_work, double *out, i64 *stats)
 {
+    typedef struct {
+        i32 index, low; /* Tarjan's numbers; index = DONE once the component is solved */
+    } node_t;
+    typedef struct {
+        i32 v, e; /* DFS frame: state and next edge */
+    } frame_t;
+    enum { UNSEEN = -1, DONE = INT32_MAX };
     int rc = -1;
     const i32 n_v = n_x ? N / n_x : 0;
     const i32 SINK = N; /* successors outside the active set: value 0 */
     i32 *succ = malloc(sizeof(i32) * (size_t)(N ? N : 1) * (size_t)(nk ? nk : 1));
-    i32 *index = malloc(sizeof(i32) * (size_t)(N ? N : 1));
-    i32 *low = malloc(sizeof(i32) * (size_t)(N ? N : 1));
+    node_t *nd = malloc(sizeof(node_t) * (size_t)(N ? N : 1));
+    frame_t *cs = malloc(sizeof(frame_t) * (size_t)(N ? N : 1));
     i32 *stk = malloc(sizeof(i32) * (size_t)(N ? N : 1));
-    i32 *cs = malloc(sizeof(i32) * (size_t)(N ? N : 1));
-    i32 *ce = malloc(sizeof(i32) * (size_t)(N ? N : 1));
     i32 *loc = malloc(sizeof(i32) * (size_t)(N ? N : 1));
-    u8 *onst = calloc((size_t)(N ? N : 1), 1);
     double *xv = malloc(sizeof(double) * ((size_t)N + 1)); /* x plus the sink */
     double *A = NULL, *rhs = NULL;
     stats[0] = stats[1] = stats[2] = stats[3] = 0;
-    if (!succ || !index || !low || !stk || !cs || !ce || !loc || !onst || !xv) goto done;
+    if (!succ || !nd || !cs || !stk || !loc || !xv) goto done;
     if (dense_max > 0) {
         A = malloc(sizeof(double) * (size_t)dense_max * (size_t)dense_max);
         rhs = malloc(sizeof(double) * (size_t)dense_max);
@@ -472,7 +476,7 @@ HOT int amk_evaluate(i32 N, i32 n_x, i32 n_c, i32 nk, const i32 *X, const i32 *v
         const i32 *vn = vnext + (i64)j * n_c;
         for (i32 i = 0; i < n_x; i++) {
             const i32 s = j * n_x + i;
-            index[s] = -1;
+            nd[s].index = UNSEEN;
             if (!active[s]) {
                 xv[s] = 0.0;
                 continue;
@@ -480,6 +484,7 @@ HOT int amk_evaluate(i32 N, i32 n_x, i32 n_c, i32 nk, const i32 *X, const i32 *v
             xv[s] = x[s];
             const i32 *cp = cidx + (i64)policy[s] * nk;
             const i32 xs = X[s];
+            i32 *ss = succ + (i64)s * nk;
             for (i32 k = 0; k < nk; k++) {
                 i32 t = vn[cp[k]] * n_x + xs;
                 if (!active[t]) {
@@ -489,7 +494,7 @@ HOT int amk_evaluate(i32 N, i32 n_x, i32 n_c, i32 nk, const i32 *X, const i32 *v
                     }
                     t = SINK;
                 }
-                succ[(i64)s * nk + k] = t;
+                ss[k] = t;
             }
         }
     }
@@ -497,39 +502,39 @@ HOT int amk_evaluate(i32 N, i32 n_x, i32 n_c, i32 nk, const i32 *X, const i32 *v
     i32 counter = 0, sp = 0;
     i64 work = 0;
     for (i32 root = 0; root < N; root++) {
-        if (!active[root] || index[root] >= 0) continue;
+        if (!active[root] || nd[root].index != UNSEEN) continue;
         i32 top = 0;
-        cs[0] = root;
-        ce[0] = 0;
-        index[root] = low[root] = counter++;
+        cs[0].v = root;
+        cs[0].e = 0;
+        nd[root].index = nd[root].low = counter++;
         stk[sp++] = root;
-        onst[root] = 1;
         while (top >= 0) {
-            const i32 v = cs[top];
-            const i32 e = ce[top];
+            const i32 v = cs[top].v;
+            const i32 e = cs[top].e;
             if (e < nk) {
-                ce[top] = e + 1;
+                cs[top].e = e + 1;
                 const i32 w = succ[(i64)v * nk + e];
                 if (w == SINK) continue;
-                if (index[w] < 0) {
-                    index[w] = low[w] = counter++;
+                const i32 iw = nd[w].index;
+                if (iw == UNSEEN) {
+                    nd[w].index = nd[w].low = counter++;
                     stk[sp++] = w;
-                    onst[w] = 1;
                     ++top;
-                    cs[top] = w;
-                    ce[top] = 0;
-                } else if (onst[w] && index[w] < low[v]) {
-                    low[v] = index[w];
+                    cs[top].v = w;
+                    cs[top].e = 0;
+                } else if (iw < nd[v].low) { /* on the stack (DONE never is) */
+                    nd[v].low = iw;
                 }
                 continue;
             }
             --top;
-            if (top >= 0 && low[v] < low[cs[top]]) low[cs[top]] = low[v];
-            if (low[v] != index[v]) continue;
+            const i32 lv = nd[v].low, iv = nd[v].index;
+            if (top >= 0 && lv < nd[cs[top].v].low) nd[cs[top].v].low = lv;
+            if (lv != iv) continue;
             const i32 *sv = succ + (i64)v * nk;
             if (stk[sp - 1] == v) { /* a single state: fold its self-loop */
                 --sp;
-                onst[v] = 0;
+                nd[v].index = DONE;
                 double pself = 0.0, acc = cost[v];
                 int exits = 0;
                 for (i32 k = 0; k < nk; k++) {
@@ -547,7 +552,9 @@ HOT int amk_evaluate(i32 N, i32 n_x, i32 n_c, i32 nk, const i32 *X, const i32 *v
                 xv[v] = acc / (1.0 - pself);
                 continue;
             }
-            /* a non-trivial component: stk[base .. sp-1], its members are on the stack */
+            /* a non-trivial component: stk[base .. sp-1]; a successor t is a member iff
+             * iv <= index[t] < DONE (on the stack above v) */
+#define MEMBER(t) ((t) != SINK && nd[t].index >= iv && nd[t].index != DONE)
             i32 base = sp - 1;
             while (stk[base] != v) base--;
             const i32 size = sp - base;
@@ -557,7 +564,7 @@ HOT int amk_evaluate(i32 N, i32 n_x, i32 n_c, i32 nk, const i32 *X, const i32 *v
             for (i32 q = base; q < sp && !exits; q++) {
                 const i32 *sq = succ + (i64)stk[q] * nk;
                 for (i32 k = 0; k < nk; k++)
-                    if (sq[k] == SINK || !onst[sq[k]]) exits = 1;
+                    if (!MEMBER(sq[k])) exits = 1;
             }
             if (!exits) {
                 rc = 2;
@@ -573,7 +580,7 @@ HOT int amk_evaluate(i32 N, i32 n_x, i32 n_c, i32 nk, const i32 *X, const i32 *v
                     rhs[q] = cost[st];
                     for (i32 k = 0; k < nk; k++) {
                         const i32 t = sq[k];
-                        if (t != SINK && onst[t]) A[(i64)q * size + loc[t]] -= prob[k];
+                        if (MEMBER(t)) A[(i64)q * size + loc[t]] -= prob[k];
                         else rhs[q] += prob[k] * xv[t];
                     }
                 }
@@ -621,7 +628,8 @@ HOT int amk_evaluate(i32 N, i32 n_x, i32 n_c, i32 nk, const i32 *X, const i32 *v
                     }
                 }
             }
-            for (i32 q = base; q < sp; q++) onst[stk[q]] = 0;
+#undef MEMBER
+            for (i32 q = base; q < sp; q++) nd[stk[q]].index = DONE;
             sp = base;
         }
     }
@@ -650,13 +658,10 @@ HOT int amk_evaluate(i32 N, i32 n_x, i32 n_c, i32 nk, const i32 *X, const i32 *v
     rc = 0;
 done:
     free(succ);
-    free(index);
-    free(low);
-    free(stk);
+    free(nd);
     free(cs);
-    free(ce);
+    free(stk);
     free(loc);
-    free(onst);
     free(xv);
     free(A);
     free(rhs);
