@@ -39,36 +39,48 @@ def _median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[fl
 
 
 _RSS_PROBE = """
-import json, resource, sys, time
+import json, time
 import assistme_study.solver as am
-grid = am.make_grid(refine={r})
+
+def status():
+    with open("/proc/self/status") as fh:
+        f = dict(line.split(":", 1) for line in fh)
+    return int(f["VmRSS"].split()[0]), int(f["VmHWM"].split()[0])
+
 am.solve("expert", penalty=False, refine=1, backend={backend!r})  # warm the imports
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+with open("/proc/self/clear_refs", "w") as fh:  # reset the high-water mark to VmRSS
+    fh.write("5")
+rss0, _ = status()
 t0 = time.perf_counter()
 m = am.solve({driver!r}, penalty={penalty!r}, refine={r}, backend={backend!r})
 sec = time.perf_counter() - t0
-after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(json.dumps({{"before_kib": before, "after_kib": after, "seconds": sec}}))
+_, hwm = status()
+print(json.dumps({{"rss0_kib": rss0, "hwm_kib": hwm, "seconds": sec}}))
 """
 
 
-def _peak_rss(driver: str, penalty: bool, r: int, backend: str = "auto") -> dict:
-    """Solve one map in a fresh interpreter; its peak resident set size (MiB).
+def _peak_rss(driver: str, penalty: bool, r: int, backend: str = "auto") -> dict | None:
+    """Solve one map in a fresh interpreter and read its peak resident set size (MiB).
 
-    ``peak`` is the process's high-water mark (interpreter and imports included);
-    ``growth`` is how far the solve raised it above the mark reached by the imports and a
-    warm-up solve of the paper grid. Unlike tracemalloc, this counts the compiled
-    kernels' own allocations.
+    The high-water mark is reset (``/proc/self/clear_refs``) after the imports and a
+    warm-up solve; ``peak`` is the process's mark after the solve (interpreter and
+    imports included), ``growth`` its rise above the resident size at the reset: the
+    memory the solve itself needed, the compiled kernels' allocations included (which
+    tracemalloc would not see). ``None`` where /proc does not provide this (not Linux).
     """
     import json
     import subprocess
 
     code = _RSS_PROBE.format(r=r, driver=driver, penalty=penalty, backend=backend)
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                         text=True).stdout
+    try:
+        out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                             text=True).stdout
+    except (subprocess.CalledProcessError, OSError):
+        return None
     row = json.loads(out.strip().splitlines()[-1])
-    return {"peak": row["after_kib"] / 1024, "growth": (row["after_kib"] - row["before_kib"])
-            / 1024, "seconds": row["seconds"]}
+    return {"peak": row["hwm_kib"] / 1024,
+            "growth": max(0, row["hwm_kib"] - row["rss0_kib"]) / 1024,
+            "seconds": row["seconds"]}
 
 
 def _pymdptoolbox_vi(model, epsilon: float = 1e-12, max_iter: int = 1_000_000):
@@ -100,7 +112,7 @@ def solver_section(ctx: dict) -> str:
     repeats = ctx.get("repeats", 7)
     compiled = _fast.available()
     lines = ["## Solver (issue 3 §4)", "",
-             f"Backend of `solve()` (`backend=\"auto\"`): {_fast.status()}. "
+             f"Backend of `solve()` (`backend=\"auto\"`): {_fast.describe('auto')}. "
              "The compiled kernels (`assistme_study/solver/_kernels.c`, built by "
              "`pip install` where a C compiler exists) and the NumPy/SciPy reference "
              "(`backend=\"numpy\"`) give the same maps, policies and iteration counts "
@@ -134,11 +146,11 @@ def solver_section(ctx: dict) -> str:
         "",
         "Driver supports unrefined (the drivers' values kept), single-cell terminal. Time: "
         "`solve()` end to end (model, reachability, PI), median of 3 runs (1 at r = 8). "
-        "Memory: the same map solved once more in a fresh interpreter; `peak RSS` is that "
-        "process's high-water mark (interpreter, numpy/scipy and a warm-up solve "
-        "included), `growth` how far this solve raised it (counts the compiled kernels' "
-        "allocations, which tracemalloc would not see). Target: expert, r = 8 in <= 30 s "
-        "and <= 4 GB.",
+        "Memory: the same map solved once more in a fresh interpreter whose resident-set "
+        "high-water mark is reset after the imports and a warm-up solve; `peak RSS` is "
+        "the mark after the solve (interpreter and numpy/scipy included), `growth` its "
+        "rise during the solve (the compiled kernels' allocations included, which "
+        "tracemalloc would not see). Target: expert, r = 8 in <= 30 s and <= 4 GB.",
         "",
         "| r | driver | penalty | states | controls | seconds | peak RSS MiB | growth MiB "
         "| PI evaluations | mean J (s) |",
@@ -162,9 +174,9 @@ def solver_section(ctx: dict) -> str:
                     state_counts[r] = m.J.size
                 if r == 1:
                     continue
-                mem = _peak_rss(d, pen, r)
+                mem = _peak_rss(d, pen, r) or {"peak": math.nan, "growth": math.nan}
                 lines.append(f"| {r} | {d} | {pen} | {m.J.size} | {m.u.size} | {sec:.3f} | "
-                             f"{mem['peak']:.0f} | {mem['growth']:.0f} | {m.iterations} | "
+                             f"{mem['peak']:.0f} | {mem['growth']:.1f} | {m.iterations} | "
                              f"{m.mean_J:.4f} |")
     lines.append("")
     rs = sorted(scaling)

@@ -188,14 +188,52 @@ done:
  * that every successor of (s, a) lies in S; the terminal states form layer 0; layer l
  * holds the states of S not yet reached that have a safe control with a successor in a
  * layer < l. Repeat with S = reached until S is stable. The BFS visits only the
- * predecessors of the last layer (reverse adjacency over the post-decision successors),
- * so a layer costs what its frontier touches, not a scan of all states. The initial
+ * predecessors of the last layer, so a layer costs what its frontier touches, not a scan
+ * of all states: while every control is safe (S = all states, the usual case) they are
+ * enumerated from the model's structure, otherwise from an explicit reverse adjacency
+ * over the post-decision successors. The initial
  * policy takes, among the safe controls with a successor in a lower layer, the one whose
  * expected successor layer is smallest (ties within rtol: preference order).
  *
  * Outputs: in_s [N] (the final S), safe [n_u * N], policy [N] (pref[0] on terminal and
  * unreached states), layer [N] (-1 where unreached).
  */
+/* Reverse adjacency (CSR by target) of the post-decision successors (s, m), m used. */
+static int build_adjacency(i32 N, i32 n_x, i32 n_c, i32 n_v, i32 n_used, const i32 *used,
+                           const i32 *X, const i32 *vnext, i32 **start_out, i32 **adj_out)
+{
+    i32 *start = calloc((size_t)N + 1, sizeof(i32));
+    i64 n_edges = (i64)n_used * N;
+    i32 *adj = malloc(sizeof(i32) * (size_t)(n_edges ? n_edges : 1));
+    i32 *fill = malloc(sizeof(i32) * (size_t)(N ? N : 1));
+    if (!start || !adj || !fill) {
+        free(start);
+        free(adj);
+        free(fill);
+        return -1;
+    }
+    for (i32 j = 0; j < n_v; j++) {
+        const i32 *vn = vnext + (i64)j * n_c;
+        for (i32 i = 0; i < n_x; i++) {
+            i32 xs = X[(i64)j * n_x + i];
+            for (i32 u = 0; u < n_used; u++) start[vn[used[u]] * n_x + xs + 1]++;
+        }
+    }
+    for (i32 t = 0; t < N; t++) start[t + 1] += start[t];
+    memcpy(fill, start, sizeof(i32) * (size_t)N);
+    for (i32 j = 0; j < n_v; j++) {
+        const i32 *vn = vnext + (i64)j * n_c;
+        for (i32 i = 0; i < n_x; i++) {
+            i32 s = j * n_x + i, xs = X[s];
+            for (i32 u = 0; u < n_used; u++) adj[fill[vn[used[u]] * n_x + xs]++] = s;
+        }
+    }
+    free(fill);
+    *start_out = start;
+    *adj_out = adj;
+    return 0;
+}
+
 HOT int amk_reach(i32 N, i32 n_x, i32 n_c, i32 n_u, i32 nk, const i32 *X, const i32 *vnext,
               const i32 *cidx,
               const double *prob, const i32 *pref, const u8 *term, double rtol, u8 *in_s,
@@ -203,7 +241,8 @@ HOT int amk_reach(i32 N, i32 n_x, i32 n_c, i32 n_u, i32 nk, const i32 *X, const 
 {
     int rc = -1;
     i32 *used = NULL, *start = NULL, *adj = NULL, *lay = NULL, *mark = NULL;
-    i32 *front = NULL, *cand = NULL, *newl = NULL, *newa = NULL;
+    i32 *front = NULL, *cand = NULL, *newl = NULL;
+    i32 *prs = NULL, *lastj = NULL, *prow = NULL, *cst = NULL;
     u8 *is_used = calloc((size_t)n_c, 1);
     if (!is_used) goto done;
     i32 n_used = 0;
@@ -214,37 +253,58 @@ HOT int amk_reach(i32 N, i32 n_x, i32 n_c, i32 n_u, i32 nk, const i32 *X, const 
     for (i32 m = 0; m < n_c; m++)
         if (is_used[m]) used[n_used++] = m;
 
-    /* reverse adjacency (CSR by target) of the post-decision successors */
-    start = calloc((size_t)N + 1, sizeof(i32));
-    i64 n_edges = (i64)n_used * N;
-    adj = malloc(sizeof(i32) * (size_t)(n_edges ? n_edges : 1));
-    lay = malloc(sizeof(i32) * (size_t)N);
-    mark = malloc(sizeof(i32) * (size_t)N);
-    front = malloc(sizeof(i32) * (size_t)N);
-    cand = malloc(sizeof(i32) * (size_t)N);
-    newl = malloc(sizeof(i32) * (size_t)N);
-    newa = malloc(sizeof(i32) * (size_t)N);
-    if (!start || !adj || !lay || !mark || !front || !cand || !newl || !newa) goto done;
+    lay = malloc(sizeof(i32) * (size_t)(N ? N : 1));
+    mark = malloc(sizeof(i32) * (size_t)(N ? N : 1));
+    front = malloc(sizeof(i32) * (size_t)(N ? N : 1));
+    cand = malloc(sizeof(i32) * (size_t)(N ? N : 1));
+    newl = malloc(sizeof(i32) * (size_t)(N ? N : 1));
+    if (!lay || !mark || !front || !cand || !newl) goto done;
     const i32 n_v = n_x ? N / n_x : 0;
-    for (i32 j = 0; j < n_v; j++) {
-        const i32 *vn = vnext + (i64)j * n_c;
-        for (i32 i = 0; i < n_x; i++) {
-            i32 xs = X[(i64)j * n_x + i];
-            for (i32 u = 0; u < n_used; u++) start[vn[used[u]] * n_x + xs + 1]++;
+
+    /* Predecessors by structure: the rows j that reach row j' (vnext[j, m] = j' for a
+     * used m), and in each row the columns that X maps onto a column c, a contiguous
+     * range [cst[j][c], cst[j][c+1]) because x' = clip(x + v dt) is non-decreasing in x.
+     * Should X not be monotone in a row, the BFS uses an explicit reverse adjacency. */
+    int monotone = 1;
+    prs = calloc((size_t)n_v + 1, sizeof(i32));
+    lastj = malloc(sizeof(i32) * (size_t)(n_v ? n_v : 1));
+    prow = malloc(sizeof(i32) * (size_t)(n_v ? n_v : 1) * (size_t)(n_used ? n_used : 1));
+    cst = malloc(sizeof(i32) * (size_t)(n_v ? n_v : 1) * ((size_t)n_x + 1));
+    if (!prs || !lastj || !prow || !cst) goto done;
+    for (i32 j = 0; j < n_v && monotone; j++) {
+        const i32 *Xr = X + (i64)j * n_x;
+        i32 *cr = cst + (i64)j * (n_x + 1);
+        for (i32 i = 1; i < n_x; i++)
+            if (Xr[i] < Xr[i - 1]) monotone = 0;
+        i32 i = 0;
+        for (i32 c = 0; c <= n_x; c++) {
+            while (i < n_x && Xr[i] < c) i++;
+            cr[c] = i;
         }
     }
-    for (i32 t = 0; t < N; t++) start[t + 1] += start[t];
-    {
-        i32 *fill = malloc(sizeof(i32) * (size_t)(N ? N : 1));
-        if (!fill) goto done;
-        memcpy(fill, start, sizeof(i32) * (size_t)N);
-        for (i32 j = 0; j < n_v; j++) {
-            const i32 *vn = vnext + (i64)j * n_c;
-            for (i32 i = 0; i < n_x; i++) {
-                i32 s = j * n_x + i, xs = X[s];
-                for (i32 u = 0; u < n_used; u++) adj[fill[vn[used[u]] * n_x + xs]++] = s;
+    for (i32 q = 0; q < n_v; q++) lastj[q] = -1;
+    for (i32 j = 0; j < n_v; j++)
+        for (i32 u = 0; u < n_used; u++) {
+            i32 jp = vnext[(i64)j * n_c + used[u]];
+            if (lastj[jp] != j) {
+                lastj[jp] = j;
+                prs[jp + 1]++;
             }
         }
+    for (i32 q = 0; q < n_v; q++) prs[q + 1] += prs[q];
+    {
+        i32 *fill = malloc(sizeof(i32) * (size_t)(n_v ? n_v : 1));
+        if (!fill) goto done;
+        memcpy(fill, prs, sizeof(i32) * (size_t)(n_v ? n_v : 1));
+        for (i32 q = 0; q < n_v; q++) lastj[q] = -1;
+        for (i32 j = 0; j < n_v; j++)
+            for (i32 u = 0; u < n_used; u++) {
+                i32 jp = vnext[(i64)j * n_c + used[u]];
+                if (lastj[jp] != j) {
+                    lastj[jp] = j;
+                    prow[fill[jp]++] = j;
+                }
+            }
         free(fill);
     }
 
@@ -280,20 +340,36 @@ HOT int amk_reach(i32 N, i32 n_x, i32 n_c, i32 n_u, i32 nk, const i32 *X, const 
                 lay[s] = INT32_MAX;
             }
         }
+        if (!all_in || !monotone) {
+            if (!start && build_adjacency(N, n_x, n_c, n_v, n_used, used, X, vnext, &start,
+                                          &adj))
+                goto done;
+        }
         if (all_in) {
             /* every control safe: a predecessor of the frontier is reached at once */
-            const i32 SKIP = INT32_MAX - 1;
-            for (i32 s = 0; s < N; s++)
-                if (!term[s] && !in_s[s]) lay[s] = SKIP;
             for (i32 l = 1; nfront > 0; l++) {
                 i32 nnew = 0;
                 for (i32 f = 0; f < nfront; f++) {
                     const i32 t = front[f];
-                    for (i32 e = start[t]; e < start[t + 1]; e++) {
-                        const i32 s = adj[e];
-                        if (lay[s] != INT32_MAX) continue;
-                        lay[s] = l;
-                        newl[nnew++] = s;
+                    if (monotone) {
+                        const i32 jp = t / n_x, ip = t - jp * n_x;
+                        for (i32 e = prs[jp]; e < prs[jp + 1]; e++) {
+                            const i32 j = prow[e];
+                            const i32 *cr = cst + (i64)j * (n_x + 1);
+                            for (i32 i = cr[ip]; i < cr[ip + 1]; i++) {
+                                const i32 s = j * n_x + i;
+                                if (lay[s] != INT32_MAX) continue;
+                                lay[s] = l;
+                                newl[nnew++] = s;
+                            }
+                        }
+                    } else {
+                        for (i32 e = start[t]; e < start[t + 1]; e++) {
+                            const i32 s = adj[e];
+                            if (lay[s] != INT32_MAX) continue;
+                            lay[s] = l;
+                            newl[nnew++] = s;
+                        }
                     }
                 }
                 i32 *tmp = front;
@@ -301,8 +377,6 @@ HOT int amk_reach(i32 N, i32 n_x, i32 n_c, i32 n_u, i32 nk, const i32 *X, const 
                 newl = tmp;
                 nfront = nnew;
             }
-            for (i32 s = 0; s < N; s++)
-                if (lay[s] == SKIP) lay[s] = INT32_MAX;
         }
         for (i32 l = 1; !all_in && nfront > 0; l++) {
             i32 ncand = 0;
@@ -380,7 +454,10 @@ done:
     free(front);
     free(cand);
     free(newl);
-    free(newa);
+    free(prs);
+    free(lastj);
+    free(prow);
+    free(cst);
     return rc;
 }
 
