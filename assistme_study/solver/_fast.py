@@ -47,7 +47,7 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
     source = Path(__file__).with_name("_kernels.c")
     if source.exists():  # a source checkout: the build must match the source
         digest = hashlib.sha256(source.read_bytes()).hexdigest()
-        if built != digest and not os.environ.get("AMK_SKIP_HASH"):
+        if built != digest:
             return None, (f"{spec.origin} is stale (built from another _kernels.c; "
                           "reinstall, e.g. `make install`): NumPy backend")
     lib.amk_reach.restype = ctypes.c_int

@@ -1,4 +1,11 @@
-"""Policy iteration and value iteration for the stochastic shortest-path problem."""
+"""Policy iteration and value iteration for the stochastic shortest-path problem.
+
+Two implementations of the same algorithms: NumPy / SciPy (the reference, always
+available) and compiled C kernels (``_kernels.c`` through :mod:`._fast`, built at install
+when a C compiler is present). ``backend="auto"`` takes the kernels when they are
+installed; both give the same reachability sets, initial policy, policies, iteration
+counts and traces, and values to rounding (``tests/test_solver_kernels.py``).
+"""
 
 from __future__ import annotations
 
