@@ -282,29 +282,25 @@ HOT int amk_reach(i32 N, i32 n_x, i32 n_c, i32 n_u, i32 nk, const i32 *X, const 
             cr[c] = i;
         }
     }
-    for (i32 q = 0; q < n_v; q++) lastj[q] = -1;
-    for (i32 j = 0; j < n_v; j++)
-        for (i32 u = 0; u < n_used; u++) {
-            i32 jp = vnext[(i64)j * n_c + used[u]];
-            if (lastj[jp] != j) {
-                lastj[jp] = j;
-                prs[jp + 1]++;
-            }
-        }
-    for (i32 q = 0; q < n_v; q++) prs[q + 1] += prs[q];
     {
+        /* CSR of the distinct (j', j) pairs: pass 0 counts, pass 1 fills */
         i32 *fill = malloc(sizeof(i32) * (size_t)(n_v ? n_v : 1));
         if (!fill) goto done;
-        memcpy(fill, prs, sizeof(i32) * (size_t)(n_v ? n_v : 1));
-        for (i32 q = 0; q < n_v; q++) lastj[q] = -1;
-        for (i32 j = 0; j < n_v; j++)
-            for (i32 u = 0; u < n_used; u++) {
-                i32 jp = vnext[(i64)j * n_c + used[u]];
-                if (lastj[jp] != j) {
-                    lastj[jp] = j;
-                    prow[fill[jp]++] = j;
-                }
+        for (int pass = 0; pass < 2; pass++) {
+            if (pass) {
+                for (i32 q = 0; q < n_v; q++) prs[q + 1] += prs[q];
+                memcpy(fill, prs, sizeof(i32) * (size_t)(n_v ? n_v : 1));
             }
+            for (i32 q = 0; q < n_v; q++) lastj[q] = -1;
+            for (i32 j = 0; j < n_v; j++)
+                for (i32 u = 0; u < n_used; u++) {
+                    const i32 jp = vnext[(i64)j * n_c + used[u]];
+                    if (lastj[jp] == j) continue;
+                    lastj[jp] = j;
+                    if (pass) prow[fill[jp]++] = j;
+                    else prs[jp + 1]++;
+                }
+        }
         free(fill);
     }
 
