@@ -83,12 +83,17 @@ def _peak_rss(driver: str, penalty: bool, r: int, backend: str = "auto") -> dict
             "seconds": row["seconds"]}
 
 
-def _pymdptoolbox_vi(model, epsilon: float = 1e-12, max_iter: int = 1_000_000):
-    """pymdptoolbox ValueIteration on the identical MDP; returns (seconds, J, iterations)."""
+def _pymdptoolbox_vi(driver: str, penalty: bool, refine: int, epsilon: float = 1e-12,
+                     max_iter: int = 1_000_000):
+    """pymdptoolbox ValueIteration on the identical MDP, end to end like ``solve()``: from
+    the problem (grid, driver, costs) to J. Returns (seconds, J, iterations, model)."""
     import mdptoolbox.mdp as mdp
     import mdptoolbox.util as util
 
+    from assistme_study import solver as am
+
     t0 = time.perf_counter()
+    model = am.build_model(am.make_grid(refine=refine), am.DRIVERS[driver], penalty=penalty)
     P = model.control_matrices()
     R = -np.repeat(model.cost.ravel()[:, None], len(P), axis=1)
     check, util.check = util.check, (lambda *a, **k: None)  # == skip_check=True (newer API)
@@ -100,7 +105,7 @@ def _pymdptoolbox_vi(model, epsilon: float = 1e-12, max_iter: int = 1_000_000):
     finally:
         util.check = check
     sec = time.perf_counter() - t0
-    return sec, -np.asarray(vi.V).reshape(model.shape), vi.iter
+    return sec, -np.asarray(vi.V).reshape(model.shape), vi.iter, model
 
 
 def solver_section(ctx: dict) -> str:
@@ -207,37 +212,54 @@ def solver_section(ctx: dict) -> str:
             "reward 0 (P[u][T, T] = 1). Discount 1 is accepted (it prints a convergence "
             "warning, silenced); with discount 1 its stopping rule is span(V_n − V_{n−1}) "
             "< ε, used with ε = 1e-12. P is the list of per-control scipy.sparse matrices "
-            "from `MDPModel.control_matrices()`. Its time includes building those matrices "
-            "and its own set-up, not our `build_model`; ours is `solve()` end to end "
-            "(grid, model, reachability, PI). The runs alternate: ours (compiled, median of "
-            "7), ours (NumPy backend, median of 3), then pymdptoolbox (median of 3; 1 run "
-            "where one takes over 10 s). Speed-up = pymdptoolbox / ours (compiled). "
-            "Target >= 10× at r = 1, 2, 4; same J to 1e-8.",
+            "from `MDPModel.control_matrices()`. Both sides are timed end to end from the "
+            "same problem description (grid, driver, costs) to J: theirs builds the grid "
+            "and the model (`build_model`), then P and R, then runs; ours is `solve()` "
+            "(grid, model, reachability, PI). Ours with the NumPy backend: median of 3. "
+            "Then interleaved rounds, each three runs of ours (compiled, their median) and "
+            "one of pymdptoolbox: 5 rounds (3 where one pymdptoolbox run takes over 2 s, 1 "
+            "over 20 s), so that drift of this shared machine's speed, which moves single "
+            "timings by up to 2× from minute to minute, hits both sides alike. Speed-up = "
+            "median pymdptoolbox / median ours (compiled), with the range of the per-round "
+            "ratios. Target >= 10× at r = 1, 2, 4; same J to 1e-8.",
             "",
             "| r | driver | penalty | states | ours (ms) | ours, NumPy (ms) "
-            "| pymdptoolbox VI (ms) | VI iterations | speed-up | max abs ΔJ |",
+            "| pymdptoolbox VI (ms) | VI iterations | speed-up (per-round range) "
+            "| max abs ΔJ |",
             "|---|---|---|---|---|---|---|---|---|---|",
         ]
         speedups = []
         for r in ((1, 2) if quick else (1, 2, 4)):
             for d, pen in (("expert", True), ("blind", False), ("naughty", True)):
-                ours, _, m = _median_time(lambda d=d, pen=pen, r=r: am.solve(d, penalty=pen,
-                                                                              refine=r), 7)
+                def ours_run(d=d, pen=pen, r=r):
+                    return am.solve(d, penalty=pen, refine=r)
+
                 ours_np, _, _ = _median_time(
                     lambda d=d, pen=pen, r=r: am.solve(d, penalty=pen, refine=r,
                                                        backend="numpy"), 3)
-                grid = am.make_grid(refine=r)
-                model = am.build_model(grid, am.DRIVERS[d], penalty=pen)
-                runs = [_pymdptoolbox_vi(model)]
-                if runs[0][0] < 10:
-                    runs += [_pymdptoolbox_vi(model) for _ in range(2)]
-                theirs = statistics.median(t for t, _, _ in runs)
-                _, J_theirs, iters = runs[-1]
+                # interleaved rounds (ours x3, theirs x1), so that drift of the machine's
+                # speed hits both sides alike
+                mine, theirs_t, ratios = [], [], []
+                rounds, first = 5, None
+                for i in range(rounds):
+                    t_ours, _, m = _median_time(ours_run, 3)
+                    t_theirs, J_theirs, iters, _ = _pymdptoolbox_vi(d, pen, r)
+                    mine.append(t_ours)
+                    theirs_t.append(t_theirs)
+                    ratios.append(t_theirs / t_ours)
+                    first = t_theirs if first is None else first
+                    if i == 0 and first > 2:
+                        rounds = 3 if first < 20 else 1
+                    if i + 1 >= rounds:
+                        break
+                ours = statistics.median(mine)
+                theirs = statistics.median(theirs_t)
                 dj = float(np.nanmax(np.abs(J_theirs - m.J)))
                 speedups.append(theirs / ours)
                 lines.append(f"| {r} | {d} | {pen} | {m.J.size} | {ours * 1e3:.1f} | "
                              f"{ours_np * 1e3:.1f} | {theirs * 1e3:.1f} | {iters} | "
-                             f"**{theirs / ours:.1f}×** | {dj:.1e} |")
+                             f"**{theirs / ours:.1f}×** ({min(ratios):.1f}–{max(ratios):.1f}, "
+                             f"{len(ratios)} rounds) | {dj:.1e} |")
         lines += ["", f"Smallest speed-up in this run: {min(speedups):.1f}× "
                   f"({'target met' if min(speedups) >= 10 else 'TARGET MISSED'}"
                   f"{'' if compiled else '; the compiled kernels are not installed'}).", ""]
