@@ -240,3 +240,69 @@ def test_saved_map_records_its_backend(tmp_path):
     m = solve("blind", penalty=False, terminal=TerminalSet("physical"))
     back = CostMap.load(m.save(tmp_path / "m.npz"))
     assert back.backend == m.backend == "c"
+
+
+def _two_cycle_model():
+    """Four states: from (0, 0) and (0, 1) control 0 keeps the row and swaps the column
+    (a closed two-state class), control 1 heads for the terminal state (1, 1)."""
+    import types
+
+    from assistme_study.solver.model import MDPModel
+
+    grid = types.SimpleNamespace(n_x=2, n_v=2, n_u=2, shape=(2, 2), n_states=4)
+    X = np.array([[1, 0], [1, 1]])
+    V_next = np.array([[0, 1], [1, 1]])  # requested speed 0: same row, 1: row 1
+    c_index = np.array([[0], [1]])
+    mix = np.eye(2)
+    term = np.array([[False, False], [False, True]])
+    cost = np.where(term, 0.0, 1.0)
+    return MDPModel(grid, DriverModel("one", [0.0], [1.0]), False, 0.0, None, X,
+                    np.array([0.0, 1.0]), c_index, V_next, mix, term, cost, np.array([0, 1]))
+
+
+@pytest.mark.parametrize("backend", ["numpy", "c"])
+def test_closed_class_is_reported_as_singular(backend):
+    # found by a reviewer's fuzzing: the NumPy path used to return huge finite values
+    # for a closed class inside a non-trivial strong component
+    if backend == "c" and not _fast.available():
+        pytest.skip(_fast.status())
+    model = _two_cycle_model()
+    reach = reachability(model, backend=backend)
+    assert reach.active.sum() == 3  # every state can reach the terminal state
+    pol = np.array([[0, 0], [0, 0]])  # (0,0) <-> (0,1) forever
+    if backend == "numpy":
+        with pytest.raises(SolverError, match="never reaches"):
+            evaluate_policy(model, pol, reach.active)
+    else:
+        kern = _fast.Kernels(model)
+        kern.bind(reach.active, reach.safe)
+        status, res, _, _ = kern.evaluate(pol.ravel().astype(np.int32), np.zeros(4), 1e-12,
+                                          10**6)
+        assert status == 2 and np.isnan(res)
+    # policy iteration from the proper BFS policy solves it: J = 2 steps, 1 step, 1 step
+    res = it.policy_iteration(model, reach=reach, backend=backend)
+    np.testing.assert_allclose(res.J, [[1.0, 2.0], [1.0, 0.0]])
+
+
+@needs_kernels
+def test_kernel_wrappers_check_their_arrays():
+    model = build_model(make_grid(), DRIVERS["expert"], penalty=True)
+    reach = reachability(model)
+    kern = _fast.Kernels(model)
+    kern.bind(reach.active, reach.safe)
+    pol = reach.policy.ravel().astype(np.int32)
+    x = np.zeros(model.n_states)
+    with pytest.raises(ValueError, match="int32"):
+        kern.evaluate(pol.astype(np.int64), x, 1e-12, 10**6)
+    with pytest.raises(ValueError, match="float64"):
+        kern.evaluate(pol, x.astype(np.float32), 1e-12, 10**6)
+    with pytest.raises(ValueError, match="entries"):
+        kern.evaluate(pol, x[:-1].copy(), 1e-12, 10**6)
+    bad = pol.copy()
+    bad[np.flatnonzero(reach.active.ravel())[0]] = model.grid.n_u
+    with pytest.raises(ValueError, match="control indices"):
+        kern.evaluate(bad, x, 1e-12, 10**6)
+    with pytest.raises(ValueError, match="control indices"):
+        kern.policy_iteration(bad, x, 1e-12, 1e-12, 10**6, 5)
+    with pytest.raises(ValueError, match="qmin"):
+        kern.improve(x, pol, np.zeros(3), 1e-12)

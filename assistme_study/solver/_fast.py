@@ -116,6 +116,16 @@ def _p(a: np.ndarray) -> int:
     return a.ctypes.data
 
 
+def _arg(a: np.ndarray, dtype, n: int, name: str, write: bool = True) -> np.ndarray:
+    """``a`` itself if C may read (and, with ``write``, write) it as a C-contiguous
+    ``dtype`` array of ``n`` entries; ValueError otherwise (C would not check)."""
+    if not (isinstance(a, np.ndarray) and a.dtype == dtype and a.size == n
+            and a.flags.c_contiguous and (a.flags.writeable or not write)):
+        raise ValueError(f"{name} must be a{' writeable' if write else ''} C-contiguous "
+                         f"{np.dtype(dtype).name} array of {n} entries")
+    return a
+
+
 class Kernels:
     """The kernels bound to one model: its arrays converted once, in the layouts C reads."""
 
@@ -137,6 +147,16 @@ class Kernels:
         self.pref = np.ascontiguousarray(model.preference, dtype=_I32)
         self.cost = np.ascontiguousarray(model.cost.ravel(), dtype=float)
         self.term = np.ascontiguousarray(model.terminal_mask.ravel(), dtype=np.uint8)
+
+    def _policy(self, policy: np.ndarray) -> np.ndarray:
+        """Check a policy before C indexes with it: int32, N entries, controls in range
+        on the active states (elsewhere it is not read)."""
+        _arg(policy, _I32, self.N, "policy")
+        on = policy[self.active.view(bool)]
+        if on.size and (on.min() < 0 or on.max() >= self.n_u):
+            raise ValueError(f"policy: control indices must be in [0, {self.n_u}) on the "
+                             "solvable states")
+        return policy
 
     def reach(self, rtol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Return (in_s bool [N], safe bool [n_u, N] (a view of a state-major array),
@@ -171,8 +191,10 @@ class Kernels:
         Gauss-Seidel budget ran out. stats[3] = 1 flags a value that is not finite and
         positive.
         """
-        out = np.empty(2)
-        stats = np.empty(4, dtype=np.int64)
+        policy = self._policy(policy)
+        _arg(x, np.float64, self.N, "x")
+        out = np.full(2, np.nan)
+        stats = np.zeros(4, dtype=np.int64)
         rc = self.lib.amk_evaluate(self.N, self.n_x, self.n_c, self.nk, _p(self.X),
                                    _p(self.vnext), _p(self.cidx), _p(self.prob),
                                    _p(self.cost), _p(self.active), _p(self.term), _p(policy),
@@ -188,6 +210,8 @@ class Kernels:
         (float [N], in place). Returns (status, trace rows, residual, sum of x): status
         0 stable, 4 max_iter reached, 3 an evaluation for the caller to redo, 1 / 2 / 5
         improper (see ``_kernels.c``)."""
+        policy = self._policy(policy)
+        _arg(x, np.float64, self.N, "x")
         means = np.empty(max(max_iter, 1))
         changed = np.empty(max(max_iter, 1), dtype=np.int64)
         iters = _I32C(0)
@@ -210,6 +234,10 @@ class Kernels:
         """Greedy step on ``J`` (float [N], NaN read as 0): writes the new controls into
         ``policy`` (int32 [N]) and min_u Q into ``qmin`` on the active states, in place.
         Returns the number of active states whose control changed."""
+        J = np.ascontiguousarray(J, dtype=np.float64).ravel()
+        _arg(J, np.float64, self.N, "J", write=False)
+        _arg(policy, _I32, self.N, "policy")
+        _arg(qmin, np.float64, self.N, "qmin")
         changed = self.lib.amk_improve(self.N, self.n_x, self.n_c, self.n_u, self.nk,
                                        _p(self.X), _p(self.vnext), _p(self.cidx),
                                        _p(self.prob), _p(self.cost), _p(self.active),

@@ -32,9 +32,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* Hot loops get AVX2 / AVX-512 clones picked at load time (GCC on x86-64 with ifunc);
- * elsewhere they are plain C. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+/* Hot loops get AVX2 / AVX-512 clones picked at load time (GCC on x86-64 glibc, which has
+ * ifunc); elsewhere they are plain C. With -ffp-contract=off (setup.py) every clone rounds
+ * alike, so the results do not depend on the processor. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__)
 #define HOT __attribute__((target_clones("avx512f", "avx2", "default")))
 #else
 #define HOT
@@ -200,12 +201,12 @@ done:
  */
 /* Reverse adjacency (CSR by target) of the post-decision successors (s, m), m used. */
 static int build_adjacency(i32 N, i32 n_x, i32 n_c, i32 n_v, i32 n_used, const i32 *used,
-                           const i32 *X, const i32 *vnext, i32 **start_out, i32 **adj_out)
+                           const i32 *X, const i32 *vnext, i64 **start_out, i32 **adj_out)
 {
-    i32 *start = calloc((size_t)N + 1, sizeof(i32));
+    i64 *start = calloc((size_t)N + 1, sizeof(i64)); /* n_used * N may pass 2^31 */
     i64 n_edges = (i64)n_used * N;
     i32 *adj = malloc(sizeof(i32) * (size_t)(n_edges ? n_edges : 1));
-    i32 *fill = malloc(sizeof(i32) * (size_t)(N ? N : 1));
+    i64 *fill = malloc(sizeof(i64) * (size_t)(N ? N : 1));
     if (!start || !adj || !fill) {
         free(start);
         free(adj);
@@ -220,7 +221,7 @@ static int build_adjacency(i32 N, i32 n_x, i32 n_c, i32 n_v, i32 n_used, const i
         }
     }
     for (i32 t = 0; t < N; t++) start[t + 1] += start[t];
-    memcpy(fill, start, sizeof(i32) * (size_t)N);
+    memcpy(fill, start, sizeof(i64) * (size_t)N);
     for (i32 j = 0; j < n_v; j++) {
         const i32 *vn = vnext + (i64)j * n_c;
         for (i32 i = 0; i < n_x; i++) {
@@ -240,7 +241,8 @@ HOT int amk_reach(i32 N, i32 n_x, i32 n_c, i32 n_u, i32 nk, const i32 *X, const 
               u8 *safe, i32 *policy, i32 *layer)
 {
     int rc = -1;
-    i32 *used = NULL, *start = NULL, *adj = NULL, *lay = NULL, *mark = NULL;
+    i64 *start = NULL;
+    i32 *used = NULL, *adj = NULL, *lay = NULL, *mark = NULL;
     i32 *front = NULL, *cand = NULL, *newl = NULL;
     i32 *prs = NULL, *lastj = NULL, *prow = NULL, *cst = NULL;
     u8 *is_used = calloc((size_t)n_c, 1);
@@ -360,7 +362,7 @@ HOT int amk_reach(i32 N, i32 n_x, i32 n_c, i32 n_u, i32 nk, const i32 *X, const 
                             }
                         }
                     } else {
-                        for (i32 e = start[t]; e < start[t + 1]; e++) {
+                        for (i64 e = start[t]; e < start[t + 1]; e++) {
                             const i32 s = adj[e];
                             if (lay[s] != INT32_MAX) continue;
                             lay[s] = l;
@@ -378,7 +380,7 @@ HOT int amk_reach(i32 N, i32 n_x, i32 n_c, i32 n_u, i32 nk, const i32 *X, const 
             i32 ncand = 0;
             for (i32 f = 0; f < nfront; f++) {
                 i32 t = front[f];
-                for (i32 e = start[t]; e < start[t + 1]; e++) {
+                for (i64 e = start[t]; e < start[t + 1]; e++) {
                     i32 s = adj[e];
                     if (lay[s] != INT32_MAX || !in_s[s] || term[s] || mark[s] == l) continue;
                     mark[s] = l;

@@ -295,6 +295,10 @@ def _evaluate(model, policy, active, tol, x0, method, topo):
     if not (np.all(np.isfinite(xa)) and np.all(xa > 0)) or not np.isfinite(res):
         raise SolverError("policy evaluation gave non-finite or non-positive costs: the "
                           "policy is improper or the system is singular")
+    if not res < tol:
+        raise SolverError(f"policy evaluation left a residual of {res:.3g} (tolerance "
+                          f"{tol:.3g}): the system is singular or too ill-conditioned; the "
+                          "policy is improper")
     J = np.full(n, np.nan)
     J[act] = xa
     J[model.terminal_mask.ravel()] = 0.0
@@ -459,6 +463,9 @@ class _TopoSolver:
             c = colp[s0:s1]
             d = datap[s0:s1]
             inside = (c >= s0) & (c < s1)
+            if not np.any(~inside & (d != 0.0)):  # no edge leaves it: never terminates
+                raise SolverError("singular policy-evaluation system (improper policy): a "
+                                  "set of states never reaches the terminal state")
             up = np.where(inside, 0.0, d)
             r = bp[s0:s1] - (up * x[np.where(inside, 0, c)]).sum(axis=1)
             xs = _block_solve(d, c - s0, inside)(r)
