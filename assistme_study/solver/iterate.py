@@ -633,8 +633,7 @@ class _CImprover:
     def __call__(self, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return (greedy policy, min_u Q); outside the active set: pref[0] and 0."""
         pol = self.base.copy()
-        x = np.ascontiguousarray(J, dtype=float).ravel()
-        self.kern.improve(x, pol, self.qmin, TIE_RTOL)
+        self.kern.improve(J, pol, self.qmin, TIE_RTOL)
         return pol.reshape(self.shape).astype(np.intp), self.qmin.reshape(self.shape).copy()
 
 
@@ -706,6 +705,14 @@ def policy_iteration(
 
 #: Work budget of the compiled Gauss-Seidel, in state updates per state of the model.
 _GS_WORK_PER_STATE = 2000
+#: The kernel's error statuses (``_kernels.c``) as the NumPy path words them.
+_KERNEL_ERRORS = {
+    1: "the policy leaves the solvable set: it is improper",
+    2: "singular policy-evaluation system (improper policy): a set of states never "
+       "reaches the terminal state",
+    5: "policy evaluation gave non-finite or non-positive costs: the policy is improper or "
+       "the system is singular",
+}
 
 
 def _pi_compiled(model: MDPModel, reach: Reachability, max_iter: int, eval_method: str):
@@ -734,14 +741,8 @@ def _pi_compiled(model: MDPModel, reach: Reachability, max_iter: int, eval_metho
         trace += rows
         if status in (0, 4):
             break
-        if status == 1:
-            raise SolverError("the policy leaves the solvable set: it is improper")
-        if status == 2:
-            raise SolverError("singular policy-evaluation system (improper policy): a set "
-                              "of states never reaches the terminal state")
-        if status == 5:
-            raise SolverError("policy evaluation gave non-finite or non-positive costs: the "
-                              "policy is improper or the system is singular")
+        if status in _KERNEL_ERRORS:
+            raise SolverError(_KERNEL_ERRORS[status])
         # status 3: this evaluation by the NumPy path, then one improvement here
         if topo is None:
             topo = _TopoSolver(model, act)
@@ -753,10 +754,7 @@ def _pi_compiled(model: MDPModel, reach: Reachability, max_iter: int, eval_metho
         if changed == 0 or len(trace) >= max_iter:
             status = 0 if changed == 0 else 4
             break
-    for i, row in enumerate(trace, start=1):
-        row["iteration"] = i
-    trace = [{"iteration": r["iteration"], "mean_J": r["mean_J"], "changed": r["changed"]}
-             for r in trace]
+    trace = [{"iteration": i, **row} for i, row in enumerate(trace, start=1)]
     J = x.reshape(model.shape).copy()
     J[reach.excluded] = np.nan
     return J, policy.reshape(model.shape).astype(np.intp), trace, status == 0, res
