@@ -21,7 +21,7 @@ __version__ = "0.1.0"
 _EXPORTS = {
     # errors
     "AssistmeError": "errors", "DataError": "errors", "ParameterError": "errors",
-    "SolverError": "errors", "AssistmeWarning": "errors",
+    "SolverError": "errors", "OutputError": "errors", "AssistmeWarning": "errors",
     "IncompleteBlocksWarning": "errors", "ConvergenceWarning": "errors",
     # ingestion
     "TrialTable": "ingest", "load_trials": "ingest", "trials_from_frame": "ingest",
@@ -85,6 +85,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         ConvergenceWarning,
         DataError,
         IncompleteBlocksWarning,
+        OutputError,
         ParameterError,
         SolverError,
     )

@@ -34,6 +34,8 @@ def _handle_errors(fn):
             warnings.simplefilter("always", AssistmeWarning)
             try:
                 result = fn(*args, **kwargs)
+            except BrokenPipeError:
+                raise  # the reader went away (``| head``): handled quietly by main()
             except AssistmeError as exc:
                 _flush_warnings(caught)
                 click.echo(f"error: {exc}", err=True)
@@ -75,38 +77,40 @@ def cli() -> None:
     """
 
 
-@cli.command()
-@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option("--alpha", default="5", show_default=True,
-              help="Seconds added per collision in s = t + alpha*c.")
-@click.option("--metric", type=click.Choice(["score", "time", "collisions", "all"]),
-              default="all", show_default=True)
-@click.option("--p-adjust", "p_adjust", type=click.Choice(_P_ADJUST), default="none",
-              show_default=True, help="Multiple-comparison adjustment of the pairwise tests.")
-@click.option("--format", "fmt", type=click.Choice(["text", "markdown", "json"]),
-              default="text", show_default=True)
-@click.option("--out", "out", type=click.Path(file_okay=False), default=None,
-              help="Also write one CSV per table into this folder.")
-@click.option("--strict", is_flag=True, help="Make incomplete blocks an error.")
-@click.option("--aggregate", default=None,
-              help="Combine several trials per participant x condition: mean, median, sum, "
-                   "min, max, first, last; or time=mean,collisions=sum.")
-@click.option("--conditions", default=None,
-              help="Comma-separated condition order, e.g. NA,RB,ASC (default: order seen).")
-@click.option("--outliers", "outlier_rule", type=click.Choice(["tukey", "quantile"]),
-              default="tukey", show_default=True, help="Boxplot fences for outliers.")
-@click.option("--sensitivity", default="0,5,10", show_default=True,
-              help="Alphas of the sensitivity table (text/markdown output and --out).")
-@click.option("--seed", type=int, default=0, show_default=True,
-              help="Seed of Monte Carlo permutation p-values (large designs only).")
-@_handle_errors
-def analyse(files, alpha, metric, p_adjust, fmt, out, strict, aggregate, conditions,
-            outlier_rule, sensitivity, seed) -> None:
-    """Friedman + Durbin-Conover analysis of trial FILES (long, wide or log CSV)."""
-    from .analysis import alpha_sensitivity
-    from .analysis import analyse as run
+#: The options that describe a study's analysis; ``analyse`` and ``report`` share them.
+_STUDY_OPTIONS = [
+    click.option("--alpha", default="5", show_default=True,
+                 help="Seconds added per collision in s = t + alpha*c."),
+    click.option("--metric", type=click.Choice(["score", "time", "collisions", "all"]),
+                 default="all", show_default=True),
+    click.option("--p-adjust", "p_adjust", type=click.Choice(_P_ADJUST), default="none",
+                 show_default=True, help="Multiple-comparison adjustment of the pairwise tests."),
+    click.option("--strict", is_flag=True, help="Make incomplete blocks an error."),
+    click.option("--aggregate", default=None,
+                 help="Combine several trials per participant x condition: mean, median, sum, "
+                      "min, max, first, last; or time=mean,collisions=sum."),
+    click.option("--conditions", default=None,
+                 help="Comma-separated condition order, e.g. NA,RB,ASC (default: order seen)."),
+    click.option("--outliers", "outlier_rule", type=click.Choice(["tukey", "quantile"]),
+                 default="tukey", show_default=True, help="Boxplot fences for outliers."),
+    click.option("--sensitivity", default="0,5,10", show_default=True,
+                 help="Alphas of the sensitivity table (text/markdown output and --out)."),
+    click.option("--seed", type=int, default=0, show_default=True,
+                 help="Seed of Monte Carlo permutation p-values (large designs only)."),
+]
+
+
+def study_options(fn):
+    """Add the study options (``_STUDY_OPTIONS``) to a command."""
+    for option in reversed(_STUDY_OPTIONS):
+        fn = option(fn)
+    return fn
+
+
+def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
+                 sensitivity: str) -> tuple[float, object, list[str] | None, list[float]]:
+    """Turn the study options' text into (alpha, aggregate, conditions, sensitivity alphas)."""
     from .errors import ParameterError
-    from .ingest import load_trials
 
     try:
         a = float(alpha)
@@ -123,6 +127,25 @@ def analyse(files, alpha, metric, p_adjust, fmt, out, strict, aggregate, conditi
     alphas = _floats(sensitivity, "--sensitivity")
     if not alphas:
         raise ParameterError(f"--sensitivity needs at least one alpha, got {sensitivity!r}")
+    return a, agg, conds, alphas
+
+
+@cli.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@study_options
+@click.option("--format", "fmt", type=click.Choice(["text", "markdown", "json"]),
+              default="text", show_default=True)
+@click.option("--out", "out", type=click.Path(file_okay=False), default=None,
+              help="Also write one CSV per table into this folder.")
+@_handle_errors
+def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlier_rule,
+            sensitivity, seed, fmt, out) -> None:
+    """Friedman + Durbin-Conover analysis of trial FILES (long, wide or log CSV)."""
+    from .analysis import alpha_sensitivity
+    from .analysis import analyse as run
+    from .ingest import load_trials
+
+    a, agg, conds, alphas = _parse_study(alpha, aggregate, conditions, sensitivity)
     trials = load_trials(list(files), aggregate=agg, conditions=conds)
     res = run(trials, alpha=a, metrics=metric, p_adjust=p_adjust, strict=strict,
               outlier_rule=outlier_rule, seed=seed)
@@ -134,9 +157,11 @@ def analyse(files, alpha, metric, p_adjust, fmt, out, strict, aggregate, conditi
                                      seed=seed)
     # everything is computed: only now write
     if out:
-        from ._io import write_csvs
+        from ._io import output_dir, write_csv
 
-        write_csvs(out, {**res.tables(), "alpha_sensitivity": sens})
+        with output_dir(out) as stage:
+            for name, frame in {**res.tables(), "alpha_sensitivity": sens}.items():
+                write_csv(stage / f"{name}.csv", frame)
     if fmt == "json":
         click.echo(json.dumps(res.to_dict(), indent=2, allow_nan=False))
     elif fmt == "markdown":
@@ -154,8 +179,13 @@ def _print_text(res, sens) -> None:
 
     from .report.tables import analysis_text_tables, fmt
 
-    console = Console(width=None if sys.stdout.isatty() else 140, highlight=False,
-                      soft_wrap=False)
+    class _Console(Console):
+        def on_broken_pipe(self) -> None:  # rich exits with 1; a closed pipe is no error
+            self.quiet = True
+            raise BrokenPipeError
+
+    console = _Console(width=None if sys.stdout.isatty() else 140, highlight=False,
+                       soft_wrap=False)
     console.print(f"[bold]Study analysis[/bold]: alpha = {fmt(res.alpha)} s per collision; "
                   f"conditions {', '.join(res.conditions)}; {len(res.participants)} "
                   f"participants")
@@ -261,8 +291,40 @@ def report(data, out, alpha) -> None:
 
 
 def main(argv=None) -> None:
-    """Console-script entry point."""
-    cli.main(args=argv, prog_name="assistme-study")
+    """Console-script entry point.
+
+    Every error is one ``error: ...`` line on stderr with exit code 2, Click's own usage
+    errors included; ``--help`` and ``--version`` print as usual. A closed pipe
+    (``assistme-study analyse ... | head``) ends the program quietly.
+    """
+    try:
+        code = cli.main(args=argv, prog_name="assistme-study", standalone_mode=False)
+    except click.UsageError as exc:
+        where = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+        click.echo(f"error: {exc.format_message()}{where}", err=True)
+        sys.exit(2)
+    except click.ClickException as exc:
+        click.echo(f"error: {exc.format_message()}", err=True)
+        sys.exit(2)
+    except click.Abort:
+        click.echo("error: interrupted", err=True)
+        sys.exit(130)
+    except BrokenPipeError:
+        _quiet_stdout()
+        sys.exit(0)
+    if isinstance(code, int) and code:
+        sys.exit(code)
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's final flush does not fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

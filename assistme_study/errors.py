@@ -13,6 +13,7 @@ __all__ = [
     "DataError",
     "ParameterError",
     "SolverError",
+    "OutputError",
     "AssistmeWarning",
     "IncompleteBlocksWarning",
     "ConvergenceWarning",
@@ -33,6 +34,10 @@ class ParameterError(AssistmeError):
 
 class SolverError(AssistmeError):
     """The dynamic-programming problem is ill-posed (improper policy, singular system)."""
+
+
+class OutputError(AssistmeError):
+    """An output cannot be written where asked (a file where a folder should be, ...)."""
 
 
 class AssistmeWarning(UserWarning):

@@ -26,6 +26,7 @@ from .controllers import (
     save_controller,
 )
 from .export import write_controller
+from .measurement import ControlTiming, RangeSensor, SpeedSensor, quantise
 from .regions import MapPair, PlantParams, SafetyAreas, safety_areas
 from .sensors import RANGE_MAX, RANGE_MIN, RangeHold, hold_last_valid, valid_ranges
 from .twod import ASC2D, SensorLayout, distance_to_go, parabola_arc_length
@@ -41,6 +42,7 @@ __all__ = [
     "AscBoundary",
     "BoundaryFit",
     "ClosedLoopResult",
+    "ControlTiming",
     "Controller",
     "LimiterParams",
     "MapPair",
@@ -48,8 +50,10 @@ __all__ = [
     "PlantParams",
     "PowerBoundary",
     "RangeHold",
+    "RangeSensor",
     "SafetyAreas",
     "SensorLayout",
+    "SpeedSensor",
     "TableBoundary",
     "asc_boundary",
     "closed_loop",
@@ -60,6 +64,7 @@ __all__ = [
     "limit_command",
     "load_controller",
     "parabola_arc_length",
+    "quantise",
     "safety_areas",
     "save_controller",
     "simulate_episodes",
