@@ -91,10 +91,10 @@ def test_small_grid_by_hand():
     assert round(v1 / g.dv) == 2
 
 
-def _assert_policy_is_spec_greedy(m, values, probs):
+def _assert_policy_is_spec_greedy(m, values, probs, du=None):
     """The map's policy equals the spec's greedy step on the map's own J; J is its fixed
     point (Bellman residual) to 1e-9 s."""
-    g = ref.grid(m.params)
+    g = ref.grid(m.params, du=du)
     assert m.J.shape == g.shape and np.allclose(m.x, g.x) and np.allclose(m.v, g.v)
     expected = ref.greedy_policy(g, values, probs, m.penalty, m.beta, m.J)
     wrong = np.argwhere(m.policy != expected)
@@ -133,6 +133,16 @@ def test_ties_are_common_so_the_tie_rule_matters(maps):
     reversed_rule[ref.terminal_mask(GRID)] = 0.0
     assert (tie.sum(axis=0) > 1).sum() > 1000
     assert (reversed_rule != m.policy).sum() > 1000
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_refined_map_is_the_spec_fixed_point(backend):
+    # refinement 2 (Δu = 0.075 m/s), the blind driver's support refined with the grid: the
+    # uniform distribution over the 12 refined controls; the terminal state the single cell
+    m = solve("blind", penalty=False, refine=2, refine_support=True, backend=backend)
+    g = ref.grid(PAPER, du=PAPER.du / 2)
+    assert m.J.shape == g.shape == (51, 331)
+    _assert_policy_is_spec_greedy(m, list(g.u), [1 / g.u.size] * g.u.size, du=g.du)
 
 
 @pytest.mark.parametrize("key", list(SPEC_TABLE))

@@ -41,15 +41,9 @@ SPEC_TABLE = [
     ("naughty", True, 50.033, 52.807),
 ]
 
-# full-precision values of this implementation (PI; VI agrees to < 1e-9)
-FULL_PRECISION = {
-    ("expert", False): (6.290686558516802, 9.25),
-    ("blind", False): (8.570087308325252, 12.483909948673112),
-    ("naughty", False): (9.08264294414833, 12.125),
-    ("expert", True): (18.557871018756877, 21.48883928571429),
-    ("blind", True): (26.85154833089438, 30.63926682907151),
-    ("naughty", True): (50.03273751913754, 52.8068),
-}
+# Beyond the table's three decimals, J and the policies of the six maps are compared with
+# an independent value iteration written from the spec in tests/test_ref_solver.py
+# (tests/spec_reference.py), not with values of this implementation.
 
 
 # -- model and grid ---------------------------------------------------------------------
@@ -91,10 +85,12 @@ def test_bad_refine_raises(refine):
 
 
 def test_deterministic_sanity_time():
-    # paper, "Cost per stage with penalty": d_max / v_max with 2.83 m and 0.54 m/s
-    assert 2.83 / 0.54 == pytest.approx(5.24, abs=0.005)
+    # paper, "Cost per stage with penalty": 5.24 s for d_max = 2.83 m at v_max = 0.54 m/s;
+    # the parameters round to the paper's d_max and v_max, and unrounded give 5.29 s
     p = WheelchairParams()
-    assert (p.range_max / p.v_max) == pytest.approx(5.29, abs=0.01)  # unrounded inputs
+    assert (round(p.range_max, 2), round(p.v_max, 2)) == (2.84, 0.54)
+    assert p.range_max == pytest.approx(2.83, abs=0.01)  # spec §1: paper d_max = 2.83 m
+    assert (p.range_max / p.v_max) == pytest.approx(5.29, abs=0.01)
 
 
 # -- the spec's numbers -----------------------------------------------------------------
@@ -104,13 +100,6 @@ def test_spec_table(maps, driver, penalty, mean_j, j00):
     assert int(m.solved_mask.sum()) == 4315
     assert abs(m.mean_J - mean_j) < 5e-4
     assert abs(m.J00 - j00) < 5e-4
-
-
-@pytest.mark.parametrize(("key", "values"), list(FULL_PRECISION.items()))
-def test_full_precision_values(maps, key, values):
-    m = maps[key]
-    assert m.mean_J == pytest.approx(values[0], abs=1e-9)
-    assert m.J00 == pytest.approx(values[1], abs=1e-9)
 
 
 def test_no_unreachable_state_at_paper_setting(maps):
@@ -276,9 +265,12 @@ def test_unknown_driver_name_raises():
         solve("teenager")
 
 
-def test_custom_driver_as_tuple_solves():
+def test_custom_driver_as_tuple_solves(maps):
+    # the expert's distribution given as (values, probabilities) is the same model
     m = solve(([0.15, 0.30], [0.5, 0.5]), penalty=False)
-    assert m.mean_J == pytest.approx(FULL_PRECISION[("expert", False)][0], abs=1e-9)
+    assert m.driver.name == "custom"
+    np.testing.assert_array_equal(m.J, maps[("expert", False)].J)
+    np.testing.assert_array_equal(m.policy, maps[("expert", False)].policy)
 
 
 def test_blind_support_refinement_spans_refined_controls():
@@ -393,7 +385,10 @@ def test_pymdptoolbox_value_iteration_agrees(maps, capsys):
 
 # -- refinement study, plots, ordering table --------------------------------------------
 def test_refinement_study_cell_grows_physical_settles():
-    # issue 3: blind driver, support refined: 8.6 -> 12.1 s at r = 1, 2 with the cell
+    # issue 3: blind driver, support refined: 8.6 -> 12.1 s at r = 1, 2 with the cell.
+    # 12.07 is a regression value kept on purpose (issue 3's measurement); the refined map
+    # itself is checked against the spec's Bellman equation and tie rule in
+    # test_ref_solver.py::test_refined_map_is_the_spec_fixed_point
     from assistme_study.solver import refinement_study
 
     df = refinement_study("blind", refines=(1, 2)).set_index(["terminal", "refine"])

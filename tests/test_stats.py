@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy import stats as ss
 
@@ -155,45 +155,70 @@ def _informative(x):
     return not bool(out["all_tied"]) and not bool(out["perfect"])
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
-@given(blocks)
-def test_friedman_agrees_with_scipy_and_pingouin(rows):
+# scipy's Friedman test needs k >= 3
+blocks3 = st.integers(2, 9).flatmap(
+    lambda b: st.integers(3, 6).flatmap(
+        lambda k: st.lists(st.lists(st.integers(0, 4), min_size=k, max_size=k),
+                           min_size=b, max_size=b)))
+
+
+def _run_counting(check, strategy, max_examples):
+    """Run the property ``check`` under hypothesis; return (examples tried, examples that
+    reached the final assertion). Degenerate examples are rejected with ``assume`` (they
+    do not count towards ``max_examples``), never by an early ``return``."""
+    seen = {"tried": 0, "checked": 0}
+
+    @settings(max_examples=max_examples, deadline=None, database=None,
+              suppress_health_check=[HealthCheck.filter_too_much])
+    @given(strategy)
+    def run(rows):
+        seen["tried"] += 1
+        check(np.array(rows, dtype=float))
+        seen["checked"] += 1
+
+    run()
+    return seen["tried"], seen["checked"]
+
+
+def test_friedman_agrees_with_scipy_and_pingouin():
     # random small integers: many ties, within and across blocks
-    x = np.array(rows, dtype=float)
-    if x.shape[1] < 3 or not _informative(x):
-        return  # scipy needs k >= 3; degenerate cases are tested separately below
     import pingouin as pg
 
-    r = am.friedman(to_long(x), dv="y", exact=False)
-    sp = ss.friedmanchisquare(*x.T)
-    assert r.statistic == pytest.approx(sp.statistic, rel=1e-10, abs=1e-10)
-    assert r.pvalue == pytest.approx(sp.pvalue, rel=1e-10, abs=1e-12)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # pingouin's own deprecation chatter
-        pgr = pg.friedman(to_long(x), dv="y", within="condition", subject="participant")
-    assert r.statistic == pytest.approx(float(pgr["Q"].iloc[0]), rel=1e-10, abs=1e-10)
-    assert r.kendall_w == pytest.approx(float(pgr["W"].iloc[0]), rel=1e-10, abs=1e-10)
+    def check(x):
+        assume(_informative(x))  # degenerate cases are tested separately below
+        r = am.friedman(to_long(x), dv="y", exact=False)
+        sp = ss.friedmanchisquare(*x.T)
+        assert r.statistic == pytest.approx(sp.statistic, rel=1e-10, abs=1e-10)
+        assert r.pvalue == pytest.approx(sp.pvalue, rel=1e-10, abs=1e-12)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # pingouin's own deprecation chatter
+            pgr = pg.friedman(to_long(x), dv="y", within="condition", subject="participant")
+        assert r.statistic == pytest.approx(float(pgr["Q"].iloc[0]), rel=1e-10, abs=1e-10)
+        assert r.kendall_w == pytest.approx(float(pgr["W"].iloc[0]), rel=1e-10, abs=1e-10)
+
+    tried, checked = _run_counting(check, blocks3, 60)
+    assert checked == 60 and checked >= 0.7 * tried  # most examples reach the comparison
 
 
-@settings(max_examples=60, deadline=None)
-@given(blocks)
-def test_conover_agrees_with_scikit_posthocs(rows):
-    x = np.array(rows, dtype=float)
-    if not _informative(x):
-        return
+def test_conover_agrees_with_scikit_posthocs():
     import scikit_posthocs as sp
 
-    res = am.durbin_conover(to_long(x), dv="y")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ref = sp.posthoc_conover_friedman(x)  # columns 0..k-1 in order
-    mine = res.matrix("pvalue").to_numpy()
-    np.testing.assert_allclose(mine, ref.to_numpy(), rtol=1e-10, atol=1e-12)
-    holm = am.durbin_conover(to_long(x), dv="y", p_adjust="holm").matrix("p_adj").to_numpy()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ref_h = sp.posthoc_conover_friedman(x, p_adjust="holm").to_numpy()
-    np.testing.assert_allclose(holm, ref_h, rtol=1e-10, atol=1e-12)
+    def check(x):
+        assume(_informative(x))
+        res = am.durbin_conover(to_long(x), dv="y")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ref = sp.posthoc_conover_friedman(x)  # columns 0..k-1 in order
+        mine = res.matrix("pvalue").to_numpy()
+        np.testing.assert_allclose(mine, ref.to_numpy(), rtol=1e-10, atol=1e-12)
+        holm = am.durbin_conover(to_long(x), dv="y", p_adjust="holm").matrix("p_adj")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ref_h = sp.posthoc_conover_friedman(x, p_adjust="holm").to_numpy()
+        np.testing.assert_allclose(holm.to_numpy(), ref_h, rtol=1e-10, atol=1e-12)
+
+    tried, checked = _run_counting(check, blocks, 60)
+    assert checked == 60 and checked >= 0.7 * tried
 
 
 @settings(max_examples=30, deadline=None)
@@ -246,15 +271,19 @@ def test_exact_pvalue_perfect_agreement_is_k_factorial_over_total():
 
 
 def test_monte_carlo_pvalue_is_seeded_and_close():
-    x = np.random.default_rng(5).normal(size=(8, 6)) + np.arange(6) * 0.3
+    # Monte Carlo forced (max_states=10) on a design small enough to enumerate by brute
+    # force (3!^5 = 7,776 arrangements): the estimate is compared with the exact value
+    x = np.random.default_rng(5).normal(size=(5, 3)) + np.arange(3) * 0.4
     p1, m1 = exact_friedman_pvalue(x, max_states=10, n_resamples=4000, seed=3)
     p2, _ = exact_friedman_pvalue(x, max_states=10, n_resamples=4000, seed=3)
     assert m1.startswith("monte carlo")
     assert p1 == p2
-    p_exact, m = exact_friedman_pvalue(x)
-    # exact may itself fall back here; either way the MC estimate is within 4 SE
-    se = math.sqrt(max(p_exact * (1 - p_exact), 1e-4) / 4000)
-    assert abs(p1 - p_exact) < 4 * se + 1e-3
+    p_exact = _brute_force_p(x)
+    assert 0.05 < p_exact < 0.95  # not a p-value every estimate gets right
+    p_enum, m = exact_friedman_pvalue(x)
+    assert m.startswith("exact") and p_enum == pytest.approx(p_exact, abs=1e-12)
+    se = math.sqrt(p_exact * (1 - p_exact) / 4000)
+    assert abs(p1 - p_exact) < 4 * se
 
 
 # --------------------------------------------------------------------------- degenerate cases
