@@ -2,7 +2,10 @@
 
 The kernels (``assistme_study/solver/_kernels.c``) are an optional accelerator; every
 test here runs both backends on the same model and requires the same reachability sets,
-initial policy, policies, iteration counts and traces, and values to rounding.
+initial policy, policies, iteration counts and traces, and values to rounding. Where the
+kernels are not built these tests skip; the NumPy backend is then still checked against the
+independent spec implementation (tests/test_ref_solver.py runs every reference test on both
+backends, skipping only "c" when it is unavailable).
 """
 
 from __future__ import annotations
@@ -220,7 +223,12 @@ def test_numpy_backend_from_the_environment(monkeypatch):
     m = solve("expert", penalty=False)
     assert m.backend == "numpy"
     assert "NumPy" in backend_status()
-    assert m.mean_J == pytest.approx(6.290686558516802, abs=1e-12)
+    import spec_reference as ref  # the spec's value iteration, not a value of this code
+
+    g = ref.grid(m.params)
+    r = ref.value_iteration(g, [0.15, 0.30], [0.5, 0.5], penalty=False)  # spec §4 expert
+    np.testing.assert_allclose(m.J, r.J, rtol=1e-10, atol=1e-9)
+    np.testing.assert_array_equal(m.policy, r.policy)
 
 
 def test_backend_parameter_is_validated(monkeypatch):
