@@ -263,15 +263,27 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
                                       "(state, the paper's law) or when the demand does.")
 @click.option("--fallback", type=click.Choice(["creep", "passthrough"]), default="creep",
               show_default=True, help="Without any valid range reading.")
+@click.option("--foot", type=click.Choice(["quadratic", "linear", "braking", "none"]),
+              default=None, help="Cap of the map boundary near the obstacle "
+                                 "(default: the evidence-based default, quadratic).")
+@click.option("--refine", type=int, default=1, show_default=True,
+              help="Build the ASC from maps solved on a grid refined r times.")
+@click.option("--speed-tol", "speed_tol", type=float, default=None,
+              help="Tolerance (m/s) of 'speed above the boundary'; default: the default "
+                   "speed sensor's (half a count step + 2 noise sd).")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
-def controller(driver, threshold, beta, delta, gate, fallback, out) -> None:
+def controller(driver, threshold, beta, delta, gate, fallback, foot, refine, speed_tol,
+               out) -> None:
     """ASC boundary lookup table (CSV), C header and controller JSON for an embedded node."""
-    from .control import LimiterParams, write_controller
+    from .control import LimiterParams, SpeedSensor, write_controller
 
-    params = LimiterParams(gate=gate, fallback=fallback)
+    tol = SpeedSensor().tolerance if speed_tol is None else speed_tol
+    params = LimiterParams(gate=gate, fallback=fallback, speed_tol=tol)
     written = write_controller(out, driver=driver, threshold=threshold, beta=beta,
-                               delta=delta, params=params)
+                               delta=delta, params=params, foot=foot, refine=refine)
+    for note in written["notes"]:
+        click.echo(f"note: {note}", err=True)
     for key in ("csv", "header", "json"):
         click.echo(f"wrote {written[key]}")
     summary = written["summary"]

@@ -102,14 +102,30 @@ def test_map_pair_needs_zero_speed(toy):
         MapPair(toy.x, toy.v + 0.01, toy.J_nopen, toy.J_pen, 10.0, toy.plant)
 
 
-def test_naughty_areas_match_issue_description(naughty_maps):
-    sa = safety_areas(naughty_maps)
-    # solver maps at the paper's setting; numbers measured with this criterion
-    assert sa.plateau == pytest.approx(40.60, abs=0.05)
-    assert sa.counts()["obstacle"] == 174
-    assert sa.counts()["rear"] == 10
+def test_naughty_areas_agree_with_an_independent_classification(naughty_maps):
+    # independent computation from the two maps (the criterion written out here, not the
+    # module's code): plateau = median of D = J_pen - J_nopen over finite non-terminal states
+    m = naughty_maps
+    d = m.J_pen - m.J_nopen
+    ok = np.isfinite(d)
+    ok[m.i_v0, -1] = False
+    plateau = np.median(d[ok])
+    unsafe = ok & (d - plateau > 0.5 * (m.beta - 1) * m.plant.dt)
+    front = m.x[None, :] >= 0.5 * (m.x[0] + m.x[-1])
+    sa = safety_areas(m)
+    assert sa.plateau == pytest.approx(plateau, rel=1e-12)
+    assert sa.counts()["obstacle"] == int(np.sum(unsafe & front))
+    assert sa.counts()["rear"] == int(np.sum(unsafe & ~front))
+    top = np.flatnonzero(unsafe[-1] & front[0])
     edge = dict(sa.obstacle_edge())
-    assert edge[max(edge)] == pytest.approx(2.521, abs=0.01)  # issue: "about 2.45 m"
+    assert edge[max(edge)] == pytest.approx(m.x[top.min()])
+    # properties: every obstacle state pushes forward, every rear state backward
+    vv = np.broadcast_to(m.v[:, None], d.shape)
+    assert np.all(vv[sa.label == OBSTACLE] > 0)
+    assert np.all(vv[sa.label == REAR] < 0)
+    # regression value (this criterion at the paper's setting, recorded on 2026-12-16);
+    # paired with the independent computation above
+    assert sa.counts()["obstacle"] == 174
 
 
 def test_naughty_surge_gap_makes_delta_irrelevant(naughty_maps):
@@ -158,7 +174,14 @@ def test_naughty_boundary_monotone_and_ends_at_terminal(naughty_maps):
     b = asc_boundary(naughty_maps, threshold=7.0)
     _check_monotone_to_zero(b)
     assert b.x_C == pytest.approx(naughty_maps.x[-1])
-    assert b.x_A == pytest.approx(2.167, abs=0.01)
+    # independent: A is where the top speed row of J_nopen (feasible states) falls to tau
+    m = naughty_maps
+    row = np.where(b.areas.label[-1] == 0, m.J_nopen[-1], np.nan)
+    k = int(np.flatnonzero(np.isfinite(row) & (row > 7.0)).max())
+    j = k + 1
+    x_A = m.x[k] + (row[k] - 7.0) / (row[k] - row[j]) * (m.x[j] - m.x[k])
+    assert b.x_A == pytest.approx(x_A, rel=1e-12)
+    assert row[j] <= 7.0 < row[k]
 
 
 def test_naughty_level_set_alone_stops_short_of_terminal(naughty_maps):
@@ -381,7 +404,7 @@ def test_load_rejects_foreign_json(tmp_path):
 
 
 def test_write_controller_files(tmp_path, toy):
-    out = write_controller(tmp_path / "ctl", maps=toy, threshold=2.0)
+    out = write_controller(tmp_path / "ctl", maps=toy, threshold=6.0)
     header = out["header"].read_text()
     assert "static const float ASC_BOUNDARY_S[" in header
     assert "#define ASC_FIT_N" in header
@@ -389,6 +412,7 @@ def test_write_controller_files(tmp_path, toy):
     assert rows[0] == "s_m,x_m,v_bnd_mps"
     assert len(rows) == out["summary"]["n_table"] + 1
     assert sorted(p.name for p in (tmp_path / "ctl").iterdir()) == [
+        ".assistme-study-outputs.json",  # the all-or-nothing folder's manifest
         "asc_boundary.h",
         "boundary.csv",
         "controller.json",
@@ -399,7 +423,7 @@ def test_c_header_float_literals_are_valid_c(tmp_path, toy):
     import re
     import shutil
 
-    out = write_controller(tmp_path / "ctl", maps=toy, threshold=2.0)
+    out = write_controller(tmp_path / "ctl", maps=toy, threshold=6.0)
     header = out["header"].read_text()
     # every float literal has a point or an exponent: "0f" is not C
     assert not re.search(r"(?<![\w.])\d+f\b", header)
@@ -432,8 +456,8 @@ def test_closed_loop_authors_limiter_cuts_hits_for_every_driver(plant):
 
 
 def test_closed_loop_map_asc_cuts_hits_for_every_driver(naughty_maps):
-    # the default boundary: feasibility edge + threshold + the sampled-loop stopping cap
-    ctrls = {"NA": NA(), "ASC": ASC(asc_boundary(naughty_maps))}
+    # feasibility edge + threshold + the sampled-loop stopping cap (linear foot)
+    ctrls = {"NA": NA(), "ASC": ASC(asc_boundary(naughty_maps, foot="linear"))}
     df = closed_loop_frame(
         closed_loop(ctrls, plant=naughty_maps.plant, n_episodes=400, seed=0)
     )
@@ -456,7 +480,7 @@ def test_closed_loop_without_stopping_cap_does_not_cut_forward_drivers_hits(naug
 
 def test_stopping_cap_slope_is_the_critical_damping_of_the_sampled_loop(naughty_maps):
     p = naughty_maps.plant
-    b = asc_boundary(naughty_maps)
+    b = asc_boundary(naughty_maps, foot="linear")
     kappa = (1 - p.sigma1) ** 2 / (4 * p.sigma2 * p.dt)
     assert b.cap_slope == pytest.approx(kappa)
     assert b.cap_slope == pytest.approx(0.2392, abs=1e-4)

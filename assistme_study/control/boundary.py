@@ -35,11 +35,17 @@ __all__ = [
     "asc_boundary",
     "fit_power_boundary",
     "DEFAULT_THRESHOLD",
+    "DEFAULT_FOOT",
+    "FEET",
 ]
 
 #: Default threshold tau (s) on the no-penalty map. On the naughty child's map it puts A at
 #: x_A ~ 2.15 m, i.e. an assist region ~0.78 m deep, close to the authors' deployed 0.85 m.
 DEFAULT_THRESHOLD = 7.0
+#: The caps ("feet") :func:`asc_boundary` offers near the obstacle.
+FEET = ("braking", "linear", "quadratic", "none")
+#: The default foot (chosen on the closed-loop evidence; see the report's controller section).
+DEFAULT_FOOT = "quadratic"
 
 
 def _check_positive(name: str, value: float) -> float:
@@ -216,7 +222,11 @@ class AscBoundary(_BoundaryMixin):
     edge_table : TableBoundary
         The boundary from ingredients 1 and 2 only (before the stopping cap).
     cap_slope : float
-        kappa_c of the stopping cap in 1/s (``inf`` when ``stop_cap=False``).
+        Slope of the linear or braking cap in 1/s (``inf`` for the other feet).
+    foot : str
+        Which cap was applied (see :func:`asc_boundary`).
+    threshold_range : (float, float)
+        The taus (s) for which the level set places A (between x_F and the first column).
     """
 
     table: TableBoundary
@@ -233,6 +243,8 @@ class AscBoundary(_BoundaryMixin):
     level_x: np.ndarray
     areas: SafetyAreas
     notes: tuple[str, ...] = ()
+    foot: str = "linear"
+    threshold_range: tuple[float, float] = (math.nan, math.nan)
 
     @property
     def delta_s(self) -> float:  # type: ignore[override]
@@ -277,6 +289,8 @@ def asc_boundary(
     delta: float | None = None,
     areas: SafetyAreas | None = None,
     stop_cap: bool = True,
+    foot: str | None = None,
+    latency_steps: int = 0,
 ) -> AscBoundary:
     r"""The ASC speed boundary AC of one driver, from the threshold tau and the safety areas.
 
@@ -291,8 +305,16 @@ def asc_boundary(
     areas : SafetyAreas, optional
         A precomputed classification of ``maps``.
     stop_cap : bool, default True
-        Apply ingredient 3 below (the sampled-loop stopping cap). ``False`` gives the boundary
-        of ingredients 1 and 2 alone, kept as :attr:`AscBoundary.edge_table` either way.
+        Apply a foot (ingredient 3 below). ``False`` gives the boundary of ingredients 1 and
+        2 alone (``foot="none"``), kept as :attr:`AscBoundary.edge_table` either way.
+    foot : {"braking", "linear", "quadratic", "none"}, optional
+        Which cap ingredient 3 applies (default :data:`DEFAULT_FOOT` when ``stop_cap``):
+        ``"linear"``: ``kappa_c s`` (critical damping of the sampled loop), ``"braking"``:
+        the zero-command stopping line ``s / (dt/(1 - sigma1) + L dt)``, ``"quadratic"``:
+        ``v_top (s / delta_s)^2`` through A (slope 0 at C, as the authors' form, but placed
+        by tau), ``"none"``: no cap.
+    latency_steps : int, default 0
+        Command latency L (model steps) in the braking line.
 
     Returns
     -------
@@ -329,7 +351,15 @@ def asc_boundary(
     which is continuous (piecewise linear), non-increasing to 0 at C, and never above the
     feasibility edge because ``x_A <= x_F``.
 
-    3. **Stopping cap (from the vehicle model).** Near C the speed loop is sampled every
+    3. **A foot (from the vehicle model).** The result is ``min(v_edge(s), cap(s))`` for one
+       of the caps of ``foot``. The braking line is the largest speed from which a zero
+       command brings the chair to rest within ``s`` (``sum_k sigma1^k v dt = v dt /
+       (1 - sigma1)``, plus ``L`` periods at speed for the latency): it cuts the map boundary
+       only where the map is steeper than the chair can brake, and leaves the rest to
+       the maps and tau. The linear cap below is the stricter critical-damping slope; the
+       quadratic is the authors' shape placed at the threshold's A.
+
+       Linear cap: near C the speed loop is sampled every
        ``dt``: with the limiter active, ``s_{k+1} = s_k - v_k dt`` and
        ``v_{k+1} = sigma1 v_k + sigma2 kappa s_k`` on a boundary of slope ``kappa``. This
        linear loop approaches the wall without overshoot only while its eigenvalues are real,
@@ -342,8 +372,18 @@ def asc_boundary(
        overshoots into the obstacle (measured: hit rate 100 % for the expert and the naughty
        child, as without assistance). The boundary is therefore ``min(v_edge(s),
        kappa_c s)``. The cap is derived from sigma1, sigma2 and dt, not fitted to any outcome.
+       At the paper's setting it lies below the map boundary almost everywhere (tau then no
+       longer sets where assistance starts), which is why it is not the default; which foot
+       the closed-loop evidence supports is computed in the report.
+
+    :attr:`AscBoundary.threshold_range` is the range of tau that places A by the level set
+    (outside it A falls back, recorded in ``notes``).
     """
     tau = _check_positive("threshold", threshold)
+    if foot is None:
+        foot = DEFAULT_FOOT if stop_cap else "none"
+    if foot not in FEET:
+        raise ParameterError(f"foot must be one of {FEET}, got {foot!r}")
     if areas is None:
         areas = safety_areas(maps, delta=delta)
     elif areas.maps is not maps:
@@ -380,6 +420,17 @@ def asc_boundary(
     x_C = float(x[-1])
 
     j0 = np.where(areas.label == FEASIBLE, maps.J_nopen, np.nan)
+    top_row = j0[-1]
+    fin = np.isfinite(top_row) & (x <= x_F + 1e-12)
+    if np.any(fin):
+        # tau places A by the level set iff the top row stays <= tau from some x <= x_F on:
+        # the smallest such tau is the top row's largest value at or after x_F ...
+        after = np.isfinite(top_row) & (x >= x_F - 1e-12)
+        tau_lo = float(np.nanmax(top_row[after])) if np.any(after) else math.nan
+        # ... and above the row's largest feasible value A stops moving (x_A = first column)
+        tau_hi = float(np.nanmax(top_row[np.isfinite(top_row)]))
+    else:
+        tau_lo = tau_hi = math.nan
     level_x = np.array([_row_crossing(x, j0[i], tau) for i in pos])
     x_A_level = _row_crossing(x, j0[-1], tau)
     if math.isnan(x_A_level):
@@ -405,7 +456,16 @@ def asc_boundary(
     plant = maps.plant
     kappa = (1.0 - plant.sigma1) ** 2 / (4.0 * plant.sigma2 * plant.dt)
     table = edge_table
-    if stop_cap:
+    if foot == "braking":
+        kappa = 1.0 / (plant.dt / (1.0 - plant.sigma1) + int(latency_steps) * plant.dt)
+    if foot == "quadratic":
+        es = edge_table.s
+        grid = np.unique(np.r_[es, np.linspace(0.0, es[-1], 201)])
+        capped = np.minimum(edge_table.speed(grid), v_top * (grid / es[-1]) ** 2)
+        capped[0], capped[-1] = 0.0, v_top
+        capped = np.maximum.accumulate(capped)
+        table = TableBoundary(s=grid, v=capped, v_top=v_top)
+    elif foot in ("linear", "braking"):
         # min of two piecewise-linear functions, on the edge's knots, a fine grid and the
         # crossings of the cap line with each edge segment (so the table is exact)
         es, ev = edge_table.s, edge_table.v
@@ -421,13 +481,15 @@ def asc_boundary(
         table = TableBoundary(s=grid, v=capped, v_top=v_top)
         if s_top > es[-1] + 1e-12:
             notes.append(
-                f"stopping cap kappa_c = {kappa:.4f} 1/s: the boundary reaches v_top only "
+                f"{foot} cap {kappa:.4f} 1/s: the boundary reaches v_top only "
                 f"{s_top:.3f} m before C (x = {x_C - s_top:.3f} m), earlier than the "
                 f"threshold's A at x = {x_A:.3f} m; tau no longer sets where assistance starts")
     return AscBoundary(
         table=table,
         edge_table=edge_table,
-        cap_slope=float(kappa) if stop_cap else math.inf,
+        cap_slope=float(kappa) if foot in ("linear", "braking") else math.inf,
+        foot=foot,
+        threshold_range=(tau_lo, tau_hi),
         threshold=tau,
         x_A=float(x_A),
         x_C=x_C,

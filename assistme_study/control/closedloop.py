@@ -27,7 +27,17 @@ import numpy as np
 from ..errors import ParameterError
 from .regions import PlantParams
 
-__all__ = ["ClosedLoopResult", "simulate_episodes", "closed_loop", "closed_loop_frame"]
+__all__ = [
+    "ClosedLoopResult",
+    "simulate_episodes",
+    "closed_loop",
+    "closed_loop_frame",
+    "ChairEpisodes",
+    "HIT_THRESHOLDS",
+    "chair_plant",
+    "simulate_chair",
+    "evaluate_on_chair",
+]
 
 
 @dataclass(frozen=True)
@@ -165,3 +175,310 @@ def closed_loop_frame(results: Sequence[ClosedLoopResult]):
     import pandas as pd
 
     return pd.DataFrame([r.summary() for r in results])
+
+
+# ------------------------------------------------------------------ the loop as on the chair
+
+#: Contact-speed thresholds (m/s) of the hit rates the evaluation reports.
+HIT_THRESHOLDS = (0.02, 0.05, 0.10)
+
+
+@dataclass(frozen=True)
+class ChairEpisodes:
+    """Per-episode outcomes of one driver x controller in :func:`simulate_chair`.
+
+    Attributes
+    ----------
+    impact_speed : ndarray
+        The highest true speed (m/s) while the chair is at the obstacle (``x = x_hi``);
+        0 for an episode that never touches it.
+    time_to_contact : ndarray
+        First time (s) at the obstacle (NaN if never).
+    time_to_stop : ndarray
+        First time (s) the true speed is within ``stop_tol`` of 0 within ``stop_distance`` of
+        the obstacle (NaN if never).
+    stop_gap : ndarray
+        Distance to the obstacle (m) at that moment (NaN if never).
+    reduced_distance : ndarray
+        Distance travelled (m) during control periods whose command was below the
+        driver's forward demand (the creep fallback out of sensor range included): the
+        usability cost.
+    reduced_share : ndarray
+        Share of the control periods, up to the stop (or the horizon if the chair never
+        stops), whose command was reduced.
+    first_reduction : ndarray
+        Distance to go (m) at the first reduction (NaN if never reduced).
+    """
+
+    impact_speed: np.ndarray
+    time_to_contact: np.ndarray
+    time_to_stop: np.ndarray
+    stop_gap: np.ndarray
+    reduced_distance: np.ndarray
+    reduced_share: np.ndarray
+    first_reduction: np.ndarray
+
+    def hit_rate(self, threshold: float) -> float:
+        """Share of episodes that touch the obstacle faster than ``threshold`` (m/s)."""
+        return float(np.mean(self.impact_speed > threshold))
+
+
+def chair_plant(params=None, timing=None) -> PlantParams:
+    """The spec §2 model at the control period of ``timing`` (σ1, σ2 re-derived, same track).
+
+    The track (``x_lo``, ``x_hi``, speed limits) is the paper's grid at its own ``dt``; only
+    σ1, σ2 and ``dt`` change with the control rate (:meth:`ControlTiming.plant`).
+    """
+    from .measurement import ControlTiming
+
+    timing = ControlTiming() if timing is None else timing
+    base = PlantParams.from_solver(params)
+    p = timing.plant(params)
+    from dataclasses import replace
+
+    return replace(base, sigma1=float(p.sigma1), sigma2=float(p.sigma2), dt=float(p.dt))
+
+
+def simulate_chair(
+    controller,
+    demands: np.ndarray,
+    plant: PlantParams,
+    *,
+    hold_steps: int = 1,
+    latency_steps: int = 0,
+    speed_sensor=None,
+    range_sensor=None,
+    rng: np.random.Generator | None = None,
+    stop_tol: float = 0.02,
+    stop_distance: float = 0.3,
+) -> ChairEpisodes:
+    r"""Run the closed loop as on the chair: sampled sensors, held demands, late commands.
+
+    Parameters
+    ----------
+    controller : Controller
+    demands : ndarray, shape (n_episodes, n_draws)
+        The driver's demands, each held for ``hold_steps`` control periods (the driver model
+        draws once per model step ``dt_model``; at a control period ``dt`` that is
+        ``dt_model / dt`` periods).
+    plant : PlantParams
+        The model at the control period (:func:`chair_plant`).
+    hold_steps : int
+        Control periods per demand draw.
+    latency_steps : int
+        Control periods between the measurement a command is computed from and its
+        application (commands before the first are 0).
+    speed_sensor : SpeedSensor, optional
+        Measured speed; ``None`` = the true speed.
+    range_sensor : RangeSensor, optional
+        Range reading of the distance to go, held at its last valid value (as the node does;
+        NaN until the first valid reading, where the controller's fallback applies);
+        ``None`` = the true distance.
+    rng : numpy.random.Generator, optional
+        For the sensors' noise (required when a sensor is given).
+    stop_tol, stop_distance : float
+        "At rest" is ``|v| <= stop_tol`` within ``stop_distance`` of the obstacle.
+
+    Returns
+    -------
+    ChairEpisodes
+
+    Notes
+    -----
+    With ``hold_steps = 1``, ``latency_steps = 0`` and no sensors this is the MDP-step loop of
+    :func:`simulate_episodes` (the same states, step by step).
+    """
+    from .sensors import valid_ranges
+
+    d = np.asarray(demands, dtype=float)
+    if d.ndim != 2:
+        raise ParameterError("demands must have shape (n_episodes, n_draws)")
+    hold = int(hold_steps)
+    lat = int(latency_steps)
+    if hold < 1 or lat < 0:
+        raise ParameterError(f"need hold_steps >= 1 and latency_steps >= 0, got {hold}, {lat}")
+    if (speed_sensor is not None or range_sensor is not None) and rng is None:
+        raise ParameterError("rng is required when a sensor model is given")
+    n, n_draws = d.shape
+    k_max = n_draws * hold
+    dt = plant.dt
+    x = np.full(n, plant.x_lo)
+    v = np.zeros(n)
+    held = np.full(n, np.nan)
+    queue = [np.zeros(n) for _ in range(lat)]
+    impact = np.zeros(n)
+    t_contact = np.full(n, np.nan)
+    t_stop = np.full(n, np.nan)
+    gap = np.full(n, np.nan)
+    red_dist = np.zeros(n)
+    red_steps = np.zeros(n)
+    first_red = np.full(n, np.nan)
+    for k in range(k_max):
+        vd = d[:, k // hold]
+        s_true = plant.x_hi - x
+        if range_sensor is not None:
+            r = range_sensor.measure(s_true, rng)
+            ok = valid_ranges(r, r_min=range_sensor.r_min, r_max=range_sensor.r_max)
+            held = np.where(ok, r, held)
+            s_meas = held
+        else:
+            s_meas = s_true
+        v_meas = v if speed_sensor is None else speed_sensor.measure(v, rng)
+        v_r, _ = controller.command_many(s_meas, v_meas, vd, 0.0)
+        reduced = (vd > 0) & (v_r < vd - 1e-12)
+        active = np.isnan(t_stop)
+        red_steps += reduced & active
+        first = reduced & np.isnan(first_red)
+        first_red[first] = s_true[first]
+        if lat:
+            queue.append(v_r)
+            v_r = queue.pop(0)
+        req = np.clip(v_r, plant.v_lo, plant.v_hi)
+        x_new = np.clip(x + v * dt, plant.x_lo, plant.x_hi)
+        red_dist += np.where(reduced, np.abs(x_new - x), 0.0)
+        x = x_new
+        v = np.clip(plant.sigma1 * v + plant.sigma2 * req, plant.v_lo, plant.v_hi)
+        t = (k + 1) * dt
+        at = x >= plant.x_hi
+        impact = np.where(at, np.maximum(impact, v), impact)
+        new = at & np.isnan(t_contact)
+        t_contact[new] = t
+        stop = (np.abs(v) <= stop_tol) & (plant.x_hi - x <= stop_distance) & np.isnan(t_stop)
+        t_stop[stop] = t
+        gap[stop] = (plant.x_hi - x)[stop]
+    periods = np.where(np.isnan(t_stop), k_max, np.round(np.nan_to_num(t_stop) / dt))
+    return ChairEpisodes(
+        impact_speed=impact,
+        time_to_contact=t_contact,
+        time_to_stop=t_stop,
+        stop_gap=gap,
+        reduced_distance=red_dist,
+        reduced_share=red_steps / periods,
+        first_reduction=first_red,
+    )
+
+
+def _nanstat(fn, a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(fn(a)) if a.size else math.nan
+
+
+def _episode_row(ep: ChairEpisodes, thresholds) -> dict:
+    n = ep.impact_speed.size
+    row = {"n_episodes": n}
+    for th in thresholds:
+        p = ep.hit_rate(th)
+        row[f"hit_rate_{th:g}"] = p
+        row[f"hit_rate_{th:g}_se"] = math.sqrt(p * (1 - p) / n)
+    imp = ep.impact_speed
+    row.update({
+        "contact_rate": float(np.mean(np.isfinite(ep.time_to_contact))),
+        "impact_median_mps": float(np.median(imp)),
+        "impact_p90_mps": float(np.quantile(imp, 0.9)),
+        "impact_max_mps": float(np.max(imp)),
+        "stop_rate": float(np.mean(np.isfinite(ep.time_to_stop))),
+        "mean_time_to_stop_s": _nanstat(np.mean, ep.time_to_stop),
+        "median_stop_gap_m": _nanstat(np.median, ep.stop_gap),
+        "mean_reduced_distance_m": float(np.mean(ep.reduced_distance)),
+        "mean_reduced_share": float(np.mean(ep.reduced_share)),
+        "median_first_reduction_m": _nanstat(np.median, ep.first_reduction),
+    })
+    return row
+
+
+def evaluate_on_chair(
+    controllers: Mapping[str, object] | Sequence[object],
+    drivers: Sequence = ("expert", "naughty", "blind"),
+    *,
+    params=None,
+    timing=None,
+    speed_sensor="default",
+    range_sensor="default",
+    n_episodes: int = 1000,
+    horizon_s: float = 60.0,
+    seed: int = 0,
+    thresholds: Sequence[float] = HIT_THRESHOLDS,
+    stop_tol: float = 0.02,
+    stop_distance: float = 0.3,
+    mdp_step: bool = False,
+):
+    """Evaluate controllers as the chair runs them; one tidy row per driver x controller.
+
+    Parameters
+    ----------
+    controllers : mapping name -> controller (or ``driver_name -> controller`` callable)
+    drivers : sequence of driver names / models
+    params : WheelchairParams, optional
+        The vehicle (default: the paper's).
+    timing : ControlTiming, optional
+        Control rate and latency; default :class:`ControlTiming` (10 Hz, 0.1 s).
+    speed_sensor, range_sensor : sensor model, ``"default"`` or None
+        ``"default"``: :class:`SpeedSensor` / :class:`RangeSensor` with their documented
+        defaults; ``None``: perfect sensing.
+    n_episodes, horizon_s, seed : int, float, int
+    thresholds : sequence of float
+        Contact speeds (m/s) for the hit rates.
+    stop_tol, stop_distance : float
+    mdp_step : bool
+        ``True``: the MDP-step perfect-sensing loop (model ``dt``, no latency, true state),
+        whatever ``timing`` and the sensors say.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``driver, controller, setting``, hit rates (and their binomial standard errors) per
+        threshold, contact rate, impact speed median / 90th percentile / max, stop rate, mean
+        time to stop, median rest gap, mean reduced-demand distance and share, median
+        distance to go at the first reduction.
+
+    Notes
+    -----
+    Demands: the driver model draws ``v_d`` once per model step ``params.dt`` (0.5 s) and
+    holds it (the model's own definition); every control period sees the held demand. Common
+    random numbers: for each driver every controller sees the same demands and the same
+    sensor noise stream (seeds ``[seed, i_driver]`` and ``[seed, i_driver, 1]``).
+    """
+    import pandas as pd
+
+    from ..solver.params import WheelchairParams
+    from .measurement import ControlTiming, RangeSensor, SpeedSensor
+
+    if int(n_episodes) < 1:
+        raise ParameterError(f"n_episodes must be >= 1, got {n_episodes!r}")
+    params = WheelchairParams() if params is None else params
+    if not (math.isfinite(horizon_s) and horizon_s >= params.dt):
+        raise ParameterError(f"horizon_s must be >= dt, got {horizon_s!r}")
+    if mdp_step:
+        plant = PlantParams.from_solver(params)
+        hold, lat, ss, rs, setting = 1, 0, None, None, "MDP step, perfect sensing"
+    else:
+        timing = ControlTiming() if timing is None else timing
+        plant = chair_plant(params, timing)
+        ratio = params.dt / timing.dt
+        hold = int(round(ratio))
+        if hold < 1 or abs(hold - ratio) > 1e-9:
+            raise ParameterError(
+                f"the control period {timing.dt:g} s must divide the model step {params.dt:g} s")
+        lat = timing.latency_steps
+        ss = SpeedSensor() if speed_sensor == "default" else speed_sensor
+        rs = RangeSensor() if range_sensor == "default" else range_sensor
+        setting = (f"{timing.rate_hz:g} Hz, latency {timing.latency_s:g} s, "
+                   f"{'sensor' if ss is not None else 'true'} speed, "
+                   f"{'sensor' if rs is not None else 'true'} range")
+    if not isinstance(controllers, Mapping):
+        controllers = {c.name: c for c in controllers}
+    n_draws = int(math.ceil(horizon_s / params.dt - 1e-9))
+    rows = []
+    for i, drv in enumerate(drivers):
+        name, values, probs = _driver_dist(drv)
+        demands = np.random.default_rng([int(seed), i]).choice(
+            values, size=(int(n_episodes), n_draws), p=probs)
+        for cname, ctrl in controllers.items():
+            c = ctrl(name) if callable(ctrl) and not hasattr(ctrl, "command_many") else ctrl
+            rng = np.random.default_rng([int(seed), i, 1])
+            ep = simulate_chair(c, demands, plant, hold_steps=hold, latency_steps=lat,
+                                speed_sensor=ss, range_sensor=rs, rng=rng, stop_tol=stop_tol,
+                                stop_distance=stop_distance)
+            rows.append({"driver": name, "controller": cname, "setting": setting,
+                         "seed": int(seed), **_episode_row(ep, thresholds)})
+    return pd.DataFrame(rows)

@@ -116,24 +116,34 @@ class LimiterParams:
         ``"state"`` (default, the paper's law): reduce only when the measured speed is above
         the boundary too. ``"demand"``: reduce whenever the demand is above the boundary,
         whatever the measured speed (a pure speed limiter; see the Notes of the module).
+    speed_tol : float
+        Tolerance (m/s) of the decision "measured speed above the boundary": the law acts
+        as if the speed were ``v + speed_tol``, i.e. a speed within the tolerance of the
+        boundary counts as on it. Tie it to the speed sensor
+        (:attr:`~assistme_study.control.measurement.SpeedSensor.tolerance`: half a
+        quantisation step plus two noise standard deviations); with ``speed_tol >=
+        resolution / 2`` a noise-free quantised speed never hides a true speed above the
+        boundary. 0 (default) = the law on the measured value as it is.
     """
 
     fallback: str = "creep"
     creep_speed: float = 0.15
     blend: float = 0.05
     gate: str = "state"
+    speed_tol: float = 0.0
 
     def __post_init__(self) -> None:
         if self.fallback not in FALLBACKS:
             raise ParameterError(f"fallback must be one of {FALLBACKS}, got {self.fallback!r}")
         if self.gate not in GATES:
             raise ParameterError(f"gate must be one of {GATES}, got {self.gate!r}")
-        for name in ("creep_speed", "blend"):
+        for name in ("creep_speed", "blend", "speed_tol"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
                 raise ParameterError(f"{name} must be a number >= 0, got {value!r}")
         object.__setattr__(self, "creep_speed", float(self.creep_speed))
         object.__setattr__(self, "blend", float(self.blend))
+        object.__setattr__(self, "speed_tol", float(self.speed_tol))
 
 
 def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams):
@@ -165,6 +175,8 @@ def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams):
         v_eff = v
     if params.gate == "demand":
         v_eff = np.full_like(v_eff, np.inf)
+    elif params.speed_tol:
+        v_eff = v_eff + params.speed_tol
     forward = vd > 0
     excess = np.where(forward, np.maximum(vd - vb, 0.0), 0.0)  # 0 where vb = inf
     excess = np.nan_to_num(excess, nan=0.0, posinf=0.0)
@@ -193,7 +205,7 @@ def _limit_scalar(s: float, v: float, vd: float, wd: float, boundary, params: Li
         if s >= boundary.delta_s:
             return vd, wd
         vb = float(boundary.speed(s))
-        v_eff = math.inf if params.gate == "demand" else v
+        v_eff = math.inf if params.gate == "demand" else v + params.speed_tol
     excess = vd - vb
     if excess <= 0:
         return vd, wd
@@ -249,6 +261,7 @@ class _Limiter:
                 "creep_speed": self.params.creep_speed,
                 "blend": self.params.blend,
                 "gate": self.params.gate,
+                "speed_tol": self.params.speed_tol,
             },
             "boundary": self.boundary.to_dict(),
         }

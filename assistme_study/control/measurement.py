@@ -89,6 +89,21 @@ class SpeedSensor:
         object.__setattr__(self, "noise_sd", _nonneg("noise_sd", self.noise_sd))
         object.__setattr__(self, "resolution", _nonneg("resolution", self.resolution))
 
+    @property
+    def tolerance(self) -> float:
+        """Decision tolerance (m/s) for the control law: ``resolution / 2 + 2 * noise_sd``.
+
+        Half a quantisation step (the largest rounding error) plus two noise standard
+        deviations (about 98 % one-sided coverage); the value for
+        :attr:`~assistme_study.control.controllers.LimiterParams.speed_tol`.
+
+        Examples
+        --------
+        >>> SpeedSensor(noise_sd=0.0, resolution=0.002).tolerance
+        0.001
+        """
+        return 0.5 * self.resolution + 2.0 * self.noise_sd
+
     @classmethod
     def ideal(cls) -> SpeedSensor:
         """No noise, no quantisation."""
