@@ -44,6 +44,7 @@ _EXPORTS = {
     "LimiterParams": "control", "MapPair": "control", "safety_areas": "control",
     "asc_boundary": "control", "fit_power_boundary": "control", "closed_loop": "control",
     "write_controller": "control",
+    "evaluate_on_chair": "control",
     # report
     "build_report": "report",
 }
@@ -75,6 +76,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         MapPair,
         asc_boundary,
         closed_loop,
+        evaluate_on_chair,
         fit_power_boundary,
         safety_areas,
         write_controller,

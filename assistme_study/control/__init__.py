@@ -5,7 +5,9 @@ any map (use :meth:`MapPair.from_solver`).
 """
 
 from .boundary import (
+    DEFAULT_FOOT,
     DEFAULT_THRESHOLD,
+    FEET,
     AscBoundary,
     BoundaryFit,
     PowerBoundary,
@@ -13,7 +15,17 @@ from .boundary import (
     asc_boundary,
     fit_power_boundary,
 )
-from .closedloop import ClosedLoopResult, closed_loop, closed_loop_frame, simulate_episodes
+from .closedloop import (
+    HIT_THRESHOLDS,
+    ChairEpisodes,
+    ClosedLoopResult,
+    chair_plant,
+    closed_loop,
+    closed_loop_frame,
+    evaluate_on_chair,
+    simulate_chair,
+    simulate_episodes,
+)
 from .controllers import (
     ASC,
     NA,
@@ -25,13 +37,35 @@ from .controllers import (
     load_controller,
     save_controller,
 )
-from .export import write_controller
+from .evaluation import (
+    AUTHORS_V_MAX_DEPLOYED,
+    boundary_variants,
+    choose_default,
+    compare_variants,
+    grid_convergence,
+    threshold_sweep,
+)
+from .export import build_controller_boundary, write_controller
 from .measurement import ControlTiming, RangeSensor, SpeedSensor, quantise
 from .regions import MapPair, PlantParams, SafetyAreas, safety_areas
 from .sensors import RANGE_MAX, RANGE_MIN, RangeHold, hold_last_valid, valid_ranges
 from .twod import ASC2D, SensorLayout, distance_to_go, parabola_arc_length
 
 __all__ = [
+    "AUTHORS_V_MAX_DEPLOYED",
+    "DEFAULT_FOOT",
+    "FEET",
+    "HIT_THRESHOLDS",
+    "ChairEpisodes",
+    "boundary_variants",
+    "build_controller_boundary",
+    "chair_plant",
+    "choose_default",
+    "compare_variants",
+    "evaluate_on_chair",
+    "grid_convergence",
+    "simulate_chair",
+    "threshold_sweep",
     "ASC",
     "ASC2D",
     "DEFAULT_THRESHOLD",

@@ -18,6 +18,8 @@ __all__ = [
     "plot_threshold_plane",
     "plot_boundary_fits",
     "plot_joystick_scaling",
+    "plot_boundary_variants",
+    "plot_threshold_sweep",
 ]
 
 
@@ -128,4 +130,45 @@ def plot_joystick_scaling(path, *, v_d: float = 0.45, omega_d: float = 0.8,
     ax.axvline(0, color="grey", lw=0.5)
     ax.set(xlabel="omega (rad/s)", ylabel="v (m/s)", title="joystick-plane scaling")
     ax.legend(fontsize=7, loc="lower right")
+    return _save(plt, fig, path)
+
+
+def plot_boundary_variants(boundaries: dict, path, *, s_max: float = 1.5) -> Path:
+    """Speed boundaries against distance to go, one line per labelled boundary object."""
+    plt, fig, ax = _figure((5.6, 3.8))
+    s = np.linspace(0.0, s_max, 500)
+    for i, (label, b) in enumerate(boundaries.items()):
+        ax.plot(s, np.minimum(b.speed(s), b.v_top), color=f"C{i % 10}", lw=1.6 if i == 0 else 1,
+                ls=("-", "--", "-.", ":")[i % 4], label=label)
+    ax.set(xlabel="distance to go s (m)", ylabel="v_bnd (m/s)", title="boundary variants")
+    ax.legend(fontsize=6, loc="lower right")
+    return _save(plt, fig, path)
+
+
+def plot_threshold_sweep(sweep, boundaries: dict, path, *, metric: str = "hit_rate_0.05",
+                         cost: str = "mean_reduced_distance_m") -> Path:
+    """Left: the boundaries of one driver's maps for several tau; right: safety and usability
+    cost against tau per driver whose maps built the ASC (mean over simulated drivers)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 3.6), dpi=100)
+    s = np.linspace(0.0, 3.0, 400)
+    for i, (label, b) in enumerate(boundaries.items()):
+        a1.plot(s, b.speed(s), color=plt.cm.viridis(i / max(len(boundaries) - 1, 1)),
+                label=label)
+    a1.set(xlabel="distance to go s (m)", ylabel="v_bnd (m/s)", title="boundary vs tau")
+    a1.legend(fontsize=6)
+    g = sweep.groupby(["maps_driver", "tau_s"], sort=False)[[metric, cost]].mean().reset_index()
+    a3 = a2.twinx()
+    for i, (drv, d) in enumerate(g.groupby("maps_driver", sort=False)):
+        a2.plot(d["tau_s"], d[metric], color=f"C{i}", marker="o", label=f"{drv} maps: {metric}")
+        a3.plot(d["tau_s"], d[cost], color=f"C{i}", ls="--", marker="x",
+                label=f"{drv} maps: {cost}")
+    a2.set(xlabel="threshold tau (s)", ylabel=f"{metric} (solid)")
+    a3.set_ylabel(f"{cost} (dashed)")
+    a2.legend(fontsize=6, loc="upper center")
+    a2.set_title("chair loop, mean over simulated drivers")
     return _save(plt, fig, path)
