@@ -352,3 +352,29 @@ def test_sigma_rederivation_is_not_an_exact_discretisation():
     # model is not the 10 Hz loop sampled every 5 periods
     a, b = WheelchairParams(), WheelchairParams(dt=0.1)
     assert not math.isclose(b.sigma1**5, a.sigma1, rel_tol=1e-3)
+
+
+@settings(max_examples=300, deadline=None)
+@given(s=st.floats(-0.1, 1.2))
+def test_property_scalar_boundary_speed_equals_the_array_path(s):
+    b = asc_boundary(_toy_pair(), threshold=6.0)
+    for bnd in (b, b.table, PowerBoundary(0.85, 2.0, V_TOP)):
+        assert bnd.speed_scalar(s) == pytest.approx(float(bnd.speed(s)), rel=1e-12, abs=1e-15)
+
+
+def test_grid_convergence_rows_are_the_boundaries_of_refined_maps(naughty_maps):
+    from assistme_study.control import grid_convergence
+
+    df = grid_convergence("naughty", (1, 2)).set_index("refine")
+    b1 = asc_boundary(naughty_maps)
+    b2 = asc_boundary(MapPair.from_solver("naughty", refine=2))
+    assert (df.loc[1, "x_F_m"], df.loc[1, "x_A_m"]) == (b1.x_F, b1.x_A)
+    assert (df.loc[2, "x_F_m"], df.loc[2, "x_A_m"]) == (b2.x_F, b2.x_A)
+    assert df.loc[2, "n_x"] == 2 * df.loc[1, "n_x"] - 1  # dx halves on the same track
+
+
+def test_controller_refine_builds_from_refined_maps(tmp_path):
+    r = _cli("controller", "--refine", "2", "--threshold", "6", "--out", str(tmp_path / "c"))
+    assert r.returncode == 0, r.stderr
+    b2 = asc_boundary(MapPair.from_solver("naughty", refine=2), threshold=6.0)
+    assert f"x_A = {b2.x_A:.4g}" in r.stdout

@@ -57,10 +57,25 @@ def controller_bench(n_samples: int = 1_000_000, maps=None) -> list[tuple[str, s
     vd = rng.uniform(-0.36, 0.54, n_samples)
     wd = rng.uniform(-1.3, 1.3, n_samples)
     t_many = _median_of(lambda: ctrl.command_many(s, v, vd, wd), repeat=5, number=1)
+    # the closed loop: chair-like (10 Hz, sensors, latency) against the MDP-step baseline,
+    # both 200 episodes x 60 s of the naughty child with the same controller
+    from .closedloop import evaluate_on_chair
+
+    loop_kw = {"n_episodes": 200, "horizon_s": 60.0}
+    t_mdp = _median_of(lambda: evaluate_on_chair({"ASC": ctrl}, ["naughty"], mdp_step=True,
+                                                 **loop_kw), repeat=3, number=1)
+    t_chair = _median_of(lambda: evaluate_on_chair({"ASC": ctrl}, ["naughty"], **loop_kw),
+                         repeat=3, number=1)
+    steps = 200 * 600
     return [
         ("control: one ASC.command call (median of 7 x 2,000)", f"{t_one * 1e6:.1f} us"),
         ("control: one NA.command call (baseline: pass-through)", f"{t_na * 1e6:.2f} us"),
         ("control: ASC / NA per call", f"{t_one / t_na:.1f}x"),
         (f"control: ASC.command_many ({n_samples:,} samples)", f"{t_many * 1e3:.1f} ms"),
         ("control: vectorised throughput", f"{n_samples / t_many:.3g} samples/s"),
+        ("control: MDP-step loop, 200 episodes x 60 s (baseline, median of 3)",
+         f"{t_mdp * 1e3:.0f} ms"),
+        ("control: chair loop 10 Hz + sensors + latency, 200 episodes x 60 s (median of 3)",
+         f"{t_chair * 1e3:.0f} ms ({steps / t_chair:.3g} episode-steps/s)"),
+        ("control: chair / MDP-step loop", f"{t_chair / t_mdp:.1f}x (5x the steps)"),
     ]

@@ -121,6 +121,12 @@ class PowerBoundary(_BoundaryMixin):
     def _shape(self, s: np.ndarray) -> np.ndarray:
         return self.v_top * (s / self.delta_s) ** self.exponent
 
+    def speed_scalar(self, s: float) -> float:
+        """:meth:`speed` for one finite float, without array overhead."""
+        if s >= self.delta_s:
+            return self.v_top
+        return self.v_top * (max(s, 0.0) / self.delta_s) ** self.exponent
+
     def table(self, n: int = 101) -> TableBoundary:
         """Sample into a :class:`TableBoundary` of ``n`` points (for export)."""
         s = np.linspace(0.0, self.delta_s, int(n))
@@ -183,6 +189,27 @@ class TableBoundary(_BoundaryMixin):
 
     def _shape(self, s: np.ndarray) -> np.ndarray:
         return np.interp(s, self.s, self.v)
+
+    def speed_scalar(self, s: float) -> float:
+        """:meth:`speed` for one finite float, without array overhead (same interpolation)."""
+        if s >= self.delta_s:
+            return self.v_top
+        if s <= 0.0:
+            return float(self.v[0])
+        import bisect
+
+        xs, vs = self._lists()
+        j = bisect.bisect_right(xs, s)
+        x0, x1, v0, v1 = xs[j - 1], xs[j], vs[j - 1], vs[j]
+        slope = (v1 - v0) / (x1 - x0)  # the operation order of numpy.interp
+        return slope * (s - x0) + v0
+
+    def _lists(self):
+        cache = self.__dict__.get("_cache")
+        if cache is None:
+            cache = (self.s.tolist(), self.v.tolist())
+            object.__setattr__(self, "_cache", cache)
+        return cache
 
     def table(self, n: int | None = None) -> TableBoundary:
         """The table itself (or resampled to ``n`` points)."""
@@ -256,6 +283,10 @@ class AscBoundary(_BoundaryMixin):
 
     def _shape(self, s: np.ndarray) -> np.ndarray:
         return self.table._shape(s)
+
+    def speed_scalar(self, s: float) -> float:
+        """:meth:`speed` for one finite float."""
+        return self.table.speed_scalar(s)
 
     def speed_at_x(self, x):
         """Boundary speed in map coordinates ``x`` (``s = x_C - x``)."""

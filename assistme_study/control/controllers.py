@@ -204,7 +204,8 @@ def _limit_scalar(s: float, v: float, vd: float, wd: float, boundary, params: Li
     else:
         if s >= boundary.delta_s:
             return vd, wd
-        vb = float(boundary.speed(s))
+        fast = getattr(boundary, "speed_scalar", None)
+        vb = fast(s) if fast is not None else float(boundary.speed(s))
         v_eff = math.inf if params.gate == "demand" else v + params.speed_tol
     excess = vd - vb
     if excess <= 0:
