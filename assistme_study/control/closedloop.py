@@ -14,6 +14,19 @@ sensing: the sensor layer is tested separately) and the model moves on without g
 A *hit* is a state at the obstacle at speed, ``x = x_hi`` and ``v > v_tol``; *stopped* is the
 first state with ``|v| <= v_tol`` within ``stop_distance`` of the obstacle. All controllers of
 one driver see the same demand sequences (common random numbers, seeded per driver).
+:func:`simulate_episodes` / :func:`closed_loop` are this MDP-step, perfect-sensing case.
+
+The loop as the chair runs it (:func:`simulate_chair`, :func:`evaluate_on_chair`): the same
+equations at the control period (default 10 Hz; sigma1, sigma2 re-derived for it by
+:meth:`~assistme_study.control.measurement.ControlTiming.plant`), the driver's demand drawn
+every model step (0.5 s) and held, the speed measured by a
+:class:`~assistme_study.control.measurement.SpeedSensor` (noise, encoder quantisation), the
+distance by a :class:`~assistme_study.control.measurement.RangeSensor` (noise, losses, bad
+echoes) held at its last valid reading as on the node (so inside the sensors' 0.040 m blind
+zone the controller sees the last valid reading), and each command applied after the
+latency. Metrics per driver x controller: contact-speed distribution, hit rates at several
+thresholds (:data:`HIT_THRESHOLDS`), time to stop, the distance and share of time the demand
+is reduced.
 """
 
 from __future__ import annotations

@@ -20,13 +20,14 @@ law, never later). The exact law (``blend = 0``, as the authors' node) jumps by 
 where ``v`` or ``s`` crosses the boundary; any ``blend > 0`` makes ``v_r`` Lipschitz-continuous
 in ``s`` and ``v``. The default is ``blend = 0.05`` m/s (about 1.4 speed-grid steps): a
 command that jumps when the measured speed crosses the boundary by a hair is what users feel
-as "bumpy"; in the closed loop it also lowers the blind driver's hit rate (0.55 -> 0.35 with
-the default boundary, 1,000 episodes, seed 0) and costs the others about 0.1 s.
+as "bumpy", and with a measured (noisy, quantised) speed the exact law passes the full demand
+whenever a reading falls just below the boundary. ``speed_tol`` (tie it to the sensor:
+:attr:`~assistme_study.control.measurement.SpeedSensor.tolerance`) makes the decision
+"speed above the boundary" allow for the sensor's resolution. How each law fares on the
+chair-like loop is measured in :func:`~assistme_study.control.closedloop.evaluate_on_chair`
+and reported, not stated here.
 
-Closed-loop caveat (measured in :mod:`~assistme_study.control.closedloop`): with the 0.5 s
-sampling of the §2 model the ``"state"`` gate leaks -- at rest below the boundary the full
-demand passes for one sample and the speed loop's lag carries the chair past the boundary --
-so ``gate="demand"`` (limit the demand whatever the measured speed) is offered as well.
+``gate="demand"`` (limit the demand whatever the measured speed) is offered as well.
 
 When no distance is known (NaN, i.e. no sensor ever gave a valid reading) the fallback applies:
 ``"creep"`` (default) caps forward demands at ``creep_speed`` with the same joystick scaling;

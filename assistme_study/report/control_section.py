@@ -23,6 +23,8 @@ N_EPISODES = 500
 N_SWEEP = 150
 #: Thresholds of the sweep (s).
 SWEEP_TAUS = (5.0, 6.0, 7.0, 8.0, 10.0, 12.0)
+#: Rest tolerance (m/s) of "time to stop" (the evaluation's default).
+STOP_TOL = 0.02
 #: Grid refinements of the convergence table.
 REFINES = (1, 2, 4)
 
@@ -60,9 +62,11 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         LimiterParams,
         MapPair,
         PowerBoundary,
+        RangeSensor,
         SpeedSensor,
         asc_boundary,
         boundary_variants,
+        chair_plant,
         choose_default,
         compare_variants,
         evaluate_on_chair,
@@ -71,6 +75,7 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         plots,
         threshold_sweep,
     )
+    from ..solver.params import WheelchairParams
     from ..solver.sweeps import demand_mix_sweep, snap_mechanism
 
     maps = MapPair.from_solver("naughty")
@@ -224,6 +229,32 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         f"N = 2, exact law, control rate) hits at 0.02 / 0.05 / 0.10 m/s with worst-driver "
         f"rates {_pct(nd['worst_hit_rate_0.02'])} / {_pct(nd['worst_hit_rate_0.05'])} / "
         f"{_pct(nd['worst_hit_rate_0.1'])}.")
+    # blind zone: inside 0.040 m the node holds the last valid reading, so the limit stays at
+    # v_bnd(r_min) there; a limiter whose v_bnd(r_min) exceeds the rest tolerance keeps pushing
+    r_min = RangeSensor().r_min
+    lim = {RB_LABEL: RB().boundary, default_label: b, AUTHORS_LABEL: authors}
+    pushing = [(k, float(bb.speed(r_min))) for k, bb in lim.items()
+               if float(bb.speed(r_min)) > STOP_TOL]
+    resting = [(k, float(bb.speed(r_min))) for k, bb in lim.items()
+               if float(bb.speed(r_min)) <= STOP_TOL]
+    if pushing:
+        text.append(
+            f"Sensor blind zone: readings below {fmt(r_min)} m are invalid and the last valid "
+            f"one is held, so at the wall the limit stays at v_bnd({fmt(r_min)} m): "
+            + ", ".join(f"{k} {fmt(v)} m/s (stop rate {_rate_list(rows, k, 'stop_rate')})"
+                        for k, v in pushing)
+            + f", above the {fmt(STOP_TOL)} m/s rest tolerance: a chair there keeps pushing "
+            f"against the obstacle until the driver lets go; "
+            + ", ".join(f"{k} {fmt(v)} m/s" for k, v in resting) + " rest.")
+    p_model, p_ctl = WheelchairParams(), chair_plant()
+    k_steps = round(p_model.dt / p_ctl.dt)
+    if not math.isclose(p_ctl.sigma1 ** k_steps, p_model.sigma1, rel_tol=1e-3):
+        text.append(
+            f"The re-derived speed loop is not the model's loop sampled more often: "
+            f"sigma1({fmt(p_ctl.dt)} s)^{k_steps} = {fmt(p_ctl.sigma1 ** k_steps)} against "
+            f"sigma1({fmt(p_model.dt)} s) = {fmt(p_model.sigma1)} (the derivation is not an "
+            f"exact discretisation), so the chair rows differ from the MDP-step rows by the "
+            f"vehicle's response as well as by sensing and timing.")
     # sweep sentences
     own = sweep[sweep["maps_driver"] == sweep["driver"]]
     placed = own[own["tau_places_A"]]
