@@ -62,8 +62,10 @@ def test_closed_loop_asc_cuts_hits(report):
     out, _ = report
     loop = pd.read_csv(out / "tables" / "control_closed_loop.csv", keep_default_na=False,
                        na_values=[""])
-    rates = loop.pivot(index="driver", columns="controller", values="hit_rate")
-    assert (rates["ASC: map boundary (default)"] < rates["NA (no assistance)"]).all()
+    chair = loop[~loop["setting"].str.startswith("MDP")]
+    rates = chair.pivot(index="driver", columns="controller", values="hit_rate_0.05")
+    default = "ASC: map boundary, quadratic foot through A"  # the library default (issue 12)
+    assert (rates[default] < rates["NA (no assistance)"]).all()
 
 
 def test_report_is_deterministic(report, tmp_path):

@@ -163,6 +163,57 @@ def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams):
     -------
     v_r, omega_r : ndarray
     """
+    if hasattr(boundary, "delta_s") and hasattr(boundary, "speed"):
+        return _limit_fast(distance, v, v_d, omega_d, boundary, params)
+    return _limit_general(distance, v, v_d, omega_d, boundary, params)
+
+
+def _limit_fast(distance, v, v_d, omega_d, boundary, params: LimiterParams):
+    """:func:`limit_command` for boundaries with ``delta_s`` and ``speed``: the same law,
+    evaluated only on the samples it can change (forward demand, inside the region or with
+    no distance)."""
+    s, v, vd, wd = (np.asarray(a, dtype=float) for a in (distance, v, v_d, omega_d))
+    shape = np.broadcast_shapes(s.shape, v.shape, vd.shape, wd.shape)
+    v_r = np.array(np.broadcast_to(vd, shape), dtype=float)
+    w_r = np.array(np.broadcast_to(wd, shape), dtype=float)
+    s = np.broadcast_to(s, shape).reshape(-1)
+    with np.errstate(invalid="ignore"):
+        cand = (v_r.reshape(-1) > 0) & ~(s >= boundary.delta_s)
+    idx = np.flatnonzero(cand)
+    if idx.size == 0:
+        return v_r, w_r
+    sc = s[idx]
+    vdc = v_r.reshape(-1)[idx]
+    unknown = np.isnan(sc)
+    vb = np.asarray(boundary.speed(np.where(unknown, 0.0, sc)), dtype=float)
+    if params.gate == "demand":
+        v_eff = np.full(idx.size, np.inf)
+    else:
+        v_eff = np.broadcast_to(v, shape).reshape(-1)[idx] + params.speed_tol
+    if unknown.any():
+        if params.fallback == "creep":
+            vb = np.where(unknown, params.creep_speed, vb)
+            v_eff = np.where(unknown, np.inf, v_eff)
+        else:
+            vb = np.where(unknown, np.inf, vb)
+    excess = np.maximum(vdc - vb, 0.0)
+    with np.errstate(invalid="ignore"):
+        if params.blend > 0:
+            weight = np.nan_to_num(np.clip((v_eff - vb) / params.blend + 1.0, 0.0, 1.0),
+                                   nan=0.0)
+        else:
+            weight = (v_eff > vb).astype(float)
+    red = weight * excess
+    new = vdc - red
+    changed = red > 0
+    v_r.reshape(-1)[idx] = new
+    flat_w = w_r.reshape(-1)
+    flat_w[idx] = flat_w[idx] * np.where(changed, new / vdc, 1.0)
+    return v_r, w_r
+
+
+def _limit_general(distance, v, v_d, omega_d, boundary, params: LimiterParams):
+    """The law for any object with ``limit(s)`` (inf outside its region)."""
     s, v, vd, wd = np.broadcast_arrays(
         *(np.asarray(a, dtype=float) for a in (distance, v, v_d, omega_d))
     )

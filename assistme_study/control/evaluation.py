@@ -100,12 +100,13 @@ def choose_default(summary, candidates: Sequence[str] | None = None) -> dict:
 
 def threshold_sweep(maps_by_driver: Mapping[str, MapPair], thresholds: Sequence[float] = (
         5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0), *, foot: str | None = None,
-        params: LimiterParams | None = None, **evaluate_kw):
+        params: LimiterParams | None = None, own_driver_only: bool = False, **evaluate_kw):
     """How A, the boundary and the closed-loop metrics move with tau and the maps' driver.
 
     For every driver whose maps build the ASC and every tau: the boundary's ``x_A``, depth
     ``delta_s``, whether tau lies in the range that places A, the boundary speed at 0.1, 0.3
-    and 0.5 m to go, and the chair-loop metrics against each simulated driver.
+    and 0.5 m to go, and the chair-loop metrics against each simulated driver
+    (``own_driver_only``: only against the driver whose maps built the ASC).
 
     Returns
     -------
@@ -127,7 +128,10 @@ def threshold_sweep(maps_by_driver: Mapping[str, MapPair], thresholds: Sequence[
                          "tau_places_A": bool(lo <= tau <= hi), "x_A_m": b.x_A,
                          "delta_s_m": b.delta_s,
                          **{f"v_bnd_at_{s:g}m": float(b.speed(s)) for s in (0.1, 0.3, 0.5)}}
-        res = evaluate_on_chair(ctrls, **evaluate_kw)
+        kw = dict(evaluate_kw)
+        if own_driver_only:
+            kw["drivers"] = [mdrv]
+        res = evaluate_on_chair(ctrls, **kw)
         for _, r in res.iterrows():
             rows.append({**info[r["controller"]], "driver": r["driver"],
                          **{k: r[k] for k in r.index
