@@ -378,3 +378,18 @@ def test_controller_refine_builds_from_refined_maps(tmp_path):
     assert r.returncode == 0, r.stderr
     b2 = asc_boundary(MapPair.from_solver("naughty", refine=2), threshold=6.0)
     assert f"x_A = {b2.x_A:.4g}" in r.stdout
+
+
+def test_many_controllers_at_once_equal_separate_runs():
+    from assistme_study.control import simulate_chair_many
+
+    p = chair_plant()
+    d = _demands(25, 30, seed=2)
+    ctrls = [RB(), ASC(PowerBoundary(0.85, 2.0, V_TOP), LimiterParams(blend=0.0))]
+    kw = {"hold_steps": 5, "latency_steps": 1, "speed_sensor": SpeedSensor(),
+          "range_sensor": RangeSensor()}
+    together = simulate_chair_many(ctrls, d, p, rng=np.random.default_rng(7), **kw)
+    for c, ep in zip(ctrls, together, strict=True):
+        alone = simulate_chair(c, d, p, rng=np.random.default_rng(7), **kw)
+        for field in ("impact_speed", "time_to_stop", "reduced_distance", "reduced_share"):
+            np.testing.assert_array_equal(getattr(ep, field), getattr(alone, field))

@@ -24,6 +24,7 @@ from .closedloop import (
     closed_loop_frame,
     evaluate_on_chair,
     simulate_chair,
+    simulate_chair_many,
     simulate_episodes,
 )
 from .controllers import (
@@ -65,6 +66,7 @@ __all__ = [
     "evaluate_on_chair",
     "grid_convergence",
     "simulate_chair",
+    "simulate_chair_many",
     "threshold_sweep",
     "ASC",
     "ASC2D",

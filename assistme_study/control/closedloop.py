@@ -49,6 +49,7 @@ __all__ = [
     "HIT_THRESHOLDS",
     "chair_plant",
     "simulate_chair",
+    "simulate_chair_many",
     "evaluate_on_chair",
 ]
 
@@ -301,6 +302,42 @@ def simulate_chair(
     With ``hold_steps = 1``, ``latency_steps = 0`` and no sensors this is the MDP-step loop of
     :func:`simulate_episodes` (the same states, step by step).
     """
+    return simulate_chair_many([controller], demands, plant, hold_steps=hold_steps,
+                               latency_steps=latency_steps, speed_sensor=speed_sensor,
+                               range_sensor=range_sensor, rng=rng, stop_tol=stop_tol,
+                               stop_distance=stop_distance)[0]
+
+
+class _SharedDraws:
+    """A generator proxy that draws for the last axis only and repeats the draws along the
+    leading (controller) axis: every controller sees the noise a run of its own would see."""
+
+    def __init__(self, rng: np.random.Generator):
+        self._rng = rng
+
+    def normal(self, loc=0.0, scale=1.0, size=None):
+        return np.broadcast_to(self._rng.normal(loc, scale, size=size[-1]), size)
+
+    def random(self, size=None):
+        return np.broadcast_to(self._rng.random(size=size[-1]), size)
+
+
+def simulate_chair_many(
+    controllers: Sequence[object],
+    demands: np.ndarray,
+    plant: PlantParams,
+    *,
+    hold_steps: int = 1,
+    latency_steps: int = 0,
+    speed_sensor=None,
+    range_sensor=None,
+    rng: np.random.Generator | None = None,
+    stop_tol: float = 0.02,
+    stop_distance: float = 0.3,
+) -> list[ChairEpisodes]:
+    """:func:`simulate_chair` for several controllers at once, on the same demands and the same
+    sensor noise (common random numbers); one :class:`ChairEpisodes` per controller, equal to
+    what :func:`simulate_chair` gives each with a generator in the same state."""
     from .sensors import valid_ranges
 
     d = np.asarray(demands, dtype=float)
@@ -312,41 +349,47 @@ def simulate_chair(
         raise ParameterError(f"need hold_steps >= 1 and latency_steps >= 0, got {hold}, {lat}")
     if (speed_sensor is not None or range_sensor is not None) and rng is None:
         raise ParameterError("rng is required when a sensor model is given")
+    shared = _SharedDraws(rng) if rng is not None else None
+    n_c = len(controllers)
     n, n_draws = d.shape
+    shape = (n_c, n)
     k_max = n_draws * hold
     dt = plant.dt
-    x = np.full(n, plant.x_lo)
-    v = np.zeros(n)
-    held = np.full(n, np.nan)
-    queue = [np.zeros(n) for _ in range(lat)]
-    impact = np.zeros(n)
-    t_contact = np.full(n, np.nan)
-    t_stop = np.full(n, np.nan)
-    gap = np.full(n, np.nan)
-    red_dist = np.zeros(n)
-    red_steps = np.zeros(n)
-    first_red = np.full(n, np.nan)
+    x = np.full(shape, plant.x_lo)
+    v = np.zeros(shape)
+    held = np.full(shape, np.nan)
+    queue = [np.zeros(shape) for _ in range(lat)]
+    impact = np.zeros(shape)
+    t_contact = np.full(shape, np.nan)
+    t_stop = np.full(shape, np.nan)
+    gap = np.full(shape, np.nan)
+    red_dist = np.zeros(shape)
+    red_steps = np.zeros(shape)
+    first_red = np.full(shape, np.nan)
+    v_r = np.empty(shape)
     for k in range(k_max):
         vd = d[:, k // hold]
         s_true = plant.x_hi - x
         if range_sensor is not None:
-            r = range_sensor.measure(s_true, rng)
+            r = range_sensor.measure(s_true, shared)
             ok = valid_ranges(r, r_min=range_sensor.r_min, r_max=range_sensor.r_max)
             held = np.where(ok, r, held)
             s_meas = held
         else:
             s_meas = s_true
-        v_meas = v if speed_sensor is None else speed_sensor.measure(v, rng)
-        v_r, _ = controller.command_many(s_meas, v_meas, vd, 0.0)
+        v_meas = v if speed_sensor is None else speed_sensor.measure(v, shared)
+        for c, ctrl in enumerate(controllers):
+            v_r[c] = ctrl.command_many(s_meas[c], v_meas[c], vd, 0.0)[0]
         reduced = (vd > 0) & (v_r < vd - 1e-12)
-        active = np.isnan(t_stop)
-        red_steps += reduced & active
+        red_steps += reduced & np.isnan(t_stop)
         first = reduced & np.isnan(first_red)
         first_red[first] = s_true[first]
         if lat:
-            queue.append(v_r)
-            v_r = queue.pop(0)
-        req = np.clip(v_r, plant.v_lo, plant.v_hi)
+            queue.append(v_r.copy())
+            cmd = queue.pop(0)
+        else:
+            cmd = v_r
+        req = np.clip(cmd, plant.v_lo, plant.v_hi)
         x_new = np.clip(x + v * dt, plant.x_lo, plant.x_hi)
         red_dist += np.where(reduced, np.abs(x_new - x), 0.0)
         x = x_new
@@ -360,15 +403,11 @@ def simulate_chair(
         t_stop[stop] = t
         gap[stop] = (plant.x_hi - x)[stop]
     periods = np.where(np.isnan(t_stop), k_max, np.round(np.nan_to_num(t_stop) / dt))
-    return ChairEpisodes(
-        impact_speed=impact,
-        time_to_contact=t_contact,
-        time_to_stop=t_stop,
-        stop_gap=gap,
-        reduced_distance=red_dist,
-        reduced_share=red_steps / periods,
-        first_reduction=first_red,
-    )
+    share = red_steps / periods
+    return [ChairEpisodes(impact_speed=impact[c], time_to_contact=t_contact[c],
+                          time_to_stop=t_stop[c], stop_gap=gap[c],
+                          reduced_distance=red_dist[c], reduced_share=share[c],
+                          first_reduction=first_red[c]) for c in range(n_c)]
 
 
 def _nanstat(fn, a: np.ndarray) -> float:
@@ -486,12 +525,14 @@ def evaluate_on_chair(
         name, values, probs = _driver_dist(drv)
         demands = np.random.default_rng([int(seed), i]).choice(
             values, size=(int(n_episodes), n_draws), p=probs)
-        for cname, ctrl in controllers.items():
-            c = ctrl(name) if callable(ctrl) and not hasattr(ctrl, "command_many") else ctrl
-            rng = np.random.default_rng([int(seed), i, 1])
-            ep = simulate_chair(c, demands, plant, hold_steps=hold, latency_steps=lat,
-                                speed_sensor=ss, range_sensor=rs, rng=rng, stop_tol=stop_tol,
-                                stop_distance=stop_distance)
+        names = list(controllers)
+        built = [c(name) if callable(c) and not hasattr(c, "command_many") else c
+                 for c in controllers.values()]
+        rng = np.random.default_rng([int(seed), i, 1])
+        eps = simulate_chair_many(built, demands, plant, hold_steps=hold, latency_steps=lat,
+                                  speed_sensor=ss, range_sensor=rs, rng=rng, stop_tol=stop_tol,
+                                  stop_distance=stop_distance)
+        for cname, ep in zip(names, eps, strict=True):
             rows.append({"driver": name, "controller": cname, "setting": setting,
                          "seed": int(seed), **_episode_row(ep, thresholds)})
     return pd.DataFrame(rows)
