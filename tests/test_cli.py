@@ -178,7 +178,9 @@ def test_controller_writes_table_and_header(tmp_path):
             str(tmp_path / "ctl"))
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in (tmp_path / "ctl").iterdir())
-    assert names == ["asc_boundary.h", "boundary.csv", "controller.json"]
+    # the all-or-nothing folder's manifest (issue 12: controller --out via _io.output_dir)
+    assert names == [".assistme-study-outputs.json", "asc_boundary.h", "boundary.csv",
+                     "controller.json"]
     assert "fit_N" in r.stdout
 
 
