@@ -271,21 +271,38 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
 @click.option("--speed-tol", "speed_tol", type=float, default=None,
               help="Tolerance (m/s) of 'speed above the boundary'; default: the default "
                    "speed sensor's (half a count step + 2 noise sd).")
+@click.option("--evaluate", type=int, default=0, show_default=True,
+              help="Episodes per driver of the chair-like closed loop (10 Hz, sensors, "
+                   "latency) to run on the exported ASC; writes evaluation.csv. 0 = off.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of --evaluate.")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
 def controller(driver, threshold, beta, delta, gate, fallback, foot, refine, speed_tol,
-               out) -> None:
+               evaluate, seed, out) -> None:
     """ASC boundary lookup table (CSV), C header and controller JSON for an embedded node."""
     from .control import LimiterParams, SpeedSensor, write_controller
 
     tol = SpeedSensor().tolerance if speed_tol is None else speed_tol
     params = LimiterParams(gate=gate, fallback=fallback, speed_tol=tol)
+    from .errors import ParameterError
+
+    if evaluate < 0:
+        raise ParameterError(f"--evaluate must be >= 0 episodes, got {evaluate}")
     written = write_controller(out, driver=driver, threshold=threshold, beta=beta,
-                               delta=delta, params=params, foot=foot, refine=refine)
+                               delta=delta, params=params, foot=foot, refine=refine,
+                               evaluate=evaluate, seed=seed)
     for note in written["notes"]:
         click.echo(f"note: {note}", err=True)
-    for key in ("csv", "header", "json"):
-        click.echo(f"wrote {written[key]}")
+    for key in ("csv", "header", "json", "evaluation_csv"):
+        if key in written:
+            click.echo(f"wrote {written[key]}")
+    if "evaluation" in written:
+        from .report.tables import markdown_table
+
+        ev = written["evaluation"]
+        click.echo(markdown_table(ev[["driver", "controller", "hit_rate_0.02", "hit_rate_0.05",
+                                      "hit_rate_0.1", "impact_p90_mps", "mean_time_to_stop_s",
+                                      "mean_reduced_distance_m", "mean_reduced_share"]]))
     summary = written["summary"]
     click.echo(", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
                          for k, v in summary.items()))

@@ -294,11 +294,11 @@ def _cli(*args, cwd=None):
 def test_controller_outputs_are_byte_identical_for_the_same_inputs(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     for d in (a, b):
-        r = _cli("controller", "--driver", "naughty", "--out", str(d))
+        r = _cli("controller", "--driver", "naughty", "--evaluate", "8", "--out", str(d))
         assert r.returncode == 0, r.stderr
     files = sorted(p.name for p in a.iterdir())
     assert files == sorted(p.name for p in b.iterdir())
-    assert {"boundary.csv", "asc_boundary.h", "controller.json"} <= set(files)
+    assert {"boundary.csv", "asc_boundary.h", "controller.json", "evaluation.csv"} <= set(files)
     for name in files:
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
 
@@ -308,6 +308,7 @@ def test_controller_outputs_are_byte_identical_for_the_same_inputs(tmp_path):
     (["--threshold", "20"], r"threshold must be in \["),
     (["--beta", "1"], "beta must be"),
     (["--refine", "0"], "refine"),
+    (["--evaluate", "-1"], "--evaluate"),
 ])
 def test_controller_bad_parameters_are_one_line_errors_and_write_nothing(tmp_path, args, match):
     import re

@@ -131,6 +131,8 @@ def write_controller(
     foot: str | None = None,
     refine: int = 1,
     strict: bool = True,
+    evaluate: int = 0,
+    seed: int = 0,
 ) -> dict[str, Path]:
     """Build the ASC of ``driver``; write ``boundary.csv``, ``asc_boundary.h``, ``controller.json``.
 
@@ -156,6 +158,11 @@ def write_controller(
         Grid refinement of the maps (ignored if ``maps`` is given).
     strict : bool
         See :func:`build_controller_boundary`.
+    evaluate : int
+        If > 0, also run :func:`~assistme_study.control.closedloop.evaluate_on_chair` with
+        this many episodes per driver (the exported ASC and NA, the three drivers, ``seed``)
+        and write its table as ``evaluation.csv``.
+    seed : int
 
     Returns
     -------
@@ -186,10 +193,24 @@ def write_controller(
     csv_text = boundary_csv(b)
     header = boundary_c_header(b, fit)
     ctrl = ASC(boundary=b.table, params=params or LimiterParams())
+    evaluation = None
+    if int(evaluate) > 0:
+        from .closedloop import evaluate_on_chair
+        from .controllers import NA
+
+        evaluation = evaluate_on_chair({"NA": NA(), "ASC (exported)": ctrl},
+                                       n_episodes=int(evaluate), seed=int(seed))
     out = Path(out_dir)
     with output_dir(out) as stage:
         write_text(stage / "boundary.csv", csv_text)
         write_text(stage / "asc_boundary.h", header)
         save_controller(ctrl, stage / "controller.json")
-    return {"csv": out / "boundary.csv", "header": out / "asc_boundary.h",
-            "json": out / "controller.json", "summary": summary, "notes": list(b.notes)}
+        if evaluation is not None:
+            write_text(stage / "evaluation.csv", evaluation.to_csv(index=False,
+                                                                   float_format="%.6g"))
+    result = {"csv": out / "boundary.csv", "header": out / "asc_boundary.h",
+              "json": out / "controller.json", "summary": summary, "notes": list(b.notes)}
+    if evaluation is not None:
+        result["evaluation"] = evaluation
+        result["evaluation_csv"] = out / "evaluation.csv"
+    return result

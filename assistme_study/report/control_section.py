@@ -129,9 +129,11 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
     exact_tol = LimiterParams(blend=0.0, speed_tol=tol)
     authors = PowerBoundary(0.85, 2.0, v_top)
     node = PowerBoundary(0.85, 2.0, AUTHORS_V_MAX_DEPLOYED)
-    candidates = boundary_variants(maps)
+    ramp = LimiterParams(speed_tol=tol)  # the default law with the sensor tolerance, as exported
+    candidates = boundary_variants(maps, params=ramp)
     default_label = next(k for k, c in candidates.items() if c.boundary.foot == DEFAULT_FOOT)
-    ctrls = {NA_LABEL: NA(), RB_LABEL: RB(), **candidates, AUTHORS_LABEL: ASC(authors),
+    ctrls = {NA_LABEL: NA(), RB_LABEL: RB(params=ramp), **candidates,
+             AUTHORS_LABEL: ASC(authors, ramp),
              EXACT_LABEL: ASC(b, exact), EXACT_TOL_LABEL: ASC(b, exact_tol),
              NODE_LABEL: ASC(node, exact), NODE_TOL_LABEL: ASC(node, exact_tol)}
     key = ("loop", ctx.seed, N_EPISODES)
@@ -217,8 +219,10 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
     text.append(
         f"Closed loop as on the chair ({setting}; the driver model draws v_d every "
         f"0.5 s; {N_EPISODES} seeded episodes per driver x controller; hit = touching the "
-        f"obstacle faster than the threshold; the MDP-step perfect-sensing case is kept as "
-        f"separate rows). Hit rate at 0.05 m/s, NA: {_rate_list(rows, NA_LABEL, 'hit_rate_0.05')}"
+        f"obstacle faster than the threshold; RB and the ramped ASCs use the default law, a "
+        f"0.05 m/s ramp, with the speed sensor's tolerance {fmt(tol)} m/s, as "
+        f"`assistme-study controller` exports them; the MDP-step perfect-sensing case is kept "
+        f"as separate rows). Hit rate at 0.05 m/s, NA: {_rate_list(rows, NA_LABEL, 'hit_rate_0.05')}"
         f"; RB: {_rate_list(rows, RB_LABEL, 'hit_rate_0.05')}; default ASC: "
         f"{_rate_list(rows, default_label, 'hit_rate_0.05')}.")
     srt = summary.set_index("controller")
