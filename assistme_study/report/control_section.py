@@ -222,7 +222,8 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         f"obstacle faster than the threshold; RB and the ramped ASCs use the default law, a "
         f"0.05 m/s ramp, with the speed sensor's tolerance {fmt(tol)} m/s, as "
         f"`assistme-study controller` exports them; the MDP-step perfect-sensing case is kept "
-        f"as separate rows). Hit rate at 0.05 m/s, NA: {_rate_list(rows, NA_LABEL, 'hit_rate_0.05')}"
+        f"as separate rows). Hit rate at 0.05 m/s, NA: "
+        f"{_rate_list(rows, NA_LABEL, 'hit_rate_0.05')}"
         f"; RB: {_rate_list(rows, RB_LABEL, 'hit_rate_0.05')}; default ASC: "
         f"{_rate_list(rows, default_label, 'hit_rate_0.05')}.")
     srt = summary.set_index("controller")
