@@ -20,13 +20,14 @@ law, never later). The exact law (``blend = 0``, as the authors' node) jumps by 
 where ``v`` or ``s`` crosses the boundary; any ``blend > 0`` makes ``v_r`` Lipschitz-continuous
 in ``s`` and ``v``. The default is ``blend = 0.05`` m/s (about 1.4 speed-grid steps): a
 command that jumps when the measured speed crosses the boundary by a hair is what users feel
-as "bumpy"; in the closed loop it also lowers the blind driver's hit rate (0.55 -> 0.35 with
-the default boundary, 1,000 episodes, seed 0) and costs the others about 0.1 s.
+as "bumpy", and with a measured (noisy, quantised) speed the exact law passes the full demand
+whenever a reading falls just below the boundary. ``speed_tol`` (tie it to the sensor:
+:attr:`~assistme_study.control.measurement.SpeedSensor.tolerance`) makes the decision
+"speed above the boundary" allow for the sensor's resolution. How each law fares on the
+chair-like loop is measured in :func:`~assistme_study.control.closedloop.evaluate_on_chair`
+and reported, not stated here.
 
-Closed-loop caveat (measured in :mod:`~assistme_study.control.closedloop`): with the 0.5 s
-sampling of the §2 model the ``"state"`` gate leaks -- at rest below the boundary the full
-demand passes for one sample and the speed loop's lag carries the chair past the boundary --
-so ``gate="demand"`` (limit the demand whatever the measured speed) is offered as well.
+``gate="demand"`` (limit the demand whatever the measured speed) is offered as well.
 
 When no distance is known (NaN, i.e. no sensor ever gave a valid reading) the fallback applies:
 ``"creep"`` (default) caps forward demands at ``creep_speed`` with the same joystick scaling;
@@ -116,24 +117,34 @@ class LimiterParams:
         ``"state"`` (default, the paper's law): reduce only when the measured speed is above
         the boundary too. ``"demand"``: reduce whenever the demand is above the boundary,
         whatever the measured speed (a pure speed limiter; see the Notes of the module).
+    speed_tol : float
+        Tolerance (m/s) of the decision "measured speed above the boundary": the law acts
+        as if the speed were ``v + speed_tol``, i.e. a speed within the tolerance of the
+        boundary counts as on it. Tie it to the speed sensor
+        (:attr:`~assistme_study.control.measurement.SpeedSensor.tolerance`: half a
+        quantisation step plus two noise standard deviations); with ``speed_tol >=
+        resolution / 2`` a noise-free quantised speed never hides a true speed above the
+        boundary. 0 (default) = the law on the measured value as it is.
     """
 
     fallback: str = "creep"
     creep_speed: float = 0.15
     blend: float = 0.05
     gate: str = "state"
+    speed_tol: float = 0.0
 
     def __post_init__(self) -> None:
         if self.fallback not in FALLBACKS:
             raise ParameterError(f"fallback must be one of {FALLBACKS}, got {self.fallback!r}")
         if self.gate not in GATES:
             raise ParameterError(f"gate must be one of {GATES}, got {self.gate!r}")
-        for name in ("creep_speed", "blend"):
+        for name in ("creep_speed", "blend", "speed_tol"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
                 raise ParameterError(f"{name} must be a number >= 0, got {value!r}")
         object.__setattr__(self, "creep_speed", float(self.creep_speed))
         object.__setattr__(self, "blend", float(self.blend))
+        object.__setattr__(self, "speed_tol", float(self.speed_tol))
 
 
 def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams):
@@ -152,6 +163,57 @@ def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams):
     -------
     v_r, omega_r : ndarray
     """
+    if hasattr(boundary, "delta_s") and hasattr(boundary, "speed"):
+        return _limit_fast(distance, v, v_d, omega_d, boundary, params)
+    return _limit_general(distance, v, v_d, omega_d, boundary, params)
+
+
+def _limit_fast(distance, v, v_d, omega_d, boundary, params: LimiterParams):
+    """:func:`limit_command` for boundaries with ``delta_s`` and ``speed``: the same law,
+    evaluated only on the samples it can change (forward demand, inside the region or with
+    no distance)."""
+    s, v, vd, wd = (np.asarray(a, dtype=float) for a in (distance, v, v_d, omega_d))
+    shape = np.broadcast_shapes(s.shape, v.shape, vd.shape, wd.shape)
+    v_r = np.array(np.broadcast_to(vd, shape), dtype=float)
+    w_r = np.array(np.broadcast_to(wd, shape), dtype=float)
+    s = np.broadcast_to(s, shape).reshape(-1)
+    with np.errstate(invalid="ignore"):
+        cand = (v_r.reshape(-1) > 0) & ~(s >= boundary.delta_s)
+    idx = np.flatnonzero(cand)
+    if idx.size == 0:
+        return v_r, w_r
+    sc = s[idx]
+    vdc = v_r.reshape(-1)[idx]
+    unknown = np.isnan(sc)
+    vb = np.asarray(boundary.speed(np.where(unknown, 0.0, sc)), dtype=float)
+    if params.gate == "demand":
+        v_eff = np.full(idx.size, np.inf)
+    else:
+        v_eff = np.broadcast_to(v, shape).reshape(-1)[idx] + params.speed_tol
+    if unknown.any():
+        if params.fallback == "creep":
+            vb = np.where(unknown, params.creep_speed, vb)
+            v_eff = np.where(unknown, np.inf, v_eff)
+        else:
+            vb = np.where(unknown, np.inf, vb)
+    excess = np.maximum(vdc - vb, 0.0)
+    with np.errstate(invalid="ignore"):
+        if params.blend > 0:
+            weight = np.nan_to_num(np.clip((v_eff - vb) / params.blend + 1.0, 0.0, 1.0),
+                                   nan=0.0)
+        else:
+            weight = (v_eff > vb).astype(float)
+    red = weight * excess
+    new = vdc - red
+    changed = red > 0
+    v_r.reshape(-1)[idx] = new
+    flat_w = w_r.reshape(-1)
+    flat_w[idx] = flat_w[idx] * np.where(changed, new / vdc, 1.0)
+    return v_r, w_r
+
+
+def _limit_general(distance, v, v_d, omega_d, boundary, params: LimiterParams):
+    """The law for any object with ``limit(s)`` (inf outside its region)."""
     s, v, vd, wd = np.broadcast_arrays(
         *(np.asarray(a, dtype=float) for a in (distance, v, v_d, omega_d))
     )
@@ -165,6 +227,8 @@ def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams):
         v_eff = v
     if params.gate == "demand":
         v_eff = np.full_like(v_eff, np.inf)
+    elif params.speed_tol:
+        v_eff = v_eff + params.speed_tol
     forward = vd > 0
     excess = np.where(forward, np.maximum(vd - vb, 0.0), 0.0)  # 0 where vb = inf
     excess = np.nan_to_num(excess, nan=0.0, posinf=0.0)
@@ -192,8 +256,9 @@ def _limit_scalar(s: float, v: float, vd: float, wd: float, boundary, params: Li
     else:
         if s >= boundary.delta_s:
             return vd, wd
-        vb = float(boundary.speed(s))
-        v_eff = math.inf if params.gate == "demand" else v
+        fast = getattr(boundary, "speed_scalar", None)
+        vb = fast(s) if fast is not None else float(boundary.speed(s))
+        v_eff = math.inf if params.gate == "demand" else v + params.speed_tol
     excess = vd - vb
     if excess <= 0:
         return vd, wd
@@ -249,6 +314,7 @@ class _Limiter:
                 "creep_speed": self.params.creep_speed,
                 "blend": self.params.blend,
                 "gate": self.params.gate,
+                "speed_tol": self.params.speed_tol,
             },
             "boundary": self.boundary.to_dict(),
         }
