@@ -35,6 +35,9 @@ _EXPORTS = {
     # analysis
     "analyse": "analysis", "alpha_sensitivity": "analysis", "StudyAnalysis": "analysis",
     "MetricAnalysis": "analysis",
+    # effect sizes, exact paired tests, alpha break points, tie resolution (issue 9)
+    "paired_effects": "stats", "paired_posthoc": "stats", "parametric_alternative": "stats",
+    "hodges_lehmann": "stats", "resolve_ties": "stats", "alpha_breakpoints": "analysis",
     # solver
     "solve": "solver", "solve_all": "solver", "CostMap": "solver", "write_maps": "solver",
     "WheelchairParams": "solver", "DriverModel": "solver", "driver_model": "solver",
@@ -65,7 +68,13 @@ def __dir__():
 
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
-    from .analysis import MetricAnalysis, StudyAnalysis, alpha_sensitivity, analyse
+    from .analysis import (
+        MetricAnalysis,
+        StudyAnalysis,
+        alpha_breakpoints,
+        alpha_sensitivity,
+        analyse,
+    )
     from .control import (
         ASC,
         ASC2D,
@@ -112,5 +121,10 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         exact_friedman_pvalue,
         friedman,
         friedman_arrays,
+        hodges_lehmann,
         normality,
+        paired_effects,
+        paired_posthoc,
+        parametric_alternative,
+        resolve_ties,
     )

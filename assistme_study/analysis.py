@@ -17,14 +17,21 @@ from typing import TYPE_CHECKING, Any
 from .errors import DataError, IncompleteBlocksWarning, ParameterError
 from .scoring import DEFAULT_ALPHA, METRICS, check_alpha, score_table
 from .stats import (
+    POSTHOC,
+    EffectsResult,
     FriedmanResult,
     NormalityResult,
+    ParametricResult,
     PosthocResult,
     _check_p_adjust,
+    check_seed,
     describe,
     durbin_conover,
     friedman,
     normality,
+    paired_effects,
+    paired_posthoc,
+    parametric_alternative,
 )
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -32,7 +39,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from .ingest import TrialTable
 
-__all__ = ["analyse", "alpha_sensitivity", "MetricAnalysis", "StudyAnalysis", "jsonable"]
+__all__ = ["analyse", "alpha_sensitivity", "alpha_breakpoints", "alpha_ranges",
+           "sensitivity_notes",
+           "MetricAnalysis", "StudyAnalysis", "jsonable"]
 
 
 @dataclass(frozen=True)
@@ -45,6 +54,8 @@ class MetricAnalysis:
     friedman: FriedmanResult
     posthoc: PosthocResult | None
     notes: tuple[str, ...] = ()
+    effects: EffectsResult | None = None
+    parametric: ParametricResult | None = None
 
     def to_frame(self) -> pd.DataFrame:
         """The Friedman row of this metric."""
@@ -65,6 +76,8 @@ class StudyAnalysis:
     p_adjust: str
     notes: tuple[str, ...] = field(default=())
     scores: pd.DataFrame | None = None
+    posthoc_method: str = "conover"
+    sensitivity: pd.DataFrame | None = None
 
     def __getitem__(self, metric: str) -> MetricAnalysis:
         return self.metrics[metric]
@@ -85,6 +98,13 @@ class StudyAnalysis:
             out[f"{name}_normality"] = norm
             if m.posthoc is not None:
                 out[f"{name}_posthoc"] = m.posthoc.table
+            if m.effects is not None:
+                out[f"{name}_effects"] = m.effects.table
+            if m.parametric is not None:
+                out[f"{name}_rm_anova"] = m.parametric.anova
+                out[f"{name}_paired_t"] = m.parametric.pairwise.table
+        if self.sensitivity is not None:
+            out["alpha_sensitivity"] = self.sensitivity
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -99,17 +119,32 @@ class StudyAnalysis:
                              "kendall_w": f.kendall_w, "n": f.n, "k": f.k,
                              "f_statistic": f.f_statistic, "f_df1": f.f_df1,
                              "f_df2": f.f_df2, "f_pvalue": f.f_pvalue,
-                             "exact_pvalue": f.exact_pvalue, "exact_method": f.exact_method},
+                             "exact_pvalue": f.exact_pvalue, "exact_method": f.exact_method,
+                             "kendall_w_ci_low": f.kendall_w_ci_low,
+                             "kendall_w_ci_high": f.kendall_w_ci_high,
+                             "kendall_w_ci_level": f.kendall_w_ci_level,
+                             "kendall_w_ci_method": f.kendall_w_ci_method},
                 "posthoc": ([] if m.posthoc is None
                             else m.posthoc.table.to_dict(orient="records")),
+                "posthoc_method": None if m.posthoc is None else m.posthoc.method,
+                "effects": ([] if m.effects is None
+                            else m.effects.table.to_dict(orient="records")),
+                "parametric": (None if m.parametric is None else {
+                    "rm_anova": m.parametric.anova.to_dict(orient="records")[0],
+                    "paired_t": m.parametric.pairwise.table.to_dict(orient="records"),
+                    "notes": list(m.parametric.notes)}),
                 "notes": list(m.notes),
             }
-        return jsonable({
+        out = {
             "alpha": self.alpha, "conditions": list(self.conditions),
             "participants": list(self.participants),
             "dropped_participants": list(self.dropped_participants),
-            "p_adjust": self.p_adjust, "notes": list(self.notes), "metrics": metrics,
-        })
+            "p_adjust": self.p_adjust, "posthoc": self.posthoc_method,
+            "notes": list(self.notes), "metrics": metrics,
+        }
+        if self.sensitivity is not None:
+            out["sensitivity"] = self.sensitivity.to_dict(orient="records")
+        return jsonable(out)
 
     def _repr_html_(self) -> str:  # pragma: no cover - notebook display
         parts = [f"<h4>Study analysis (alpha = {self.alpha:g} s per collision)</h4>",
@@ -182,11 +217,50 @@ def _check_metrics(metrics) -> tuple[str, ...]:
     return out
 
 
+def _check_trials(trials, func: str = "analyse"):
+    """A TrialTable (from load_trials); a DataFrame is passed on unchanged for the caller."""
+    from .ingest import TrialTable
+
+    if isinstance(trials, TrialTable):
+        return trials
+    try:
+        import pandas as pd
+    except ImportError:  # pragma: no cover
+        pd = None
+    if pd is not None and isinstance(trials, pd.DataFrame):
+        return trials
+    raise ParameterError(f"{func}: trials must be a TrialTable (from load_trials) or a long "
+                         f"DataFrame, got {type(trials).__name__}")
+
+
+def _check_posthoc(posthoc) -> str:
+    method = str(posthoc).lower() if isinstance(posthoc, str) else posthoc
+    if method not in POSTHOC:
+        raise ParameterError(f"posthoc must be one of {', '.join(POSTHOC)}, got {posthoc!r}")
+    return method
+
+
+def _check_finite_scores(scores, alpha: float) -> None:
+    """A score that overflows the float range is an error naming the values."""
+    import numpy as np
+
+    s = scores["score"].to_numpy(dtype=float)
+    bad = ~np.isfinite(s)
+    if bad.any():
+        row = scores.loc[bad].iloc[0]
+        raise DataError(f"score overflows the float range: time {row['time_s']!r} + alpha "
+                        f"{alpha!r} x collisions {row['collisions']!r} for participant "
+                        f"{row['participant']!r}, condition {row['condition']!r}")
+
+
 def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
             metrics: str | Sequence[str] = "all", p_adjust: str | None = "none",
             strict: bool = False, outlier_rule: str = "tukey", exact: bool = True,
-            seed: int | None = 0) -> StudyAnalysis:
-    """Analyse a within-subject study: descriptives, normality, Friedman, Durbin-Conover.
+            seed: int | None = 0, posthoc: str = "conover",
+            sensitivity: str | Sequence[float] | None = None,
+            effects: bool = True) -> StudyAnalysis:
+    """Analyse a within-subject study: descriptives, normality, Friedman, pairwise tests,
+    effect sizes.
 
     Parameters
     ----------
@@ -202,12 +276,25 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
     outlier_rule : {'tukey', 'quantile'}
     exact : bool, default True
         Compute the permutation p-value of Friedman's test.
-    seed : int, optional
-        Seed of the Monte Carlo permutation p-value (used only for large designs).
+    seed : int >= 0, optional
+        Seed of every Monte Carlo step (permutation p-values of large designs, the bootstrap
+        interval of Kendall's W, sign flips above n = 20). Validated once, whichever path
+        runs.
+    posthoc : {'conover', 'wilcoxon-exact', 'sign-flip'}, default 'conover'
+        Pairwise test (:func:`stats.durbin_conover` or :func:`stats.paired_posthoc`).
+    sensitivity : 'auto', sequence of alphas, or None
+        Also compute the score's sensitivity to alpha: ``'auto'`` gives the exact break
+        points (:func:`alpha_breakpoints`), a sequence a grid (:func:`alpha_sensitivity`);
+        stored in ``.sensitivity``.
+    effects : bool, default True
+        Paired effect sizes per pair (:func:`stats.paired_effects`).
 
     Returns
     -------
     StudyAnalysis
+        Per metric also ``effects`` and, when every condition meets the normality check, the
+        parametric alternative (``parametric``: rm-ANOVA with sphericity and paired t tests),
+        reported beside the rank tests.
 
     Warns
     -----
@@ -225,15 +312,29 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
     >>> round(res["collisions"].friedman.kendall_w, 3)
     0.375
     """
+    trials = _check_trials(trials)
     a = check_alpha(alpha)
     names = _check_metrics(metrics)
     method = _check_p_adjust(p_adjust)
+    seed = check_seed(seed)
+    ph_method = _check_posthoc(posthoc)
+    if ph_method != "conover" and method == "single-step":
+        raise ParameterError("p_adjust='single-step' applies to Conover's t only; use holm, "
+                             f"bonferroni or fdr_bh with posthoc={ph_method!r}")
+    if sensitivity is not None and not (isinstance(sensitivity, str) and
+                                        sensitivity == "auto"):
+        if isinstance(sensitivity, str) or not isinstance(sensitivity, Sequence):
+            raise ParameterError(f"sensitivity must be 'auto', a sequence of alphas or None, "
+                                 f"got {sensitivity!r}")
+        for v in sensitivity:
+            check_alpha(v)
     complete, dropped = _complete(trials, strict)
     if len(complete.participants) < 1:
         where = ", ".join(trials.sources) or "data"
         raise DataError(f"{where}: no complete block: every participant misses some condition "
                         f"({', '.join(trials.conditions)})")
     scores = score_table(complete, a)
+    _check_finite_scores(scores, a)
     scores = scores.rename(columns={"time_s": "time"})
     notes = list(complete.notes)
     results = {}
@@ -243,23 +344,48 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
         norm = normality(scores, dv=name, outlier_rule=outlier_rule)
         fr = friedman(scores, dv=name, exact=exact, seed=seed)
         ph = None
-        if len(complete.participants) >= 2:
+        if ph_method != "conover":
+            ph = paired_posthoc(scores, dv=name, method=ph_method, p_adjust=method, seed=seed)
+        elif len(complete.participants) >= 2:
             ph = durbin_conover(scores, dv=name, p_adjust=method)
         else:
             mnotes.append("pairwise comparisons need at least 2 complete blocks")
+        eff = paired_effects(scores, dv=name) if effects else None
+        par = None
+        if norm.holds and len(complete.participants) >= 3:
+            par = parametric_alternative(scores, dv=name, p_adjust=method)
+            mnotes.append("every condition meets the normality check: the repeated-measures "
+                          "ANOVA and paired t tests are reported as the parametric "
+                          "alternative, beside the rank tests")
         mnotes.extend(norm.notes)
         mnotes.extend(fr.notes)
         if ph is not None:
             mnotes.extend(n for n in ph.notes if n not in mnotes)
-        if fr.n < 6 and fr.exact_pvalue is not None:
+        if eff is not None:
+            mnotes.extend(n for n in eff.notes if n not in mnotes)
+        if par is not None:
+            mnotes.extend(n for n in par.notes[1:] if n not in mnotes)
+        if (fr.n < 6 and fr.exact_pvalue is not None and fr.exact_method.startswith("exact")
+                and fr.n > 1):
             mnotes.append(f"n = {fr.n} blocks: the chi-square p-value ({fr.pvalue:.4g}) is an "
                           f"approximation; the exact permutation p-value is "
                           f"{fr.exact_pvalue:.4g}")
         results[name] = MetricAnalysis(metric=name, descriptives=desc, normality=norm,
-                                       friedman=fr, posthoc=ph, notes=tuple(mnotes))
+                                       friedman=fr, posthoc=ph, notes=tuple(mnotes),
+                                       effects=eff, parametric=par)
+    sens = None
+    if sensitivity is not None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", IncompleteBlocksWarning)  # warned above
+            if isinstance(sensitivity, str):
+                sens = alpha_breakpoints(trials, strict=strict, seed=seed)
+            else:
+                sens = alpha_sensitivity(trials, list(sensitivity), p_adjust=method,
+                                         strict=strict, seed=seed)
     return StudyAnalysis(alpha=a, conditions=complete.conditions,
                          participants=complete.participants, dropped_participants=dropped,
-                         metrics=results, p_adjust=method, notes=tuple(notes), scores=scores)
+                         metrics=results, p_adjust=method, notes=tuple(notes), scores=scores,
+                         posthoc_method=ph_method, sensitivity=sens)
 
 
 def alpha_sensitivity(trials: TrialTable, alphas: Sequence[float] = (0, 5, 10), *,
@@ -279,6 +405,7 @@ def alpha_sensitivity(trials: TrialTable, alphas: Sequence[float] = (0, 5, 10), 
     """
     import pandas as pd
 
+    trials = _check_trials(trials, "alpha_sensitivity")
     if isinstance(alphas, int | float):
         alphas = [alphas]
     rows = []
@@ -287,7 +414,7 @@ def alpha_sensitivity(trials: TrialTable, alphas: Sequence[float] = (0, 5, 10), 
         warnings.simplefilter("ignore", IncompleteBlocksWarning)
         for a in alphas:
             res = analyse(trials, alpha=a, metrics=("score",), p_adjust=p_adjust,
-                          strict=strict, seed=seed)
+                          strict=strict, seed=seed, effects=False)
             f = res["score"].friedman
             row = {"alpha": res.alpha, "statistic": f.statistic, "df": f.df,
                    "pvalue": f.pvalue, "kendall_w": f.kendall_w,
@@ -306,3 +433,138 @@ def alpha_sensitivity(trials: TrialTable, alphas: Sequence[float] = (0, 5, 10), 
                       f"{', '.join(res.dropped_participants)}", IncompleteBlocksWarning,
                       stacklevel=2)
     return pd.DataFrame(rows)
+
+
+def alpha_breakpoints(trials: TrialTable, *, strict: bool = False, seed: int | None = 0,
+                      exact: bool = True) -> pd.DataFrame:
+    r"""Friedman's test of the score on every interval of alpha where no ranking changes.
+
+    A participant's ranking of conditions i and j changes where their scores cross,
+
+    .. math:: t_i + \alpha c_i = t_j + \alpha c_j \iff \alpha^* = \frac{t_j - t_i}{c_i - c_j}
+              \quad (c_i \ne c_j,\ \alpha^* \ge 0).
+
+    Between consecutive break points every block's ranks, hence chi-square, p, the exact p
+    and W, are constant. Returns one row per open interval and one per break point (where the
+    two scores are tied): ``alpha_from, alpha_to, statistic, pvalue, exact_pvalue,
+    kendall_w``; the last interval ends at ``inf``. Break points closer than the tie
+    resolution (:func:`stats.resolve_ties`) are merged.
+
+    Examples
+    --------
+    >>> import assistme_study as am
+    >>> t = am.load_trials("data/paper_trials_long.csv")
+    >>> am.alpha_breakpoints(t)[["alpha_from", "alpha_to", "statistic"]].to_numpy().tolist()[:3]
+    [[0.0, 12.0, 8.0], [12.0, 12.0, 6.5], [12.0, 20.0, 6.5]]
+    """
+    import numpy as np
+    import pandas as pd
+
+    from .stats import (
+        _rank_rows,
+        block_matrix,
+        exact_friedman_pvalue,
+        friedman_arrays,
+        resolve_ties,
+    )
+
+    trials = _check_trials(trials, "alpha_breakpoints")
+    seed = check_seed(seed)
+    complete, _ = _complete(trials, strict)
+    data = complete.data
+    T = block_matrix(data, dv="time_s")[0]
+    C = block_matrix(data, dv="collisions")[0]
+    b, k = T.shape
+    i, j = np.triu_indices(k, 1)
+    dc = C[:, i] - C[:, j]
+    dt = T[:, j] - T[:, i]
+    ok = dc != 0
+    with np.errstate(all="ignore"):
+        cand = np.where(ok, dt / np.where(ok, dc, 1.0), -1.0)
+    pts = np.sort(cand[ok & np.isfinite(cand) & (cand >= 0)].ravel())
+    if pts.size:
+        pts = np.unique(resolve_ties(pts))
+    # representative alphas: each break point and a point inside each open interval
+    rows_ab, alphas = [], []
+    if pts.size == 0 or pts[0] > 0:
+        first_to = float(pts[0]) if pts.size else math.inf
+        rows_ab.append((0.0, first_to))
+        alphas.append(first_to / 2 if pts.size else 1.0)
+    for n_, a_ in enumerate(pts.tolist()):
+        rows_ab.append((a_, a_))
+        alphas.append(a_)
+        nxt = pts[n_ + 1] if n_ + 1 < pts.size else math.inf
+        rows_ab.append((a_, float(nxt)))
+        alphas.append(a_ / 2 + nxt / 2 if math.isfinite(nxt) else max(2 * a_, a_ + 1.0))
+    vals = np.stack([T + a_ * C for a_ in alphas])                 # (m, b, k)
+    if not np.isfinite(vals).all():
+        raise DataError("alpha break points: a score overflows the float range")
+    out = friedman_arrays(vals)
+    rows = []
+    cache: dict[bytes, float | None] = {}
+    for n_, (lo, hi) in enumerate(rows_ab):
+        ep = None
+        if exact:   # the exact p depends only on the multiset of ranked blocks
+            key = np.sort(_rank_rows(vals[n_]), axis=0).tobytes()
+            if key not in cache:
+                cache[key] = exact_friedman_pvalue(vals[n_], seed=seed)[0]
+            ep = cache[key]
+        rows.append({"alpha_from": lo, "alpha_to": hi,
+                     "statistic": float(out["statistic"][n_]),
+                     "pvalue": float(out["pvalue"][n_]), "exact_pvalue": ep,
+                     "kendall_w": float(out["kendall_w"][n_])})
+    return pd.DataFrame(rows, columns=["alpha_from", "alpha_to", "statistic", "pvalue",
+                                       "exact_pvalue", "kendall_w"])
+
+
+def alpha_ranges(sensitivity: pd.DataFrame, *, level: float = 0.05,
+                 column: str = "pvalue") -> list[tuple[float, float, bool, bool]]:
+    """The alpha ranges over which ``column < level``, from :func:`alpha_breakpoints`.
+
+    Returns merged ``(alpha_from, alpha_to, from_closed, to_closed)`` tuples.
+    """
+    out: list[list] = []
+    for r in sensitivity.to_dict(orient="records"):
+        p = r[column]
+        if p is None or not p < level:
+            continue
+        lo, hi = float(r["alpha_from"]), float(r["alpha_to"])
+        point = lo == hi
+        lo_closed = point or lo == 0.0
+        if out and out[-1][1] == lo:
+            out[-1][1] = hi
+            out[-1][3] = point
+        else:
+            out.append([lo, hi, lo_closed, point])
+    return [tuple(x) for x in out]
+
+
+def sensitivity_notes(sensitivity: pd.DataFrame, *, level: float = 0.05) -> list[str]:
+    """Sentences stating, from the break-point table, the alpha range over which Friedman's
+    test of the score is significant at ``level`` (chi-square p and exact p)."""
+    def show(x: float) -> str:
+        return "inf" if math.isinf(x) else f"{x:.6g}"
+
+    out = []
+    for column, label in (("pvalue", "chi-square p"), ("exact_pvalue", "exact p")):
+        if column not in sensitivity.columns or sensitivity[column].isna().all():
+            continue
+        ranges = alpha_ranges(sensitivity, level=level, column=column)
+        if not ranges:
+            out.append(f"Friedman's test of the score: {label} >= {level:g} for every "
+                       f"alpha >= 0")
+            continue
+        if len(ranges) == 1 and ranges[0][0] == 0.0 and math.isinf(ranges[0][1]):
+            out.append(f"Friedman's test of the score: {label} < {level:g} for every "
+                       f"alpha >= 0")
+            continue
+        parts = []
+        for lo, hi, lc, hc in ranges:
+            if lo == hi:
+                parts.append(f"alpha = {show(lo)}")
+            else:
+                parts.append(f"{'[' if lc else '('}{show(lo)}, {show(hi)}"
+                             f"{']' if hc and not math.isinf(hi) else ')'}")
+        out.append(f"Friedman's test of the score: {label} < {level:g} for alpha in "
+                   f"{' and '.join(parts)} only")
+    return out

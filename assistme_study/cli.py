@@ -94,9 +94,16 @@ _STUDY_OPTIONS = [
     click.option("--outliers", "outlier_rule", type=click.Choice(["tukey", "quantile"]),
                  default="tukey", show_default=True, help="Boxplot fences for outliers."),
     click.option("--sensitivity", default="0,5,10", show_default=True,
-                 help="Alphas of the sensitivity table (text/markdown output and --out)."),
-    click.option("--seed", type=int, default=0, show_default=True,
-                 help="Seed of Monte Carlo permutation p-values (large designs only)."),
+                 help="Alphas of the sensitivity table (text/markdown output and --out), or "
+                      "'auto': every interval of alpha between the exact break points where "
+                      "some participant's ranking changes (also in --format json)."),
+    click.option("--seed", default="0", show_default=True,
+                 help="Seed (integer >= 0) of Monte Carlo steps: permutation p-values of "
+                      "large designs, the bootstrap of Kendall's W, sign flips above n = 20."),
+    click.option("--posthoc", type=click.Choice(["conover", "wilcoxon-exact", "sign-flip"]),
+                 default="conover", show_default=True,
+                 help="Pairwise test: Conover's t on Friedman ranks, the exact Wilcoxon "
+                      "signed-rank test, or the exact paired sign-flip permutation test."),
 ]
 
 
@@ -108,8 +115,9 @@ def study_options(fn):
 
 
 def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
-                 sensitivity: str) -> tuple[float, object, list[str] | None, list[float]]:
-    """Turn the study options' text into (alpha, aggregate, conditions, sensitivity alphas)."""
+                 sensitivity: str) -> tuple[float, object, list[str] | None, list[float] | str]:
+    """Turn the study options' text into (alpha, aggregate, conditions, sensitivity alphas);
+    the last is the string ``"auto"`` for ``--sensitivity auto``."""
     from .errors import ParameterError
 
     try:
@@ -124,6 +132,8 @@ def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
             key = {"time": "time_s"}.get(key.strip(), key.strip())
             agg[key] = how.strip()
     conds = [c.strip() for c in conditions.split(",")] if conditions else None
+    if sensitivity.strip().lower() == "auto":
+        return a, agg, conds, "auto"
     alphas = _floats(sensitivity, "--sensitivity")
     if not alphas:
         raise ParameterError(f"--sensitivity needs at least one alpha, got {sensitivity!r}")
@@ -139,18 +149,20 @@ def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
               help="Also write one CSV per table into this folder.")
 @_handle_errors
 def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlier_rule,
-            sensitivity, seed, fmt, out) -> None:
-    """Friedman + Durbin-Conover analysis of trial FILES (long, wide or log CSV)."""
+            sensitivity, seed, posthoc, fmt, out) -> None:
+    """Friedman + pairwise analysis of trial FILES (long, wide or log CSV)."""
     from .analysis import alpha_sensitivity
     from .analysis import analyse as run
     from .ingest import load_trials
 
     a, agg, conds, alphas = _parse_study(alpha, aggregate, conditions, sensitivity)
+    seed = _parse_seed(seed)
     trials = load_trials(list(files), aggregate=agg, conditions=conds)
     res = run(trials, alpha=a, metrics=metric, p_adjust=p_adjust, strict=strict,
-              outlier_rule=outlier_rule, seed=seed)
-    sens = None
-    if fmt != "json" or out:
+              outlier_rule=outlier_rule, seed=seed, posthoc=posthoc,
+              sensitivity="auto" if alphas == "auto" else None)
+    sens = res.sensitivity
+    if sens is None and (fmt != "json" or out):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # already reported once by the main analysis
             sens = alpha_sensitivity(trials, alphas, p_adjust=p_adjust, strict=strict,
@@ -168,9 +180,31 @@ def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outli
         from .report.tables import analysis_markdown, markdown_table
 
         click.echo(analysis_markdown(res))
-        click.echo("\n## Sensitivity to alpha\n\n" + markdown_table(sens))
+        click.echo("\n## Sensitivity to alpha\n\n" + markdown_table(sens)
+                   + "".join(f"\n\n> {n}" for n in _sensitivity_notes(sens)))
     else:
         _print_text(res, sens)
+
+
+def _parse_seed(text) -> int:
+    """``--seed``: an integer >= 0 (validated once, whichever path uses it)."""
+    from .errors import ParameterError
+
+    try:
+        value = int(str(text).strip())
+    except ValueError:
+        raise ParameterError(f"seed must be a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise ParameterError(f"seed must be a non-negative integer, got {text!r}")
+    return value
+
+
+def _sensitivity_notes(sens) -> list[str]:
+    if sens is None or "alpha_from" not in sens.columns:
+        return []
+    from .analysis import sensitivity_notes
+
+    return sensitivity_notes(sens)
 
 
 def _print_text(res, sens) -> None:
@@ -191,7 +225,8 @@ def _print_text(res, sens) -> None:
                   f"participants")
     if res.dropped_participants:
         console.print(f"dropped (incomplete blocks): {', '.join(res.dropped_participants)}")
-    sections = [*analysis_text_tables(res), ("score: sensitivity to alpha", sens, [])]
+    sections = [*analysis_text_tables(res),
+                ("score: sensitivity to alpha", sens, _sensitivity_notes(sens))]
     for title, frame, notes in sections:
         table = Table(title=title, title_justify="left", show_edge=False, pad_edge=False)
         for col in frame.columns:

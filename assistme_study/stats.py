@@ -23,9 +23,10 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -48,6 +49,18 @@ __all__ = [
     "NormalityResult",
     "PosthocResult",
     "P_ADJUST",
+    "POSTHOC",
+    "TIE_RTOL",
+    "resolve_ties",
+    "check_seed",
+    "kendall_w_interval",
+    "hodges_lehmann",
+    "signed_rank_null",
+    "paired_effects",
+    "paired_posthoc",
+    "parametric_alternative",
+    "EffectsResult",
+    "ParametricResult",
 ]
 
 #: Accepted ``p_adjust`` methods. ``single-step`` uses the studentized range distribution
@@ -74,6 +87,9 @@ def block_matrix(data: pd.DataFrame, *, dv: str, within: str = "condition",
     """
     import pandas as pd
 
+    _check_frame(data, "block_matrix")
+    for col, role in ((dv, "dv"), (within, "within"), (subject, "subject")):
+        _check_str(col, role)
     for col in (dv, within, subject):
         if col not in data.columns:
             raise DataError(f"data: missing column '{col}'")
@@ -81,8 +97,8 @@ def block_matrix(data: pd.DataFrame, *, dv: str, within: str = "condition",
     if isinstance(col.dtype, pd.CategoricalDtype):
         conds = [c for c in col.cat.categories if (col == c).any()]
     else:
-        conds = list(dict.fromkeys(col))
-    subjects = list(dict.fromkeys(data[subject]))
+        conds = list(pd.unique(col))
+    subjects = list(pd.unique(data[subject]))
     if data.duplicated([subject, within]).any():
         dup = data.loc[data.duplicated([subject, within], keep=False), [subject, within]]
         first = dup.iloc[0]
@@ -99,6 +115,7 @@ def block_matrix(data: pd.DataFrame, *, dv: str, within: str = "condition",
 
 def _complete_blocks(data, dv, within, subject, test: str, min_blocks: int):
     """Complete blocks for a rank test: (values, conditions, notes); errors name the test."""
+    _check_frame(data, test)
     values, _, conds, dropped = block_matrix(data, dv=dv, within=within, subject=subject)
     b, k = values.shape
     notes = []
@@ -112,11 +129,107 @@ def _complete_blocks(data, dv, within, subject, test: str, min_blocks: int):
     return values, conds, notes
 
 
+#: Relative tolerance at which two values of a block count as tied (see :func:`resolve_ties`).
+TIE_RTOL = 1e-9
+
+
+def resolve_ties(values, *, rtol: float = TIE_RTOL, atol: float = 0.0) -> np.ndarray:
+    r"""Values with near-ties snapped together, block by block (along the last axis).
+
+    Durations computed from logs (last ``t_s`` minus first) and scores with a fractional
+    alpha carry floating-point noise: ``124.99999999999999`` beside ``125``. Ranked as they
+    are, such values break what is a tie in the data and change chi-square, W, the exact p and
+    the Conover p. Every rank test of this module (and the batched kernels
+    :func:`friedman_arrays`, :func:`conover_arrays`) therefore ranks ``resolve_ties(values)``.
+
+    Two neighbouring values of a block (in sorted order) are tied when
+
+    .. math:: |x_{(i+1)} - x_{(i)}| \le \max(\mathrm{rtol}\cdot\max(|x_{(i)}|, |x_{(i+1)}|),
+              \mathrm{atol})
+
+    and a run of such neighbours forms one tie group; each member is replaced by the group's
+    smallest value. The default ``rtol = 1e-9`` (:data:`TIE_RTOL`) is far above the float
+    noise of sums and differences of a few terms (about 1e-16 relative) and far below any
+    resolution a measurement has (1e-9 s per 1000 s). Values are compared after dividing by
+    the block's largest magnitude, so values near the float range do not overflow.
+
+    Parameters
+    ----------
+    values : array_like, shape (..., k)
+    rtol, atol : float
+        Relative and absolute tolerance.
+
+    Returns
+    -------
+    ndarray of float, the same shape.
+
+    Examples
+    --------
+    >>> resolve_ties([125.0, 124.99999999999999, 130.0]).tolist()
+    [124.99999999999999, 124.99999999999999, 130.0]
+    """
+    x = np.asarray(values, dtype=float)
+    if x.ndim == 0 or x.shape[-1] < 2 or x.size == 0:
+        return x.copy()
+    order = np.argsort(x, axis=-1, kind="stable")
+    srt = np.take_along_axis(x, order, axis=-1)
+    with np.errstate(invalid="ignore"):
+        scale = np.max(np.abs(np.where(np.isfinite(srt), srt, 0.0)), axis=-1, keepdims=True)
+    scale = np.where(scale > 0, np.ldexp(1.0, np.frexp(scale)[1] - 1), 1.0)  # power of two
+    u = srt / scale                                   # in [-2, 2]: no overflow below
+    with np.errstate(invalid="ignore"):
+        gap = np.diff(u, axis=-1)
+        mag = np.maximum(np.abs(u[..., 1:]), np.abs(u[..., :-1]))
+        tied = gap <= np.maximum(rtol * mag, atol / scale)
+    tied &= np.isfinite(gap)
+    k = x.shape[-1]
+    idx = np.broadcast_to(np.arange(k), x.shape)
+    start = np.concatenate([np.ones(x.shape[:-1] + (1,), bool), ~tied], axis=-1)
+    first = np.maximum.accumulate(np.where(start, idx, 0), axis=-1)
+    rep = np.take_along_axis(srt, first, axis=-1)
+    out = np.empty_like(x)
+    np.put_along_axis(out, order, rep, axis=-1)
+    return out
+
+
 def _rank_rows(values: np.ndarray) -> np.ndarray:
-    """Average ranks within each block, times two (exact integers even with ties)."""
+    """Average ranks of :func:`resolve_ties` ``(values)`` within each block, times two
+    (exact integers even with ties). Batched callers rank through this function so that they
+    inherit the tie resolution."""
     from scipy.stats import rankdata
 
-    return np.rint(2.0 * rankdata(values, axis=-1)).astype(np.int64)
+    return np.rint(2.0 * rankdata(resolve_ties(values), axis=-1)).astype(np.int64)
+
+
+def check_seed(seed) -> int | None:
+    """Validate a seed once, for the exact and the Monte Carlo paths alike.
+
+    ``None`` (fresh entropy) or an integer >= 0; anything else is a :class:`ParameterError`
+    naming ``seed``.
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise ParameterError(f"seed must be a non-negative integer or None, got {seed!r}")
+    if seed < 0:
+        raise ParameterError(f"seed must be a non-negative integer or None, got {seed!r}")
+    return int(seed)
+
+
+def _check_frame(data, func: str):
+    """The public functions take a long pandas DataFrame; say so when given anything else."""
+    import pandas as pd
+
+    if not isinstance(data, pd.DataFrame):
+        raise ParameterError(f"{func}: data must be a long pandas DataFrame (one row per "
+                             f"subject x condition), got {type(data).__name__}")
+    return data
+
+
+def _check_str(value, name: str) -> str:
+    if not isinstance(value, str):
+        raise ParameterError(f"{name} must be a column name (str), got {value!r}")
+    return value
 
 
 # --------------------------------------------------------------------------------------------
@@ -138,21 +251,43 @@ def describe(data: pd.DataFrame, *, dv: str, within: str = "condition") -> pd.Da
     """
     import pandas as pd
 
+    _check_frame(data, "describe")
+    _check_str(dv, "dv")
+    _check_str(within, "within")
     rows = []
     for cond, x in _groups(data, dv, within):
         n = x.size
+        u, sc = _unit(x)       # statistics of x / max|x|, scaled back: no overflow near 1e308
         rows.append({
             "condition": cond, "n": n,
-            "mean": float(x.mean()) if n else math.nan,
-            "sd": float(x.std(ddof=1)) if n > 1 else math.nan,
-            "median": float(np.median(x)) if n else math.nan,
-            "q1": float(np.percentile(x, 25)) if n else math.nan,
-            "q3": float(np.percentile(x, 75)) if n else math.nan,
+            "mean": float(sc * u.mean()) if n else math.nan,
+            "sd": float(sc * u.std(ddof=1)) if n > 1 else math.nan,
+            "median": float(sc * np.median(u)) if n else math.nan,
+            "q1": float(sc * np.percentile(u, 25)) if n else math.nan,
+            "q3": float(sc * np.percentile(u, 75)) if n else math.nan,
             "min": float(x.min()) if n else math.nan,
             "max": float(x.max()) if n else math.nan,
         })
     return pd.DataFrame(rows, columns=["condition", "n", "mean", "sd", "median", "q1", "q3",
                                        "min", "max"])
+
+
+def _pow2(maxabs: float) -> float:
+    """A power of two near ``maxabs`` (1 for 0 or non-finite): dividing by it is exact, so
+    scaled statistics round exactly as unscaled ones, without overflow near 1e308."""
+    if not (maxabs > 0 and math.isfinite(maxabs)):
+        return 1.0
+    return math.ldexp(1.0, math.frexp(maxabs)[1] - 1)     # maxabs / s in [1, 2)
+
+
+def _unit(x: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(x / s, s)`` with ``s`` the power of two at or below max|x| (see :func:`_pow2`)."""
+    sc = _pow2(float(np.max(np.abs(x)))) if x.size else 1.0
+    return x / sc, sc
+
+
+#: Largest n for which scipy's Shapiro-Wilk p-value approximation (Royston 1995) is validated.
+SHAPIRO_MAX_N = 5000
 
 
 def _groups(data, dv, within):
@@ -162,7 +297,7 @@ def _groups(data, dv, within):
     if isinstance(col.dtype, pd.CategoricalDtype):
         conds = [c for c in col.cat.categories if (col == c).any()]
     else:
-        conds = list(dict.fromkeys(col))
+        conds = list(pd.unique(col))
     for c in conds:
         x = data.loc[col == c, dv].to_numpy(dtype=float)
         yield c, x[np.isfinite(x)]
@@ -254,26 +389,39 @@ def normality(data: pd.DataFrame, *, dv: str, within: str = "condition", alpha: 
         raise ParameterError(f"skew_limit must be > 0, got {skew_limit!r}")
     if not whisker >= 0:
         raise ParameterError(f"whisker must be >= 0, got {whisker!r}")
+    _check_frame(data, "normality")
+    _check_str(dv, "dv")
+    _check_str(within, "within")
     rows, notes = [], []
     for cond, x in _groups(data, dv, within):
         n = x.size
-        spread = n > 0 and float(x.max() - x.min()) > 0
+        spread = n > 0 and bool(x.max() > x.min())
+        u = _unit(x)[0]        # every check is scale invariant: work on x / max|x|
         W = p = g1 = se = math.nan
         if n >= 3 and spread:
-            res = stats.shapiro(x)
+            with warnings.catch_warnings():
+                # scipy warns above n = 5000; said in the notes instead
+                warnings.filterwarnings("ignore", message=".*N > 5000.*")
+                res = stats.shapiro(u)
             W, p = float(res.statistic), float(res.pvalue)
-            g1 = float(stats.skew(x, bias=False))
+            g1 = float(stats.skew(u, bias=False))
             se = math.sqrt(6.0 * n * (n - 1) / ((n - 2) * (n + 1) * (n + 3)))
+            if n > SHAPIRO_MAX_N:
+                notes.append(f"{cond}: n = {n} > {SHAPIRO_MAX_N}: Shapiro-Wilk's p-value "
+                             f"approximation is validated only up to n = {SHAPIRO_MAX_N}, and "
+                             f"at this n it rejects departures too small to matter; read the "
+                             f"skewness (G1 = {g1:.3g}) instead")
         elif n < 3:
             notes.append(f"{cond}: n = {n} < 3, Shapiro-Wilk and skewness are not computable")
         else:
             notes.append(f"{cond}: all {n} values equal ({x[0]:g}); Shapiro-Wilk and skewness "
                          f"are not computable")
         if n:
-            lo, hi = tukey_hinges(x) if outlier_rule == "tukey" else (
-                float(np.percentile(x, 25)), float(np.percentile(x, 75)))
+            lo, hi = tukey_hinges(u) if outlier_rule == "tukey" else (
+                float(np.percentile(u, 25)), float(np.percentile(u, 75)))
             step = whisker * (hi - lo)
-            out = [float(v) for v in x if v < lo - step or v > hi + step]
+            out = [float(v) for v, w in zip(x, u, strict=True)
+                   if w < lo - step or w > hi + step]
         else:
             out = []
         if math.isnan(p):
@@ -327,65 +475,124 @@ def friedman_arrays(values: np.ndarray) -> dict[str, np.ndarray]:
             "f_pvalue": f_p, "all_tied": all_tied, "perfect": perfect}
 
 
+def _exact_plan(b: int, k: int, max_states: int) -> tuple[bool, str]:
+    """Decide exact enumeration vs Monte Carlo from the enumeration's size, before building
+    anything. Returns (exact, reason)."""
+    if k > 9:
+        return False, f"{k}! = {math.factorial(k):,} arrangements per block"
+    fk = math.factorial(k)
+    base = 2 * b * k + 1
+    if k * math.log(base) >= math.log(2**62):
+        return False, "rank-sum states do not fit the 64-bit encoding"
+    work = 0
+    for i in range(1, b + 1):
+        # distinct sorted rank-sum vectors after i blocks: at most (k!)^i, and at most the
+        # multisets of k - 1 doubled rank sums from 2i(k - 1) + 1 values (the last follows)
+        states = min(fk ** min(i, 40), math.comb(2 * i * (k - 1) + k - 1, k - 1))
+        work += states * fk
+        if work > max_states * 8 or states * fk > max_states:
+            return False, (f"the enumeration would exceed {max_states:,} rank-sum states "
+                           f"(n = {b}, k = {k})")
+    return True, f"{fk}!^{b} arrangements enumerated by rank-sum convolution"
+
+
+def _mc_budget_ok(b: int, k: int, n_resamples: int) -> bool:
+    return k <= 6 or n_resamples * b * k <= 400_000_000
+
+
 def exact_friedman_pvalue(values: np.ndarray, *, max_states: int = 1_000_000,
-                          n_resamples: int = 20_000, seed: int | None = 0) -> tuple[float, str]:
+                          n_resamples: int = 20_000, seed: int | None = 0,
+                          ) -> tuple[float | None, str]:
     """Permutation p-value of Friedman's statistic under within-block exchangeability.
 
     Every block's ranks are permuted independently (``k!`` equally likely arrangements per
-    block, ``(k!)^b`` in all). The distribution of the rank sums is built exactly by
-    convolving the blocks one at a time (an enumeration of all ``(k!)^b`` arrangements,
-    grouped by their rank sums); when that would exceed ``max_states`` rows it falls back to
-    ``n_resamples`` seeded Monte Carlo permutations with p = (1 + #{T* >= T}) / (1 + n).
+    block, ``(k!)^b`` in all). Whether the exact distribution is feasible is decided from the
+    size of the enumeration *before* anything is built (:func:`_exact_plan`): the number of
+    distinct rank-sum states after each block is bounded by ``(k!)^i`` and by the number of
+    sorted rank-sum vectors. When exact, the distribution of the rank sums is built by
+    convolving the blocks one at a time with integer multiplicities (so a p-value of 1 is
+    exactly 1). Otherwise ``n_resamples`` seeded Monte Carlo permutations give
+    p = (1 + #{T* >= T}) / (1 + n): for k <= 6 the arrangement counts of blocks sharing a
+    tie pattern are drawn as one multinomial (the same distribution as permuting each block,
+    at a cost independent of n); for larger k blocks are permuted one by one, and when that
+    would cost more than 4e8 draws no permutation p-value is computed (``None``).
+
+    Ties are decided by :func:`resolve_ties`.
 
     Returns
     -------
-    pvalue : float
+    pvalue : float or None
     method : str
-        ``"exact (N arrangements)"`` (N = (k!)^b) or
-        ``"monte carlo (n_resamples=..., seed=...)"``.
+        ``"exact (N arrangements)"`` or ``"monte carlo (n_resamples=..., seed=...)"`` or
+        ``"not computed (...)"``, with the reason.
     """
+    seed = check_seed(seed)
     values = np.asarray(values, dtype=float)
+    if values.ndim != 2:
+        raise ParameterError(f"values must be a (blocks x conditions) array, got shape "
+                             f"{values.shape}")
     b, k = values.shape
     r2 = _rank_rows(values)
     obs = int((r2.sum(axis=0) ** 2).sum())  # chi2 is increasing in sum R^2 given the ranks
-    perms = np.array(list(itertools.permutations(range(k))))
-    # Each block's set of arrangements is invariant under any relabelling of the conditions,
-    # so the distribution of the rank-sum vector is too: states are kept sorted (one
-    # representative per orbit) and encoded as one integer in base 2bk + 1 for a fast unique.
-    base = 2 * b * k + 1
-    weights = base ** np.arange(k, dtype=np.int64)
-    exact = k * math.log(base) < math.log(2**62)
-    states = np.zeros((1, k), dtype=np.int64)
-    prob = np.ones(1)
-    for i in range(b if exact else 0):
-        rows = np.unique(r2[i][perms], axis=0)    # distinct arrangements of this block
-        # every distinct arrangement stands for the same number of the k! permutations
-        if states.shape[0] * rows.shape[0] > max_states:
-            exact = False
-            break
-        new = np.sort((states[:, None, :] + rows[None, :, :]).reshape(-1, k), axis=1)
-        newp = np.repeat(prob / rows.shape[0], rows.shape[0])
-        keys, first, inv = np.unique(new @ weights, return_index=True, return_inverse=True)
-        states = new[first]
-        prob = np.bincount(inv.ravel(), weights=newp, minlength=keys.size)
+    exact, reason = _exact_plan(b, k, max_states)
     if exact:
+        fk = math.factorial(k)
+        perms = np.array(list(itertools.permutations(range(k))))
+        # Each block's set of arrangements is invariant under any relabelling of the
+        # conditions, so the distribution of the rank-sum vector is too: states are kept
+        # sorted (one representative per orbit) and encoded as one integer for a fast unique.
+        base = 2 * b * k + 1
+        weights = base ** np.arange(k, dtype=np.int64)
+        states = np.zeros((1, k), dtype=np.int64)
+        count = np.ones(1)                  # multiplicities: integers, exact below 2**53
+        for i in range(b):
+            rows = np.unique(r2[i][perms], axis=0)    # distinct arrangements of this block
+            mult = fk // rows.shape[0]                # permutations per distinct arrangement
+            new = np.sort((states[:, None, :] + rows[None, :, :]).reshape(-1, k), axis=1)
+            newc = np.repeat(count * mult, rows.shape[0])
+            keys, first, inv = np.unique(new @ weights, return_index=True,
+                                         return_inverse=True)
+            states = new[first]
+            count = np.bincount(inv.ravel(), weights=newc, minlength=keys.size)
         stat = (states**2).sum(axis=1)
-        p = float(prob[stat >= obs].sum())
-        total = math.factorial(k) ** b
-        count = f"{total:,}" if total < 10**12 else f"{k}!^{b}"
-        return min(1.0, p), f"exact ({count} arrangements)"
+        ge = stat >= obs
+        total = float(fk) ** b
+        p = 1.0 if ge.all() else min(1.0, float(count[ge].sum()) / total)
+        n_arr = fk ** b
+        label = f"{n_arr:,}" if n_arr < 10**12 else f"{k}!^{b}"
+        return p, f"exact ({label} arrangements)"
+    if not _mc_budget_ok(b, k, n_resamples):
+        return None, (f"not computed ({reason}; Monte Carlo would need "
+                      f"{n_resamples * b * k:.2g} draws)")
     rng = np.random.default_rng(seed)
-    count = 0
-    chunk = max(1, min(n_resamples, 2_000_000 // max(1, b * k)))
-    done = 0
-    while done < n_resamples:
-        m = min(chunk, n_resamples - done)
-        order = np.argsort(rng.random((m, b, k)), axis=-1)
-        sums = np.take_along_axis(np.broadcast_to(r2, (m, b, k)), order, axis=-1).sum(axis=1)
-        count += int(((sums**2).sum(axis=1) >= obs).sum())
-        done += m
-    return (1 + count) / (1 + n_resamples), (f"monte carlo (n_resamples={n_resamples}, "
-                                             f"seed={seed})")
+    hits = 0
+    if k <= 6:
+        perms = np.array(list(itertools.permutations(range(k))))
+        fk = perms.shape[0]
+        patterns, counts = np.unique(np.sort(r2, axis=1), axis=0, return_counts=True)
+        chunk = max(1, min(n_resamples, 5_000_000 // fk))
+        done = 0
+        while done < n_resamples:
+            m = min(chunk, n_resamples - done)
+            sums = np.zeros((m, k), dtype=np.int64)
+            for pat, n_g in zip(patterns, counts, strict=True):
+                arr = pat[perms]                                  # (k!, k)
+                draws = rng.multinomial(int(n_g), np.full(fk, 1.0 / fk), size=m)
+                sums += draws @ arr
+            hits += int(((sums**2).sum(axis=1) >= obs).sum())
+            done += m
+    else:
+        chunk = max(1, min(n_resamples, 2_000_000 // max(1, b * k)))
+        done = 0
+        while done < n_resamples:
+            m = min(chunk, n_resamples - done)
+            order = np.argsort(rng.random((m, b, k)), axis=-1)
+            sums = np.take_along_axis(np.broadcast_to(r2, (m, b, k)), order,
+                                      axis=-1).sum(axis=1)
+            hits += int(((sums**2).sum(axis=1) >= obs).sum())
+            done += m
+    return (1 + hits) / (1 + n_resamples), (f"monte carlo (n_resamples={n_resamples}, "
+                                            f"seed={seed}; {reason})")
 
 
 @dataclass(frozen=True)
@@ -406,6 +613,10 @@ class FriedmanResult:
     exact_method: str | None
     dv: str = "score"
     notes: tuple[str, ...] = field(default=())
+    kendall_w_ci_low: float = math.nan
+    kendall_w_ci_high: float = math.nan
+    kendall_w_ci_level: float = math.nan
+    kendall_w_ci_method: str | None = None
 
     def to_frame(self) -> pd.DataFrame:
         """One tidy row."""
@@ -416,7 +627,9 @@ class FriedmanResult:
             "kendall_w": self.kendall_w, "n": self.n, "k": self.k,
             "f_statistic": self.f_statistic, "f_df1": self.f_df1, "f_df2": self.f_df2,
             "f_pvalue": self.f_pvalue, "exact_pvalue": self.exact_pvalue,
-            "exact_method": self.exact_method,
+            "exact_method": self.exact_method, "kendall_w_ci_low": self.kendall_w_ci_low,
+            "kendall_w_ci_high": self.kendall_w_ci_high,
+            "kendall_w_ci_level": self.kendall_w_ci_level,
         }])
 
     def _repr_html_(self) -> str:  # pragma: no cover
@@ -468,28 +681,99 @@ def friedman(data: pd.DataFrame, *, dv: str = "score", within: str = "condition"
     >>> round(r.statistic, 3), r.df, round(r.pvalue, 4), r.kendall_w
     (8.0, 2, 0.0183, 1.0)
     """
+    seed = check_seed(seed)
+    _check_positive_int(n_resamples, "n_resamples")
     values, conds, notes = _complete_blocks(data, dv, within, subject, "friedman", 1)
     b, k = values.shape
     out = friedman_arrays(values)
     chi2, p = float(out["statistic"]), float(out["pvalue"])
-    if bool(out["all_tied"]):
-        notes.append("every block's observations are tied: the statistic is 0/0; reported as "
-                     "0 with p = 1 (no evidence of a difference)")
-    if bool(out["perfect"]):
-        notes.append("every participant ranks the conditions identically (Kendall's W = 1): "
-                     "the Iman-Davenport F has a zero denominator and is reported as inf with "
-                     "p = 0; with so few blocks only the chi-square and exact p-values "
-                     "are informative")
-    if b < 2:
-        notes.append("one block only: the Iman-Davenport F is not computable")
+    all_tied, perfect = bool(out["all_tied"]), bool(out["perfect"])
+    if all_tied:
+        notes.append("every block's observations are tied: the statistic is 0/0 and is "
+                     "reported as chi2 = 0, p = 1, W = 0 (no evidence of a difference)")
+    elif b < 2:
+        notes.append("one block only: the Iman-Davenport F has (n - 1)(k - 1) = 0 denominator "
+                     "df and is null (not computable); every arrangement of a single block is "
+                     "equally extreme, so the exact p-value is 1")
+    elif perfect:
+        notes.append(f"every participant ranks the conditions identically (Kendall's W = 1): "
+                     f"the Iman-Davenport F has a zero denominator and is reported as inf "
+                     f"with p = 0; with n = {b} blocks that reflects the zero rank variance, "
+                     f"not strong evidence: the exact p-value is the informative one")
     ep = method = None
     if exact:
         ep, method = exact_friedman_pvalue(values, seed=seed, n_resamples=n_resamples)
+        if method.startswith("monte carlo"):
+            notes.append(f"exact p-value by Monte Carlo ({n_resamples} seeded permutations, "
+                         f"seed {seed}): {method.split('; ', 1)[-1].rstrip(')')}")
+        elif method.startswith("not computed"):
+            notes.append(f"no permutation p-value: {method[len('not computed ('):-1]}; the "
+                         f"chi-square approximation is used (n = {b} blocks)")
+    lo, hi, level, wmethod, wnote = kendall_w_interval(values, seed=seed)
+    if wnote:
+        notes.append(wnote)
     return FriedmanResult(statistic=chi2, df=k - 1, pvalue=p,
                           kendall_w=float(out["kendall_w"]), n=b, k=k,
                           f_statistic=float(out["f_statistic"]), f_df1=k - 1,
                           f_df2=(b - 1) * (k - 1), f_pvalue=float(out["f_pvalue"]),
-                          exact_pvalue=ep, exact_method=method, dv=dv, notes=tuple(notes))
+                          exact_pvalue=ep, exact_method=method, dv=dv, notes=tuple(notes),
+                          kendall_w_ci_low=lo, kendall_w_ci_high=hi, kendall_w_ci_level=level,
+                          kendall_w_ci_method=wmethod)
+
+
+def _check_positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ParameterError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def kendall_w_interval(values: np.ndarray, *, level: float = 0.95, n_boot: int = 2000,
+                       seed: int | None = 0) -> tuple[float, float, float, str | None, str]:
+    """Percentile bootstrap interval of Kendall's W (tie-corrected), resampling blocks.
+
+    Blocks are ranked once (:func:`_rank_rows`); a bootstrap sample is a multiset of ranked
+    blocks, drawn as multinomial counts over the distinct ranked rows (a handful for small k,
+    so the cost does not grow with n). Returns ``(low, high, level, method, note)``; the
+    interval is NaN with fewer than 2 blocks. The note (or ``""``) states when the interval
+    cannot be trusted: every resample equal (every block ranks alike, or all tied), or fewer
+    than 10 blocks (a percentile bootstrap of so few blocks under-covers).
+    """
+    seed = check_seed(seed)
+    values = np.asarray(values, dtype=float)
+    b, k = values.shape
+    if b < 2:
+        return math.nan, math.nan, math.nan, None, ""
+    r2 = _rank_rows(values)
+    rows, counts = np.unique(r2, axis=0, return_counts=True)
+    rng = np.random.default_rng(None if seed is None else [seed, 7])
+    if rows.shape[0] <= 2000:
+        draws = rng.multinomial(b, counts / b, size=n_boot)             # (B, U)
+        R2 = draws @ rows                                               # doubled rank sums
+        sq = draws @ (rows.astype(float) ** 2).sum(axis=1)              # sum of r2^2
+    else:                                                               # resample indices
+        R2 = np.empty((n_boot, k), dtype=np.int64)
+        sq = np.empty(n_boot)
+        row_sq = (r2.astype(float) ** 2).sum(axis=1)
+        step = max(1, 5_000_000 // (b * k))
+        for s0 in range(0, n_boot, step):
+            idx = rng.integers(0, b, size=(min(step, n_boot - s0), b))
+            R2[s0:s0 + idx.shape[0]] = r2[idx].sum(axis=1)
+            sq[s0:s0 + idx.shape[0]] = row_sq[idx].sum(axis=1)
+    num = ((R2 - b * (k + 1)) ** 2).sum(axis=1).astype(float)
+    den = sq - b * k * (k + 1) ** 2
+    w = np.where(den > 0, (k - 1) * num / np.where(den > 0, den, 1.0), 0.0) / (b * (k - 1))
+    a = (1 - level) / 2
+    lo, hi = (float(v) for v in np.quantile(w, [a, 1 - a]))
+    method = f"percentile bootstrap over blocks (B={n_boot}, seed={seed})"
+    note = ""
+    if lo == hi:
+        note = (f"Kendall's W bootstrap interval is the single value {lo:.4g}: every "
+                f"resample of the {b} blocks gives the same W, so the interval shows no "
+                f"sampling uncertainty although there is some")
+    elif b < 10:
+        note = (f"Kendall's W bootstrap interval from n = {b} blocks: a percentile "
+                f"bootstrap of so few blocks under-covers; read it as descriptive")
+    return lo, hi, level, method, note
 
 
 # --------------------------------------------------------------------------------------------
@@ -525,6 +809,19 @@ def conover_arrays(values: np.ndarray) -> dict[str, np.ndarray]:
     return {"statistic": t, "pvalue": p, "df": df, "degenerate": degenerate}
 
 
+def _conover_degenerate_notes(t: np.ndarray) -> list[str]:
+    """Notes for a zero Conover denominator, from the case that occurred."""
+    t = np.asarray(t, dtype=float)
+    if not np.isinf(t).any():
+        return ["every block's observations are tied: the rank variance is zero and every "
+                "pairwise statistic is reported as 0 with p = 1 (no evidence of a difference)"]
+    tied = "; pairs tied in every block: 0 and p = 1" if (t == 0).any() else ""
+    return ["degenerate: every participant ranks the conditions identically, so the rank "
+            "variance in the denominator is zero; the statistic is reported as inf and p = 0"
+            f"{tied}. Such a 'p < .001' follows from the zero variance, not from the amount "
+            "of data"]
+
+
 @dataclass(frozen=True)
 class PosthocResult:
     """Pairwise comparisons as a tidy table ``a, b, statistic, df, pvalue, p_adj, p_adjust``."""
@@ -533,6 +830,7 @@ class PosthocResult:
     p_adjust: str
     dv: str = "score"
     notes: tuple[str, ...] = ()
+    method: str = "conover"
 
     def to_frame(self) -> pd.DataFrame:
         return self.table.copy()
@@ -617,11 +915,7 @@ def durbin_conover(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
     out = conover_arrays(values)
     t, p = out["statistic"], out["pvalue"]
     if bool(out["degenerate"]):
-        notes.append(
-            "degenerate: every participant ranks the conditions identically, so the rank "
-            "variance in the denominator is zero; the statistic is reported as inf and "
-            "p = 0 (pairs tied in every block: 0 and p = 1). Such a 'p < .001' follows from "
-            "the zero variance, not from the amount of data")
+        notes.extend(_conover_degenerate_notes(t))
     p_adj = adjust_pvalues(p, method, statistic=t, k=k)
     i, j = np.triu_indices(k, 1)
     table = pd.DataFrame({
@@ -630,3 +924,421 @@ def durbin_conover(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
         "p_adj": np.asarray(p_adj, dtype=float), "p_adjust": method,
     })
     return PosthocResult(table=table, p_adjust=method, dv=dv, notes=tuple(notes))
+
+
+# --------------------------------------------------------------------------------------------
+# paired comparisons: effect sizes, exact signed-rank and sign-flip tests, parametric
+# --------------------------------------------------------------------------------------------
+#: Pairwise tests offered after Friedman's test.
+POSTHOC = ("conover", "wilcoxon-exact", "sign-flip")
+
+#: Largest n for which the sign-flip test enumerates all 2^n flips.
+SIGN_FLIP_EXACT_MAX_N = 20
+
+#: Work limit (n x sum of doubled ranks) of the exact signed-rank distribution.
+_SIGNED_RANK_WORK = 100_000_000
+
+
+def _pairs(values: np.ndarray, conds: list):
+    """(a, b, x, y, scale) per pair, in ``itertools.combinations`` order; x, y tie-resolved
+    within each block and divided by the pair's largest magnitude (no overflow)."""
+    res = resolve_ties(values)
+    for i, j in zip(*np.triu_indices(len(conds), 1), strict=True):
+        x, y = res[:, i], res[:, j]
+        sc = _pow2(float(max(np.max(np.abs(x)), np.max(np.abs(y)))))
+        yield conds[i], conds[j], x / sc, y / sc, sc
+
+
+def _diffs(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Paired differences with near-ties among them resolved (|d| and d)."""
+    d = x - y
+    d = np.where(x == y, 0.0, d)
+    mag = np.abs(d)
+    mag = resolve_ties(mag, atol=TIE_RTOL * float(max(np.max(np.abs(x)), np.max(np.abs(y)))))
+    return np.sign(d) * mag
+
+
+def signed_rank_null(ranks) -> np.ndarray:
+    """Exact null distribution of the signed-rank sum for given integer ``ranks``.
+
+    Each rank enters the sum with probability 1/2 independently (the conditional
+    permutation distribution of Wilcoxon's T+, exact with ties when the ranks are the doubled
+    mid-ranks). Returns ``P(T = t)`` for ``t = 0 .. sum(ranks)``.
+    """
+    r = np.asarray(ranks, dtype=np.int64)
+    dist = np.zeros(int(r.sum()) + 1)
+    dist[0] = 1.0
+    top = 0
+    for v in r:
+        v = int(v)
+        shifted = dist[:top + 1].copy()
+        dist[v:v + top + 1] += shifted
+        dist[:top + v + 1] *= 0.5
+        top += v
+    return dist
+
+
+def _wilcoxon(d: np.ndarray) -> tuple[float, float, int, str]:
+    """Two-sided Wilcoxon signed-rank test on resolved differences (zeros dropped, as
+    scipy's ``zero_method='wilcox'``). Returns (T+, p, n non-zero, method)."""
+    from scipy.stats import norm, rankdata
+
+    dn = d[d != 0]
+    n = dn.size
+    if n == 0:
+        return 0.0, 1.0, 0, "exact"
+    r2 = np.rint(2.0 * rankdata(np.abs(dn))).astype(np.int64)
+    t2 = int(r2[dn > 0].sum())
+    if n * int(r2.sum()) <= _SIGNED_RANK_WORK:
+        dist = signed_rank_null(r2)
+        le, ge = float(dist[:t2 + 1].sum()), float(dist[t2:].sum())
+        p = 1.0 if min(le, ge) >= 0.5 else min(1.0, 2.0 * min(le, ge))
+        return t2 / 2.0, p, n, "exact"
+    mean = r2.sum() / 2.0
+    sd = math.sqrt(float((r2.astype(float) ** 2).sum()) / 4.0)
+    z = (t2 - mean) / sd
+    return t2 / 2.0, float(min(1.0, 2.0 * norm.sf(abs(z)))), n, "normal approximation"
+
+
+def _walsh_order_stats(u: np.ndarray, ks: Sequence[int]) -> list[float]:
+    """Order statistics ``w_(k)`` (1-based) of the Walsh averages (u_i + u_j)/2, i <= j.
+
+    All averages are formed when n <= 1500, or when the distinct values are few (each
+    average of distinct values weighted by its multiplicity); otherwise each order statistic
+    is found by bisection on the value, counting the averages below it in O(n log n).
+    """
+    u = np.sort(u)
+    n = u.size
+    ks = np.asarray(ks, dtype=np.int64)
+    if n <= 1500:
+        i, j = np.triu_indices(n)
+        w = np.sort(u[i] / 2 + u[j] / 2)
+        return [float(w[k - 1]) for k in ks]
+    vals, cnt = np.unique(u, return_counts=True)
+    if vals.size <= 2000:
+        i, j = np.triu_indices(vals.size)
+        w = vals[i] / 2 + vals[j] / 2
+        c = cnt.astype(np.int64)
+        mult = np.where(i == j, c[i] * (c[i] + 1) // 2, c[i] * c[j])
+        order = np.argsort(w, kind="stable")
+        w, cum = w[order], np.cumsum(mult[order])
+        return [float(w[np.searchsorted(cum, k)]) for k in ks]
+    idx = np.arange(n)
+    lo = np.full(ks.size, float(u[0]) - 1e-300)
+    hi = np.full(ks.size, float(u[-1]))
+    for _ in range(80):             # bisection on the value, all order statistics at once
+        mid = lo / 2 + hi / 2
+        pos = np.searchsorted(u, 2 * mid[:, None] - u[None, ::-1], side="right")[:, ::-1]
+        count = np.maximum(pos - idx, 0).sum(axis=1)
+        up = count >= ks
+        hi = np.where(up, mid, hi)
+        lo = np.where(up, lo, mid)
+    out = []
+    for h in hi:                    # the largest Walsh average <= hi
+        pos = np.searchsorted(u, 2 * h - u, side="right") - 1
+        ok = pos >= idx
+        out.append(float(np.max(u[ok] / 2 + u[pos[ok]] / 2)))
+    return out
+
+
+def hodges_lehmann(d, *, ci_level: float = 0.95) -> dict[str, Any]:
+    r"""Hodges-Lehmann estimate of the paired shift and its distribution-free interval.
+
+    The estimate is the median of the :math:`M = n(n+1)/2` Walsh averages
+    :math:`(d_i + d_j)/2,\ i \le j`; the interval is :math:`[w_{(C)}, w_{(M+1-C)}]` with
+    :math:`C` the largest integer such that :math:`P(T^+ \le C - 1) \le (1 - \text{level})/2`
+    under the exact null distribution of Wilcoxon's signed-rank statistic (Hollander & Wolfe
+    1999, §3.3; what R's ``wilcox.test(conf.int=TRUE)`` computes). With ties or zeros among
+    the differences, or n > 400, C comes from the normal approximation instead. When the
+    requested level cannot be attained (n = 4: at most 1 - 2/2^4 = 0.875), the widest
+    interval is returned with its attained level.
+
+    Returns a dict ``hl_estimate, ci_low, ci_high, ci_level, ci_method, n``.
+    """
+    from scipy.stats import norm
+
+    d = np.asarray(d, dtype=float)
+    n = d.size
+    if n == 0:
+        return {"hl_estimate": math.nan, "ci_low": math.nan, "ci_high": math.nan,
+                "ci_level": math.nan, "ci_method": None, "n": 0}
+    sc = _pow2(float(np.max(np.abs(d))))
+    u = d / sc
+    M = n * (n + 1) // 2
+    mid = [(M + 1) // 2] if M % 2 else [M // 2, M // 2 + 1]
+    a = (1.0 - ci_level) / 2.0
+    ties = bool((d == 0).any() or np.unique(np.abs(d)).size < n)
+    if not ties and n <= 400:
+        cum = np.cumsum(signed_rank_null(np.arange(1, n + 1)))
+        ok = np.nonzero(cum <= a + 1e-12)[0]        # P(T <= c) <= (1 - level)/2
+        C = min(int(ok[-1]) + 1, (M + 1) // 2) if ok.size else 1
+        level = float(1.0 - 2.0 * cum[C - 1])
+        method = "exact"
+    else:
+        z = norm.ppf(1 - a)
+        C = max(1, int(math.floor(M / 2 - z * math.sqrt(n * (n + 1) * (2 * n + 1) / 24))))
+        level = ci_level
+        method = ("normal approximation (ties or zeros among the differences)" if ties
+                  else "normal approximation (n > 400)")
+    w = _walsh_order_stats(u, [*mid, C, M + 1 - C])
+    est = sum(w[:len(mid)]) / len(mid)
+    lo, hi = w[len(mid)], w[len(mid) + 1]
+    if not level > 0:
+        lo = hi = level = math.nan
+    return {"hl_estimate": sc * est, "ci_low": sc * lo, "ci_high": sc * hi,
+            "ci_level": level, "ci_method": method, "n": n}
+
+
+def _cles(x: np.ndarray, y: np.ndarray) -> float:
+    """McGraw & Wong's common-language effect size P(X > Y) + P(X = Y)/2 over all n x n
+    (x, y) combinations (pingouin's ``CLES``), from pooled mid-ranks in O(n log n)."""
+    from scipy.stats import rankdata
+
+    n, m = x.size, y.size
+    r = rankdata(resolve_ties(np.concatenate([x, y])))
+    u = float(r[:n].sum()) - n * (n + 1) / 2.0
+    return u / (n * m)
+
+
+@dataclass(frozen=True)
+class EffectsResult:
+    """Paired effect sizes per pair of conditions: a tidy ``table`` with ``a, b, n,
+    median_difference, hl_estimate, ci_low, ci_high, ci_level, ci_method, rank_biserial,
+    cles``; differences are ``a - b``."""
+
+    table: pd.DataFrame
+    ci_level: float
+    dv: str = "score"
+    notes: tuple[str, ...] = ()
+
+    def to_frame(self) -> pd.DataFrame:
+        return self.table.copy()
+
+    def _repr_html_(self) -> str:  # pragma: no cover
+        return self.table.to_html(index=False)
+
+
+def paired_effects(data: pd.DataFrame, *, dv: str = "score", within: str = "condition",
+                   subject: str = "participant", ci_level: float = 0.95) -> EffectsResult:
+    r"""Effect sizes for every pair of conditions (complete blocks, differences ``a - b``).
+
+    * ``median_difference``: the median of the paired differences;
+    * ``hl_estimate``, ``ci_low``, ``ci_high``, ``ci_level``: :func:`hodges_lehmann`;
+    * ``rank_biserial``: the matched-pairs rank-biserial correlation
+      :math:`r = (T^+ - T^-)/(T^+ + T^-)` on the ranks of the non-zero |d| (King & Minium;
+      pingouin's ``RBC``); null when every difference is zero;
+    * ``cles``: the common-language effect size P(a > b) + P(a = b)/2 over all combinations
+      of an a-value and a b-value (McGraw & Wong 1992; pingouin's ``CLES``).
+
+    Ties are decided by :func:`resolve_ties` (within blocks, and among the |d|).
+    """
+    import pandas as pd
+    from scipy.stats import rankdata
+
+    if not (isinstance(ci_level, float | int) and 0 < ci_level < 1):
+        raise ParameterError(f"ci_level must be in (0, 1), got {ci_level!r}")
+    values, conds, notes = _complete_blocks(data, dv, within, subject, "paired_effects", 1)
+    rows = []
+    short = set()
+    for a, b, x, y, sc in _pairs(values, conds):
+        d = _diffs(x, y)
+        hl = hodges_lehmann(d, ci_level=ci_level)
+        nz = d[d != 0]
+        if nz.size:
+            r = rankdata(np.abs(nz))
+            rbc = float((r[nz > 0].sum() - r[nz < 0].sum()) / r.sum())
+        else:
+            rbc = math.nan
+        if hl["ci_method"] == "exact" and hl["ci_level"] < ci_level - 1e-12:
+            short.add((d.size, hl["ci_level"]))
+        rows.append({"a": a, "b": b, "n": int(d.size),
+                     "median_difference": sc * float(np.median(d)),
+                     "hl_estimate": sc * hl["hl_estimate"], "ci_low": sc * hl["ci_low"],
+                     "ci_high": sc * hl["ci_high"], "ci_level": hl["ci_level"],
+                     "ci_method": hl["ci_method"], "rank_biserial": rbc,
+                     "cles": _cles(x, y)})
+    for n, lev in sorted(short, key=lambda t: t[0]):
+        if math.isnan(lev):
+            notes.append(f"n = {n} pair: no distribution-free interval of the shift exists "
+                         f"(the Hodges-Lehmann estimate is the difference itself)")
+        else:
+            notes.append(f"with n = {n} pairs a distribution-free interval cannot reach "
+                         f"{ci_level:.0%} coverage: the widest one (from the smallest to the "
+                         f"largest Walsh average) has level 1 - 2/2^{n} = {lev:.4g}, and is "
+                         f"reported at that level")
+    if any(math.isnan(r["rank_biserial"]) for r in rows):
+        notes.append("pairs whose differences are all zero have no rank-biserial "
+                      "correlation (0/0): reported as null")
+    table = pd.DataFrame(rows, columns=["a", "b", "n", "median_difference", "hl_estimate",
+                                        "ci_low", "ci_high", "ci_level", "ci_method",
+                                        "rank_biserial", "cles"])
+    return EffectsResult(table=table, ci_level=float(ci_level), dv=dv, notes=tuple(notes))
+
+
+def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "condition",
+                   subject: str = "participant", method: str = "wilcoxon-exact",
+                   p_adjust: str | None = "none", seed: int | None = 0,
+                   n_resamples: int = 9999, level: float = 0.05) -> PosthocResult:
+    """Exact paired tests for every pair of conditions, the small-n alternative to Conover.
+
+    ``method='wilcoxon-exact'``: Wilcoxon's signed-rank test, statistic T+ (R's V), zeros
+    dropped; its two-sided p from the exact conditional distribution of T+ given the
+    (mid-)ranks (:func:`signed_rank_null`; scipy's exact p where there are no ties), the
+    normal approximation only where that distribution would be too large to build.
+    ``method='sign-flip'``: the paired permutation test of the mean difference
+    (``scipy.stats.permutation_test`` with ``permutation_type='samples'``): all 2^n sign
+    flips when n <= 20, ``n_resamples`` seeded Monte Carlo flips above. The table is the same
+    as Durbin-Conover's (``a, b, statistic, df, pvalue, p_adj, p_adjust``; ``df`` is null,
+    ``n`` the pairs used); ``p_adjust`` as there, except ``single-step`` (Conover's t only).
+    The notes say, with numbers, when no pair can reach ``level`` at this n.
+    """
+    import pandas as pd
+    from scipy.stats import permutation_test
+
+    if method not in POSTHOC[1:]:
+        raise ParameterError(f"method must be one of {', '.join(POSTHOC[1:])}, got {method!r}")
+    padj = _check_p_adjust(p_adjust)
+    if padj == "single-step":
+        raise ParameterError("p_adjust='single-step' (studentized range) applies to Conover's "
+                             "t only; use holm, bonferroni or fdr_bh with " + method)
+    seed = check_seed(seed)
+    _check_positive_int(n_resamples, "n_resamples")
+    values, conds, notes = _complete_blocks(data, dv, within, subject, method, 1)
+    rows, minp, mc = [], [], False
+    rng = np.random.default_rng(seed)
+    for a, b, x, y, sc in _pairs(values, conds):
+        d = _diffs(x, y)
+        n_nz = int((d != 0).sum())
+        if method == "wilcoxon-exact":
+            stat, p, n_used, how = _wilcoxon(d)
+            if how != "exact":
+                mc = True
+        else:
+            n_used = d.size
+            if n_nz == 0:
+                stat, p = 0.0, 1.0
+            else:
+                exact = d.size <= SIGN_FLIP_EXACT_MAX_N
+                mc = mc or not exact
+                res = permutation_test(
+                    (d,), lambda z, axis: np.mean(z, axis=axis), permutation_type="samples",
+                    n_resamples=np.inf if exact else n_resamples, vectorized=True,
+                    alternative="two-sided", rng=rng)
+                stat, p = float(sc * np.mean(d)), float(min(1.0, res.pvalue))
+        minp.append(min(1.0, 2.0 / 2.0**n_nz) if n_nz else 1.0)
+        rows.append({"a": a, "b": b, "statistic": float(stat), "df": math.nan,
+                     "pvalue": float(p), "n": int(n_used)})
+    p = np.array([r["pvalue"] for r in rows])
+    p_adj = adjust_pvalues(p, padj)
+    table = pd.DataFrame({
+        "a": [r["a"] for r in rows], "b": [r["b"] for r in rows],
+        "statistic": [r["statistic"] for r in rows], "df": math.nan, "pvalue": p,
+        "p_adj": np.asarray(p_adj, dtype=float), "p_adjust": padj,
+        "n": [r["n"] for r in rows]})
+    name = "Wilcoxon signed-rank" if method == "wilcoxon-exact" else "sign-flip permutation"
+    m = len(rows)
+    floor = min(minp) if minp else 1.0
+    if floor >= level:
+        ns = sorted({int(round(-math.log2(v / 2))) for v in minp if v < 1})
+        nz = ", ".join(map(str, ns)) if ns else "0"
+        notes.append(f"with n = {nz} non-zero paired differences the exact two-sided "
+                     f"{name} p-value cannot be below 2/2^n = {floor:.4g}: no pair can reach "
+                     f"p < {level:g}, whatever the data")
+    elif padj in ("bonferroni", "holm") and m > 1 and min(1.0, m * floor) >= level:
+        notes.append(f"after {padj} over {m} pairs the smallest attainable adjusted p is "
+                     f"{m} x {floor:.4g} = {min(1.0, m * floor):.4g}: no pair can reach "
+                     f"p < {level:g}")
+    if mc and method == "sign-flip":
+        notes.append(f"sign-flip p-values above n = {SIGN_FLIP_EXACT_MAX_N}: {n_resamples} "
+                     f"seeded Monte Carlo flips (seed {seed}), p = (1 + hits)/(1 + n)")
+    if mc and method == "wilcoxon-exact":
+        notes.append("signed-rank p-values by the normal approximation with tie correction: "
+                     "the exact distribution is too large at this n")
+    return PosthocResult(table=table, p_adjust=padj, dv=dv, notes=tuple(notes), method=method)
+
+
+@dataclass(frozen=True)
+class ParametricResult:
+    """The parametric alternative: repeated-measures ANOVA (one row ``anova``: ``F, df1, df2,
+    pvalue, eps, sphericity, W_spher, p_spher, p_gg``) and paired t tests (``pairwise``)."""
+
+    anova: pd.DataFrame
+    pairwise: PosthocResult
+    dv: str = "score"
+    notes: tuple[str, ...] = ()
+
+    def to_frame(self) -> pd.DataFrame:
+        return self.anova.copy()
+
+
+def parametric_alternative(data: pd.DataFrame, *, dv: str = "score",
+                           within: str = "condition", subject: str = "participant",
+                           p_adjust: str | None = "none") -> ParametricResult:
+    """Repeated-measures ANOVA (pingouin ``rm_anova``, Mauchly's sphericity and the
+    Greenhouse-Geisser correction) and paired t tests (scipy ``ttest_rel``), labelled as the
+    parametric alternative to Friedman and the rank post-hoc tests, never instead of them.
+
+    Values are divided by their largest magnitude first (F, t and p are scale invariant), so
+    data near the float range do not overflow. A zero residual variance (every participant
+    differs from the others by a constant) makes F infinite: reported as inf with p = 0 and a
+    note; a pair with constant differences likewise.
+    """
+    import pandas as pd
+    import pingouin as pg
+    from scipy import stats
+
+    padj = _check_p_adjust(p_adjust)
+    values, conds, notes = _complete_blocks(data, dv, within, subject,
+                                            "parametric_alternative", 2)
+    b, k = values.shape
+    u = values / _pow2(float(np.max(np.abs(values))))
+    resid = u - u.mean(axis=1, keepdims=True) - u.mean(axis=0, keepdims=True) + u.mean()
+    df1, df2 = k - 1, (b - 1) * (k - 1)
+    row = {"F": math.nan, "df1": df1, "df2": df2, "pvalue": math.nan, "eps": math.nan,
+           "sphericity": None, "W_spher": math.nan, "p_spher": math.nan, "p_gg": math.nan}
+    if float(np.abs(resid).max()) <= 1e-12:
+        effect = float(np.abs(u.mean(axis=0) - u.mean()).max()) > 1e-12
+        row.update(F=math.inf if effect else 0.0, pvalue=0.0 if effect else 1.0)
+        notes.append("zero residual variance: the repeated-measures F is "
+                     + ("inf with p = 0" if effect else "0/0, reported as 0 with p = 1"))
+    else:
+        long = pd.DataFrame({"s": np.repeat(np.arange(b), k), "c": np.tile(np.arange(k), b),
+                             "y": u.ravel()})
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            aov = pg.rm_anova(data=long, dv="y", within="c", subject="s", correction=True,
+                              detailed=False)
+        r0 = aov.iloc[0].rename(lambda c: str(c).replace("-", "_"))  # pingouin < 0.6: '-'
+        row.update(F=float(r0["F"]), pvalue=float(r0["p_unc"]),
+                   eps=float(r0.get("eps", math.nan)))
+        if "sphericity" in r0.index:
+            row.update(sphericity=bool(r0["sphericity"]), W_spher=float(r0["W_spher"]),
+                       p_spher=float(r0["p_spher"]), p_gg=float(r0["p_GG_corr"]))
+        elif k == 2:
+            row.update(sphericity=True, W_spher=1.0, p_spher=1.0, p_gg=row["pvalue"])
+        if row["sphericity"] is False:
+            notes.append(f"Mauchly's test rejects sphericity (p = {row['p_spher']:.3g}): use "
+                         f"the Greenhouse-Geisser p = {row['p_gg']:.3g} (eps = "
+                         f"{row['eps']:.3g})")
+    rows = []
+    for i, j in zip(*np.triu_indices(k, 1), strict=True):
+        d = u[:, i] - u[:, j]
+        if float(np.ptp(d)) <= 1e-12 * max(float(np.abs(u).max()), 1e-300):
+            t, p = (math.inf if abs(d.mean()) > 0 else 0.0), (0.0 if abs(d.mean()) > 0
+                                                                 else 1.0)
+            notes.append(f"{conds[i]} - {conds[j]}: constant differences, paired t reported "
+                         f"as {'inf, p = 0' if p == 0 else '0, p = 1'}")
+        else:
+            res = stats.ttest_rel(u[:, i], u[:, j])
+            t, p = float(res.statistic), float(res.pvalue)
+        rows.append((conds[i], conds[j], t, p))
+    p = np.array([r[3] for r in rows])
+    table = pd.DataFrame({"a": [r[0] for r in rows], "b": [r[1] for r in rows],
+                          "statistic": [r[2] for r in rows], "df": b - 1, "pvalue": p,
+                          "p_adj": np.asarray(adjust_pvalues(p, padj), dtype=float),
+                          "p_adjust": padj})
+    notes.insert(0, "parametric alternative: reported beside the rank tests, not instead of "
+                    "them")
+    pair = PosthocResult(table=table, p_adjust=padj, dv=dv, notes=(), method="paired-t")
+    return ParametricResult(anova=pd.DataFrame([row]), pairwise=pair, dv=dv,
+                            notes=tuple(notes))

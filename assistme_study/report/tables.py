@@ -85,14 +85,32 @@ def html_table(df: pd.DataFrame) -> str:
 
 def analysis_text_tables(res: StudyAnalysis) -> list[tuple[str, pd.DataFrame, list[str]]]:
     """(title, table, notes) triples in reading order, shared by text, Markdown and HTML."""
+    titles = {"conover": "Durbin-Conover pairwise",
+              "wilcoxon-exact": "exact Wilcoxon signed-rank pairwise",
+              "sign-flip": "exact paired sign-flip pairwise"}
     out = []
     for name, m in res.metrics.items():
         out.append((f"{name}: descriptives", m.descriptives, []))
         out.append((f"{name}: normality", m.normality.table, []))
         out.append((f"{name}: Friedman", m.to_frame().drop(columns="metric"), []))
         if m.posthoc is not None:
-            out.append((f"{name}: Durbin-Conover pairwise (p_adjust={m.posthoc.p_adjust})",
-                        m.posthoc.table.drop(columns="p_adjust"), []))
+            method = getattr(m.posthoc, "method", "conover")
+            table = m.posthoc.table.drop(columns="p_adjust")
+            if method != "conover":
+                table = table.drop(columns="df")
+            out.append((f"{name}: {titles.get(method, method)} (p_adjust={m.posthoc.p_adjust})",
+                        table, []))
+        effects = getattr(m, "effects", None)
+        if effects is not None:
+            out.append((f"{name}: paired effect sizes (a - b; Hodges-Lehmann with "
+                        f"distribution-free interval)", effects.table, []))
+        par = getattr(m, "parametric", None)
+        if par is not None:
+            out.append((f"{name}: parametric alternative, repeated-measures ANOVA (beside the "
+                        f"rank tests, not instead)", par.anova, []))
+            out.append((f"{name}: parametric alternative, paired t (p_adjust="
+                        f"{par.pairwise.p_adjust})", par.pairwise.table.drop(columns="p_adjust"),
+                        []))
         if m.notes:
             out[-1] = (out[-1][0], out[-1][1], list(m.notes))
     return out
