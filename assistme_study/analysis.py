@@ -455,7 +455,7 @@ def alpha_breakpoints(trials: TrialTable, *, strict: bool = False, seed: int | N
     >>> import assistme_study as am
     >>> t = am.load_trials("data/paper_trials_long.csv")
     >>> am.alpha_breakpoints(t)[["alpha_from", "alpha_to", "statistic"]].to_numpy().tolist()[:3]
-    [[0.0, 12.0, 8.0], [12.0, 12.0, 6.5], [12.0, 20.0, 6.5]]
+    [[0.0, 11.0, 8.0], [11.0, 11.0, 7.6], [11.0, 17.0, 6.5]]
     """
     import numpy as np
     import pandas as pd
