@@ -315,6 +315,9 @@ SECTIONS: list[tuple[str, Callable[[dict], str]]] = [
     ("solver", solver_section),
     ("controller", controller_section),
 ]
+from assistme_study.stats_bench import stats_section  # noqa: E402 - issue 9 (statistics)
+
+SECTIONS.append(("stats", stats_section))
 # ---------------------------------------------------------------------------------------
 
 

@@ -382,6 +382,9 @@ def test_sign_flip_enumerates_all_flips_and_is_seeded_above_twenty():
     ref = min(1.0, 2 * min((means <= d.mean() + 1e-12).mean(), (means >= d.mean() - 1e-12).mean()))
     ph = am.paired_posthoc(to_long(x), dv="y", method="sign-flip")
     assert ph.table["pvalue"].iloc[0] == pytest.approx(ref)
+    sp = ss.permutation_test((x[:, 0], x[:, 1]), lambda a, b, axis: np.mean(a - b, axis=axis),
+                             permutation_type="samples", n_resamples=np.inf, vectorized=True)
+    assert ph.table["pvalue"].iloc[0] == pytest.approx(sp.pvalue, rel=1e-12)
     big = rng.normal(size=(25, 2))
     p1 = am.paired_posthoc(to_long(big), dv="y", method="sign-flip", seed=3, n_resamples=999)
     p2 = am.paired_posthoc(to_long(big), dv="y", method="sign-flip", seed=3, n_resamples=999)
