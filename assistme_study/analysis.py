@@ -366,7 +366,7 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
         if par is not None:
             mnotes.extend(n for n in par.notes[1:] if n not in mnotes)
         if (fr.n < 6 and fr.exact_pvalue is not None and fr.exact_method.startswith("exact")
-                and fr.n > 1):
+                and fr.n > 1 and abs(fr.exact_pvalue - fr.pvalue) > 1e-12):
             mnotes.append(f"n = {fr.n} blocks: the chi-square p-value ({fr.pvalue:.4g}) is an "
                           f"approximation; the exact permutation p-value is "
                           f"{fr.exact_pvalue:.4g}")

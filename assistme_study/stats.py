@@ -1113,8 +1113,10 @@ def hodges_lehmann(d, *, ci_level: float = 0.95) -> dict[str, Any]:
         method = "exact"
     else:
         z = norm.ppf(1 - a)
-        C = max(1, int(math.floor(M / 2 - z * math.sqrt(n * (n + 1) * (2 * n + 1) / 24))))
+        C = int(math.floor(M / 2 - z * math.sqrt(n * (n + 1) * (2 * n + 1) / 24)))
         level = ci_level
+        if C < 1:     # not attainable: the widest interval, at the untied exact level
+            C, level = 1, float(1.0 - 2.0 / 2.0**n)
         method = ("normal approximation (ties or zeros among the differences)" if ties
                   else "normal approximation (n > 400)")
     w = _walsh_order_stats(u, [*mid, C, M + 1 - C])
@@ -1186,7 +1188,7 @@ def paired_effects(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
             rbc = float((r[nz > 0].sum() - r[nz < 0].sum()) / r.sum())
         else:
             rbc = math.nan
-        if hl["ci_method"] == "exact" and hl["ci_level"] < ci_level - 1e-12:
+        if not hl["ci_level"] >= ci_level - 1e-12:
             short.add((d.size, hl["ci_level"]))
         rows.append({"a": a, "b": b, "n": int(d.size),
                      "median_difference": sc * float(np.median(d)),
@@ -1273,7 +1275,11 @@ def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
     name = "Wilcoxon signed-rank" if method == "wilcoxon-exact" else "sign-flip permutation"
     m = len(rows)
     floor = min(minp) if minp else 1.0
-    if floor >= level:
+    if minp and all(v == 1.0 for v in minp) and not any(r["n"] and r["pvalue"] < 1
+                                                        for r in rows):
+        notes.append("every paired difference is zero (tied within every block): p = 1 for "
+                     "every pair")
+    elif floor >= level:
         ns = sorted({int(round(-math.log2(v / 2))) for v in minp if v < 1})
         nz = ", ".join(map(str, ns)) if ns else "0"
         notes.append(f"with n = {nz} non-zero paired differences the exact two-sided "

@@ -470,3 +470,18 @@ def test_sensitivity_auto_in_json_and_the_range_sentence():
 
     notes = sensitivity_notes(am.alpha_breakpoints(am.load_trials(DATA / "paper_trials_long.csv")))
     assert any("chi-square p < 0.05 for alpha in [0, 17) only" in n for n in notes)
+
+
+def test_unattainable_level_with_ties_is_not_reported_as_95_percent():
+    # zeros among 3 differences: the normal approximation cannot give 95 % either
+    hl = hodges_lehmann([-1.0, -2.0, 0.0])
+    assert hl["ci_level"] == pytest.approx(1 - 2 / 2**3)
+    assert (hl["ci_low"], hl["ci_high"]) == (-2.0, 0.0)
+
+
+def test_all_zero_differences_get_their_own_note():
+    x = np.full((4, 2), 7.0)
+    ph = am.paired_posthoc(to_long(x), dv="y", method="wilcoxon-exact")
+    assert (ph.table["pvalue"] == 1).all()
+    assert any("every paired difference is zero" in n for n in ph.notes)
+    assert not any("cannot be below" in n for n in ph.notes)
