@@ -9,6 +9,7 @@ again for time and collisions separately.
 from __future__ import annotations
 
 import math
+import sys
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -445,7 +446,8 @@ def alpha_breakpoints(trials: TrialTable, *, strict: bool = False, seed: int | N
               \quad (c_i \ne c_j,\ \alpha^* \ge 0).
 
     Between consecutive break points every block's ranks, hence chi-square, p, the exact p
-    and W, are constant. Returns one row per open interval and one per break point (where the
+    and W, are constant. ``exact_pvalue`` is null when it would need a Monte Carlo run for
+    each of more than 50 intervals (large studies: use the chi-square p there). Returns one row per open interval and one per break point (where the
     two scores are tied): ``alpha_from, alpha_to, statistic, pvalue, exact_pvalue,
     kendall_w``; the last interval ends at ``inf``. Break points closer than the tie
     resolution (:func:`stats.resolve_ties`) are merged.
@@ -495,24 +497,35 @@ def alpha_breakpoints(trials: TrialTable, *, strict: bool = False, seed: int | N
         alphas.append(a_)
         nxt = pts[n_ + 1] if n_ + 1 < pts.size else math.inf
         rows_ab.append((a_, float(nxt)))
-        alphas.append(a_ / 2 + nxt / 2 if math.isfinite(nxt) else max(2 * a_, a_ + 1.0))
-    vals = np.stack([T + a_ * C for a_ in alphas])                 # (m, b, k)
-    if not np.isfinite(vals).all():
-        raise DataError("alpha break points: a score overflows the float range")
-    out = friedman_arrays(vals)
+        alphas.append(a_ / 2 + nxt / 2 if math.isfinite(nxt)
+                      else min(max(2 * a_, a_ + 1.0), sys.float_info.max))
+    m = len(alphas)
+    # exact p per interval only where it is cheap: the exact enumeration is feasible, or
+    # there are few intervals (each Monte Carlo p costs n_resamples draws)
+    from .stats import _exact_plan
+
+    do_exact = exact and (_exact_plan(b, k, 1_000_000)[0] or m <= 50)
     rows = []
     cache: dict[bytes, float | None] = {}
-    for n_, (lo, hi) in enumerate(rows_ab):
-        ep = None
-        if exact:   # the exact p depends only on the multiset of ranked blocks
-            key = np.sort(_rank_rows(vals[n_]), axis=0).tobytes()
-            if key not in cache:
-                cache[key] = exact_friedman_pvalue(vals[n_], seed=seed)[0]
-            ep = cache[key]
-        rows.append({"alpha_from": lo, "alpha_to": hi,
-                     "statistic": float(out["statistic"][n_]),
-                     "pvalue": float(out["pvalue"][n_]), "exact_pvalue": ep,
-                     "kendall_w": float(out["kendall_w"][n_])})
+    step = max(1, 2_000_000 // max(1, b * k))
+    for c0 in range(0, m, step):                    # chunks: (m, b, k) can be large
+        vals = np.stack([T + a_ * C for a_ in alphas[c0:c0 + step]])
+        if not np.isfinite(vals).all():
+            raise DataError("alpha break points: a score t + alpha*c overflows the float "
+                            "range")
+        out = friedman_arrays(vals)
+        for q in range(vals.shape[0]):
+            lo, hi = rows_ab[c0 + q]
+            ep = None
+            if do_exact:   # the exact p depends only on the multiset of ranked blocks
+                key = np.sort(_rank_rows(vals[q]), axis=0).tobytes()
+                if key not in cache:
+                    cache[key] = exact_friedman_pvalue(vals[q], seed=seed)[0]
+                ep = cache[key]
+            rows.append({"alpha_from": lo, "alpha_to": hi,
+                         "statistic": float(out["statistic"][q]),
+                         "pvalue": float(out["pvalue"][q]), "exact_pvalue": ep,
+                         "kendall_w": float(out["kendall_w"][q])})
     return pd.DataFrame(rows, columns=["alpha_from", "alpha_to", "statistic", "pvalue",
                                        "exact_pvalue", "kendall_w"])
 
