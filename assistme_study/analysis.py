@@ -447,7 +447,8 @@ def alpha_breakpoints(trials: TrialTable, *, strict: bool = False, seed: int | N
 
     Between consecutive break points every block's ranks, hence chi-square, p, the exact p
     and W, are constant. ``exact_pvalue`` is null when it would need a Monte Carlo run for
-    each of more than 50 intervals (large studies: use the chi-square p there). Returns one row per open interval and one per break point (where the
+    each of more than 50 intervals (large studies: use the chi-square p there).
+    Returns one row per open interval and one per break point (where the
     two scores are tied): ``alpha_from, alpha_to, statistic, pvalue, exact_pvalue,
     kendall_w``; the last interval ends at ``inf``. Break points closer than the tie
     resolution (:func:`stats.resolve_ties`) are merged.
