@@ -485,3 +485,16 @@ def test_all_zero_differences_get_their_own_note():
     assert (ph.table["pvalue"] == 1).all()
     assert any("every paired difference is zero" in n for n in ph.notes)
     assert not any("cannot be below" in n for n in ph.notes)
+
+
+def test_cli_text_labels_the_exact_test_the_effects_and_the_alpha_range():
+    r = subprocess.run([sys.executable, "-m", "assistme_study", "analyse",
+                        str(DATA / "paper_trials_long.csv"), "--posthoc", "wilcoxon-exact",
+                        "--sensitivity", "auto", "--metric", "score"],
+                       capture_output=True, text=True, check=True)
+    out = r.stdout
+    assert "exact Wilcoxon signed-rank pairwise" in out
+    assert "paired effect sizes" in out
+    assert "2/2^n = 0.125" in out
+    assert "for alpha in [0, 17) only" in out
+    assert r.stderr == ""
