@@ -1374,10 +1374,20 @@ def parametric_alternative(data: pd.DataFrame, *, dv: str = "score",
             t, p = float(res.statistic), float(res.pvalue)
         rows.append((conds[i], conds[j], t, p))
     p = np.array([r[3] for r in rows])
+    tstat = np.array([r[2] for r in rows], dtype=float)
+    if padj == "single-step":
+        # Tukey's single-step idea on the paired t statistics: studentized range on n - 1 df
+        q = np.sqrt(2.0) * np.abs(tstat)
+        p_adj = np.where(np.isinf(q), 0.0, stats.studentized_range.sf(
+            np.where(np.isinf(q), 0.0, q), k, b - 1)) if b > 1 else np.ones_like(p)
+        notes.append(f"single-step for the paired t tests: studentized range with k = {k} "
+                     f"on {b - 1} df (each pair keeps its own variance, so this is an "
+                     f"approximation)")
+    else:
+        p_adj = np.asarray(adjust_pvalues(p, padj), dtype=float)
     table = pd.DataFrame({"a": [r[0] for r in rows], "b": [r[1] for r in rows],
-                          "statistic": [r[2] for r in rows], "df": b - 1, "pvalue": p,
-                          "p_adj": np.asarray(adjust_pvalues(p, padj), dtype=float),
-                          "p_adjust": padj})
+                          "statistic": tstat, "df": b - 1, "pvalue": p,
+                          "p_adj": np.minimum(p_adj, 1.0), "p_adjust": padj})
     notes.insert(0, "parametric alternative: reported beside the rank tests, not instead of "
                     "them")
     pair = PosthocResult(table=table, p_adjust=padj, dv=dv, notes=(), method="paired-t")
