@@ -1,0 +1,31 @@
+"""Simulated participants driving a circuit under NA, RB and ASC (issue 13).
+
+- :mod:`.circuit` -- circuit files (TOML/JSON): arena, obstacles, route; shipped ``study``
+  and ``corridor``;
+- :mod:`.pool` -- participant pools: driver kinds and trait distributions; shipped
+  ``experienced`` and ``impaired``;
+- :mod:`.engine` -- the vectorised runner: unicycle chair with the model's speed response,
+  ray-cast ultrasonic sensors through the sensor models, the driver, the controllers as on
+  the chair, contacts;
+- :mod:`.study` -- :func:`simulate_study` and its :class:`SimulationResult`.
+"""
+
+from .circuit import SHIPPED_CIRCUITS, Circuit, load_circuit
+from .engine import Chair
+from .pool import SHIPPED_POOLS, TRAITS, Pool, load_pool
+from .study import CONDITIONS, SimulationResult, default_controllers, simulate_study
+
+__all__ = [
+    "CONDITIONS",
+    "SHIPPED_CIRCUITS",
+    "SHIPPED_POOLS",
+    "TRAITS",
+    "Chair",
+    "Circuit",
+    "Pool",
+    "SimulationResult",
+    "default_controllers",
+    "load_circuit",
+    "load_pool",
+    "simulate_study",
+]

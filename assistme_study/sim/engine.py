@@ -1,0 +1,462 @@
+r"""The vectorised trial runner: chair, sensors, driver and controller, many trials at once.
+
+Every row of the state arrays is one trial (one participant driving one condition); all rows
+step together, so one control period costs a fixed number of NumPy operations whatever the
+number of participants. A row that has finished is frozen. Each row draws its random numbers
+from its own generator (blocks of :data:`CHUNK` steps), so a row's trial does not depend on
+which other rows run beside it: the vectorised run and a loop over participants give the same
+numbers, bit for bit (tested).
+
+One control period ``dt = 1 / rate_hz`` (default 10 Hz), in this order:
+
+1. **Sensors.** Each front ultrasonic sensor (mounted on the front edge, axes at the
+   :class:`~assistme_study.control.twod.SensorLayout` angles, 45° cones) returns the nearest
+   obstacle along :data:`RAYS_PER_CONE` rays spread over its cone (exact ray/rectangle
+   intersection, vectorised over rows x rays x rectangles). The true ranges go through
+   :class:`~assistme_study.control.measurement.RangeSensor` (noise, 1 mm resolution, dropouts,
+   bad echoes; no echo beyond 2.838 m); the chair keeps the last valid reading of each sensor,
+   as the authors' node did. The speed goes through
+   :class:`~assistme_study.control.measurement.SpeedSensor` (encoder noise, quantisation).
+2. **Driver** (:func:`driver_demand`): pure pursuit along the route, own slowing, wobble,
+   lapses, reaction delay; at a goal the driver stops and dwells; after a contact the driver
+   backs off.
+3. **Controller**: the condition's controller exactly as on the chair, through
+   ``command_many(readings, v_measured, v_d, omega_d)`` of
+   :class:`~assistme_study.control.twod.ASC2D` (which wraps ``am.NA()``, ``am.RB()`` or
+   ``am.ASC(...)``) or, with ``distance="nearest"``, ``command_many(nearest_reading, ...)``
+   of the controller itself.
+4. **Latency**: the command reaches the power module ``latency_steps`` periods later.
+5. **Vehicle**: unicycle kinematics of the axle centre,
+   :math:`(x, y, \theta) \mathrel{+}= (v\cos\theta, v\sin\theta, \omega)\,dt`, then the
+   model's first-order speed response
+   :math:`v_{k+1} = \sigma_1 v_k + \sigma_2\,\mathrm{clip}(v_r, v_\text{min}, v_\text{max})`
+   with :math:`\sigma_1, \sigma_2` re-derived for ``dt`` from the same
+   :class:`~assistme_study.solver.params.WheelchairParams` (``ControlTiming.plant``), and the
+   turn rate a first-order lag of the same kind,
+   :math:`\omega_{k+1} = a\,\omega_k + (1 - a)\,\mathrm{clip}(\omega_r, \pm\omega_\text{max})`,
+   :math:`a = e^{-dt/\tau_\omega}` with :data:`TURN_TAU_S`.
+
+**Contact.** A collision is the chair's rectangular footprint touching an obstacle (separating
+axis test against every rectangle, walls included). A move that would make the footprint
+overlap is not made: the chair stays where it was and stops (``v = omega = 0``), a contact
+episode begins and its impact speed (the speed just before) is recorded. The driver then
+backs off for :data:`RECOVER_S` seconds at :data:`RECOVER_SPEED` (the only backward driving;
+the task is forward-only otherwise), and resumes. The episode lasts from the blocked move to
+the end of the back-off (logged ``contact = 1`` throughout); blocked moves within it (the
+command still in the latency queue pushing forward again) do not count again. It counts once,
+as the log reader counts a run of contact samples once. The controllers never change backward
+demands.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..control.measurement import ControlTiming, RangeSensor, SpeedSensor
+from ..control.sensors import valid_ranges
+from ..control.twod import SensorLayout
+
+__all__ = ["Chair", "DriveSpec", "run_trials", "CHUNK", "RAYS_PER_CONE", "LOG_COLUMNS"]
+
+#: Steps of random numbers drawn per row at a time.
+CHUNK = 256
+#: Rays per sensor cone.
+RAYS_PER_CONE = 5
+#: Back-off after a contact: duration (s) and speed demand (m/s).
+RECOVER_S = 1.0
+RECOVER_SPEED = -0.12
+#: Forward demand approaching a stop: at most ``_STOP_V0 + _STOP_GAIN * distance``.
+_STOP_V0, _STOP_GAIN = 0.06, 0.8
+#: A waypoint on the way is passed within this distance (or once the chair is level with it).
+_PASS_R = 0.4
+#: Heading error (rad) beyond which the driver turns on the spot instead of driving on.
+_SPIN_ALPHA = math.radians(55.0)
+_SPIN_EXIT = math.radians(15.0)
+#: Time constant (s) of the turn-rate lag. The longitudinal model's own lag (about 1.1 s at
+#: 10 Hz: ``dt / (1 - sigma1)``) is the response of the wheels' common mode to the speed
+#: request; the chair's yaw (the wheels' differential mode, a body of far less inertia about
+#: its axis than its mass along the path) follows faster. 0.4 s is our choice: with the
+#: longitudinal 1.1 s the steering loop of a driver with 0.3 s reaction time oscillates.
+TURN_TAU_S = 0.4
+#: Per-sample log columns (after participant, condition, trial).
+LOG_COLUMNS = ("t_s", "contact", "x_m", "y_m", "heading_rad", "v_mps", "omega_radps",
+               "vd_mps", "omegad_radps", "vr_mps", "omegar_radps")
+
+
+@dataclass(frozen=True)
+class Chair:
+    """The chair's footprint and sensor mounting, relative to the drive-axle centre.
+
+    Defaults: a mid-size rear-wheel-drive power chair, 1.05 m long (0.30 m behind the axle,
+    0.75 m in front, footrests included) and 0.65 m wide (0.55 m between the drive wheels plus
+    the tyres); the three front sensors on the front edge, 0.25 m apart.
+    """
+
+    rear: float = 0.30
+    front: float = 0.75
+    half_width: float = 0.325
+    sensor_spacing: float = 0.25
+    layout: SensorLayout = SensorLayout()
+
+    def sensor_mounts(self) -> tuple[np.ndarray, np.ndarray]:
+        """Sensor positions ``(n, 2)`` in the chair frame and their axis angles (rad)."""
+        a = np.deg2rad(np.asarray(self.layout.angles_deg))
+        y = np.clip(np.asarray(self.layout.angles_deg) / 45.0, -1, 1) * self.sensor_spacing
+        pos = np.column_stack([np.full(a.size, self.front), y])
+        return pos, a
+
+
+@dataclass(frozen=True)
+class DriveSpec:
+    """Everything a batch of trials shares: timing, sensors, plant, chair."""
+
+    timing: ControlTiming
+    range_sensor: RangeSensor
+    speed_sensor: SpeedSensor
+    chair: Chair
+    sigma1: float
+    sigma2: float
+    v_min: float
+    v_max: float
+    omega_max: float
+    max_time_s: float
+    distance: str = "2d"
+    turn_tau_s: float = TURN_TAU_S
+
+
+class _Draws:
+    """A ``Generator``-like view of one step's pre-drawn numbers, for the sensor models."""
+
+    __slots__ = ("z", "u")
+
+    def __init__(self, z: np.ndarray, u: np.ndarray):
+        self.z, self.u = z, u
+
+    def normal(self, loc=0.0, scale=1.0, size=None):
+        if size is not None and tuple(np.atleast_1d(size)) != self.z.shape:
+            raise ValueError(f"expected size {self.z.shape}, got {size}")
+        return loc + scale * self.z
+
+    def random(self, size=None):
+        if size is not None and tuple(np.atleast_1d(size)) != self.u.shape:
+            raise ValueError(f"expected size {self.u.shape}, got {size}")
+        return self.u
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def ray_cast(ox, oy, dx, dy, rects: np.ndarray) -> np.ndarray:
+    """Distance along each ray ``(o, d)`` (unit ``d``) to the nearest rectangle; inf if none.
+
+    ``ox, oy, dx, dy`` broadcast to one shape ``(...)``; ``rects`` is ``(m, 4)``. Slab method.
+    """
+    tiny = 1e-12
+    dx = np.where(np.abs(dx) < tiny, tiny, dx)[..., None]
+    dy = np.where(np.abs(dy) < tiny, tiny, dy)[..., None]
+    ox = ox[..., None]
+    oy = oy[..., None]
+    tx1 = (rects[:, 0] - ox) / dx
+    tx2 = (rects[:, 2] - ox) / dx
+    ty1 = (rects[:, 1] - oy) / dy
+    ty2 = (rects[:, 3] - oy) / dy
+    t_in = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
+    t_out = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
+    hit = (t_out >= t_in) & (t_out > 0)
+    t = np.where(hit, np.maximum(t_in, 0.0), np.inf)
+    return t.min(axis=-1)
+
+
+def footprint_overlap(x, y, th, chair: Chair, rects: np.ndarray) -> np.ndarray:
+    """Boolean ``(n, m)``: does the footprint at axle pose ``(x, y, th)`` overlap rectangle j."""
+    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+    hl = 0.5 * (chair.front + chair.rear)
+    off = 0.5 * (chair.front - chair.rear)
+    cx = x[:, None] + off * c
+    cy = y[:, None] + off * s
+    hw = chair.half_width
+    bx = 0.5 * (rects[:, 2] - rects[:, 0])
+    by = 0.5 * (rects[:, 3] - rects[:, 1])
+    dx = 0.5 * (rects[:, 0] + rects[:, 2]) - cx
+    dy = 0.5 * (rects[:, 1] + rects[:, 3]) - cy
+    ac, as_ = np.abs(c), np.abs(s)
+    sep = (np.abs(dx) >= bx + hl * ac + hw * as_)
+    sep |= (np.abs(dy) >= by + hl * as_ + hw * ac)
+    sep |= (np.abs(dx * c + dy * s) >= hl + bx * ac + by * as_)
+    sep |= (np.abs(-dx * s + dy * c) >= hw + bx * as_ + by * ac)
+    return ~sep
+
+
+@dataclass
+class Trials:
+    """Outcome of :func:`run_trials` for ``n`` rows (plain arrays, the runner's raw output)."""
+
+    n_steps: np.ndarray        # samples - 1 per row (time = n_steps * dt)
+    completed: np.ndarray      # bool
+    collisions: np.ndarray     # int
+    reduced_share: np.ndarray  # share of samples with v_r < v_d
+    contacts: list             # (row, step, x, y, impact speed, rect index)
+    log: list                  # per row: ndarray (n_samples, len(LOG_COLUMNS))
+
+
+def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controllers,
+               rows_of: list[np.ndarray], seeds: list, progress=None) -> Trials:
+    """Run ``n`` trials together.
+
+    Parameters
+    ----------
+    spec : DriveSpec
+    circuit : Circuit
+    traits : dict of ndarray (n,)
+        Per-row driver traits (see :mod:`.pool`), already adjusted for practice.
+    controllers : sequence
+        The controllers; ``rows_of[j]`` are the rows driven with ``controllers[j]``.
+    seeds : list of numpy.random.SeedSequence, one per row
+    progress : callable, optional
+        Called as ``progress(rows_done, n)`` every :data:`CHUNK` steps.
+    """
+    n = len(seeds)
+    dt = spec.timing.dt
+    rects = circuit.rects
+    pts, kind = circuit.route()
+    n_wp = len(pts)
+    stop_r = np.where(kind == 1, circuit.goal_radius, circuit.home_radius)
+    gens = [np.random.default_rng(s) for s in seeds]
+    chair = spec.chair
+    mount, axis = chair.sensor_mounts()
+    n_s = axis.size
+    half = math.radians(chair.layout.beam_deg) / 2
+    ray_off = np.linspace(-half, half, RAYS_PER_CONE)
+    ray_ang = (axis[:, None] + ray_off[None, :]).ravel()        # (n_s * K,)
+    ray_mx = np.repeat(mount[:, 0], RAYS_PER_CONE)
+    ray_my = np.repeat(mount[:, 1], RAYS_PER_CONE)
+    eye = np.abs(ray_ang) <= half + 1e-9                          # the driver's own view
+    nz, nu = n_s + 3, n_s + 1
+
+    tr = {k: np.asarray(v, dtype=float) for k, v in traits.items()}
+    react = np.rint(tr["reaction_s"] / dt).astype(int)
+    hist_len = int(react.max()) + 1
+    lat = spec.timing.latency_steps
+    ou_a = np.exp(-dt / tr["noise_tau_s"])
+    ou_b = np.sqrt(1 - ou_a**2)
+    w_turn = tr["turn_speed"] * spec.omega_max
+    p_lapse = tr["lapse_per_min"] / 60.0 * dt
+    turn_a = math.exp(-dt / spec.turn_tau_s)
+    # the driver lets go when the chair would coast to the point: the lag's coasting
+    # distance per unit speed, plus the reaction time and the command latency
+    coast_s = dt * spec.sigma1 / (1.0 - spec.sigma1) + tr["reaction_s"] + lat * dt
+
+    x = np.full(n, circuit.start[0])
+    y = np.full(n, circuit.start[1])
+    th = np.full(n, circuit.start[2])
+    v = np.zeros(n)
+    w = np.zeros(n)
+    held = np.full((n, n_s), np.nan)
+    wp = np.zeros(n, dtype=int)
+    dwell = np.zeros(n)            # remaining dwell (s); > 0 while at a stop
+    at_stop = np.zeros(n, dtype=bool)
+    spinning = np.zeros(n, dtype=bool)
+    recover = np.zeros(n)
+    lapse = np.zeros(n)
+    lapse_vd = np.zeros(n)
+    lapse_wd = np.zeros(n)
+    ou_v = np.zeros(n)
+    ou_w = np.zeros(n)
+    hist = np.zeros((n, hist_len, 2))
+    cmdq = np.zeros((n, lat + 1, 2))
+    prev_contact = np.zeros(n, dtype=bool)
+    done = np.zeros(n, dtype=bool)
+    completed = np.zeros(n, dtype=bool)
+    n_steps = np.zeros(n, dtype=int)
+    collisions = np.zeros(n, dtype=int)
+    reduced = np.zeros(n, dtype=int)
+    contacts: list = []
+    rows = np.arange(n)
+    max_steps = int(math.ceil(spec.max_time_s / dt))
+    chunks: list[np.ndarray] = []
+    buf = None
+    zbuf = ubuf = None
+
+    for k in range(max_steps + 1):
+        j = k % CHUNK
+        if j == 0:
+            zbuf = np.stack([g.standard_normal((CHUNK, nz)) for g in gens])
+            ubuf = np.stack([g.random((CHUNK, nu)) for g in gens])
+            buf = np.full((n, CHUNK, len(LOG_COLUMNS)), np.nan)
+            chunks.append(buf)
+        z = zbuf[:, j]
+        u = ubuf[:, j]
+        c, s = np.cos(th), np.sin(th)
+        # 1. sensors ------------------------------------------------------------------
+        ga = th[:, None] + ray_ang[None, :]
+        ox = x[:, None] + ray_mx * c[:, None] - ray_my * s[:, None]
+        oy = y[:, None] + ray_mx * s[:, None] + ray_my * c[:, None]
+        dist = ray_cast(ox, oy, np.cos(ga), np.sin(ga), rects)      # (n, n_s * K)
+        true_r = dist.reshape(n, n_s, RAYS_PER_CONE).min(axis=2)
+        free_ahead = np.min(np.where(eye[None, :], dist, np.inf), axis=1)
+        r = spec.range_sensor.measure(true_r, _Draws(z[:, :n_s], u[:, :n_s]))
+        ok = valid_ranges(r, r_min=spec.range_sensor.r_min, r_max=spec.range_sensor.r_max)
+        held = np.where(ok, r, held)
+        v_meas = spec.speed_sensor.measure(v, _Draws(z[:, n_s], u[:, 0]))
+        # 2. driver -------------------------------------------------------------------
+        P = np.where(wp[:, None] == 0, np.array(circuit.start[:2])[None, :],
+                     pts[np.maximum(wp - 1, 0)])
+        Q = pts[wp]
+        seg = Q - P
+        seg_len = np.hypot(seg[:, 0], seg[:, 1])
+        useg = seg / np.maximum(seg_len, 1e-9)[:, None]
+        rel = np.column_stack([x, y]) - P
+        proj = np.clip(rel[:, 0] * useg[:, 0] + rel[:, 1] * useg[:, 1], 0.0, seg_len)
+        d_q = np.hypot(Q[:, 0] - x, Q[:, 1] - y)
+        is_stop = kind[wp] > 0
+        # arrival at a stop: dwell
+        # (the driver releases the joystick when the chair would coast to the point)
+        arrive = ~done & ~at_stop & is_stop & (d_q <= np.maximum(stop_r[wp],
+                                                                  np.abs(v) * coast_s))
+        at_stop |= arrive
+        dwell = np.where(arrive, tr["dwell_s"], dwell)
+        # passing a waypoint
+        passed = ~done & ~is_stop & ((d_q < _PASS_R) | (proj >= seg_len - 1e-9))
+        wp = np.where(passed, np.minimum(wp + 1, n_wp - 1), wp)
+        if passed.any():  # recompute the segment for rows that moved on
+            P = np.where(wp[:, None] == 0, np.array(circuit.start[:2])[None, :],
+                         pts[np.maximum(wp - 1, 0)])
+            Q = pts[wp]
+            seg = Q - P
+            seg_len = np.hypot(seg[:, 0], seg[:, 1])
+            useg = seg / np.maximum(seg_len, 1e-9)[:, None]
+            rel = np.column_stack([x, y]) - P
+            proj = np.clip(rel[:, 0] * useg[:, 0] + rel[:, 1] * useg[:, 1], 0.0, seg_len)
+            d_q = np.hypot(Q[:, 0] - x, Q[:, 1] - y)
+            is_stop = kind[wp] > 0
+        # the carrot: lookahead along the route, spilling into the next segment (not past a
+        # stop)
+        ahead = proj + tr["lookahead_m"]
+        beyond = ahead >= seg_len
+        R = pts[np.minimum(wp + 1, n_wp - 1)]
+        nseg = R - Q
+        nlen = np.hypot(nseg[:, 0], nseg[:, 1])
+        spill = np.where(is_stop, 0.0, np.minimum(ahead - seg_len, nlen))
+        nu_ = nseg / np.maximum(nlen, 1e-9)[:, None]
+        cx = np.where(beyond, Q[:, 0] + spill * nu_[:, 0], P[:, 0] + ahead * useg[:, 0])
+        cy = np.where(beyond, Q[:, 1] + spill * nu_[:, 1], P[:, 1] + ahead * useg[:, 1])
+        alpha = _wrap(np.arctan2(cy - y, cx - x) - th)
+        l_c = np.maximum(np.hypot(cx - x, cy - y), 0.75 * tr["lookahead_m"])
+        # turn on the spot beyond _SPIN_ALPHA, until the heading error is below _SPIN_EXIT
+        spinning = np.where(spinning, np.abs(alpha) > _SPIN_EXIT, np.abs(alpha) > _SPIN_ALPHA)
+        spin = spinning
+        vd = tr["v_pref"] * np.clip(np.cos(alpha), 0.0, 1.0) ** 2
+        vd = np.minimum(vd, tr["caution"] * np.maximum(free_ahead - 0.05, 0.0)
+                        + np.where(tr["caution"] > 0, 0.0, np.inf))
+        vd = np.where(is_stop, np.minimum(vd, _STOP_V0 + _STOP_GAIN * d_q), vd)
+        wd = np.clip(2.0 * tr["v_pref"] * np.sin(alpha) / l_c, -w_turn, w_turn)
+        vd = np.where(spin, 0.0, vd)
+        wd = np.where(spin, np.sign(alpha) * w_turn, wd)
+        ou_v = ou_a * ou_v + ou_b * tr["speed_noise"] * z[:, n_s + 1]
+        ou_w = ou_a * ou_w + ou_b * tr["steer_noise"] * z[:, n_s + 2]
+        vd = np.clip(vd * (1.0 + ou_v), 0.0, spec.v_max)
+        wd = np.clip(wd + ou_w, -spec.omega_max, spec.omega_max)
+        vd = np.where(at_stop, 0.0, vd)
+        wd = np.where(at_stop, 0.0, wd)
+        # lapses: the demand of the lapse's first sample is held
+        start_lapse = (lapse <= 0) & (u[:, n_s] < p_lapse) & ~at_stop
+        lapse_vd = np.where(start_lapse, vd, lapse_vd)
+        lapse_wd = np.where(start_lapse, wd, lapse_wd)
+        lapse = np.where(start_lapse, tr["lapse_s"], lapse)
+        in_lapse = lapse > 0
+        vd = np.where(in_lapse, lapse_vd, vd)
+        wd = np.where(in_lapse, lapse_wd, wd)
+        lapse = np.maximum(lapse - dt, 0.0)
+        # reaction delay
+        hist[:, k % hist_len, 0] = vd
+        hist[:, k % hist_len, 1] = wd
+        slot = (k - np.minimum(react, k)) % hist_len
+        vd = hist[rows, slot, 0]
+        wd = hist[rows, slot, 1]
+        # back-off after a contact (a reflex, not delayed)
+        rec = recover > 0
+        vd = np.where(rec, RECOVER_SPEED, vd)
+        wd = np.where(rec, 0.0, wd)
+        recover = np.maximum(recover - dt, 0.0)
+        # 3. controller ---------------------------------------------------------------
+        vr = np.empty(n)
+        wr = np.empty(n)
+        for ctrl, idx in zip(controllers, rows_of, strict=True):
+            if idx.size == 0:
+                continue
+            if spec.distance == "2d":
+                a, b = ctrl.command_many(held[idx], v_meas[idx], vd[idx], wd[idx])
+            else:
+                from ..control.sensors import nearest_distance
+
+                a, b = ctrl.command_many(nearest_distance(held[idx]), v_meas[idx], vd[idx],
+                                         wd[idx])
+            vr[idx] = a
+            wr[idx] = b
+        # 4. latency ------------------------------------------------------------------
+        cmdq[:, k % (lat + 1), 0] = vr
+        cmdq[:, k % (lat + 1), 1] = wr
+        qs = (k - min(lat, k)) % (lat + 1) if k >= lat else None
+        va = cmdq[:, qs, 0] if qs is not None else np.zeros(n)
+        wa = cmdq[:, qs, 1] if qs is not None else np.zeros(n)
+        # log this sample (state at time k, the demand and command computed from it)
+        live = ~done
+        contact_now = np.zeros(n, dtype=bool)
+        # 5. vehicle ------------------------------------------------------------------
+        nx = x + v * c * dt
+        ny = y + v * s * dt
+        nth = th + w * dt
+        moving = live & ((v != 0) | (w != 0))
+        if moving.any():
+            ov = np.zeros((n, rects.shape[0]), dtype=bool)
+            mi = np.flatnonzero(moving)
+            ov[mi] = footprint_overlap(nx[mi], ny[mi], nth[mi], chair, rects)
+            contact_now = ov.any(axis=1)
+        # one episode: from the first blocked move until the back-off is over
+        new_ep = contact_now & ~prev_contact & ~(recover > 0)
+        if new_ep.any():
+            hit_rect = np.argmax(ov, axis=1)
+            for i in np.flatnonzero(new_ep):
+                contacts.append((int(i), k, float(x[i]), float(y[i]), float(abs(v[i])),
+                                 int(hit_rect[i])))
+        collisions += new_ep
+        recover = np.where(new_ep, RECOVER_S, recover)
+        episode = contact_now | (recover > 0)
+        buf[:, j] = np.column_stack([np.full(n, k * dt), episode, x, y, th, v, w, vd, wd,
+                                     vr, wr])
+        reduced += live & (vd > 0) & (vr < vd - 1e-9)
+        step = live & ~contact_now
+        x = np.where(step, nx, x)
+        y = np.where(step, ny, y)
+        th = np.where(step, nth, th)
+        v_next = spec.sigma1 * v + spec.sigma2 * np.clip(va, spec.v_min, spec.v_max)
+        w_next = turn_a * w + (1.0 - turn_a) * np.clip(wa, -spec.omega_max, spec.omega_max)
+        v = np.where(live, np.where(contact_now, 0.0, v_next), v)
+        w = np.where(live, np.where(contact_now, 0.0, w_next), w)
+        prev_contact = np.where(live, episode, prev_contact)
+        # dwell and the end of the task
+        dwell = np.where(live & at_stop, dwell - dt, dwell)
+        leave = live & at_stop & (dwell <= 1e-9)
+        finished = leave & (wp == n_wp - 1)
+        at_stop &= ~leave
+        wp = np.where(leave & ~finished, wp + 1, wp)
+        completed |= finished
+        newly_done = finished | (live & (k == max_steps))
+        n_steps = np.where(newly_done, k, n_steps)
+        done |= newly_done
+        if progress is not None and (j == CHUNK - 1 or done.all()):
+            progress(int(done.sum()), n)
+        if done.all():
+            break
+    log = []
+    full = np.concatenate(chunks, axis=1)
+    for i in rows:
+        m = n_steps[i] + 1
+        log.append(full[i, :m].copy())
+    share = reduced / (n_steps + 1)
+    return Trials(n_steps=n_steps, completed=completed, collisions=collisions,
+                  reduced_share=share, contacts=contacts, log=log)

@@ -1,0 +1,393 @@
+r"""A simulated study: a pool of participants drives a circuit under NA, RB and ASC.
+
+:func:`simulate_study` draws the participants, randomises each one's order of the conditions,
+runs every trial with the vectorised runner of :mod:`.engine` and returns a frozen
+:class:`SimulationResult`: ``.trials`` is the validated :class:`~assistme_study.ingest.
+TrialTable` that :func:`assistme_study.analyse` takes; :meth:`SimulationResult.write` writes
+the files ``assistme-study simulate`` writes.
+
+Seeding: participant ``i`` (0-based) owns the :class:`numpy.random.SeedSequence` with
+``spawn_key=(i,)`` under the study's seed -- the ``i``-th child ``SeedSequence(seed).spawn``
+would give -- and its children: ``(i, 0)`` for the traits and the order of conditions,
+``(i, 1 + c)`` for the trial in condition ``c`` (by the position of the condition in
+``conditions``, not by when it is driven). A participant's trials therefore do not change
+when the pool grows, nor when the runner batches them differently.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import ParameterError
+from .circuit import Circuit, load_circuit
+from .engine import LOG_COLUMNS, Chair, DriveSpec, run_trials
+from .pool import TRAITS, Pool, draw_participant, load_pool
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+
+    from ..ingest import TrialTable
+
+__all__ = ["simulate_study", "SimulationResult", "default_controllers", "CONDITIONS"]
+
+CONDITIONS = ("NA", "RB", "ASC")
+
+
+def default_controllers() -> dict[str, Any]:
+    """The three controllers of the study, built through the public API as on the chair.
+
+    NA: ``am.NA()``; RB: ``am.RB()`` (linear limiter, 0.85 m); ASC: ``am.ASC`` with the default
+    map-derived boundary of :func:`~assistme_study.control.boundary.asc_boundary` on the
+    naughty child's maps (the toolkit's default controller, as ``assistme-study controller``
+    builds it).
+    """
+    from ..control import ASC, NA, RB, MapPair, asc_boundary
+
+    return {"NA": NA(), "RB": RB(), "ASC": ASC(asc_boundary(MapPair.from_solver("naughty")))}
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """The outcome of :func:`simulate_study`.
+
+    Attributes
+    ----------
+    trials : TrialTable
+        One row per participant x condition (``time_s``, ``collisions``), with ``trial`` and
+        ``order`` in ``trials.trials``: what :func:`assistme_study.analyse` takes.
+    logs : pandas.DataFrame
+        Every sample of every trial (the trial-log format of :func:`assistme_study.
+        load_trials`, plus ``vr_mps, omegar_radps``: the controller's command).
+    pool : pandas.DataFrame
+        One row per participant: kind, drawn traits, order of conditions.
+    contacts : pandas.DataFrame
+        One row per contact episode: where, when, which obstacle, impact speed.
+    summary : pandas.DataFrame
+        One row per trial: time, collisions, completed, share of samples with the demand
+        reduced, impact speeds.
+    circuit : Circuit
+    pool_spec : Pool
+    seed : int
+    settings : dict
+    notes : tuple of str
+    """
+
+    trials: TrialTable
+    logs: pd.DataFrame
+    pool: pd.DataFrame
+    contacts: pd.DataFrame
+    summary: pd.DataFrame
+    circuit: Circuit
+    pool_spec: Pool
+    seed: int
+    settings: dict = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per trial (a copy of :attr:`summary`)."""
+        return self.summary.copy()
+
+    def controller_table(self) -> pd.DataFrame:
+        """Per controller: collisions per trial, impact speed (median, 90th percentile),
+        completion time (mean, median), share of time with the demand reduced (mean).
+
+        Impact speeds are over all contact episodes of the condition (NaN where there is none).
+        """
+        import pandas as pd
+
+        rows = []
+        for cond in self.settings["conditions"]:
+            s = self.summary[self.summary["condition"] == cond]
+            imp = self.contacts.loc[self.contacts["condition"] == cond, "impact_speed_mps"]
+            rows.append({
+                "condition": cond,
+                "trials": len(s),
+                "collisions_per_trial": float(s["collisions"].mean()),
+                "trials_with_collision": float((s["collisions"] > 0).mean()),
+                "impact_speed_median_mps": float(imp.median()) if len(imp) else math.nan,
+                "impact_speed_p90_mps": float(imp.quantile(0.9)) if len(imp) else math.nan,
+                "time_mean_s": float(s["time_s"].mean()),
+                "time_median_s": float(s["time_s"].median()),
+                "reduced_share": float(s["reduced_share"].mean()),
+                "completed": int(s["completed"].sum()),
+            })
+        return pd.DataFrame(rows)
+
+    # ----------------------------------------------------------------------------------
+    def trials_csv(self) -> str:
+        """``trials.csv``: long format, one row per participant x condition x trial."""
+        cols = ["participant", "condition", "trial", "order", "time_s", "collisions",
+                "completed"]
+        s = self.summary
+        lines = [",".join(cols)]
+        for r in s.itertuples(index=False):
+            lines.append(f"{r.participant},{r.condition},{r.trial},{r.order},"
+                         f"{r.time_s:.3f},{r.collisions},{int(r.completed)}")
+        return "\n".join(lines) + "\n"
+
+    def log_csvs(self) -> dict[str, str]:
+        """``logs/<participant>.csv`` texts, one file per participant, samples in time order."""
+        out = {}
+        fmt_tail = ",".join(["%.3f", "%d"] + ["%.4f"] * (len(LOG_COLUMNS) - 2))
+        header = ",".join(("participant", "condition", "trial", *LOG_COLUMNS))
+        arr = self.logs[list(LOG_COLUMNS)].to_numpy()
+        keys = self.logs[["participant", "condition", "trial"]].to_numpy()
+        order = self.summary.sort_values(["participant", "order"])
+        bounds = self.settings["_log_bounds"]
+        for p, grp in order.groupby("participant", sort=False):
+            buf = io.StringIO()
+            buf.write(header + "\n")
+            for r in grp.itertuples(index=False):
+                a, b = bounds[(r.participant, r.condition)]
+                k = keys[a]
+                np.savetxt(buf, arr[a:b], fmt=f"{k[0]},{k[1]},{k[2]}," + fmt_tail)
+            out[str(p)] = buf.getvalue()
+        return out
+
+    def pool_json(self) -> str:
+        """``pool.json``: the pool's definition, the seed and each participant's draws."""
+        doc = {
+            "format": "assistme_study.simulated_pool", "version": 1, "seed": self.seed,
+            "pool": self.pool_spec.to_dict(), "circuit": self.circuit.to_dict(),
+            "settings": {k: v for k, v in self.settings.items() if not k.startswith("_")},
+            "participants": [
+                {k: (v if not isinstance(v, np.generic) else v.item()) for k, v in r.items()}
+                for r in self.pool.to_dict(orient="records")
+            ],
+        }
+        return json.dumps(doc, indent=2) + "\n"
+
+    def write(self, out, *, contacts: bool = True) -> list[str]:
+        """Write ``trials.csv``, ``logs/*.csv``, ``pool.json`` (and ``contacts.csv``) into
+        ``out``, all or nothing (:func:`assistme_study._io.output_dir`)."""
+        from .._io import output_dir
+
+        written = []
+        with output_dir(out) as stage:
+            (stage / "trials.csv").write_text(self.trials_csv(), encoding="utf-8")
+            (stage / "logs").mkdir()
+            for p, text in self.log_csvs().items():
+                (stage / "logs" / f"{p}.csv").write_text(text, encoding="utf-8")
+                written.append(os.path.join("logs", f"{p}.csv"))
+            (stage / "pool.json").write_text(self.pool_json(), encoding="utf-8")
+            if contacts:
+                (stage / "contacts.csv").write_text(
+                    self.contacts.to_csv(index=False, lineterminator="\n", float_format="%.4f"),
+                    encoding="utf-8")
+        return ["trials.csv", *written, "pool.json"] + (["contacts.csv"] if contacts else [])
+
+    def _repr_html_(self) -> str:  # pragma: no cover - notebook display
+        return (f"<p><b>SimulationResult</b>: {self.trials.participants.__len__()} "
+                f"participants ({self.pool_spec.name}) on {self.circuit.name}, seed "
+                f"{self.seed}</p>" + self.controller_table().to_html(index=False))
+
+
+def _participant_seed(seed: int, i: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence(seed, spawn_key=(i,))
+
+
+def simulate_study(participants: int = 4, *, seed: int = 0,
+                   pool: str | os.PathLike | Pool = "experienced",
+                   circuit: str | os.PathLike | Circuit = "study",
+                   rate_hz: float = 10.0, latency_s: float = 0.1,
+                   controllers: Mapping[str, Any] | None = None,
+                   conditions: Sequence[str] | None = None,
+                   range_sensor=None, speed_sensor=None, chair: Chair | None = None,
+                   params=None, distance: str = "2d", max_time_s: float = 900.0,
+                   vectorise: bool = True, progress=None) -> SimulationResult:
+    """Simulate a within-subject study on a circuit.
+
+    Parameters
+    ----------
+    participants : int
+        Number of participants (>= 1).
+    seed : int
+        Root seed (>= 0). Same seed, same results (and the same bytes on disk).
+    pool : str, path or Pool
+        ``"experienced"``, ``"impaired"`` or a pool file (see :mod:`.pool`).
+    circuit : str, path or Circuit
+        ``"study"``, ``"corridor"`` or a circuit file (see :mod:`.circuit`).
+    rate_hz, latency_s : float
+        Control rate and command latency (:class:`~assistme_study.control.measurement.
+        ControlTiming`); the simulation steps at the control rate.
+    controllers : mapping name -> controller, optional
+        Default :func:`default_controllers` (NA, RB, ASC). Any object with the controllers'
+        ``command_many(distance, v, v_d, omega_d)``.
+    conditions : sequence of str, optional
+        Which of ``controllers`` to run, in analysis order (default: all, in their order).
+    range_sensor, speed_sensor : optional
+        :class:`~assistme_study.control.measurement.RangeSensor` / ``SpeedSensor``
+        (default: their defaults).
+    chair : Chair, optional
+        Footprint and sensor mounting.
+    params : WheelchairParams, optional
+        The vehicle (default: the paper's); sigma1, sigma2 are re-derived for ``1/rate_hz``.
+    distance : {"2d", "nearest"}
+        What the controller sees: ``"2d"`` wraps it in :class:`~assistme_study.control.
+        ASC2D` (readings -> distance to go along a parabolic path, the paper's 2-D
+        extension); ``"nearest"``: the nearest held reading (the authors' node).
+    max_time_s : float
+        A trial not finished by then stops there (``completed = 0``; noted).
+    vectorise : bool
+        True: all trials in one batch. False: one batch per participant (the benchmark's
+        baseline; same results).
+    progress : callable, optional
+        ``progress(done, total)`` in trials.
+
+    Returns
+    -------
+    SimulationResult
+
+    Examples
+    --------
+    >>> import assistme_study as am
+    >>> res = am.simulate_study(2, seed=1, circuit="corridor")
+    >>> res.trials.conditions, len(res.trials)
+    (('NA', 'RB', 'ASC'), 6)
+    """
+    import pandas as pd
+
+    from ..control import ASC2D, ControlTiming, RangeSensor, SpeedSensor
+    from ..ingest import trials_from_frame
+    from ..solver.params import WheelchairParams
+
+    if isinstance(participants, bool) or not isinstance(participants, int | np.integer) \
+            or participants < 1:
+        raise ParameterError(f"participants must be an integer >= 1, got {participants!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ParameterError(f"seed must be an integer >= 0, got {seed!r}")
+    if distance not in ("2d", "nearest"):
+        raise ParameterError(f"distance must be '2d' or 'nearest', got {distance!r}")
+    if not (isinstance(max_time_s, int | float) and math.isfinite(max_time_s)
+            and max_time_s > 0):
+        raise ParameterError(f"max_time_s must be a number > 0, got {max_time_s!r}")
+    timing = ControlTiming(rate_hz=rate_hz, latency_s=latency_s)
+    plant = timing.plant(params or WheelchairParams())
+    circ = load_circuit(circuit)
+    pl = load_pool(pool)
+    ctrls = dict(controllers) if controllers is not None else default_controllers()
+    conds = tuple(conditions) if conditions is not None else tuple(ctrls)
+    missing = [c for c in conds if c not in ctrls]
+    if missing or not conds or len(set(conds)) != len(conds):
+        raise ParameterError(f"conditions {list(conds)} must be distinct names of controllers "
+                             f"{list(ctrls)}")
+    chair = chair or Chair()
+    spec = DriveSpec(timing=timing, range_sensor=range_sensor or RangeSensor(),
+                     speed_sensor=speed_sensor or SpeedSensor(), chair=chair,
+                     sigma1=float(plant.sigma1), sigma2=float(plant.sigma2),
+                     v_min=float(plant.v_min), v_max=float(plant.v_max),
+                     omega_max=float(plant.omega_max), max_time_s=float(max_time_s),
+                     distance=distance)
+    run_ctrls = [ASC2D(ctrls[c], chair.layout) if distance == "2d" else ctrls[c]
+                 for c in conds]
+    n_c = len(conds)
+    labels = [f"P{i + 1:03d}" for i in range(participants)]
+    # draw participants: traits, kind, order of conditions
+    people = []
+    row_traits = {t: [] for t in TRAITS}
+    row_seeds = []
+    row_meta = []  # (participant, condition, order)
+    for i, label in enumerate(labels):
+        ss = _participant_seed(seed, i).spawn(1 + n_c)
+        g = np.random.default_rng(ss[0])
+        drawn = draw_participant(pl, g)
+        order = g.permutation(n_c)  # order[k] = index of the condition driven k-th
+        position = np.empty(n_c, dtype=int)
+        position[order] = np.arange(n_c)
+        people.append({"participant": label, **drawn,
+                       "order": " ".join(conds[k] for k in order)})
+        for c in range(n_c):
+            f = (1.0 + pl.practice) ** position[c]
+            for t in TRAITS:
+                val = drawn[t]
+                if t == "v_pref":
+                    val = min(val * f, spec.v_max)
+                elif t in ("steer_noise", "speed_noise"):
+                    val = val / f
+                row_traits[t].append(val)
+            row_seeds.append(ss[1 + c])
+            row_meta.append((label, conds[c], int(position[c]) + 1))
+    n = len(row_seeds)
+    cond_idx = np.array([conds.index(m[1]) for m in row_meta])
+    traits = {t: np.array(v) for t, v in row_traits.items()}
+
+    if vectorise:
+        batches = [np.arange(n)]
+    else:
+        batches = [np.arange(i * n_c, (i + 1) * n_c) for i in range(participants)]
+    results = {}
+    done_so_far = 0
+    for rows in batches:
+        def prog(d, total, base=done_so_far):
+            if progress is not None:
+                progress(base + d, n)
+
+        sub_tr = {t: v[rows] for t, v in traits.items()}
+        rows_of = [np.flatnonzero(cond_idx[rows] == c) for c in range(n_c)]
+        out = run_trials(spec, circ, sub_tr, run_ctrls, rows_of, [row_seeds[r] for r in rows],
+                         progress=prog)
+        for local, r in enumerate(rows):
+            results[int(r)] = (out, local)
+        done_so_far += rows.size
+    # assemble
+    summary_rows, log_parts, contact_rows = [], [], []
+    bounds = {}
+    pos = 0
+    dt = timing.dt
+    names = circ.rect_names
+    for r in range(n):
+        out, local = results[r]
+        label, cond, order = row_meta[r]
+        lg = out.log[local]
+        # round time exactly as it is written, so files and tables agree
+        lg[:, 0] = np.round(np.arange(lg.shape[0]) * dt, 3)
+        bounds[(label, cond)] = (pos, pos + lg.shape[0])
+        pos += lg.shape[0]
+        log_parts.append(lg)
+        imps = [cr[4] for cr in out.contacts if cr[0] == local]
+        summary_rows.append({
+            "participant": label, "condition": cond, "trial": 1, "order": order,
+            "time_s": float(lg[-1, 0]), "collisions": int(out.collisions[local]),
+            "completed": bool(out.completed[local]),
+            "reduced_share": float(out.reduced_share[local]),
+            "impact_speed_max_mps": float(max(imps)) if imps else math.nan,
+            "kind": people[r // n_c]["kind"],
+        })
+        for cr in out.contacts:
+            if cr[0] == local:
+                contact_rows.append({"participant": label, "condition": cond,
+                                     "t_s": round(cr[1] * dt, 3), "x_m": cr[2], "y_m": cr[3],
+                                     "impact_speed_mps": cr[4], "obstacle": names[cr[5]]})
+    logs = pd.DataFrame(np.concatenate(log_parts), columns=list(LOG_COLUMNS))
+    logs["contact"] = logs["contact"].astype(int)
+    reps = [b - a for a, b in bounds.values()]
+    logs.insert(0, "trial", 1)
+    logs.insert(0, "condition", np.repeat([m[1] for m in row_meta], reps))
+    logs.insert(0, "participant", np.repeat([m[0] for m in row_meta], reps))
+    summary = pd.DataFrame(summary_rows)
+    contacts = pd.DataFrame(contact_rows, columns=["participant", "condition", "t_s", "x_m",
+                                                   "y_m", "impact_speed_mps", "obstacle"])
+    notes = []
+    unfinished = summary.loc[~summary["completed"]]
+    if len(unfinished):
+        notes.append(f"{len(unfinished)} trial(s) did not finish within {max_time_s:g} s and "
+                     f"were stopped there: " + ", ".join(
+                         f"{p}/{c}" for p, c in zip(unfinished["participant"],
+                                                    unfinished["condition"], strict=True)))
+    table = trials_from_frame(summary, conditions=conds, name="<simulation>")
+    if notes:
+        table = replace(table, notes=tuple(table.notes) + tuple(notes))
+    settings = {"participants": participants, "conditions": list(conds), "rate_hz": rate_hz,
+                "latency_s": latency_s, "distance": distance, "max_time_s": max_time_s,
+                "circuit": circ.name, "pool": pl.name, "_log_bounds": bounds}
+    return SimulationResult(trials=table, logs=logs, pool=pd.DataFrame(people),
+                            contacts=contacts, summary=summary, circuit=circ, pool_spec=pl,
+                            seed=int(seed), settings=settings, notes=tuple(notes))
