@@ -44,6 +44,9 @@ _EXPORTS = {
     "LimiterParams": "control", "MapPair": "control", "safety_areas": "control",
     "asc_boundary": "control", "fit_power_boundary": "control", "closed_loop": "control",
     "write_controller": "control",
+    # simulation
+    "simulate_study": "sim", "SimulationResult": "sim", "load_circuit": "sim",
+    "load_pool": "sim",
     # report
     "build_report": "report",
 }
@@ -92,6 +95,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from .ingest import TrialTable, load_trials, trials_from_frame
     from .report import build_report
     from .scoring import penalised_score, score_table
+    from .sim import SimulationResult, load_circuit, load_pool, simulate_study
     from .solver import (
         CostMap,
         DriverModel,

@@ -1,4 +1,4 @@
-"""Command line: ``assistme-study analyse|solve|controller|report``.
+"""Command line: ``assistme-study analyse|solve|controller|simulate|report``.
 
 A thin front end over the functions a notebook calls. Heavy libraries are imported inside the
 commands, so ``assistme-study --help`` starts instantly. Bad input (a malformed file, an
@@ -277,6 +277,48 @@ def controller(driver, threshold, beta, delta, gate, fallback, out) -> None:
     summary = written["summary"]
     click.echo(", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
                          for k, v in summary.items()))
+
+
+@cli.command()
+@click.option("--participants", type=click.IntRange(min=1), default=20, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option("--pool", default="experienced", show_default=True,
+              help="experienced, impaired or a pool file (TOML/JSON).")
+@click.option("--circuit", default="study", show_default=True,
+              help="study, corridor or a circuit file (TOML/JSON).")
+@click.option("--rate", "rate", type=click.FloatRange(min=0, min_open=True), default=10.0,
+              show_default=True, help="Control rate (Hz).")
+@click.option("--latency", "latency", type=click.FloatRange(min=0), default=0.1,
+              show_default=True, help="Command latency (s).")
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True)
+@_handle_errors
+def simulate(participants, seed, pool, circuit, rate, latency, out) -> None:
+    """Simulated study: PARTICIPANTS drive the circuit under NA, RB and ASC.
+
+    Writes OUT/trials.csv (long format), OUT/logs/<participant>.csv (per-sample logs),
+    OUT/pool.json (the traits drawn) and OUT/contacts.csv, all or nothing.
+    """
+    from .sim import simulate_study
+
+    bar = None
+    progress = None
+    if sys.stderr.isatty():
+        bar = click.progressbar(length=participants * 3, label="simulating", file=sys.stderr)
+        bar.__enter__()
+
+        def progress(done, total, bar=bar):
+            bar.length = total
+            bar.update(done - bar.pos)
+    try:
+        res = simulate_study(participants, seed=seed, pool=pool, circuit=circuit,
+                             rate_hz=rate, latency_s=latency, progress=progress)
+    finally:
+        if bar is not None:
+            bar.__exit__(None, None, None)
+    files = res.write(out)
+    click.echo(f"wrote {len(files)} files to {out}")
+    for note in res.notes:
+        click.echo(f"note: {note}", err=True)
 
 
 @cli.command()

@@ -41,8 +41,9 @@ axis test against every rectangle, walls included). A move that would make the f
 overlap is not made: the chair stays where it was and stops (``v = omega = 0``), a contact
 episode begins and its impact speed (the speed just before) is recorded. The driver then
 backs off for :data:`RECOVER_S` seconds at :data:`RECOVER_SPEED` (the only backward driving;
-the task is forward-only otherwise), and resumes. The episode lasts from the blocked move to
-the end of the back-off (logged ``contact = 1`` throughout); blocked moves within it (the
+the task is forward-only otherwise), and resumes, slowing for what is ahead for
+:data:`CAREFUL_S` seconds (:data:`CAREFUL_GAIN`); a bump ends a lapse of attention. The
+episode lasts from the blocked move to the end of the back-off (logged ``contact = 1`` throughout); blocked moves within it (the
 command still in the latency queue pushing forward again) do not count again. It counts once,
 as the log reader counts a run of contact samples once. The controllers never change backward
 demands.
@@ -68,6 +69,9 @@ RAYS_PER_CONE = 5
 #: Back-off after a contact: duration (s) and speed demand (m/s).
 RECOVER_S = 1.0
 RECOVER_SPEED = -0.12
+#: After a contact the driver slows for what is ahead with at least this gain (1/s), for this
+#: long (s): having just bumped into something, everyone looks.
+CAREFUL_GAIN, CAREFUL_S = 1.5, 5.0
 #: Forward demand approaching a stop: at most ``_STOP_V0 + _STOP_GAIN * distance``.
 _STOP_V0, _STOP_GAIN = 0.06, 0.8
 #: A waypoint on the way is passed within this distance (or once the chair is level with it).
@@ -244,6 +248,7 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     ou_a = np.exp(-dt / tr["noise_tau_s"])
     ou_b = np.sqrt(1 - ou_a**2)
     w_turn = tr["turn_speed"] * spec.omega_max
+    spin_gain = 1.5 / (1.0 + 2.0 * tr["reaction_s"])
     p_lapse = tr["lapse_per_min"] / 60.0 * dt
     turn_a = math.exp(-dt / spec.turn_tau_s)
     # the driver lets go when the chair would coast to the point: the lag's coasting
@@ -261,6 +266,7 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     at_stop = np.zeros(n, dtype=bool)
     spinning = np.zeros(n, dtype=bool)
     recover = np.zeros(n)
+    careful = np.zeros(n)
     lapse = np.zeros(n)
     lapse_vd = np.zeros(n)
     lapse_wd = np.zeros(n)
@@ -350,12 +356,16 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         spinning = np.where(spinning, np.abs(alpha) > _SPIN_EXIT, np.abs(alpha) > _SPIN_ALPHA)
         spin = spinning
         vd = tr["v_pref"] * np.clip(np.cos(alpha), 0.0, 1.0) ** 2
-        vd = np.minimum(vd, tr["caution"] * np.maximum(free_ahead - 0.05, 0.0)
-                        + np.where(tr["caution"] > 0, 0.0, np.inf))
+        # own slowing; for CAREFUL_S after a contact everyone slows as a cautious driver
+        gain = np.where(careful > 0, np.maximum(tr["caution"], CAREFUL_GAIN), tr["caution"])
+        vd = np.minimum(vd, gain * np.maximum(free_ahead - 0.05, 0.0)
+                        + np.where(gain > 0, 0.0, np.inf))
         vd = np.where(is_stop, np.minimum(vd, _STOP_V0 + _STOP_GAIN * d_q), vd)
         wd = np.clip(2.0 * tr["v_pref"] * np.sin(alpha) / l_c, -w_turn, w_turn)
         vd = np.where(spin, 0.0, vd)
-        wd = np.where(spin, np.sign(alpha) * w_turn, wd)
+        # on the spot: proportional to the heading error, with a gain a driver with this
+        # reaction time can hold without overshooting (1.5 / (1 + 2 * reaction) per second)
+        wd = np.where(spin, np.sign(alpha) * np.minimum(w_turn, np.abs(alpha) * spin_gain), wd)
         ou_v = ou_a * ou_v + ou_b * tr["speed_noise"] * z[:, n_s + 1]
         ou_w = ou_a * ou_w + ou_b * tr["steer_noise"] * z[:, n_s + 2]
         vd = np.clip(vd * (1.0 + ou_v), 0.0, spec.v_max)
@@ -425,6 +435,8 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
                                  int(hit_rect[i])))
         collisions += new_ep
         recover = np.where(new_ep, RECOVER_S, recover)
+        careful = np.where(new_ep, CAREFUL_S, np.maximum(careful - dt, 0.0))
+        lapse = np.where(new_ep, 0.0, lapse)  # a bump ends a lapse
         episode = contact_now | (recover > 0)
         buf[:, j] = np.column_stack([np.full(n, k * dt), episode, x, y, th, v, w, vd, wd,
                                      vr, wr])
