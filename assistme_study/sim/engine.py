@@ -39,14 +39,14 @@ One control period ``dt = 1 / rate_hz`` (default 10 Hz), in this order:
 **Contact.** A collision is the chair's rectangular footprint touching an obstacle (separating
 axis test against every rectangle, walls included). A move that would make the footprint
 overlap is not made: the chair stays where it was and stops (``v = omega = 0``), a contact
-episode begins and its impact speed (the speed just before) is recorded. The driver then
-backs off for :data:`RECOVER_S` seconds at :data:`RECOVER_SPEED` (the only backward driving;
-the task is forward-only otherwise), and resumes, slowing for what is ahead for
-:data:`CAREFUL_S` seconds (:data:`CAREFUL_GAIN`); a bump ends a lapse of attention. The
-episode lasts from the blocked move to the end of the back-off (logged ``contact = 1`` throughout); blocked moves within it (the
-command still in the latency queue pushing forward again) do not count again. It counts once,
-as the log reader counts a run of contact samples once. The controllers never change backward
-demands.
+episode begins and its impact speed (the speed just before) is recorded. The driver then backs
+off for :data:`RECOVER_S` seconds at :data:`RECOVER_SPEED` (the only backward driving; the task
+is forward-only otherwise), and resumes, slowing for what is ahead for :data:`CAREFUL_S`
+seconds (:data:`CAREFUL_GAIN`); a bump ends a lapse of attention. The episode lasts from the
+blocked move to the end of the back-off (logged ``contact = 1`` throughout); blocked moves
+within it (the command still in the latency queue pushing forward again) do not count again. It
+counts once, as the log reader counts a run of contact samples once. The controllers never
+change backward demands.
 """
 
 from __future__ import annotations
