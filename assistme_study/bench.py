@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import io
 import math
 import os
@@ -314,6 +315,8 @@ def controller_section(ctx: dict) -> str:
 SECTIONS: list[tuple[str, Callable[[dict], str]]] = [
     ("solver", solver_section),
     ("controller", controller_section),
+    ("simulation", lambda ctx: importlib.import_module("assistme_study.sim.bench")
+     .simulation_section(ctx)),  # issue 13
 ]
 # ---------------------------------------------------------------------------------------
 

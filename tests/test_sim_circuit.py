@@ -112,8 +112,16 @@ def test_pool_distribution_moments():
     r = np.array([x["reaction_s"] for x in d])
     assert r.min() >= 0.2 and r.max() <= 0.35
     assert abs(r.mean() - 0.275) < 0.003
+    # v_pref ~ N(0.525, 0.01) clipped to [0.45, 0.536]: E[min(X, b)] = mu Phi(z) - sd phi(z)
+    # + b (1 - Phi(z)), z = (b - mu) / sd (the lower clip is 7.5 sd away)
+    from scipy.stats import norm
+
+    mu, sd, b = 0.525, 0.01, 0.536
+    z = (b - mu) / sd
+    expect = mu * norm.cdf(z) - sd * norm.pdf(z) + b * norm.sf(z)
     v = np.array([x["v_pref"] for x in d])
-    assert abs(v.mean() - 0.50) < 0.002 and abs(v.std() - 0.02) < 0.002
+    assert abs(v.mean() - expect) < 0.0005 and v.max() == b and v.min() >= 0.45
+    assert abs((v == b).mean() - norm.sf(z)) < 0.02
 
 
 POOL = """

@@ -64,8 +64,10 @@ __all__ = ["Chair", "DriveSpec", "run_trials", "CHUNK", "RAYS_PER_CONE", "LOG_CO
 
 #: Steps of random numbers drawn per row at a time.
 CHUNK = 256
-#: Rays per sensor cone.
-RAYS_PER_CONE = 5
+#: Rays per sensor cone: its axis and its two edges (a 0.5 m box is always hit by one of them
+#: within 1.2 m of the sensor; further away a box between two rays is missed, an
+#: approximation of the echo of the nearest object in the cone).
+RAYS_PER_CONE = 3
 #: Back-off after a contact: duration (s) and speed demand (m/s).
 RECOVER_S = 1.0
 RECOVER_SPEED = -0.12
@@ -154,25 +156,47 @@ def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def ray_cast(ox, oy, dx, dy, rects: np.ndarray) -> np.ndarray:
+def _split_rects(rects: np.ndarray, size) -> tuple[np.ndarray, np.ndarray]:
+    """The rectangles strictly inside the arena (the walls are handled in closed form)."""
+    w, h = size
+    inside = (rects[:, 0] >= 0) & (rects[:, 1] >= 0) & (rects[:, 2] <= w) & (rects[:, 3] <= h)
+    return rects[inside], np.flatnonzero(inside)
+
+
+def ray_cast(ox, oy, dx, dy, rects: np.ndarray, *, arena=None) -> np.ndarray:
     """Distance along each ray ``(o, d)`` (unit ``d``) to the nearest rectangle; inf if none.
 
-    ``ox, oy, dx, dy`` broadcast to one shape ``(...)``; ``rects`` is ``(m, 4)``. Slab method.
+    ``ox, oy, dx, dy`` broadcast to one shape ``(...)``; ``rects`` is ``(m, 4)`` (slab
+    method). With ``arena = (width, height)`` the rays start inside that box and its walls
+    count as well (the distance to the box's boundary, in closed form).
     """
     tiny = 1e-12
-    dx = np.where(np.abs(dx) < tiny, tiny, dx)[..., None]
-    dy = np.where(np.abs(dy) < tiny, tiny, dy)[..., None]
-    ox = ox[..., None]
-    oy = oy[..., None]
-    tx1 = (rects[:, 0] - ox) / dx
-    tx2 = (rects[:, 2] - ox) / dx
-    ty1 = (rects[:, 1] - oy) / dy
-    ty2 = (rects[:, 3] - oy) / dy
-    t_in = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
-    t_out = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
-    hit = (t_out >= t_in) & (t_out > 0)
-    t = np.where(hit, np.maximum(t_in, 0.0), np.inf)
-    return t.min(axis=-1)
+    dx = np.where(np.abs(dx) < tiny, tiny, dx)
+    dy = np.where(np.abs(dy) < tiny, tiny, dy)
+    ix = 1.0 / dx
+    iy = 1.0 / dy
+    out = None
+    if arena is not None:
+        tw = np.where(dx > 0, (arena[0] - ox) * ix, -ox * ix)
+        th = np.where(dy > 0, (arena[1] - oy) * iy, -oy * iy)
+        out = np.maximum(np.minimum(tw, th), 0.0)
+    if rects.shape[0]:  # in single precision (sub-micrometre here), twice as fast
+        f = np.float32
+        rects = rects.astype(f)
+        ix = ix.astype(f)[..., None]
+        iy = iy.astype(f)[..., None]
+        ox = np.asarray(ox, dtype=f)[..., None]
+        oy = np.asarray(oy, dtype=f)[..., None]
+        tx1 = (rects[:, 0] - ox) * ix
+        tx2 = (rects[:, 2] - ox) * ix
+        ty1 = (rects[:, 1] - oy) * iy
+        ty2 = (rects[:, 3] - oy) * iy
+        t_in = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
+        t_out = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
+        t = np.where((t_out >= t_in) & (t_out > 0), np.maximum(t_in, 0.0), np.inf)
+        t = t.min(axis=-1).astype(float)
+        out = t if out is None else np.minimum(out, t)
+    return out if out is not None else np.full(np.shape(ox), np.inf)
 
 
 def footprint_overlap(x, y, th, chair: Chair, rects: np.ndarray) -> np.ndarray:
@@ -281,19 +305,40 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     collisions = np.zeros(n, dtype=int)
     reduced = np.zeros(n, dtype=int)
     contacts: list = []
+    n_all = n
     rows = np.arange(n)
+    ids = np.arange(n)                    # original row of each active row
+    cond_of = np.zeros(n, dtype=int)
+    for ci, idx in enumerate(rows_of):
+        cond_of[idx] = ci
     max_steps = int(math.ceil(spec.max_time_s / dt))
-    chunks: list[np.ndarray] = []
+    chunks: list[tuple[np.ndarray, np.ndarray]] = []
     buf = None
     zbuf = ubuf = None
+    inner, inner_r = _split_rects(rects, circuit.size)
+    arena = circuit.size
 
     for k in range(max_steps + 1):
         j = k % CHUNK
         if j == 0:
+            if done.any():  # drop the finished rows: every array is per active row
+                keep = ~done
+                (x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, careful, lapse,
+                 lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done, react, ou_a,
+                 ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids) = (
+                    a[keep] for a in (
+                        x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, careful,
+                        lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done,
+                        react, ou_a, ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids))
+                tr = {t: a[keep] for t, a in tr.items()}
+                gens = [g for g, kp in zip(gens, keep, strict=True) if kp]
+                n = int(keep.sum())
+                rows = np.arange(n)
+                rows_of = [np.flatnonzero(cond_of == ci) for ci in range(len(controllers))]
             zbuf = np.stack([g.standard_normal((CHUNK, nz)) for g in gens])
             ubuf = np.stack([g.random((CHUNK, nu)) for g in gens])
             buf = np.full((n, CHUNK, len(LOG_COLUMNS)), np.nan)
-            chunks.append(buf)
+            chunks.append((ids, buf))
         z = zbuf[:, j]
         u = ubuf[:, j]
         c, s = np.cos(th), np.sin(th)
@@ -301,7 +346,7 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         ga = th[:, None] + ray_ang[None, :]
         ox = x[:, None] + ray_mx * c[:, None] - ray_my * s[:, None]
         oy = y[:, None] + ray_mx * s[:, None] + ray_my * c[:, None]
-        dist = ray_cast(ox, oy, np.cos(ga), np.sin(ga), rects)      # (n, n_s * K)
+        dist = ray_cast(ox, oy, np.cos(ga), np.sin(ga), inner, arena=arena)  # (n, n_s*K)
         true_r = dist.reshape(n, n_s, RAYS_PER_CONE).min(axis=2)
         free_ahead = np.min(np.where(eye[None, :], dist, np.inf), axis=1)
         r = spec.range_sensor.measure(true_r, _Draws(z[:, :n_s], u[:, :n_s]))
@@ -327,18 +372,6 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         dwell = np.where(arrive, tr["dwell_s"], dwell)
         # passing a waypoint
         passed = ~done & ~is_stop & ((d_q < _PASS_R) | (proj >= seg_len - 1e-9))
-        wp = np.where(passed, np.minimum(wp + 1, n_wp - 1), wp)
-        if passed.any():  # recompute the segment for rows that moved on
-            P = np.where(wp[:, None] == 0, np.array(circuit.start[:2])[None, :],
-                         pts[np.maximum(wp - 1, 0)])
-            Q = pts[wp]
-            seg = Q - P
-            seg_len = np.hypot(seg[:, 0], seg[:, 1])
-            useg = seg / np.maximum(seg_len, 1e-9)[:, None]
-            rel = np.column_stack([x, y]) - P
-            proj = np.clip(rel[:, 0] * useg[:, 0] + rel[:, 1] * useg[:, 1], 0.0, seg_len)
-            d_q = np.hypot(Q[:, 0] - x, Q[:, 1] - y)
-            is_stop = kind[wp] > 0
         # the carrot: lookahead along the route, spilling into the next segment (not past a
         # stop)
         ahead = proj + tr["lookahead_m"]
@@ -352,6 +385,8 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         cy = np.where(beyond, Q[:, 1] + spill * nu_[:, 1], P[:, 1] + ahead * useg[:, 1])
         alpha = _wrap(np.arctan2(cy - y, cx - x) - th)
         l_c = np.maximum(np.hypot(cx - x, cy - y), 0.75 * tr["lookahead_m"])
+        # a row that has just passed a waypoint steers for the next one from the next period
+        wp = np.where(passed, np.minimum(wp + 1, n_wp - 1), wp)
         # turn on the spot beyond _SPIN_ALPHA, until the heading error is below _SPIN_EXIT
         spinning = np.where(spinning, np.abs(alpha) > _SPIN_EXIT, np.abs(alpha) > _SPIN_ALPHA)
         spin = spinning
@@ -431,16 +466,16 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         if new_ep.any():
             hit_rect = np.argmax(ov, axis=1)
             for i in np.flatnonzero(new_ep):
-                contacts.append((int(i), k, float(x[i]), float(y[i]), float(abs(v[i])),
+                contacts.append((int(ids[i]), k, float(x[i]), float(y[i]), float(abs(v[i])),
                                  int(hit_rect[i])))
-        collisions += new_ep
+        collisions[ids] += new_ep
         recover = np.where(new_ep, RECOVER_S, recover)
         careful = np.where(new_ep, CAREFUL_S, np.maximum(careful - dt, 0.0))
         lapse = np.where(new_ep, 0.0, lapse)  # a bump ends a lapse
         episode = contact_now | (recover > 0)
         buf[:, j] = np.column_stack([np.full(n, k * dt), episode, x, y, th, v, w, vd, wd,
                                      vr, wr])
-        reduced += live & (vd > 0) & (vr < vd - 1e-9)
+        reduced[ids] += live & (vd > 0) & (vr < vd - 1e-9)
         step = live & ~contact_now
         x = np.where(step, nx, x)
         y = np.where(step, ny, y)
@@ -456,19 +491,22 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         finished = leave & (wp == n_wp - 1)
         at_stop &= ~leave
         wp = np.where(leave & ~finished, wp + 1, wp)
-        completed |= finished
+        completed[ids[finished]] = True
         newly_done = finished | (live & (k == max_steps))
-        n_steps = np.where(newly_done, k, n_steps)
+        n_steps[ids[newly_done]] = k
         done |= newly_done
         if progress is not None and (j == CHUNK - 1 or done.all()):
-            progress(int(done.sum()), n)
+            progress(n_all - n + int(done.sum()), n_all)
         if done.all():
             break
+    pieces: list[list[np.ndarray]] = [[] for _ in range(n_all)]
+    for cid, cbuf in chunks:
+        for local, i in enumerate(cid):
+            pieces[i].append(cbuf[local])
     log = []
-    full = np.concatenate(chunks, axis=1)
-    for i in rows:
+    for i in range(n_all):
         m = n_steps[i] + 1
-        log.append(full[i, :m].copy())
+        log.append(np.concatenate(pieces[i])[:m].copy())
     share = reduced / (n_steps + 1)
     return Trials(n_steps=n_steps, completed=completed, collisions=collisions,
                   reduced_share=share, contacts=contacts, log=log)

@@ -1,0 +1,216 @@
+"""Report section: simulated studies on the `study` circuit (issue 13 §7).
+
+Two simulated studies, each analysed end to end with :func:`assistme_study.analyse` (the same
+tables as for the paper's data): the ``experienced`` pool with the paper's four participants,
+beside the paper's table, and the ``impaired`` pool. Figures: trajectories over the circuit
+per condition, speed against the free distance ahead. Table: the per-controller figures of
+issue 13 §5. Every sentence is computed from the results by a rule and appears only when its
+condition holds.
+
+Not registered in :mod:`.build` here (the report framework wires sections in).
+"""
+
+from __future__ import annotations
+
+import html
+import os
+
+import numpy as np
+
+from .tables import fmt, html_table, markdown_table
+
+__all__ = ["simulation_section", "EXPERIENCED_N", "IMPAIRED_N", "SEED"]
+
+#: Participants of the two simulated studies, and their seed (same bytes each run).
+EXPERIENCED_N = 4
+IMPAIRED_N = 12
+SEED = 0
+#: The paper's Table (time in s, collisions), participants 1-4 x NA, RB, ASC.
+PAPER_TABLE = {"NA": [(111, 0), (125, 1), (102, 0), (110, 1)],
+               "RB": [(143, 0), (142, 0), (142, 0), (172, 1)],
+               "ASC": [(132, 0), (136, 0), (133, 0), (148, 0)]}
+
+
+def _free_ahead(res) -> np.ndarray:
+    """True free distance straight ahead of the chair's front edge at every logged sample."""
+    from ..sim.engine import Chair, ray_cast
+
+    lg = res.logs
+    ch = Chair()
+    x, y, th = (lg[c].to_numpy() for c in ("x_m", "y_m", "heading_rad"))
+    ox, oy = x + ch.front * np.cos(th), y + ch.front * np.sin(th)
+    return ray_cast(ox, oy, np.cos(th), np.sin(th), res.circuit.rects)
+
+
+def _speed_profile(res, bins) -> pd.DataFrame:  # noqa: F821 - pandas imported lazily
+    import pandas as pd
+
+    d = _free_ahead(res)
+    lg = res.logs.assign(free_m=d)
+    lg = lg[(lg["contact"] == 0) & (lg["v_mps"] > 0.02)]
+    lg = lg.assign(bin=pd.cut(lg["free_m"], bins))
+    tab = (lg.groupby(["condition", "bin"], observed=False)["v_mps"].median().unstack(0)
+           .reindex(columns=res.settings["conditions"]))
+    tab.index = [f"{b.left:.2f}-{b.right:.2f}" for b in tab.index]
+    tab.index.name = "free distance ahead (m)"
+    return tab.reset_index()
+
+
+def _plot_trajectories(res, path) -> str:
+    from .figures import new_figure, save_figure
+
+    conds = res.settings["conditions"]
+    from matplotlib.patches import Rectangle
+
+    fig = new_figure(figsize=(7.5, 3.0 * len(conds)))
+    axes = np.atleast_1d(fig.subplots(len(conds), 1))
+    for ax, cond in zip(axes, conds, strict=True):
+        for x0, y0, x1, y1 in res.circuit.rects:
+            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="tab:orange", alpha=0.8,
+                                   lw=0))
+        lg = res.logs[res.logs["condition"] == cond]
+        for _, g in lg.groupby("participant", sort=False):
+            ax.plot(g["x_m"], g["y_m"], lw=0.6, alpha=0.7)
+        c = res.contacts[res.contacts["condition"] == cond]
+        ax.plot(c["x_m"], c["y_m"], "kx", ms=5, label=f"contacts ({len(c)})")
+        w, h = res.circuit.size
+        ax.set_xlim(-0.25, w + 0.25)
+        ax.set_ylim(-0.25, h + 0.25)
+        ax.set_aspect("equal")
+        ax.set_title(f"{cond}: {res.pool_spec.name} pool, {lg['participant'].nunique()} "
+                     f"participants", fontsize=9)
+        ax.legend(loc="upper right", fontsize=7)
+    save_figure(fig, path)
+    return path
+
+
+def _plot_speed(profiles, path) -> str:
+    from .figures import new_figure, save_figure
+
+    fig = new_figure(figsize=(4.2 * len(profiles), 3.2))
+    axes = np.atleast_1d(fig.subplots(1, len(profiles)))
+    for ax, (name, tab) in zip(axes, profiles.items(), strict=True):
+        mids = [np.mean([float(v) for v in s.split("-")]) for s in tab.iloc[:, 0]]
+        for cond in tab.columns[1:]:
+            ax.plot(mids, tab[cond], marker="o", ms=3, label=cond)
+        ax.set_xlabel("free distance ahead of the chair's front (m)")
+        ax.set_ylabel("median speed (m/s)")
+        ax.set_title(f"{name} pool", fontsize=9)
+        ax.legend(fontsize=7)
+    save_figure(fig, path)
+    return path
+
+
+def _paper_beside(res) -> pd.DataFrame:  # noqa: F821
+    import pandas as pd
+
+    rows = []
+    wt, wc = res.trials.wide("time_s"), res.trials.wide("collisions")
+    for i, p in enumerate(wt.index):
+        row = {"participant": p}
+        for cond in ("NA", "RB", "ASC"):
+            row[f"sim {cond}"] = f"{wt.loc[p, cond]:.0f} ({wc.loc[p, cond]:.0f})"
+            if i < len(PAPER_TABLE[cond]):
+                t, c = PAPER_TABLE[cond][i]
+                row[f"paper {cond}"] = f"{t} ({c})"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _sentences(name: str, res, an, tab) -> list[str]:
+    """Statements about one simulated study, each only where its condition holds."""
+    out = []
+    t = dict(zip(tab["condition"], tab["time_mean_s"], strict=True))
+    c = dict(zip(tab["condition"], tab["collisions_per_trial"], strict=True))
+    order = sorted(t, key=t.get)
+    out.append(f"{name}: mean completion time " + ", ".join(
+        f"{k} {fmt(t[k])} s" for k in order) + f"; {order[0]} is the fastest condition and "
+        f"{order[-1]} the slowest.")
+    if "ASC" in t and "RB" in t:
+        if t["ASC"] < t["RB"]:
+            out.append(f"ASC is faster than RB by {fmt(t['RB'] - t['ASC'])} s on average, "
+                       "as the paper found.")
+        else:
+            out.append(f"ASC is NOT faster than RB here: {fmt(t['ASC'])} s against "
+                       f"{fmt(t['RB'])} s (the paper found ASC faster).")
+    if "NA" in c:
+        for k in [k for k in c if k != "NA"]:
+            if c["NA"] > 0:
+                change = (c[k] - c["NA"]) / c["NA"]
+                word = "fewer" if change < 0 else "more"
+                out.append(f"{k}: {fmt(c[k])} collisions per trial against NA's {fmt(c['NA'])} "
+                           f"({fmt(abs(change) * 100, digits=3)} % {word}).")
+            elif c[k] > 0:
+                out.append(f"{k}: {fmt(c[k])} collisions per trial where NA had none.")
+        if c["NA"] == 0 and all(v == 0 for v in c.values()):
+            out.append("No condition had a collision.")
+    f = an["score"].friedman
+    verdict = "differ" if f.pvalue < 0.05 else "do not differ detectably"
+    out.append(f"Friedman's test on the score (alpha = 5 s): chi2({f.df}) = "
+               f"{fmt(f.statistic)}, p = {fmt(f.pvalue)}, n = {f.n}: the conditions "
+               f"{verdict} at the 5 % level.")
+    unfinished = int((~res.summary["completed"]).sum())
+    if unfinished:
+        out.append(f"{unfinished} trial(s) did not finish within "
+                   f"{fmt(res.settings['max_time_s'])} s and were stopped there.")
+    red = dict(zip(tab["condition"], tab["reduced_share"], strict=True))
+    lim = [k for k in red if red[k] > 0]
+    if lim:
+        out.append("Share of samples with the demand reduced: " + ", ".join(
+            f"{k} {fmt(red[k] * 100, digits=3)} %" for k in lim) + ".")
+    return out
+
+
+def simulation_section(ctx) -> tuple[str, str]:
+    """Markdown and HTML of the simulation section; tables and figures through ``ctx``."""
+    import pandas as pd
+
+    from ..analysis import analyse
+    from ..sim import default_controllers, simulate_study
+    from .tables import analysis_markdown
+
+    ctrls = default_controllers()
+    studies = {
+        "experienced": simulate_study(EXPERIENCED_N, seed=SEED, pool="experienced",
+                                      controllers=ctrls),
+        "impaired": simulate_study(IMPAIRED_N, seed=SEED, pool="impaired",
+                                   controllers=ctrls),
+    }
+    md = ["## Simulated studies on the study circuit", ""]
+    htm = ["<h2>Simulated studies on the study circuit</h2>"]
+    bins = np.arange(0.0, 2.85, 0.25)
+    profiles = {}
+    for name, res in studies.items():
+        an = analyse(res.trials, alpha=5)
+        tab = res.controller_table()
+        ctx.table(f"sim_{name}_controllers", tab)
+        ctx.table(f"sim_{name}_trials", res.to_frame())
+        prof = _speed_profile(res, bins)
+        profiles[name] = prof
+        ctx.table(f"sim_{name}_speed_profile", prof)
+        fig = _plot_trajectories(res, ctx.figure(f"sim_{name}_trajectories.png"))
+        rel = os.path.relpath(fig, ctx.out)
+        text = _sentences(f"{name} pool ({len(res.trials.participants)} participants, "
+                          f"seed {res.seed})", res, an, tab)
+        md += [f"### {name} pool", "", *[f"- {s}" for s in text], "",
+               f"![{os.path.basename(rel)}]({rel})", "",
+               "Per controller (issue 13 §5):", "", markdown_table(tab), ""]
+        htm += [f"<h3>{html.escape(name)} pool</h3><ul>",
+                *[f"<li>{html.escape(s)}</li>" for s in text], "</ul>",
+                f'<img src="{html.escape(rel)}" width="520">', html_table(tab)]
+        if name == "experienced":
+            beside = _paper_beside(res)
+            ctx.table("sim_experienced_vs_paper", beside)
+            md += ["Simulated participants beside the paper's (time s (collisions)):", "",
+                   markdown_table(beside), ""]
+            htm += [html_table(beside)]
+        md += [analysis_markdown(an, heading="####"), ""]
+        htm += [f"<pre>{html.escape(analysis_markdown(an, heading='####'))}</pre>"]
+    fig = _plot_speed(profiles, ctx.figure("sim_speed_profiles.png"))
+    rel = os.path.relpath(fig, ctx.out)
+    md += ["### Speed near obstacles", "",
+           "Median speed (samples not in contact, moving) against the true free distance "
+           "straight ahead of the chair's front.", "", f"![{os.path.basename(rel)}]({rel})", ""]
+    htm += ["<h3>Speed near obstacles</h3>", f'<img src="{html.escape(rel)}" width="620">']
+    del pd
+    return "\n".join(md), "\n".join(htm)
