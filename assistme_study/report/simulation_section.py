@@ -161,8 +161,13 @@ def _sentences(name: str, res, an, tab) -> list[str]:
     return out
 
 
-def simulation_section(ctx) -> tuple[str, str]:
-    """Markdown and HTML of the simulation section; tables and figures through ``ctx``."""
+def simulation_section(ctx, *, experienced_n: int = EXPERIENCED_N,
+                       impaired_n: int = IMPAIRED_N, circuit="study",
+                       seed: int = SEED) -> tuple[str, str]:
+    """Markdown and HTML of the simulation section; tables and figures through ``ctx``.
+
+    The keyword arguments make a smaller section (tests); the report uses the defaults.
+    """
     import pandas as pd
 
     from ..analysis import analyse
@@ -171,13 +176,13 @@ def simulation_section(ctx) -> tuple[str, str]:
 
     ctrls = default_controllers()
     studies = {
-        "experienced": simulate_study(EXPERIENCED_N, seed=SEED, pool="experienced",
-                                      controllers=ctrls),
-        "impaired": simulate_study(IMPAIRED_N, seed=SEED, pool="impaired",
+        "experienced": simulate_study(experienced_n, seed=seed, pool="experienced",
+                                      circuit=circuit, controllers=ctrls),
+        "impaired": simulate_study(impaired_n, seed=seed, pool="impaired", circuit=circuit,
                                    controllers=ctrls),
     }
-    md = ["## Simulated studies on the study circuit", ""]
-    htm = ["<h2>Simulated studies on the study circuit</h2>"]
+    md = [f"## Simulated studies on the {studies['impaired'].circuit.name} circuit", ""]
+    htm = [f"<h2>Simulated studies on the {studies['impaired'].circuit.name} circuit</h2>"]
     bins = np.arange(0.0, 2.85, 0.25)
     profiles = {}
     for name, res in studies.items():
