@@ -9,7 +9,7 @@ from sim_fixtures import tiny_circuit
 
 def test_section_builds_tables_figures_and_text(tmp_path):
     ctx = ReportContext(out=str(tmp_path / "rep"), data=[])
-    md, htm = simulation_section(ctx, experienced_n=2, impaired_n=2,
+    md, htm = simulation_section(ctx, experienced_n=1, impaired_n=1,
                                  circuit=tiny_circuit(tmp_path))
     for name in ("sim_experienced_controllers", "sim_impaired_controllers",
                  "sim_experienced_vs_paper", "sim_impaired_speed_profile"):

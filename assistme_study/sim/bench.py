@@ -17,7 +17,7 @@ import time
 __all__ = ["simulation_section", "LOOP_SUBSET"]
 
 #: Participants timed in the per-participant loop (scaled to the full study).
-LOOP_SUBSET = 10
+LOOP_SUBSET = 5
 
 
 def _timed(fn, repeats):
@@ -46,7 +46,7 @@ def simulation_section(ctx: dict) -> str:
         return simulate_study(sub, seed=1, controllers=ctrls, vectorise=False)
 
     t_vec, all_vec, res = _timed(vec, repeats)
-    t_loop, all_loop, res_loop = _timed(loop, repeats)
+    t_loop, all_loop, res_loop = _timed(loop, 1)  # ~20x the vectorised time: once
     per = t_loop / sub
     t_loop_full = per * n
     ids = [f"P{i + 1:03d}" for i in range(sub)]
@@ -63,7 +63,7 @@ def simulation_section(ctx: dict) -> str:
         "",
         "| measurement | value |", "|---|---|",
         f"| vectorised, all {3 * n} trials in one batch (median of {repeats}) | {t_vec:.2f} s |",
-        f"| per-participant loop, {sub} participants (median of {repeats}) | {t_loop:.2f} s "
+        f"| per-participant loop, {sub} participants (one run) | {t_loop:.2f} s "
         f"({per:.2f} s per participant) |",
         f"| per-participant loop scaled to {n} participants | {t_loop_full:.1f} s |",
         f"| speed-up (loop / vectorised) | {t_loop_full / t_vec:.1f}x |",
