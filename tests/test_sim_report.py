@@ -1,10 +1,10 @@
 """The simulation report section: tables, figures and rule-computed sentences."""
 
 import pytest
+from sim_fixtures import tiny_circuit
 
 from assistme_study.report.build import ReportContext
 from assistme_study.report.simulation_section import _sentences, simulation_section
-from sim_fixtures import tiny_circuit
 
 
 def test_section_builds_tables_figures_and_text(tmp_path):
