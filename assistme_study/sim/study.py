@@ -250,7 +250,7 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
     --------
     >>> import assistme_study as am
     >>> res = am.simulate_study(2, seed=1, circuit="corridor", max_time_s=20)
-    >>> res.trials.conditions, len(res.trials), res.summary["time_s"].max()
+    >>> res.trials.conditions, len(res.trials), float(res.summary["time_s"].max())
     (('NA', 'RB', 'ASC'), 6, 20.0)
     >>> res.notes[0][:42]
     '6 trial(s) did not finish within 20 s and '
