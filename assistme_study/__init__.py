@@ -46,6 +46,11 @@ _EXPORTS = {
     "write_controller": "control",
     # report
     "build_report": "report",
+    # figures: each draws on a matplotlib Axes and returns it
+    "plot_scores": "report.figures", "plot_cost_map": "solver.plots",
+    "plot_policy": "solver.plots", "plot_convergence": "solver.plots",
+    "plot_safety_areas": "control.plots", "plot_threshold_plane": "control.plots",
+    "plot_boundary": "control.plots",
 }
 
 __all__ = ["__version__", *_EXPORTS]
@@ -79,6 +84,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         safety_areas,
         write_controller,
     )
+    from .control.plots import plot_boundary, plot_safety_areas, plot_threshold_plane
     from .errors import (
         AssistmeError,
         AssistmeWarning,
@@ -91,6 +97,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     )
     from .ingest import TrialTable, load_trials, trials_from_frame
     from .report import build_report
+    from .report.figures import plot_scores
     from .scoring import penalised_score, score_table
     from .solver import (
         CostMap,
@@ -102,6 +109,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         solve_all,
         write_maps,
     )
+    from .solver.plots import plot_convergence, plot_cost_map, plot_policy
     from .stats import (
         FriedmanResult,
         NormalityResult,

@@ -280,14 +280,30 @@ def controller(driver, threshold, beta, delta, gate, fallback, out) -> None:
 
 
 @cli.command()
-@click.option("--data", default="data", show_default=True, type=click.Path(file_okay=False))
-@click.option("--out", default="reports", show_default=True, type=click.Path(file_okay=False))
-@click.option("--alpha", type=float, default=5.0, show_default=True)
-def report(data, out, alpha) -> None:
-    """Regenerate the report (tables, figures, report.md/.html) from DATA."""
-    from .report.build import main as build_main
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@study_options
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True,
+              help="Folder to write (all or nothing): report.md, report.html, report.json, "
+                   "tables/, figures/.")
+@click.option("--sections", default="study", show_default=True,
+              help="Comma-separated sections: study, maps, controller, simulation, power.")
+@click.option("--compare", "compare", type=click.Choice(["paper"]), multiple=True,
+              help="Also compare with the reference paper's printed numbers.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress lines on stderr.")
+@_handle_errors
+def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlier_rule,
+           sensitivity, seed, out, sections, compare, quiet) -> None:
+    """Report of the study in trial FILES: computed statements, tables, figures (md + html)."""
+    from .report.build import build_report
 
-    sys.exit(build_main(["--data", data, "--out", out, "--alpha", str(alpha)]))
+    a, agg, conds, alphas = _parse_study(alpha, aggregate, conditions, sensitivity)
+    names = [x.strip() for x in sections.split(",") if x.strip()]
+    ctx = build_report(list(files), out, sections=names, compare=compare, alpha=a,
+                       alphas=alphas, metrics=metric, p_adjust=p_adjust, strict=strict,
+                       aggregate=agg, conditions=conds, outlier_rule=outlier_rule, seed=seed,
+                       progress=None if quiet else lambda m: click.echo(m, err=True))
+    click.echo(f"wrote {len(ctx.tables)} tables, {len(ctx.figures)} figures, report.md, "
+               f"report.html and report.json to {out}")
 
 
 def main(argv=None) -> None:

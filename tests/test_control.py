@@ -487,7 +487,8 @@ def test_plots_write_small_pngs(tmp_path, toy):
     for p in paths:
         assert p.read_bytes()[:4] == b"\x89PNG"
         assert p.stat().st_size < 200_000
-    assert sorted(q.name for q in tmp_path.iterdir()) == ["a.png", "b.png", "c.png", "d.png"]
+    assert sorted(q.name for q in tmp_path.iterdir()) == sorted(
+        f"{n}.{e}" for n in "abcd" for e in ("png", "svg"))  # PNG + SVG, no temp file left
 
 
 

@@ -1,20 +1,25 @@
-"""`make report`'s builder: every table and figure, and the plain statements it must make."""
+"""The report builder: sections, the comparison with the paper, the record of inputs,
+all-or-nothing output and the same bytes for the same inputs."""
 
+import json
+import re
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
+from assistme_study.errors import ParameterError
 from assistme_study.report import build_report
 
 DATA = Path(__file__).parents[1] / "data"
+LONG = str(DATA / "paper_trials_long.csv")
 
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-    out = tmp_path_factory.mktemp("reports")
-    files = sorted(str(p) for p in DATA.glob("*.csv"))
-    ctx = build_report(files, str(out))
+    out = tmp_path_factory.mktemp("reports") / "full"
+    ctx = build_report([LONG], str(out), sections=("study", "maps", "controller"),
+                       compare=("paper",))
     return out, ctx
 
 
@@ -24,34 +29,57 @@ def test_writes_tables_figures_and_documents(report):
                  "alpha_sensitivity", "paper_comparison", "solver_maps",
                  "solver_driver_ordering", "control_closed_loop", "control_boundary_fits"):
         assert (out / "tables" / f"{name}.csv").exists(), name
-    for fig in ("scores_boxplot.png", "solver_cost_maps_3d.png", "solver_convergence.png",
-                "solver_policies.png", "control_safety_areas.png",
-                "control_threshold_plane.png", "control_boundary_fits.png",
-                "control_joystick_scaling.png"):
-        p = out / "figures" / fig
-        assert p.read_bytes()[:4] == b"\x89PNG", fig
-        assert p.stat().st_size < 500_000
-    assert (out / "report.md").exists() and (out / "report.html").exists()
-    assert not list(out.rglob(".tmp-*"))
+    for fig in ("score_boxplot", "solver_cost_maps_3d", "solver_convergence",
+                "solver_policies", "control_safety_areas", "control_threshold_plane",
+                "control_boundary_fits", "control_joystick_scaling"):
+        png = out / "figures" / f"{fig}.png"
+        assert png.read_bytes()[:4] == b"\x89PNG", fig
+        assert png.stat().st_size < 2_000_000
+        svg = out / "figures" / f"{fig}.svg"
+        assert svg.read_bytes().lstrip().startswith(b"<?xml"), fig
+        assert svg.stat().st_size < 2_000_000, fig  # meshes rasterised inside the SVG
+    for doc in ("report.md", "report.html", "report.json"):
+        assert (out / doc).exists()
+    assert not list(out.parent.glob(".full.tmp-*"))
+    assert all(Path(p).exists() for p in ctx.figures)
 
 
 def test_every_paper_number_is_reproduced(report):
     out, _ = report
     comp = pd.read_csv(out / "tables" / "paper_comparison.csv")
     assert comp["agrees"].all(), comp[~comp["agrees"]]
+    md = (out / "report.md").read_text()
+    assert f"All {len(comp)} numbers the paper prints for its study are reproduced" in md
 
 
 def test_report_states_what_the_data_do_not_support(report):
     out, _ = report
     md = (out / "report.md").read_text()
     assert "degenerate" in md
-    assert "identical results" in md                   # wide and long give the same numbers
     assert "2/2^4 = 0.125" in md                        # exact paired-test floor with n = 4
     assert "does not follow from the model" in md       # driver ordering vs the paper
     assert "kappa_c" in md
 
 
-def test_solver_maps_match_spec(report):
+def test_report_records_inputs_options_version_backend(report):
+    import hashlib
+
+    import assistme_study as am
+    from assistme_study.solver._fast import describe
+
+    out, _ = report
+    rec = json.loads((out / "report.json").read_text())
+    assert rec["version"] == am.__version__
+    assert rec["solver_backend"] == describe("auto")
+    assert rec["inputs"] == [{"file": "paper_trials_long.csv",
+                              "sha256": hashlib.sha256(Path(LONG).read_bytes()).hexdigest()}]
+    assert rec["options"]["alpha"] == 5.0 and rec["options"]["p_adjust"] == "none"
+    assert rec["sections"] == ["study", "maps", "controller"] and rec["compare"] == ["paper"]
+    md = (out / "report.md").read_text()
+    assert f"assistme_study {am.__version__}; solver: {describe('auto')}" in md
+
+
+def test_solver_maps_match_reference(report):
     out, _ = report
     maps = pd.read_csv(out / "tables" / "solver_maps.csv")
     assert maps["agrees_to_1e-3"].all()
@@ -66,10 +94,67 @@ def test_closed_loop_asc_cuts_hits(report):
     assert (rates["ASC: map boundary (default)"] < rates["NA (no assistance)"]).all()
 
 
-def test_report_is_deterministic(report, tmp_path):
-    out, _ = report
-    files = sorted(str(p) for p in DATA.glob("*.csv"))
-    build_report(files, str(tmp_path))
-    for name in ("report.md", "tables/control_closed_loop.csv", "tables/score_posthoc.csv",
-                 "figures/scores_boxplot.png"):
-        assert (tmp_path / name).read_bytes() == (out / name).read_bytes(), name
+def test_default_is_the_study_alone_without_paper(tmp_path):
+    build_report([LONG], str(tmp_path / "r"))
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "## Study analysis" in md
+    assert "Cost maps" not in md and "paper_comparison" not in md
+    assert not (tmp_path / "r" / "tables" / "paper_comparison.csv").exists()
+    assert not list((tmp_path / "r" / "tables").glob("solver_*"))
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def test_same_inputs_give_the_same_bytes(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    build_report([LONG], str(a), metrics="score")
+    build_report([LONG], str(b), metrics="score")
+    fa, fb = _files(a), _files(b)
+    assert fa.keys() == fb.keys()
+    for name in fa:
+        assert fa[name] == fb[name], name
+    for name in ("report.md", "report.html", "report.json", "figures/score_boxplot.svg"):
+        text = fa[name].decode()
+        assert not re.search(r"20\d\d-\d\d-\d\d|\d\d:\d\d:\d\d", text), name
+    assert b"<dc:date>" not in fa["figures/score_boxplot.svg"]
+
+
+def test_failure_part_way_leaves_the_target_as_it_was(tmp_path, monkeypatch):
+    from assistme_study.report import build
+
+    out = tmp_path / "r"
+    build_report([LONG], str(out), metrics="score")
+    before = _files(out)
+
+    def broken(ctx):
+        ctx.table("half_written", pd.DataFrame({"a": [1]}))
+        raise ParameterError("boom")
+
+    monkeypatch.setitem(build.SECTIONS, "maps", ("build", "_broken_for_test"))
+    monkeypatch.setattr(build, "_broken_for_test", broken, raising=False)
+    with pytest.raises(ParameterError, match="boom"):
+        build_report([LONG], str(out), sections=("study", "maps"), metrics="score")
+    assert _files(out) == before
+    assert not list(tmp_path.glob(".r.tmp-*"))
+
+
+@pytest.mark.parametrize(("kw", "match"), [
+    ({"sections": ("study", "nope")}, "unknown section 'nope'"),
+    ({"compare": ("jamovi",)}, "compare must be one of paper"),
+    ({"sections": ()}, "sections: none given"),
+])
+def test_bad_options_write_nothing(tmp_path, kw, match):
+    with pytest.raises(ParameterError, match=match):
+        build_report([LONG], str(tmp_path / "r"), **kw)
+    assert not (tmp_path / "r").exists()
+
+
+def test_absent_section_is_one_line_error(tmp_path, monkeypatch):
+    from assistme_study.report import build
+
+    monkeypatch.setitem(build.SECTIONS, "power", ("no_such_section_module", "power_section"))
+    with pytest.raises(ParameterError, match="^section 'power' is not available$"):
+        build_report([LONG], str(tmp_path / "r"), sections=("power",))

@@ -414,14 +414,14 @@ def test_driver_ordering_table_states_both_orderings(maps):
 
 
 @pytest.mark.parametrize("name", ["plot_cost_maps", "plot_cost_heatmaps", "plot_policies",
-                                  "plot_convergence"])
+                                  "write_convergence"])
 def test_plots_write_png(maps, tmp_path, name):
     pytest.importorskip("matplotlib")
     from assistme_study.solver import plots
 
     path = getattr(plots, name)(maps, tmp_path / f"{name}.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert [p.name for p in tmp_path.iterdir()] == [f"{name}.png"]  # no temp file left
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{name}.png", f"{name}.svg"]
 
 
 # -- topological (strong-component) policy evaluation -----------------------------------

@@ -1,27 +1,46 @@
-"""``make report``: regenerate every table and figure from the bundled data.
+"""The report builder: a study's tables, figures and computed statements in one folder.
 
-Sections are functions ``section(ctx) -> (markdown, html)``; the study section is always
-there, and the solver / controller sections are added when their packages are present.
+Sections are chosen by name (:data:`SECTIONS`): ``study`` (the analysis of the given trials,
+the default), ``maps`` (cost maps by policy iteration), ``controller`` (the ASC built on
+them), ``simulation`` and ``power``. Each is a function ``section(ctx) -> (markdown, html)``
+in its own module, imported only when asked for. The output folder is written all or nothing
+(:func:`assistme_study._io.output_dir`) and holds no timings or dates: the same inputs and
+seed give the same bytes.
 """
 
 from __future__ import annotations
 
-import argparse
+import base64
+import hashlib
 import html
 import os
+import re
 import sys
-import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from .._io import write_csv, write_text
-from .tables import analysis_markdown, fmt, html_table, markdown_table
+from .tables import analysis_text_tables, fmt, html_table, markdown_table
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-__all__ = ["build_report", "paper_comparison", "main", "ReportContext", "SECTIONS"]
+__all__ = ["build_report", "paper_comparison", "main", "ReportContext", "SECTIONS",
+           "COMPARISONS", "register_section", "study_section"]
+
+#: Section name -> (module in this package, function). Modules that are not installed give
+#: "section 'power' is not available".
+SECTIONS: dict[str, tuple[str, str]] = {
+    "study": ("build", "study_section"),
+    "maps": ("solver_section", "solver_section"),
+    "controller": ("control_section", "control_section"),
+    "simulation": ("simulation_section", "simulation_section"),
+    "power": ("power_section", "power_section"),
+}
+#: What ``compare`` may name.
+COMPARISONS = ("paper",)
 
 #: The numbers the reference paper prints for its study (section "Statistical analysis" and
 #: "Discussion"), as (quantity, printed value, how to read ours, tolerance in printed digits).
@@ -49,16 +68,42 @@ PAPER_STUDY = [
 
 @dataclass
 class ReportContext:
-    """What the sections share: output folders, the data and the collected artefacts."""
+    """What the sections share.
+
+    Attributes
+    ----------
+    out : str
+        The folder being written (a staging folder until the report is complete).
+    data : list of str
+        The input files.
+    trials, analysis, sensitivity
+        The trial table, :class:`~assistme_study.StudyAnalysis` and the alpha-sensitivity
+        table of the study (None when no trials were given).
+    options : dict
+        The analysis options (alpha, metrics, p_adjust, ...), as recorded in the report.
+    compare : tuple of str
+        Comparisons asked for (``"paper"``: the reference paper's printed numbers).
+    notes : list of str
+        Notes a section adds; printed in report.md and report.html.
+    progress : callable, optional
+        ``progress(message)`` for long work (a line on stderr from the command line).
+    """
 
     out: str
-    data: Sequence[str]
+    data: Sequence[str] = ()
     alpha: float = 5.0
     alphas: Sequence[float] = (0, 5, 10)
     seed: int = 0
+    trials: Any = None
+    analysis: Any = None
+    sensitivity: Any = None
+    options: dict = field(default_factory=dict)
+    compare: tuple = ()
+    notes: list = field(default_factory=list)
+    progress: Callable[[str], None] | None = None
     tables: dict = field(default_factory=dict)
     figures: list = field(default_factory=list)
-    timings: dict = field(default_factory=dict)
+    alt: dict = field(default_factory=dict)
 
     @property
     def tables_dir(self) -> str:
@@ -69,13 +114,43 @@ class ReportContext:
         return os.path.join(self.out, "figures")
 
     def table(self, name: str, frame) -> None:
+        """Keep ``frame`` as ``tables/<name>.csv``."""
         self.tables[name] = frame
         write_csv(os.path.join(self.tables_dir, f"{name}.csv"), frame)
 
-    def figure(self, name: str) -> str:
+    def figure(self, name: str, alt: str | None = None) -> str:
+        """The path to write figure ``name`` to (``.png``; an ``.svg`` may go beside it),
+        with its alternative text for the HTML report."""
         path = os.path.join(self.figures_dir, name)
         self.figures.append(path)
+        self.alt[os.path.relpath(path, self.out).replace(os.sep, "/")] = (
+            alt or _humanise(os.path.splitext(name)[0]))
         return path
+
+    def say(self, message: str) -> None:
+        """Report progress (nothing when no callback was given)."""
+        if self.progress is not None:
+            self.progress(message)
+
+
+def register_section(fn):
+    """Kept for section modules that decorate their function; sections are chosen by name
+    in :data:`SECTIONS`, so this only returns ``fn``."""
+    return fn
+
+
+_HEADINGS = {"descriptives": "descriptive statistics", "normality": "normality and outliers",
+             "posthoc": "pairwise comparisons (Durbin-Conover)", "friedman": "Friedman tests"}
+
+
+def _humanise(key: str) -> str:
+    """A heading from a table or figure key: ``score_posthoc`` -> ``Score: pairwise ...``."""
+    if key in _HEADINGS:
+        return _HEADINGS[key].capitalize()
+    head, _, rest = key.partition("_")
+    if head in ("score", "time", "collisions") and rest:
+        return f"{head.capitalize()}: {_HEADINGS.get(rest, rest.replace('_', ' '))}"
+    return key.replace("_", " ").capitalize()
 
 
 def paper_comparison(res) -> pd.DataFrame:
@@ -84,172 +159,312 @@ def paper_comparison(res) -> pd.DataFrame:
 
     rows = []
     for label, printed, (metric, part, cond, col), tol in PAPER_STUDY:
+        if metric not in res.metrics:
+            continue
         m = res[metric]
         if part == "friedman":
             ours = getattr(m.friedman, col)
         else:
             table = m.descriptives if part == "descriptives" else m.normality.table
-            ours = float(table.loc[table["condition"] == cond, col].iloc[0])
+            sel = table.loc[table["condition"] == cond, col]
+            ours = float(sel.iloc[0]) if len(sel) else None
         rows.append({"quantity": label, "paper": printed, "toolkit": ours,
-                     "agrees": abs(ours - printed) <= tol})
-    ph = res["score"].posthoc
-    for a, b, p in zip(ph.table["a"], ph.table["b"], ph.table["pvalue"], strict=True):
-        rows.append({"quantity": f"Durbin-Conover p, {a}-{b}", "paper": "< .001",
-                     "toolkit": p, "agrees": bool(p < 0.001)})
-    outl = sum(len(v) for v in res["score"].normality.table["outliers"])
-    rows.append({"quantity": "outliers (Tukey hinges, 1.5 steps)", "paper": "none",
-                 "toolkit": outl, "agrees": outl == 0})
+                     "agrees": ours is not None and abs(ours - printed) <= tol})
+    if "score" in res.metrics and res["score"].posthoc is not None:
+        ph = res["score"].posthoc
+        for a, b, p in zip(ph.table["a"], ph.table["b"], ph.table["pvalue"], strict=True):
+            rows.append({"quantity": f"Durbin-Conover p, {a}-{b}", "paper": "< .001",
+                         "toolkit": p, "agrees": bool(p < 0.001)})
+        outl = sum(len(v) for v in res["score"].normality.table["outliers"])
+        rows.append({"quantity": "outliers (Tukey hinges, 1.5 steps)", "paper": "none",
+                     "toolkit": outl, "agrees": outl == 0})
     return pd.DataFrame(rows)
 
 
-def _caveats(res) -> list[str]:
-    """Plain statements of what the data do and do not support."""
-    f = res["score"].friedman
-    n = f.n
-    sc = res["score"]
-    means = dict(zip(sc.descriptives["condition"], sc.descriptives["mean"], strict=True))
-    out = [
-        f"The Durbin-Conover 'p < .001' for every pair is degenerate: all {n} participants "
-        f"rank the conditions identically (Kendall's W = {fmt(f.kendall_w)}), the rank "
-        f"variance in the test's denominator is zero and the statistic is infinite. It "
-        f"reflects no spread in the ranks, not strong evidence.",
-        f"With {n} participants the exact permutation p-value of Friedman's test is "
-        f"{fmt(f.exact_pvalue, 'pvalue')} ({f.exact_method}); the chi-square approximation "
-        f"gives {fmt(f.pvalue, 'pvalue')}. With {f.k} conditions the smallest attainable "
-        f"exact p is {f.k}!/({f.k}!)^{n} (every participant ranking alike).",
-        f"'ASC is superior to RB' rests on {n} paired observations: an exact two-sided paired "
-        f"test (sign-flip or Wilcoxon signed-rank) on {n} pairs cannot reach p below "
-        f"2/2^{n} = {2 / 2 ** n:.4g}, so that pairwise claim is not established at 0.05 by "
-        f"an exact test — the Conover p-values are what make it look significant.",
-        f"No assistance scored best (mean {fmt(means.get('NA'))} s vs RB "
-        f"{fmt(means.get('RB'))} s and ASC {fmt(means.get('ASC'))} s): both assistants slowed "
-        f"these experienced drivers down.",
-        f"Collisions alone: chi2(2) = {fmt(res['collisions'].friedman.statistic)}, p = "
-        f"{fmt(res['collisions'].friedman.pvalue, 'pvalue')}, exact p = "
-        f"{fmt(res['collisions'].friedman.exact_pvalue, 'pvalue')} — no evidence that ASC "
-        f"reduces collisions, as the paper itself says.",
-    ]
-    return out
+def _paper_statements(comp) -> list[str]:
+    n, ok = len(comp), int(comp["agrees"].sum())
+    if ok == n:
+        return [f"All {n} numbers the paper prints for its study are reproduced at their "
+                f"printed precision (table paper_comparison)."]
+    off = ", ".join(comp.loc[~comp["agrees"], "quantity"])
+    return [f"{ok} of the {n} numbers the paper prints for its study are reproduced at their "
+            f"printed precision; these differ: {off} (table paper_comparison)."]
+
+
+def _extra_tables(res) -> list[tuple[str, pd.DataFrame]]:
+    """Tables of ``res.tables()`` beyond the ones :func:`analysis_text_tables` renders."""
+    basic = {"friedman"} | {f"{m}_{p}" for m in res.metrics
+                            for p in ("descriptives", "normality", "posthoc")}
+    return [(k, v) for k, v in res.tables().items() if k not in basic]
 
 
 def study_section(ctx: ReportContext) -> tuple[str, str]:
-    """Analysis of the bundled study data: tables, box plot, reproduction and caveats."""
-    import warnings
+    """The analysis of the given trials: computed statements, figures, every table."""
+    from .figures import write_scores
+    from .statements import study_statements
 
-    import assistme_study as am
-
-    from ..analysis import alpha_sensitivity, analyse
-    from .figures import scores_boxplot
-
-    long_files = [p for p in ctx.data if "wide" not in os.path.basename(p)]
-    trials = am.load_trials(long_files)
-    res = analyse(trials, alpha=ctx.alpha, seed=ctx.seed)
+    res, sens = ctx.analysis, ctx.sensitivity
     for name, frame in res.tables().items():
         ctx.table(name, frame)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        sens = alpha_sensitivity(trials, ctx.alphas, seed=ctx.seed)
     ctx.table("alpha_sensitivity", sens)
-    comp = paper_comparison(res)
-    ctx.table("paper_comparison", comp)
-    # the wide table as printed must give the same numbers
-    wide_files = [p for p in ctx.data if "wide" in os.path.basename(p)]
-    same = None
-    if wide_files:
-        res_w = analyse(am.load_trials(wide_files), alpha=ctx.alpha, seed=ctx.seed)
-        same = res_w.to_dict() == res.to_dict()
-    fig = ctx.figure("scores_boxplot.png")
-    scores_boxplot(res.scores, fig, alpha=ctx.alpha)
-    rel = os.path.relpath(fig, ctx.out)
-    caveats = _caveats(res)
-    md = ["## 1. The reference study", "",
-          f"Data: {', '.join(os.path.basename(p) for p in long_files)}"
-          + (f" (the wide table as printed, {', '.join(map(os.path.basename, wide_files))}, "
-             f"gives {'identical' if same else 'DIFFERENT'} results)." if wide_files else "."),
-          "", f"![Scores per condition]({rel})", "",
-          "### What the data support", "", *[f"- {c}" for c in caveats], "",
-          "### Reproduction of the paper's numbers", "", markdown_table(comp), "",
-          "### Sensitivity to the collision penalty alpha", "", markdown_table(sens), "",
-          analysis_markdown(res, heading="###")]
-    htm = ["<h2>1. The reference study</h2>", f'<img src="{html.escape(rel)}" width="480">',
-           "<h3>What the data support</h3><ul>",
-           *[f"<li>{html.escape(c)}</li>" for c in caveats], "</ul>",
-           "<h3>Reproduction of the paper's numbers</h3>", html_table(comp),
-           "<h3>Sensitivity to alpha</h3>", html_table(sens)]
-    for name, frame in res.tables().items():
-        htm += [f"<h4>{html.escape(name)}</h4>", html_table(frame)]
+    statements = study_statements(res, sens)
+    comp = None
+    if "paper" in ctx.compare:
+        comp = paper_comparison(res)
+        ctx.table("paper_comparison", comp)
+        statements += _paper_statements(comp)
+    figs = []
+    for metric in res.metrics:
+        alt = (f"Box plot of {metric} per condition ({', '.join(res.conditions)}) with each "
+               f"participant's values joined by a line")
+        path = write_scores(res, ctx.figure(f"{metric}_boxplot.png", alt), metric)
+        figs.append(os.path.relpath(path, ctx.out).replace(os.sep, "/"))
+    inputs = ", ".join(os.path.basename(p) for p in ctx.data)
+    md = ["## Study analysis", "",
+          f"Data: {inputs}; conditions {', '.join(res.conditions)}; "
+          f"{len(res.participants)} complete blocks; alpha = {fmt(res.alpha)} s per "
+          f"collision.", "",
+          "### What the data show", "", *[f"- {s}" for s in statements], "",
+          *[f"![{ctx.alt[f]}]({f})" for f in figs], ""]
+    htm = ["<h2>Study analysis</h2>",
+           f"<p>Data: {html.escape(inputs)}; conditions {html.escape(', '.join(res.conditions))}"
+           f"; {len(res.participants)} complete blocks; alpha = {html.escape(fmt(res.alpha))} s "
+           f"per collision.</p>",
+           "<h3>What the data show</h3><ul>",
+           *[f"<li>{html.escape(s)}</li>" for s in statements], "</ul>",
+           *[f'<figure><img src="{html.escape(f)}" alt="{html.escape(ctx.alt[f])}" '
+             f'style="width:100%;max-width:48em"><figcaption>{html.escape(ctx.alt[f])}'
+             f'</figcaption></figure>' for f in figs]]
+    if comp is not None:
+        md += ["### Reproduction of the paper's numbers", "", markdown_table(comp), ""]
+        htm += ["<h3>Reproduction of the paper's numbers</h3>", html_table(comp)]
+    md += ["### Sensitivity to the collision penalty alpha", "", markdown_table(sens), ""]
+    htm += ["<h3>Sensitivity to the collision penalty alpha</h3>", html_table(sens)]
+    md.append(f"### Tests (alpha = {fmt(res.alpha)} s per collision)")
+    md.append("")
+    htm.append(f"<h3>Tests (alpha = {html.escape(fmt(res.alpha))} s per collision)</h3>")
+    for title, table, notes in analysis_text_tables(res):
+        md += [f"#### {title}", "", markdown_table(table), ""]
+        md += [f"> {n}" for n in notes]
+        if notes:
+            md.append("")
+        htm += [f"<h4>{html.escape(title)}</h4>", html_table(table)]
+        htm += [f'<p class="note">Note: {html.escape(n)}</p>' for n in notes]
+    for name, frame in _extra_tables(res):
+        md += [f"#### {_humanise(name)}", "", markdown_table(frame), ""]
+        htm += [f"<h4>{html.escape(_humanise(name))}</h4>", html_table(frame)]
     return "\n".join(md), "\n".join(htm)
 
 
-#: Report sections in order. Other packages append theirs via :func:`register_section`.
-SECTIONS: list[Callable[[ReportContext], tuple[str, str]]] = [study_section]
-
-
-def register_section(fn: Callable[[ReportContext], tuple[str, str]]):
-    if fn not in SECTIONS:
-        SECTIONS.append(fn)
-    return fn
-
-
-def _optional_sections() -> None:
+def _section_functions(names: Sequence[str]) -> list[tuple[str, Callable]]:
     import importlib
 
-    for mod in ("assistme_study.report.solver_section",
-                "assistme_study.report.control_section"):
+    from ..errors import ParameterError
+
+    out = []
+    for name in names:
+        if name not in SECTIONS:
+            raise ParameterError(f"unknown section {name!r} (choose from "
+                                 f"{', '.join(SECTIONS)})")
+        mod, fn = SECTIONS[name]
+        if mod == "build":
+            out.append((name, globals()[fn]))
+            continue
+        full = f"assistme_study.report.{mod}"
         try:
-            importlib.import_module(mod)
+            module = importlib.import_module(full)
         except ModuleNotFoundError as exc:
-            if exc.name != mod:
+            if exc.name not in (full, "assistme_study.report"):
                 raise
+            raise ParameterError(f"section {name!r} is not available") from None
+        if not hasattr(module, fn):
+            raise ParameterError(f"section {name!r} is not available")
+        out.append((name, getattr(module, fn)))
+    return out
 
 
-def build_report(data: Sequence[str], out: str = "reports", *, alpha: float = 5.0,
-                 alphas: Sequence[float] = (0, 5, 10), seed: int = 0) -> ReportContext:
-    """Write ``out/tables/*.csv``, ``out/figures/*.png``, ``out/report.md`` and ``.html``."""
-    _optional_sections()
-    ctx = ReportContext(out=out, data=list(data), alpha=alpha, alphas=alphas, seed=seed)
-    md_parts = ["# assistme_study report", "",
-                "Regenerated by `make report` from the files in `data/`. Numbers are rounded "
-                "here only; `tables/*.csv` hold full precision.", ""]
-    html_parts = ["<!doctype html><html><head><meta charset='utf-8'>"
-                  "<title>assistme_study report</title><style>"
-                  "body{font-family:sans-serif;max-width:60em;margin:auto}"
-                  "table{border-collapse:collapse;margin:.5em 0}"
-                  "td,th{border:1px solid #ccc;padding:2px 6px;font-size:90%}</style></head>"
-                  "<body><h1>assistme_study report</h1>"]
-    for section in SECTIONS:
-        t0 = time.perf_counter()
-        md, htm = section(ctx)
-        ctx.timings[section.__name__] = time.perf_counter() - t0
-        md_parts += [md, ""]
-        html_parts.append(htm)
-    html_parts.append("</body></html>")
-    write_text(os.path.join(out, "report.md"), "\n".join(md_parts).rstrip() + "\n")
-    write_text(os.path.join(out, "report.html"), "\n".join(html_parts) + "\n")
+def _sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 16), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _about(ctx: ReportContext, sections: Sequence[str]) -> tuple[list[str], list[str], dict]:
+    """The record of what made this report: inputs (with checksums), options, versions."""
+    from .. import __version__
+    from ..solver._fast import describe
+
+    inputs = [{"file": os.path.basename(p), "sha256": _sha256(p)} for p in ctx.data
+              if os.path.isfile(p)]
+    record = {"package": "assistme_study", "version": __version__,
+              "solver_backend": describe("auto"), "sections": list(sections),
+              "compare": list(ctx.compare), "options": ctx.options, "inputs": inputs}
+    opts = ", ".join(f"{k} = {v}" for k, v in ctx.options.items())
+    lines = [f"assistme_study {__version__}; solver: {record['solver_backend']}; "
+             f"sections: {', '.join(sections)}"
+             + (f"; compared with: {', '.join(ctx.compare)}" if ctx.compare else "") + ".",
+             f"Options: {opts}." if opts else "Options: defaults.",
+             *[f"Input {i['file']} (sha256 {i['sha256'][:16]})" for i in inputs]]
+    return lines, [html.escape(x) for x in lines], record
+
+
+_STYLE = ("body{font-family:system-ui,sans-serif;max-width:64em;margin:auto;padding:0 1em;"
+          "line-height:1.45;color:#222}h1,h2,h3,h4{line-height:1.2}"
+          "h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}"
+          "table{border-collapse:collapse;margin:.5em 0;display:block;overflow-x:auto}"
+          "td,th{border:1px solid #ccc;padding:2px 6px;font-size:90%;text-align:right}"
+          "th{background:#f3f3f3}img{max-width:100%;height:auto}"
+          "figure{margin:1em 0}figcaption{font-size:90%;color:#555}"
+          ".note{font-size:90%;color:#444;border-left:3px solid #ccc;padding-left:.6em}")
+
+_IMG = re.compile(r'<img\b([^>]*?)\bsrc="([^"]+)"([^>]*)>')
+
+
+def _embed(htm: str, stage: str, alt: dict) -> str:
+    """Replace each local image by a data URI (self-contained HTML) and give it alt text."""
+
+    def repl(m: re.Match) -> str:
+        before, src, after = m.group(1), html.unescape(m.group(2)), m.group(3)
+        path = os.path.join(stage, *src.split("/"))
+        attrs = before + after
+        if os.path.isfile(path):
+            mime = "image/svg+xml" if src.endswith(".svg") else "image/png"
+            with open(path, "rb") as fh:
+                data = base64.b64encode(fh.read()).decode("ascii")
+            new_src = f"data:{mime};base64,{data}"
+        else:
+            new_src = html.escape(src)
+        if "alt=" not in attrs:
+            text = alt.get(src) or _humanise(os.path.splitext(os.path.basename(src))[0])
+            attrs += f' alt="{html.escape(text)}"'
+        attrs = re.sub(r'\swidth="\d+"', ' style="width:100%;max-width:48em"', attrs)
+        return f'<img src="{new_src}"{attrs}>'
+
+    return _IMG.sub(repl, htm)
+
+
+def _stderr_progress(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str] = ("study",),
+                 compare: Sequence[str] = (), alpha: float = 5.0,
+                 alphas: Sequence[float] = (0, 5, 10), metrics: str | Sequence[str] = "all",
+                 p_adjust: str = "none", strict: bool = False, aggregate=None,
+                 conditions: Sequence[str] | None = None, outlier_rule: str = "tukey",
+                 seed: int = 0, progress: Callable[[str], None] | None = None,
+                 ) -> ReportContext:
+    """Write a report of the study in ``data`` to the folder ``out``, all or nothing.
+
+    Parameters
+    ----------
+    data : sequence of str, or TrialTable
+        Trial files (long, wide or log CSV, read by :func:`assistme_study.load_trials`), or
+        a trial table already loaded.
+    out : str
+        Output folder: ``report.md``, ``report.html`` (self-contained), ``report.json`` (the
+        record of inputs and options), ``tables/*.csv`` and ``figures/*.png|svg``.
+    sections : sequence of str
+        Names from :data:`SECTIONS`; ``("study",)`` by default.
+    compare : sequence of str
+        ``("paper",)`` adds the comparison with the reference paper's printed numbers.
+    alpha, alphas, metrics, p_adjust, strict, aggregate, conditions, outlier_rule, seed
+        As for :func:`assistme_study.analyse` and :func:`assistme_study.alpha_sensitivity`.
+    progress : callable, optional
+        Called with one line per section (the command line prints them on stderr).
+
+    Returns
+    -------
+    ReportContext
+        With the tables and the paths of the figures written.
+
+    Raises
+    ------
+    ParameterError, DataError
+        Bad options or input; nothing is written then.
+    """
+    import json
+
+    from .._io import output_dir
+    from ..analysis import alpha_sensitivity, analyse
+    from ..errors import IncompleteBlocksWarning, ParameterError
+    from ..ingest import TrialTable, load_trials
+
+    sections = list(dict.fromkeys(sections))
+    if not sections:
+        raise ParameterError("sections: none given")
+    compare = tuple(compare)
+    for c in compare:
+        if c not in COMPARISONS:
+            raise ParameterError(f"compare must be one of {', '.join(COMPARISONS)}, got {c!r}")
+    chosen = _section_functions(sections)
+    files: list[str] = []
+    if isinstance(data, TrialTable):
+        trials = data
+    else:
+        files = [os.fspath(p) for p in ([data] if isinstance(data, str | os.PathLike)
+                                        else data)]
+        if not files:
+            raise ParameterError("no input files")
+        trials = load_trials(files, aggregate=aggregate,
+                             conditions=list(conditions) if conditions else None)
+    res = analyse(trials, alpha=alpha, metrics=metrics, p_adjust=p_adjust, strict=strict,
+                  outlier_rule=outlier_rule, seed=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IncompleteBlocksWarning)  # already said once
+        sens = alpha_sensitivity(trials, alphas, p_adjust=p_adjust, strict=strict, seed=seed)
+    options = {"alpha": res.alpha, "metrics": ",".join(res.metrics), "p_adjust": res.p_adjust,
+               "conditions": ",".join(res.conditions), "aggregate": aggregate,
+               "strict": strict, "outliers": outlier_rule,
+               "sensitivity": ",".join(fmt(a) for a in alphas), "seed": seed}
+    options = {k: v for k, v in options.items() if v is not None}
+    target = os.fspath(out)
+    ctx = ReportContext(out=target, data=files, alpha=res.alpha, alphas=tuple(alphas),
+                        seed=seed, trials=trials, analysis=res, sensitivity=sens,
+                        options=options, compare=compare, progress=progress,
+                        notes=list(res.notes))
+    with output_dir(target) as stage:
+        ctx.out = str(stage)
+        md_parts, html_parts = [], []
+        for n, (name, fn) in enumerate(chosen, start=1):
+            ctx.say(f"report: section {n}/{len(chosen)}: {name}")
+            md, htm = fn(ctx)
+            md_parts += [md, ""]
+            html_parts.append(htm)
+        about_md, about_html, record = _about(ctx, sections)
+        notes = list(dict.fromkeys(ctx.notes))
+        head_md = ["# Study report", "",
+                   "Numbers are rounded here only; `tables/*.csv` hold full precision.", ""]
+        if notes:
+            head_md += ["## Notes", "", *[f"- {x}" for x in notes], ""]
+        tail_md = ["## About this report", "", *[f"- {x}" for x in about_md], ""]
+        write_text(os.path.join(stage, "report.md"),
+                   "\n".join(head_md + md_parts + tail_md).rstrip() + "\n")
+        body = "\n".join(html_parts)
+        page = ["<!doctype html><html lang='en'><head><meta charset='utf-8'>"
+                "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+                f"<title>Study report</title><style>{_STYLE}</style></head><body>",
+                "<h1>Study report</h1>",
+                "<p>Numbers are rounded here only; the CSV tables hold full precision.</p>"]
+        if notes:
+            page += ["<h2>Notes</h2><ul>", *[f"<li>{html.escape(x)}</li>" for x in notes],
+                     "</ul>"]
+        page += [_embed(body, ctx.out, ctx.alt), "<h2>About this report</h2><ul>",
+                 *[f"<li>{x}</li>" for x in about_html], "</ul></body></html>"]
+        write_text(os.path.join(stage, "report.html"), "\n".join(page) + "\n")
+        write_text(os.path.join(stage, "report.json"),
+                   json.dumps(record, indent=1, sort_keys=True, default=str) + "\n")
+    stage_dir = ctx.out
+    ctx.out = target
+    ctx.figures = [os.path.join(target, os.path.relpath(p, stage_dir)) for p in ctx.figures]
     return ctx
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    import glob
+    """``python -m assistme_study.report ARGS`` is ``assistme-study report ARGS``."""
+    from ..cli import main as cli_main
 
-    from ..errors import AssistmeError
-
-    ap = argparse.ArgumentParser(prog="python -m assistme_study.report",
-                                 description="Regenerate reports/ from data/.")
-    ap.add_argument("--data", default="data", help="folder with the study CSV files")
-    ap.add_argument("--out", default="reports")
-    ap.add_argument("--alpha", type=float, default=5.0)
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
-    files = sorted(glob.glob(os.path.join(args.data, "*.csv")))
-    try:
-        if not files:
-            raise AssistmeError(f"{args.data}: no CSV files")
-        ctx = build_report(files, args.out, alpha=args.alpha, seed=args.seed)
-    except AssistmeError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {len(ctx.tables)} tables, {len(ctx.figures)} figures, "
-          f"{os.path.join(args.out, 'report.md')} and report.html "
-          f"({', '.join(f'{k} {v:.1f}s' for k, v in ctx.timings.items())})")
+    cli_main(["report", *(sys.argv[1:] if argv is None else argv)])
     return 0

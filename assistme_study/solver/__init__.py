@@ -33,8 +33,11 @@ from .plots import (
     driver_ordering_table,
     plot_convergence,
     plot_cost_heatmaps,
+    plot_cost_map,
     plot_cost_maps,
     plot_policies,
+    plot_policy,
+    write_convergence,
 )
 
 __all__ = [
@@ -64,5 +67,8 @@ __all__ = [
     "plot_cost_heatmaps",
     "plot_policies",
     "plot_convergence",
+    "plot_cost_map",
+    "plot_policy",
+    "write_convergence",
     "driver_ordering_table",
 ]

@@ -1,4 +1,9 @@
-"""Figures and tables of the cost maps (matplotlib is imported inside the functions)."""
+"""Figures and tables of the cost maps (matplotlib is imported inside the functions).
+
+The ``plot_*`` functions draw one map (or one set of maps) on a matplotlib Axes and return it,
+so they show inline in Jupyter and compose into larger figures; units and labels come from the
+map itself. ``write_*`` functions draw the report's multi-panel figures into PNG + SVG files.
+"""
 
 from __future__ import annotations
 
@@ -7,22 +12,26 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._plotstyle import axes as _axes
+from .._plotstyle import driver_colour, new_figure, palette, save_figure, theme
+
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
 __all__ = [
+    "plot_cost_map",
+    "plot_policy",
+    "plot_convergence",
     "plot_cost_maps",
     "plot_cost_heatmaps",
     "plot_policies",
-    "plot_convergence",
+    "write_convergence",
     "driver_ordering_table",
     "PAPER_ORDERING",
 ]
 
 #: The ordering of mean J the paper states (fastest first).
 PAPER_ORDERING = ("naughty", "expert", "blind")
-_COLORS = {"expert": "tab:green", "naughty": "tab:blue", "blind": "tab:gray"}
-_DPI = 100
 
 
 def _maps(maps):
@@ -36,24 +45,130 @@ def _maps(maps):
     return out
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
+def _title(m) -> str:
+    pen = f"with penalty (beta = {m.beta:g})" if m.penalty else "without penalty"
+    ref = f", refine {m.refine}" if m.refine != 1 else ""
+    return f"{m.driver.name}, {pen}{ref}"
 
 
-def _save(fig, path) -> Path:
-    plt = _pyplot()
-    from .._io import save_png
+def plot_cost_map(costmap, kind: str = "heatmap", ax=None, *, colorbar: bool = True):
+    """Draw J(x, v) of one :class:`CostMap` and return the Axes.
 
-    try:
-        save_png(fig, path, dpi=_DPI)
-    finally:
-        plt.close(fig)
-    return Path(path)
+    Parameters
+    ----------
+    costmap : CostMap
+    kind : {"heatmap", "surface"}
+        A colour map over (x, v), or an opaque 3-D surface coloured by J (``ax`` must then
+        be a 3-D Axes, or None).
+    ax : matplotlib Axes, optional
+        Drawn into; a new figure when None.
+    colorbar : bool
+        Add a colour bar labelled with J's unit.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    from ..errors import ParameterError
+
+    if kind not in ("heatmap", "surface"):
+        raise ParameterError(f"kind must be 'heatmap' or 'surface', got {kind!r}")
+    m = costmap
+    with theme():
+        ax = _axes(ax, figsize=(6.0, 4.2), projection="3d" if kind == "surface" else None)
+        J = np.ma.masked_invalid(m.J)
+        if kind == "heatmap":
+            im = ax.pcolormesh(m.x, m.v, J, shading="nearest", cmap="viridis",
+                               rasterized=True)
+            ax.grid(False)
+        else:
+            X, V = np.meshgrid(m.x, m.v)
+            im = ax.plot_surface(X, V, np.where(np.isfinite(m.J), m.J, np.nan), cmap="viridis",
+                                 linewidth=0, antialiased=False, rstride=1,
+                                 cstride=max(1, m.x.size // 60), rasterized=True)
+            ax.set_zlabel("J (s)")
+            ax.view_init(elev=28, azim=-60)
+        xt, vt = m.terminal_state
+        kw = {"zs": 0.0} if kind == "surface" else {}
+        ax.scatter([xt], [vt], color=palette()[3], s=40, marker="*", zorder=5,
+                   label=f"terminal state ({xt:g} m, {vt:g} m/s)", **kw)
+        if colorbar:
+            ax.figure.colorbar(im, ax=ax, label="expected time to a safe stop J (s)",
+                               shrink=0.8 if kind == "surface" else 1.0)
+        ax.set_xlabel("position x (m)")
+        ax.set_ylabel("speed v (m/s)")
+        ax.set_title(_title(m))
+        ax.legend(loc="upper left", fontsize="small")
+    return ax
+
+
+def _control_colours(u):
+    """One colour per control value (diverging: braking blue ... accelerating red)."""
+    import seaborn as sns
+
+    return list(sns.color_palette("RdYlBu_r", len(u)))
+
+
+def plot_policy(costmap, ax=None, *, legend: bool = True):
+    """Draw the optimal supervisory control u(x, v) of one map with a discrete legend.
+
+    Each of the map's controls gets its own colour and a legend entry naming its value and how
+    many states choose it; excluded states are left blank, the terminal set is hatched grey.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.patches import Patch
+
+    m = costmap
+    u = np.asarray(m.u, dtype=float)
+    with theme():
+        ax = _axes(ax, figsize=(6.0, 4.2))
+        cols = _control_colours(u)
+        idx = np.full(m.policy.shape, np.nan)
+        for k, uk in enumerate(u):
+            idx[np.isclose(m.policy, uk) & ~m.terminal_mask] = k
+        cmap = ListedColormap(cols)
+        norm = BoundaryNorm(np.arange(len(u) + 1) - 0.5, len(u))
+        ax.pcolormesh(m.x, m.v, np.ma.masked_invalid(idx), shading="nearest", cmap=cmap,
+                      norm=norm, rasterized=True)
+        term = np.ma.masked_where(~m.terminal_mask, np.ones(m.policy.shape))
+        ax.pcolormesh(m.x, m.v, term, shading="nearest", cmap=ListedColormap(["0.35"]),
+                      rasterized=True)
+        ax.grid(False)
+        if legend:
+            handles = [Patch(fc=cols[k], ec="0.3", lw=0.4,
+                             label=f"u = {uk:+.2f} m/s ({int(np.sum(idx == k))})")
+                       for k, uk in enumerate(u)]
+            handles.append(Patch(fc="0.35", label=f"terminal set ({int(m.terminal_mask.sum())})"))
+            if m.excluded_states:
+                handles.append(Patch(fc="white", ec="0.3", lw=0.4,
+                                     label=f"excluded ({m.excluded_states})"))
+            ax.legend(handles=handles, title="control (states)", fontsize="x-small",
+                      title_fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                      borderaxespad=0.0)
+        ax.set_xlabel("position x (m)")
+        ax.set_ylabel("speed v (m/s)")
+        ax.set_title(_title(m))
+    return ax
+
+
+def plot_convergence(maps, ax=None):
+    """Mean J per policy-iteration step, one line per map; returns the Axes."""
+    with theme():
+        ax = _axes(ax, figsize=(6.0, 4.0))
+        for m in _maps(maps):
+            it = [t["iteration"] for t in m.trace]
+            mj = [t["mean_J"] for t in m.trace]
+            ax.plot(it, mj, marker="o" if m.penalty else "s", ms=4,
+                    color=driver_colour(m.driver.name), ls="--" if m.penalty else "-",
+                    label=f"{m.driver.name}{' (penalty)' if m.penalty else ''}")
+        ax.set_xlabel("policy-iteration step")
+        ax.set_ylabel("mean J over states (s)")
+        ax.legend(fontsize="small", ncols=2)
+    return ax
 
 
 def _by_penalty(maps):
@@ -63,82 +178,40 @@ def _by_penalty(maps):
     return [(pen, ms) for pen, ms in rows.items() if ms]
 
 
-def plot_cost_maps(maps, path) -> Path:
-    """3-D surfaces of J(x, v), one panel per penalty setting, drivers overlaid (PNG).
-
-    The paper's figure "Results of running the policy iteration algorithm with or without
-    additional penalty": expert green, naughty child blue, blind driver grey, the
-    terminal state in red.
-    """
-    plt = _pyplot()
-    groups = _by_penalty(_maps(maps))
-    fig = plt.figure(figsize=(6 * len(groups), 5))
-    for n, (pen, ms) in enumerate(groups, start=1):
-        ax = fig.add_subplot(1, len(groups), n, projection="3d")
-        for m in ms:
-            X, V = np.meshgrid(m.x, m.v)
-            ax.plot_surface(X, V, m.J, color=_COLORS.get(m.driver.name, "tab:orange"),
-                            alpha=0.55, linewidth=0, rstride=1, cstride=4,
-                            label=m.driver.name)
-        xt, vt = ms[0].terminal_state
-        ax.scatter([xt], [vt], [0.0], color="red", s=30)
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("v (m/s)")
-        ax.set_zlabel("J (s)")
-        ax.set_title("with penalty" if pen else "without penalty")
-        ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    return _save(fig, path)
-
-
-def _panels(maps, path, field: str, cmap: str, label: str, *, fixed_range: bool) -> Path:
-    """One pcolormesh panel per map: rows = penalty setting, columns = drivers."""
-    plt = _pyplot()
+def _grid_figure(maps, path, draw, *, projection=None, width=4.6, height=3.6) -> Path:
     groups = _by_penalty(_maps(maps))
     ncol = max(len(ms) for _, ms in groups)
-    fig, axes = plt.subplots(len(groups), ncol, figsize=(4 * ncol, 3 * len(groups)),
-                             squeeze=False)
-    for r, (pen, ms) in enumerate(groups):
-        for c, m in enumerate(ms):
-            ax = axes[r, c]
-            lim = {"vmin": m.u.min(), "vmax": m.u.max()} if fixed_range else {}
-            im = ax.pcolormesh(m.x, m.v, getattr(m, field), shading="nearest", cmap=cmap, **lim)
-            fig.colorbar(im, ax=ax, label=label)
-            ax.set_title(f"{m.driver.name}, {'penalty' if pen else 'no penalty'}", fontsize=9)
-            ax.set_xlabel("x (m)")
-            ax.set_ylabel("v (m/s)")
-        for c in range(len(ms), ncol):
-            axes[r, c].set_visible(False)
-    fig.tight_layout()
-    return _save(fig, path)
+    with theme():
+        fig = new_figure(figsize=(width * ncol, height * len(groups)))
+        for r, (_, ms) in enumerate(groups):
+            for c, m in enumerate(ms):
+                ax = fig.add_subplot(len(groups), ncol, r * ncol + c + 1, projection=projection)
+                draw(m, ax)
+        return save_figure(fig, path)
+
+
+def plot_cost_maps(maps, path) -> Path:
+    """The report's 3-D figure: one opaque surface per map (rows: penalty), PNG + SVG."""
+    return _grid_figure(maps, path, lambda m, ax: plot_cost_map(m, "surface", ax),
+                        projection="3d", width=5.2, height=4.4)
 
 
 def plot_cost_heatmaps(maps, path) -> Path:
-    """Heat maps of J(x, v): rows = penalty setting, columns = drivers (PNG)."""
-    return _panels(maps, path, "J", "viridis", "J (s)", fixed_range=False)
+    """Heat maps of J(x, v): rows = penalty setting, columns = drivers (PNG + SVG)."""
+    return _grid_figure(maps, path, lambda m, ax: plot_cost_map(m, "heatmap", ax))
 
 
 def plot_policies(maps, path) -> Path:
-    """Optimal supervisory control u(x, v) per map (PNG)."""
-    return _panels(maps, path, "policy", "coolwarm", "u (m/s)", fixed_range=True)
+    """Optimal supervisory control u(x, v) per map, discrete legend (PNG + SVG)."""
+    return _grid_figure(maps, path, lambda m, ax: plot_policy(m, ax), width=6.4)
 
 
-def plot_convergence(maps, path) -> Path:
-    """Mean J per policy-iteration step, one line per driver and penalty (PNG)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for m in _maps(maps):
-        it = [t["iteration"] for t in m.trace]
-        mj = [t["mean_J"] for t in m.trace]
-        ax.plot(it, mj, marker="o", ms=3, color=_COLORS.get(m.driver.name, "tab:orange"),
-                ls="--" if m.penalty else "-",
-                label=f"{m.driver.name}{' (penalty)' if m.penalty else ''}")
-    ax.set_xlabel("policy-iteration step")
-    ax.set_ylabel("mean J over states (s)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    return _save(fig, path)
+def write_convergence(maps, path) -> Path:
+    """:func:`plot_convergence` written to PNG + SVG."""
+    with theme():
+        fig = new_figure(figsize=(6.5, 4.2))
+        plot_convergence(maps, fig.add_subplot())
+        return save_figure(fig, path)
 
 
 def driver_ordering_table(maps) -> pd.DataFrame:
