@@ -11,7 +11,7 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["theme", "palette", "axes", "new_figure", "save_figure", "PNG_DPI", "DRIVER_ORDER"]
+__all__ = ["theme", "palette", "axes", "new_figure", "save_figure", "tight", "PNG_DPI", "DRIVER_ORDER"]
 
 #: Resolution of every PNG the toolkit writes.
 PNG_DPI = 200
@@ -63,13 +63,28 @@ def theme() -> Iterator[None]:
 
 
 def new_figure(figsize=(6.0, 4.0), **kwargs):
-    """A figure on its own Agg canvas: no pyplot state, nothing to close, no display needed."""
+    """A figure on its own Agg canvas: no pyplot state, nothing to close, no display needed.
+
+    No layout engine (a constrained layout re-runs at every draw and triples the time of the
+    report's multi-panel figures): :func:`save_figure` lays a figure out once, with
+    ``tight_layout``, unless the caller placed the axes itself (``fig.subplots_adjust``).
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=figsize, layout="constrained", **kwargs)
+    fig = Figure(figsize=figsize, **kwargs)
     FigureCanvasAgg(fig)
     return fig
+
+
+def tight(fig) -> None:
+    """``fig.tight_layout()`` once; its "not compatible" notice for 3-D axes is expected."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*not compatible with tight_layout.*")
+        warnings.filterwarnings("ignore", message=".*Tight layout not applied.*")
+        fig.tight_layout()
 
 
 def axes(ax=None, *, figsize=(6.0, 4.0), projection: str | None = None):
@@ -86,7 +101,7 @@ def axes(ax=None, *, figsize=(6.0, 4.0), projection: str | None = None):
     return fig.add_subplot(projection=projection)
 
 
-def save_figure(fig, path: str | os.PathLike, *, svg: bool = True) -> Path:
+def save_figure(fig, path: str | os.PathLike, *, svg: bool = True, layout: bool = True) -> Path:
     """Write ``path`` as PNG at :data:`PNG_DPI` and, with ``svg``, the same figure as SVG
     next to it; both atomically and without dates (same figure, same bytes)."""
     import matplotlib as mpl
@@ -94,6 +109,8 @@ def save_figure(fig, path: str | os.PathLike, *, svg: bool = True) -> Path:
     from ._io import atomic_path, save_png
 
     path = Path(path).with_suffix(".png")
+    if layout:
+        tight(fig)
     with mpl.rc_context({"svg.hashsalt": SVG_HASHSALT}):
         save_png(fig, path, dpi=PNG_DPI)
         if svg:

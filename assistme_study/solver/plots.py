@@ -85,16 +85,17 @@ def plot_cost_map(costmap, kind: str = "heatmap", ax=None, *, colorbar: bool = T
             X, V = np.meshgrid(m.x, m.v)
             im = ax.plot_surface(X, V, np.where(np.isfinite(m.J), m.J, np.nan), cmap="viridis",
                                  linewidth=0, antialiased=False, rstride=1,
-                                 cstride=max(1, m.x.size // 60), rasterized=True)
+                                 cstride=max(1, m.x.size // 40), rasterized=True)
             ax.set_zlabel("J (s)")
             ax.view_init(elev=28, azim=-60)
         xt, vt = m.terminal_state
         kw = {"zs": 0.0} if kind == "surface" else {}
         ax.scatter([xt], [vt], color=palette()[3], s=40, marker="*", zorder=5,
-                   label=f"terminal state ({xt:g} m, {vt:g} m/s)", **kw)
+                   label=f"terminal state ({xt:.2f} m, {vt:.2f} m/s)", **kw)
         if colorbar:
             ax.figure.colorbar(im, ax=ax, label="expected time to a safe stop J (s)",
-                               shrink=0.8 if kind == "surface" else 1.0)
+                               shrink=0.7 if kind == "surface" else 1.0,
+                               pad=0.12 if kind == "surface" else 0.03)
         ax.set_xlabel("position x (m)")
         ax.set_ylabel("speed v (m/s)")
         ax.set_title(_title(m))
@@ -109,27 +110,47 @@ def _control_colours(u):
     return list(sns.color_palette("RdYlBu_r", len(u)))
 
 
+def _policy_index(m):
+    idx = np.full(m.policy.shape, np.nan)
+    for k, uk in enumerate(np.asarray(m.u, dtype=float)):
+        idx[np.isclose(m.policy, uk) & ~m.terminal_mask] = k
+    return idx
+
+
+def _policy_handles(m, idx=None):
+    from matplotlib.patches import Patch
+
+    u = np.asarray(m.u, dtype=float)
+    cols = _control_colours(u)
+    count = (lambda k: f" ({int(np.sum(idx == k))})") if idx is not None else (lambda k: "")
+    handles = [Patch(fc=cols[k], ec="0.3", lw=0.4, label=f"u = {uk:+.2f} m/s{count(k)}")
+               for k, uk in enumerate(u)]
+    nt = f" ({int(m.terminal_mask.sum())})" if idx is not None else ""
+    handles.append(Patch(fc="0.35", label=f"terminal set{nt}"))
+    if m.excluded_states:
+        handles.append(Patch(fc="white", ec="0.3", lw=0.4,
+                             label=f"excluded ({m.excluded_states})"))
+    return handles
+
+
 def plot_policy(costmap, ax=None, *, legend: bool = True):
     """Draw the optimal supervisory control u(x, v) of one map with a discrete legend.
 
     Each of the map's controls gets its own colour and a legend entry naming its value and how
-    many states choose it; excluded states are left blank, the terminal set is hatched grey.
+    many states choose it; excluded states are left blank, the terminal set is grey.
 
     Returns
     -------
     matplotlib.axes.Axes
     """
     from matplotlib.colors import BoundaryNorm, ListedColormap
-    from matplotlib.patches import Patch
 
     m = costmap
     u = np.asarray(m.u, dtype=float)
     with theme():
-        ax = _axes(ax, figsize=(6.0, 4.2))
+        ax = _axes(ax, figsize=(7.0, 4.2))
         cols = _control_colours(u)
-        idx = np.full(m.policy.shape, np.nan)
-        for k, uk in enumerate(u):
-            idx[np.isclose(m.policy, uk) & ~m.terminal_mask] = k
+        idx = _policy_index(m)
         cmap = ListedColormap(cols)
         norm = BoundaryNorm(np.arange(len(u) + 1) - 0.5, len(u))
         ax.pcolormesh(m.x, m.v, np.ma.masked_invalid(idx), shading="nearest", cmap=cmap,
@@ -139,16 +160,9 @@ def plot_policy(costmap, ax=None, *, legend: bool = True):
                       rasterized=True)
         ax.grid(False)
         if legend:
-            handles = [Patch(fc=cols[k], ec="0.3", lw=0.4,
-                             label=f"u = {uk:+.2f} m/s ({int(np.sum(idx == k))})")
-                       for k, uk in enumerate(u)]
-            handles.append(Patch(fc="0.35", label=f"terminal set ({int(m.terminal_mask.sum())})"))
-            if m.excluded_states:
-                handles.append(Patch(fc="white", ec="0.3", lw=0.4,
-                                     label=f"excluded ({m.excluded_states})"))
-            ax.legend(handles=handles, title="control (states)", fontsize="x-small",
-                      title_fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0),
-                      borderaxespad=0.0)
+            ax.legend(handles=_policy_handles(m, idx), title="control (states)",
+                      fontsize="x-small", title_fontsize="x-small", loc="upper left",
+                      bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
         ax.set_xlabel("position x (m)")
         ax.set_ylabel("speed v (m/s)")
         ax.set_title(_title(m))
@@ -178,7 +192,8 @@ def _by_penalty(maps):
     return [(pen, ms) for pen, ms in rows.items() if ms]
 
 
-def _grid_figure(maps, path, draw, *, projection=None, width=4.6, height=3.6) -> Path:
+def _grid_figure(maps, path, draw, *, projection=None, width=4.6, height=3.6,
+                 right=0.98, legend=None) -> Path:
     groups = _by_penalty(_maps(maps))
     ncol = max(len(ms) for _, ms in groups)
     with theme():
@@ -187,7 +202,13 @@ def _grid_figure(maps, path, draw, *, projection=None, width=4.6, height=3.6) ->
             for c, m in enumerate(ms):
                 ax = fig.add_subplot(len(groups), ncol, r * ncol + c + 1, projection=projection)
                 draw(m, ax)
-        return save_figure(fig, path)
+        if legend is not None:
+            fig.legend(handles=legend, loc="center right", fontsize="small",
+                       title="control", title_fontsize="small")
+        fig.subplots_adjust(left=0.05, right=right, bottom=0.09 if projection is None else 0.03,
+                            top=0.93 if projection is None else 0.95,
+                            wspace=0.3 if projection is None else 0.1, hspace=0.42)
+        return save_figure(fig, path, layout=False)
 
 
 def plot_cost_maps(maps, path) -> Path:
@@ -202,8 +223,10 @@ def plot_cost_heatmaps(maps, path) -> Path:
 
 
 def plot_policies(maps, path) -> Path:
-    """Optimal supervisory control u(x, v) per map, discrete legend (PNG + SVG)."""
-    return _grid_figure(maps, path, lambda m, ax: plot_policy(m, ax), width=6.4)
+    """Optimal supervisory control u(x, v) per map, one discrete legend (PNG + SVG)."""
+    ms = _maps(maps)
+    return _grid_figure(ms, path, lambda m, ax: plot_policy(m, ax, legend=False),
+                        right=0.88, legend=_policy_handles(ms[0]))
 
 
 def write_convergence(maps, path) -> Path:

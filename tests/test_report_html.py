@@ -1,0 +1,91 @@
+"""report.html survives being e-mailed: self-contained, alt text, notes, and it renders.
+
+The rendering test opens the file in headless Chromium (Debian's ``chromium``); it is skipped
+with a reason when the browser is not installed (``.ci/run`` installs it).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from assistme_study.errors import IncompleteBlocksWarning
+from assistme_study.report import build_report
+
+DATA = Path(__file__).parents[1] / "data"
+CHROMIUM = shutil.which("chromium") or (
+    "/usr/bin/chromium" if Path("/usr/bin/chromium").exists() else None)
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--hide-scrollbars", "--mute-audio"]
+
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("html")
+    src = tmp / "study.csv"
+    lines = (DATA / "paper_trials_long.csv").read_text().splitlines()
+    src.write_text("\n".join(line for line in lines if line != "4,RB,172,1") + "\n")
+    assert len(src.read_text().splitlines()) == len(lines) - 1  # one incomplete block
+    with pytest.warns(IncompleteBlocksWarning):
+        build_report([str(src)], str(tmp / "r"), metrics=("score", "collisions"))
+    return tmp / "r"
+
+
+def test_html_is_self_contained_with_alt_text(page):
+    text = (page / "report.html").read_text(encoding="utf-8")
+    imgs = re.findall(r"<img\b[^>]*>", text)
+    assert len(imgs) == 2                                 # one box plot per metric
+    for tag in imgs:
+        assert 'src="data:image/png;base64,' in tag
+        alt = re.search(r'alt="([^"]+)"', tag)
+        assert alt and len(alt.group(1)) > 20
+    assert not re.search(r'(src|href)="(?!data:)[^"#]', text)  # nothing to fetch
+
+
+def test_html_carries_the_notes_and_readable_headings(page):
+    text = (page / "report.html").read_text(encoding="utf-8")
+    md = (page / "report.md").read_text(encoding="utf-8")
+    notes = md.split("## Notes")[1].split("\n## ")[0]
+    for line in notes.strip().splitlines():
+        note = line.removeprefix("- ")
+        import html
+
+        assert html.escape(note) in text, note
+    for quoted in re.findall(r"^> (.+)$", md, flags=re.M):   # per-table notes
+        assert html.escape(quoted) in text
+    headings = re.findall(r"<h[1-4]>([^<]+)</h[1-4]>", text)
+    assert not [h for h in headings if re.fullmatch(r"[a-z]+(_[a-z]+)+", h)], headings
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium (Debian package 'chromium') "
+                                             "is not installed; .ci/run installs it")
+def test_html_renders_in_chromium_and_every_image_loads(page, tmp_path):
+    html_file = page / "report.html"
+    probe = tmp_path / "probe.html"
+    script = ("<script>window.addEventListener('load', () => {"
+              "const imgs = [...document.images];"
+              "const ok = imgs.filter(i => i.complete && i.naturalWidth > 0);"
+              "const small = imgs.filter(i => i.getBoundingClientRect().width < 400);"
+              "document.body.setAttribute('data-probe', imgs.length + '/' + ok.length + '/' "
+              "+ small.length);});</script>")
+    probe.write_text(html_file.read_text(encoding="utf-8").replace("</body>",
+                                                                   script + "</body>"),
+                     encoding="utf-8")
+    common = [CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
+              "--window-size=1280,2400", "--virtual-time-budget=5000"]
+    dom = subprocess.run([*common, "--dump-dom", probe.as_uri()], capture_output=True,
+                         text=True, timeout=120, check=True).stdout
+    m = re.search(r'data-probe="(\d+)/(\d+)/(\d+)"', dom)
+    assert m, dom[-500:]
+    total, loaded, small = map(int, m.groups())
+    assert total == 2 and loaded == total and small == 0
+    shot = tmp_path / "shot.png"
+    subprocess.run([*common, f"--screenshot={shot}", html_file.as_uri()],
+                   capture_output=True, timeout=120, check=True)
+    data = shot.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
