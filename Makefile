@@ -17,8 +17,14 @@ $(STAMP): pyproject.toml setup.py assistme_study/solver/_kernels.c
 test: install
 	$(PY) -m pytest -q
 
-report: install
-	$(PY) -m assistme_study.report --data data --out reports
+# The report is rebuilt only when its inputs change: the bundled data or the package's code.
+REPORT_DATA    := data/paper_trials_long.csv
+REPORT_SOURCES := $(shell find assistme_study -name '*.py' -o -name '*.c')
+
+report: reports/report.md
+
+reports/report.md: $(STAMP) $(REPORT_DATA) $(REPORT_SOURCES)
+	$(PY) -m assistme_study.report $(REPORT_DATA) --out reports --sections all --compare paper
 
 bench: install
 	$(PY) -m assistme_study.bench --out BENCHMARKS.md

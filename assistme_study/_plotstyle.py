@@ -11,7 +11,8 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["theme", "palette", "axes", "new_figure", "save_figure", "tight", "PNG_DPI", "DRIVER_ORDER"]
+__all__ = ["theme", "palette", "driver_colour", "axes", "new_figure", "save_figure", "tight",
+           "PNG_DPI", "DRIVER_ORDER"]
 
 #: Resolution of every PNG the toolkit writes.
 PNG_DPI = 200

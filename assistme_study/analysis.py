@@ -52,6 +52,34 @@ class MetricAnalysis:
         f.insert(0, "metric", self.metric)
         return f.drop(columns="dv")
 
+    def __repr__(self) -> str:
+        f = self.friedman
+        exact = "" if f.exact_pvalue is None else f", exact_p={f.exact_pvalue:.4g}"
+        pairs = 0 if self.posthoc is None else len(self.posthoc.table)
+        return (f"MetricAnalysis(metric={self.metric!r}, n={f.n}, k={f.k}, "
+                f"chi2={f.statistic:.4g}, p={f.pvalue:.4g}{exact}, W={f.kendall_w:.4g}, "
+                f"pairs={pairs}, notes={len(self.notes)})")
+
+    def _repr_html_(self) -> str:
+        """Friedman row, descriptives, pairwise tests and notes (Jupyter)."""
+        import html
+
+        def table(frame) -> str:
+            return frame.to_html(index=False, float_format=lambda x: f"{x:.4g}",
+                                 na_rep="—", border=0)
+
+        parts = [f"<h4>{html.escape(self.metric)}: Friedman's test</h4>",
+                 table(self.to_frame().drop(columns="metric")),
+                 "<h5>Descriptives</h5>", table(self.descriptives)]
+        if self.posthoc is not None:
+            parts += [f"<h5>Pairwise Durbin-Conover (p_adjust = "
+                      f"{html.escape(str(self.posthoc.p_adjust))})</h5>",
+                      table(self.posthoc.table)]
+        if self.notes:
+            parts.append("<ul>" + "".join(f"<li><i>{html.escape(n)}</i></li>"
+                                          for n in self.notes) + "</ul>")
+        return "".join(parts)
+
 
 @dataclass(frozen=True)
 class StudyAnalysis:

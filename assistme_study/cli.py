@@ -286,7 +286,8 @@ def controller(driver, threshold, beta, delta, gate, fallback, out) -> None:
               help="Folder to write (all or nothing): report.md, report.html, report.json, "
                    "tables/, figures/.")
 @click.option("--sections", default="study", show_default=True,
-              help="Comma-separated sections: study, maps, controller, simulation, power.")
+              help="Comma-separated sections: study, maps, controller, simulation, power; "
+                   "or all (every installed section).")
 @click.option("--compare", "compare", type=click.Choice(["paper"]), multiple=True,
               help="Also compare with the reference paper's printed numbers.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress lines on stderr.")

@@ -28,7 +28,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
 __all__ = ["build_report", "paper_comparison", "main", "ReportContext", "SECTIONS",
-           "COMPARISONS", "register_section", "study_section"]
+           "COMPARISONS", "register_section", "study_section", "available_sections"]
 
 #: Section name -> (module in this package, function). Modules that are not installed give
 #: "section 'power' is not available".
@@ -283,6 +283,17 @@ def _section_functions(names: Sequence[str]) -> list[tuple[str, Callable]]:
     return out
 
 
+def available_sections() -> list[str]:
+    """The names of :data:`SECTIONS` whose module is installed, in report order."""
+    import importlib.util
+
+    out = []
+    for name, (mod, _) in SECTIONS.items():
+        if mod == "build" or importlib.util.find_spec(f"assistme_study.report.{mod}"):
+            out.append(name)
+    return out
+
+
 def _sha256(path: str) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -367,7 +378,8 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
         Output folder: ``report.md``, ``report.html`` (self-contained), ``report.json`` (the
         record of inputs and options), ``tables/*.csv`` and ``figures/*.png|svg``.
     sections : sequence of str
-        Names from :data:`SECTIONS`; ``("study",)`` by default.
+        Names from :data:`SECTIONS`; ``("study",)`` by default; ``"all"``: every section
+        installed (:func:`available_sections`).
     compare : sequence of str
         ``("paper",)`` adds the comparison with the reference paper's printed numbers.
     alpha, alphas, metrics, p_adjust, strict, aggregate, conditions, outlier_rule, seed
@@ -393,6 +405,8 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
     from ..ingest import TrialTable, load_trials
 
     sections = list(dict.fromkeys(sections))
+    if "all" in sections:
+        sections = available_sections()
     if not sections:
         raise ParameterError("sections: none given")
     compare = tuple(compare)

@@ -263,6 +263,25 @@ class CostMap:
         _atomic_write(path, lambda fh: frame.to_csv(fh, index=False, float_format="%.17g"))
         return path
 
+    # -- notebook display -----------------------------------------------------------------
+    def _repr_html_(self) -> str:
+        """A small table of what the map is and how it was solved (Jupyter)."""
+        import html
+
+        rows = [("driver", self.driver.name),
+                ("penalty", f"yes (beta = {self.beta:g})" if self.penalty else "no"),
+                ("grid (v x x)", f"{self.shape[0]} x {self.shape[1]}, refine {self.refine}"),
+                ("controls (m/s)", ", ".join(f"{u:+.2f}" for u in self.u)),
+                ("mean J (s)", f"{self.mean_J:.4f}"), ("J(0, 0) (s)", f"{self.J00:.4f}"),
+                ("method", f"{self.method}, {self.iterations} iterations, "
+                           f"{'converged' if self.converged else 'NOT converged'}"),
+                ("residual (s)", f"{self.residual:.3g}"),
+                ("excluded states", str(self.excluded_states)),
+                ("backend", self.backend)]
+        body = "".join(f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
+                       f"<td>{html.escape(v)}</td></tr>" for k, v in rows)
+        return f"<table><caption>CostMap {html.escape(self.label)}</caption>{body}</table>"
+
 
 def map_key(driver: str, penalty: bool, refine: int = 1) -> str:
     """File-name stem of a map: ``{driver}_{penalty|nopenalty}_r{refine}``."""
