@@ -1,0 +1,72 @@
+"""`assistme-study report` in a subprocess: the study options, the bad-input contract
+(one line, exit 2, nothing written), warnings as one line, progress on stderr."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[1]
+LONG = str(ROOT / "data" / "paper_trials_long.csv")
+
+
+def run(*args, cwd=None):
+    exe = Path(sys.executable).with_name("assistme-study")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "assistme_study"]
+    env = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning"}
+    return subprocess.run([*cmd, *args], capture_output=True, text=True, cwd=cwd, env=env,
+                          timeout=300)
+
+
+def _one_error_line(r, needle: str) -> None:
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert needle in lines[0]
+    assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    ((LONG,), "Missing option '--out'"),
+    ((LONG, "--sections", "study,nope"), "unknown section 'nope'"),
+    ((LONG, "--alpha", "-5"), "alpha"),
+    ((LONG, "--compare", "jamovi"), "--compare"),
+    (("missing.csv",), "missing.csv"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, args, needle):
+    out = tmp_path / "r"
+    extra = [] if "--out" in needle else ["--out", str(out)]
+    r = run("report", *args, *extra)
+    _one_error_line(r, needle)
+    assert not out.exists()
+    assert not list(tmp_path.iterdir())
+
+
+def test_incomplete_block_is_a_warning_and_progress_is_on_stderr(tmp_path):
+    src = tmp_path / "study.csv"
+    lines = Path(LONG).read_text().splitlines()
+    src.write_text("\n".join(x for x in lines if x != "4,RB,172,1") + "\n")
+    r = run("report", str(src), "--out", str(tmp_path / "r"), "--metric", "score",
+            "--p-adjust", "holm", "--sensitivity", "0,5")
+    assert r.returncode == 0, r.stderr
+    err = r.stderr.splitlines()
+    assert "report: section 1/1: study" in err
+    assert [x for x in err if x.startswith("warning: incomplete blocks")]
+    assert "Traceback" not in r.stderr
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "the tests use the 3 complete blocks" in md
+    assert "p_adjust = holm" in md
+    assert "wrote" in r.stdout and str(tmp_path / "r") in r.stdout
+
+
+def test_strict_makes_the_incomplete_block_an_error(tmp_path):
+    src = tmp_path / "study.csv"
+    lines = Path(LONG).read_text().splitlines()
+    src.write_text("\n".join(x for x in lines if x != "4,RB,172,1") + "\n")
+    r = run("report", str(src), "--out", str(tmp_path / "r"), "--strict")
+    _one_error_line(r, "--strict")
+    assert not (tmp_path / "r").exists()
