@@ -67,12 +67,19 @@ def test_html_carries_the_notes_and_readable_headings(page):
 def test_html_renders_in_chromium_and_every_image_loads(page, tmp_path):
     html_file = page / "report.html"
     probe = tmp_path / "probe.html"
+    # every image must load and decode completely: drawn on a canvas, its last pixel row is
+    # opaque (the figures have an opaque background; a truncated file leaves it transparent)
     script = ("<script>window.addEventListener('load', () => {"
-              "const imgs = [...document.images];"
-              "const ok = imgs.filter(i => i.complete && i.naturalWidth > 0);"
+              "const imgs = [...document.images]; let ok = 0;"
+              "for (const i of imgs) { if (!(i.complete && i.naturalWidth > 0)) continue;"
+              "const c = document.createElement('canvas'); c.width = i.naturalWidth;"
+              "c.height = i.naturalHeight; const g = c.getContext('2d'); g.drawImage(i, 0, 0);"
+              "const row = g.getImageData(0, c.height - 1, c.width, 1).data;"
+              "let opaque = true; for (let k = 3; k < row.length; k += 4) "
+              "if (row[k] !== 255) { opaque = false; break; } if (opaque) ok++; }"
               "const small = imgs.filter(i => i.getBoundingClientRect().width < 400);"
-              "document.body.setAttribute('data-probe', imgs.length + '/' + ok.length + '/' "
-              "+ small.length);});</script>")
+              "document.body.setAttribute('data-probe', imgs.length + '/' + ok + '/' + "
+              "small.length);});</script>")
     probe.write_text(html_file.read_text(encoding="utf-8").replace("</body>",
                                                                    script + "</body>"),
                      encoding="utf-8")
