@@ -154,7 +154,7 @@ def test_collision_effect_is_stated(reports):
 
 def test_incomplete_block_is_a_note_and_a_statement(reports):
     _, md = reports["incomplete"]
-    assert "1 participant(s) (4) lacked a condition" in md
+    assert "1 participant (4) lacks a condition and was left out listwise" in md
     assert "the tests use the 3 complete blocks" in md
     assert "2/2^3 = 0.25" in md
     assert "4 complete blocks" not in md

@@ -27,6 +27,11 @@ _UNITS = {"score": " s", "time": " s", "collisions": ""}
 _NOUNS = {"score": "score", "time": "completion time", "collisions": "number of collisions"}
 
 
+def _n(n: int, word: str) -> str:
+    """``3 blocks``, ``1 block``."""
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
 def _p(x) -> str:
     return fmt(x, "pvalue")
 
@@ -116,7 +121,7 @@ def metric_statements(res: StudyAnalysis, metric: str) -> list[str]:
             (f.pvalue < LEVEL) != (f.exact_pvalue < LEVEL)):
         out.append(f"For {metric} the chi-square approximation (p = {_p(f.pvalue)}) and the "
                    f"exact permutation p-value ({_p(f.exact_pvalue)}) fall on different "
-                   f"sides of {LEVEL:g}; with {f.n} blocks the exact value is the one to "
+                   f"sides of {LEVEL:g}; with {_n(f.n, 'block')} the exact value is the one to "
                    f"report.")
     same_ranks, tied = _degenerate_pairs(res, metric)
     ph = m.posthoc
@@ -162,12 +167,13 @@ def metric_statements(res: StudyAnalysis, metric: str) -> list[str]:
 
 def _exact_floor(res: StudyAnalysis, metric: str) -> list[str]:
     f = res[metric].friedman
-    if f.exact_pvalue is None or f.n < 1:
+    wide = _wide(res, metric)
+    if f.exact_pvalue is None or f.n < 1 or bool((wide.max(axis=1) == wide.min(axis=1)).all()):
         return []
     floor = math.factorial(f.k) ** (1 - f.n)
     if floor < 1e-3:
         return []
-    return [f"With {f.n} blocks and {f.k} conditions the smallest exact p-value Friedman's "
+    return [f"With {_n(f.n, 'block')} and {f.k} conditions the smallest exact p-value Friedman's "
             f"test can give is ({f.k}!)^(1-{f.n}) = {floor:.4g} (every participant ranking "
             f"the conditions alike); the chi-square p-value is an approximation at this "
             f"size."]
@@ -233,10 +239,11 @@ def study_statements(res: StudyAnalysis, sens: pd.DataFrame | None = None) -> li
     """All the study's sentences, in reading order."""
     out = []
     if res.dropped_participants:
-        out.append(f"{len(res.dropped_participants)} participant(s) "
-                   f"({', '.join(map(str, res.dropped_participants))}) lacked a condition "
-                   f"and were left out listwise; the tests use the {len(res.participants)} "
-                   f"complete blocks.")
+        d = res.dropped_participants
+        out.append(f"{_n(len(d), 'participant')} ({', '.join(map(str, d))}) "
+                   f"{'lacks' if len(d) == 1 else 'lack'} a condition and "
+                   f"{'was' if len(d) == 1 else 'were'} left out listwise; the tests use the "
+                   f"{_n(len(res.participants), 'complete block')}.")
     first = "score" if "score" in res.metrics else next(iter(res.metrics))
     for metric in res.metrics:
         out += metric_statements(res, metric)
