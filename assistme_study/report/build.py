@@ -328,6 +328,7 @@ _STYLE = ("body{font-family:system-ui,sans-serif;max-width:64em;margin:auto;padd
           "td,th{border:1px solid #ccc;padding:2px 6px;font-size:90%;text-align:right}"
           "th{background:#f3f3f3}img{max-width:100%;height:auto}"
           "figure{margin:1em 0}figcaption{font-size:90%;color:#555}"
+          "figure.wide{width:min(96vw,100em);margin-left:50%;transform:translateX(-50%)}"
           ".note{font-size:90%;color:#444;border-left:3px solid #ccc;padding-left:.6em}")
 
 _IMG = re.compile(r'<img\b([^>]*?)\bsrc="([^"]+)"([^>]*)>')

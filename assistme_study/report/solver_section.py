@@ -184,7 +184,8 @@ def solver_section(ctx: ReportContext) -> tuple[str, str]:
                                  "iterations"]]), ""]
     htm = ["<h2>Cost maps (policy iteration)</h2><ul>",
            *[f"<li>{html.escape(t)}</li>" for t in text], "</ul>",
-           *[f'<figure><img src="{html.escape(r)}" alt="{html.escape(ctx.alt[r])}" '
+           *[f'<figure class="{"figure" if "convergence" in r else "wide"}">'
+             f'<img src="{html.escape(r)}" alt="{html.escape(ctx.alt[r])}" '
              f'style="width:100%"><figcaption>{html.escape(ctx.alt[r])}</figcaption>'
              f'</figure>' for r in rel],
            "<h3>The six maps</h3>", html_table(summary),
