@@ -53,6 +53,11 @@ _EXPORTS = {
     "load_pool": "sim",
     # report
     "build_report": "report",
+    # figures: each draws on a matplotlib Axes and returns it
+    "plot_scores": "report.figures", "plot_cost_map": "solver.plots",
+    "plot_policy": "solver.plots", "plot_convergence": "solver.plots",
+    "plot_safety_areas": "control.plots", "plot_threshold_plane": "control.plots",
+    "plot_boundary": "control.plots",
 }
 
 __all__ = ["__version__", *_EXPORTS]
@@ -93,6 +98,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         safety_areas,
         write_controller,
     )
+    from .control.plots import plot_boundary, plot_safety_areas, plot_threshold_plane
     from .errors import (
         AssistmeError,
         AssistmeWarning,
@@ -105,6 +111,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     )
     from .ingest import TrialTable, load_trials, trials_from_frame
     from .report import build_report
+    from .report.figures import plot_scores
     from .scoring import penalised_score, score_table
     from .sim import SimulationResult, load_circuit, load_pool, simulate_study
     from .solver import (
@@ -117,6 +124,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         solve_all,
         write_maps,
     )
+    from .solver.plots import plot_convergence, plot_cost_map, plot_policy
     from .stats import (
         FriedmanResult,
         NormalityResult,
