@@ -62,7 +62,7 @@ def _plot_trajectories(res, path) -> str:
     conds = res.settings["conditions"]
     from matplotlib.patches import Rectangle
 
-    fig = new_figure(figsize=(7.5, 3.0 * len(conds)), layout="constrained")
+    fig = new_figure(figsize=(7.5, 3.0 * len(conds)))
     axes = np.atleast_1d(fig.subplots(len(conds), 1))
     for ax, cond in zip(axes, conds, strict=True):
         for x0, y0, x1, y1 in res.circuit.rects:
@@ -87,7 +87,7 @@ def _plot_trajectories(res, path) -> str:
 def _plot_speed(profiles, path) -> str:
     from .figures import new_figure, save_figure
 
-    fig = new_figure(figsize=(4.2 * len(profiles), 3.4), layout="constrained")
+    fig = new_figure(figsize=(4.2 * len(profiles), 3.4))
     axes = np.atleast_1d(fig.subplots(1, len(profiles)))
     for ax, (name, tab) in zip(axes, profiles.items(), strict=True):
         mids = [np.mean([float(v) for v in s.split("-")]) for s in tab.iloc[:, 0]]
