@@ -44,6 +44,8 @@ _EXPORTS = {
     "LimiterParams": "control", "MapPair": "control", "safety_areas": "control",
     "asc_boundary": "control", "fit_power_boundary": "control", "closed_loop": "control",
     "write_controller": "control",
+    # study planning
+    "power": "power", "PowerResult": "power",
     # report
     "build_report": "report",
 }
@@ -55,7 +57,9 @@ def __getattr__(name: str):
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'assistme_study' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    mod = importlib.import_module(f".{module}", __name__)
+    # a name that is also its module's name (``power``) is that module, made callable there
+    value = mod if name == module else getattr(mod, name)
     globals()[name] = value
     return value
 
@@ -90,6 +94,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         SolverError,
     )
     from .ingest import TrialTable, load_trials, trials_from_frame
+    from .power import PowerResult, power
     from .report import build_report
     from .scoring import penalised_score, score_table
     from .solver import (

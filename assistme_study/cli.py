@@ -290,6 +290,123 @@ def report(data, out, alpha) -> None:
     sys.exit(build_main(["--data", data, "--out", out, "--alpha", str(alpha)]))
 
 
+@cli.command()
+@click.argument("files", nargs=-1, type=click.Path(dir_okay=False))
+@click.option("--participants", default="4,6,8,12,16,24,32", show_default=True,
+              help="Sample sizes to try, comma-separated.")
+@click.option("--studies", type=int, default=2000, show_default=True,
+              help="Simulated studies per sample size.")
+@click.option("--alpha", default="5", show_default=True,
+              help="Seconds added per collision in s = t + alpha*c.")
+@click.option("--metric", default="all", show_default=True,
+              help="score, time, collisions (comma-separated) or all.")
+@click.option("--test", "test", default="all", show_default=True,
+              help="chi2, exact, iman-davenport, conover (comma-separated) or all.")
+@click.option("--level", type=float, default=0.05, show_default=True,
+              help="Significance level: a study rejects when p <= level.")
+@click.option("--seed", type=int, default=1, show_default=True)
+@click.option("--pool", default=None, help="Simulated pool: experienced, impaired or FILE.")
+@click.option("--from", "from_", multiple=True, type=click.Path(dir_okay=False),
+              help="Real study to resample (long, wide or log CSV); more files may follow "
+                   "as arguments (--from data/*.csv).")
+@click.option("--null", "null", is_flag=True,
+              help="Make H0 true (labels permuted within blocks): report each test's size.")
+@click.option("--p-adjust", "p_adjust", type=click.Choice(_P_ADJUST), default="none",
+              show_default=True, help="Adjustment of the Conover pairwise p-values.")
+@click.option("--pairs", default=None, help="Conover pairs, e.g. RB-ASC,NA-ASC (default all).")
+@click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text",
+              show_default=True)
+@click.option("--out", "out", type=click.Path(file_okay=False), default=None,
+              help="Also write power.csv, min_n.csv and power.json into this folder.")
+@click.option("--workers", type=int, default=None,
+              help="Run on a local Dask cluster of N worker processes (needs [dask]).")
+@click.option("--scheduler", default=None, help="Run on an existing Dask cluster "
+                                                "(tcp://HOST:PORT).")
+@click.option("--cache", type=click.Path(file_okay=False), default=None,
+              help="Folder of finished chunks: an interrupted sweep resumes.")
+@click.option("--chunk-size", type=int, default=250, show_default=True,
+              help="Studies per chunk (part of the random streams).")
+@click.option("--timeout", type=float, default=10.0, show_default=True,
+              help="Seconds to wait for the Dask scheduler.")
+@_handle_errors
+def power(files, participants, studies, alpha, metric, test, level, seed, pool, from_, null,
+          p_adjust, pairs, fmt, out, workers, scheduler, cache, chunk_size, timeout) -> None:
+    """Monte Carlo power (or size, with --null): how many participants the next study needs."""
+    from .errors import ParameterError
+    from .power import power as run
+
+    sizes = []
+    for part in participants.split(","):
+        part = part.strip()
+        try:
+            sizes.append(int(part))
+        except ValueError:
+            raise ParameterError(f"participants must be comma-separated whole numbers >= 2, "
+                                 f"got {participants!r}") from None
+    try:
+        a = float(alpha)
+    except ValueError:
+        raise ParameterError(f"alpha must be a number >= 0, got {alpha!r}") from None
+    paths = [*from_, *files]
+    if files and not from_:
+        raise ParameterError("study files given without --from (write --from FILES)")
+    if paths and pool:
+        raise ParameterError("give --from FILES or --pool, not both")
+    if not paths and not pool:
+        raise ParameterError("give --from FILES (resample a real study) or --pool NAME|FILE "
+                             "(simulated participants)")
+    if workers is not None and workers < 1:
+        raise ParameterError(f"--workers must be >= 1, got {workers}")
+    if workers is not None or scheduler:
+        from .power import _dask_available
+
+        if not _dask_available():
+            raise ParameterError("--workers/--scheduler need Dask, which is not installed: "
+                                 "pip install 'assistme_study[dask]'")
+    pair_list = [p.strip() for p in pairs.split(",") if p.strip()] if pairs else None
+    bar = _progress_bar() if sys.stderr.isatty() else None
+    try:
+        res = run(paths or None, pool=pool, participants=sizes, studies=studies, alpha=a,
+                  metrics=metric, tests=test, level=level, seed=seed, null=null,
+                  p_adjust=p_adjust, pairs=pair_list, workers=workers, scheduler=scheduler,
+                  cache=cache, chunk_size=chunk_size, timeout=timeout, progress=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    doc = res.to_dict()
+    if out:
+        from ._io import output_dir, write_csv, write_text
+
+        with output_dir(out) as stage:
+            write_csv(stage / "power.csv", res.rows)
+            write_csv(stage / "min_n.csv", res.min_n)
+            write_text(stage / "power.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    if fmt == "json":
+        click.echo(json.dumps(doc, indent=2, allow_nan=False))
+    else:
+        from .power import format_text
+
+        click.echo(format_text(res))
+
+
+class _progress_bar:  # noqa: N801 - used like a function
+    """A one-line progress bar on stderr (only when stderr is a terminal)."""
+
+    def __init__(self) -> None:
+        self.shown = False
+
+    def __call__(self, done: int, total: int) -> None:
+        width = 30
+        filled = width * done // max(total, 1)
+        click.echo(f"\r  chunks [{'#' * filled}{'.' * (width - filled)}] {done}/{total}",
+                   err=True, nl=False)
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown:
+            click.echo("", err=True)
+
+
 def main(argv=None) -> None:
     """Console-script entry point.
 

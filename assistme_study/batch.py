@@ -1,0 +1,409 @@
+"""Friedman and Durbin-Conover for a whole batch of studies at once.
+
+Every function here takes a ``(studies, participants, conditions)`` array (any leading shape
+``(..., b, k)`` works) and returns, per study, exactly what the single-study functions of
+:mod:`assistme_study.stats` return for that study's ``(b, k)`` block matrix:
+
+* :func:`friedman_batch` — the tie-corrected chi-square and its p-value, Kendall's W, the
+  Iman-Davenport F and its p-value (as :func:`~assistme_study.stats.friedman_arrays`) and the
+  exact permutation p-value (as :func:`~assistme_study.stats.exact_friedman_pvalue`);
+* :func:`conover_batch` — Conover's pairwise t statistics, their two-sided p-values and the
+  adjusted p-values of every ``p_adjust`` method (as
+  :func:`~assistme_study.stats.durbin_conover`).
+
+The blocks are ranked once, with the ranking of :mod:`assistme_study.stats` itself
+(``stats._rank_rows``: doubled average ranks, so a change of its tie rule carries over here).
+
+The exact test at scale
+-----------------------
+Under H0 every block's ranks are exchangeable, so the null distribution of Friedman's statistic
+depends only on ``(b, k)`` and the multiset of the blocks' rank patterns (which blocks have
+which ties), not on the data. :func:`exact_pvalues` groups the studies of a batch by that
+pattern, builds each pattern's null distribution once — by convolving the blocks'
+distributions of (centred, doubled) rank-sum vectors on a dense integer grid — and looks every
+study's p-value up in it. Blocks whose observations are all tied contribute nothing and drop
+out. Distributions are kept in a process-wide cache, so a sweep builds each one once.
+
+Where the grid would exceed ``max_cells`` cells (``(2L+1)^(k-1)`` with ``L`` the largest
+possible centred rank sum; e.g. k = 4 beyond about 20 blocks, k >= 5 beyond about 6 blocks)
+the pattern's null distribution is approximated by ``n_resamples`` seeded Monte Carlo
+permutations, and p = (1 + #{T* >= T}) / (1 + n_resamples), the estimator that
+:func:`~assistme_study.stats.exact_friedman_pvalue` falls back to. The method used is
+returned with the p-values.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+from .stats import _check_p_adjust, _rank_rows
+
+__all__ = ["ranks", "friedman_batch", "conover_batch", "adjust_batch", "exact_pvalues",
+           "null_distribution", "MAX_CELLS", "N_RESAMPLES"]
+
+#: Largest dense grid (cells) used for an exact null distribution.
+MAX_CELLS = 2_000_000
+#: Monte Carlo permutations per tie pattern where the exact grid is too large.
+N_RESAMPLES = 20_000
+
+
+def ranks(values: np.ndarray) -> np.ndarray:
+    """Doubled average ranks within each block (exact integers), as :mod:`.stats` ranks."""
+    return _rank_rows(np.asarray(values, dtype=float))
+
+
+# --------------------------------------------------------------------------------------------
+# Friedman
+# --------------------------------------------------------------------------------------------
+def friedman_batch(values: np.ndarray, *, exact: bool = True, r2: np.ndarray | None = None,
+                   max_cells: int = MAX_CELLS, n_resamples: int = N_RESAMPLES,
+                   seed: int = 0) -> dict[str, np.ndarray]:
+    r"""Friedman's test for every study of a ``(..., b, k)`` batch.
+
+    Returns a dict of arrays of shape ``...``: ``statistic`` (tie-corrected chi-square on
+    k - 1 df), ``pvalue``, ``kendall_w``, ``f_statistic`` and ``f_pvalue`` (Iman-Davenport
+    F on (k - 1, (b - 1)(k - 1)) df), ``all_tied``, ``perfect`` and, with ``exact=True``,
+    ``exact_pvalue`` plus ``exact_method`` (a str: the method of the least exact pattern).
+    The degenerate cases follow :func:`~assistme_study.stats.friedman_arrays`: all tied
+    gives statistic 0 and p 1; Kendall's W = 1 gives F = inf and F's p = 0.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.array([[[1., 2, 3], [1, 3, 2], [2, 1, 3], [1, 2, 3]]])
+    >>> out = friedman_batch(x)
+    >>> float(out["statistic"][0]), round(float(out["exact_pvalue"][0]), 4)
+    (4.5, 0.125)
+    """
+    from scipy import stats
+
+    values = np.asarray(values, dtype=float)
+    b, k = values.shape[-2:]
+    if r2 is None:
+        r2 = ranks(values)
+    R2 = r2.sum(axis=-2)
+    sq = (r2**2).sum(axis=(-2, -1))
+    num = ((R2 - b * (k + 1)) ** 2).sum(axis=-1).astype(float)
+    den = sq - b * k * (k + 1) ** 2
+    all_tied = den == 0
+    chi2 = np.where(all_tied, 0.0, (k - 1) * num / np.where(all_tied, 1, den))
+    p = np.where(all_tied, 1.0, _unique_apply(lambda x: stats.chi2.sf(x, k - 1), chi2))
+    w = chi2 / (b * (k - 1))
+    perfect = (b * sq - (R2**2).sum(axis=-1) == 0) & ~all_tied
+    denom_f = b * (k - 1) - chi2
+    f = np.where(perfect, np.inf, (b - 1) * chi2 / np.where(perfect, 1.0, denom_f))
+    f_p = np.where(perfect, 0.0, _unique_apply(
+        lambda x: stats.f.sf(x, k - 1, (b - 1) * (k - 1)), np.where(perfect, 0.0, f)))
+    if b < 2:
+        f = np.full_like(chi2, np.nan)
+        f_p = np.full_like(chi2, np.nan)
+    out = {"statistic": chi2, "pvalue": p, "kendall_w": w, "f_statistic": f,
+           "f_pvalue": f_p, "all_tied": all_tied, "perfect": perfect}
+    if exact:
+        out["exact_pvalue"], out["exact_method"] = exact_pvalues(
+            values, r2=r2, max_cells=max_cells, n_resamples=n_resamples, seed=seed)
+    return out
+
+
+def _unique_apply(fn, x: np.ndarray) -> np.ndarray:
+    """``fn`` evaluated once per distinct value of ``x`` (rank statistics repeat a lot)."""
+    x = np.asarray(x, dtype=float)
+    if x.size < 64:
+        return np.asarray(fn(x), dtype=float)
+    u, inv = np.unique(x, return_inverse=True)
+    return np.asarray(fn(u), dtype=float)[inv.reshape(x.shape)]
+
+
+# --------------------------------------------------------------------------------------------
+# the exact test: one null distribution per (k, tie pattern)
+# --------------------------------------------------------------------------------------------
+def exact_pvalues(values: np.ndarray, *, r2: np.ndarray | None = None,
+                  max_cells: int = MAX_CELLS, n_resamples: int = N_RESAMPLES,
+                  seed: int = 0) -> tuple[np.ndarray, str]:
+    """Permutation p-values of Friedman's statistic for every study of a batch.
+
+    Returns ``(pvalues, method)``; ``pvalues`` has shape ``values.shape[:-2]`` and ``method``
+    is ``"exact"`` when every pattern's distribution was built exactly, else
+    ``"monte carlo (n_resamples=N, seed=S) for P of Q tie patterns"``.
+    """
+    values = np.asarray(values, dtype=float)
+    b, k = values.shape[-2:]
+    lead = values.shape[:-2]
+    if r2 is None:
+        r2 = ranks(values)
+    r2 = r2.reshape(-1, b, k)
+    S = r2.shape[0]
+    if S == 0:
+        return np.zeros(lead), "exact"
+    T = ((r2.sum(axis=1) - b * (k + 1)) ** 2).sum(axis=-1)   # chi2 increases with T
+    types, tinv, reps = _block_types(r2.reshape(-1, k))
+    base = 2 * k - 1
+    weights = base ** np.arange(k, dtype=np.int64)
+    cent = np.sort(reps, axis=-1) - (k + 1)                   # sorted centred doubled ranks
+    tcode = (cent + (k - 1)) @ weights
+    live = np.flatnonzero(np.any(cent != 0, axis=-1))         # all-tied blocks drop out
+    counts = np.bincount(np.repeat(np.arange(S), b) * len(types) + tinv,
+                         minlength=S * len(types)).reshape(S, len(types))[:, live]
+    if live.size == 0:
+        return np.ones(lead), "exact"
+    if live.size * math.log(b + 1) < math.log(2**62):
+        pkey = counts @ ((b + 1) ** np.arange(live.size, dtype=np.int64))
+        _, first, inv = np.unique(pkey, return_index=True, return_inverse=True)
+        pats = counts[first]
+    else:
+        pats, inv = np.unique(counts, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    order = np.argsort(inv, kind="stable")
+    bounds = np.searchsorted(inv[order], np.arange(len(pats) + 1))
+    keys = [tuple(sorted((int(tcode[t]), int(cnt)) for t, cnt in zip(live, row, strict=True)
+                         if cnt)) for row in pats]
+    opts = (max_cells, n_resamples, seed)
+    missing = [i for i, key in enumerate(keys) if (k, key, *opts) not in _DISTS]
+    if missing:
+        _build_many(k, [cent[t] for t in live], pats[missing], [keys[i] for i in missing],
+                    b, *opts)
+    p = np.empty(S)
+    n_mc = 0
+    for i, key in enumerate(keys):
+        dist = _DISTS[(k, key, *opts)]
+        n_mc += dist.method != "exact"
+        sel = order[bounds[i]:bounds[i + 1]]
+        p[sel] = dist.pvalue(T[sel])
+    method = "exact" if n_mc == 0 else (
+        f"monte carlo (n_resamples={n_resamples}, seed={seed}) for {n_mc} of {len(pats)} "
+        f"tie patterns")
+    return p.reshape(lead), method
+
+
+def _block_types(flat: np.ndarray):
+    """Distinct rank multisets of the blocks ``flat`` (m, k): (keys, inverse, representatives).
+
+    The multiset is keyed by its power sums (sum r^p, p = 2..k, Newton's identities) where
+    they fit in 64 bits, else by the sorted ranks."""
+    m, k = flat.shape
+    span = [k * (2 * k) ** q + 1 for q in range(2, k + 1)]
+    if k <= 2 or math.prod(span) >= 2**62:
+        key = np.sort(flat, axis=-1) @ ((2 * k + 1) ** np.arange(k, dtype=np.int64))
+    else:
+        key = np.zeros(m, dtype=np.int64)
+        mult, pw = 1, flat.copy()
+        for q in range(2, k + 1):
+            pw = pw * flat
+            key += pw.sum(axis=-1) * mult
+            mult *= span[q - 2]
+    types, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    return types, inv.ravel(), flat[first]
+
+
+class NullDistribution:
+    """Null distribution of ``T = sum_j (R2_j - b(k+1))^2`` for one tie pattern.
+
+    ``values`` (sorted distinct T) and ``tail`` (P(T >= values[i]), or the Monte Carlo
+    estimate (1 + #{T* >= t}) / (1 + n)).
+    """
+
+    __slots__ = ("values", "tail", "method", "_mc", "_n")
+
+    def __init__(self, values, tail, method, mc=None, n=0):
+        self.values, self.tail, self.method, self._mc, self._n = values, tail, method, mc, n
+
+    def pvalue(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t)
+        if self._mc is not None:   # sorted resampled T*: count of T* >= t
+            ge = self._n - np.searchsorted(self._mc, t, side="left")
+            return (1.0 + ge) / (1.0 + self._n)
+        idx = np.searchsorted(self.values, t, side="left")
+        out = np.zeros(t.shape)
+        ok = idx < self.values.size
+        out[ok] = self.tail[idx[ok]]
+        return np.minimum(out, 1.0)
+
+
+def _decode(code: int, k: int) -> np.ndarray:
+    base = 2 * k - 1
+    digits = [(code // base**j) % base for j in range(k)]
+    return np.array(digits, dtype=np.int64) - (k - 1)
+
+
+#: Process-wide cache of null distributions: (k, pattern, max_cells, n_resamples, seed) ->
+#: NullDistribution. Bounded: cleared when it exceeds _MAX_CACHED entries.
+_DISTS: dict = {}
+_MAX_CACHED = 20_000
+
+
+def _store(key, dist) -> None:
+    if len(_DISTS) >= _MAX_CACHED:
+        _DISTS.clear()
+    _DISTS[key] = dist
+
+
+def null_distribution(k: int, pattern: tuple[tuple[int, int], ...], *,
+                      max_cells: int = MAX_CELLS, n_resamples: int = N_RESAMPLES,
+                      seed: int = 0) -> NullDistribution:
+    """Null distribution for ``k`` conditions and the blocks ``pattern``: sorted pairs
+    ``(code, count)``, code = the sorted centred doubled ranks of a block type in base 2k-1
+    (all-tied blocks left out); cached."""
+    key = (k, tuple(pattern), max_cells, n_resamples, seed)
+    if key not in _DISTS:
+        vecs = [_decode(c, k) for c, _ in pattern]
+        counts = np.array([[cnt for _, cnt in pattern]], dtype=np.int64)
+        b = int(counts.sum())
+        _build_many(k, vecs, counts, [tuple(pattern)], b, max_cells, n_resamples, seed)
+    return _DISTS[key]
+
+
+def _grid_side(k, vecs, counts) -> tuple[int, int]:
+    L = int(max(sum(int(c) * int(np.abs(v).max()) for v, c in zip(vecs, row, strict=True))
+                for row in counts)) if len(counts) else 0
+    return L, (2 * L + 1) ** max(k - 1, 1)
+
+
+def _build_many(k, vecs, counts, keys, b, max_cells, n_resamples, seed) -> None:
+    """Build the null distributions of several patterns (rows of ``counts`` over the block
+    types ``vecs``) and cache them. Exact ones share their partial convolutions: the
+    patterns are visited in lexicographic order of their counts, so each step extends the
+    previous pattern's grid by the blocks that differ."""
+    counts = np.asarray(counts, dtype=np.int64)
+    feasible = []
+    for i, row in enumerate(counts):
+        _, cells = _grid_side(k, vecs, row[None])
+        if k == 1 or cells > max_cells or not row.any():
+            blocks = [vecs[t] for t, c in enumerate(row) for _ in range(int(c))]
+            dist = (_mc_distribution(k, blocks, n_resamples, seed, keys[i]) if row.any()
+                    else NullDistribution(np.zeros(1, dtype=np.int64), np.ones(1), "exact"))
+            _store((k, keys[i], max_cells, n_resamples, seed), dist)
+        else:
+            feasible.append(i)
+    if not feasible:
+        return
+    sub = counts[feasible]
+    L, _ = _grid_side(k, vecs, sub)
+    dims, side = k - 1, 2 * L + 1
+    arrs = [np.unique(np.array(list(itertools.permutations(v.tolist()))), axis=0)[:, :dims]
+            for v in vecs]
+    grids = np.meshgrid(*[np.arange(side, dtype=np.int64) - L] * dims, indexing="ij")
+    T = sum(g**2 for g in grids) + (-sum(grids)) ** 2
+    t_vals, t_inv = np.unique(T, return_inverse=True)
+    t_inv = t_inv.ravel()
+    base = np.zeros((side,) * dims)
+    base[(L,) * dims] = 1.0
+    n_types = len(vecs)
+    levels = [base] + [None] * n_types     # levels[j + 1] = levels[j] (x) type j ^ cnt[j]
+    cnt = [-1] * n_types
+    for idx in np.lexsort(sub.T[::-1]):
+        row = sub[idx]
+        j = next((t for t in range(n_types) if row[t] != cnt[t]), None)
+        if j is not None:
+            for t in range(j, n_types):
+                start, have = (levels[t + 1], cnt[t]) if (t == j and cnt[t] >= 0) else (
+                    levels[t], 0)
+                P = start
+                for _ in range(int(row[t]) - have):
+                    P = _convolve(P, arrs[t], side)
+                levels[t + 1], cnt[t] = P, int(row[t])
+        mass = np.bincount(t_inv, weights=levels[n_types].ravel(), minlength=t_vals.size)
+        keep = mass > 0
+        vals, mass = t_vals[keep], mass[keep]
+        tail = np.cumsum(mass[::-1])[::-1]
+        _store((k, keys[feasible[idx]], max_cells, n_resamples, seed),
+               NullDistribution(vals, tail, "exact"))
+
+
+def _convolve(P: np.ndarray, arr: np.ndarray, side: int) -> np.ndarray:
+    """Add one block whose (first k-1) centred doubled ranks take the rows of ``arr``,
+    each with probability 1/len(arr). The grid is large enough that no mass leaves it."""
+    new = np.zeros_like(P)
+    for a in arr:
+        dst = tuple(slice(max(0, int(s)), side + min(0, int(s))) for s in a)
+        src = tuple(slice(max(0, -int(s)), side + min(0, -int(s))) for s in a)
+        new[dst] += P[src]
+    new *= 1.0 / arr.shape[0]
+    return new
+
+
+def _mc_distribution(k, blocks, n_resamples, seed, pattern) -> NullDistribution:
+    """Seeded Monte Carlo null distribution (one stream per pattern and seed)."""
+    c = np.stack(blocks)                                        # (m, k)
+    key = [int(x) for pair in pattern for x in pair]
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(k, len(key), *key)))
+    out = np.empty(n_resamples, dtype=np.int64)
+    chunk = max(1, 2_000_000 // c.size)
+    done = 0
+    while done < n_resamples:
+        m = min(chunk, n_resamples - done)
+        order = np.argsort(rng.random((m, *c.shape)), axis=-1)
+        sums = np.take_along_axis(np.broadcast_to(c, (m, *c.shape)), order, axis=-1).sum(1)
+        out[done:done + m] = (sums**2).sum(axis=-1)
+        done += m
+    out.sort()
+    return NullDistribution(None, None, "monte carlo", mc=out, n=n_resamples)
+
+
+# --------------------------------------------------------------------------------------------
+# Durbin-Conover
+# --------------------------------------------------------------------------------------------
+def conover_batch(values: np.ndarray, *, p_adjust: str | None = "none",
+                  r2: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Conover's all-pairs t tests for every study of a ``(..., b, k)`` batch.
+
+    Returns ``statistic``, ``pvalue`` and ``p_adj`` of shape ``(..., k(k-1)/2)`` (pairs in
+    ``itertools.combinations`` order), ``df`` and ``degenerate`` — the numbers of
+    :func:`~assistme_study.stats.durbin_conover` for each study.
+    """
+    from scipy import stats
+
+    method = _check_p_adjust(p_adjust)
+    values = np.asarray(values, dtype=float)
+    b, k = values.shape[-2:]
+    if r2 is None:
+        r2 = ranks(values)
+    R2 = r2.sum(axis=-2).astype(float)
+    den4 = (b * (r2**2).sum(axis=(-2, -1)) - (R2**2).sum(axis=-1)).astype(float)
+    df = (b - 1) * (k - 1)
+    i, j = np.triu_indices(k, 1)
+    diff = np.abs(R2[..., i] - R2[..., j]) / 2.0
+    degenerate = den4 == 0
+    scale = np.sqrt(2.0 * (den4 / 4.0) / max(df, 1))
+    safe = np.where(degenerate, 1.0, scale)[..., None]
+    t = np.where(degenerate[..., None], np.where(diff > 0, np.inf, 0.0), diff / safe)
+    fin = np.where(np.isinf(t), 0.0, t)
+    p = np.where(np.isinf(t), 0.0, _unique_apply(lambda x: 2.0 * stats.t.sf(x, max(df, 1)),
+                                                 fin))
+    return {"statistic": t, "pvalue": p, "p_adj": adjust_batch(p, method, statistic=t, k=k),
+            "df": df, "degenerate": degenerate}
+
+
+def adjust_batch(p: np.ndarray, method: str, *, statistic=None, k: int | None = None):
+    """Adjust the last axis of ``p`` (one family of comparisons per row), as
+    :func:`~assistme_study.stats.adjust_pvalues` does for one family."""
+    from scipy import stats
+
+    method = _check_p_adjust(method)
+    p = np.asarray(p, dtype=float)
+    m = p.shape[-1]
+    if method == "none":
+        return p.copy()
+    if method == "bonferroni":
+        return np.minimum(p * m, 1.0)
+    if method == "single-step":
+        q = np.sqrt(2.0) * np.asarray(statistic, dtype=float)
+        inf = np.isinf(q)
+        return np.where(inf, 0.0, _unique_apply(
+            lambda x: stats.studentized_range.sf(x, k, np.inf), np.where(inf, 0.0, q)))
+    order = np.argsort(p, axis=-1, kind="stable")
+    ps = np.take_along_axis(p, order, axis=-1)
+    if method == "holm":
+        adj = np.maximum.accumulate(ps * np.arange(m, 0, -1), axis=-1)
+    else:  # fdr_bh
+        adj = np.minimum.accumulate((ps * m / np.arange(1, m + 1))[..., ::-1], axis=-1)[..., ::-1]
+    adj = np.minimum(adj, 1.0)
+    out = np.empty_like(adj)
+    np.put_along_axis(out, order, adj, axis=-1)
+    return out
+
+
+def _n_pairs(k: int) -> int:
+    return math.comb(k, 2)
