@@ -314,6 +314,8 @@ def controller_section(ctx: dict) -> str:
 SECTIONS: list[tuple[str, Callable[[dict], str]]] = [
     ("solver", solver_section),
     ("controller", controller_section),
+    ("power", lambda ctx: __import__("assistme_study.power_bench",
+                                     fromlist=["_"]).power_bench_section(ctx)),
 ]
 # ---------------------------------------------------------------------------------------
 

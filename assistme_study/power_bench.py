@@ -1,0 +1,130 @@
+"""``make bench`` section: batched Friedman + Conover, and the default power sweep (issue 14 §2).
+
+* 100,000 studies of 20 participants x 3 conditions through :func:`batch.friedman_batch`
+  (chi-square, Iman-Davenport F, exact p) and :func:`batch.conover_batch`, against a loop
+  over ``pingouin.friedman`` + ``scikit_posthocs.posthoc_conover_friedman`` timed on a subset
+  and scaled up (median seconds per study x 100,000), with the agreement on that subset.
+* The whole default ``power`` sweep (7 sizes x 2000 studies x 3 metrics, every test) in
+  resampling mode on the bundled study, in-process, and on a 2-worker local Dask cluster.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["power_bench_section"]
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "paper_trials_long.csv"
+
+
+def _median(fn, repeats: int):
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), times, out
+
+
+def _baseline_one(v: np.ndarray):
+    import pandas as pd
+    import pingouin as pg
+    import scikit_posthocs as sp
+
+    b, k = v.shape
+    df = pd.DataFrame({"s": np.repeat(np.arange(b), k),
+                       "c": np.tile([f"c{j}" for j in range(k)], b), "y": v.ravel()})
+    f = pg.friedman(df, dv="y", within="c", subject="s")
+    m = sp.posthoc_conover_friedman(df, y_col="y", group_col="c", block_col="s",
+                                    block_id_col="s", melted=True)
+    return float(f["Q"].iloc[0]), m
+
+
+def power_bench_section(ctx: dict) -> str:
+    """Markdown section (see the module docstring)."""
+    from . import batch
+    from .power import power
+
+    quick = ctx.get("quick", False)
+    repeats = 1 if quick else max(3, min(ctx.get("repeats", 5), 5))
+    S = 10_000 if quick else 100_000
+    subset = 20 if quick else 200
+    rng = np.random.default_rng(14)
+    x = rng.normal(size=(S, 20, 3))
+
+    def ours():   # rank once (as the power engine does), then every statistic
+        r2 = batch.ranks(x)
+        return batch.friedman_batch(x, r2=r2), batch.conover_batch(x, r2=r2)
+
+    batch.friedman_batch(x[:10])                           # warm scipy's distributions
+    batch.conover_batch(x[:10])
+    batch._DISTS.clear()                                   # the null distribution is timed
+    t_ours, ours_times, (f, c) = _median(ours, repeats)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _baseline_one(x[0])                                   # warm the imports
+        per = []
+        diff_q = diff_p = 0.0
+        for s in range(subset):
+            t0 = time.perf_counter()
+            q, m = _baseline_one(x[s])
+            per.append(time.perf_counter() - t0)
+            diff_q = max(diff_q, abs(q - float(f["statistic"][s])))
+            i, j = np.triu_indices(3, 1)
+            diff_p = max(diff_p, float(np.max(np.abs(m.to_numpy()[i, j] - c["pvalue"][s]))))
+    t_base = statistics.median(per) * S
+    ratio = t_base / t_ours
+
+    sweep = lambda **kw: power(str(DATA), **kw)  # noqa: E731 - the default sweep
+    batch._DISTS.clear()
+    t_sweep, sweep_times, res = _median(sweep, repeats)
+    lines = [
+        "## Power analysis (issue 14 §2)", "",
+        f"Batched statistics: {S:,} simulated studies of 20 participants x 3 conditions "
+        f"(standard normal, seed 14) through `batch.friedman_batch` (chi-square, "
+        f"Iman-Davenport F, exact p by one null distribution per tie pattern) and "
+        f"`batch.conover_batch`, median of {repeats}. Baseline: a loop over "
+        f"`pingouin.friedman` + `scikit_posthocs.posthoc_conover_friedman` on the first "
+        f"{subset} studies, median seconds per study x {S:,} (the exact p-value is not in "
+        f"the baseline). Target: >= 100x.", "",
+        "| measurement | value |", "|---|---|",
+        f"| batched, {S:,} studies (s, median; runs) | {t_ours:.2f} "
+        f"({', '.join(f'{t:.2f}' for t in ours_times)}) |",
+        f"| loop pingouin + scikit-posthocs, per study (ms, median of {subset}) | "
+        f"{1e3 * statistics.median(per):.1f} |",
+        f"| loop, scaled to {S:,} studies (s) | {t_base:.0f} |",
+        f"| speed-up | {ratio:.0f}x ({'meets' if ratio >= 100 else 'MISSES'} the 100x "
+        f"target) |",
+        f"| max abs difference on the subset: chi-square / Conover p | {diff_q:.1e} / "
+        f"{diff_p:.1e} |", "",
+        f"Default sweep: `assistme-study power --from {DATA.relative_to(DATA.parents[1])}` "
+        f"({len(res.participants)} sizes x {res.studies} studies x {len(res.metrics)} "
+        f"metrics, tests {', '.join(res.tests)}; engine {res.engine}), median of {repeats}. "
+        f"Target: under 20 s on 2 cores.", "",
+        "| measurement | value |", "|---|---|",
+        f"| default sweep, in-process (s, median; runs) | {t_sweep:.2f} "
+        f"({', '.join(f'{t:.2f}' for t in sweep_times)}) — "
+        f"{'meets' if t_sweep < 20 else 'MISSES'} the 20 s target |",
+    ]
+    if not quick:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            lines.append("| default sweep, Dask LocalCluster of 2 workers | (dask not "
+                         "installed) |")
+        else:
+            t0 = time.perf_counter()
+            r2 = power(str(DATA), workers=2)
+            t_dask = time.perf_counter() - t0
+            same = r2.rows.equals(res.rows)
+            lines.append(f"| default sweep, Dask LocalCluster of 2 worker processes, cluster "
+                         f"start included (s, one run) | {t_dask:.2f}; same numbers as "
+                         f"in-process: {'yes' if same else 'NO'} |")
+    lines.append(f"| CPUs visible | {os.cpu_count()} |")
+    return "\n".join([*lines, ""])
