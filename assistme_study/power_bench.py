@@ -81,8 +81,10 @@ def power_bench_section(ctx: dict) -> str:
     t_base = statistics.median(per) * S
     ratio = t_base / t_ours
 
-    sweep = lambda **kw: power(str(DATA), **kw)  # noqa: E731 - the default sweep
-    batch._DISTS.clear()
+    def sweep():   # the default sweep, its null distributions built anew each run
+        batch._DISTS.clear()
+        return power(str(DATA))
+
     t_sweep, sweep_times, res = _median(sweep, repeats)
     lines = [
         "## Power analysis (issue 14 §2)", "",

@@ -1,0 +1,158 @@
+"""Report section: how many participants the next study needs (Monte Carlo power, issue 14).
+
+For the resampled reference study (and the simulated ``impaired`` pool when
+``assistme_study.sim`` is installed): power curves with Wilson intervals, one line per metric
+and test; the table of the smallest n reaching 80% / 90% power with each test's size under H0
+beside it. Every sentence is computed from the results and printed only when it holds.
+"""
+
+from __future__ import annotations
+
+import html
+import os
+
+from .tables import fmt, html_table, markdown_table
+
+__all__ = ["power_section", "STUDIES", "SIZES"]
+
+#: Studies simulated per sample size in the report (seeded: same bytes each run).
+STUDIES = 2000
+SIZES = (4, 6, 8, 12, 16, 24, 32)
+OMNIBUS = ("chi2", "exact", "iman-davenport")
+
+
+def _sources(ctx):
+    """(label, slug, kwargs for power()) of the sources available to this installation."""
+    long_files = [p for p in ctx.data if "wide" not in os.path.basename(p)]
+    out = [("resampled reference study", "resampled", {"trials": long_files})]
+    import importlib.util
+
+    if importlib.util.find_spec("assistme_study.sim") is not None:
+        out.append(("simulated impaired pool", "impaired", {"pool": "impaired"}))
+    return out
+
+
+def _min_n_table(res, size):
+    """min n per (metric, test, pair) with the size under H0 beside it."""
+    import pandas as pd
+
+    rows = []
+    lvl = res.level
+    for (metric, test, pair), g in res.min_n.groupby(["metric", "test", "pair"], sort=False):
+        s = size.rows[(size.rows.metric == metric) & (size.rows.test == test)
+                      & (size.rows.pair == pair)].sort_values("n")
+        n80 = g.loc[g.target == 0.8, "n"].iloc[0]
+        n90 = g.loc[g.target == 0.9, "n"].iloc[0]
+        rows.append({
+            "metric": metric, "test": test, "pair": pair,
+            "n_80": None if pd.isna(n80) else int(n80),
+            "n_90": None if pd.isna(n90) else int(n90),
+            "size_at_smallest_n": float(s["power"].iloc[0]),
+            "size_max": float(s["power"].max()),
+            "n_size_above_level": ", ".join(str(n) for n in s.loc[s.ci_low > lvl, "n"]),
+        })
+    return pd.DataFrame(rows)
+
+
+def _plot(res, path, title):
+    from .figures import new_figure, save_figure
+
+    metrics = list(res.metrics)
+    fig = new_figure(figsize=(4.0 * len(metrics), 3.6))
+    for i, metric in enumerate(metrics):
+        ax = fig.add_subplot(1, len(metrics), i + 1)
+        sub = res.rows[res.rows.metric == metric]
+        for (test, pair), g in sub.groupby(["test", "pair"], sort=False):
+            g = g.sort_values("n")
+            label = test + (f" {pair}" if pair else "")
+            err = [(g["power"] - g["ci_low"]).clip(lower=0),
+                   (g["ci_high"] - g["power"]).clip(lower=0)]        # rounding at 0 and 1
+            ax.errorbar(g["n"], g["power"], yerr=err,
+                        marker="o", ms=3, lw=1, capsize=2, label=label,
+                        ls="-" if not pair else "--")
+        for target in (0.8, 0.9):
+            ax.axhline(target, color="grey", lw=0.6, ls=":")
+        ax.set_xscale("log", base=2)
+        ax.set_xticks(list(res.participants), [str(n) for n in res.participants])
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel("participants n")
+        ax.set_title(metric, fontsize=10)
+        if i == 0:
+            ax.set_ylabel(f"power at level {res.level:g} (Wilson 95%)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6, frameon=False, loc="lower right")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def _sentences(res, table):
+    out = []
+    for metric in res.metrics:
+        parts = []
+        for test in OMNIBUS:
+            row = table[(table.metric == metric) & (table.test == test)]
+            if row.empty:
+                continue
+            n80 = row["n_80"].iloc[0]
+            parts.append(f"{test} {n80}" if n80 is not None else
+                         f"{test} not reached within the sizes tried")
+        con = table[(table.metric == metric) & (table.test == "conover")]
+        if not con.empty:
+            parts += [f"Conover {r.pair} {r.n_80 if r.n_80 is not None else 'not reached'}"
+                      for r in con.itertuples()]
+        if parts:
+            out.append(f"{metric}: smallest n for 80% power: " + "; ".join(parts) + ".")
+    liberal = table[table.n_size_above_level != ""]
+    for (test, pair), g in liberal.groupby(["test", "pair"], sort=False):
+        where = "; ".join(f"{r.metric} at n = {r.n_size_above_level}" for r in g.itertuples())
+        out.append(f"{test}{' ' + pair if pair else ''} rejects a true H0 more often than "
+                   f"the level {res.level:g} (Wilson interval above it): {where}; largest "
+                   f"size {fmt(g.size_max.max())}.")
+    exact = table[table.test == "exact"]
+    if not exact.empty and (exact.n_size_above_level == "").all():
+        out.append(f"The exact test's size is never significantly above the level at the "
+                   f"sizes tried (largest {fmt(exact.size_max.max())}).")
+    out += [f"{n[0].upper()}{n[1:]}." for n in res.notes]
+    return out
+
+
+def power_section(ctx) -> tuple[str, str]:
+    """Power curves and minimum sample sizes; returns (markdown, html)."""
+    from ..errors import AssistmeError
+    from ..power import power
+
+    md = ["## Planning the next study: Monte Carlo power", ""]
+    htm = ["<h2>Planning the next study: Monte Carlo power</h2>"]
+    intro = (f"{STUDIES} simulated studies per sample size n in {', '.join(map(str, SIZES))}, "
+             f"level 0.05, alpha {fmt(ctx.alpha)} s per collision, seed {ctx.seed}; a study "
+             f"rejects when p <= 0.05. The size is the rejection rate when the condition "
+             f"labels are permuted within each participant (H0 true).")
+    md += [intro, ""]
+    htm.append(f"<p>{html.escape(intro)}</p>")
+    for label, slug, kw in _sources(ctx):
+        try:
+            res = power(participants=SIZES, studies=STUDIES, alpha=ctx.alpha, seed=ctx.seed,
+                        **kw)
+            size = power(participants=SIZES, studies=STUDIES, alpha=ctx.alpha,
+                         seed=ctx.seed, null=True, **kw)
+        except AssistmeError as exc:
+            text = f"{label}: not computed ({exc})."
+            md += [f"- {text}", ""]
+            htm.append(f"<p>{html.escape(text)}</p>")
+            continue
+        ctx.table(f"power_{slug}", res.rows)
+        ctx.table(f"power_size_{slug}", size.rows)
+        table = _min_n_table(res, size)
+        ctx.table(f"power_min_n_{slug}", table)
+        fig = ctx.figure(f"power_{slug}.png")
+        _plot(res, fig, f"Power, {res.source}")
+        rel = os.path.relpath(fig, ctx.out)
+        text = _sentences(res, table)
+        md += [f"### {label[0].upper()}{label[1:]}", "", f"Source: {res.source}.", "",
+               *[f"- {t}" for t in text], "", f"![power curves, {label}]({rel})", "",
+               markdown_table(table), ""]
+        htm += [f"<h3>{html.escape(label)}</h3>", f"<p>Source: {html.escape(res.source)}.</p>",
+                "<ul>", *[f"<li>{html.escape(t)}</li>" for t in text], "</ul>",
+                f'<img src="{html.escape(rel)}" width="720">', html_table(table)]
+    return "\n".join(md), "\n".join(htm)
