@@ -306,6 +306,8 @@ def report(data, out, alpha) -> None:
               help="Significance level: a study rejects when p <= level.")
 @click.option("--seed", type=int, default=1, show_default=True)
 @click.option("--pool", default=None, help="Simulated pool: experienced, impaired or FILE.")
+@click.option("--pool-size", type=int, default=2000, show_default=True,
+              help="Participants simulated once for --pool; studies resample them.")
 @click.option("--from", "from_", multiple=True, type=click.Path(dir_okay=False),
               help="Real study to resample (long, wide or log CSV); more files may follow "
                    "as arguments (--from data/*.csv).")
@@ -329,8 +331,9 @@ def report(data, out, alpha) -> None:
 @click.option("--timeout", type=float, default=10.0, show_default=True,
               help="Seconds to wait for the Dask scheduler.")
 @_handle_errors
-def power(files, participants, studies, alpha, metric, test, level, seed, pool, from_, null,
-          p_adjust, pairs, fmt, out, workers, scheduler, cache, chunk_size, timeout) -> None:
+def power(files, participants, studies, alpha, metric, test, level, seed, pool, pool_size,
+          from_, null, p_adjust, pairs, fmt, out, workers, scheduler, cache, chunk_size,
+          timeout) -> None:
     """Monte Carlo power (or size, with --null): how many participants the next study needs."""
     from .errors import ParameterError
     from .power import power as run
@@ -366,8 +369,9 @@ def power(files, participants, studies, alpha, metric, test, level, seed, pool, 
     pair_list = [p.strip() for p in pairs.split(",") if p.strip()] if pairs else None
     bar = _progress_bar() if sys.stderr.isatty() else None
     try:
-        res = run(paths or None, pool=pool, participants=sizes, studies=studies, alpha=a,
-                  metrics=metric, tests=test, level=level, seed=seed, null=null,
+        res = run(paths or None, pool=pool, pool_size=pool_size, participants=sizes,
+                  studies=studies, alpha=a, metrics=metric, tests=test, level=level,
+                  seed=seed, null=null,
                   p_adjust=p_adjust, pairs=pair_list, workers=workers, scheduler=scheduler,
                   cache=cache, chunk_size=chunk_size, timeout=timeout, progress=bar)
     finally:

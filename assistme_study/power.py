@@ -375,7 +375,7 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
           null: bool = False, p_adjust: str | None = "none", pairs=None,
           workers: int | None = None, scheduler: str | None = None, processes: bool = True,
           cache: str | os.PathLike | None = None, chunk_size: int = 250,
-          pool_size: int = 5000, timeout: float = 10.0,
+          pool_size: int = 2000, timeout: float = 10.0,
           progress: Callable[[int, int], None] | None = None) -> PowerResult:
     """Monte Carlo power (or, with ``null=True``, size) of Friedman's and Conover's tests.
 
@@ -415,6 +415,10 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
     chunk_size : int
         Studies per chunk. Part of the random streams: the same seed and chunk size give the
         same numbers.
+    pool_size : int
+        Participants simulated once for ``pool`` (studies resample them).
+    timeout : float
+        Seconds to wait for the Dask scheduler.
     progress : callable(done, total), optional
         Called after each finished chunk.
 
@@ -470,6 +474,8 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
     if (trials is None) == (pool is None):
         raise ParameterError("give either trials (a real study to resample, --from FILES) or "
                              "pool (simulated participants, --pool), not both or neither")
+    if isinstance(pool_size, bool) or not isinstance(pool_size, int) or pool_size < 2:
+        raise ParameterError(f"pool_size must be a whole number >= 2, got {pool_size!r}")
     src = (_trials_source(trials) if pool is None
            else _pool_source(pool, pool_size=pool_size, seed=seed))
     pr = _check_pairs(pairs, src.conditions)

@@ -211,3 +211,28 @@ def test_pool_without_simulator_is_one_clear_error():
         pytest.skip("the simulated pool is installed")
     with pytest.raises(ParameterError, match="simulated participant pool"):
         pw.power(pool="impaired", studies=10)
+
+
+def test_pool_adapter_simulates_once_and_resamples(monkeypatch):
+    # the interface of the simulated pool (issue 13): simulate_study(participants=, seed=,
+    # pool=) -> object with .trials (a TrialTable)
+    import sys
+    import types
+
+    calls = []
+
+    def simulate_study(*, participants, seed, pool):
+        calls.append((participants, seed, pool))
+        rng = np.random.default_rng(seed)
+        blocks = np.stack([100 + rng.normal(size=(participants, 3)) * 5 + [0, 9, 4],
+                           rng.poisson(0.5, size=(participants, 3))], axis=-1)
+        return types.SimpleNamespace(trials=frame_from_blocks(blocks))
+
+    fake = types.ModuleType("assistme_study.sim")
+    fake.simulate_study = simulate_study
+    monkeypatch.setitem(sys.modules, "assistme_study.sim", fake)
+    res = pw.power(pool="impaired", participants=[4, 8], studies=100, pool_size=300, seed=9,
+                   metrics="time", tests="chi2")
+    assert calls == [(300, 9, "impaired")]
+    assert res.source.startswith("simulated pool impaired (300 participants, seed 9)")
+    assert res.rows["power"].iloc[-1] > res.rows["power"].iloc[0]
