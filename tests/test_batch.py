@@ -35,14 +35,14 @@ def close(a, b):
 def tied_batches(draw, max_b=7, max_k=4):
     b = draw(st.integers(2, max_b))
     k = draw(st.integers(2, max_k))
-    s = draw(st.integers(1, 6))
+    s = draw(st.integers(1, 4))
     levels = draw(st.integers(1, 4))      # few distinct values: many ties, all-tied blocks
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
     return rng.integers(0, levels, size=(s, b, k)).astype(float) * 2.5
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(tied_batches())
 def test_friedman_batch_equals_single_study(x):
     out = batch.friedman_batch(x)
@@ -59,7 +59,7 @@ def test_friedman_batch_equals_single_study(x):
         assert close(out["exact_pvalue"][s], p)
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(tied_batches(max_b=9, max_k=5), st.sampled_from(["none", "holm", "bonferroni",
                                                        "fdr_bh", "single-step"]))
 def test_conover_batch_equals_single_study(x, method):

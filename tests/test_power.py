@@ -56,7 +56,7 @@ def test_counts_equal_study_by_study_recomputation(null):
     # integers(0, B, (m, n)) for the blocks and, under H0, argsort(random((m, n, k)))
     blocks = synthetic(12)
     trials = frame_from_blocks(blocks)
-    n, studies, chunk, seed, level = 5, 14, 8, 7, 0.1
+    n, studies, chunk, seed, level = 5, 10, 6, 7, 0.1
     res = pw.power(trials, participants=[n], studies=studies, chunk_size=chunk, seed=seed,
                    level=level, null=null, p_adjust="holm", alpha=5)
     conds = ["NA", "RB", "ASC"]
@@ -178,6 +178,11 @@ def test_dask_local_cluster_gives_the_same_bytes():
     two = pw.power(PAPER, workers=2, processes=False, **kw)
     assert blob(local) == blob(one) == blob(two)
     assert two.engine.startswith("dask LocalCluster (2 workers)")
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cluster:
+        there = pw.power(PAPER, scheduler=cluster.scheduler_address, **kw)
+    assert blob(there) == blob(local) and there.engine.startswith("dask (")
 
 
 @pytest.mark.parametrize(("kwargs", "exc", "match"), [

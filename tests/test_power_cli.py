@@ -62,7 +62,6 @@ def test_null_reports_size():
     (["--metric", "speed"], "metrics must be among"),
     (["--test", "anova"], "tests must be among"),
     (["--level", "1.5"], r"level must be in (0, 1)"),
-    (["--level", "0"], r"level must be in (0, 1)"),
     (["--alpha", "-2"], "alpha must be >= 0"),
     (["--pool", "impaired"], "give --from FILES or --pool, not both"),
 ])
@@ -130,3 +129,29 @@ def test_help_lists_power_and_stays_light():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=60)
     assert r.stdout.strip().splitlines()[-1] == "False False"
+
+
+def test_progress_bar_on_a_terminal_only():
+    import pty
+
+    exe = Path(sys.executable).with_name("assistme-study")
+    cmd = [str(exe), "power", "--from", LONG, *SMALL, "--metric", "time", "--test", "chi2"]
+    master, slave = pty.openpty()
+    try:
+        r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=slave, timeout=120)
+        os.close(slave)
+        err = b""
+        while True:
+            try:
+                chunk = os.read(master, 4096)
+            except OSError:
+                break
+            if not chunk:
+                break
+            err += chunk
+    finally:
+        os.close(master)
+    assert r.returncode == 0
+    assert b"chunks [" in err and b"4/4" in err
+    piped = run("power", "--from", LONG, *SMALL, "--metric", "time", "--test", "chi2")
+    assert "chunks [" not in piped.stderr

@@ -8,13 +8,14 @@ from assistme_study.report import power_section as ps
 from assistme_study.report.build import ReportContext
 
 
-@pytest.fixture
-def section(tmp_path, monkeypatch):
-    monkeypatch.setattr(ps, "STUDIES", 400)
-    monkeypatch.setattr(ps, "SIZES", (4, 12))
-    ctx = ReportContext(out=str(tmp_path), data=["data/paper_trials_long.csv",
-                                                 "data/paper_trials_wide.csv"])
-    md, htm = ps.power_section(ctx)
+@pytest.fixture(scope="module")
+def section(tmp_path_factory):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ps, "STUDIES", 400)
+        mp.setattr(ps, "SIZES", (4, 12))
+        ctx = ReportContext(out=str(tmp_path_factory.mktemp("report")),
+                            data=["data/paper_trials_long.csv", "data/paper_trials_wide.csv"])
+        md, htm = ps.power_section(ctx)
     return ctx, md, htm
 
 
