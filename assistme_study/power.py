@@ -298,8 +298,12 @@ def _run_dask(todo, spec, blocks, done_cb, *, workers, scheduler, processes, tim
                 raise ParameterError(f"scheduler: cannot reach the Dask scheduler at "
                                      f"{scheduler} ({type(exc).__name__}: {exc})") from None
         else:
+            import logging
+
+            # silence_logs: shutdown races (a last heartbeat) are logged as errors otherwise
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                   processes=processes, dashboard_address=None)
+                                   processes=processes, dashboard_address=None,
+                                   silence_logs=logging.CRITICAL)
             client = Client(cluster)
         try:
             data = client.scatter(blocks, broadcast=True)
