@@ -306,6 +306,11 @@ def report(data, out, alpha) -> None:
               help="Significance level: a study rejects when p <= level.")
 @click.option("--seed", type=int, default=1, show_default=True)
 @click.option("--pool", default=None, help="Simulated pool: experienced, impaired or FILE.")
+@click.option("--aggregate", default=None,
+              help="Combine several trials per participant x condition of --from files "
+                   "(as in analyse).")
+@click.option("--conditions", default=None,
+              help="Comma-separated condition order, e.g. NA,RB,ASC (default: order seen).")
 @click.option("--pool-size", type=int, default=2000, show_default=True,
               help="Participants simulated once for --pool; studies resample them.")
 @click.option("--from", "from_", multiple=True, type=click.Path(dir_okay=False),
@@ -331,9 +336,9 @@ def report(data, out, alpha) -> None:
 @click.option("--timeout", type=float, default=10.0, show_default=True,
               help="Seconds to wait for the Dask scheduler.")
 @_handle_errors
-def power(files, participants, studies, alpha, metric, test, level, seed, pool, pool_size,
-          from_, null, p_adjust, pairs, fmt, out, workers, scheduler, cache, chunk_size,
-          timeout) -> None:
+def power(files, participants, studies, alpha, metric, test, level, seed, pool, aggregate,
+          conditions, pool_size, from_, null, p_adjust, pairs, fmt, out, workers, scheduler,
+          cache, chunk_size, timeout) -> None:
     """Monte Carlo power (or size, with --null): how many participants the next study needs."""
     from .errors import ParameterError
     from .power import power as run
@@ -346,10 +351,7 @@ def power(files, participants, studies, alpha, metric, test, level, seed, pool, 
         except ValueError:
             raise ParameterError(f"participants must be comma-separated whole numbers >= 2, "
                                  f"got {participants!r}") from None
-    try:
-        a = float(alpha)
-    except ValueError:
-        raise ParameterError(f"alpha must be a number >= 0, got {alpha!r}") from None
+    a, agg, conds, _ = _parse_study(alpha, aggregate, conditions, "0")
     paths = [*from_, *files]
     if files and not from_:
         raise ParameterError("study files given without --from (write --from FILES)")
@@ -369,11 +371,16 @@ def power(files, participants, studies, alpha, metric, test, level, seed, pool, 
     pair_list = [p.strip() for p in pairs.split(",") if p.strip()] if pairs else None
     bar = _progress_bar() if sys.stderr.isatty() else None
     try:
-        res = run(paths or None, pool=pool, pool_size=pool_size, participants=sizes,
+        source = None
+        if paths:
+            from .ingest import load_trials
+
+            source = load_trials(paths, aggregate=agg, conditions=conds)
+        res = run(source, pool=pool, pool_size=pool_size, participants=sizes,
                   studies=studies, alpha=a, metrics=metric, tests=test, level=level,
-                  seed=seed, null=null,
-                  p_adjust=p_adjust, pairs=pair_list, workers=workers, scheduler=scheduler,
-                  cache=cache, chunk_size=chunk_size, timeout=timeout, progress=bar)
+                  seed=seed, null=null, p_adjust=p_adjust, pairs=pair_list, workers=workers,
+                  scheduler=scheduler, cache=cache, chunk_size=chunk_size, timeout=timeout,
+                  progress=bar)
     finally:
         if bar is not None:
             bar.close()

@@ -155,3 +155,16 @@ def test_progress_bar_on_a_terminal_only():
     assert b"chunks [" in err and b"4/4" in err
     piped = run("power", "--from", LONG, *SMALL, "--metric", "time", "--test", "chi2")
     assert "chunks [" not in piped.stderr
+
+
+def test_from_several_files_with_aggregate():
+    # data/ holds the same study twice (long and wide): as for analyse, name the aggregation
+    files = [LONG, str(ROOT / "data" / "paper_trials_wide.csv")]
+    dup = run("power", "--from", *files, *SMALL)
+    assert dup.returncode == 2 and "--aggregate" in dup.stderr
+    r = run("power", "--from", *files, "--aggregate", "mean", *SMALL, "--format", "json",
+            "--metric", "time", "--test", "chi2")
+    single = run("power", "--from", LONG, *SMALL, "--format", "json", "--metric", "time",
+                 "--test", "chi2")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["rows"] == json.loads(single.stdout)["rows"]
