@@ -69,8 +69,10 @@ class PowerResult:
 
     ``rows``: one row per ``n, metric, test, pair`` with ``studies, rejections, power,
     ci_low, ci_high`` (Wilson 95%); ``pair`` is ``"A-B"`` for Conover rows, empty otherwise.
-    ``min_n``: ``metric, test, pair, target, n`` (``n`` None: not reached within the sizes
-    tried). Under ``null=True`` ``power`` is the rejection rate under H0 (the size).
+    ``min_n``: ``metric, test, pair, target, n`` (the smallest size tried whose estimated
+    power reaches the target; None: not reached within the sizes tried) and ``n_confident``
+    (the smallest whose Wilson interval lies at or above the target). Under ``null=True``
+    ``power`` is the rejection rate under H0 (the size).
     """
 
     rows: pd.DataFrame
@@ -101,6 +103,7 @@ class PowerResult:
         import pandas as pd
 
         mins = [{**r, "n": None if pd.isna(r["n"]) else int(r["n"]),
+                 "n_confident": None if pd.isna(r["n_confident"]) else int(r["n_confident"]),
                  "pair": r["pair"] or None}
                 for r in self.min_n.to_dict(orient="records")]
         return {"level": self.level, "alpha": self.alpha, "tests": list(self.tests),
@@ -364,8 +367,12 @@ def _check_pairs(pairs, conditions) -> list[tuple[int, int, str]]:
                 for idx, (i, j) in enumerate(all_pairs)]
     out = []
     for p in pairs:
-        a, b = (p.split("-", 1) if isinstance(p, str) else p) if p else (None, None)
-        key = (a, b) if (a, b) in labels else (b, a)
+        if isinstance(p, str):   # labels may hold '-': try every split
+            cands = [(p[:i], p[i + 1:]) for i, ch in enumerate(p) if ch == "-"]
+        else:
+            cands = [tuple(p)] if p is not None and len(p) == 2 else []
+        cands += [(b, a) for a, b in cands]
+        key = next((c for c in cands if c in labels), None)
         if key not in labels:
             raise ParameterError(f"pairs: {p!r} is not a pair of the conditions "
                                  f"{', '.join(conditions)} (write A-B)")
@@ -436,7 +443,8 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
     exact p-value comes from each tie pattern's null distribution, built once and looked up
     (:func:`assistme_study.batch.exact_pvalues`, which names any Monte Carlo fallback). The
     interval is Wilson's 95% score interval on the rejection count. The minimum n is the
-    smallest size tried whose estimated power reaches the target.
+    smallest size tried whose estimated power reaches the target (``n_confident``: whose
+    interval's lower end does).
 
     Examples
     --------
@@ -544,10 +552,14 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
         g = g.sort_values("n")
         for target in TARGETS:
             hit = g.loc[g["power"] >= target, "n"]
+            sure = g.loc[g["ci_low"] >= target, "n"]
             mins.append({"metric": metric, "test": test, "pair": pair, "target": target,
-                         "n": int(hit.iloc[0]) if len(hit) else None})
-    min_frame = pd.DataFrame(mins, columns=["metric", "test", "pair", "target", "n"])
-    min_frame["n"] = min_frame["n"].astype("Int64")
+                         "n": int(hit.iloc[0]) if len(hit) else None,
+                         "n_confident": int(sure.iloc[0]) if len(sure) else None})
+    min_frame = pd.DataFrame(mins, columns=["metric", "test", "pair", "target", "n",
+                                            "n_confident"])
+    for col in ("n", "n_confident"):
+        min_frame[col] = min_frame[col].astype("Int64")
     notes = _notes(src, mets, a, exact_method, null)
     return PowerResult(rows=frame, min_n=min_frame, level=lvl, alpha=a, tests=tsts,
                        metrics=mets, participants=sizes, studies=studies, seed=seed,
@@ -629,8 +641,11 @@ def format_text(res: PowerResult) -> str:
         for (metric, test, pair), g in res.min_n.groupby(["metric", "test", "pair"],
                                                          sort=False):
             parts = []
-            for t, n in zip(g["target"], g["n"], strict=True):
+            for t, n, sure in zip(g["target"], g["n"], g["n_confident"], strict=True):
                 got = "not reached within the sizes tried" if pd.isna(n) else str(n)
+                if not pd.isna(n) and sure != n:
+                    got += (" (interval above the target: not within the sizes tried)"
+                            if pd.isna(sure) else f" (interval above the target: {sure})")
                 parts.append(f"{t:.0%}: {got}")
             label = f"{metric} {test}" + (f" {pair}" if pair else "")
             lines.append(f"  {label}: " + "; ".join(parts))

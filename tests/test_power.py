@@ -114,6 +114,8 @@ def test_power_monotone_effect_and_min_n():
     for r in res.min_n.itertuples():
         reached = res.rows.loc[res.rows["power"] >= r.target, "n"]
         assert (pd.isna(r.n) and reached.empty) or r.n == reached.min()
+        sure = res.rows.loc[res.rows["ci_low"] >= r.target, "n"]
+        assert (pd.isna(r.n_confident) and sure.empty) or r.n_confident == sure.min()
 
 
 def test_sizes_are_independent_of_the_other_sizes_in_the_sweep():
@@ -241,3 +243,10 @@ def test_pool_adapter_simulates_once_and_resamples(monkeypatch):
     assert calls == [(300, 9, "impaired")]
     assert res.source.startswith("simulated pool impaired (300 participants, seed 9)")
     assert res.rows["power"].iloc[-1] > res.rows["power"].iloc[0]
+
+
+def test_pairs_with_hyphenated_labels():
+    trials = frame_from_blocks(synthetic(8), conds=("NA", "ASC-2D", "RB"))
+    res = pw.power(trials, participants=[4], studies=20, tests="conover", metrics="time",
+                   pairs=["ASC-2D-NA", "RB-ASC-2D"])
+    assert res.rows["pair"].tolist() == ["NA-ASC-2D", "ASC-2D-RB"]

@@ -33,7 +33,8 @@ def _sources(ctx):
 
 
 def _min_n_table(res, size):
-    """min n per (metric, test, pair) with the size under H0 beside it."""
+    """min n per (metric, test, pair) with the size under H0 beside it (``n_80``: estimated
+    power >= 0.8; ``n_80_interval``: the Wilson interval's lower end >= 0.8)."""
     import pandas as pd
 
     rows = []
@@ -41,12 +42,14 @@ def _min_n_table(res, size):
     for (metric, test, pair), g in res.min_n.groupby(["metric", "test", "pair"], sort=False):
         s = size.rows[(size.rows.metric == metric) & (size.rows.test == test)
                       & (size.rows.pair == pair)].sort_values("n")
-        n80 = g.loc[g.target == 0.8, "n"].iloc[0]
-        n90 = g.loc[g.target == 0.9, "n"].iloc[0]
+        def pick(target, col, g=g):
+            v = g.loc[g.target == target, col].iloc[0]
+            return None if pd.isna(v) else int(v)
+
         rows.append({
             "metric": metric, "test": test, "pair": pair,
-            "n_80": None if pd.isna(n80) else int(n80),
-            "n_90": None if pd.isna(n90) else int(n90),
+            "n_80": pick(0.8, "n"), "n_80_interval": pick(0.8, "n_confident"),
+            "n_90": pick(0.9, "n"), "n_90_interval": pick(0.9, "n_confident"),
             "size_at_smallest_n": float(s["power"].iloc[0]),
             "size_max": float(s["power"].max()),
             "n_size_above_level": ", ".join(str(n) for n in s.loc[s.ci_low > lvl, "n"]),
