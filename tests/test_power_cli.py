@@ -40,6 +40,7 @@ def test_json_output_and_out_folder(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == [
         ".assistme-study-outputs.json", "min_n.csv", "power.csv", "power.json"]
     assert json.loads((out / "power.json").read_text()) == d
+    assert r.stderr == ""                                  # no progress bar into a pipe
 
 
 def test_text_output_names_min_n():
@@ -153,8 +154,6 @@ def test_progress_bar_on_a_terminal_only():
         os.close(master)
     assert r.returncode == 0
     assert b"chunks [" in err and b"4/4" in err
-    piped = run("power", "--from", LONG, *SMALL, "--metric", "time", "--test", "chi2")
-    assert "chunks [" not in piped.stderr
 
 
 def test_from_several_files_with_aggregate():
@@ -164,7 +163,9 @@ def test_from_several_files_with_aggregate():
     assert dup.returncode == 2 and "--aggregate" in dup.stderr
     r = run("power", "--from", *files, "--aggregate", "mean", *SMALL, "--format", "json",
             "--metric", "time", "--test", "chi2")
-    single = run("power", "--from", LONG, *SMALL, "--format", "json", "--metric", "time",
-                 "--test", "chi2")
+    from assistme_study.power import power
+
+    single = power(LONG, participants=[4, 6], studies=40, chunk_size=20, metrics="time",
+                   tests="chi2")
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["rows"] == json.loads(single.stdout)["rows"]
+    assert json.loads(r.stdout)["rows"] == single.to_dict()["rows"]
