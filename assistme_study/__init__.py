@@ -51,6 +51,8 @@ _EXPORTS = {
     # simulation
     "simulate_study": "sim", "SimulationResult": "sim", "load_circuit": "sim",
     "load_pool": "sim",
+    # study planning
+    "power": "power", "PowerResult": "power",
     # report
     "build_report": "report",
     # figures: each draws on a matplotlib Axes and returns it
@@ -67,7 +69,9 @@ def __getattr__(name: str):
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'assistme_study' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    mod = importlib.import_module(f".{module}", __name__)
+    # a name that is also its module's name (``power``) is that module, made callable there
+    value = mod if name == module else getattr(mod, name)
     globals()[name] = value
     return value
 
@@ -110,6 +114,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         SolverError,
     )
     from .ingest import TrialTable, load_trials, trials_from_frame
+    from .power import PowerResult, power
     from .report import build_report
     from .report.figures import plot_scores
     from .scoring import penalised_score, score_table

@@ -317,6 +317,8 @@ SECTIONS: list[tuple[str, Callable[[dict], str]]] = [
     ("controller", controller_section),
     ("simulation", lambda ctx: importlib.import_module("assistme_study.sim.bench")
      .simulation_section(ctx)),  # issue 13
+    ("power", lambda ctx: importlib.import_module("assistme_study.power_bench")
+     .power_bench_section(ctx)),  # issue 14
 ]
 from assistme_study.stats_bench import stats_section  # noqa: E402 - issue 9 (statistics)
 
