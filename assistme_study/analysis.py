@@ -225,6 +225,9 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
     >>> round(res["collisions"].friedman.kendall_w, 3)
     0.375
     """
+    from .ingest import _is_frame, load_trials
+    if _is_frame(trials):  # a DataFrame: read with the CSV path's rules
+        trials = load_trials(trials)
     a = check_alpha(alpha)
     names = _check_metrics(metrics)
     method = _check_p_adjust(p_adjust)

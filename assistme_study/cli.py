@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import sys
 import warnings
 
@@ -127,6 +128,10 @@ def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
     alphas = _floats(sensitivity, "--sensitivity")
     if not alphas:
         raise ParameterError(f"--sensitivity needs at least one alpha, got {sensitivity!r}")
+    for x in alphas:
+        if not (math.isfinite(x) and x >= 0):
+            raise ParameterError(f"--sensitivity: every alpha must be a finite number >= 0, "
+                                 f"got {x:g} in {sensitivity!r}")
     return a, agg, conds, alphas
 
 
@@ -147,6 +152,11 @@ def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outli
 
     a, agg, conds, alphas = _parse_study(alpha, aggregate, conditions, sensitivity)
     trials = load_trials(list(files), aggregate=agg, conditions=conds)
+    if len(trials.conditions) < 2:
+        from .errors import DataError
+
+        raise DataError(f"{', '.join(files)}: only one condition "
+                        f"({', '.join(trials.conditions)}); the analysis compares at least 2")
     res = run(trials, alpha=a, metrics=metric, p_adjust=p_adjust, strict=strict,
               outlier_rule=outlier_rule, seed=seed)
     sens = None
@@ -184,25 +194,32 @@ def _print_text(res, sens) -> None:
             self.quiet = True
             raise BrokenPipeError
 
+    from rich.text import Text
+
+    # labels and notes come from the data: printed literally (a label '[/x]' or '[bold]B'
+    # is text, not console markup), so every string goes in as a Text
     console = _Console(width=None if sys.stdout.isatty() else 140, highlight=False,
                        soft_wrap=False)
-    console.print(f"[bold]Study analysis[/bold]: alpha = {fmt(res.alpha)} s per collision; "
-                  f"conditions {', '.join(res.conditions)}; {len(res.participants)} "
-                  f"participants")
+    head = Text("Study analysis", style="bold")
+    head.append(f": alpha = {fmt(res.alpha)} s per collision; conditions "
+                f"{', '.join(res.conditions)}; {len(res.participants)} participants")
+    console.print(head)
     if res.dropped_participants:
-        console.print(f"dropped (incomplete blocks): {', '.join(res.dropped_participants)}")
+        console.print(Text(f"dropped (incomplete blocks): "
+                           f"{', '.join(res.dropped_participants)}"))
     sections = [*analysis_text_tables(res), ("score: sensitivity to alpha", sens, [])]
     for title, frame, notes in sections:
-        table = Table(title=title, title_justify="left", show_edge=False, pad_edge=False)
+        table = Table(title=Text(title), title_justify="left", show_edge=False,
+                      pad_edge=False)
         for col in frame.columns:
-            table.add_column(str(col), justify="left" if col in ("condition", "a", "b",
-                                                                  "exact_method") else "right")
+            table.add_column(Text(str(col)), justify="left" if col in (
+                "condition", "a", "b", "exact_method") else "right")
         for row in frame.to_dict(orient="records"):
-            table.add_row(*[fmt(row[c], c, row=row) for c in frame.columns])
+            table.add_row(*[Text(fmt(row[c], c, row=row)) for c in frame.columns])
         console.print()
         console.print(table)
         for n in notes:
-            console.print(f"  note: {n}")
+            console.print(Text(f"  note: {n}"))
 
 
 @cli.command()

@@ -26,7 +26,8 @@ import io
 import math
 import os
 import re
-from collections.abc import Iterable, Mapping, Sequence
+import sys
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -162,14 +163,11 @@ def _read_rows(path: str) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
         raise DataError(f"{path}: file is empty")
     first = text.lstrip("\r\n").splitlines()[0]
     delim = max((",", ";", "\t"), key=first.count)
-    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delim)
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delim, strict=True)
     header: list[str] | None = None
     header_line = 1
     rows: list[tuple[int, list[str]]] = []
-    start = 1
-    for cells in reader:
-        line = start
-        start = reader.line_num + 1
+    for line, cells in _csv_rows(path, reader):
         cells = [c.strip() for c in cells]
         if not any(cells):
             continue
@@ -191,6 +189,31 @@ def _read_rows(path: str) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
     if not rows:
         raise DataError(f"{path}: file is empty (a header but no data rows)")
     return header, header_line, rows
+
+
+def _csv_rows(path: str, reader) -> Iterator[tuple[int, list[str]]]:
+    """(first line, cells) of each record; a malformed one is a DataError naming its line."""
+    start = 1
+    while True:
+        try:
+            cells = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            msg = str(exc)
+            if "field larger than field limit" in msg:
+                why = (f"a field longer than {csv.field_size_limit():,} characters (a quote "
+                       f"that is never closed?)")
+            elif "unexpected end of data" in msg or "EOF" in msg:
+                why = "a quoted field starts here and is never closed (a stray '\"'?)"
+            elif "expected after" in msg:
+                why = (f"malformed quoting ({msg}): a quoted field must end with '\"' "
+                       f"followed by the delimiter; write a literal quote as '\"\"'")
+            else:
+                why = f"malformed CSV ({msg})"
+            raise DataError(f"{path}:{start}: {why}") from None
+        yield start, cells
+        start = reader.line_num + 1
 
 
 def _number(path: str, line: int, col: str, text: str, *, what: str) -> float:
@@ -361,17 +384,39 @@ def _read_log(path, hloc, header, rows, cols) -> list[_Raw]:
     ]
 
 
-def _read_file(path: str) -> tuple[str, list[_Raw]]:
+def _read_file(path: str) -> tuple[str, list[_Raw], list[str]]:
     header, header_line, rows = _read_rows(path)
-    hloc = f"{path}:{header_line}"
-    if len(header) >= 2 and _fold(header[0]) in _ALIASES["participant"] and not (
-            set(map(_fold, header[1:])) & set(_LOOKUP)):
-        return "wide", _read_wide(path, hloc, header, rows)
+    return _parse(path, f"{path}:{header_line}", header, rows)
+
+
+def _is_wide(header: Sequence[str], rows: list[tuple[Any, list[str]]]) -> bool:
+    """A participant column, then conditions: no other known column name, or (when a
+    condition is called like a column, ``T`` say) no condition column and 'T (C)' cells."""
+    if len(header) < 2 or _fold(header[0]) not in _ALIASES["participant"]:
+        return False
+    names = [_LOOKUP.get(_fold(h)) for h in header[1:]]
+    if not any(names):
+        return True
+    if "condition" in names:
+        return False
+    cells = [c for _, row in rows[:1] for c in row[1:] if c]
+    return bool(cells) and all(_WIDE_CELL.match(c) for c in cells)
+
+
+def _parse(path: str, hloc: str, header: Sequence[str],
+           rows: list[tuple[Any, list[str]]]) -> tuple[str, list[_Raw], list[str]]:
+    """Format, trials and the conditions in the order the source gives them."""
+    if _is_wide(header, rows):
+        raws = _read_wide(path, hloc, header, rows)
+        present = {r.condition for r in raws}
+        return "wide", raws, [c for c in header[1:] if c in present]
     cols = _map_header(hloc, header)
     if "condition" in cols or "t_s" in cols or "contact" in cols:
         if "t_s" in cols or "contact" in cols:
-            return "log", _read_log(path, hloc, header, rows, cols)
-        return "long", _read_long(path, hloc, header, rows, cols)
+            raws = _read_log(path, hloc, header, rows, cols)
+            return "log", raws, [r.condition for r in raws]
+        raws = _read_long(path, hloc, header, rows, cols)
+        return "long", raws, [r.condition for r in raws]
     if "time_s" in cols or "collisions" in cols:
         _require(hloc, header, cols, ("participant", "condition", "time_s", "collisions"),
                  "long")
@@ -380,6 +425,69 @@ def _read_file(path: str) -> tuple[str, list[_Raw]]:
         f"(participant, condition, time_s, collisions), wide (participant, one column per "
         f"condition with 'TIME (COLLISIONS)' cells) or log (participant, condition, trial, "
         f"t_s, contact)")
+
+
+def _is_frame(obj) -> bool:
+    pd = sys.modules.get("pandas")
+    return pd is not None and isinstance(obj, pd.DataFrame)
+
+
+def _frame_cell(value) -> str:
+    """A DataFrame cell as the text a CSV file would hold (a missing value: empty)."""
+    if value is None:
+        return ""
+    if isinstance(value, float) and math.isnan(value):
+        return ""
+    try:
+        import pandas as pd
+
+        if value is pd.NA or value is pd.NaT:
+            return ""
+    except ImportError:  # pragma: no cover
+        pass
+    return str(value).strip()
+
+
+_NA_HINT = ("pandas reads the label 'NA' (no assistance) as a missing value: read the file "
+            "with pd.read_csv(path, keep_default_na=False), or pass its path to "
+            "am.load_trials")
+
+
+def _frame_rows(frame: pd.DataFrame, name: str, labels: Mapping[int, str] | None = None
+                ) -> tuple[list[str], list[tuple[str, list[str]]]]:
+    """Header and (\"row N\", cells) of a DataFrame, with the CSV path's cell rules.
+
+    A missing value (NaN, None) in a label column (participant, condition, trial; the first
+    column of a wide table) is an error naming the row, never the label ``'nan'``.
+    """
+    header = [str(c).strip() for c in frame.columns]
+    if labels is None:  # label columns -> their role
+        labels = {i: _LOOKUP.get(_fold(h)) for i, h in enumerate(header)
+                  if i == 0 or _LOOKUP.get(_fold(h)) in ("participant", "condition", "trial")}
+    rows: list[tuple[str, list[str]]] = []
+    for i, rec in enumerate(frame.itertuples(index=False, name=None)):
+        cells = [_frame_cell(v) for v in rec]
+        if not any(cells):
+            continue  # a blank row, skipped as in a file
+        for j, role in labels.items():
+            if not cells[j]:
+                why = {"condition": f"; {_NA_HINT}",
+                       "participant": ": a trial without a participant belongs to no block"}
+                raise DataError(f"{name}:row {i}: column '{header[j]}': missing label "
+                                f"({rec[j]!r}){why.get(role, '')}")
+        rows.append((f"row {i}", cells))
+    if not rows:
+        raise DataError(f"{name}: no rows")
+    return header, rows
+
+
+def _frame_input(frame: pd.DataFrame) -> pd.DataFrame:
+    if frame.index.name is not None or getattr(frame.index, "nlevels", 1) > 1:
+        frame = frame.reset_index()  # a participant index becomes the first column
+    if frame.columns.duplicated().any():
+        dup = sorted({str(c) for c in frame.columns[frame.columns.duplicated()]})
+        raise DataError(f"<frame>: duplicate column name(s) {', '.join(dup)}")
+    return frame
 
 
 # --------------------------------------------------------------------------------------------
@@ -406,8 +514,13 @@ def _check_aggregate(aggregate) -> dict[str, str] | None:
     return rule
 
 
-def _match_conditions(raws: list[_Raw], conditions: Sequence[str] | None) -> tuple[str, ...]:
-    """Canonical labels: given ones (matched case-insensitively) or the first spelling seen."""
+def _match_conditions(raws: list[_Raw], conditions: Sequence[str] | None,
+                      order: Sequence[str] | None = None) -> tuple[str, ...]:
+    """Canonical labels: given ones (matched case-insensitively) or the first spelling seen.
+
+    ``order``: the labels in the order the sources give them (a wide table's header, a long
+    table's rows); default the order of ``raws``.
+    """
     if conditions is not None:
         if isinstance(conditions, str):
             conditions = [c.strip() for c in conditions.split(",")]
@@ -424,16 +537,16 @@ def _match_conditions(raws: list[_Raw], conditions: Sequence[str] | None) -> tup
                                 f"conditions given ({', '.join(conditions)})")
         return tuple(conditions)
     seen: dict[str, str] = {}
-    for r in raws:
-        seen.setdefault(r.condition.casefold(), r.condition)
+    for c in (order if order is not None else [r.condition for r in raws]):
+        seen.setdefault(c.casefold(), c)
     return tuple(seen.values())
 
 
 def _assemble(raws: list[_Raw], *, conditions, aggregate, sources, formats,
-              notes=()) -> TrialTable:
+              notes=(), order=None) -> TrialTable:
     import pandas as pd
 
-    conds = _match_conditions(raws, conditions)
+    conds = _match_conditions(raws, conditions, order)
     canon = {c.casefold(): c for c in conds}
     rule = _check_aggregate(aggregate)
     participants: dict[str, None] = {}
@@ -500,16 +613,19 @@ def _agg(values: list[float], how: str) -> float:
     return values[-1]
 
 
-def load_trials(paths: str | os.PathLike | Iterable[str | os.PathLike], *,
+def load_trials(paths: str | os.PathLike | Iterable[str | os.PathLike] | pd.DataFrame, *,
                 aggregate: str | Mapping[str, str] | None = None,
                 conditions: Sequence[str] | None = None) -> TrialTable:
     """Read one or several trial files into a validated :class:`TrialTable`.
 
     Parameters
     ----------
-    paths : path or iterable of paths
+    paths : path, iterable of paths, or pandas.DataFrame
         CSV files in the long, wide or log format (detected per file from its header; the
         delimiter ``,``, ``;`` or tab is detected too). Several files are concatenated.
+        A DataFrame is read with the same rules, its columns as the header (messages name
+        ``<frame>:row N``, N the 0-based position); a missing value in a label column is an
+        error naming the row, never the label ``'nan'``.
     aggregate : {'mean', 'median', 'sum', 'min', 'max', 'first', 'last'} or dict, optional
         How to combine several trials of one participant x condition, for time and collisions
         alike, or per column as ``{"time_s": "mean", "collisions": "sum"}``. ``None`` (default)
@@ -517,7 +633,8 @@ def load_trials(paths: str | os.PathLike | Iterable[str | os.PathLike], *,
         time and mean collisions, so the penalised score is the mean of the per-trial scores.
     conditions : sequence of str, optional
         Condition labels in the order to analyse them (matched case-insensitively; the given
-        spelling is used). Default: the order first seen, spelled as first seen.
+        spelling is used). Default: the order the sources give (a wide table's header, a long
+        table's rows), spelled as first seen.
 
     Returns
     -------
@@ -526,10 +643,13 @@ def load_trials(paths: str | os.PathLike | Iterable[str | os.PathLike], *,
     Raises
     ------
     DataError
-        A missing, empty or unreadable file; an unknown format; a missing required column; a
-        non-numeric or negative time; negative or non-integer collisions; a malformed
-        ``T (C)`` cell; duplicate participant x condition rows without ``aggregate``. The
-        message names the file, the line and the column.
+        A missing, empty or unreadable file; malformed CSV (a quote never closed); an unknown
+        format; a missing required column; a missing label; a non-numeric or negative time;
+        negative or non-integer collisions; a malformed ``T (C)`` cell; duplicate participant
+        x condition rows without ``aggregate``. The message names the file, the line and the
+        column.
+    ParameterError
+        ``paths`` is neither a path, a list of paths nor a DataFrame.
 
     Notes
     -----
@@ -545,19 +665,43 @@ def load_trials(paths: str | os.PathLike | Iterable[str | os.PathLike], *,
     >>> trials.wide("time_s").loc["4"].tolist()
     [110.0, 172.0, 148.0]
     """
+    if _is_frame(paths):
+        frame = _frame_input(paths)
+        header, rows = _frame_rows(frame, "<frame>")
+        fmt, raws, order = _parse("<frame>", "<frame>:columns", header, rows)
+        return _assemble(raws, conditions=conditions, aggregate=aggregate,
+                         sources=("<frame>",), formats=(fmt,), order=order)
     if isinstance(paths, str | os.PathLike):
         paths = [paths]
+    elif isinstance(paths, bytes) or not isinstance(paths, Iterable):
+        raise ParameterError(f"paths must be a path, a list of paths or a pandas DataFrame, "
+                             f"got {_short(paths)}")
+    paths = list(paths)
+    for p in paths:
+        if not isinstance(p, str | os.PathLike):
+            raise ParameterError(f"paths: expected file paths, got {_short(p)}")
     paths = [os.fspath(p) for p in paths]
     if not paths:
         raise ParameterError("paths: no file given")
     raws: list[_Raw] = []
     formats = []
+    order: list[str] = []
     for p in paths:
-        fmt, rs = _read_file(p)
+        fmt, rs, conds = _read_file(p)
         formats.append(fmt)
         raws.extend(rs)
+        order.extend(conds)
     return _assemble(raws, conditions=conditions, aggregate=aggregate, sources=paths,
-                     formats=formats)
+                     formats=formats, order=order)
+
+
+def _short(value) -> str:
+    """``None``, or the value's repr (shortened) and type: ``3 (int)``."""
+    if value is None:
+        return "None"
+    text = repr(value)
+    text = text if len(text) <= 60 else text[:57] + "..."
+    return f"{text} ({type(value).__name__})"
 
 
 def trials_from_frame(frame: pd.DataFrame, *, participant: str = "participant",
@@ -567,20 +711,22 @@ def trials_from_frame(frame: pd.DataFrame, *, participant: str = "participant",
                       name: str = "<frame>") -> TrialTable:
     """Build a :class:`TrialTable` from an in-memory long DataFrame (same validation).
 
-    Row numbers in messages are 0-based DataFrame positions, shown as ``<frame>:row N``.
+    The four named columns are read with the rules of a long CSV file. Row numbers in
+    messages are 0-based DataFrame positions, shown as ``<frame>:row N``. A missing
+    participant or condition (NaN, None) is an error naming the row: pandas reads the label
+    ``NA`` as NaN unless told ``keep_default_na=False``. For any of the three file formats
+    in a DataFrame, see :func:`load_trials`.
     """
-    for col in (participant, condition, time, collisions):
+    if not _is_frame(frame):
+        raise ParameterError(f"frame must be a pandas DataFrame, got {_short(frame)}")
+    names = {"participant": participant, "condition": condition, "time_s": time,
+             "collisions": collisions}
+    for col in names.values():
         if col not in frame.columns:
             raise DataError(f"{name}: missing required column '{col}'")
-    raws = []
-    for i, (p, c, t, k) in enumerate(zip(frame[participant], frame[condition], frame[time],
-                                         frame[collisions], strict=True)):
-        where = f"{name}:row {i}"
-        raws.append(_Raw(participant=str(p), condition=str(c), trial=None,
-                         time_s=_time(name, f"row {i}", time, str(t)),
-                         collisions=_count(name, f"row {i}", collisions, str(k)),
-                         order=None, where=where))
-    if not raws:
-        raise DataError(f"{name}: no rows")
+    sub = frame.loc[:, list(names.values())]
+    header, rows = _frame_rows(sub, name, labels={0: "participant", 1: "condition"})
+    raws = _read_long(name, f"{name}:columns", header, rows,
+                      {canon: i for i, canon in enumerate(names)})
     return _assemble(raws, conditions=conditions, aggregate=aggregate, sources=(name,),
                      formats=("frame",))
