@@ -242,11 +242,17 @@ def _print_text(res, sens) -> None:
 @click.option("--backend", type=click.Choice(["auto", "c", "numpy"]), default="auto",
               show_default=True, help="Compiled kernels (c), the NumPy reference, or c when "
                                       "installed (auto). Same maps.")
+@click.option("--csv/--no-csv", "csv", default=True, show_default=True,
+              help="Also write each map as CSV (the .npz holds the same values exactly).")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
 def solve(driver, penalty, both, beta, refine, method, terminal, refine_support, backend,
-          out) -> None:
-    """Cost maps (expected time to a safe stop) and optimal policies by policy iteration."""
+          csv, out) -> None:
+    """Cost maps (expected time to a safe stop) and optimal policies by policy iteration.
+
+    Writes one .npz (and .csv) per map and summary.csv into OUT, all or nothing; the run
+    times are printed, not written, so the same command writes the same bytes.
+    """
     from .solver import write_maps
     from .solver._fast import describe
 
@@ -258,12 +264,13 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
             click.echo(f"  {msg}", err=True)
     summary = write_maps(out, drivers=drivers, penalties=penalties, beta=beta, refine=refine,
                          method=method, progress=progress, terminal=terminal,
-                         refine_support=refine_support, backend=backend)
+                         refine_support=refine_support, backend=backend, csv=csv)
     from .report.tables import markdown_table
 
     click.echo(markdown_table(summary))
-    click.echo(f"\nwrote {len(summary)} maps and summary.csv to {out} "
-               f"(solver: {describe(backend)})")
+    kinds = ".npz and .csv" if csv else ".npz"
+    click.echo(f"\nwrote {len(summary)} maps ({kinds}) and summary.csv to {out} "
+               f"(solver: {describe(backend)}; seconds: run time, not written)")
 
 
 @cli.command()

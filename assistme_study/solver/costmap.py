@@ -38,6 +38,10 @@ __all__ = [
 #: The three generic drivers of the paper, in its figure's order.
 PAPER_DRIVERS = ("expert", "blind", "naughty")
 _FORMAT = "assistme_study.CostMap/1"
+#: Columns of ``summary.csv``: :meth:`CostMap.summary` without the run time (``seconds``),
+#: so that the same command writes the same bytes.
+SUMMARY_FILE_COLUMNS = ("driver", "penalty", "beta", "refine", "mean_J", "J00", "iterations",
+                        "excluded_states", "terminal", "method", "n_states")
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,7 +198,8 @@ class CostMap:
         }
 
     def metadata(self) -> dict:
-        """JSON-serialisable description (everything except the arrays)."""
+        """JSON-serialisable description (everything except the arrays and the run time,
+        :attr:`timings`, so that a saved map is the same bytes for the same problem)."""
         return {
             "format": _FORMAT,
             "terminal": asdict(self.terminal),
@@ -205,7 +210,6 @@ class CostMap:
             "refine": self.refine,
             "method": self.method,
             "trace": list(self.trace),
-            "timings": self.timings,
             "excluded_states": self.excluded_states,
             "iterations": self.iterations,
             "converged": self.converged,
@@ -226,7 +230,7 @@ class CostMap:
             "terminal_mask": self.terminal_mask,
             "metadata": np.array(json.dumps(self.metadata())),
         }
-        _atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays), binary=True)
+        _atomic_write(path, lambda fh: _savez(fh, arrays), binary=True)
         return path
 
     @classmethod
@@ -247,7 +251,7 @@ class CostMap:
             refine=int(meta["refine"]),
             method=meta["method"],
             trace=tuple(meta["trace"]),
-            timings=dict(meta["timings"]),
+            timings=dict(meta.get("timings", {})),  # not saved since format 1.1
             excluded_states=int(meta["excluded_states"]),
             iterations=int(meta["iterations"]),
             converged=bool(meta["converged"]),
@@ -257,11 +261,31 @@ class CostMap:
         )
 
     def to_csv(self, path: str | os.PathLike) -> Path:
-        """Write :meth:`to_frame` as CSV (full precision), atomically."""
+        """Write :meth:`to_frame` as CSV, atomically.
+
+        Floats are written as the shortest text that reads back to the same double (Python's
+        ``repr``, as pandas writes them), so the file is exact and no longer than it needs to
+        be; NaN (excluded states) is an empty cell. The same bytes as
+        ``to_frame().to_csv(index=False)``, a few times faster.
+        """
         path = Path(path)
-        frame = self.to_frame()
-        _atomic_write(path, lambda fh: frame.to_csv(fh, index=False, float_format="%.17g"))
+        text = self._csv_text()
+        _atomic_write(path, lambda fh: fh.write(text))
         return path
+
+    def _csv_text(self) -> str:
+        def cells(a: np.ndarray) -> list[str]:
+            return ["" if c == "nan" else c for c in map(repr, np.asarray(a, float).tolist())]
+
+        xs, vs = cells(self.x), cells(self.v)
+        J, u = cells(self.J.ravel()), cells(self.policy.ravel())
+        term = ["True" if t else "False" for t in self.terminal_mask.ravel().tolist()]
+        n_x = len(xs)
+        lines = ["x,v,J,u,terminal"]
+        lines.extend(f"{xs[k % n_x]},{vs[k // n_x]},{J[k]},{u[k]},{term[k]}"
+                     for k in range(len(J)))
+        lines.append("")
+        return "\n".join(lines)
 
 
 def map_key(driver: str, penalty: bool, refine: int = 1) -> str:
@@ -275,6 +299,77 @@ def _atomic_write(path: Path, write: Callable, *, binary: bool = False) -> None:
     with atomic_path(path) as tmp, open(tmp, "wb" if binary else "w",
                                         **({} if binary else {"newline": ""})) as fh:
         write(fh)
+
+
+def _savez(fh, arrays: Mapping[str, np.ndarray]) -> None:
+    """``np.savez_compressed`` with fixed zip timestamps: the same arrays, the same bytes
+    (numpy stamps each entry with the current time)."""
+    import zipfile
+
+    with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, arr in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(arr), allow_pickle=False)
+
+
+#: Peak memory of one solve, bytes per state, as measured (``resource`` max RSS of
+#: ``solve("blind", penalty=True, refine=r)`` for r = 4, 8, 12): about 110 + n_u bytes with
+#: the compiled kernels, about 45·n_c (n_c ≈ n_u + 2 post-decision speeds) with NumPy's
+#: (n_c, N) successor tables. The estimate below rounds both up.
+def memory_estimate(grid, backend: str) -> int:
+    """Estimated peak memory (bytes) of solving one map on ``grid`` with ``backend``."""
+    n, n_u = grid.n_states, grid.n_u
+    per_state = 128 + 2 * n_u if backend == "c" else 48 * (n_u + 2)
+    return int(n * per_state)
+
+
+def _memory_limit() -> int | None:
+    """Memory available to this process (bytes): MemAvailable, else physical memory."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+
+
+def _check_memory(grid, backend: str) -> None:
+    """Refuse, before allocating, a problem whose estimate exceeds the available memory."""
+    need = memory_estimate(grid, backend)
+    limit = _memory_limit()
+    if limit is not None and need > limit:
+        raise ParameterError(
+            f"refine={grid.refine}: {grid.n_states:,} states x {grid.n_u} controls need an "
+            f"estimated {_gib(need)} of memory ({backend} backend), more than the "
+            f"{_gib(limit)} available; use a smaller refine")
+
+
+def _gib(n: int) -> str:
+    return f"{n / 2**30:.3g} GiB" if n >= 2**30 else f"{n / 2**20:.3g} MiB"
+
+
+def _check_solve(*, penalty=True, beta=10.0, max_iter=None, refine_support=False) -> None:
+    """Types and ranges of the solver's scalar options (before any work)."""
+    import numbers
+
+    for name, value in (("penalty", penalty), ("refine_support", refine_support)):
+        if not isinstance(value, bool | np.bool_):
+            raise ParameterError(f"{name} must be True or False, got {value!r}")
+    if (isinstance(beta, bool | np.bool_) or not isinstance(beta, numbers.Real)
+            or not (math.isfinite(beta) and beta >= 0)):
+        raise ParameterError(f"beta must be a finite number >= 0, got {beta!r}")
+    if max_iter is not None and (isinstance(max_iter, bool | np.bool_)
+                                 or not isinstance(max_iter, numbers.Integral)
+                                 or max_iter < 1):
+        raise ParameterError(f"max_iter must be a positive integer or None, got {max_iter!r}")
 
 
 def _bilinear(xg, vg, Z, x, v) -> np.ndarray:
@@ -321,16 +416,18 @@ def solve_model(model: MDPModel, *, method: str = "policy", max_iter: int | None
     """
     if method not in ("policy", "value"):
         raise ParameterError(f"method must be 'policy' or 'value', got {method!r}")
+    _check_solve(max_iter=max_iter)
     backend = _fast.backend(backend)
+    if max_iter is None:
+        max_iter = 100 if method == "policy" else 100_000
     t0 = time.perf_counter()
     if reach is None:
         reach = reachability(model, backend=backend)
     t1 = time.perf_counter()
     if method == "policy":
-        res = policy_iteration(model, reach=reach, max_iter=max_iter or 100, backend=backend)
+        res = policy_iteration(model, reach=reach, max_iter=max_iter, backend=backend)
     else:
-        res = value_iteration(model, reach=reach, max_iter=max_iter or 100_000,
-                              backend=backend)
+        res = value_iteration(model, reach=reach, max_iter=max_iter, backend=backend)
     t2 = time.perf_counter()
     grid = model.grid
     J = np.where(reach.excluded, np.nan, res.J)
@@ -434,8 +531,12 @@ def solve(
     >>> round(m.mean_J, 3), round(m.J00, 3), m.excluded_states
     (6.291, 9.25, 0)
     """
+    _check_solve(penalty=penalty, beta=beta, max_iter=max_iter, refine_support=refine_support)
+    if method not in ("policy", "value"):
+        raise ParameterError(f"method must be 'policy' or 'value', got {method!r}")
     t0 = time.perf_counter()
     grid = make_grid(params, refine)
+    _check_memory(grid, _fast.backend(backend))
     model = _model(grid, driver, penalty, beta, _as_terminal(terminal), refine_support)
     build = time.perf_counter() - t0
     return solve_model(model, method=method, max_iter=max_iter, build_seconds=build,
@@ -468,9 +569,13 @@ def solve_all(
     """
     out: dict[tuple[str, bool], CostMap] = {}
     penalties = tuple(penalties)
+    for pen in penalties:
+        _check_solve(penalty=pen)
+    _check_solve(beta=beta, max_iter=max_iter, refine_support=refine_support)
     backend = _fast.backend(backend)
     t0 = time.perf_counter()
     grid = make_grid(params, refine)
+    _check_memory(grid, backend)
     term = _as_terminal(terminal)
     grid_seconds = time.perf_counter() - t0
     for d in drivers:
@@ -495,9 +600,16 @@ def write_maps(
     refine: int = 1,
     method: str = "policy",
     progress: Callable[[str], None] | None = None,
+    csv: bool = True,
     **kwargs,
 ) -> pd.DataFrame:
-    """Solve and write one ``.npz`` and one ``.csv`` per map plus ``summary.csv``.
+    """Solve and write one ``.npz`` (and one ``.csv``) per map plus ``summary.csv``.
+
+    All or nothing: every map is solved, then every file is staged in a temporary folder
+    beside ``out_dir`` and moved in only when all are written
+    (:func:`assistme_study._io.output_dir`); bad parameters, an ill-posed map, a full disk or
+    an interrupt leave ``out_dir`` as it was. Files of an earlier run that this run does not
+    write (another refine, say) are removed; files this program did not write are kept.
 
     Parameters
     ----------
@@ -507,6 +619,9 @@ def write_maps(
         As :func:`solve`.
     progress : callable(str), optional
         Called with a one-line message before and after each map.
+    csv : bool, default True
+        Also write each map as CSV (:meth:`CostMap.to_csv`); the ``.npz`` holds the same
+        values exactly.
     **kwargs
         Passed to :func:`solve` (``terminal``, ``refine_support``, ``params``, ...).
 
@@ -514,11 +629,18 @@ def write_maps(
     -------
     pandas.DataFrame
         The summary: driver, penalty, beta, refine, mean_J, J00, iterations,
-        excluded_states, seconds (and terminal, method, n_states).
+        excluded_states, seconds (and terminal, method, n_states). ``summary.csv`` holds the
+        same table without ``seconds``: the files are the same bytes for the same command.
     """
     import pandas as pd
 
-    out = Path(out_dir)
+    from .._io import output_dir
+
+    if not isinstance(csv, bool | np.bool_):
+        raise ParameterError(f"csv must be True or False, got {csv!r}")
+    drivers, penalties = list(drivers), list(penalties)
+    for pen in penalties:
+        _check_solve(penalty=pen)
     rows = []
     maps = []
     jobs = [(d, bool(p)) for d in drivers for p in penalties]
@@ -536,15 +658,21 @@ def write_maps(
                 f"{m.iterations} iterations, {m.excluded_states} excluded, "
                 f"{m.timings['total']:.2f} s"
             )
-    out.mkdir(parents=True, exist_ok=True)
-    for m in maps:
-        m.save(out / f"{m.label}.npz")
-        m.to_csv(out / f"{m.label}.csv")
     cols = ["driver", "penalty", "beta", "refine", "mean_J", "J00", "iterations",
             "excluded_states", "seconds", "terminal", "method", "n_states"]
     summary = pd.DataFrame(rows, columns=cols)
-    _atomic_write(out / "summary.csv",
-                  lambda fh: summary.to_csv(fh, index=False, float_format="%.17g"))
+    labels = [m.label for m in maps]
+    if len(set(labels)) != len(labels):
+        dup = sorted({x for x in labels if labels.count(x) > 1})
+        raise ParameterError(f"drivers: two maps would be written as {', '.join(dup)}")
+    with output_dir(out_dir) as stage:
+        for m in maps:
+            m.save(stage / f"{m.label}.npz")
+            if csv:
+                m.to_csv(stage / f"{m.label}.csv")
+        text = summary.loc[:, list(SUMMARY_FILE_COLUMNS)].to_csv(index=False,
+                                                                 lineterminator="\n")
+        (stage / "summary.csv").write_text(text, encoding="utf-8")
     return summary
 
 
