@@ -51,7 +51,13 @@ _EXPORTS = {
 __all__ = ["__version__", *_EXPORTS]
 
 
+#: Sub-packages reachable as attributes (``am.solver.backend_status()``), imported on first use.
+_SUBPACKAGES = ("solver", "control", "report")
+
+
 def __getattr__(name: str):
+    if name in _SUBPACKAGES:
+        return importlib.import_module(f".{name}", __name__)
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'assistme_study' has no attribute {name!r}")
