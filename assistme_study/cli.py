@@ -24,6 +24,10 @@ __all__ = ["main", "cli"]
 _P_ADJUST = ("none", "holm", "bonferroni", "fdr_bh", "single-step")
 
 
+class _PipeClosed(Exception):
+    """stdout's reader went away (``assistme-study analyse ... | head``): not an error."""
+
+
 def _handle_errors(fn):
     """Turn AssistmeError into one stderr line and exit 2; print our warnings as one line."""
 
@@ -35,8 +39,12 @@ def _handle_errors(fn):
             warnings.simplefilter("always", AssistmeWarning)
             try:
                 result = fn(*args, **kwargs)
-            except BrokenPipeError:
-                raise  # the reader went away (``| head``): handled quietly by main()
+            except BrokenPipeError:  # the reader went away (``| head``): quiet, in main();
+                raise _PipeClosed from None  # not an OSError, which Click turns into exit 1
+            except KeyboardInterrupt:  # before Click's handler, which prints a blank line
+                _flush_warnings(caught)
+                click.echo("error: interrupted", err=True)
+                sys.exit(130)
             except AssistmeError as exc:
                 _flush_warnings(caught)
                 click.echo(f"error: {exc}", err=True)
@@ -130,7 +138,7 @@ def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
         raise ParameterError(f"--sensitivity needs at least one alpha, got {sensitivity!r}")
     for x in alphas:
         if not (math.isfinite(x) and x >= 0):
-            raise ParameterError(f"--sensitivity: every alpha must be a finite number >= 0, "
+            raise ParameterError(f"--sensitivity: values must be finite numbers >= 0, "
                                  f"got {x:g} in {sensitivity!r}")
     return a, agg, conds, alphas
 
@@ -192,7 +200,7 @@ def _print_text(res, sens) -> None:
     class _Console(Console):
         def on_broken_pipe(self) -> None:  # rich exits with 1; a closed pipe is no error
             self.quiet = True
-            raise BrokenPipeError
+            raise _PipeClosed
 
     from rich.text import Text
 
@@ -333,7 +341,7 @@ def main(argv=None) -> None:
     except click.Abort:
         click.echo("error: interrupted", err=True)
         sys.exit(130)
-    except BrokenPipeError:
+    except (_PipeClosed, BrokenPipeError):
         _quiet_stdout()
         sys.exit(0)
     if isinstance(code, int) and code:

@@ -161,6 +161,9 @@ def _read_rows(path: str) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
                         f"as UTF-8") from None
     if not text.strip():
         raise DataError(f"{path}: file is empty")
+    if "\0" in text:
+        line = text[:text.index("\0")].count("\n") + 1
+        raise DataError(f"{path}:{line}: a NUL byte: not a text file (or a damaged one)")
     first = text.lstrip("\r\n").splitlines()[0]
     delim = max((",", ";", "\t"), key=first.count)
     reader = csv.reader(io.StringIO(text, newline=""), delimiter=delim, strict=True)
