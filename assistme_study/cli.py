@@ -51,7 +51,7 @@ def _handle_errors(fn):
                 sys.exit(2)
             except OSError as exc:  # an output folder that cannot be written
                 _flush_warnings(caught)
-                where = exc.filename or "output"
+                where = exc.filename or kwargs.get("out") or "output"
                 click.echo(f"error: cannot write {where}: {exc.strerror or exc}", err=True)
                 sys.exit(2)
         _flush_warnings(caught)

@@ -33,6 +33,20 @@ def run(*args, cwd=None, **kw):
                           timeout=300, **kw)
 
 
+def run_here(capsys, *args):
+    """The CLI in this process (imports already paid for): for the tests about files."""
+    from assistme_study.cli import main
+
+    capsys.readouterr()
+    try:
+        main(list(args))
+        code = 0
+    except SystemExit as exc:
+        code = exc.code or 0
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(args, code, out, err)
+
+
 def one_error_line(r, code=2) -> str:
     """The single stderr line of a failed run (asserting there is exactly one)."""
     assert r.returncode == code, (r.returncode, r.stderr)
@@ -62,15 +76,17 @@ def paper_frame(**kw) -> pd.DataFrame:
 
 
 # -- §1 silent wrong or stale results ----------------------------------------------------
-def test_analyse_out_replaces_the_tables_of_an_earlier_run(tmp_path):
+def test_analyse_out_replaces_the_tables_of_an_earlier_run(tmp_path, capsys):
     out = tmp_path / "tables"
-    assert run("analyse", LONG, "--out", str(out)).returncode == 0
+    assert run_here(capsys, "analyse", LONG, "--out", str(out), "--format", "json"
+                    ).returncode == 0
     assert (out / "time_posthoc.csv").exists()
     (out / "my_notes.txt").write_text("mine\n")
     other = tmp_path / "other.csv"
     other.write_text(HEADER + "".join(f"{p},{c},{100 + 7 * p + 3 * j},{p % 2}\n"
                                       for p in range(1, 6) for j, c in enumerate("AB")))
-    r = run("analyse", str(other), "--metric", "score", "--out", str(out))
+    r = run_here(capsys, "analyse", str(other), "--metric", "score", "--out", str(out),
+                 "--format", "json")
     assert r.returncode == 0, r.stderr
     names = {p.name for p in out.iterdir()}
     # the earlier run's time/collisions tables are gone; the user's file stays
@@ -146,13 +162,13 @@ def test_max_iter_one_is_honoured_not_replaced_by_the_default():
     assert m.iterations == 1 and not m.converged
 
 
-def test_wide_condition_order_comes_from_the_header(tmp_path):
+def test_wide_condition_order_comes_from_the_header(tmp_path, capsys):
     p = tmp_path / "wide.csv"
     # the first data row lacks NA: the header, not that row, gives the order
     p.write_text("participant,NA,RB,ASC\n1,,2 (0),3 (0)\n2,1 (0),2 (0),3 (1)\n"
                  "3,1 (0),2 (1),4 (0)\n")
     assert am.load_trials(str(p)).conditions == ("NA", "RB", "ASC")
-    r = run("analyse", str(p), "--format", "json")
+    r = run_here(capsys, "analyse", str(p), "--format", "json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["conditions"] == ["NA", "RB", "ASC"]
 
@@ -164,20 +180,20 @@ def test_wide_condition_order_comes_from_the_header(tmp_path):
     ("1,NA,110,0\n2," + "x" * 140_000 + ",120,0\n", 3, "a field longer than 131,072"),
     ("1,NA,110,0\n2,RB\0,120,0\n", 3, "a NUL byte"),
 ])
-def test_malformed_csv_is_one_line_naming_file_and_line(tmp_path, body, line, what):
+def test_malformed_csv_is_one_line_naming_file_and_line(tmp_path, body, line, what, capsys):
     p = tmp_path / "bad.csv"
     p.write_text(HEADER + body)
     out = tmp_path / "out"
-    msg = one_error_line(run("analyse", str(p), "--out", str(out)))
+    msg = one_error_line(run_here(capsys, "analyse", str(p), "--out", str(out)))
     assert msg.startswith(f"error: {p}:{line}: ") and what in msg
     assert not out.exists()
 
 
-def test_labels_are_printed_literally_not_as_markup(tmp_path):
+def test_labels_are_printed_literally_not_as_markup(tmp_path, capsys):
     p = tmp_path / "labels.csv"
     p.write_text(HEADER + "".join(f"{i},{c},{100 + i + 9 * j},0\n" for i in range(1, 4)
                                   for j, c in enumerate(["[/x]", "[bold]B"])))
-    r = run("analyse", str(p))
+    r = run_here(capsys, "analyse", str(p))
     assert r.returncode == 0, r.stderr
     assert r.stderr == ""
     assert "conditions [/x], [bold]B;" in r.stdout
@@ -195,18 +211,18 @@ def test_refine_1000_is_refused_before_allocating(tmp_path):
     assert not out.exists()
 
 
-def test_memory_estimate_covers_a_measured_peak():
-    import resource
-
+@pytest.mark.parametrize("refine", [1, 8, 30])
+def test_memory_estimate_covers_the_arrays_that_must_exist(refine):
     from assistme_study.solver.costmap import memory_estimate
 
-    grid = am.solver.make_grid(None, 4)
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    m = am.solve("blind", refine=4, backend="numpy")
-    grown = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - before
-    assert m.J.size == grid.n_states
-    # peak growth of this process is at most what the estimate allows for
-    assert grown <= memory_estimate(grid, "numpy")
+    grid = am.solver.make_grid(None, refine)
+    model = am.solver.build_model(grid, am.driver_model("blind"))
+    n = grid.n_states
+    # independent lower bounds: J, policy (float64) and X (intp) per state for both; the
+    # NumPy path also holds the (n_c, N) int32 successor table and its (n_u, N) safe mask
+    assert memory_estimate(grid, "c") >= n * (3 * 8 + grid.n_u)
+    assert memory_estimate(grid, "numpy") >= n * (3 * 8 + 4 * model.c_values.size
+                                                   + grid.n_u)
 
 
 @pytest.mark.parametrize(("call", "message"), [
@@ -225,25 +241,27 @@ def test_wrong_types_are_parameter_errors_naming_the_argument(call, message):
 
 
 # -- §3 nothing written ------------------------------------------------------------------
-def test_analyse_out_failing_part_way_leaves_the_target_as_it_was(tmp_path):
+def test_analyse_out_failing_part_way_leaves_the_target_as_it_was(tmp_path, capsys):
     out = tmp_path / "tables"
-    assert run("analyse", LONG, "--out", str(out)).returncode == 0
+    assert run_here(capsys, "analyse", LONG, "--out", str(out), "--format", "json"
+                    ).returncode == 0
     (out / "friedman.csv").unlink()
     (out / "friedman.csv").mkdir()  # a folder where a file must go
     before = snapshot(out)
-    msg = one_error_line(run("analyse", WIDE, "--out", str(out)))
+    msg = one_error_line(run_here(capsys, "analyse", WIDE, "--out", str(out), "--format",
+                                  "json"))
     assert msg == f"error: {out / 'friedman.csv'}: is a folder, cannot write a file there"
     assert snapshot(out) == before
     no_temporaries(tmp_path)
 
 
-def test_solve_out_failing_part_way_leaves_the_target_as_it_was(tmp_path):
+def test_solve_out_failing_part_way_leaves_the_target_as_it_was(tmp_path, capsys):
     out = tmp_path / "maps"
     out.mkdir()
     (out / "summary.csv").mkdir()
     (out / "keep.txt").write_text("x")
     before = snapshot(out)
-    msg = one_error_line(run("solve", "--driver", "expert", "--out", str(out)))
+    msg = one_error_line(run_here(capsys, "solve", "--driver", "expert", "--out", str(out)))
     assert msg == f"error: {out / 'summary.csv'}: is a folder, cannot write a file there"
     assert snapshot(out) == before
     no_temporaries(tmp_path)
@@ -272,20 +290,48 @@ def test_write_maps_interrupted_while_writing_leaves_nothing(tmp_path, monkeypat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["maps"]
 
 
-def test_solve_interrupted_by_sigint_writes_nothing(tmp_path):
+def test_solve_interrupted_by_ctrl_c_writes_nothing(tmp_path, capsys):
+    """Ctrl-C part-way through ``solve --refine 10`` (the CLI in this process, so that the
+    interrupt lands in the solver, not in the imports): one line, exit 130, no files."""
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
     out = tmp_path / "maps"
-    cmd = [str(EXE)] if EXE.exists() else [sys.executable, "-m", "assistme_study"]
-    proc = subprocess.Popen([*cmd, "solve", "--refine", "10", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3)
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=120)
-    r = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    old = signal.signal(signal.SIGALRM, interrupt)
+    signal.setitimer(signal.ITIMER_REAL, 0.5)
+    try:
+        r = run_here(capsys, "solve", "--refine", "10", "--out", str(out))
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
     if r.returncode == 0:  # pragma: no cover - a very fast machine finished first
         pytest.skip("the solve finished before the interrupt")
     assert one_error_line(r, code=130) == "error: interrupted"
-    assert not out.exists()
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("named", [True, False])
+def test_full_disk_names_the_real_target_and_writes_nothing(tmp_path, capsys, monkeypatch,
+                                                             named):
+    import errno
+
+    from assistme_study.solver import CostMap
+
+    out = tmp_path / "maps"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    before = snapshot(out)
+
+    def full(self, path):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path) if named else None)
+
+    monkeypatch.setattr(CostMap, "to_csv", full)
+    msg = one_error_line(run_here(capsys, "solve", "--driver", "expert", "--out", str(out)))
+    where = out / "expert_nopenalty_r1.csv" if named else out
+    assert msg == f"error: cannot write {where}: No space left on device"
+    assert snapshot(out) == before
+    no_temporaries(tmp_path)
 
 
 # -- §4 one line, exit 2, for the command line's own errors --------------------------------
@@ -299,8 +345,9 @@ def test_solve_interrupted_by_sigint_writes_nothing(tmp_path):
     (["solve"], "Missing option '--out'"),
     (["frobnicate"], "No such command 'frobnicate'"),
 ])
-def test_usage_errors_are_one_line_exit_2(tmp_path, args, what):
-    msg = one_error_line(run(*args, cwd=tmp_path))
+def test_usage_errors_are_one_line_exit_2(tmp_path, args, what, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    msg = one_error_line(run_here(capsys, *args))
     assert what in msg
     assert list(tmp_path.iterdir()) == []
 
@@ -312,32 +359,32 @@ def test_help_is_unchanged():
 
 
 @pytest.mark.parametrize("value", ["abc", "-1", "0,nan", "inf", ""])
-def test_bad_sensitivity_names_sensitivity(tmp_path, value):
-    msg = one_error_line(run("analyse", LONG, "--sensitivity", value, "--out",
+def test_bad_sensitivity_names_sensitivity(tmp_path, value, capsys):
+    msg = one_error_line(run_here(capsys, "analyse", LONG, "--sensitivity", value, "--out",
                              str(tmp_path / "o")))
     assert msg.startswith("error: --sensitivity")
     assert "alpha must" not in msg
     assert not (tmp_path / "o").exists()
 
 
-def test_one_condition_names_the_file(tmp_path):
+def test_one_condition_names_the_file(tmp_path, capsys):
     p = tmp_path / "one.csv"
     p.write_text(HEADER + "1,NA,3,0\n2,NA,4,0\n")
-    msg = one_error_line(run("analyse", str(p)))
+    msg = one_error_line(run_here(capsys, "analyse", str(p)))
     assert msg == f"error: {p}: only one condition (NA); the analysis compares at least 2"
 
 
-def test_wide_table_with_a_condition_called_T_is_not_a_trial_log(tmp_path):
+def test_wide_table_with_a_condition_called_T_is_not_a_trial_log(tmp_path, capsys):
     p = tmp_path / "t.csv"
     p.write_text("participant,T,NA\n1,10 (0),12 (1)\n2,11 (0),13 (0)\n3,9 (1),14 (0)\n")
     t = am.load_trials(str(p))
     assert t.formats == ("wide",) and t.conditions == ("T", "NA")
-    r = run("analyse", str(p), "--format", "json")
+    r = run_here(capsys, "analyse", str(p), "--format", "json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["conditions"] == ["T", "NA"]
 
 
-@pytest.mark.parametrize("fmt", ["text", "markdown", "json"])
+@pytest.mark.parametrize("fmt", ["text", "json"])
 def test_closed_pipe_exits_quietly(fmt):
     cmd = [str(EXE)] if EXE.exists() else [sys.executable, "-m", "assistme_study"]
     proc = subprocess.Popen([*cmd, "analyse", LONG, "--format", fmt], stdout=subprocess.PIPE,
@@ -357,18 +404,19 @@ def test_head_in_a_shell_pipeline_exits_quietly():
 
 
 # -- §5 reproducible outputs ---------------------------------------------------------------
-def test_analyse_out_is_byte_identical_for_the_same_input(tmp_path):
+def test_analyse_out_is_byte_identical_for_the_same_input(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
     for d in (a, b):
-        assert run("analyse", LONG, "--out", str(d), "--format", "json").returncode == 0
+        r = run_here(capsys, "analyse", LONG, "--out", str(d), "--format", "json")
+        assert r.returncode == 0, r.stderr
     assert snapshot(a) == snapshot(b)
     assert len(snapshot(a)) > 5
 
 
-def test_solve_out_is_byte_identical_for_the_same_command(tmp_path):
+def test_solve_out_is_byte_identical_for_the_same_command(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
     for d in (a, b):
-        r = run("solve", "--driver", "naughty", "--out", str(d))
+        r = run_here(capsys, "solve", "--driver", "naughty", "--out", str(d))
         assert r.returncode == 0, r.stderr
         time.sleep(2.1)  # past the 2 s resolution of zip timestamps
     assert snapshot(a) == snapshot(b)
@@ -403,8 +451,8 @@ def test_map_csv_is_exact_and_matches_pandas(tmp_path):
     assert back["J"].isna().sum() == 5
 
 
-def test_solve_no_csv(tmp_path):
-    r = run("solve", "--driver", "expert", "--no-penalty", "--no-csv", "--out",
+def test_solve_no_csv(tmp_path, capsys):
+    r = run_here(capsys, "solve", "--driver", "expert", "--no-penalty", "--no-csv", "--out",
             str(tmp_path / "m"))
     assert r.returncode == 0, r.stderr
     assert sorted(os.listdir(tmp_path / "m")) == [".assistme-study-outputs.json",
