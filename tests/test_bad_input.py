@@ -426,6 +426,7 @@ def test_solve_out_is_byte_identical_for_the_same_command(tmp_path, capsys):
 
 
 def test_saved_map_bytes_do_not_depend_on_the_clock(tmp_path, monkeypatch):
+    # no run time in the metadata, and zip entries dated 1980-01-01 (ZipFile.open's default)
     m = am.solve("expert", penalty=False)
     m.save(tmp_path / "a.npz")
     monkeypatch.setattr(time, "time", lambda: 2_000_000_000.0)  # another day

@@ -230,7 +230,7 @@ class CostMap:
             "terminal_mask": self.terminal_mask,
             "metadata": np.array(json.dumps(self.metadata())),
         }
-        _atomic_write(path, lambda fh: _savez(fh, arrays), binary=True)
+        _atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays), binary=True)
         return path
 
     @classmethod
@@ -299,20 +299,6 @@ def _atomic_write(path: Path, write: Callable, *, binary: bool = False) -> None:
     with atomic_path(path) as tmp, open(tmp, "wb" if binary else "w",
                                         **({} if binary else {"newline": ""})) as fh:
         write(fh)
-
-
-def _savez(fh, arrays: Mapping[str, np.ndarray]) -> None:
-    """``np.savez_compressed`` with fixed zip timestamps: the same arrays, the same bytes
-    (numpy stamps each entry with the current time)."""
-    import zipfile
-
-    with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for name, arr in arrays.items():
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            with zf.open(info, "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.asanyarray(arr), allow_pickle=False)
 
 
 #: Peak memory of one solve, bytes per state, as measured (``resource`` max RSS of
