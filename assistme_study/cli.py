@@ -42,15 +42,12 @@ def _handle_errors(fn):
             except BrokenPipeError:  # the reader went away (``| head``): quiet, in main();
                 raise _PipeClosed from None  # not an OSError, which Click turns into exit 1
             except KeyboardInterrupt:  # before Click's handler, which prints a blank line
-                _flush_warnings(caught)
                 click.echo("error: interrupted", err=True)
                 sys.exit(130)
-            except AssistmeError as exc:
-                _flush_warnings(caught)
+            except AssistmeError as exc:  # one line: the run's warnings are moot
                 click.echo(f"error: {exc}", err=True)
                 sys.exit(2)
             except OSError as exc:  # an output folder that cannot be written
-                _flush_warnings(caught)
                 where = exc.filename or kwargs.get("out") or "output"
                 click.echo(f"error: cannot write {where}: {exc.strerror or exc}", err=True)
                 sys.exit(2)
@@ -264,6 +261,11 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
     from .solver import write_maps
     from .solver._fast import describe
 
+    if both and penalty is not None:
+        from .errors import ParameterError
+
+        raise ParameterError(f"--both and --{'' if penalty else 'no-'}penalty exclude each "
+                             f"other")
     drivers = ["expert", "naughty", "blind"] if driver == "all" else [driver]
     penalties = [False, True] if (both or penalty is None) else [penalty]
     progress = None

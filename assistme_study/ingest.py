@@ -551,6 +551,12 @@ def _assemble(raws: list[_Raw], *, conditions, aggregate, sources, formats,
 
     conds = _match_conditions(raws, conditions, order)
     canon = {c.casefold(): c for c in conds}
+    empty = set(canon) - {r.condition.casefold() for r in raws}
+    if empty:
+        seen = _match_conditions(raws, None, order)
+        raise DataError(f"{', '.join(sources)}: condition(s) "
+                        f"{', '.join(repr(canon[c]) for c in canon if c in empty)} given in "
+                        f"conditions have no trials (the data hold {', '.join(seen)})")
     rule = _check_aggregate(aggregate)
     participants: dict[str, None] = {}
     cells: dict[tuple[str, str], list[_Raw]] = {}

@@ -352,6 +352,27 @@ def test_usage_errors_are_one_line_exit_2(tmp_path, args, what, capsys, monkeypa
     assert list(tmp_path.iterdir()) == []
 
 
+def test_an_error_after_a_warning_is_still_one_line(tmp_path, capsys):
+    p = tmp_path / "inc.csv"
+    p.write_text("participant,NA,RB\n1,1 (0),\n2,,2 (0)\n")  # every block incomplete
+    msg = one_error_line(run_here(capsys, "analyse", str(p), "--out", str(tmp_path / "o")))
+    assert msg.startswith(f"error: {p}: no complete block")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_given_condition_without_trials_is_named(capsys):
+    msg = one_error_line(run_here(capsys, "analyse", LONG, "--conditions", "NA,RB,ASC,XX"))
+    assert msg == (f"error: {LONG}: condition(s) 'XX' given in conditions have no trials "
+                   f"(the data hold NA, RB, ASC)")
+
+
+def test_solve_both_and_no_penalty_exclude_each_other(tmp_path, capsys):
+    msg = one_error_line(run_here(capsys, "solve", "--both", "--no-penalty", "--out",
+                                  str(tmp_path / "m")))
+    assert msg == "error: --both and --no-penalty exclude each other"
+    assert not (tmp_path / "m").exists()
+
+
 def test_help_is_unchanged():
     r = run("analyse", "--help")
     assert r.returncode == 0 and r.stderr == ""
