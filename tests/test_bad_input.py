@@ -142,6 +142,7 @@ def test_load_trials_and_analyse_take_a_dataframe_with_the_csv_rules():
     ({"beta": float("nan")}, "beta must be a finite number >= 0, got nan"),
     ({"refine_support": "yes"}, "refine_support must be True or False, got 'yes'"),
     ({"method": "newton"}, "method must be 'policy' or 'value', got 'newton'"),
+    ({"params": "x"}, "params must be a WheelchairParams or None, got 'x'"),
 ])
 def test_solve_rejects_invalid_parameters(kwargs, message):
     with pytest.raises(ParameterError, match=f"^{message.replace('(', '.').replace(')', '.')}$"):

@@ -148,6 +148,8 @@ def make_grid(params: WheelchairParams | None = None, refine: int = 1) -> Grid:
     (166, 26, 6, 4316)
     """
     params = WheelchairParams() if params is None else params
+    if not isinstance(params, WheelchairParams):
+        raise ParameterError(f"params must be a WheelchairParams or None, got {params!r}")
     if isinstance(refine, bool) or not isinstance(refine, int | np.integer) or refine < 1:
         raise ParameterError(f"refine must be a positive integer, got {refine!r}")
     refine = int(refine)
