@@ -341,6 +341,10 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
     >>> round(res["collisions"].friedman.kendall_w, 3)
     0.375
     """
+    from .ingest import _is_frame, load_trials
+
+    if _is_frame(trials):  # a DataFrame: read with the CSV path's rules
+        trials = load_trials(trials)
     trials = _check_trials(trials)
     a = check_alpha(alpha)
     names = _check_metrics(metrics)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import sys
 import warnings
 
@@ -23,6 +24,10 @@ __all__ = ["main", "cli"]
 _P_ADJUST = ("none", "holm", "bonferroni", "fdr_bh", "single-step")
 
 
+class _PipeClosed(Exception):
+    """stdout's reader went away (``assistme-study analyse ... | head``): not an error."""
+
+
 def _handle_errors(fn):
     """Turn AssistmeError into one stderr line and exit 2; print our warnings as one line."""
 
@@ -34,15 +39,16 @@ def _handle_errors(fn):
             warnings.simplefilter("always", AssistmeWarning)
             try:
                 result = fn(*args, **kwargs)
-            except BrokenPipeError:
-                raise  # the reader went away (``| head``): handled quietly by main()
-            except AssistmeError as exc:
-                _flush_warnings(caught)
+            except BrokenPipeError:  # the reader went away (``| head``): quiet, in main();
+                raise _PipeClosed from None  # not an OSError, which Click turns into exit 1
+            except KeyboardInterrupt:  # before Click's handler, which prints a blank line
+                click.echo("error: interrupted", err=True)
+                sys.exit(130)
+            except AssistmeError as exc:  # one line: the run's warnings are moot
                 click.echo(f"error: {exc}", err=True)
                 sys.exit(2)
             except OSError as exc:  # an output folder that cannot be written
-                _flush_warnings(caught)
-                where = exc.filename or "output"
+                where = exc.filename or kwargs.get("out") or "output"
                 click.echo(f"error: cannot write {where}: {exc.strerror or exc}", err=True)
                 sys.exit(2)
         _flush_warnings(caught)
@@ -137,6 +143,10 @@ def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
     alphas = _floats(sensitivity, "--sensitivity")
     if not alphas:
         raise ParameterError(f"--sensitivity needs at least one alpha, got {sensitivity!r}")
+    for x in alphas:
+        if not (math.isfinite(x) and x >= 0):
+            raise ParameterError(f"--sensitivity: values must be finite numbers >= 0, "
+                                 f"got {x:g} in {sensitivity!r}")
     return a, agg, conds, alphas
 
 
@@ -158,6 +168,11 @@ def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outli
     a, agg, conds, alphas = _parse_study(alpha, aggregate, conditions, sensitivity)
     seed = _parse_seed(seed)
     trials = load_trials(list(files), aggregate=agg, conditions=conds)
+    if len(trials.conditions) < 2:
+        from .errors import DataError
+
+        raise DataError(f"{', '.join(files)}: only one condition "
+                        f"({', '.join(trials.conditions)}); the analysis compares at least 2")
     res = run(trials, alpha=a, metrics=metric, p_adjust=p_adjust, strict=strict,
               outlier_rule=outlier_rule, seed=seed, posthoc=posthoc,
               sensitivity="auto" if alphas == "auto" else None)
@@ -216,28 +231,35 @@ def _print_text(res, sens) -> None:
     class _Console(Console):
         def on_broken_pipe(self) -> None:  # rich exits with 1; a closed pipe is no error
             self.quiet = True
-            raise BrokenPipeError
+            raise _PipeClosed
 
+    from rich.text import Text
+
+    # labels and notes come from the data: printed literally (a label '[/x]' or '[bold]B'
+    # is text, not console markup), so every string goes in as a Text
     console = _Console(width=None if sys.stdout.isatty() else 140, highlight=False,
                        soft_wrap=False)
-    console.print(f"[bold]Study analysis[/bold]: alpha = {fmt(res.alpha)} s per collision; "
-                  f"conditions {', '.join(res.conditions)}; {len(res.participants)} "
-                  f"participants")
+    head = Text("Study analysis", style="bold")
+    head.append(f": alpha = {fmt(res.alpha)} s per collision; conditions "
+                f"{', '.join(res.conditions)}; {len(res.participants)} participants")
+    console.print(head)
     if res.dropped_participants:
-        console.print(f"dropped (incomplete blocks): {', '.join(res.dropped_participants)}")
+        console.print(Text(f"dropped (incomplete blocks): "
+                           f"{', '.join(res.dropped_participants)}"))
     sections = [*analysis_text_tables(res),
                 ("score: sensitivity to alpha", sens, _sensitivity_notes(sens))]
     for title, frame, notes in sections:
-        table = Table(title=title, title_justify="left", show_edge=False, pad_edge=False)
+        table = Table(title=Text(title), title_justify="left", show_edge=False,
+                      pad_edge=False)
         for col in frame.columns:
-            table.add_column(str(col), justify="left" if col in ("condition", "a", "b",
-                                                                  "exact_method") else "right")
+            table.add_column(Text(str(col)), justify="left" if col in (
+                "condition", "a", "b", "exact_method") else "right")
         for row in frame.to_dict(orient="records"):
-            table.add_row(*[fmt(row[c], c, row=row) for c in frame.columns])
+            table.add_row(*[Text(fmt(row[c], c, row=row)) for c in frame.columns])
         console.print()
         console.print(table)
         for n in notes:
-            console.print(f"  note: {n}")
+            console.print(Text(f"  note: {n}"))
 
 
 @cli.command()
@@ -260,14 +282,25 @@ def _print_text(res, sens) -> None:
 @click.option("--backend", type=click.Choice(["auto", "c", "numpy"]), default="auto",
               show_default=True, help="Compiled kernels (c), the NumPy reference, or c when "
                                       "installed (auto). Same maps.")
+@click.option("--csv/--no-csv", "csv", default=True, show_default=True,
+              help="Also write each map as CSV (the .npz holds the same values exactly).")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
 def solve(driver, penalty, both, beta, refine, method, terminal, refine_support, backend,
-          out) -> None:
-    """Cost maps (expected time to a safe stop) and optimal policies by policy iteration."""
+          csv, out) -> None:
+    """Cost maps (expected time to a safe stop) and optimal policies by policy iteration.
+
+    Writes one .npz (and .csv) per map and summary.csv into OUT, all or nothing; the run
+    times are printed, not written, so the same command writes the same bytes.
+    """
     from .solver import write_maps
     from .solver._fast import describe
 
+    if both and penalty is not None:
+        from .errors import ParameterError
+
+        raise ParameterError(f"--both and --{'' if penalty else 'no-'}penalty exclude each "
+                             f"other")
     drivers = ["expert", "naughty", "blind"] if driver == "all" else [driver]
     penalties = [False, True] if (both or penalty is None) else [penalty]
     progress = None
@@ -276,12 +309,13 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
             click.echo(f"  {msg}", err=True)
     summary = write_maps(out, drivers=drivers, penalties=penalties, beta=beta, refine=refine,
                          method=method, progress=progress, terminal=terminal,
-                         refine_support=refine_support, backend=backend)
+                         refine_support=refine_support, backend=backend, csv=csv)
     from .report.tables import markdown_table
 
     click.echo(markdown_table(summary))
-    click.echo(f"\nwrote {len(summary)} maps and summary.csv to {out} "
-               f"(solver: {describe(backend)})")
+    kinds = ".npz and .csv" if csv else ".npz"
+    click.echo(f"\nwrote {len(summary)} maps ({kinds}) and summary.csv to {out} "
+               f"(solver: {describe(backend)}; seconds: run time, not written)")
 
 
 @cli.command()
@@ -561,7 +595,7 @@ def main(argv=None) -> None:
     except click.Abort:
         click.echo("error: interrupted", err=True)
         sys.exit(130)
-    except BrokenPipeError:
+    except (_PipeClosed, BrokenPipeError):
         _quiet_stdout()
         sys.exit(0)
     if isinstance(code, int) and code:
