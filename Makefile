@@ -19,7 +19,7 @@ test: install
 
 # The report is rebuilt only when its inputs change: the bundled data or the package's code.
 REPORT_DATA    := data/paper_trials_long.csv
-REPORT_SOURCES := $(shell find assistme_study -name '*.py' -o -name '*.c')
+REPORT_SOURCES := $(shell find assistme_study -name '*.py' -o -name '*.c' -o -name '*.toml')
 
 report: reports/report.md
 

@@ -443,7 +443,8 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
     ctx = build_report(list(files), out, sections=names, compare=compare, alpha=a,
                        alphas=alphas, metrics=metric, p_adjust=p_adjust, strict=strict,
                        aggregate=agg, conditions=conds, outlier_rule=outlier_rule, seed=seed,
-                       posthoc=posthoc, progress=None if quiet else lambda m: click.echo(m, err=True))
+                       posthoc=posthoc,
+                       progress=None if quiet else lambda m: click.echo(m, err=True))
     click.echo(f"wrote {len(ctx.tables)} tables, {len(ctx.figures)} figures, report.md, "
                f"report.html and report.json to {out}")
 

@@ -13,6 +13,7 @@ def section(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(ps, "STUDIES", 400)
         mp.setattr(ps, "SIZES", (4, 12))
+        mp.setattr(ps, "POOL_N", 0)  # the resampled reference study only (fast)
         ctx = ReportContext(out=str(tmp_path_factory.mktemp("report")),
                             data=["data/paper_trials_long.csv", "data/paper_trials_wide.csv"])
         md, htm = ps.power_section(ctx)

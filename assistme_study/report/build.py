@@ -105,6 +105,7 @@ class ReportContext:
     tables: dict = field(default_factory=dict)
     figures: list = field(default_factory=list)
     alt: dict = field(default_factory=dict)
+    cache: dict = field(default_factory=dict)
 
     @property
     def tables_dir(self) -> str:
@@ -127,6 +128,17 @@ class ReportContext:
         self.alt[os.path.relpath(path, self.out).replace(os.sep, "/")] = (
             alt or _humanise(os.path.splitext(name)[0]))
         return path
+
+    def simulated(self, pool: str, participants: int, *, seed: int = 0, circuit="study"):
+        """``am.simulate_study`` of one pool, computed once per report and shared by the
+        sections that use it (the simulation and power sections)."""
+        key = ("simulate", pool, int(participants), int(seed), str(circuit))
+        if key not in self.cache:
+            from ..sim import default_controllers, simulate_study
+
+            self.cache[key] = simulate_study(participants, seed=seed, pool=pool,
+                                             circuit=circuit, controllers=default_controllers())
+        return self.cache[key]
 
     def say(self, message: str) -> None:
         """Report progress (nothing when no callback was given)."""
@@ -201,10 +213,9 @@ def _extra_tables(res) -> list[tuple[str, pd.DataFrame]]:
 
 def study_section(ctx: ReportContext) -> tuple[str, str]:
     """The analysis of the given trials: computed statements, figures, every table."""
+    from ..analysis import sensitivity_notes
     from .figures import write_scores
     from .statements import study_statements
-
-    from ..analysis import sensitivity_notes
 
     res, sens = ctx.analysis, ctx.sensitivity
     for name, frame in res.tables().items():

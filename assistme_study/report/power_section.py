@@ -13,22 +13,32 @@ import os
 
 from .tables import fmt, html_table, markdown_table
 
-__all__ = ["power_section", "STUDIES", "SIZES"]
+__all__ = ["power_section", "STUDIES", "SIZES", "POOL_N"]
 
 #: Studies simulated per sample size in the report (seeded: same bytes each run).
 STUDIES = 2000
 SIZES = (4, 6, 8, 12, 16, 24, 32)
 OMNIBUS = ("chi2", "exact", "iman-davenport")
+#: Simulated impaired participants whose blocks the pool's studies are resampled from: the
+#: simulation section's own pool (simulated once per report); 0 leaves the pool out.
+POOL_N = 12
 
 
 def _sources(ctx):
     """(label, slug, kwargs for power()) of the sources available to this installation."""
-    long_files = [p for p in ctx.data if "wide" not in os.path.basename(p)]
-    out = [("resampled reference study", "resampled", {"trials": long_files})]
+    if ctx.trials is not None:
+        source = ctx.trials
+    else:  # a context without a loaded study: its long files
+        source = [p for p in ctx.data if "wide" not in os.path.basename(p)]
+    out = [("resampled study", "resampled", {"trials": source})]
     import importlib.util
 
-    if importlib.util.find_spec("assistme_study.sim") is not None:
-        out.append(("simulated impaired pool", "impaired", {"pool": "impaired"}))
+    if POOL_N and importlib.util.find_spec("assistme_study.sim") is not None:
+        from .simulation_section import SEED
+
+        pool = ctx.simulated("impaired", POOL_N, seed=SEED)
+        out.append((f"simulated impaired pool ({POOL_N} participants, resampled)", "impaired",
+                    {"trials": pool.trials}))
     return out
 
 

@@ -171,15 +171,11 @@ def simulation_section(ctx, *, experienced_n: int = EXPERIENCED_N,
     import pandas as pd
 
     from ..analysis import analyse
-    from ..sim import default_controllers, simulate_study
     from .tables import analysis_markdown
 
-    ctrls = default_controllers()
     studies = {
-        "experienced": simulate_study(experienced_n, seed=seed, pool="experienced",
-                                      circuit=circuit, controllers=ctrls),
-        "impaired": simulate_study(impaired_n, seed=seed, pool="impaired", circuit=circuit,
-                                   controllers=ctrls),
+        "experienced": ctx.simulated("experienced", experienced_n, seed=seed, circuit=circuit),
+        "impaired": ctx.simulated("impaired", impaired_n, seed=seed, circuit=circuit),
     }
     md = [f"## Simulated studies on the {studies['impaired'].circuit.name} circuit", ""]
     htm = [f"<h2>Simulated studies on the {studies['impaired'].circuit.name} circuit</h2>"]
