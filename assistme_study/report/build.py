@@ -207,7 +207,8 @@ def _paper_statements(comp) -> list[str]:
 def _extra_tables(res) -> list[tuple[str, pd.DataFrame]]:
     """Tables of ``res.tables()`` beyond the ones :func:`analysis_text_tables` renders."""
     basic = {"friedman"} | {f"{m}_{p}" for m in res.metrics
-                            for p in ("descriptives", "normality", "posthoc")}
+                            for p in ("descriptives", "normality", "posthoc", "effects",
+                                      "rm_anova", "paired_t")}
     return [(k, v) for k, v in res.tables().items() if k not in basic]
 
 

@@ -328,7 +328,7 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
             "orders the drivers by that share; the paper's ordering of the drivers cannot be "
             "reproduced from its published definitions.")
 
-    md = ["## 3. Assist-as-needed controller (ASC)", "", *[f"- {t}" for t in text], "",
+    md = ["## Assist-as-needed controller (ASC)", "", *[f"- {t}" for t in text], "",
           *[f"![{os.path.basename(r)}]({r})" for r in rel], "",
           "### Safety areas", "", markdown_table(ctx.tables["control_safety_areas"]), "",
           "### Boundary variants", "", markdown_table(variants), "",
@@ -340,7 +340,7 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
                               "mean_reduced_share"]]), "",
           "### Grid convergence of the boundary", "", markdown_table(conv), "",
           "### Drivers' ordering: two-point driver sweep", "", markdown_table(mix), ""]
-    htm = ["<h2>3. Assist-as-needed controller (ASC)</h2><ul>",
+    htm = ["<h2>Assist-as-needed controller (ASC)</h2><ul>",
            *[f"<li>{html.escape(t)}</li>" for t in text], "</ul>",
            *[f'<img src="{html.escape(r)}" width="420">' for r in rel],
            "<h3>Safety areas</h3>", html_table(ctx.tables["control_safety_areas"]),
