@@ -303,13 +303,26 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
                              f"other")
     drivers = ["expert", "naughty", "blind"] if driver == "all" else [driver]
     penalties = [False, True] if (both or penalty is None) else [penalty]
-    progress = None
-    if sys.stderr.isatty():
+    progress = bar = None
+    if sys.stderr.isatty():  # a bar over the maps, with the map being solved as its label
+        bar = click.progressbar(length=len(drivers) * len(penalties), label="solving",
+                                file=sys.stderr, show_pos=True)
+        bar.__enter__()
+
         def progress(msg: str) -> None:
-            click.echo(f"  {msg}", err=True)
-    summary = write_maps(out, drivers=drivers, penalties=penalties, beta=beta, refine=refine,
-                         method=method, progress=progress, terminal=terminal,
-                         refine_support=refine_support, backend=backend, csv=csv)
+            if " solving " in msg:
+                bar.label = msg.split("] ", 1)[-1].rstrip(" .")
+                bar.render_progress()
+            else:
+                bar.update(1)
+    try:
+        summary = write_maps(out, drivers=drivers, penalties=penalties, beta=beta,
+                             refine=refine, method=method, progress=progress,
+                             terminal=terminal, refine_support=refine_support,
+                             backend=backend, csv=csv)
+    finally:
+        if bar is not None:
+            bar.__exit__(None, None, None)
     from .report.tables import markdown_table
 
     click.echo(markdown_table(summary))
