@@ -14,8 +14,11 @@ $(STAMP): pyproject.toml setup.py assistme_study/solver/_kernels.c
 	$(PY) -m pip install --quiet -e '.[dev,bench]'
 	touch $(STAMP)
 
+# The suite runs on TEST_WORKERS processes (pytest-xdist), one test file per worker at a time.
+TEST_WORKERS ?= 2
+
 test: install
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # The report is rebuilt only when its inputs change: the bundled data or the package's code.
 REPORT_DATA    := data/paper_trials_long.csv

@@ -247,7 +247,7 @@ def _check_metrics(metrics) -> tuple[str, ...]:
 
 
 def _check_trials(trials, func: str = "analyse"):
-    """A TrialTable (from load_trials); a DataFrame is passed on unchanged for the caller."""
+    """A TrialTable (from load_trials), or a DataFrame read into one by load_trials."""
     from .ingest import TrialTable
 
     if isinstance(trials, TrialTable):
@@ -257,7 +257,9 @@ def _check_trials(trials, func: str = "analyse"):
     except ImportError:  # pragma: no cover
         pd = None
     if pd is not None and isinstance(trials, pd.DataFrame):
-        return trials
+        from .ingest import load_trials
+
+        return load_trials(trials)  # a DataFrame: read with the CSV path's rules
     raise ParameterError(f"{func}: trials must be a TrialTable (from load_trials) or a long "
                          f"DataFrame, got {type(trials).__name__}")
 
@@ -341,10 +343,6 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
     >>> round(res["collisions"].friedman.kendall_w, 3)
     0.375
     """
-    from .ingest import _is_frame, load_trials
-
-    if _is_frame(trials):  # a DataFrame: read with the CSV path's rules
-        trials = load_trials(trials)
     trials = _check_trials(trials)
     a = check_alpha(alpha)
     names = _check_metrics(metrics)

@@ -79,7 +79,7 @@ def cli() -> None:
     \b
     assistme-study analyse data/paper_trials_long.csv --alpha 5
     assistme-study solve --driver all --both --out maps/
-    assistme-study controller --driver naughty --threshold 4 --out ctl/
+    assistme-study controller --driver naughty --threshold 7 --out ctl/
     """
 
 
@@ -458,7 +458,8 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
                        aggregate=agg, conditions=conds, outlier_rule=outlier_rule, seed=seed,
                        posthoc=posthoc,
                        progress=None if quiet else lambda m: click.echo(m, err=True))
-    click.echo(f"wrote {len(ctx.tables)} tables, {len(ctx.figures)} figures, report.md, "
+    nt, nf = len(ctx.tables), len(ctx.figures)
+    click.echo(f"wrote {nt} table{'s' * (nt != 1)}, {nf} figure{'s' * (nf != 1)}, report.md, "
                f"report.html and report.json to {out}")
 
 
@@ -483,7 +484,7 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
                    "(as in analyse).")
 @click.option("--conditions", default=None,
               help="Comma-separated condition order, e.g. NA,RB,ASC (default: order seen).")
-@click.option("--pool-size", type=int, default=2000, show_default=True,
+@click.option("--pool-size", type=int, default=200, show_default=True,
               help="Participants simulated once for --pool; studies resample them.")
 @click.option("--from", "from_", multiple=True, type=click.Path(dir_okay=False),
               help="Real study to resample (long, wide or log CSV); more files may follow "

@@ -386,7 +386,7 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
           null: bool = False, p_adjust: str | None = "none", pairs=None,
           workers: int | None = None, scheduler: str | None = None, processes: bool = True,
           cache: str | os.PathLike | None = None, chunk_size: int = 250,
-          pool_size: int = 2000, timeout: float = 10.0,
+          pool_size: int = 200, timeout: float = 10.0,
           progress: Callable[[int, int], None] | None = None) -> PowerResult:
     """Monte Carlo power (or, with ``null=True``, size) of Friedman's and Conover's tests.
 
@@ -427,7 +427,10 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
         Studies per chunk. Part of the random streams: the same seed and chunk size give the
         same numbers.
     pool_size : int
-        Participants simulated once for ``pool`` (studies resample them).
+        Participants simulated once for ``pool`` (studies resample them); 200 by default,
+        about a minute of simulation for the ``experienced`` pool on 2 cores and several for
+        ``impaired`` (its trials are long). Resampling a finite pool understates the spread
+        between participants of the population when the pool is small.
     timeout : float
         Seconds to wait for the Dask scheduler.
     progress : callable(done, total), optional
@@ -642,10 +645,10 @@ def format_text(res: PowerResult) -> str:
                                                          sort=False):
             parts = []
             for t, n, sure in zip(g["target"], g["n"], g["n_confident"], strict=True):
-                got = "not reached within the sizes tried" if pd.isna(n) else str(n)
-                if not pd.isna(n) and sure != n:
+                got = "not reached within the sizes tried" if pd.isna(n) else str(int(n))
+                if not pd.isna(n) and (pd.isna(sure) or int(sure) != int(n)):
                     got += (" (interval above the target: not within the sizes tried)"
-                            if pd.isna(sure) else f" (interval above the target: {sure})")
+                            if pd.isna(sure) else f" (interval above the target: {int(sure)})")
                 parts.append(f"{t:.0%}: {got}")
             label = f"{metric} {test}" + (f" {pair}" if pair else "")
             lines.append(f"  {label}: " + "; ".join(parts))

@@ -8,7 +8,7 @@ from assistme_study.report.simulation_section import _sentences, simulation_sect
 
 
 def test_section_builds_tables_figures_and_text(tmp_path):
-    ctx = ReportContext(out=str(tmp_path / "rep"), data=[])
+    ctx = ReportContext(out=str(tmp_path / "rep"), data=[], compare=("paper",))
     md, htm = simulation_section(ctx, experienced_n=1, impaired_n=1,
                                  circuit=tiny_circuit(tmp_path))
     for name in ("sim_experienced_controllers", "sim_impaired_controllers",
@@ -38,10 +38,10 @@ class _Res:
 @pytest.mark.parametrize(("times", "coll", "expect", "absent"), [
     ({"NA": 110, "RB": 150, "ASC": 130}, {"NA": 0.5, "RB": 0.25, "ASC": 0.0},
      ["ASC is faster than RB by 20 s", "ASC: 0 collisions per trial against NA's 0.5 (100 %"],
-     ["NOT faster"]),
+     ["not faster", "paper"]),
     ({"NA": 110, "RB": 130, "ASC": 250}, {"NA": 0.0, "RB": 0.0, "ASC": 0.0},
-     ["ASC is NOT faster than RB here: 250 s against 130 s", "No condition had a collision"],
-     ["as the paper found"]),
+     ["ASC is not faster than RB here: 250 s against 130 s.", "No condition had a collision"],
+     ["as the paper found", "paper"]),
 ])
 def test_sentences_follow_the_numbers(times, coll, expect, absent):
     import pandas as pd
@@ -56,3 +56,22 @@ def test_sentences_follow_the_numbers(times, coll, expect, absent):
     for a in absent:
         assert a not in text
     assert "do not differ detectably" in text
+
+
+def test_paper_is_named_only_when_compared():
+    import pandas as pd
+
+    tab = pd.DataFrame({"condition": ["NA", "RB", "ASC"], "time_mean_s": [110, 150, 130],
+                        "collisions_per_trial": [0.5, 0.25, 0.0],
+                        "reduced_share": [0.0, 0.3, 0.8]})
+    m = {"score": type("M", (), {"friedman": _F(0.2)})}
+    assert "paper" not in " ".join(_sentences("x", _Res(), m, tab))
+    assert "as the paper found" in " ".join(_sentences("x", _Res(), m, tab, paper=True))
+
+
+def test_section_without_compare_has_no_paper_table(tmp_path):
+    ctx = ReportContext(out=str(tmp_path / "rep"), data=[])
+    md, _ = simulation_section(ctx, experienced_n=1, impaired_n=1,
+                               circuit=tiny_circuit(tmp_path))
+    assert "sim_experienced_vs_paper" not in ctx.tables
+    assert "paper" not in md.lower() and "issue" not in md.lower()

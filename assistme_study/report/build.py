@@ -166,8 +166,13 @@ def _humanise(key: str) -> str:
     return key.replace("_", " ").capitalize()
 
 
-def paper_comparison(res) -> pd.DataFrame:
-    """Each number the paper prints next to ours, and whether they agree at its precision."""
+def paper_comparison(res, trials=None) -> pd.DataFrame:
+    """Each number the paper prints next to ours, and whether they agree at its precision.
+
+    The paper's pairwise p-values are Durbin-Conover's: when the analysis ran another
+    post-hoc test, Conover's test is computed here from ``trials`` for the comparison (and
+    the rows are left out when no trials are given).
+    """
     import pandas as pd
 
     rows = []
@@ -185,7 +190,18 @@ def paper_comparison(res) -> pd.DataFrame:
                      "agrees": ours is not None and abs(ours - printed) <= tol})
     if "score" in res.metrics and res["score"].posthoc is not None:
         ph = res["score"].posthoc
-        for a, b, p in zip(ph.table["a"], ph.table["b"], ph.table["pvalue"], strict=True):
+        if getattr(ph, "method", "conover") != "conover":
+            ph = None
+            if trials is not None:
+                from ..scoring import score_table
+                from ..stats import durbin_conover
+
+                complete = score_table(trials, alpha=res.alpha)
+                complete = complete[complete["participant"].isin(res.participants)]
+                ph = durbin_conover(complete, dv="score")
+        pairs = ([] if ph is None else
+                 zip(ph.table["a"], ph.table["b"], ph.table["pvalue"], strict=True))
+        for a, b, p in pairs:
             rows.append({"quantity": f"Durbin-Conover p, {a}-{b}", "paper": "< .001",
                          "toolkit": p, "agrees": bool(p < 0.001)})
         outl = sum(len(v) for v in res["score"].normality.table["outliers"])
@@ -230,7 +246,7 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
         statements += sensitivity_notes(bps)
     comp = None
     if "paper" in ctx.compare:
-        comp = paper_comparison(res)
+        comp = paper_comparison(res, ctx.trials)
         ctx.table("paper_comparison", comp)
         statements += _paper_statements(comp)
     figs = []

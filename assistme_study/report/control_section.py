@@ -231,9 +231,10 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
     text.append(
         "Default by the rule safety first (mean over the thresholds "
         + ", ".join(f"{t:g}" for t in HIT_THRESHOLDS)
-        + " m/s of the worst driver's hit rate, within two standard errors of the best), then "
+        + " m/s of the worst driver's hit rate, the risk score, lower is safer; within two "
+        "standard errors of the best), then "
         "the usability cost (mean distance driven with a reduced demand). Compared: "
-        + "; ".join(f"{k} (safety {_pct(r['safety'])}, cost {fmt(r['usability_cost_m'])} m)"
+        + "; ".join(f"{k} (risk {_pct(r['safety'])}, cost {fmt(r['usability_cost_m'])} m)"
                     for k, r in cand.iterrows())
         + f". As safe as the best: {', '.join(pick['as_safe'])}. Winner: {pick['winner']}.")
     if pick["winner"] == default_label:
@@ -244,10 +245,10 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
             f"this run; the default should be revisited.")
     ex, ext = srt.loc[EXACT_LABEL], srt.loc[EXACT_TOL_LABEL]
     nd, ndt = srt.loc[NODE_LABEL], srt.loc[NODE_TOL_LABEL]
-    verb = "lowers" if ext["safety"] < ex["safety"] else "does not lower"
+    verb = "lowers" if ext["safety"] < ex["safety"] else "does not lower"  # risk: lower=safer
     text.append(
         f"Exact switching law with measured (noisy, quantised) speed: a speed tolerance of "
-        f"{fmt(tol)} m/s (half an encoder count step plus two noise sd) {verb} the safety score "
+        f"{fmt(tol)} m/s (half an encoder count step plus two noise sd) {verb} the risk score "
         f"of the default boundary from {_pct(ex['safety'])} to {_pct(ext['safety'])}, and of "
         f"the authors' node as deployed from {_pct(nd['safety'])} to {_pct(ndt['safety'])} "
         f"(worst-driver hit rate at 0.05 m/s: {_pct(nd['worst_hit_rate_0.05'])} -> "
@@ -325,8 +326,10 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         text.append(
             "Mean J rises with the share of 0.30 m/s draws: on this grid a driver that "
             "pushes harder is slower to stop because it stops only on its 0.15 draws, which "
-            "orders the drivers by that share; the paper's ordering of the drivers cannot be "
-            "reproduced from its published definitions.")
+            "orders the drivers by that share"
+            + ("; the paper's ordering of the drivers (naughty child fastest) cannot be "
+               "reproduced from its published definitions." if "paper" in ctx.compare
+               else "."))
 
     md = ["## Assist-as-needed controller (ASC)", "", *[f"- {t}" for t in text], "",
           *[f"![{os.path.basename(r)}]({r})" for r in rel], "",

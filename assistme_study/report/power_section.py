@@ -1,4 +1,4 @@
-"""Report section: how many participants the next study needs (Monte Carlo power, issue 14).
+"""Report section: how many participants the next study needs (Monte Carlo power).
 
 For the resampled reference study (and the simulated ``impaired`` pool when
 ``assistme_study.sim`` is installed): power curves with Wilson intervals, one line per metric
@@ -99,6 +99,15 @@ def _plot(res, path, title):
     save_figure(fig, path)
 
 
+def _n_text(n) -> str:
+    """A minimum n as a whole number, or that the target was not reached (None / NaN / NA)."""
+    import pandas as pd
+
+    if n is None or pd.isna(n):
+        return "not reached within the sizes tried"
+    return str(int(n))
+
+
 def _sentences(res, table):
     out = []
     for metric in res.metrics:
@@ -107,13 +116,10 @@ def _sentences(res, table):
             row = table[(table.metric == metric) & (table.test == test)]
             if row.empty:
                 continue
-            n80 = row["n_80"].iloc[0]
-            parts.append(f"{test} {n80}" if n80 is not None else
-                         f"{test} not reached within the sizes tried")
+            parts.append(f"{test} {_n_text(row['n_80'].iloc[0])}")
         con = table[(table.metric == metric) & (table.test == "conover")]
         if not con.empty:
-            parts += [f"Conover {r.pair} {r.n_80 if r.n_80 is not None else 'not reached'}"
-                      for r in con.itertuples()]
+            parts += [f"Conover {r.pair} {_n_text(r.n_80)}" for r in con.itertuples()]
         if parts:
             out.append(f"{metric}: smallest n for 80% power: " + "; ".join(parts) + ".")
     liberal = table[table.n_size_above_level != ""]

@@ -1,11 +1,12 @@
-"""Report section: simulated studies on the `study` circuit (issue 13 §7).
+"""Report section: simulated studies on the `study` circuit.
 
 Two simulated studies, each analysed end to end with :func:`assistme_study.analyse` (the same
-tables as for the paper's data): the ``experienced`` pool with the paper's four participants,
-beside the paper's table, and the ``impaired`` pool. Figures: trajectories over the circuit
-per condition, speed against the free distance ahead. Table: the per-controller figures of
-issue 13 §5. Every sentence is computed from the results by a rule and appears only when its
-condition holds.
+tables as for the user's own data): the ``experienced`` pool of four participants (beside the
+paper's table with ``--compare paper``) and the ``impaired`` pool. Figures: trajectories over the circuit
+per condition, speed against the free distance ahead. Table: the per-controller figures
+(collisions, impact speed, completion time, share of time with the demand reduced). Every
+sentence is computed from the results by a rule and appears only when its condition holds;
+the paper is named only with ``--compare paper``.
 
 Not registered in :mod:`.build` here (the report framework wires sections in).
 """
@@ -117,7 +118,7 @@ def _paper_beside(res) -> pd.DataFrame:  # noqa: F821
     return pd.DataFrame(rows)
 
 
-def _sentences(name: str, res, an, tab) -> list[str]:
+def _sentences(name: str, res, an, tab, paper: bool = False) -> list[str]:
     """Statements about one simulated study, each only where its condition holds."""
     out = []
     t = dict(zip(tab["condition"], tab["time_mean_s"], strict=True))
@@ -128,11 +129,12 @@ def _sentences(name: str, res, an, tab) -> list[str]:
         f"{order[-1]} the slowest.")
     if "ASC" in t and "RB" in t:
         if t["ASC"] < t["RB"]:
-            out.append(f"ASC is faster than RB by {fmt(t['RB'] - t['ASC'])} s on average, "
-                       "as the paper found.")
+            out.append(f"ASC is faster than RB by {fmt(t['RB'] - t['ASC'])} s on average"
+                       + (", as the paper found." if paper else "."))
         else:
-            out.append(f"ASC is NOT faster than RB here: {fmt(t['ASC'])} s against "
-                       f"{fmt(t['RB'])} s (the paper found ASC faster).")
+            out.append(f"ASC is not faster than RB here: {fmt(t['ASC'])} s against "
+                       f"{fmt(t['RB'])} s" + (" (the paper found ASC faster)." if paper
+                                               else "."))
     if "NA" in c:
         for k in [k for k in c if k != "NA"]:
             if c["NA"] > 0:
@@ -192,14 +194,14 @@ def simulation_section(ctx, *, experienced_n: int = EXPERIENCED_N,
         fig = _plot_trajectories(res, ctx.figure(f"sim_{name}_trajectories.png"))
         rel = os.path.relpath(fig, ctx.out)
         text = _sentences(f"{name} pool ({len(res.trials.participants)} participants, "
-                          f"seed {res.seed})", res, an, tab)
+                          f"seed {res.seed})", res, an, tab, paper="paper" in ctx.compare)
         md += [f"### {name} pool", "", *[f"- {s}" for s in text], "",
                f"![{os.path.basename(rel)}]({rel})", "",
-               "Per controller (issue 13 §5):", "", markdown_table(tab), ""]
+               "Per controller:", "", markdown_table(tab), ""]
         htm += [f"<h3>{html.escape(name)} pool</h3><ul>",
                 *[f"<li>{html.escape(s)}</li>" for s in text], "</ul>",
                 f'<img src="{html.escape(rel)}" width="520">', html_table(tab)]
-        if name == "experienced":
+        if name == "experienced" and "paper" in ctx.compare:
             beside = _paper_beside(res)
             ctx.table("sim_experienced_vs_paper", beside)
             md += ["Simulated participants beside the paper's (time s (collisions)):", "",

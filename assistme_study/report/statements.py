@@ -126,6 +126,12 @@ def metric_statements(res: StudyAnalysis, metric: str) -> list[str]:
     same_ranks, tied = _degenerate_pairs(res, metric)
     ph = m.posthoc
     if ph is not None and len(ph.table):
+        method = getattr(ph, "method", "conover")
+        test = {"conover": "Durbin-Conover", "wilcoxon-exact": "exact Wilcoxon signed-rank",
+                "sign-flip": "exact sign-flip permutation"}.get(method, method)
+        # the zero rank variance makes Conover's statistic infinite; exact tests are not
+        # degenerate when every block ranks alike (they sit at their smallest p instead)
+        same_ranks = same_ranks and method == "conover"
         tab = ph.table
         col = "p_adj" if "p_adj" in tab.columns else "pvalue"
         adj = "" if ph.p_adjust in (None, "none") else f", {ph.p_adjust}-adjusted"
@@ -146,11 +152,11 @@ def metric_statements(res: StudyAnalysis, metric: str) -> list[str]:
                     lower = a if means.get(a, 0) < means.get(b, 0) else b
                     hits.append(f"{a} vs {b} (p = {_p(row[col])}, lower: {lower})")
             if hits:
-                out.append(f"Pairwise Durbin-Conover tests on {metric}{adj} below "
+                out.append(f"Pairwise {test} tests on {metric}{adj} below "
                            f"{LEVEL:g}: {'; '.join(hits)}.")
             else:
                 out.append(f"No pair of conditions differs in {metric} at the {LEVEL:g} level "
-                           f"in the pairwise Durbin-Conover tests{adj} (smallest p = "
+                           f"in the pairwise {test} tests{adj} (smallest p = "
                            f"{_p(float(tab[col].min()))}).")
         n = f.n
         floor = 2 / 2 ** n if n > 0 else 1.0
