@@ -2,13 +2,13 @@
 
 Two simulated studies, each analysed end to end with :func:`assistme_study.analyse` (the same
 tables as for the user's own data): the ``experienced`` pool of four participants (beside the
-paper's table with ``--compare paper``) and the ``impaired`` pool. Figures: trajectories over the circuit
-per condition, speed against the free distance ahead. Table: the per-controller figures
+paper's table with ``--compare paper``) and the ``impaired`` pool. Figures: trajectories over
+the circuit per condition, speed against the free distance ahead. Table: the per-controller figures
 (collisions, impact speed, completion time, share of time with the demand reduced). Every
 sentence is computed from the results by a rule and appears only when its condition holds;
 the paper is named only with ``--compare paper``.
 
-Not registered in :mod:`.build` here (the report framework wires sections in).
+The report's ``simulation`` section (:data:`assistme_study.report.build.SECTIONS`).
 """
 
 from __future__ import annotations
