@@ -96,17 +96,27 @@ def save_png(fig, path: str | os.PathLike, dpi: int = 100) -> str:
 MANIFEST = ".assistme-study-outputs.json"
 
 
-def _read_manifest(target: str) -> list[str]:
+def _manifest(target: str) -> dict:
     path = os.path.join(target, MANIFEST)
     try:
         with open(path, encoding="utf-8") as fh:
             doc = json.load(fh)
     except FileNotFoundError:
-        return []
+        return {}
     except (OSError, ValueError):
-        return []  # unreadable: treat as absent, remove nothing
-    files = doc.get("files", []) if isinstance(doc, dict) else []
-    return [f for f in files if isinstance(f, str) and _safe_rel(f)]
+        return {}  # unreadable: treat as absent, remove nothing
+    return doc if isinstance(doc, dict) else {}
+
+
+def _read_manifest(target: str) -> list[str]:
+    files = _manifest(target).get("files", [])
+    return [f for f in files if isinstance(f, str) and _safe_rel(f)] \
+        if isinstance(files, list) else []
+
+
+def _inside(path: str, folder: str) -> bool:
+    path, folder = os.path.realpath(path), os.path.realpath(folder)
+    return path == folder or path.startswith(folder.rstrip(os.sep) + os.sep)
 
 
 def _safe_rel(rel: str) -> bool:
@@ -159,7 +169,8 @@ def _conflicts(target: str, files: list[str]) -> None:
 
 
 @contextlib.contextmanager
-def output_dir(target: str | os.PathLike) -> Iterator[Path]:
+def output_dir(target: str | os.PathLike, *, kind: str | None = None,
+               inputs=()) -> Iterator[Path]:
     """Stage one run's outputs and put them into ``target`` all or nothing.
 
     Yields a fresh temporary folder beside ``target``; write every output file under it.
@@ -169,6 +180,12 @@ def output_dir(target: str | os.PathLike) -> Iterator[Path]:
     did not write are never touched. When the block raises (bad input, a full disk, an
     interrupt) the staging folder is removed and ``target`` is left exactly as it was; an
     ``OSError`` names the path in ``target``, not the temporary one.
+
+    ``kind`` names the command whose output this is (``"analyse"``, ``"simulate"``, ...): a
+    folder that holds another command's output (by its manifest) is refused with an
+    :class:`~assistme_study.errors.OutputError`, so that, say, ``analyse --out`` into a
+    ``simulate`` folder never removes the simulation's files. ``inputs`` are the run's input
+    files: a run that would overwrite or remove one of them is refused before anything moves.
 
     Examples
     --------
@@ -181,6 +198,11 @@ def output_dir(target: str | os.PathLike) -> Iterator[Path]:
     """
     target = os.path.abspath(os.fspath(target))
     _check_target(target)
+    owner = _manifest(target).get("kind") if os.path.isdir(target) else None
+    if kind is not None and owner is not None and owner != kind:
+        raise OutputError(f"{target}: holds the output of '{owner}' (see its {MANIFEST}); "
+                          f"write the {kind} output to another folder")
+    inputs = [os.fspath(p) for p in inputs if isinstance(p, str | os.PathLike)]
     parent = os.path.dirname(target)
     created = []  # ancestors this call creates, removed again on failure
     p = parent
@@ -199,7 +221,19 @@ def output_dir(target: str | os.PathLike) -> Iterator[Path]:
         _check_target(target)
         _conflicts(target, files)
         stale = [f for f in _read_manifest(target) if f not in set(files) and f != MANIFEST]
-        manifest = json.dumps({"written_by": "assistme_study", "files": files}, indent=1)
+        for src in inputs:
+            if not _inside(src, target):
+                continue
+            rel = os.path.relpath(os.path.realpath(src), os.path.realpath(target))
+            rel = rel.replace(os.sep, "/")
+            if rel in files or rel in stale:
+                raise OutputError(f"{src}: an input of this run would be "
+                                  f"{'overwritten' if rel in files else 'removed'} by "
+                                  f"writing to {target}; choose another output folder")
+        doc = {"written_by": "assistme_study", "files": files}
+        if kind is not None:
+            doc["kind"] = kind
+        manifest = json.dumps(doc, indent=1)
         for root, _, names in os.walk(stage):
             for name in names:
                 os.chmod(os.path.join(root, name), 0o666 & ~_UMASK)

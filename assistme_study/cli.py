@@ -186,7 +186,7 @@ def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outli
     if out:
         from ._io import output_dir, write_csv
 
-        with output_dir(out) as stage:
+        with output_dir(out, kind="analyse", inputs=files) as stage:
             for name, frame in {**res.tables(), "alpha_sensitivity": sens}.items():
                 write_csv(stage / f"{name}.csv", frame)
     if fmt == "json":
@@ -558,19 +558,20 @@ def power(files, participants, studies, alpha, metric, test, level, seed, pool, 
         if bar is not None:
             bar.close()
     doc = res.to_dict()
-    if out:
-        from ._io import output_dir, write_csv, write_text
-
-        with output_dir(out) as stage:
-            write_csv(stage / "power.csv", res.rows)
-            write_csv(stage / "min_n.csv", res.min_n)
-            write_text(stage / "power.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
-    if fmt == "json":
-        click.echo(json.dumps(doc, indent=2, allow_nan=False))
+    if fmt == "json":  # rendered before anything is written: a failure writes nothing
+        text = json.dumps(doc, indent=2, allow_nan=False)
     else:
         from .power import format_text
 
-        click.echo(format_text(res))
+        text = format_text(res)
+    if out:
+        from ._io import output_dir, write_csv, write_text
+
+        with output_dir(out, kind="power", inputs=paths) as stage:
+            write_csv(stage / "power.csv", res.rows)
+            write_csv(stage / "min_n.csv", res.min_n)
+            write_text(stage / "power.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    click.echo(text)
 
 
 class _progress_bar:  # noqa: N801 - used like a function

@@ -91,3 +91,49 @@ def test_write_csv_inside_stage(tmp_path):
     with output_dir(tmp_path / "o") as stage:
         write_csv(stage / "t.csv", pd.DataFrame({"a": [1, 2]}))
     assert (tmp_path / "o" / "t.csv").read_text() == "a\n1\n2\n"
+
+
+def test_another_commands_folder_is_refused(tmp_path):
+    with output_dir(tmp_path / "o", kind="simulate") as stage:
+        (stage / "trials.csv").write_text("x\n")
+    with pytest.raises(OutputError, match="holds the output of 'simulate'"), \
+            output_dir(tmp_path / "o", kind="analyse"):
+        pass
+    assert (tmp_path / "o" / "trials.csv").read_text() == "x\n"
+
+
+def test_an_input_that_would_be_removed_or_overwritten_is_refused(tmp_path):
+    with output_dir(tmp_path / "o", kind="report") as stage:
+        (stage / "report.md").write_text("old\n")
+        (stage / "friedman.csv").write_text("old\n")
+    src = tmp_path / "o" / "friedman.csv"  # an earlier output, now used as an input
+
+    def run():
+        with output_dir(tmp_path / "o", kind="report", inputs=[src]) as stage:
+            (stage / "report.md").write_text("new\n")
+
+    with pytest.raises(OutputError, match="would be removed"):
+        run()
+    assert src.read_text() == "old\n" and (tmp_path / "o" / "report.md").read_text() == "old\n"
+
+
+def test_simulate_folder_survives_analyse_and_report_into_it(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = str(Path(sys.executable).parent / "assistme-study")
+    out = tmp_path / "o"
+    trials = out / "trials.csv"
+    out.mkdir()
+    trials.write_text("participant,condition,time_s,collisions\n1,NA,110,0\n1,RB,140,0\n"
+                      "2,NA,120,1\n2,RB,150,0\n")
+    with output_dir(out, kind="simulate") as stage:  # what `simulate --out o` leaves
+        (stage / "trials.csv").write_text(trials.read_text())
+    before = sorted(p.name for p in out.iterdir())
+    for cmd in (["analyse", str(trials), "--out", str(out)],
+                ["report", str(trials), "--out", str(out)]):
+        r = subprocess.run([exe, *cmd], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, r.stderr
+        assert r.stderr.count("\n") == 1 and "holds the output of 'simulate'" in r.stderr
+        assert sorted(p.name for p in out.iterdir()) == before

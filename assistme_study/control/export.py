@@ -201,7 +201,7 @@ def write_controller(
         evaluation = evaluate_on_chair({"NA": NA(), "ASC (exported)": ctrl},
                                        n_episodes=int(evaluate), seed=int(seed))
     out = Path(out_dir)
-    with output_dir(out) as stage:
+    with output_dir(out, kind="controller") as stage:
         write_text(stage / "boundary.csv", csv_text)
         write_text(stage / "asc_boundary.h", header)
         save_controller(ctrl, stage / "controller.json")

@@ -488,7 +488,7 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
                         seed=seed, trials=trials, analysis=res, sensitivity=sens,
                         options=options, compare=compare, progress=progress,
                         notes=list(res.notes), breakpoints=breakpoints)
-    with output_dir(target) as stage:
+    with output_dir(target, kind="report", inputs=files) as stage:
         ctx.out = str(stage)
         md_parts, html_parts = [], []
         for n, (name, fn) in enumerate(chosen, start=1):

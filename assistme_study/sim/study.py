@@ -171,7 +171,7 @@ class SimulationResult:
         from .._io import output_dir
 
         written = []
-        with output_dir(out) as stage:
+        with output_dir(out, kind="simulate") as stage:
             (stage / "trials.csv").write_text(self.trials_csv(), encoding="utf-8")
             (stage / "logs").mkdir()
             for p, text in self.log_csvs().items():

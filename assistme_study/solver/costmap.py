@@ -670,7 +670,7 @@ def write_maps(
     if len(set(labels)) != len(labels):
         dup = sorted({x for x in labels if labels.count(x) > 1})
         raise ParameterError(f"drivers: two maps would be written as {', '.join(dup)}")
-    with output_dir(out_dir) as stage:
+    with output_dir(out_dir, kind="solve") as stage:
         for m in maps:
             m.save(stage / f"{m.label}.npz")
             if csv:
