@@ -32,6 +32,7 @@ import hashlib
 import json
 import math
 import os
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -483,9 +484,15 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
     if workers is not None and scheduler:
         raise ParameterError("give workers (a local Dask cluster) or scheduler (an existing "
                              "one), not both")
-    seed = int(seed)
-    if seed < 0:
-        raise ParameterError(f"seed must be >= 0, got {seed}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError(f"seed must be a non-negative integer, got {seed!r}")
+    if scheduler is not None and not (isinstance(scheduler, str) and re.fullmatch(
+            r"(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+(:\d+)?/?", scheduler)):
+        raise ParameterError(f"scheduler must be an address such as tcp://HOST:PORT, got "
+                             f"{scheduler!r}")
+    if isinstance(timeout, bool) or not isinstance(timeout, int | float) \
+            or not math.isfinite(timeout) or timeout <= 0:
+        raise ParameterError(f"timeout must be a number of seconds > 0, got {timeout!r}")
     if (trials is None) == (pool is None):
         raise ParameterError("give either trials (a real study to resample, --from FILES) or "
                              "pool (simulated participants, --pool), not both or neither")

@@ -37,9 +37,15 @@ import numpy as np
 from ..errors import ParameterError
 from ..solver.params import WheelchairParams
 
-__all__ = ["SpeedSensor", "RangeSensor", "ControlTiming", "quantise"]
+__all__ = ["SpeedSensor", "RangeSensor", "ControlTiming", "quantise", "MAX_RATE_HZ",
+           "MAX_LATENCY_S"]
 
 _P = WheelchairParams()
+#: Largest control rate accepted (Hz): beyond any wheelchair controller, and a simulation
+#: step below a millisecond only costs memory.
+MAX_RATE_HZ = 1000.0
+#: Largest command latency accepted (s): a chair whose commands arrive later is not driven.
+MAX_LATENCY_S = 10.0
 
 
 def _nonneg(name: str, value) -> float:
@@ -199,10 +205,15 @@ class ControlTiming:
 
     def __post_init__(self) -> None:
         rate = _nonneg("rate_hz", self.rate_hz)
-        if rate == 0:
-            raise ParameterError(f"rate_hz must be > 0, got {self.rate_hz!r}")
+        if not 0 < rate <= MAX_RATE_HZ:
+            raise ParameterError(f"rate_hz must be in (0, {MAX_RATE_HZ:g}] Hz, got "
+                                 f"{self.rate_hz!r}")
         object.__setattr__(self, "rate_hz", rate)
-        object.__setattr__(self, "latency_s", _nonneg("latency_s", self.latency_s))
+        latency = _nonneg("latency_s", self.latency_s)
+        if latency > MAX_LATENCY_S:
+            raise ParameterError(f"latency_s must be in [0, {MAX_LATENCY_S:g}] s, got "
+                                 f"{self.latency_s!r}")
+        object.__setattr__(self, "latency_s", latency)
 
     @property
     def dt(self) -> float:

@@ -54,6 +54,8 @@ SHIPPED_CIRCUITS = ("study", "corridor")
 #: Thickness of the arena's walls (m): they are rectangles just outside the free floor.
 WALL_THICKNESS = 0.2
 
+#: Most round trips a circuit may ask for (the study circuit has 4).
+MAX_ROUND_TRIPS = 100
 _TOP_KEYS = {"name", "description", "round_trips", "arena", "start", "obstacle", "route",
              "goal", "home"}
 
@@ -254,6 +256,8 @@ def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = N
     if not isinstance(desc, str):
         raise w.error("description", f"expected a string, got {desc!r}")
     trips = doc.get("round_trips", 4)
+    if isinstance(trips, int) and not isinstance(trips, bool) and trips > MAX_ROUND_TRIPS:
+        raise w.error("round_trips", f"expected at most {MAX_ROUND_TRIPS}, got {trips!r}")
     if isinstance(trips, bool) or not isinstance(trips, int) or trips < 1:
         raise w.error("round_trips", f"expected an integer >= 1, got {trips!r}")
     arena = _table(w, doc, "arena")

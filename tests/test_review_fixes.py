@@ -1,0 +1,55 @@
+"""Bad input found by an adversarial review: each is one ParameterError/DataError naming the
+parameter (the CLI prints it as one line, exit 2), never a MemoryError or a traceback."""
+
+import pytest
+
+import assistme_study as am
+from assistme_study.control import ControlTiming
+from assistme_study.errors import DataError, ParameterError
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"rate_hz": 1e9}, r"rate_hz must be in \(0, 1000\] Hz"),
+    ({"latency_s": 1e9}, r"latency_s must be in \[0, 10\] s"),
+])
+def test_timing_beyond_any_chair_is_refused(kwargs, match):
+    with pytest.raises(ParameterError, match=match):
+        ControlTiming(**kwargs)
+    with pytest.raises(ParameterError, match=match):
+        am.simulate_study(1, circuit="corridor", **kwargs)
+
+
+def test_round_trips_without_bound_is_refused(tmp_path):
+    from importlib.resources import files
+
+    text = (files("assistme_study.sim") / "data" / "corridor.toml").read_text()
+    bad = tmp_path / "big.toml"
+    bad.write_text(text.replace("round_trips = 2", "round_trips = 100000000"))
+    with pytest.raises(DataError, match=r"big\.toml:\d+: key 'round_trips': expected at most"):
+        am.load_circuit(str(bad))
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"scheduler": "notaurl"}, "scheduler must be an address"),
+    ({"scheduler": ""}, "scheduler must be an address"),
+    ({"scheduler": "tcp://127.0.0.1:1", "timeout": float("nan")}, "timeout must be"),
+    ({"scheduler": "tcp://127.0.0.1:1", "timeout": -1}, "timeout must be"),
+    ({"seed": 1.5}, "seed must be a non-negative integer"),
+    ({"seed": True}, "seed must be a non-negative integer"),
+])
+def test_power_options_are_validated(kwargs, match):
+    with pytest.raises(ParameterError, match=match):
+        am.power("data/paper_trials_long.csv", participants=[4], studies=10, **kwargs)
+
+
+def test_power_text_with_a_target_reached_only_by_its_point_estimate():
+    from assistme_study.power import format_text
+
+    # collisions / exact at n = 12: power >= 0.8 but the interval's lower end is not
+    res = am.power("data/paper_trials_long.csv", participants=[4, 8, 12], studies=200,
+                   metrics="collisions", tests="exact", seed=1)
+    text = format_text(res)
+    assert "Smallest n reaching the target power" in text
+    row = res.min_n[(res.min_n.target == 0.8)].iloc[0]
+    if row["n"] is not None and row["n"] == row["n"]:
+        assert f"80%: {int(row['n'])}" in text
