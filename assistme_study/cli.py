@@ -65,8 +65,12 @@ def _flush_warnings(caught) -> None:
 def _floats(text: str, name: str) -> list[float]:
     from .errors import ParameterError
 
+    parts = text.split(",")
+    if len(parts) > 1 and any(not x.strip() for x in parts):
+        raise ParameterError(f"{name} must be comma-separated numbers, got {text!r} (an empty "
+                             f"item)")
     try:
-        return [float(x) for x in text.split(",") if x.strip()]
+        return [float(x) for x in parts if x.strip()]
     except ValueError:
         raise ParameterError(f"{name} must be comma-separated numbers, got {text!r}") from None
 

@@ -487,7 +487,7 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ParameterError(f"seed must be a non-negative integer, got {seed!r}")
     if scheduler is not None and not (isinstance(scheduler, str) and re.fullmatch(
-            r"(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+(:\d+)?/?", scheduler)):
+            r"[a-z][a-z0-9+.-]*://\S+", scheduler)):
         raise ParameterError(f"scheduler must be an address such as tcp://HOST:PORT, got "
                              f"{scheduler!r}")
     if isinstance(timeout, bool) or not isinstance(timeout, int | float) \

@@ -28,7 +28,7 @@ def check_alpha(alpha: float) -> float:
     except (TypeError, ValueError):
         raise ParameterError(f"alpha must be a number >= 0, got {alpha!r}") from None
     if not math.isfinite(value) or value < 0:
-        raise ParameterError(f"alpha must be >= 0, got {alpha!r}")
+        raise ParameterError(f"alpha must be a finite number >= 0, got {alpha!r}")
     return value
 
 

@@ -118,7 +118,7 @@ def test_missing_file_exit_2(tmp_path):
 
 
 @pytest.mark.parametrize(("args", "what"), [
-    (["--alpha", "-5"], "alpha must be >= 0, got -5"),
+    (["--alpha", "-5"], "alpha must be a finite number >= 0, got -5"),
     (["--alpha", "abc"], "alpha must be a number"),
     (["--aggregate", "avg"], "aggregate"),
 ])

@@ -194,7 +194,7 @@ def test_dask_local_cluster_gives_the_same_bytes():
     ({"tests": "anova"}, ParameterError, "tests must be among"),
     ({"level": 1.0}, ParameterError, r"level must be in \(0, 1\)"),
     ({"level": 0}, ParameterError, r"level must be in \(0, 1\)"),
-    ({"alpha": -1}, ParameterError, "alpha must be >= 0"),
+    ({"alpha": -1}, ParameterError, "alpha must be a finite number >= 0"),
     ({"p_adjust": "sidak"}, ParameterError, "p_adjust must be one of"),
     ({"pairs": ["NA-XX"]}, ParameterError, "not a pair of the conditions"),
 ])

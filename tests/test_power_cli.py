@@ -63,7 +63,7 @@ def test_null_reports_size():
     (["--metric", "speed"], "metrics must be among"),
     (["--test", "anova"], "tests must be among"),
     (["--level", "1.5"], r"level must be in (0, 1)"),
-    (["--alpha", "-2"], "alpha must be >= 0"),
+    (["--alpha", "-2"], "alpha must be a finite number >= 0"),
     (["--pool", "impaired"], "give --from FILES or --pool, not both"),
 ])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, message):

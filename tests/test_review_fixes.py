@@ -53,3 +53,32 @@ def test_power_text_with_a_target_reached_only_by_its_point_estimate():
     row = res.min_n[(res.min_n.target == 0.8)].iloc[0]
     if row["n"] is not None and row["n"] == row["n"]:
         assert f"80%: {int(row['n'])}" in text
+
+
+def test_report_of_one_condition_names_the_file(tmp_path):
+    f = tmp_path / "one.csv"
+    f.write_text("participant,condition,time_s,collisions\n1,NA,110,0\n2,NA,120,1\n")
+    with pytest.raises(DataError, match=r"one\.csv: only one condition \(NA\)"):
+        am.build_report([str(f)], str(tmp_path / "r"))
+    assert not (tmp_path / "r").exists()
+
+
+def test_alpha_inf_names_the_reason():
+    with pytest.raises(ParameterError, match="alpha must be a finite number >= 0, got inf"):
+        am.analyse(am.load_trials("data/paper_trials_long.csv"), alpha=float("inf"))
+
+
+def test_sensitivity_with_an_empty_item_is_an_error():
+    from assistme_study.cli import _floats
+
+    with pytest.raises(ParameterError, match="--sensitivity must be comma-separated numbers"):
+        _floats("5,,", "--sensitivity")
+    assert _floats("0,5,10", "--sensitivity") == [0.0, 5.0, 10.0]
+
+
+def test_power_from_the_simulated_pool():
+    res = am.power(pool="experienced", pool_size=3, participants=[4], studies=40,
+                   metrics="time", tests="chi2", seed=2)
+    row = res.rows.iloc[0]
+    assert row["studies"] == 40 and 0 <= row["power"] <= 1
+    assert row["ci_low"] <= row["power"] <= row["ci_high"]

@@ -465,6 +465,12 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
             raise ParameterError("no input files")
         trials = load_trials(files, aggregate=aggregate,
                              conditions=list(conditions) if conditions else None)
+        if len(trials.conditions) < 2:
+            from ..errors import DataError
+
+            raise DataError(f"{', '.join(files)}: only one condition "
+                            f"({', '.join(trials.conditions)}); the analysis compares at "
+                            f"least 2")
     auto = isinstance(alphas, str) and alphas == "auto"
     res = analyse(trials, alpha=alpha, metrics=metrics, p_adjust=p_adjust, strict=strict,
                   outlier_rule=outlier_rule, seed=seed, posthoc=posthoc,
