@@ -27,16 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ._timing import median_time as _median_time
+
 __all__ = ["SECTIONS", "main", "solver_section", "controller_section"]
-
-
-def _median_time(fn: Callable[[], object], repeats: int) -> tuple[float, list[float], object]:
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), times, out
 
 
 _RSS_PROBE = """

@@ -18,18 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ._timing import median_time as _median
+
 __all__ = ["power_bench_section"]
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "paper_trials_long.csv"
-
-
-def _median(fn, repeats: int):
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), times, out
 
 
 def _baseline_one(v: np.ndarray):

@@ -11,22 +11,12 @@ to the vectorised run's, bit for bit.
 
 from __future__ import annotations
 
-import statistics
-import time
+from .._timing import median_time as _timed
 
 __all__ = ["simulation_section", "LOOP_SUBSET"]
 
 #: Participants timed in the per-participant loop (scaled to the full study).
 LOOP_SUBSET = 5
-
-
-def _timed(fn, repeats):
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), times, out
 
 
 def simulation_section(ctx: dict) -> str:
