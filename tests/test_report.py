@@ -17,9 +17,17 @@ LONG = str(DATA / "paper_trials_long.csv")
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
+    from assistme_study import _plotstyle
+    from assistme_study.report import control_section as cs
+
     out = tmp_path_factory.mktemp("reports") / "full"
-    ctx = build_report([LONG], str(out), sections=("study", "maps", "controller"),
-                       compare=("paper",))
+    with pytest.MonkeyPatch.context() as mp:  # the sections' structure, at test sizes
+        mp.setattr(_plotstyle, "PNG_DPI", 60)  # the 200 dpi default is tested in test_figures
+        mp.setattr(cs, "N_EPISODES", 60)
+        mp.setattr(cs, "N_SWEEP", 30)
+        mp.setattr(cs, "REFINES", (1, 2))
+        ctx = build_report([LONG], str(out), sections=("study", "maps", "controller"),
+                           compare=("paper",))
     return out, ctx
 
 

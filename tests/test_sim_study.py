@@ -202,7 +202,7 @@ def test_a_controller_that_stops_the_chair_stops_it(tiny):
     ({"participants": 0}, "participants must be an integer >= 1"),
     ({"seed": -1}, "seed must be an integer >= 0"),
     ({"distance": "3d"}, "distance must be"),
-    ({"rate_hz": 0}, "rate_hz must be > 0"),
+    ({"rate_hz": 0}, r"rate_hz must be in \(0, 1000\] Hz"),
     ({"conditions": ["NA", "XX"]}, "conditions"),
 ])
 def test_bad_parameters(kw, match):
