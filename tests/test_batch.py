@@ -131,7 +131,7 @@ def test_adjust_batch_matches_statsmodels(method):
     from statsmodels.stats.multitest import multipletests
 
     rng = np.random.default_rng(5)
-    p = rng.uniform(size=(50, 6)) ** 3
+    p = rng.uniform(size=(20, 6)) ** 3  # 20 rows: statsmodels' Holm collects garbage per call
     p[:5, :2] = p[:5, 2:4]                             # ties
     out = batch.adjust_batch(p, method)
     for row, adj in zip(p, out, strict=True):
