@@ -82,3 +82,16 @@ def test_power_from_the_simulated_pool():
     row = res.rows.iloc[0]
     assert row["studies"] == 40 and 0 <= row["power"] <= 1
     assert row["ci_low"] <= row["power"] <= row["ci_high"]
+
+
+@pytest.mark.parametrize(("call", "match"), [
+    (lambda: am.plot_scores(None), "plot_scores: result must be an analysis result"),
+    (lambda: am.plot_cost_map(None), "plot_cost_map: costmap must be a CostMap"),
+    (lambda: am.plot_policy("x"), "plot_policy: costmap must be a CostMap"),
+    (lambda: am.plot_convergence(None), "maps must be a CostMap or a collection"),
+    (lambda: am.simulate_study(1, pool=None), "pool must be a pool name"),
+    (lambda: am.simulate_study(1, circuit=5), "circuit must be a circuit name"),
+])
+def test_wrong_types_are_parameter_errors(call, match):
+    with pytest.raises(ParameterError, match=match):
+        call()

@@ -41,6 +41,9 @@ def plot_scores(result, metric: str = "score", ax=None, *, whisker: float | None
     from ..errors import ParameterError
     from ..stats import tukey_hinges
 
+    if not (hasattr(result, "metrics") and hasattr(result, "conditions")):
+        raise ParameterError(f"plot_scores: result must be an analysis result (from "
+                             f"am.analyse), got {type(result).__name__}")
     if metric not in result.metrics:
         raise ParameterError(f"metric {metric!r} was not analysed "
                              f"(have: {', '.join(result.metrics)})")

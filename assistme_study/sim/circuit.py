@@ -347,6 +347,11 @@ def load_circuit(circuit: str | os.PathLike | Circuit = "study") -> Circuit:
     """
     if isinstance(circuit, Circuit):
         return circuit
+    if not isinstance(circuit, str | os.PathLike):
+        from ..errors import ParameterError
+
+        raise ParameterError(f"circuit must be a circuit name ({', '.join(SHIPPED_CIRCUITS)}), "
+                             f"a circuit file or a Circuit, got {type(circuit).__name__}")
     path = os.fspath(circuit)
     if path in SHIPPED_CIRCUITS:
         path = _shipped("circuit", path)

@@ -229,6 +229,11 @@ def load_pool(pool: str | os.PathLike | Pool = "experienced") -> Pool:
     """
     if isinstance(pool, Pool):
         return pool
+    if not isinstance(pool, str | os.PathLike):
+        from ..errors import ParameterError
+
+        raise ParameterError(f"pool must be a pool name ({', '.join(SHIPPED_POOLS)}), a pool "
+                             f"file or a Pool, got {type(pool).__name__}")
     from importlib import resources
 
     path = os.fspath(pool)

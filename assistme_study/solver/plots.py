@@ -37,11 +37,15 @@ PAPER_ORDERING = ("naughty", "expert", "blind")
 def _maps(maps):
     from .costmap import _maps_list
 
-    out = _maps_list(maps)
-    if not out:
+    try:
+        out = _maps_list(maps)
+    except (TypeError, AttributeError):
+        out = None
+    if not out or not all(hasattr(m, "J") and hasattr(m, "trace") for m in out):
         from ..errors import ParameterError
 
-        raise ParameterError("maps must contain at least one CostMap")
+        raise ParameterError(f"maps must be a CostMap or a collection of CostMaps (from "
+                             f"am.solve / am.solve_all), got {type(maps).__name__}")
     return out
 
 
@@ -49,6 +53,18 @@ def _title(m) -> str:
     pen = f"with penalty (beta = {m.beta:g})" if m.penalty else "without penalty"
     ref = f", refine {m.refine}" if m.refine != 1 else ""
     return f"{m.driver.name}, {pen}{ref}"
+
+
+def _costmap(costmap, func: str):
+    """The argument itself when it is a CostMap, else one ParameterError naming it."""
+    from .costmap import CostMap
+
+    if not isinstance(costmap, CostMap):
+        from ..errors import ParameterError
+
+        raise ParameterError(f"{func}: costmap must be a CostMap (from am.solve), got "
+                             f"{type(costmap).__name__}")
+    return costmap
 
 
 def plot_cost_map(costmap, kind: str = "heatmap", ax=None, *, colorbar: bool = True):
@@ -69,6 +85,7 @@ def plot_cost_map(costmap, kind: str = "heatmap", ax=None, *, colorbar: bool = T
     -------
     matplotlib.axes.Axes
     """
+    costmap = _costmap(costmap, "plot_cost_map")
     from ..errors import ParameterError
 
     if kind not in ("heatmap", "surface"):
@@ -143,6 +160,7 @@ def plot_policy(costmap, ax=None, *, legend: bool = True):
     -------
     matplotlib.axes.Axes
     """
+    costmap = _costmap(costmap, "plot_policy")
     from matplotlib.colors import BoundaryNorm, ListedColormap
 
     m = costmap
