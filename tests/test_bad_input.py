@@ -202,6 +202,7 @@ def test_labels_are_printed_literally_not_as_markup(tmp_path, capsys):
 
 
 def test_refine_1000_is_refused_before_allocating(tmp_path):
+    # a child process: were the refusal missing, the allocation must not take this worker down
     out = tmp_path / "maps"
     t0 = time.perf_counter()
     msg = one_error_line(run("solve", "--driver", "expert", "--refine", "1000", "--out",
@@ -374,8 +375,8 @@ def test_solve_both_and_no_penalty_exclude_each_other(tmp_path, capsys):
     assert not (tmp_path / "m").exists()
 
 
-def test_help_is_unchanged():
-    r = run("analyse", "--help")
+def test_help_is_unchanged(capsys):
+    r = run_here(capsys, "analyse", "--help")
     assert r.returncode == 0 and r.stderr == ""
     assert r.stdout.startswith("Usage: assistme-study analyse")
 

@@ -4,12 +4,11 @@ rule, the sweeps and the ``controller`` command (issue 12)."""
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
 import pytest
+from clirun import run_cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -287,8 +286,7 @@ def test_snap_mechanism_fixed_point():
 
 
 def _cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "assistme_study", *args],
-                          capture_output=True, text=True, cwd=cwd)
+    return run_cli(*args, cwd=cwd)
 
 
 def test_controller_outputs_are_byte_identical_for_the_same_inputs(tmp_path):

@@ -1,4 +1,8 @@
-"""`assistme-study` in a subprocess: exit codes, stdout, stderr, files written."""
+"""`assistme-study`: exit codes, stdout, stderr, files written.
+
+Most tests run the CLI in this process (`clirun.run_cli`); `installed` runs the program itself
+for what only a child process shows (the entry point and the exit code it leaves).
+"""
 
 import json
 import os
@@ -7,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from clirun import run_cli
 
 ROOT = Path(__file__).parents[1]
 LONG = str(ROOT / "data" / "paper_trials_long.csv")
@@ -14,6 +19,11 @@ WIDE = str(ROOT / "data" / "paper_trials_wide.csv")
 
 
 def run(*args, cwd=None):
+    return run_cli(*args, cwd=cwd)
+
+
+def installed(*args, cwd=None):
+    """The installed program in a child process (the entry point, the process's exit code)."""
     exe = Path(sys.executable).with_name("assistme-study")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "assistme_study"]
     env = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning"}
@@ -22,10 +32,10 @@ def run(*args, cwd=None):
 
 
 def test_help_and_version():
-    r = run("--help")
+    r = installed("--help")
     assert r.returncode == 0
     assert "analyse" in r.stdout and "solve" in r.stdout
-    v = run("--version")
+    v = installed("--version")
     assert v.returncode == 0 and "0.1.0" in v.stdout
 
 
@@ -33,6 +43,16 @@ def test_python_dash_m():
     r = subprocess.run([sys.executable, "-m", "assistme_study", "--help"], capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0 and "analyse" in r.stdout
+
+
+def test_installed_program_gives_what_the_in_process_run_gives(tmp_path):
+    # the child process's exit codes and streams are those the in-process runner reports,
+    # on success and on an error (so the other tests may run in this process)
+    for args in (["analyse", LONG, "--format", "json"], ["analyse", LONG, "--alpha", "-1"]):
+        child, here = installed(*args, cwd=tmp_path), run(*args, cwd=tmp_path)
+        assert (child.returncode, child.stdout, child.stderr) == \
+            (here.returncode, here.stdout, here.stderr), args
+    assert child.returncode == 2 and child.stderr.startswith("error: ")
 
 
 def test_long_and_wide_give_identical_json():

@@ -5,14 +5,13 @@ parametric alternative and alpha break points -- each against an independent com
 import itertools
 import json
 import math
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from clirun import run_cli
 from scipy import stats as ss
 
 import assistme_study as am
@@ -246,9 +245,7 @@ def test_wrong_types_raise_a_parameter_error_naming_the_argument(call, match):
 
 
 def test_cli_rejects_negative_seed_in_one_line():
-    r = subprocess.run([sys.executable, "-m", "assistme_study", "analyse",
-                        str(DATA / "paper_trials_long.csv"), "--seed", "-1"],
-                       capture_output=True, text=True)
+    r = run_cli("analyse", DATA / "paper_trials_long.csv", "--seed", "-1")
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "seed" in r.stderr
 
@@ -457,10 +454,9 @@ def test_alpha_breakpoints_match_a_fine_grid():
 
 
 def test_sensitivity_auto_in_json_and_the_range_sentence():
-    r = subprocess.run([sys.executable, "-m", "assistme_study", "analyse",
-                        str(DATA / "paper_trials_long.csv"), "--sensitivity", "auto",
-                        "--format", "json", "--metric", "score"],
-                       capture_output=True, text=True, check=True)
+    r = run_cli("analyse", DATA / "paper_trials_long.csv", "--sensitivity", "auto",
+                "--format", "json", "--metric", "score")
+    assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     rows = d["sensitivity"]
     assert set(rows[0]) == {"alpha_from", "alpha_to", "statistic", "pvalue", "exact_pvalue",
@@ -488,10 +484,9 @@ def test_all_zero_differences_get_their_own_note():
 
 
 def test_cli_text_labels_the_exact_test_the_effects_and_the_alpha_range():
-    r = subprocess.run([sys.executable, "-m", "assistme_study", "analyse",
-                        str(DATA / "paper_trials_long.csv"), "--posthoc", "wilcoxon-exact",
-                        "--sensitivity", "auto", "--metric", "score"],
-                       capture_output=True, text=True, check=True)
+    r = run_cli("analyse", DATA / "paper_trials_long.csv", "--posthoc", "wilcoxon-exact",
+                "--sensitivity", "auto", "--metric", "score")
+    assert r.returncode == 0, r.stderr
     out = r.stdout
     assert "exact Wilcoxon signed-rank pairwise" in out
     assert "paired effect sizes" in out

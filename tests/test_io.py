@@ -118,11 +118,8 @@ def test_an_input_that_would_be_removed_or_overwritten_is_refused(tmp_path):
 
 
 def test_simulate_folder_survives_analyse_and_report_into_it(tmp_path):
-    import subprocess
-    import sys
-    from pathlib import Path
+    from clirun import run_cli
 
-    exe = str(Path(sys.executable).parent / "assistme-study")
     out = tmp_path / "o"
     trials = out / "trials.csv"
     out.mkdir()
@@ -133,7 +130,7 @@ def test_simulate_folder_survives_analyse_and_report_into_it(tmp_path):
     before = sorted(p.name for p in out.iterdir())
     for cmd in (["analyse", str(trials), "--out", str(out)],
                 ["report", str(trials), "--out", str(out)]):
-        r = subprocess.run([exe, *cmd], capture_output=True, text=True, timeout=120)
+        r = run_cli(*cmd)
         assert r.returncode == 2, r.stderr
         assert r.stderr.count("\n") == 1 and "holds the output of 'simulate'" in r.stderr
         assert sorted(p.name for p in out.iterdir()) == before

@@ -1,5 +1,6 @@
-"""`assistme-study power` in a subprocess: JSON keys, --out files, bad input (one line, exit 2,
-nothing written), Dask missing or unreachable."""
+"""`assistme-study power` (in this process by `clirun.run_cli`, in a child process where
+noted): JSON keys, --out files, bad input (one line, exit 2, nothing written), Dask missing or
+unreachable."""
 
 import json
 import os
@@ -8,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from clirun import run_cli
 
 ROOT = Path(__file__).parents[1]
 LONG = str(ROOT / "data" / "paper_trials_long.csv")
@@ -16,11 +18,10 @@ SMALL = ["--participants", "4,6", "--studies", "40", "--chunk-size", "20"]
 
 def run(*args, pre=None):
     if pre is None:
-        exe = Path(sys.executable).with_name("assistme-study")
-        cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "assistme_study"]
-    else:  # run main() after a set-up statement (e.g. hiding Dask)
-        cmd = [sys.executable, "-c",
-               f"{pre}; import sys; from assistme_study.cli import main; main(sys.argv[1:])"]
+        return run_cli(*args)
+    # main() in a child process after a set-up statement (e.g. hiding Dask)
+    cmd = [sys.executable, "-c",
+           f"{pre}; import sys; from assistme_study.cli import main; main(sys.argv[1:])"]
     env = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning"}
     return subprocess.run([*cmd, *args], capture_output=True, text=True, env=env,
                           timeout=120)

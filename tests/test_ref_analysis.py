@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 import warnings
 from functools import cache
 from io import StringIO
@@ -22,6 +20,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+from clirun import run_cli
 from scipy import stats as ss
 
 import assistme_study as am
@@ -138,10 +137,10 @@ def test_p_adjust_through_the_cli(study_csv, method):
 
 
 def test_cli_entry_point_p_adjust_fdr_bh(study_csv):
-    # the installed command itself (a subprocess), once
-    r = subprocess.run([sys.executable, "-m", "assistme_study", "analyse", str(study_csv),
-                        "--p-adjust", "fdr_bh", "--metric", "time", "--format", "json"],
-                       capture_output=True, text=True, timeout=120)
+    # through main(), the console script's entry point (test_cli checks that the installed
+    # program gives what main() gives)
+    r = run_cli("analyse", study_csv, "--p-adjust", "fdr_bh", "--metric", "time",
+                "--format", "json")
     assert r.returncode == 0, r.stderr
     got = [row["p_adj"] for row in json.loads(r.stdout)["metrics"]["time"]["posthoc"]]
     np.testing.assert_allclose(got, reference("time", "fdr_bh"), rtol=1e-8)

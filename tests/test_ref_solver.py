@@ -10,14 +10,13 @@ machine without a C compiler still checks the reference path (issue 11 §7).
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from functools import cache
 
 import numpy as np
 import pandas as pd
 import pytest
 import spec_reference as ref
+from clirun import run_cli
 
 from assistme_study.solver import (
     PAPER_DRIVERS,
@@ -207,8 +206,7 @@ def test_beta_changes_the_map_where_the_spec_says():
 
 # -- through the command line -----------------------------------------------------------
 def _cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "assistme_study", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=120)
+    return run_cli(*args, cwd=cwd)
 
 
 def test_cli_solve_beta_csv_against_reference(tmp_path):

@@ -1,25 +1,20 @@
-"""`assistme-study report` in a subprocess: the study options, the bad-input contract
-(one line, exit 2, nothing written), warnings as one line, progress on stderr."""
+"""`assistme-study report` (run in this process by `clirun.run_cli`): the study options, the
+bad-input contract (one line, exit 2, nothing written), warnings as one line, progress on
+stderr."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from clirun import run_cli
 
 ROOT = Path(__file__).parents[1]
 LONG = str(ROOT / "data" / "paper_trials_long.csv")
 
 
 def run(*args, cwd=None):
-    exe = Path(sys.executable).with_name("assistme-study")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "assistme_study"]
-    env = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning"}
-    return subprocess.run([*cmd, *args], capture_output=True, text=True, cwd=cwd, env=env,
-                          timeout=300)
+    return run_cli(*args, cwd=cwd)
 
 
 def _one_error_line(r, needle: str) -> None:

@@ -1,15 +1,13 @@
 """assistme-study simulate: files, determinism, errors; analyse reads what it writes."""
 
 import json
-import subprocess
-import sys
 
+from clirun import run_cli
 from sim_fixtures import tiny_circuit
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "assistme_study", *args], capture_output=True,
-                          text=True, timeout=300)
+    return run_cli(*args)
 
 
 def test_simulate_then_analyse_trials_and_logs(tmp_path):
