@@ -853,19 +853,16 @@ class PosthocResult:
 
 
 def adjust_pvalues(p: np.ndarray, method: str, *, statistic=None, k: int | None = None):
-    """Adjust two-sided Conover p-values (``none, holm, bonferroni, fdr_bh, single-step``)."""
-    from scipy import stats
+    """Adjust two-sided Conover p-values (``none, holm, bonferroni, fdr_bh, single-step``).
 
-    p = np.asarray(p, dtype=float)
-    if method == "none":
-        return p.copy()
-    if method == "single-step":
-        q = np.sqrt(2.0) * np.asarray(statistic, dtype=float)
-        return np.where(np.isinf(q), 0.0,
-                        stats.studentized_range.sf(np.where(np.isinf(q), 0.0, q), k, np.inf))
-    from statsmodels.stats.multitest import multipletests
+    One family of comparisons; the closed forms of
+    :func:`~assistme_study.batch.adjust_batch` (Holm's step-down maximum, Benjamini-Hochberg's
+    step-up minimum, both capped at 1), which equal ``statsmodels``' ``multipletests`` to
+    rounding (tested) without its ``gc.collect()`` on every Holm call (~85 ms each).
+    """
+    from .batch import adjust_batch
 
-    return multipletests(p, method=method)[1]
+    return adjust_batch(p, method, statistic=statistic, k=k)
 
 
 def _check_p_adjust(p_adjust: str | None) -> str:
@@ -888,7 +885,7 @@ def durbin_conover(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
     Parameters
     ----------
     p_adjust : {'none', 'holm', 'bonferroni', 'fdr_bh', 'single-step'}, default 'none'
-        'none' as jamovi. Step-wise methods via ``statsmodels.stats.multitest.multipletests``;
+        'none' as jamovi. Step-wise methods as ``statsmodels.stats.multitest.multipletests``;
         'single-step' with the studentized range (infinite df) on sqrt(2)*t.
 
     Notes

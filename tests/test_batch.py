@@ -127,11 +127,11 @@ def test_degenerate_cases_emit_no_warning():
 
 
 @pytest.mark.parametrize("method", ["holm", "fdr_bh", "bonferroni"])
-def test_adjust_batch_matches_statsmodels(method):
+def test_adjust_batch_matches_statsmodels(method, statsmodels_without_gc):
     from statsmodels.stats.multitest import multipletests
 
     rng = np.random.default_rng(5)
-    p = rng.uniform(size=(20, 6)) ** 3  # 20 rows: statsmodels' Holm collects garbage per call
+    p = rng.uniform(size=(60, 6)) ** 3
     p[:5, :2] = p[:5, 2:4]                             # ties
     out = batch.adjust_batch(p, method)
     for row, adj in zip(p, out, strict=True):

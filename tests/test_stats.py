@@ -200,7 +200,7 @@ def test_friedman_agrees_with_scipy_and_pingouin():
     assert checked == 60 and checked >= 0.7 * tried  # most examples reach the comparison
 
 
-def test_conover_agrees_with_scikit_posthocs():
+def test_conover_agrees_with_scikit_posthocs(statsmodels_without_gc):
     import scikit_posthocs as sp
 
     def check(x):
@@ -217,9 +217,8 @@ def test_conover_agrees_with_scikit_posthocs():
             ref_h = sp.posthoc_conover_friedman(x, p_adjust="holm").to_numpy()
         np.testing.assert_allclose(holm.to_numpy(), ref_h, rtol=1e-10, atol=1e-12)
 
-    # 30 examples: statsmodels' Holm (called by both sides) collects garbage on every call
-    tried, checked = _run_counting(check, blocks, 30)
-    assert checked == 30 and checked >= 0.7 * tried
+    tried, checked = _run_counting(check, blocks, 60)
+    assert checked == 60 and checked >= 0.7 * tried
 
 
 @settings(max_examples=30, deadline=None)
