@@ -498,7 +498,7 @@ def test_closed_loop_rejects_bad_episode_count(plant):
 # ---------------------------------------------------------------- plots and packaging
 
 
-def test_plots_write_small_pngs(tmp_path, toy):
+def test_plots_write_small_pngs(tmp_path, toy, small_figures):
     from assistme_study.control import plots
 
     b = asc_boundary(toy, threshold=2.0)

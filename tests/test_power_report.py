@@ -4,6 +4,7 @@ import os
 
 import pytest
 
+from assistme_study import _plotstyle
 from assistme_study.report import power_section as ps
 from assistme_study.report.build import ReportContext
 
@@ -14,6 +15,7 @@ def section(tmp_path_factory):
         mp.setattr(ps, "STUDIES", 400)
         mp.setattr(ps, "SIZES", (4, 12))
         mp.setattr(ps, "POOL_N", 0)  # the resampled reference study only (fast)
+        mp.setattr(_plotstyle, "PNG_DPI", 60)  # the 200 dpi default is tested in test_figures
         ctx = ReportContext(out=str(tmp_path_factory.mktemp("report")),
                             data=["data/paper_trials_long.csv", "data/paper_trials_wide.csv"])
         md, htm = ps.power_section(ctx)

@@ -104,7 +104,7 @@ def test_closed_loop_asc_cuts_hits(report):
     assert (rates[default] < rates["NA (no assistance)"]).all()
 
 
-def test_default_is_the_study_alone_without_paper(tmp_path):
+def test_default_is_the_study_alone_without_paper(tmp_path, small_figures):
     build_report([LONG], str(tmp_path / "r"))
     md = (tmp_path / "r" / "report.md").read_text()
     assert "## Study analysis" in md
@@ -118,7 +118,7 @@ def _files(folder: Path) -> dict[str, bytes]:
             if p.is_file()}
 
 
-def test_same_inputs_give_the_same_bytes(tmp_path):
+def test_same_inputs_give_the_same_bytes(tmp_path, small_figures):
     a, b = tmp_path / "a", tmp_path / "b"
     build_report([LONG], str(a), metrics="score")
     build_report([LONG], str(b), metrics="score")
@@ -132,7 +132,7 @@ def test_same_inputs_give_the_same_bytes(tmp_path):
     assert b"<dc:date>" not in fa["figures/score_boxplot.svg"]
 
 
-def test_failure_part_way_leaves_the_target_as_it_was(tmp_path, monkeypatch):
+def test_failure_part_way_leaves_the_target_as_it_was(tmp_path, monkeypatch, small_figures):
     from assistme_study.report import build
 
     out = tmp_path / "r"

@@ -7,7 +7,7 @@ from assistme_study.report.build import ReportContext
 from assistme_study.report.simulation_section import _sentences, simulation_section
 
 
-def test_section_builds_tables_figures_and_text(tmp_path):
+def test_section_builds_tables_figures_and_text(tmp_path, small_figures):
     ctx = ReportContext(out=str(tmp_path / "rep"), data=[], compare=("paper",))
     md, htm = simulation_section(ctx, experienced_n=1, impaired_n=1,
                                  circuit=tiny_circuit(tmp_path))
@@ -69,7 +69,7 @@ def test_paper_is_named_only_when_compared():
     assert "as the paper found" in " ".join(_sentences("x", _Res(), m, tab, paper=True))
 
 
-def test_section_without_compare_has_no_paper_table(tmp_path):
+def test_section_without_compare_has_no_paper_table(tmp_path, small_figures):
     ctx = ReportContext(out=str(tmp_path / "rep"), data=[])
     md, _ = simulation_section(ctx, experienced_n=1, impaired_n=1,
                                circuit=tiny_circuit(tmp_path))

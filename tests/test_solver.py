@@ -410,7 +410,7 @@ def test_driver_ordering_table_states_both_orderings(maps):
 
 @pytest.mark.parametrize("name", ["plot_cost_maps", "plot_cost_heatmaps", "plot_policies",
                                   "write_convergence"])
-def test_plots_write_png(maps, tmp_path, name):
+def test_plots_write_png(maps, tmp_path, name, small_figures):
     pytest.importorskip("matplotlib")
     from assistme_study.solver import plots
 
