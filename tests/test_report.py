@@ -168,3 +168,45 @@ def test_absent_section_is_one_line_error(tmp_path, monkeypatch):
     monkeypatch.setitem(build.SECTIONS, "power", ("no_such_section_module", "power_section"))
     with pytest.raises(ParameterError, match="^section 'power' is not available$"):
         build_report([LONG], str(tmp_path / "r"), sections=("power",))
+
+
+def _cells(line: str) -> list[str]:
+    """The cells of a Markdown table row, splitting on unescaped ``|`` only."""
+    return re.split(r"(?<!\\)\|", line.strip())[1:-1]
+
+
+def test_labels_cannot_break_the_markdown(tmp_path, small_figures):
+    # a '|' in a label must not add a column; '<...>' must not become raw HTML; a line break
+    # inside a quoted label must not end the list item or the table row
+    labels = ["A|B", "<img src=x>", "two\nlines"]
+    rows = [{"participant": p, "condition": c, "time_s": 100 + 7 * p + 13 * j,
+             "collisions": (p + j) % 2} for p in range(1, 6) for j, c in enumerate(labels)]
+    src = tmp_path / "odd.csv"
+    pd.DataFrame(rows).to_csv(src, index=False)
+    build_report([str(src)], str(tmp_path / "r"), alphas=(0, 5, 10))  # mean_<label> columns
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "<img" not in md and "&lt;img src=x>" in md
+    lines = md.splitlines()
+    assert not any(line.strip() == "lines" or line.startswith("lines") for line in lines)
+    n_tables = 0
+    for i, line in enumerate(lines[:-1]):
+        if re.fullmatch(r"\|(---\|)+", lines[i + 1]):  # a header row and its separator
+            n_tables += 1
+            width = lines[i + 1].count("---")
+            assert len(_cells(line)) == width, line
+            for row in lines[i + 2:]:
+                if not row.startswith("|"):
+                    break
+                assert len(_cells(row)) == width, row
+    assert n_tables >= 5
+    assert "A\\|B" in md
+    htm = (tmp_path / "r" / "report.html").read_text()
+    assert "<img src=x>" not in htm and "&lt;img src=x&gt;" in htm
+
+
+def test_md_inline_keeps_comparisons_as_written():
+    from assistme_study.report.tables import md_inline
+
+    assert md_inline("p < 0.05 for alpha in [0, 17)") == "p < 0.05 for alpha in [0, 17)"
+    assert md_inline("<b>x</b> and a<b") == "&lt;b>x&lt;/b> and a&lt;b"
+    assert md_inline("alt [1]", brackets=True) == "alt \\[1\\]"

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from .._io import write_csv, write_text
-from .tables import analysis_text_tables, fmt, html_table, markdown_table
+from .tables import analysis_text_tables, fmt, html_table, markdown_table, md_inline
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -257,11 +257,11 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
         figs.append(os.path.relpath(path, ctx.out).replace(os.sep, "/"))
     inputs = ", ".join(os.path.basename(p) for p in ctx.data)
     md = ["## Study analysis", "",
-          f"Data: {inputs}; conditions {', '.join(res.conditions)}; "
-          f"{len(res.participants)} complete blocks; alpha = {fmt(res.alpha)} s per "
-          f"collision.", "",
-          "### What the data show", "", *[f"- {s}" for s in statements], "",
-          *[f"![{ctx.alt[f]}]({f})" for f in figs], ""]
+          md_inline(f"Data: {inputs}; conditions {', '.join(res.conditions)}; "
+                    f"{len(res.participants)} complete blocks; alpha = {fmt(res.alpha)} s per "
+                    f"collision."), "",
+          "### What the data show", "", *[f"- {md_inline(s)}" for s in statements], "",
+          *[f"![{md_inline(ctx.alt[f], brackets=True)}]({f})" for f in figs], ""]
     htm = ["<h2>Study analysis</h2>",
            f"<p>Data: {html.escape(inputs)}; conditions {html.escape(', '.join(res.conditions))}"
            f"; {len(res.participants)} complete blocks; alpha = {html.escape(fmt(res.alpha))} s "
@@ -281,7 +281,7 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
     htm.append(f"<h3>Tests (alpha = {html.escape(fmt(res.alpha))} s per collision)</h3>")
     for title, table, notes in analysis_text_tables(res):
         md += [f"#### {title}", "", markdown_table(table), ""]
-        md += [f"> {n}" for n in notes]
+        md += [f"> {md_inline(n)}" for n in notes]
         if notes:
             md.append("")
         htm += [f"<h4>{html.escape(title)}</h4>", html_table(table)]
@@ -507,8 +507,8 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
         head_md = ["# Study report", "",
                    "Numbers are rounded here only; `tables/*.csv` hold full precision.", ""]
         if notes:
-            head_md += ["## Notes", "", *[f"- {x}" for x in notes], ""]
-        tail_md = ["## About this report", "", *[f"- {x}" for x in about_md], ""]
+            head_md += ["## Notes", "", *[f"- {md_inline(x)}" for x in notes], ""]
+        tail_md = ["## About this report", "", *[f"- {md_inline(x)}" for x in about_md], ""]
         write_text(os.path.join(stage, "report.md"),
                    "\n".join(head_md + md_parts + tail_md).rstrip() + "\n")
         body = "\n".join(html_parts)

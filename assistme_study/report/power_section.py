@@ -11,7 +11,7 @@ from __future__ import annotations
 import html
 import os
 
-from .tables import fmt, html_table, markdown_table
+from .tables import fmt, html_table, markdown_table, md_inline
 
 __all__ = ["power_section", "STUDIES", "SIZES", "POOL_N"]
 
@@ -147,7 +147,7 @@ def power_section(ctx) -> tuple[str, str]:
              f"level 0.05, alpha {fmt(ctx.alpha)} s per collision, seed {ctx.seed}; a study "
              f"rejects when p <= 0.05. The size is the rejection rate when the condition "
              f"labels are permuted within each participant (H0 true).")
-    md += [intro, ""]
+    md += [md_inline(intro), ""]
     htm.append(f"<p>{html.escape(intro)}</p>")
     for label, slug, kw in _sources(ctx):
         try:
@@ -157,7 +157,7 @@ def power_section(ctx) -> tuple[str, str]:
                          seed=ctx.seed, null=True, **kw)
         except AssistmeError as exc:
             text = f"{label}: not computed ({exc})."
-            md += [f"- {text}", ""]
+            md += [f"- {md_inline(text)}", ""]
             htm.append(f"<p>{html.escape(text)}</p>")
             continue
         ctx.table(f"power_{slug}", res.rows)
@@ -168,8 +168,9 @@ def power_section(ctx) -> tuple[str, str]:
         _plot(res, fig, f"Power, {res.source}")
         rel = os.path.relpath(fig, ctx.out)
         text = _sentences(res, table)
-        md += [f"### {label[0].upper()}{label[1:]}", "", f"Source: {res.source}.", "",
-               *[f"- {t}" for t in text], "", f"![power curves, {label}]({rel})", "",
+        md += [f"### {label[0].upper()}{label[1:]}", "", md_inline(f"Source: {res.source}."),
+               "", *[f"- {md_inline(t)}" for t in text], "",
+               f"![power curves, {md_inline(label, brackets=True)}]({rel})", "",
                markdown_table(table), ""]
         htm += [f"<h3>{html.escape(label)}</h3>", f"<p>Source: {html.escape(res.source)}.</p>",
                 "<ul>", *[f"<li>{html.escape(t)}</li>" for t in text], "</ul>",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import html
 import math
+import re
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -17,7 +18,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from ..analysis import StudyAnalysis
 
-__all__ = ["fmt", "markdown_table", "html_table", "analysis_markdown", "analysis_text_tables"]
+__all__ = ["fmt", "md_inline", "markdown_table", "html_table", "analysis_markdown",
+           "analysis_text_tables"]
 
 _P_COLUMNS = {"pvalue", "p_adj", "f_pvalue", "exact_pvalue", "posthoc_min_p"}
 
@@ -62,14 +64,36 @@ def fmt(value: Any, column: str = "", digits: int = 4, row: dict | None = None) 
         "0").rstrip(".")
 
 
+#: ``<`` that would open raw HTML in CommonMark (a tag, a closing tag, a comment, ``<?``)
+_RAW_HTML = re.compile(r"<(?=[A-Za-z/!?])")
+
+
+def md_inline(text: object, *, brackets: bool = False) -> str:
+    """``text`` (a label, a file name, a sentence holding them) as literal inline Markdown.
+
+    Line breaks become spaces (they would end a list item or a table row) and a ``<`` that
+    would open raw HTML becomes ``&lt;``; "p < 0.05" is left as written. ``brackets`` also
+    escapes ``[``/``]`` (inside an image's alt text).
+    """
+    s = " ".join(str(text).splitlines())
+    s = _RAW_HTML.sub("&lt;", s)
+    if brackets:
+        s = s.replace("[", "\\[").replace("]", "\\]")
+    return s
+
+
+def _md_cell(text: object) -> str:
+    return md_inline(text).replace("|", "\\|")
+
+
 def markdown_table(df: pd.DataFrame) -> str:
-    """A GitHub-flavoured Markdown table (no extra dependency)."""
+    """A GitHub-flavoured Markdown table (no extra dependency); labels in the header and the
+    cells are escaped (:func:`md_inline`, ``|`` as ``\\|``)."""
     cols = list(df.columns)
-    lines = ["| " + " | ".join(map(str, cols)) + " |",
+    lines = ["| " + " | ".join(_md_cell(c) for c in cols) + " |",
              "|" + "|".join("---" for _ in cols) + "|"]
     for row in df.to_dict(orient="records"):
-        lines.append("| " + " | ".join(fmt(row[c], c, row=row).replace("|", "\\|")
-                                        for c in cols) + " |")
+        lines.append("| " + " | ".join(_md_cell(fmt(row[c], c, row=row)) for c in cols) + " |")
     return "\n".join(lines)
 
 
@@ -119,14 +143,15 @@ def analysis_text_tables(res: StudyAnalysis) -> list[tuple[str, pd.DataFrame, li
 def analysis_markdown(res: StudyAnalysis, *, heading: str = "##") -> str:
     """The whole analysis as Markdown sections."""
     parts = [f"{heading} Study analysis (alpha = {fmt(res.alpha)} s per collision)", "",
-             f"Conditions: {', '.join(res.conditions)}; participants: "
-             f"{', '.join(res.participants)}."]
+             md_inline(f"Conditions: {', '.join(res.conditions)}; participants: "
+                       f"{', '.join(res.participants)}.")]
     if res.dropped_participants:
-        parts.append(f"Dropped (incomplete blocks): {', '.join(res.dropped_participants)}.")
+        parts.append(md_inline("Dropped (incomplete blocks): "
+                               f"{', '.join(res.dropped_participants)}."))
     parts.append("")
     for title, table, notes in analysis_text_tables(res):
         parts += [f"{heading}# {title}", "", markdown_table(table), ""]
-        parts += [f"> {n}" for n in notes]
+        parts += [f"> {md_inline(n)}" for n in notes]
         if notes:
             parts.append("")
     return "\n".join(parts)
