@@ -147,6 +147,11 @@ name = "expert"
     ("v_pref = 0.4", "v_pref = 4.0", r"p\.toml:4: key 'traits\.v_pref': expected a number in"),
     ("v_pref = 0.4", 'v_pref = {dist = "gamma", k = 1}', r"traits\.v_pref': dist must be"),
     ("v_pref = 0.4", 'v_pref = {dist = "normal", mean = 0.4}', r"needs mean, sd"),
+    # every draw would be clipped to 0: a pool that never moves, refused
+    ("v_pref = 0.4", 'v_pref = {dist = "normal", mean = -0.2, sd = 0.02}',
+     r"p\.toml:4: key 'traits\.v_pref': mean -0\.2 lies outside the range \[0, 1\]"),
+    ("v_pref = 0.4", 'v_pref = {dist = "lognormal", median = 0.6, sigma = 0.1, high = 0.5}',
+     r"median 0\.6 lies outside the range \[0, 0\.5\]"),
     ("v_pref = 0.4", "speed = 0.4", r"p\.toml:4: key 'traits\.speed': unknown trait"),
     ("dwell_s = 2.0\n", "", r"key 'kind\[0\]': kind 'expert' has no value for trait\(s\) dwell_s"),
     ('name = "expert"', 'name = "expert"\nweight = -1',

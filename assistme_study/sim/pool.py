@@ -156,6 +156,11 @@ def _spec(w: _Where, key: str, value):
     if out["low"] > out["high"]:
         raise w.error(key, f"the range [{out['low']}, {out['high']}] lies outside the trait's "
                            f"limits [{lo}, {hi}]")
+    centre = {"normal": "mean", "lognormal": "median"}.get(dist)
+    if centre is not None and not (out["low"] <= out[centre] <= out["high"]):
+        # every draw would be clipped to one end of the range: not the distribution asked for
+        raise w.error(key, f"{centre} {out[centre]:g} lies outside the range "
+                           f"[{out['low']:g}, {out['high']:g}] its draws are kept in")
     return out
 
 
