@@ -596,11 +596,11 @@ def sensitivity_notes(sensitivity: pd.DataFrame, *, level: float = 0.05) -> list
         ranges = alpha_ranges(sensitivity, level=level, column=column)
         if not ranges:
             out.append(f"Friedman's test of the score: {label} >= {level:g} for every "
-                       f"alpha >= 0")
+                       f"alpha >= 0.")
             continue
         if len(ranges) == 1 and ranges[0][0] == 0.0 and math.isinf(ranges[0][1]):
             out.append(f"Friedman's test of the score: {label} < {level:g} for every "
-                       f"alpha >= 0")
+                       f"alpha >= 0.")
             continue
         parts = []
         for lo, hi, lc, hc in ranges:
@@ -610,5 +610,5 @@ def sensitivity_notes(sensitivity: pd.DataFrame, *, level: float = 0.05) -> list
                 parts.append(f"{'[' if lc else '('}{show(lo)}, {show(hi)}"
                              f"{']' if hc and not math.isinf(hi) else ')'}")
         out.append(f"Friedman's test of the score: {label} < {level:g} for alpha in "
-                   f"{' and '.join(parts)} only")
+                   f"{' and '.join(parts)} only.")
     return out
