@@ -398,7 +398,10 @@ def adjust_batch(p: np.ndarray, method: str, *, statistic=None, k: int | None = 
     if method == "holm":
         adj = np.maximum.accumulate(ps * np.arange(m, 0, -1), axis=-1)
     else:  # fdr_bh
-        adj = np.minimum.accumulate((ps * m / np.arange(1, m + 1))[..., ::-1], axis=-1)[..., ::-1]
+        # p / (i / m), the order of operations of statsmodels' fdrcorrection: bit-identical,
+        # so that a p_adj landing on the level is decided as statsmodels decides it
+        adj = np.minimum.accumulate((ps / (np.arange(1, m + 1) / m))[..., ::-1],
+                                    axis=-1)[..., ::-1]
     adj = np.minimum(adj, 1.0)
     out = np.empty_like(adj)
     np.put_along_axis(out, order, adj, axis=-1)

@@ -855,14 +855,17 @@ class PosthocResult:
 def adjust_pvalues(p: np.ndarray, method: str, *, statistic=None, k: int | None = None):
     """Adjust two-sided Conover p-values (``none, holm, bonferroni, fdr_bh, single-step``).
 
-    One family of comparisons; the closed forms of
-    :func:`~assistme_study.batch.adjust_batch` (Holm's step-down maximum, Benjamini-Hochberg's
-    step-up minimum, both capped at 1), which equal ``statsmodels``' ``multipletests`` to
-    rounding (tested) without its ``gc.collect()`` on every Holm call (~85 ms each).
+    All of ``p`` is one family (a scalar is a family of one; the result has ``p``'s shape).
+    The closed forms of :func:`~assistme_study.batch.adjust_batch` (Holm's step-down
+    maximum, Benjamini-Hochberg's step-up minimum, both capped at 1) give the same floats as
+    ``statsmodels``' ``multipletests`` (tested bit for bit) without its ``gc.collect()`` on
+    every Holm call (~85 ms each).
     """
     from .batch import adjust_batch
 
-    return adjust_batch(p, method, statistic=statistic, k=k)
+    p = np.asarray(p, dtype=float)
+    stat = None if statistic is None else np.asarray(statistic, dtype=float).reshape(-1)
+    return adjust_batch(p.reshape(-1), method, statistic=stat, k=k).reshape(p.shape)
 
 
 def _check_p_adjust(p_adjust: str | None) -> str:

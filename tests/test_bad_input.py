@@ -441,7 +441,8 @@ def test_solve_out_is_byte_identical_for_the_same_command(tmp_path, capsys):
     for d in (a, b):
         r = run_here(capsys, "solve", "--driver", "naughty", "--out", str(d))
         assert r.returncode == 0, r.stderr
-        time.sleep(2.1)  # past the 2 s resolution of zip timestamps
+        if d == a:
+            time.sleep(2.1)  # past the 2 s resolution of zip timestamps
     assert snapshot(a) == snapshot(b)
     assert "seconds" not in (a / "summary.csv").read_text().splitlines()[0]
     with np.load(a / "naughty_penalty_r1.npz") as z:

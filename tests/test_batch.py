@@ -135,4 +135,23 @@ def test_adjust_batch_matches_statsmodels(method, statsmodels_without_gc):
     p[:5, :2] = p[:5, 2:4]                             # ties
     out = batch.adjust_batch(p, method)
     for row, adj in zip(p, out, strict=True):
-        np.testing.assert_allclose(adj, multipletests(row, method=method)[1], rtol=1e-13)
+        np.testing.assert_array_equal(adj, multipletests(row, method=method)[1])  # same floats
+
+
+@pytest.mark.parametrize("method", ["holm", "fdr_bh", "bonferroni"])
+def test_adjust_pvalues_edge_cases_are_statsmodels_floats(method, statsmodels_without_gc):
+    # p-values on the step-up line p_i = 0.05 i / m (where p_adj lands on the level), ties,
+    # 0 and 1, NaN, a family of one: the same floats as statsmodels, so "p_adj <= 0.05" is
+    # decided identically
+    from statsmodels.stats.multitest import multipletests
+
+    from assistme_study.stats import adjust_pvalues
+
+    families = [np.array([0.05 * i / m for i in range(1, m + 1)]) for m in range(2, 30)]
+    families += [np.array([0.0, 1.0, 0.5, 0.5]), np.array([0.01, np.nan, 0.02]),
+                 np.array([0.3]), np.array([1e-310, 1e-300, 0.04])]
+    for p in families:
+        np.testing.assert_array_equal(adjust_pvalues(p, method), multipletests(p, method=method)[1])
+    assert adjust_pvalues(0.2, method).shape == ()
+    assert float(adjust_pvalues(0.2, method)) == 0.2
+    assert adjust_pvalues(np.empty(0), method).shape == (0,)

@@ -23,10 +23,11 @@ def run(*args, cwd=None):
 
 
 def installed(*args, cwd=None):
-    """The installed program in a child process (the entry point, the process's exit code)."""
+    """The installed program in a child process (the entry point, the process's exit code),
+    with a fixed hash seed: string hashing, hence set order, differs from this process's."""
     exe = Path(sys.executable).with_name("assistme-study")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "assistme_study"]
-    env = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning"}
+    env = {**os.environ, "PYTHONWARNINGS": "error::RuntimeWarning", "PYTHONHASHSEED": "12345"}
     return subprocess.run([*cmd, *args], capture_output=True, text=True, cwd=cwd, env=env,
                           timeout=120)
 
@@ -47,12 +48,40 @@ def test_python_dash_m():
 
 def test_installed_program_gives_what_the_in_process_run_gives(tmp_path):
     # the child process's exit codes and streams are those the in-process runner reports,
-    # on success and on an error (so the other tests may run in this process)
-    for args in (["analyse", LONG, "--format", "json"], ["analyse", LONG, "--alpha", "-1"]):
+    # on success, on a bad value and on a usage error (so the other tests may run in this
+    # process)
+    for args in (["analyse", LONG, "--format", "json"], ["analyse", LONG, "--alpha", "-1"],
+                 ["solve", "--driver", "expert"]):
         child, here = installed(*args, cwd=tmp_path), run(*args, cwd=tmp_path)
         assert (child.returncode, child.stdout, child.stderr) == \
             (here.returncode, here.stdout, here.stderr), args
     assert child.returncode == 2 and child.stderr.startswith("error: ")
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+@pytest.mark.parametrize("args", [
+    ["controller", "--driver", "naughty", "--evaluate", "2"],
+    ["simulate", "--participants", "1", "--seed", "3", "--circuit", "{circuit}"],
+    ["solve", "--driver", "expert", "--no-penalty"],
+    ["power", "--from", LONG, "--participants", "4", "--studies", "20"],
+], ids=lambda a: a[0])
+def test_outputs_are_the_same_bytes_in_another_process(tmp_path, args):
+    # determinism across processes: a child with another hash seed (and its own exit-time
+    # handlers) writes the same files, exit code and stderr as a run in this process
+    from sim_fixtures import tiny_circuit
+
+    args = [str(tiny_circuit(tmp_path)) if a == "{circuit}" else a for a in args]
+    here = run(*args, "--out", tmp_path / "here")
+    child = installed(*args, "--out", str(tmp_path / "child"))
+    assert (child.returncode, child.stderr) == (here.returncode, here.stderr) == (0, ""), args
+    a, b = _files(tmp_path / "here"), _files(tmp_path / "child")
+    assert a.keys() == b.keys() and len(a) >= 2
+    for name in a:
+        assert a[name] == b[name], name
 
 
 def test_long_and_wide_give_identical_json():

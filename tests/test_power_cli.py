@@ -104,8 +104,10 @@ def test_workers_without_dask_is_one_error_line(tmp_path):
 def test_unreachable_scheduler(tmp_path):
     pytest.importorskip("distributed")
     out = tmp_path / "pw"
+    # a child process: distributed logs through its own handlers on the process's stderr,
+    # which an in-process run would not see
     r = run("power", "--from", LONG, *SMALL, "--scheduler", "tcp://127.0.0.1:9",
-            "--timeout", "1", "--out", str(out))
+            "--timeout", "1", "--out", str(out), pre="pass")
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in lines[0]
