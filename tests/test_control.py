@@ -520,3 +520,30 @@ def test_import_does_not_import_matplotlib():
     code = "import sys, assistme_study.control; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize(("gate", "fallback", "blend", "tol"), [
+    ("state", "creep", 0.0, 0.0), ("state", "passthrough", 0.05, 0.011),
+    ("demand", "creep", 0.05, 0.0), ("demand", "passthrough", 0.0, 0.011)])
+def test_fast_limiter_equals_the_general_law(toy, gate, fallback, blend, tol):
+    # the chair loops' fast path (only the samples the law can change, cheap broadcasting)
+    # against the law written for any boundary with limit(s): NaN distances, scalars,
+    # broadcasting rows against columns, negative and zero demands
+    from assistme_study.control.controllers import _limit_fast, _limit_general
+
+    params = LimiterParams(gate=gate, fallback=fallback, blend=blend, speed_tol=tol)
+    rng = np.random.default_rng(7)
+    for b in (asc_boundary(toy, threshold=2.0), PowerBoundary(delta_s=0.85, exponent=2.0,
+                                                              v_top=0.536)):
+        for _ in range(30):
+            n = int(rng.integers(1, 40))
+            s = rng.uniform(-0.2, 3.0, n)
+            s[rng.random(n) < 0.2] = np.nan
+            v, vd, wd = rng.uniform(-0.3, 0.7, n), rng.uniform(-0.5, 0.8, n), rng.uniform(-1, 1, n)
+            vd[rng.random(n) < 0.1] = 0.0
+            for args in ((s, v, vd, wd), (s, v, vd, 0.0), (float(s[0]), float(v[0]), vd, 0.3),
+                         (s[None, :], v[:, None], vd[None, :], 0.0)):
+                fast, general = _limit_fast(*args, b, params), _limit_general(*args, b, params)
+                for a, g in zip(fast, general, strict=True):
+                    assert a.shape == g.shape
+                    np.testing.assert_allclose(a, g, rtol=1e-15, atol=1e-15)

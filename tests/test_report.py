@@ -26,6 +26,7 @@ def report(tmp_path_factory):
         mp.setattr(cs, "N_EPISODES", 60)
         mp.setattr(cs, "N_SWEEP", 30)
         mp.setattr(cs, "REFINES", (1, 2))
+        mp.setattr(cs, "SWEEP_TAUS", (5.0, 7.0, 10.0))  # out of range, the default, the far one
         ctx = build_report([LONG], str(out), sections=("study", "maps", "controller"),
                            compare=("paper",))
     return out, ctx

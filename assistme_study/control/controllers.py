@@ -171,45 +171,63 @@ def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams):
 def _limit_fast(distance, v, v_d, omega_d, boundary, params: LimiterParams):
     """:func:`limit_command` for boundaries with ``delta_s`` and ``speed``: the same law,
     evaluated only on the samples it can change (forward demand, inside the region or with
-    no distance)."""
+    no distance). Called once per control period by the chair loops, so it avoids NumPy's
+    slower helpers (``broadcast_to`` when the shapes already agree, ``nan_to_num``,
+    ``errstate``) where a cheaper call gives the same floats."""
     s, v, vd, wd = (np.asarray(a, dtype=float) for a in (distance, v, v_d, omega_d))
-    shape = np.broadcast_shapes(s.shape, v.shape, vd.shape, wd.shape)
-    v_r = np.array(np.broadcast_to(vd, shape), dtype=float)
-    w_r = np.array(np.broadcast_to(wd, shape), dtype=float)
-    s = np.broadcast_to(s, shape).reshape(-1)
-    with np.errstate(invalid="ignore"):
-        cand = (v_r.reshape(-1) > 0) & ~(s >= boundary.delta_s)
+    shapes = {a.shape for a in (s, v, vd, wd) if a.ndim}
+    shape = (shapes.pop() if shapes else ()) if len(shapes) <= 1 else \
+        np.broadcast_shapes(s.shape, v.shape, vd.shape, wd.shape)
+
+    def fresh(a):  # a C-contiguous copy of ``a`` at the common shape
+        if a.shape == shape:
+            return a.copy()
+        # ndarray.copy() is C-ordered; np.array() of a broadcast view keeps its strides,
+        # and a non-contiguous result's reshape(-1) would be a copy that drops the writes
+        return np.full(shape, float(a)) if a.ndim == 0 else np.broadcast_to(a, shape).copy()
+
+    v_r, w_r = fresh(vd), fresh(wd)
+    if s.shape != shape:
+        s = np.broadcast_to(s, shape)
+    s = s.reshape(-1)
+    flat_v = v_r.reshape(-1)
+    cand = (flat_v > 0) & ~(s >= boundary.delta_s)  # NaN distances are candidates
     idx = np.flatnonzero(cand)
     if idx.size == 0:
         return v_r, w_r
     sc = s[idx]
-    vdc = v_r.reshape(-1)[idx]
+    vdc = flat_v[idx]
     unknown = np.isnan(sc)
-    vb = np.asarray(boundary.speed(np.where(unknown, 0.0, sc)), dtype=float)
+    any_unknown = bool(unknown.any())
+    vb = np.asarray(boundary.speed(np.where(unknown, 0.0, sc) if any_unknown else sc),
+                    dtype=float)
     if params.gate == "demand":
         v_eff = np.full(idx.size, np.inf)
     else:
-        v_eff = np.broadcast_to(v, shape).reshape(-1)[idx] + params.speed_tol
-    if unknown.any():
+        vv = v if v.shape == shape else np.broadcast_to(v, shape)
+        v_eff = vv.reshape(-1)[idx] + params.speed_tol
+    if any_unknown:
         if params.fallback == "creep":
             vb = np.where(unknown, params.creep_speed, vb)
             v_eff = np.where(unknown, np.inf, v_eff)
         else:
             vb = np.where(unknown, np.inf, vb)
     excess = np.maximum(vdc - vb, 0.0)
-    with np.errstate(invalid="ignore"):
-        if params.blend > 0:
-            weight = np.nan_to_num(np.clip((v_eff - vb) / params.blend + 1.0, 0.0, 1.0),
-                                   nan=0.0)
-        else:
-            weight = (v_eff > vb).astype(float)
+    if params.blend > 0:
+        # clip to [0, 1] with NaN (inf - inf) as 0: fmax/fmin skip NaN, so this equals
+        # nan_to_num(clip(x, 0, 1), nan=0)
+        with np.errstate(invalid="ignore"):
+            x = (v_eff - vb) / params.blend + 1.0
+        weight = np.fmin(np.fmax(x, 0.0), 1.0)
+    else:
+        weight = (v_eff > vb).astype(float)
     red = weight * excess
     new = vdc - red
     changed = red > 0
-    v_r.reshape(-1)[idx] = new
+    flat_v[idx] = new
     flat_w = w_r.reshape(-1)
     flat_w[idx] = flat_w[idx] * np.where(changed, new / vdc, 1.0)
-    return v_r, w_r
+    return flat_v.reshape(shape), flat_w.reshape(shape)
 
 
 def _limit_general(distance, v, v_d, omega_d, boundary, params: LimiterParams):
