@@ -5,23 +5,13 @@ import itertools
 import math
 
 import numpy as np
-import pandas as pd
 import pytest
+from frames import to_long
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from assistme_study import batch
 from assistme_study.stats import durbin_conover, exact_friedman_pvalue, friedman
-
-
-def to_long(x):
-    b, k = x.shape
-    return pd.DataFrame({
-        "participant": np.repeat(np.arange(b), k),
-        "condition": pd.Categorical(np.tile([f"c{j}" for j in range(k)], b),
-                                    categories=[f"c{j}" for j in range(k)], ordered=True),
-        "y": x.ravel(),
-    })
 
 
 def close(a, b):

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from clirun import run_cli
+from frames import to_long
 from scipy import stats as ss
 
 import assistme_study as am
@@ -27,16 +28,6 @@ from assistme_study.stats import (
 )
 
 DATA = Path(__file__).parents[1] / "data"
-
-
-def to_long(x, dv="y"):
-    b, k = x.shape
-    conds = [f"c{j}" for j in range(k)]
-    return pd.DataFrame({
-        "participant": np.repeat(np.arange(b), k),
-        "condition": pd.Categorical(np.tile(conds, b), categories=conds, ordered=True),
-        dv: x.ravel(),
-    })
 
 
 def frame(times, colls, conds=("NA", "RB", "ASC")):

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from frames import to_long
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy import stats as ss
@@ -33,16 +34,6 @@ def load(name):
     long = wide.melt(id_vars="block", var_name="condition", value_name="y")
     long["condition"] = pd.Categorical(long["condition"], categories=conds, ordered=True)
     return wide[conds].to_numpy(float), long, conds
-
-
-def to_long(x):
-    b, k = x.shape
-    return pd.DataFrame({
-        "participant": np.repeat(np.arange(b), k),
-        "condition": pd.Categorical(np.tile([f"c{j}" for j in range(k)], b),
-                                    categories=[f"c{j}" for j in range(k)], ordered=True),
-        "y": x.ravel(),
-    })
 
 
 # --------------------------------------------------------------------------- published oracles
