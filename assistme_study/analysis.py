@@ -33,6 +33,7 @@ from .stats import (
     paired_effects,
     paired_posthoc,
     parametric_alternative,
+    parametric_checks,
 )
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -57,6 +58,7 @@ class MetricAnalysis:
     notes: tuple[str, ...] = ()
     effects: EffectsResult | None = None
     parametric: ParametricResult | None = None
+    parametric_checks: pd.DataFrame | None = None
 
     def to_frame(self) -> pd.DataFrame:
         """The Friedman row of this metric."""
@@ -129,6 +131,8 @@ class StudyAnalysis:
                 out[f"{name}_posthoc"] = m.posthoc.table
             if m.effects is not None:
                 out[f"{name}_effects"] = m.effects.table
+            if m.parametric_checks is not None:
+                out[f"{name}_parametric_checks"] = m.parametric_checks
             if m.parametric is not None:
                 out[f"{name}_rm_anova"] = m.parametric.anova
                 out[f"{name}_paired_t"] = m.parametric.pairwise.table
@@ -162,6 +166,8 @@ class StudyAnalysis:
                     "rm_anova": m.parametric.anova.to_dict(orient="records")[0],
                     "paired_t": m.parametric.pairwise.table.to_dict(orient="records"),
                     "notes": list(m.parametric.notes)}),
+                "parametric_checks": (None if m.parametric_checks is None else
+                                      m.parametric_checks.to_dict(orient="records")),
                 "notes": list(m.notes),
             }
         out = {
@@ -382,12 +388,15 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
         else:
             mnotes.append("pairwise comparisons need at least 2 complete blocks")
         eff = paired_effects(scores, dv=name) if effects else None
-        par = None
-        if norm.holds and len(complete.participants) >= 3:
-            par = parametric_alternative(scores, dv=name, p_adjust=method)
-            mnotes.append("every condition meets the normality check: the repeated-measures "
-                          "ANOVA and paired t tests are reported as the parametric "
-                          "alternative, beside the rank tests")
+        par = checks = None
+        if len(complete.participants) >= 3:
+            checks = parametric_checks(scores, dv=name)
+            if bool((checks["normal"] == True).all()):  # noqa: E712 - may hold strings
+                par = parametric_alternative(scores, dv=name, p_adjust=method)
+                mnotes.append("Shapiro-Wilk does not reject normality of the rm-ANOVA "
+                              "residuals or of any pair's differences (each p >= 0.05): the "
+                              "repeated-measures ANOVA and paired t tests are reported as the "
+                              "parametric alternative, beside the rank tests")
         mnotes.extend(norm.notes)
         mnotes.extend(fr.notes)
         if ph is not None:
@@ -403,7 +412,8 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
                           f"{fr.exact_pvalue:.4g}")
         results[name] = MetricAnalysis(metric=name, descriptives=desc, normality=norm,
                                        friedman=fr, posthoc=ph, notes=tuple(mnotes),
-                                       effects=eff, parametric=par)
+                                       effects=eff, parametric=par,
+                                       parametric_checks=checks)
     sens = None
     if sensitivity is not None:
         with warnings.catch_warnings():

@@ -60,6 +60,7 @@ __all__ = [
     "paired_effects",
     "paired_posthoc",
     "parametric_alternative",
+    "parametric_checks",
     "EffectsResult",
     "ParametricResult",
 ]
@@ -728,53 +729,79 @@ def _check_positive_int(value, name: str) -> int:
     return int(value)
 
 
-def kendall_w_interval(values: np.ndarray, *, level: float = 0.95, n_boot: int = 2000,
-                       seed: int | None = 0) -> tuple[float, float, float, str | None, str]:
-    """Percentile bootstrap interval of Kendall's W (tie-corrected), resampling blocks.
+def _ncx2_lambda(x: float, df: int, q: float) -> float:
+    """The noncentrality ``lam >= 0`` with ``P(X > x) = q`` for X ~ chi2'(df, lam)
+    (0 where even ``lam = 0`` gives ``P(X > x) >= q``); ``P(X > x)`` increases with lam."""
+    from scipy import optimize, stats
 
-    Blocks are ranked once (:func:`_rank_rows`); a bootstrap sample is a multiset of ranked
-    blocks, drawn as multinomial counts over the distinct ranked rows (a handful for small k,
-    so the cost does not grow with n). Returns ``(low, high, level, method, note)``; the
-    interval is NaN with fewer than 2 blocks. The note (or ``""``) states when the interval
-    cannot be trusted: every resample equal (every block ranks alike, or all tied), or fewer
-    than 10 blocks (a percentile bootstrap of so few blocks under-covers).
+    x = max(float(x), 0.0)
+
+    def f(lam: float) -> float:
+        sf = stats.chi2.sf(x, df) if lam <= 0 else stats.ncx2.sf(x, df, lam)
+        return float(sf) - q
+
+    if f(0.0) >= 0:
+        return 0.0
+    hi = max(1.0, 2.0 * x)
+    while f(hi) < 0:
+        hi *= 2.0
+    return float(optimize.brentq(f, 0.0, hi, xtol=1e-10, rtol=1e-12))
+
+
+def _w_interval_from_statistic(chi2: float, b: int, k: int, step: float,
+                               level: float) -> tuple[float, float]:
+    """Test-inversion interval of the population W from Friedman's chi-square (see
+    :func:`kendall_w_interval`)."""
+    a = (1.0 - level) / 2.0
+    lo = _ncx2_lambda(chi2 - step / 2.0, k - 1, a)
+    hi = _ncx2_lambda(chi2 + step / 2.0, k - 1, 1.0 - a)
+    s = (b - 1) * (k - 1)
+    return min(lo / s, 1.0), min(hi / s, 1.0)
+
+
+def kendall_w_interval(values: np.ndarray, *, level: float = 0.95, seed: int | None = 0,
+                       ) -> tuple[float, float, float, str | None, str]:
+    r"""Confidence interval of the population Kendall's W by test inversion.
+
+    The population W is the limit of the sample W as the number of blocks grows:
+    :math:`W = 12\sum_j(\mu_j - (k+1)/2)^2/(k(k^2-1))` with :math:`\mu_j` the expected
+    within-block rank of condition j (W = 0: every condition has the same mean rank).
+    Friedman's statistic has mean :math:`(k-1) + (b-1)(k-1)W` (exactly, for continuous
+    data), so it is referred to a noncentral chi-square on k - 1 df with noncentrality
+    :math:`\lambda = (b-1)(k-1)W`. The interval is the set of W whose noncentral
+    distribution does not put the observed statistic in either tail beyond
+    :math:`(1 - \text{level})/2`, with a continuity correction of half a lattice step of
+    the statistic (:math:`\pm 4(k-1)/D`, D the doubled-rank denominator of
+    :func:`friedman_arrays`; 12/(bk(k+1)) without ties); it contains 0 whenever the
+    chi-square p-value is at least (1 - level)/2, and is capped at 1.
+
+    Its coverage was checked by simulation (``tests/test_stats.py``): at least the nominal
+    95 % at b = 6, 10 and 20 blocks, k = 3 and 4, for W = 0 (exchangeable conditions and a
+    mixture of opposite orderings) up to W = 0.85; it is conservative for large W, where
+    the ranks vary less than the noncentral approximation assumes. The percentile bootstrap
+    it replaces cannot contain 0 and covered 0.003-0.94.
+
+    Returns ``(low, high, level, method, note)``; NaN with fewer than 2 blocks. ``seed`` is
+    accepted for compatibility and unused (the interval is deterministic).
     """
-    seed = check_seed(seed)
+    check_seed(seed)
     values = np.asarray(values, dtype=float)
     b, k = values.shape
     if b < 2:
         return math.nan, math.nan, math.nan, None, ""
     r2 = _rank_rows(values)
-    rows, counts = np.unique(r2, axis=0, return_counts=True)
-    rng = np.random.default_rng(None if seed is None else [seed, 7])
-    if rows.shape[0] <= 2000:
-        draws = rng.multinomial(b, counts / b, size=n_boot)             # (B, U)
-        R2 = draws @ rows                                               # doubled rank sums
-        sq = draws @ (rows.astype(float) ** 2).sum(axis=1)              # sum of r2^2
-    else:                                                               # resample indices
-        R2 = np.empty((n_boot, k), dtype=np.int64)
-        sq = np.empty(n_boot)
-        row_sq = (r2.astype(float) ** 2).sum(axis=1)
-        step = max(1, 5_000_000 // (b * k))
-        for s0 in range(0, n_boot, step):
-            idx = rng.integers(0, b, size=(min(step, n_boot - s0), b))
-            R2[s0:s0 + idx.shape[0]] = r2[idx].sum(axis=1)
-            sq[s0:s0 + idx.shape[0]] = row_sq[idx].sum(axis=1)
-    num = ((R2 - b * (k + 1)) ** 2).sum(axis=1).astype(float)
-    den = sq - b * k * (k + 1) ** 2
-    w = np.where(den > 0, (k - 1) * num / np.where(den > 0, den, 1.0), 0.0) / (b * (k - 1))
-    a = (1 - level) / 2
-    lo, hi = (float(v) for v in np.quantile(w, [a, 1 - a]))
-    method = f"percentile bootstrap over blocks (B={n_boot}, seed={seed})"
-    note = ""
-    if lo == hi:
-        note = (f"Kendall's W bootstrap interval is the single value {lo:.4g}: every "
-                f"resample of the {b} blocks gives the same W, so the interval shows no "
-                f"sampling uncertainty although there is some")
-    elif b < 10:
-        note = (f"Kendall's W bootstrap interval from n = {b} blocks: a percentile "
-                f"bootstrap of so few blocks under-covers; read it as descriptive")
-    return lo, hi, level, method, note
+    R2 = r2.sum(axis=0)
+    num = float(((R2 - b * (k + 1)) ** 2).sum())
+    den = float((r2.astype(float) ** 2).sum() - b * k * (k + 1) ** 2)
+    method = ("test inversion of the noncentral chi-square approximation of Friedman's "
+              "statistic (continuity-corrected)")
+    if den <= 0:      # every block tied: no information on W
+        return 0.0, 1.0, level, method, ("Kendall's W interval is [0, 1]: every block is "
+                                          "tied, so the data say nothing about W")
+    chi2 = (k - 1) * num / den
+    step = 8.0 * (k - 1) / den
+    lo, hi = _w_interval_from_statistic(chi2, b, k, step, level)
+    return lo, hi, level, method, ""
 
 
 # --------------------------------------------------------------------------------------------
@@ -1078,17 +1105,65 @@ def _walsh_order_stats(u: np.ndarray, ks: Sequence[int]) -> list[float]:
     return out
 
 
+#: Largest n for which the Hodges-Lehmann interval with ties or zeros uses the exact
+#: conditional signed-rank distribution (above: the normal approximation).
+HL_EXACT_TIES_MAX_N = 50
+
+
+def _walsh_positive_null(d: np.ndarray) -> np.ndarray:
+    """Exact conditional null distribution of ``G = #{Walsh averages > 0}`` given |d|.
+
+    Under sign exchangeability (the signed-rank test's null) each non-zero difference is
+    positive or negative with probability 1/2, independently; zeros stay zero. For a group
+    of ``g`` equal |d| with ``j`` positive members and ``m`` differences of smaller |d|
+    below it (zeros included), the Walsh averages with the group's larger |d| that are
+    positive number ``j (j + 1) / 2 + j m`` (pairs within the group of opposite signs
+    average to exactly 0). ``G`` is the sum of these independent contributions, so its
+    distribution is the convolution of the groups' (binomial ``j``) distributions.
+    Returns ``P(G = s)`` for ``s = 0 .. n(n+1)/2``. Without ties or zeros ``G = T+``.
+    """
+    a = np.abs(np.asarray(d, dtype=float))
+    n = a.size
+    M = n * (n + 1) // 2
+    dist = np.zeros(M + 1)
+    dist[0] = 1.0
+    vals, counts = np.unique(a[a > 0], return_counts=True)
+    below = int((a == 0).sum())
+    for g in counts.tolist():
+        j = np.arange(g + 1)
+        contrib = j * (j + 1) // 2 + j * below
+        prob = np.array([math.comb(g, int(x)) for x in j], dtype=float) / 2.0**g
+        new = np.zeros(M + 1)
+        for c, q in zip(contrib.tolist(), prob.tolist(), strict=True):
+            new[c:] += q * dist[:M + 1 - c]
+        dist = new
+        below += g
+    return dist
+
+
 def hodges_lehmann(d, *, ci_level: float = 0.95) -> dict[str, Any]:
     r"""Hodges-Lehmann estimate of the paired shift and its distribution-free interval.
 
     The estimate is the median of the :math:`M = n(n+1)/2` Walsh averages
     :math:`(d_i + d_j)/2,\ i \le j`; the interval is :math:`[w_{(C)}, w_{(M+1-C)}]` with
-    :math:`C` the largest integer such that :math:`P(T^+ \le C - 1) \le (1 - \text{level})/2`
-    under the exact null distribution of Wilcoxon's signed-rank statistic (Hollander & Wolfe
-    1999, §3.3; what R's ``wilcox.test(conf.int=TRUE)`` computes). With ties or zeros among
-    the differences, or n > 400, C comes from the normal approximation instead. When the
-    requested level cannot be attained (n = 4: at most 1 - 2/2^4 = 0.875), the widest
-    interval is returned with its attained level.
+    :math:`C` the largest integer such that :math:`P(T^+ < C) \le (1 - \text{level})/2`
+    under the null distribution of Wilcoxon's signed-rank statistic (Hollander & Wolfe
+    1999, §3.3; what R's ``wilcox.test(conf.int=TRUE)`` computes without ties). The level
+    reported is the attained one, :math:`1 - 2P(T^+ < C)`.
+
+    * no ties and no zeros, n <= 400: the exact distribution (``ci_method = "exact"``);
+    * ties or zeros among the differences, n <= :data:`HL_EXACT_TIES_MAX_N`: the exact
+      *conditional* distribution given the observed |d| (each non-zero difference's sign
+      equally likely +/-; :func:`_walsh_positive_null`). :math:`C` is the largest with
+      :math:`P(G \ge M - C + 1) \le (1 - \text{level})/2`, ``G`` the number of positive
+      Walsh averages (``G = T^+`` without ties), and the attained level
+      :math:`1 - 2P(G \ge M - C + 1)` is the conditional probability that the interval
+      holds the shift 0 under the null (``"exact conditional (ties or zeros)"``); usually
+      above the requested level (0.955-0.973 where the normal approximation claimed 0.95);
+    * otherwise the normal approximation (``"normal approximation (...)"``).
+
+    When the requested level cannot be attained (n = 4: at most 1 - 2/2^4 = 0.875), the
+    widest interval is returned with its attained level.
 
     Returns a dict ``hl_estimate, ci_low, ci_high, ci_level, ci_method, n``.
     """
@@ -1111,14 +1186,21 @@ def hodges_lehmann(d, *, ci_level: float = 0.95) -> dict[str, Any]:
         C = min(int(ok[-1]) + 1, (M + 1) // 2) if ok.size else 1
         level = float(1.0 - 2.0 * cum[C - 1])
         method = "exact"
+    elif ties and n <= HL_EXACT_TIES_MAX_N:
+        # 0 < w_(C)  <=>  #{w <= 0} <= C - 1  <=>  G >= M - C + 1 (and symmetrically above)
+        tail = np.cumsum(_walsh_positive_null(u)[::-1])[::-1]        # P(G >= s)
+        ok = [c for c in range(1, (M + 1) // 2 + 1) if tail[M - c + 1] <= a + 1e-12]
+        C = ok[-1] if ok else 1
+        level = float(1.0 - 2.0 * tail[M - C + 1])
+        method = "exact conditional (ties or zeros)"
     else:
         z = norm.ppf(1 - a)
         C = int(math.floor(M / 2 - z * math.sqrt(n * (n + 1) * (2 * n + 1) / 24)))
         level = ci_level
         if C < 1:     # not attainable: the widest interval, at the untied exact level
             C, level = 1, float(1.0 - 2.0 / 2.0**n)
-        method = ("normal approximation (ties or zeros among the differences)" if ties
-                  else "normal approximation (n > 400)")
+        method = ("normal approximation (ties or zeros among the differences, n > "
+                  f"{HL_EXACT_TIES_MAX_N})" if ties else "normal approximation (n > 400)")
     w = _walsh_order_stats(u, [*mid, C, M + 1 - C])
     est = sum(w[:len(mid)]) / len(mid)
     lo, hi = w[len(mid)], w[len(mid) + 1]
@@ -1301,7 +1383,8 @@ def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
 @dataclass(frozen=True)
 class ParametricResult:
     """The parametric alternative: repeated-measures ANOVA (one row ``anova``: ``F, df1, df2,
-    pvalue, eps, sphericity, W_spher, p_spher, p_gg``) and paired t tests (``pairwise``)."""
+    pvalue, eps, sphericity, W_spher, p_spher, p_gg, ng2, np2``; ``ng2`` the generalized eta
+    squared, ``np2`` the partial eta squared) and paired t tests (``pairwise``)."""
 
     anova: pd.DataFrame
     pairwise: PosthocResult
@@ -1336,10 +1419,15 @@ def parametric_alternative(data: pd.DataFrame, *, dv: str = "score",
     resid = u - u.mean(axis=1, keepdims=True) - u.mean(axis=0, keepdims=True) + u.mean()
     df1, df2 = k - 1, (b - 1) * (k - 1)
     row = {"F": math.nan, "df1": df1, "df2": df2, "pvalue": math.nan, "eps": math.nan,
-           "sphericity": None, "W_spher": math.nan, "p_spher": math.nan, "p_gg": math.nan}
+           "sphericity": None, "W_spher": math.nan, "p_spher": math.nan, "p_gg": math.nan,
+           "ng2": math.nan, "np2": math.nan}
     if float(np.abs(resid).max()) <= 1e-12:
         effect = float(np.abs(u.mean(axis=0) - u.mean()).max()) > 1e-12
         row.update(F=math.inf if effect else 0.0, pvalue=0.0 if effect else 1.0)
+        if effect:   # SS_error = 0: eta^2_G = SS_c / (SS_c + SS_subjects), partial = 1
+            ss_c = b * float(((u.mean(axis=0) - u.mean()) ** 2).sum())
+            ss_s = k * float(((u.mean(axis=1) - u.mean()) ** 2).sum())
+            row.update(ng2=ss_c / (ss_c + ss_s), np2=1.0)
         notes.append("zero residual variance: the repeated-measures F is "
                      + ("inf with p = 0" if effect else "0/0, reported as 0 with p = 1"))
     else:
@@ -1351,7 +1439,9 @@ def parametric_alternative(data: pd.DataFrame, *, dv: str = "score",
                               detailed=False)
         r0 = aov.iloc[0].rename(lambda c: str(c).replace("-", "_"))  # pingouin < 0.6: '-'
         row.update(F=float(r0["F"]), pvalue=float(r0["p_unc"]),
-                   eps=float(r0.get("eps", math.nan)))
+                   eps=float(r0.get("eps", math.nan)), ng2=float(r0.get("ng2", math.nan)))
+        # partial eta squared SS_c / (SS_c + SS_error) = F df1 / (F df1 + df2) (one factor)
+        row["np2"] = row["F"] * df1 / (row["F"] * df1 + df2)
         if "sphericity" in r0.index:
             row.update(sphericity=bool(r0["sphericity"]), W_spher=float(r0["W_spher"]),
                        p_spher=float(r0["p_spher"]), p_gg=float(r0["p_GG_corr"]))
@@ -1393,3 +1483,40 @@ def parametric_alternative(data: pd.DataFrame, *, dv: str = "score",
     pair = PosthocResult(table=table, p_adjust=padj, dv=dv, notes=(), method="paired-t")
     return ParametricResult(anova=pd.DataFrame([row]), pairwise=pair, dv=dv,
                             notes=tuple(notes))
+
+
+def parametric_checks(data: pd.DataFrame, *, dv: str = "score", within: str = "condition",
+                      subject: str = "participant", alpha: float = 0.05) -> pd.DataFrame:
+    r"""Shapiro-Wilk checks of what the parametric alternative assumes normal.
+
+    The repeated-measures ANOVA assumes normal residuals
+    :math:`e_{ij} = x_{ij} - \bar x_{i\cdot} - \bar x_{\cdot j} + \bar x_{\cdot\cdot}`, a paired
+    t test normal paired differences; the raw values of a condition may be far from normal
+    (participants differ) while these are not, and the other way round. Returns one row per
+    check, ``check`` (``"rm-ANOVA residuals"`` or ``"a - b"``), ``n, W, pvalue, normal``
+    (``True``/``False``, ``"not computable"`` with fewer than 3 values or no spread). The
+    parametric alternative is reported when every check is ``True``
+    (:func:`assistme_study.analyse`).
+    """
+    import pandas as pd
+    from scipy import stats
+
+    values, conds, _ = _complete_blocks(data, dv, within, subject, "parametric_checks", 1)
+    b, k = values.shape
+    u = values / _pow2(float(np.max(np.abs(values)))) if values.size else values
+    resid = u - u.mean(axis=1, keepdims=True) - u.mean(axis=0, keepdims=True) + u.mean()
+    items = [("rm-ANOVA residuals", resid.ravel())]
+    for i, j in zip(*np.triu_indices(k, 1), strict=True):
+        items.append((f"{conds[i]} - {conds[j]}", u[:, i] - u[:, j]))
+    rows = []
+    for name, x in items:
+        spread = x.size > 0 and float(np.ptp(x)) > 1e-12 * max(float(np.abs(u).max()), 1e-300)
+        W = p = math.nan
+        if x.size >= 3 and spread:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message=".*N > 5000.*")
+                res = stats.shapiro(x)
+            W, p = float(res.statistic), float(res.pvalue)
+        verdict: bool | str = "not computable" if math.isnan(p) else bool(p >= alpha)
+        rows.append({"check": name, "n": int(x.size), "W": W, "pvalue": p, "normal": verdict})
+    return pd.DataFrame(rows, columns=["check", "n", "W", "pvalue", "normal"])

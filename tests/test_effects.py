@@ -312,19 +312,6 @@ def test_effects_json_keys():
     assert any("1 - 2/2^4 = 0.875" in n for n in res["score"].notes)
 
 
-def test_kendall_w_interval_matches_a_naive_bootstrap():
-    rng = np.random.default_rng(5)
-    x = rng.normal(size=(30, 4)) + [0, 0.5, 0.7, 1.0]
-    f = am.friedman(to_long(x), dv="y", seed=1)
-    assert f.kendall_w_ci_low < f.kendall_w < f.kendall_w_ci_high
-    boot = np.random.default_rng(99)
-    ws = [ss.friedmanchisquare(*x[boot.integers(0, 30, 30)].T).statistic / (30 * 3)
-          for _ in range(1500)]
-    lo, hi = np.quantile(ws, [0.025, 0.975])
-    assert f.kendall_w_ci_low == pytest.approx(lo, abs=0.04)
-    assert f.kendall_w_ci_high == pytest.approx(hi, abs=0.04)
-
-
 # --------------------------------------------------------------------------- §2 exact tests
 def _brute_signed_rank_p(d):
     d = d[d != 0]
@@ -407,16 +394,19 @@ def test_parametric_alternative_matches_statsmodels_and_scipy():
     assert r.pairwise.table["pvalue"].iloc[0] == pytest.approx(t.pvalue, rel=1e-12)
 
 
-def test_parametric_alternative_only_when_every_condition_is_normal():
+def test_parametric_alternative_only_when_residuals_and_differences_are_normal():
     rng = np.random.default_rng(9)
     x = np.round(rng.normal(100, 5, size=(15, 3)) + [0, 3, 6], 1)
     t = am.trials_from_frame(frame(x, np.zeros((15, 3))))
     res = am.analyse(t, metrics="time")
-    assert res["time"].normality.holds
+    assert (res["time"].parametric_checks["normal"] == True).all()  # noqa: E712
     assert res["time"].parametric is not None
     assert res.to_dict()["metrics"]["time"]["parametric"]["rm_anova"]["df1"] == 2
-    paper = am.analyse(am.load_trials(DATA / "paper_trials_long.csv"), metrics="score")
-    assert paper["score"].parametric is None               # RB and ASC fail the check
+    # the paper's collisions: 0/1 differences, Shapiro-Wilk rejects (scipy, here)
+    paper = am.analyse(am.load_trials(DATA / "paper_trials_long.csv"), metrics="collisions")
+    c = am.load_trials(DATA / "paper_trials_long.csv").wide("collisions").to_numpy()
+    assert ss.shapiro(c[:, 0] - c[:, 1]).pvalue < 0.05
+    assert paper["collisions"].parametric is None
 
 
 # --------------------------------------------------------------------------- §3 break points
@@ -460,10 +450,14 @@ def test_sensitivity_auto_in_json_and_the_range_sentence():
 
 
 def test_unattainable_level_with_ties_is_not_reported_as_95_percent():
-    # zeros among 3 differences: the normal approximation cannot give 95 % either
+    # zeros among 3 differences: the widest interval; its conditional level given the zero
+    # (the 4 sign patterns of -1, -2 all leave the Walsh average 0 inside) is 1
     hl = hodges_lehmann([-1.0, -2.0, 0.0])
-    assert hl["ci_level"] == pytest.approx(1 - 2 / 2**3)
+    assert hl["ci_method"] == "exact conditional (ties or zeros)"
     assert (hl["ci_low"], hl["ci_high"]) == (-2.0, 0.0)
+    assert hl["ci_level"] == 1.0
+    hl = hodges_lehmann([-1.0, -2.0, -2.0])          # ties, no zero: 0 is outside in 2 of 8
+    assert hl["ci_level"] == pytest.approx(1 - 2 * 1 / 8)
 
 
 def test_all_zero_differences_get_their_own_note():
