@@ -365,8 +365,9 @@ def _read_log(path, hloc, header, rows, cols) -> list[_Raw]:
         rec = trials.get(key)
         if rec is None:
             trials[key] = {"t0": t, "t1": t, "episodes": int(contact), "prev": contact,
-                           "line": line, "n": 1, "cond": cond}
+                           "line": line, "n": 1, "cond": cond, "t0_text": text}
             continue
+        rec["t1_text"] = text
         rec["n"] += 1
         if t < rec["t1"]:
             raise DataError(f"{path}:{line}: column '{t_col}': time goes backwards within "
@@ -381,10 +382,27 @@ def _read_log(path, hloc, header, rows, cols) -> list[_Raw]:
                             f"condition {rec['cond']!r} has a single sample: its completion "
                             f"time (last t_s - first t_s) is undefined")
     return [
-        _Raw(participant=p, condition=rec["cond"], trial=tr, time_s=rec["t1"] - rec["t0"],
+        _Raw(participant=p, condition=rec["cond"], trial=tr,
+             time_s=_log_duration(rec["t0_text"], rec["t1_text"]),
              collisions=float(rec["episodes"]), order=None, where=f"{path}:{rec['line']}")
         for (p, _, tr), rec in trials.items()
     ]
+
+
+def _log_duration(first: str, last: str) -> float:
+    """``last - first`` of two timestamps as written, at their own resolution.
+
+    The difference is taken exactly on the decimal text (``decimal.Decimal``, 60 digits) and
+    rounded once to the nearest float: ``1600000125.1 - 1600000000.0`` gives ``125.1``, the
+    same float as ``125.1 - 0``, where float subtraction would carry the epoch's rounding
+    (about 2.4e-7 s at 1.6e9 s). Nanosecond clock text (``1600000000.123456789``) keeps its
+    nanoseconds, which a float of the timestamp cannot hold.
+    """
+    import decimal
+
+    with decimal.localcontext() as ctx:
+        ctx.prec = 60
+        return float(decimal.Decimal(last.strip()) - decimal.Decimal(first.strip()))
 
 
 def _read_file(path: str) -> tuple[str, list[_Raw], list[str]]:

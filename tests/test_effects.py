@@ -64,7 +64,8 @@ def _typed(path, times):
 
 
 def test_log_with_nonzero_start_gives_the_typed_tables_statistics(tmp_path):
-    # a logger's clock does not start at 0: durations come out as 124.99999999999989
+    # a logger's clock does not start at 0; the durations are exact decimal differences of
+    # the timestamps' text, so they are the typed numbers (float subtraction is not)
     starts = [[1000.1, 0.0, 2000.3], [17.7, 3.3, 0.9], [0.3, 1000.1, 2000.3],
               [5.5, 6.6, 7.7], [1000.1, 2000.3, 0.1]]
     _write_log(tmp_path / "log.csv", TIMES, starts)
@@ -72,21 +73,16 @@ def test_log_with_nonzero_start_gives_the_typed_tables_statistics(tmp_path):
     log = am.load_trials(tmp_path / "log.csv")
     typed = am.load_trials(tmp_path / "typed.csv")
     lw, tw = log.wide().to_numpy(), typed.wide().to_numpy()
-    assert not np.array_equal(lw, tw)          # the log's durations carry float noise ...
-    np.testing.assert_allclose(lw, tw, rtol=1e-12)  # ... and are the same numbers
-    # ranking the raw noisy values (what the code did before) changes the statistic
-    raw = ss.friedmanchisquare(*lw.T).statistic
-    assert raw != pytest.approx(ss.friedmanchisquare(*tw.T).statistic)
+    floats = np.array([[(float(s) + float(t)) - float(s) for s, t in zip(srow, trow, strict=True)]
+                       for srow, trow in zip(starts, TIMES, strict=True)])
+    assert not np.array_equal(floats, tw)      # float subtraction carries noise ...
+    np.testing.assert_array_equal(lw, tw)      # ... the text's decimal difference does not
     a, b = am.analyse(log, metrics="time"), am.analyse(typed, metrics="time")
     fa, fb = a["time"].friedman, b["time"].friedman
     for key in ("statistic", "pvalue", "kendall_w", "f_statistic", "exact_pvalue"):
         assert getattr(fa, key) == getattr(fb, key), key
     pd.testing.assert_frame_equal(a["time"].posthoc.table, b["time"].posthoc.table)
-    ea, eb = a["time"].effects.table, b["time"].effects.table
-    for col in ("rank_biserial", "cles", "ci_level", "n"):
-        assert ea[col].tolist() == eb[col].tolist(), col
-    np.testing.assert_allclose(ea["hl_estimate"], eb["hl_estimate"], rtol=1e-12)
-    # and the typed table agrees with scipy on exact data
+    pd.testing.assert_frame_equal(a["time"].effects.table, b["time"].effects.table)
     assert fb.statistic == pytest.approx(ss.friedmanchisquare(*tw.T).statistic, rel=1e-12)
 
 

@@ -3,6 +3,7 @@
 import warnings
 from pathlib import Path
 
+import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -275,3 +276,50 @@ def test_trials_from_frame_validates_like_files():
     bad = df.assign(collisions=[0, -1])
     with pytest.raises(DataError, match=r"<frame>:row 1: column 'collisions'"):
         am.trials_from_frame(bad)
+
+
+# --------------------------------------------------------------------------- issue 22 §4
+def _clock_log(path, durations, epoch_ds: int, gap_ds: int = 3003) -> None:
+    """A 10 Hz log whose clock reads ``epoch_ds`` tenths of a second at the first sample;
+    trials follow each other ``gap_ds`` tenths apart; timestamps written as the clock's
+    text (one decimal)."""
+    lines = ["participant,condition,trial,t_s,contact"]
+    start = epoch_ds
+    for p, row in enumerate(durations):
+        for cond, dur in zip(("NA", "RB", "ASC"), row, strict=True):
+            steps = round(dur * 10)
+            for i in range(steps + 1):
+                t = start + i
+                lines.append(f"P{p + 1},{cond},1,{t // 10}.{t % 10},{int(i == 5)}")
+            start += steps + gap_ds
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_epoch_clock_logs_tie_exactly_like_logs_from_zero(tmp_path):
+    # NA = RB = 125.1 s for every participant, ASC slower: every block ranks (1.5, 1.5, 3),
+    # so chi-square = 12 and W = 1 (by hand: R = (9, 9, 18), tie-corrected denominator 9)
+    durations = [(125.1, 125.1, 131.4 + p) for p in range(6)]
+    _clock_log(tmp_path / "zero.csv", durations, epoch_ds=0)
+    _clock_log(tmp_path / "epoch.csv", durations, epoch_ds=16_000_000_000)   # t = 1.6e9 s
+    zero = am.load_trials(tmp_path / "zero.csv")
+    epoch = am.load_trials(tmp_path / "epoch.csv")
+    assert zero.wide().to_numpy().tolist() == epoch.wide().to_numpy().tolist()
+    assert epoch.wide().loc["P1"].tolist()[:2] == [125.1, 125.1]
+    # what float subtraction of the epoch timestamps would give instead: not a tie
+    assert float("1600000425.4") - float("1600000300.3") != 125.1
+    a, b = (am.analyse(t, metrics=("time", "collisions")) for t in (zero, epoch))
+    fa, fb = a["time"].friedman, b["time"].friedman
+    assert (fa.statistic, fa.kendall_w) == (fb.statistic, fb.kendall_w) == (12.0, 1.0)
+    assert fa.exact_pvalue == fb.exact_pvalue
+    pd.testing.assert_frame_equal(a["time"].posthoc.table, b["time"].posthoc.table)
+    pd.testing.assert_frame_equal(a["time"].effects.table, b["time"].effects.table)
+    assert a["collisions"].friedman.statistic == b["collisions"].friedman.statistic
+
+
+def test_nanosecond_clock_text_keeps_its_nanoseconds(tmp_path):
+    (tmp_path / "ns.csv").write_text(
+        "participant,condition,trial,t_s,contact\n"
+        "1,NA,1,1600000000.000000001,0\n1,NA,1,1600000125.100000003,0\n"
+        "1,RB,1,0,0\n1,RB,1,125.100000002,0\n")
+    w = am.load_trials(tmp_path / "ns.csv").wide()
+    assert w.loc["1", "NA"] == 125.100000002 == w.loc["1", "RB"]
