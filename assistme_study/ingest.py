@@ -735,14 +735,15 @@ def trials_from_frame(frame: pd.DataFrame, *, participant: str = "participant",
                       condition: str = "condition", time: str = "time_s",
                       collisions: str = "collisions", aggregate=None,
                       conditions: Sequence[str] | None = None,
-                      name: str = "<frame>") -> TrialTable:
+                      name: str = "<frame>", order: str | None = "order") -> TrialTable:
     """Build a :class:`TrialTable` from an in-memory long DataFrame (same validation).
 
     The four named columns are read with the rules of a long CSV file. Row numbers in
     messages are 0-based DataFrame positions, shown as ``<frame>:row N``. A missing
     participant or condition (NaN, None) is an error naming the row: pandas reads the label
     ``NA`` as NaN unless told ``keep_default_na=False``. For any of the three file formats
-    in a DataFrame, see :func:`load_trials`.
+    in a DataFrame, see :func:`load_trials`. ``order`` names the column of the presentation
+    order (a position, or the participant's sequence of conditions), used when present.
     """
     if not _is_frame(frame):
         raise ParameterError(f"frame must be a pandas DataFrame, got {_short(frame)}")
@@ -751,6 +752,8 @@ def trials_from_frame(frame: pd.DataFrame, *, participant: str = "participant",
     for col in names.values():
         if col not in frame.columns:
             raise DataError(f"{name}: missing required column '{col}'")
+    if order is not None and order in frame.columns:
+        names["order"] = order
     sub = frame.loc[:, list(names.values())]
     header, rows = _frame_rows(sub, name, labels={0: "participant", 1: "condition"})
     raws = _read_long(name, f"{name}:columns", header, rows,
