@@ -832,7 +832,7 @@ def order_effects(trials: TrialTable, *, scores: pd.DataFrame | None = None,
     used = pd.Series([" ".join(s) for s in seqs.values()]).value_counts()
     if len(used) == 1:
         design = "confounded"
-    elif len(used) == math.factorial(k) and used.nunique() == 1:
+    elif len(used) == math.factorial(k) and used.min() == used.max():
         design = "complete"
     elif (counts == counts[0, 0]).all():
         design = "balanced"
