@@ -194,13 +194,19 @@ def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outli
             for name, frame in {**res.tables(), "alpha_sensitivity": sens}.items():
                 write_csv(stage / f"{name}.csv", frame)
     if fmt == "json":
-        click.echo(json.dumps(res.to_dict(), indent=2, allow_nan=False))
+        from .report.apa import add_apa
+
+        click.echo(json.dumps(add_apa(res.to_dict(), res), indent=2, allow_nan=False))
     elif fmt == "markdown":
-        from .report.tables import analysis_markdown, markdown_table
+        from .report.apa import apa_lines
+        from .report.tables import analysis_markdown, markdown_table, md_inline
 
         click.echo(analysis_markdown(res))
         click.echo("\n## Sensitivity to alpha\n\n" + markdown_table(sens)
                    + "".join(f"\n\n> {n}" for n in _sensitivity_notes(sens)))
+        for title, lines in apa_lines(res):
+            click.echo(f"\n## {md_inline(title)}\n\n"
+                       + "\n".join(f"- {md_inline(x)}" for x in lines))
     else:
         _print_text(res, sens)
 
@@ -226,10 +232,26 @@ def _sensitivity_notes(sens) -> list[str]:
     return sensitivity_notes(sens)
 
 
+def _text_width() -> int:
+    """Width of the text output: ``COLUMNS`` when set (as a shell exports it), else the
+    terminal's, else 100 (a file or a pipe; tables too wide for it are printed vertically,
+    never cut)."""
+    import os
+    import shutil
+
+    text = os.environ.get("COLUMNS", "").strip()
+    if text.isdigit() and int(text) >= 20:
+        return int(text)
+    if sys.stdout.isatty():
+        return max(20, shutil.get_terminal_size((100, 24)).columns)
+    return 100
+
+
 def _print_text(res, sens) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    from .report.apa import apa_lines
     from .report.tables import analysis_text_tables, fmt
 
     class _Console(Console):
@@ -241,8 +263,8 @@ def _print_text(res, sens) -> None:
 
     # labels and notes come from the data: printed literally (a label '[/x]' or '[bold]B'
     # is text, not console markup), so every string goes in as a Text
-    console = _Console(width=None if sys.stdout.isatty() else 140, highlight=False,
-                       soft_wrap=False)
+    width = _text_width()
+    console = _Console(width=width, highlight=False, soft_wrap=False)
     head = Text("Study analysis", style="bold")
     head.append(f": alpha = {fmt(res.alpha)} s per collision; conditions "
                 f"{', '.join(res.conditions)}; {len(res.participants)} participants")
@@ -252,18 +274,40 @@ def _print_text(res, sens) -> None:
                            f"{', '.join(res.dropped_participants)}"))
     sections = [*analysis_text_tables(res),
                 ("score: sensitivity to alpha", sens, _sensitivity_notes(sens))]
+    left = ("condition", "a", "b", "exact_method", "ci_method", "check", "metric")
     for title, frame, notes in sections:
         table = Table(title=Text(title), title_justify="left", show_edge=False,
                       pad_edge=False)
         for col in frame.columns:
-            table.add_column(Text(str(col)), justify="left" if col in (
-                "condition", "a", "b", "exact_method") else "right")
-        for row in frame.to_dict(orient="records"):
+            table.add_column(Text(str(col)), justify="left" if col in left else "right",
+                             no_wrap=True)
+        rows = frame.to_dict(orient="records")
+        for row in rows:
             table.add_row(*[Text(fmt(row[c], c, row=row)) for c in frame.columns])
         console.print()
-        console.print(table)
+        natural = console.measure(table, options=console.options.update(max_width=10**6))
+        if natural.maximum <= width:
+            console.print(table)
+        else:   # too wide: one small table per row, full column names, nothing cut
+            console.print(Text(title))
+            for i, row in enumerate(rows, start=1):
+                key = " vs ".join(str(row[c]) for c in ("a", "b") if c in row) or str(
+                    row.get("condition", row.get("metric", f"row {i}")))
+                sub = Table(title=Text(f"  {key}") if len(rows) > 1 else None,
+                            title_justify="left", show_edge=False,
+                            pad_edge=False, show_header=False)
+                sub.add_column(no_wrap=True)
+                sub.add_column(justify="left", overflow="fold")
+                for c in frame.columns:
+                    sub.add_row(Text(f"  {c}"), Text(fmt(row[c], c, row=row)))
+                console.print(sub)
         for n in notes:
             console.print(Text(f"  note: {n}"))
+    for title, lines in apa_lines(res):
+        console.print()
+        console.print(Text(title))
+        for line in lines:
+            console.print(Text(f"  {line}"))
 
 
 @cli.command()

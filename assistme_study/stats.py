@@ -1042,6 +1042,18 @@ def sign_flip_pvalue(d, *, n_resamples: int | None = None, rng=None) -> float:
     return float(min(1.0, 2.0 * min(le, ge)))
 
 
+def _signed_rank_z(d: np.ndarray) -> float:
+    """Standardised T+ of the non-zero differences: (T+ - E T+) / sd with the tie-corrected
+    variance sum(r^2)/4 (no continuity correction); 0 when every difference is zero."""
+    from scipy.stats import rankdata
+
+    dn = d[d != 0]
+    if dn.size == 0:
+        return 0.0
+    r = rankdata(np.abs(dn))
+    return float((r[dn > 0].sum() - r.sum() / 2.0) / math.sqrt(float((r**2).sum()) / 4.0))
+
+
 def _wilcoxon(d: np.ndarray) -> tuple[float, float, int, str]:
     """Two-sided Wilcoxon signed-rank test on resolved differences (zeros dropped, as
     scipy's ``zero_method='wilcox'``). Returns (T+, p, n non-zero, method)."""
@@ -1113,22 +1125,23 @@ HL_EXACT_TIES_MAX_N = 50
 def _walsh_positive_null(d: np.ndarray) -> np.ndarray:
     """Exact conditional null distribution of ``G = #{Walsh averages > 0}`` given |d|.
 
-    Under sign exchangeability (the signed-rank test's null) each non-zero difference is
-    positive or negative with probability 1/2, independently; zeros stay zero. For a group
-    of ``g`` equal |d| with ``j`` positive members and ``m`` differences of smaller |d|
-    below it (zeros included), the Walsh averages with the group's larger |d| that are
-    positive number ``j (j + 1) / 2 + j m`` (pairs within the group of opposite signs
-    average to exactly 0). ``G`` is the sum of these independent contributions, so its
-    distribution is the convolution of the groups' (binomial ``j``) distributions.
-    Returns ``P(G = s)`` for ``s = 0 .. n(n+1)/2``. Without ties or zeros ``G = T+``.
+    Under sign exchangeability (the signed-rank test's null) each difference is positive or
+    negative with probability 1/2, independently. For a group of ``g`` equal |d| with ``j``
+    positive members and ``m`` differences of smaller |d| below it, the Walsh averages with
+    the group's larger |d| that are positive number ``j (j + 1) / 2 + j m`` (pairs within
+    the group of opposite signs average to exactly 0). ``G`` is the sum of these independent
+    contributions, so its distribution is the convolution of the groups' (binomial ``j``)
+    distributions. Zeros count as the smallest |d|, tied with each other: the configuration
+    just beside a shift of 0 (a zero is a zero only at that one shift). Returns ``P(G = s)``
+    for ``s = 0 .. n(n+1)/2``; without ties or zeros ``G = T+``.
     """
     a = np.abs(np.asarray(d, dtype=float))
     n = a.size
     M = n * (n + 1) // 2
     dist = np.zeros(M + 1)
     dist[0] = 1.0
-    vals, counts = np.unique(a[a > 0], return_counts=True)
-    below = int((a == 0).sum())
+    _, counts = np.unique(a, return_counts=True)
+    below = 0
     for g in counts.tolist():
         j = np.arange(g + 1)
         contrib = j * (j + 1) // 2 + j * below
@@ -1153,13 +1166,14 @@ def hodges_lehmann(d, *, ci_level: float = 0.95) -> dict[str, Any]:
 
     * no ties and no zeros, n <= 400: the exact distribution (``ci_method = "exact"``);
     * ties or zeros among the differences, n <= :data:`HL_EXACT_TIES_MAX_N`: the exact
-      *conditional* distribution given the observed |d| (each non-zero difference's sign
-      equally likely +/-; :func:`_walsh_positive_null`). :math:`C` is the largest with
-      :math:`P(G \ge M - C + 1) \le (1 - \text{level})/2`, ``G`` the number of positive
-      Walsh averages (``G = T^+`` without ties), and the attained level
+      *conditional* distribution given the observed |d| (each difference's sign equally
+      likely +/-, zeros as the smallest |d|; :func:`_walsh_positive_null`). :math:`C` is
+      the largest with :math:`P(G \ge M - C + 1) \le (1 - \text{level})/2`, ``G`` the
+      number of positive Walsh averages (``G = T^+`` without ties), and the attained level
       :math:`1 - 2P(G \ge M - C + 1)` is the conditional probability that the interval
-      holds the shift 0 under the null (``"exact conditional (ties or zeros)"``); usually
-      above the requested level (0.955-0.973 where the normal approximation claimed 0.95);
+      holds the true shift, given the tie pattern of the differences (``"exact conditional
+      (ties or zeros)"``); usually above the requested level (0.955-0.973 where the normal
+      approximation claimed 0.95);
     * otherwise the normal approximation (``"normal approximation (...)"``).
 
     When the requested level cannot be attained (n = 4: at most 1 - 2/2^4 = 0.875), the
@@ -1303,9 +1317,11 @@ def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
     """Exact paired tests for every pair of conditions, the small-n alternative to Conover.
 
     ``method='wilcoxon-exact'``: Wilcoxon's signed-rank test, statistic T+ (R's V), zeros
-    dropped; its two-sided p from the exact conditional distribution of T+ given the
-    (mid-)ranks (:func:`signed_rank_null`; scipy's exact p where there are no ties), the
-    normal approximation only where that distribution would be too large to build.
+    dropped, with ``z`` (T+ standardised with the tie-corrected variance) and the effect size
+    ``r = z / sqrt(n)`` (n the non-zero pairs; rstatix's ``wilcox_effsize``); its two-sided
+    p from the exact conditional distribution of T+ given the (mid-)ranks
+    (:func:`signed_rank_null`; scipy's exact p where there are no ties), the normal
+    approximation only where that distribution would be too large to build.
     ``method='sign-flip'``: the paired permutation test of the mean difference
     (:func:`sign_flip_pvalue`; what ``scipy.stats.permutation_test`` with
     ``permutation_type='samples'`` computes, about 1000x faster at n = 20): all 2^n sign
@@ -1331,8 +1347,10 @@ def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
     for a, b, x, y, sc in _pairs(values, conds):
         d = _diffs(x, y)
         n_nz = int((d != 0).sum())
+        z = math.nan
         if method == "wilcoxon-exact":
             stat, p, n_used, how = _wilcoxon(d)
+            z = _signed_rank_z(d)
             if how != "exact":
                 mc = True
         else:
@@ -1346,7 +1364,7 @@ def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
                 p = sign_flip_pvalue(d, n_resamples=None if exact else n_resamples, rng=rng)
         minp.append(min(1.0, 2.0 / 2.0**n_nz) if n_nz else 1.0)
         rows.append({"a": a, "b": b, "statistic": float(stat), "df": math.nan,
-                     "pvalue": float(p), "n": int(n_used)})
+                     "pvalue": float(p), "n": int(n_used), "z": z})
     p = np.array([r["pvalue"] for r in rows])
     p_adj = adjust_pvalues(p, padj)
     table = pd.DataFrame({
@@ -1354,6 +1372,9 @@ def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
         "statistic": [r["statistic"] for r in rows], "df": math.nan, "pvalue": p,
         "p_adj": np.asarray(p_adj, dtype=float), "p_adjust": padj,
         "n": [r["n"] for r in rows]})
+    if method == "wilcoxon-exact":   # r = Z / sqrt(N), N the non-zero pairs the test used
+        table["z"] = [r["z"] for r in rows]
+        table["r"] = [r["z"] / math.sqrt(r["n"]) if r["n"] else math.nan for r in rows]
     name = "Wilcoxon signed-rank" if method == "wilcoxon-exact" else "sign-flip permutation"
     m = len(rows)
     floor = min(minp) if minp else 1.0

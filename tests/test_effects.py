@@ -446,14 +446,13 @@ def test_sensitivity_auto_in_json_and_the_range_sentence():
 
 
 def test_unattainable_level_with_ties_is_not_reported_as_95_percent():
-    # zeros among 3 differences: the widest interval; its conditional level given the zero
-    # (the 4 sign patterns of -1, -2 all leave the Walsh average 0 inside) is 1
+    # a zero among 3 differences: the widest interval, at the level of 3 untied pairs
     hl = hodges_lehmann([-1.0, -2.0, 0.0])
     assert hl["ci_method"] == "exact conditional (ties or zeros)"
     assert (hl["ci_low"], hl["ci_high"]) == (-2.0, 0.0)
-    assert hl["ci_level"] == 1.0
-    hl = hodges_lehmann([-1.0, -2.0, -2.0])          # ties, no zero: 0 is outside in 2 of 8
-    assert hl["ci_level"] == pytest.approx(1 - 2 * 1 / 8)
+    assert hl["ci_level"] == pytest.approx(1 - 2 / 2**3)
+    hl = hodges_lehmann([-1.0, -2.0, -2.0])          # ties: 0 is outside in 2 of 8 patterns
+    assert hl["ci_level"] == pytest.approx(1 - 2 / 8)
 
 
 def test_all_zero_differences_get_their_own_note():

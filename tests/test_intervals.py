@@ -102,20 +102,19 @@ def _walsh(d):
 
 
 def _brute_conditional(d, level=0.95):
-    """C and the attained level by enumerating every sign pattern of the non-zero |d|:
-    the share of patterns whose Walsh averages put 0 below w_(C) or above w_(M+1-C)."""
+    """C and the attained level by enumerating every sign pattern of |d| (a zero as a tiny
+    magnitude below every other: the configuration beside a shift of 0): the share of
+    patterns whose Walsh averages put the shift 0 below w_(C) or above w_(M+1-C)."""
     a = np.abs(np.asarray(d, float))
+    a = np.where(a == 0, 1e-6 * a[a > 0].min() if (a > 0).any() else 1.0, a)
     n = a.size
     M = n * (n + 1) // 2
-    nz = np.flatnonzero(a > 0)
     out = np.zeros(M + 1)                 # out[c] = P(0 < w_(c)) = P(#{w <= 0} <= c - 1)
-    for signs in itertools.product([1.0, -1.0], repeat=nz.size):
-        e = np.zeros(n)
-        e[nz] = a[nz] * np.array(signs)
-        w = _walsh(e)
+    for signs in itertools.product([1.0, -1.0], repeat=n):
+        w = _walsh(a * np.array(signs))
         le = int((w <= 0).sum())
         out[le + 1:] += 1
-    out /= 2 ** nz.size
+    out /= 2 ** n
     best = None
     for c in range(1, (M + 1) // 2 + 1):
         if out[c] <= (1 - level) / 2 + 1e-12:

@@ -27,7 +27,8 @@ from .tables import analysis_text_tables, fmt, html_table, markdown_table, md_in
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-__all__ = ["build_report", "paper_comparison", "main", "ReportContext", "SECTIONS",
+__all__ = ["build_report", "paper_comparison", "paper_design", "main", "ReportContext",
+           "SECTIONS",
            "COMPARISONS", "register_section", "study_section", "available_sections"]
 
 #: Section name -> (module in this package, function). Modules that are not installed give
@@ -64,6 +65,52 @@ PAPER_STUDY = [
     ("Friedman chi2(2), collisions", 3.0, ("collisions", "friedman", None, "statistic"), 0.5),
     ("Friedman p, collisions", 0.223, ("collisions", "friedman", None, "pvalue"), 5e-4),
 ]
+
+
+#: The paper's study (its Table): participant -> (time s, collisions) under NA, RB, ASC.
+PAPER_TRIALS = {"1": ((111, 0), (143, 0), (132, 0)), "2": ((125, 1), (142, 0), (136, 0)),
+                "3": ((102, 0), (142, 0), (133, 0)), "4": ((110, 1), (172, 1), (148, 0))}
+PAPER_CONDITIONS = ("NA", "RB", "ASC")
+
+
+def _table_checksum(rows) -> str:
+    """sha256 (first 16 hex digits) of a study's values, independent of the participants'
+    labels and order: each participant's (time, collisions) per condition, rows sorted."""
+    text = "\n".join(sorted(",".join(f"{float(t)!r}:{float(c)!r}" for t, c in r) for r in rows))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def paper_design(trials) -> dict[str, Any]:
+    """Whether ``trials`` have the paper's design, and whether they are its data.
+
+    Returns ``{"same_design": bool, "same_data": bool, "differs": [...], "checksum": ...,
+    "paper_checksum": ...}``; ``differs`` names what is not the paper's (conditions,
+    participant count, checksum), in a phrase each.
+    """
+    conds = tuple(trials.conditions)
+    parts = tuple(trials.participants)
+    paper_sum = _table_checksum(PAPER_TRIALS.values())
+    differs = []
+    if {c.casefold() for c in conds} != {c.casefold() for c in PAPER_CONDITIONS}:
+        differs.append(f"conditions {', '.join(conds)} where the paper has "
+                       f"{', '.join(PAPER_CONDITIONS)}")
+    if len(parts) != len(PAPER_TRIALS):
+        differs.append(f"{len(parts)} participants where the paper has {len(PAPER_TRIALS)}")
+    checksum = None
+    if not differs:
+        canon = {c.casefold(): c for c in conds}
+        t = trials.wide("time_s")
+        k = trials.wide("collisions")
+        rows = [tuple((t.loc[p, canon[c.casefold()]], k.loc[p, canon[c.casefold()]])
+                      for c in PAPER_CONDITIONS) for p in t.index]
+        checksum = _table_checksum(rows)
+        if checksum != paper_sum:
+            differs.append(f"table checksum {checksum} where the paper's table has "
+                           f"{paper_sum}")
+    same_design = not any(d.startswith(("conditions", f"{len(parts)} participants"))
+                          for d in differs)
+    return {"same_design": same_design, "same_data": not differs, "differs": differs,
+            "checksum": checksum, "paper_checksum": paper_sum}
 
 
 @dataclass
@@ -210,8 +257,20 @@ def paper_comparison(res, trials=None) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _paper_statements(comp) -> list[str]:
+def _paper_statements(comp, design: dict | None = None) -> list[str]:
     n, ok = len(comp), int(comp["agrees"].sum())
+    if design is not None and not design["same_data"]:
+        off = ", ".join(comp.loc[~comp["agrees"], "quantity"]) or "none"
+        return [f"These data are not the paper's study ({design['differs'][0]}) but share "
+                f"its design (conditions {', '.join(PAPER_CONDITIONS)}, "
+                f"{len(PAPER_TRIALS)} participants): the comparison sets each of the {n} "
+                f"numbers the paper prints for its study (Shapiro-Wilk, skewness, means and "
+                f"sd of the score, Friedman's chi2(2) and p of score, time and collisions, "
+                f"the Durbin-Conover p-values and the outlier count) beside this study's "
+                f"same quantity, to show how far another study of this design lands from "
+                f"the published one. {ok} of {n} agree at the printed precision; these "
+                f"differ: {off} (table paper_comparison). A difference here is a "
+                f"difference between the studies, not an error of either analysis."]
     if ok == n:
         return [f"All {n} numbers the paper prints for its study are reproduced at their "
                 f"printed precision (table paper_comparison)."]
@@ -245,10 +304,14 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
     if bps is not None and len(bps):
         statements += sensitivity_notes(bps)
     comp = None
+    comp_title = "Reproduction of the paper's numbers"
     if "paper" in ctx.compare:
         comp = paper_comparison(res, ctx.trials)
         ctx.table("paper_comparison", comp)
-        statements += _paper_statements(comp)
+        design = paper_design(ctx.trials) if ctx.trials is not None else None
+        statements += _paper_statements(comp, design)
+        if design is not None and not design["same_data"]:
+            comp_title = "The paper's numbers beside this study's (same design, other data)"
     figs = []
     for metric in res.metrics:
         alt = (f"Box plot of {metric} per condition ({', '.join(res.conditions)}) with each "
@@ -272,8 +335,8 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
              f'style="width:100%;max-width:48em"><figcaption>{html.escape(ctx.alt[f])}'
              f'</figcaption></figure>' for f in figs]]
     if comp is not None:
-        md += ["### Reproduction of the paper's numbers", "", markdown_table(comp), ""]
-        htm += ["<h3>Reproduction of the paper's numbers</h3>", html_table(comp)]
+        md += [f"### {comp_title}", "", markdown_table(comp), ""]
+        htm += [f"<h3>{html.escape(comp_title)}</h3>", html_table(comp)]
     md += ["### Sensitivity to the collision penalty alpha", "", markdown_table(sens), ""]
     htm += ["<h3>Sensitivity to the collision penalty alpha</h3>", html_table(sens)]
     md.append(f"### Tests (alpha = {fmt(res.alpha)} s per collision)")
@@ -471,6 +534,13 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
             raise DataError(f"{', '.join(files)}: only one condition "
                             f"({', '.join(trials.conditions)}); the analysis compares at "
                             f"least 2")
+    if "paper" in compare:
+        design = paper_design(trials)
+        if not design["same_design"]:
+            raise ParameterError(
+                f"--compare paper: the paper's numbers describe its own design (conditions "
+                f"{', '.join(PAPER_CONDITIONS)}, {len(PAPER_TRIALS)} participants); these data "
+                f"differ: {'; '.join(design['differs'])}")
     auto = isinstance(alphas, str) and alphas == "auto"
     res = analyse(trials, alpha=alpha, metrics=metrics, p_adjust=p_adjust, strict=strict,
                   outlier_rule=outlier_rule, seed=seed, posthoc=posthoc,

@@ -18,7 +18,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..analysis import MetricAnalysis, StudyAnalysis
 
 __all__ = ["LEVEL", "study_statements", "metric_statements", "sensitivity_statements",
-           "significant"]
+           "order_statements", "significant"]
 
 #: Significance level of the statements (the tests themselves report exact p-values).
 LEVEL = 0.05
@@ -32,8 +32,23 @@ def _n(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
 
 
-def _p(x) -> str:
-    return fmt(x, "pvalue")
+def _p(x, name: str = "p") -> str:
+    """``p = .018`` / ``p < .001`` (APA style, :func:`.apa.p_apa`)."""
+    from .apa import p_apa
+
+    return p_apa(x, name=name)
+
+
+def _mean_text(res: StudyAnalysis, metric: str, x: float) -> str:
+    """A mean at two decimals beyond the data's resolution (integer seconds: 137.25;
+    tenths: 138.68), trailing zeros dropped."""
+    from ..analysis import _decimal_places
+
+    d = _decimal_places(res.scores[metric]) if res.scores is not None else None
+    if d is None or not math.isfinite(x):
+        return fmt(x)
+    out = f"{x:.{min(d + 2, 6)}f}"
+    return out.rstrip("0").rstrip(".") if "." in out else out
 
 
 def _join(items: list[str]) -> str:
@@ -65,10 +80,9 @@ def _means(m: MetricAnalysis) -> dict[str, float]:
 
 
 def _friedman_text(f) -> str:
-    exact = (f", exact p = {_p(f.exact_pvalue)}" if f.exact_pvalue is not None
-             and math.isfinite(f.exact_pvalue) else "")
-    return (f"Friedman chi2({f.df}) = {fmt(f.statistic)}, p = {_p(f.pvalue)}{exact}, "
-            f"Kendall's W = {fmt(f.kendall_w)}")
+    from .apa import friedman_apa
+
+    return friedman_apa(f, exact=True)
 
 
 def _degenerate_pairs(res: StudyAnalysis, metric: str) -> tuple[bool, list[tuple[str, str]]]:
@@ -86,8 +100,183 @@ def _degenerate_pairs(res: StudyAnalysis, metric: str) -> tuple[bool, list[tuple
     return same_ranks, tied
 
 
+def _mean_ranks(res: StudyAnalysis, metric: str) -> dict[str, float]:
+    """Mean within-participant rank of each condition (average ranks of the tie-resolved
+    values, as Friedman's and Conover's tests rank them; 1 = lowest)."""
+    import numpy as np
+
+    from ..stats import _rank_rows
+
+    wide = _wide(res, metric).dropna()
+    if not len(wide):
+        return {}
+    r = _rank_rows(wide.to_numpy(dtype=float)) / 2.0
+    return {str(c): float(v) for c, v in zip(wide.columns, np.mean(r, axis=0), strict=True)}
+
+
+def _lowest(values: dict[str, float]) -> list[str]:
+    lo = min(values.values())
+    return [c for c, v in values.items() if math.isclose(v, lo, rel_tol=0, abs_tol=1e-12)]
+
+
+def _disagreement(res: StudyAnalysis, metric: str, means: dict[str, float],
+                  ranks: dict[str, float]) -> list[str]:
+    """One sentence when the lowest mean and the lowest mean rank name different
+    conditions (an outlier pulls a mean; the rank tests follow the ranks)."""
+    if not means or not ranks:
+        return []
+    bm, br = _lowest(means), _lowest(ranks)
+    if set(bm) & set(br) or len(bm) != 1 or len(br) != 1:
+        return []
+    a, b = bm[0], br[0]
+    wide = _wide(res, metric).dropna()
+    from ..stats import resolve_ties
+
+    vals = resolve_ties(wide[[a, b]].to_numpy(dtype=float))
+    n_b = int((vals[:, 1] < vals[:, 0]).sum())
+    unit = _UNITS.get(metric, "")
+    return [f"For {metric} the means and the ranks disagree: {a} has the lowest mean "
+            f"({_mean_text(res, metric, means[a])}{unit} against {b}'s "
+            f"{_mean_text(res, metric, means[b])}{unit}) but {b} the lowest "
+            f"mean rank ({ranks[b]:.2f} against {a}'s {ranks[a]:.2f}; {n_b} of {len(wide)} "
+            f"participants had a lower {metric} under {b} than under {a}). The rank tests "
+            f"compare ranks, so their direction is the ranks', not the means'."]
+
+
+def _nonzero_pairs(res: StudyAnalysis, metric: str, a: str, b: str) -> int:
+    """How many participants' values of a and b differ (what an exact paired test uses)."""
+    from ..stats import _diffs, _pairs
+
+    wide = _wide(res, metric).dropna()
+    vals = wide[[a, b]].to_numpy(dtype=float)
+    for _, _, x, y, _ in _pairs(vals, [a, b]):
+        return int((_diffs(x, y) != 0).sum())
+    return 0
+
+
+def _direction(res: StudyAnalysis, metric: str, method: str, row: dict,
+               ranks: dict[str, float], effects: dict) -> str:
+    """The direction of one pair, from the statistic the test used, with its numbers."""
+    a, b = str(row["a"]), str(row["b"])
+    if method == "conover":          # Conover's t compares the rank sums
+        if ranks.get(a) == ranks.get(b):
+            return "equal mean ranks"
+        low = a if ranks[a] < ranks[b] else b
+        return (f"lower: {low}, mean rank {ranks[low]:.2f} against "
+                f"{ranks[b if low == a else a]:.2f}")
+    if method == "wilcoxon-exact":   # T+ of a - b against T- = n(n+1)/2 - T+
+        n = int(row["n"])
+        tp = float(row["statistic"])
+        tm = n * (n + 1) / 2.0 - tp
+        if tp == tm:
+            return f"T+ = T- = {fmt(tp)}"
+        low = b if tp > tm else a
+        return f"lower: {low}, T+ = {fmt(tp)} against T- = {fmt(tm)} for {a} - {b}"
+    diff = float(row["statistic"])   # sign-flip: the mean difference a - b
+    if diff == 0:
+        return "mean difference 0"
+    return f"lower: {b if diff > 0 else a} (mean difference {a} - {b} {'>' if diff > 0 else '<'} 0)"
+
+
+_TESTS = {"conover": "Durbin-Conover", "wilcoxon-exact": "exact Wilcoxon signed-rank",
+          "sign-flip": "exact sign-flip permutation"}
+
+
+def _pairwise(res: StudyAnalysis, metric: str, sig: bool, p_omni: float, pname: str,
+              tied: list[tuple[str, str]], same_ranks: bool) -> list[str]:
+    from .apa import ADJUST_NAMES, p_apa, pair_apa
+
+    m = res[metric]
+    ph = m.posthoc
+    out: list[str] = []
+    method = getattr(ph, "method", "conover")
+    test = _TESTS.get(method, method)
+    adj = ADJUST_NAMES.get(ph.p_adjust, ph.p_adjust)
+    col = "p_adj" if "p_adj" in ph.table.columns else "pvalue"
+    rows = ph.table.to_dict(orient="records")
+    if not sig:
+        out.append(f"The omnibus test of {metric} was not significant ({p_apa(p_omni, name=pname)}"
+                   f"); the pairwise results below are exploratory.")
+    ranks = _mean_ranks(res, metric)
+    effects = {}
+    if m.effects is not None:
+        effects = {(str(r["a"]), str(r["b"])): r for r in m.effects.table.to_dict("records")}
+    if not same_ranks:
+        hits = []
+        for row in rows:
+            if row[col] < LEVEL and (row["a"], row["b"]) not in tied:
+                hits.append(f"{row['a']} vs {row['b']} ({pair_apa(row, method, ph.p_adjust)}; "
+                            f"{_direction(res, metric, method, row, ranks, effects)})")
+        if hits:
+            out.append(f"Pairwise {test} tests on {metric} ({adj}) below {LEVEL:g}: "
+                       f"{'; '.join(hits)}.")
+        else:
+            out.append(f"No pair of conditions differs in {metric} at the {LEVEL:g} level in "
+                       f"the pairwise {test} tests ({adj}; smallest "
+                       f"{_p(min(r[col] for r in rows))}).")
+    # what limits an exact paired claim: the participants whose two values differ
+    floors = {}
+    for row in rows:
+        pair = (str(row["a"]), str(row["b"]))
+        if pair in tied:
+            continue
+        n_nz = (int(row["n"]) if method != "conover" and method == "wilcoxon-exact"
+                else _nonzero_pairs(res, metric, *pair))
+        floors[pair] = (n_nz, 2.0 / 2.0**n_nz if n_nz else 1.0, row[col])
+    if method == "conover":
+        small = [(f"{a}-{b}", n, fl) for (a, b), (n, fl, p) in floors.items()
+                 if p < LEVEL and fl >= LEVEL]
+        if small:
+            ns = sorted({n for _, n, _ in small})
+            out.append(f"The pairwise {metric} claims ({', '.join(x for x, _, _ in small)}) "
+                       f"rest on {_join([str(n) for n in ns])} participants whose two values "
+                       f"differ: Conover's t is a large-sample approximation on "
+                       f"{int(rows[0]['df'])} df and has no floor, but an exact paired test "
+                       f"(sign-flip or Wilcoxon signed-rank) on that many pairs cannot give p "
+                       f"below " + _join([f"2/2^{n} = {2 / 2**n:.4g}" for n in ns])
+                       + f", so they are not established at {LEVEL:g} by an exact test.")
+    elif floors and all(fl >= LEVEL for _, fl, _ in floors.values()):
+        ns = sorted({n for n, _, _ in floors.values()})
+        out.append(f"With {_join([str(n) for n in ns])} non-zero paired differences per pair "
+                   f"the {test} test cannot give p below "
+                   + _join([f"2/2^{n} = {2 / 2**n:.4g}" for n in ns])
+                   + f": no pair of {metric} can reach p < {LEVEL:g}, whatever the data.")
+    return out
+
+
+def _effects_sentence(res: StudyAnalysis, metric: str) -> list[str]:
+    from .apa import _places, effect_apa
+
+    m = res[metric]
+    if m.effects is None or not len(m.effects.table):
+        return []
+    unit = _UNITS.get(metric, "")
+    places = _places(res.scores[metric]) if res.scores is not None else 2
+    parts = [f"{r['a']} - {r['b']}: {effect_apa(r, unit, places)}"
+             for r in m.effects.table.to_dict(orient="records")]
+    return [f"Effect sizes for {metric} (Hodges-Lehmann shift of the paired differences "
+            f"a - b with its distribution-free interval, matched-pairs rank-biserial r_rb): "
+            + "; ".join(parts) + "."]
+
+
+def _parametric_sentence(res: StudyAnalysis, metric: str) -> list[str]:
+    from .apa import paired_t_apa, rm_anova_apa
+
+    m = res[metric]
+    if m.parametric is None:
+        return []
+    chk = m.parametric_checks
+    n_res = int(chk["n"].iloc[0]) if chk is not None and len(chk) else 0
+    row = m.parametric.anova.to_dict(orient="records")[0]
+    pairs = "; ".join(f"{r['a']} vs {r['b']} {paired_t_apa(r, m.parametric.pairwise.p_adjust)}"
+                      for r in m.parametric.pairwise.table.to_dict(orient="records"))
+    return [f"Parametric alternative for {metric} (beside the rank tests, not instead; "
+            f"checked on {n_res} rm-ANOVA residuals): repeated-measures ANOVA "
+            f"{rm_anova_apa(row)}; paired t: {pairs}."]
+
+
 def metric_statements(res: StudyAnalysis, metric: str) -> list[str]:
-    """Sentences about one metric: best condition, omnibus test, pairs, degeneracy."""
+    """Sentences about one metric: best condition, omnibus test, pairs, effect sizes."""
     m = res[metric]
     f = m.friedman
     unit = _UNITS.get(metric, "")
@@ -97,21 +286,23 @@ def metric_statements(res: StudyAnalysis, metric: str) -> list[str]:
     if means:
         lo = min(means.values())
         best = [c for c, v in means.items() if math.isclose(v, lo, rel_tol=0, abs_tol=1e-12)]
-        others = ", ".join(f"{c} {fmt(v)}" for c, v in means.items() if c not in best)
+        show = {c: _mean_text(res, metric, v) for c, v in means.items()}
+        others = ", ".join(f"{c} {show[c]}" for c in means if c not in best)
         if len(best) == 1:
-            out.append(f"{best[0]} had the lowest mean {noun} ({fmt(lo)}{unit}; "
+            out.append(f"{best[0]} had the lowest mean {noun} ({show[best[0]]}{unit}; "
                        f"{others}).")
         elif len(best) < len(means):
-            out.append(f"{_join(best)} share the lowest mean {noun} ({fmt(lo)}{unit}; "
+            out.append(f"{_join(best)} share the lowest mean {noun} ({show[best[0]]}{unit}; "
                        f"{others}).")
         else:
-            out.append(f"All conditions have the same mean {noun} ({fmt(lo)}{unit}).")
+            out.append(f"All conditions have the same mean {noun} ({show[best[0]]}{unit}).")
     sig, p, pname = significant(f)
     wide = _wide(res, metric)
     if len(wide) and bool((wide.max(axis=1) == wide.min(axis=1)).all()):  # 0/0: every block tied
         out.append(f"Friedman's test on {metric} is not computable: every block is tied "
                    f"(all conditions equal within each participant).")
         return out
+    out += _disagreement(res, metric, means, _mean_ranks(res, metric))
     if sig:
         out.append(f"The conditions differ in {metric}: {_friedman_text(f)}.")
     else:
@@ -119,22 +310,17 @@ def metric_statements(res: StudyAnalysis, metric: str) -> list[str]:
                    f"{metric}: {_friedman_text(f)}.")
     if f.exact_pvalue is not None and math.isfinite(f.exact_pvalue) and (
             (f.pvalue < LEVEL) != (f.exact_pvalue < LEVEL)):
-        out.append(f"For {metric} the chi-square approximation (p = {_p(f.pvalue)}) and the "
-                   f"exact permutation p-value ({_p(f.exact_pvalue)}) fall on different "
+        out.append(f"For {metric} the chi-square approximation ({_p(f.pvalue)}) and the "
+                   f"exact permutation p-value ({_p(f.exact_pvalue, 'exact p')}) fall on different "
                    f"sides of {LEVEL:g}; with {_n(f.n, 'block')} the exact value is the one to "
                    f"report.")
     same_ranks, tied = _degenerate_pairs(res, metric)
     ph = m.posthoc
     if ph is not None and len(ph.table):
         method = getattr(ph, "method", "conover")
-        test = {"conover": "Durbin-Conover", "wilcoxon-exact": "exact Wilcoxon signed-rank",
-                "sign-flip": "exact sign-flip permutation"}.get(method, method)
         # the zero rank variance makes Conover's statistic infinite; exact tests are not
         # degenerate when every block ranks alike (they sit at their smallest p instead)
         same_ranks = same_ranks and method == "conover"
-        tab = ph.table
-        col = "p_adj" if "p_adj" in tab.columns else "pvalue"
-        adj = "" if ph.p_adjust in (None, "none") else f", {ph.p_adjust}-adjusted"
         if same_ranks:
             out.append(f"The pairwise Durbin-Conover p-values for {metric} are degenerate: all "
                        f"{f.n} participants rank the conditions identically (Kendall's W = "
@@ -144,30 +330,9 @@ def metric_statements(res: StudyAnalysis, metric: str) -> list[str]:
         for a, b in tied:
             out.append(f"{a} and {b} have equal {metric} in every block: their pairwise "
                        f"comparison is degenerate and carries no information.")
-        if not same_ranks:
-            hits = []
-            for row in tab.to_dict(orient="records"):
-                if row[col] < LEVEL and (row["a"], row["b"]) not in tied:
-                    a, b = str(row["a"]), str(row["b"])
-                    lower = a if means.get(a, 0) < means.get(b, 0) else b
-                    hits.append(f"{a} vs {b} (p = {_p(row[col])}, lower: {lower})")
-            if hits:
-                out.append(f"Pairwise {test} tests on {metric}{adj} below "
-                           f"{LEVEL:g}: {'; '.join(hits)}.")
-            else:
-                out.append(f"No pair of conditions differs in {metric} at the {LEVEL:g} level "
-                           f"in the pairwise {test} tests{adj} (smallest p = "
-                           f"{_p(float(tab[col].min()))}).")
-        n = f.n
-        floor = 2 / 2 ** n if n > 0 else 1.0
-        small = [f"{r['a']}-{r['b']}" for r in tab.to_dict(orient="records")
-                 if r[col] < LEVEL and (r["a"], r["b"]) not in tied]
-        if small and floor >= LEVEL:
-            out.append(f"The pairwise {metric} claims ({', '.join(small)}) rest on {n} paired "
-                       f"observations: an exact two-sided paired test (sign-flip or Wilcoxon "
-                       f"signed-rank) on {n} pairs cannot reach p below 2/2^{n} = "
-                       f"{floor:.4g}, so they are not established at {LEVEL:g} by an exact "
-                       f"test.")
+        out += _pairwise(res, metric, sig, p, pname, tied, same_ranks)
+    out += _effects_sentence(res, metric)
+    out += _parametric_sentence(res, metric)
     return out
 
 
@@ -194,13 +359,32 @@ def _normality(res: StudyAnalysis, metric: str) -> list[str]:
     bad = [r for r in rows if r["pvalue"] < level]
     if bad:
         out.append(f"Shapiro-Wilk rejects normality of {metric} for "
-                   + _join([f"{r['condition']} (p = {_p(r['pvalue'])})" for r in bad])
-                   + ": a rank-based test such as Friedman's is the appropriate choice.")
+                   + _join([f"{r['condition']} ({_p(r['pvalue'])})" for r in bad])
+                   + "; these are the raw values of a condition, which also carry the "
+                     "differences between participants.")
     elif rows:
         out.append(f"Shapiro-Wilk does not reject normality of {metric} in any condition "
-                   f"(smallest p = {_p(min(r['pvalue'] for r in rows))}); with "
+                   f"(smallest {_p(min(r['pvalue'] for r in rows))}); with "
                    f"{min(int(r['n']) for r in rows)} values per condition that is weak "
                    f"evidence of normality.")
+    chk = res[metric].parametric_checks
+    if chk is not None and len(chk):
+        fail = [r for r in chk.to_dict(orient="records") if r["normal"] is not True]
+        if fail:
+            out.append("The parametric alternative is not reported for "
+                       f"{metric}: " + _join([
+                           f"{r['check']} ({_p(r['pvalue'])})" if r["normal"] is False
+                           else f"{r['check']} (not computable)" for r in fail])
+                       + (" fail" if len(fail) > 1 else " fails")
+                       + " Shapiro-Wilk's check of what the repeated-measures ANOVA and the "
+                         "paired t tests assume normal; read the rank tests.")
+        else:
+            n = int(chk["n"].iloc[1]) if len(chk) > 1 else int(chk["n"].iloc[0])
+            out.append(f"Shapiro-Wilk does not reject normality of the rm-ANOVA residuals or "
+                       f"of any pair's differences of {metric} (smallest "
+                       f"{_p(float(chk['pvalue'].min()))}; {n} differences per pair, weak "
+                       f"evidence at this size): the parametric alternative is reported "
+                       f"beside the rank tests.")
     outl = [(r["condition"], r["outliers"]) for r in t.to_dict(orient="records")
             if len(r["outliers"])]
     if outl:
@@ -221,7 +405,8 @@ def sensitivity_statements(sens: pd.DataFrame | None) -> list[str]:
     alphas = ", ".join(fmt(a) for a in sens["alpha"])
     name = "exact p" if pcol == "exact_pvalue" else "p"
     lo, hi = float(sens[pcol].min()), float(sens[pcol].max())
-    span = f"{name} = {_p(lo)}" if lo == hi else f"{name} from {_p(lo)} to {_p(hi)}"
+    span = (_p(lo, name) if lo == hi else
+            f"{name} from {_p(lo, '').strip()} to {_p(hi, '').strip()}")
     if sig.all() or (~sig).all():
         verdict = "below" if sig.all() else "not below"
         out.append(f"The score's Friedman result is the same for every alpha tried ({alphas} "
@@ -241,6 +426,80 @@ def sensitivity_statements(sens: pd.DataFrame | None) -> list[str]:
     return out
 
 
+_ORDINALS = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth")
+
+
+def _ordinal(i: int) -> str:
+    return _ORDINALS[i] if i < len(_ORDINALS) else f"{i + 1}th"
+
+
+def order_statements(res: StudyAnalysis) -> list[str]:
+    """The presentation order: counterbalancing or confounding (from the sequences) and
+    Friedman's test of position (from :attr:`StudyAnalysis.order`)."""
+    o = getattr(res, "order", None)
+    if o is None:
+        return []
+    out = [f"Presentation order: {n}" for n in o.notes if "not used" in n or "no participant"
+           in n]
+    if not o.sequences:
+        return out
+    k = len(res.conditions)
+    n = len(o.sequences)
+    used = {}
+    for seq in o.sequences.values():
+        used[seq] = used.get(seq, 0) + 1
+    src = ("from the order column" if o.source == "order column"
+           else "from the order of the trials in each participant's log")
+    counts = o.counts.set_index("condition")
+    if o.design == "confounded":
+        seq = next(iter(used))
+        out.append(f"Condition and presentation order are confounded ({src}): all {n} "
+                   f"participants drove {', '.join(seq)} in that order, so a learning or "
+                   f"fatigue effect cannot be told apart from a condition effect.")
+    elif o.design == "complete":
+        m = next(iter(used.values()))
+        out.append(f"The presentation order was completely counterbalanced ({src}): each of "
+                   f"the {k}! = {math.factorial(k)} orders was driven by {_n(m, 'participant')}"
+                   f", so an effect of position does not favour any condition.")
+    else:
+        per = []
+        for c in res.conditions:
+            row = counts.loc[c].tolist()
+            per.append(f"{c} " + "/".join(str(int(v)) for v in row))
+        pos = "/".join(_ordinal(i) for i in range(k))
+        if o.design == "balanced":
+            out.append(f"The presentation order was balanced ({src}): each condition was "
+                       f"driven {pos} equally often ({'; '.join(per)}), though only "
+                       f"{len(used)} of the {math.factorial(k)} orders were used.")
+        else:
+            out.append(f"The presentation order was not counterbalanced ({src}): times each "
+                       f"condition was driven {pos}: {'; '.join(per)}; condition and position "
+                       f"are partly confounded.")
+    from .apa import friedman_apa
+
+    for metric, f in o.friedman.items():
+        if any("every block's observations are tied" in x for x in f.notes):
+            continue   # nothing varies (as the metric's own test says)
+        sig, _, _ = significant(f)
+        means = o.position_means.get(metric, ())
+        unit = _UNITS.get(metric, "")
+        mtext = ", ".join(f"{_ordinal(i)} {_mean_text(res, metric, v)}{unit}"
+                          for i, v in enumerate(means))
+        noun = _NOUNS.get(metric, metric)
+        if sig:
+            out.append(f"The {noun} differs by position ({_ordinal(0)} to "
+                       f"{_ordinal(k - 1)} drive; Friedman's test of position: "
+                       f"{friedman_apa(f, exact=True)}; means {mtext}): a learning or fatigue "
+                       f"effect."
+                       + (" With this confounded order it is the condition effect itself."
+                          if o.design == "confounded" else ""))
+        else:
+            out.append(f"No evidence at the {LEVEL:g} level that the {noun} depends on the "
+                       f"position of the drive (Friedman's test of position: "
+                       f"{friedman_apa(f, exact=True)}; means {mtext}).")
+    return out
+
+
 def study_statements(res: StudyAnalysis, sens: pd.DataFrame | None = None) -> list[str]:
     """All the study's sentences, in reading order."""
     out = []
@@ -256,6 +515,7 @@ def study_statements(res: StudyAnalysis, sens: pd.DataFrame | None = None) -> li
         if metric == first:
             out += _exact_floor(res, metric)
             out += _normality(res, metric)
+    out += order_statements(res)
     if "score" in res.metrics:
         out += sensitivity_statements(sens)
     return out
