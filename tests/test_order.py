@@ -141,3 +141,37 @@ def test_breakpoints_are_at_the_data_resolution():
     assert 125.9 - 125.1 != 0.8
     # by hand: (t_j - t_i) / (c_i - c_j) in tenths of a second
     assert points == [8 / 10, 97 / 20, 51 / 10, 89 / 10]
+
+
+# --------------------------------------------------------------------------- sentences
+def _statements(frame) -> str:
+    from assistme_study.report.statements import order_statements
+
+    return "\n".join(order_statements(am.analyse(am.trials_from_frame(frame), metrics="time")))
+
+
+def test_order_sentences_follow_the_design_and_the_position_test():
+    full = _statements(_study(ALL6))
+    assert ("The presentation order was completely counterbalanced (from the order column): "
+            "each of the 3! = 6 orders was driven by 1 participant") in full
+    assert "confounded" not in full
+    assert "The completion time differs by position" in full          # learning: -10 s
+    flat = _statements(_study(ALL6, learning=0.0, noise=3.0, seed=2))
+    ref = ss.friedmanchisquare(*_by_position(_study(ALL6, learning=0.0, noise=3.0,
+                                                    seed=2)).to_numpy().T)
+    assert ref.pvalue > 0.05
+    assert "No evidence at the 0.05 level that the completion time depends on the position" \
+        in flat
+    assert "differs by position" not in flat
+    same = _statements(_study([list(CONDS)] * 5))
+    assert ("Condition and presentation order are confounded (from the order column): all 5 "
+            "participants drove NA, RB, ASC in that order") in same
+    assert "counterbalanced" not in same
+    assert "With this confounded order it is the condition effect itself." in same
+    latin = _statements(_study(LATIN, column="sequence"))
+    assert "The presentation order was balanced" in latin
+    assert "only 3 of the 6 orders were used" in latin
+    part = _statements(_study([["NA", "RB", "ASC"], ["NA", "ASC", "RB"], ["RB", "NA", "ASC"],
+                               ["NA", "RB", "ASC"]]))
+    assert "not counterbalanced" in part and "NA 3/1/0" in part
+    assert _statements(pd.read_csv("data/paper_trials_long.csv", keep_default_na=False)) == ""

@@ -334,6 +334,13 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
            *[f'<figure><img src="{html.escape(f)}" alt="{html.escape(ctx.alt[f])}" '
              f'style="width:100%;max-width:48em"><figcaption>{html.escape(ctx.alt[f])}'
              f'</figcaption></figure>' for f in figs]]
+    from .apa import apa_lines
+
+    for title, lines in apa_lines(res):
+        head = f"Results in APA style, {title.replace(': APA', '')}"
+        md += [f"### {md_inline(head)}", "", *[f"- {md_inline(x)}" for x in lines], ""]
+        htm += [f"<h3>{html.escape(head)}</h3><ul>",
+                *[f"<li>{html.escape(x)}</li>" for x in lines], "</ul>"]
     if comp is not None:
         md += [f"### {comp_title}", "", markdown_table(comp), ""]
         htm += [f"<h3>{html.escape(comp_title)}</h3>", html_table(comp)]
