@@ -3,6 +3,7 @@ alpha from the result; policies have a discrete legend; files are PNG at 200 dpi
 
 from __future__ import annotations
 
+import math
 import struct
 from pathlib import Path
 
@@ -141,3 +142,124 @@ def test_files_are_png_at_200_dpi_and_svg_without_date(tmp_path, res):
         save_figure(fig, again)
     assert again.with_suffix(".svg").read_bytes() == path.with_suffix(".svg").read_bytes()
     assert again.read_bytes() == path.read_bytes()
+
+
+# --------------------------------------------------------------------------- issue 22 §7
+def _study(n: int, seed: int = 0):
+    """n participants, times and collision counts with many equal counts."""
+    import pandas as pd
+
+    rng = np.random.default_rng(seed)
+    rows = [(f"P{p + 1:02d}", c, round(float(rng.normal(130 + 5 * j, 6)), 1),
+             int(rng.integers(0, 3)))
+            for p in range(n) for j, c in enumerate(("NA", "RB", "ASC"))]
+    frame = pd.DataFrame(rows, columns=["participant", "condition", "time_s", "collisions"])
+    return am.analyse(am.trials_from_frame(frame))
+
+
+def _participant_lines(ax):
+    return [ln for ln in ax.get_lines() if ln.get_label().startswith("participant ")]
+
+
+def _outside(ax) -> bool:
+    fig = ax.figure
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    return ax.get_legend().get_window_extent(r).x0 >= ax.get_window_extent(r).x1
+
+
+@pytest.mark.parametrize("metric", ["score", "time", "collisions"])
+def test_twelve_participants_are_grey_with_highlighted_medians(metric):
+    from matplotlib.colors import to_rgba
+
+    res = _study(12)
+    ax = am.plot_scores(res, metric=metric, ax=_ax())
+    lines = _participant_lines(ax)
+    assert len(lines) == 12
+    assert {to_rgba(ln.get_color()) for ln in lines} == {to_rgba("0.55")}   # grey scheme
+    med = [ln for ln in ax.get_lines() if ln.get_label() == "median"]
+    assert len(med) == 1
+    wide = res.scores.pivot(index="participant", columns="condition", values=metric)
+    assert list(med[0].get_ydata()) == [float(np.median(wide[c])) for c in res.conditions]
+    assert _outside(ax)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["participants (n = 12)", "median per condition"]
+
+
+def test_up_to_eight_participants_get_distinct_colours():
+    from matplotlib.colors import to_rgba
+
+    ax = am.plot_scores(_study(8), metric="time", ax=_ax())
+    colours = [to_rgba(ln.get_color()) for ln in _participant_lines(ax)]
+    assert len(colours) == 8 and len(set(colours)) == 8
+    assert _outside(ax)
+
+
+def test_counts_are_dodged_with_integer_ticks():
+    res = _study(12)
+    ax = am.plot_scores(res, metric="collisions", ax=_ax())
+    lines = _participant_lines(ax)
+    xs = np.array([ln.get_xdata() for ln in lines])
+    for j in range(3):                              # no two participants at one x
+        assert len(set(np.round(xs[:, j], 9))) == 12
+        assert np.all(np.abs(xs[:, j] - (j + 1)) <= 0.2 + 1e-12)
+    ticks = [t for t in ax.get_yticks() if ax.get_ylim()[0] <= t <= ax.get_ylim()[1]]
+    assert ticks and all(float(t).is_integer() for t in ticks)
+    # a continuous metric is not dodged
+    ax = am.plot_scores(res, metric="time", ax=_ax())
+    assert all(list(ln.get_xdata()) == [1.0, 2.0, 3.0] for ln in _participant_lines(ax))
+
+
+def test_box_method_is_stated_and_follows_the_outlier_rule():
+    from assistme_study.report.figures import box_method
+
+    assert "Tukey's hinges" in box_method("tukey")
+    assert "type-7 quartiles" in box_method("quantile")
+    t = am.load_trials(DATA / "paper_trials_long.csv")
+    res = am.analyse(t, outlier_rule="quantile")
+    ax = am.plot_scores(res, metric="score", ax=_ax())
+    box = ax.patches[1].get_path().get_extents()           # RB's box
+    rb = res["score"].descriptives.set_index("condition").loc["RB"]
+    assert (box.y0, box.y1) == pytest.approx((rb["q1"], rb["q3"]))
+
+
+@pytest.fixture(scope="module")
+def twelve_simulated(tmp_path_factory):
+    from sim_fixtures import tiny_circuit
+
+    circ = tiny_circuit(tmp_path_factory.mktemp("tiny"))
+    return am.simulate_study(12, seed=0, pool="impaired", circuit=str(circ))
+
+
+def test_trajectories_in_metres_grey_for_twelve_with_contacts_at_the_footprint(
+        twelve_simulated):
+    from matplotlib.colors import to_rgba
+
+    from assistme_study.report.figures import contact_points, plot_trajectories
+
+    sim = twelve_simulated
+    ax = plot_trajectories(sim, "NA", ax=_ax())
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x (m)", "y (m)")
+    lines = _participant_lines(ax)
+    assert len(lines) == 12
+    assert {to_rgba(ln.get_color()) for ln in lines} == {to_rgba("0.5")}
+    assert _outside(ax)
+    # each marker touches its obstacle (within one control step of travel), while the
+    # logged axle position stays at least the chair's half width away
+    cx, cy = contact_points(sim)
+    assert len(cx) == len(sim.contacts) > 0
+    rects = np.asarray(sim.circuit.rects)
+    names = list(sim.circuit.rect_names)
+
+    def gap(x, y, ob):
+        x0, y0, x1, y1 = rects[names.index(ob)]
+        return math.hypot(max(x0 - x, 0, x - x1), max(y0 - y, 0, y - y1))
+
+    marks = [gap(x, y, o) for x, y, o in zip(cx, cy, sim.contacts["obstacle"], strict=True)]
+    axles = [gap(x, y, o) for x, y, o in zip(sim.contacts["x_m"], sim.contacts["y_m"],
+                                             sim.contacts["obstacle"], strict=True)]
+    assert max(marks) <= 0.1
+    assert min(axles) >= 0.3
+    na = (sim.contacts["condition"] == "NA").to_numpy()
+    drawn = [ln for ln in ax.get_lines() if ln.get_label().startswith("contacts")][0]
+    np.testing.assert_allclose(drawn.get_xdata(), cx[na])

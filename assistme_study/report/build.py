@@ -314,8 +314,14 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
             comp_title = "The paper's numbers beside this study's (same design, other data)"
     figs = []
     for metric in res.metrics:
-        alt = (f"Box plot of {metric} per condition ({', '.join(res.conditions)}) with each "
-               f"participant's values joined by a line")
+        from .figures import MAX_COLOURED, box_method
+
+        norm = res[metric].normality
+        who = ("each participant's values joined by a line" if len(res.participants)
+               <= MAX_COLOURED else "each participant's values joined by a grey line, the "
+               "medians in black")
+        alt = (f"Box plot of {metric} per condition ({', '.join(res.conditions)}) with {who}"
+               f"; {box_method(norm.outlier_rule, norm.whisker)}")
         path = write_scores(res, ctx.figure(f"{metric}_boxplot.png", alt), metric)
         figs.append(os.path.relpath(path, ctx.out).replace(os.sep, "/"))
     inputs = ", ".join(os.path.basename(p) for p in ctx.data)

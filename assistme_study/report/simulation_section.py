@@ -58,30 +58,9 @@ def _speed_profile(res, bins) -> pd.DataFrame:  # noqa: F821 - pandas imported l
 
 
 def _plot_trajectories(res, path) -> str:
-    from .figures import new_figure, save_figure
+    from .figures import write_trajectories
 
-    conds = res.settings["conditions"]
-    from matplotlib.patches import Rectangle
-
-    fig = new_figure(figsize=(7.5, 3.0 * len(conds)))
-    axes = np.atleast_1d(fig.subplots(len(conds), 1))
-    for ax, cond in zip(axes, conds, strict=True):
-        for x0, y0, x1, y1 in res.circuit.rects:
-            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="tab:orange", alpha=0.8,
-                                   lw=0))
-        lg = res.logs[res.logs["condition"] == cond]
-        for _, g in lg.groupby("participant", sort=False):
-            ax.plot(g["x_m"], g["y_m"], lw=0.6, alpha=0.7)
-        c = res.contacts[res.contacts["condition"] == cond]
-        ax.plot(c["x_m"], c["y_m"], "kx", ms=5, label=f"contacts ({len(c)})")
-        w, h = res.circuit.size
-        ax.set_xlim(-0.25, w + 0.25)
-        ax.set_ylim(-0.25, h + 0.25)
-        ax.set_aspect("equal")
-        ax.set_title(f"{cond}: {res.pool_spec.name} pool, {lg['participant'].nunique()} "
-                     f"participants", fontsize=9)
-        ax.legend(loc="upper right", fontsize=7)
-    save_figure(fig, path)
+    write_trajectories(res, path)   # axes in metres, contacts at the footprint
     return path
 
 
