@@ -195,7 +195,6 @@ def plot_trajectories(sim, condition: str, ax=None):
     Up to :data:`MAX_COLOURED` participants get a colour each, more are drawn in grey; the
     legend sits outside the arena, right of the axes. Returns the Axes.
     """
-    import numpy as np
     from matplotlib.lines import Line2D
     from matplotlib.patches import Rectangle
 
