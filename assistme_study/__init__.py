@@ -60,6 +60,9 @@ _EXPORTS = {
     "plot_policy": "solver.plots", "plot_convergence": "solver.plots",
     "plot_safety_areas": "control.plots", "plot_threshold_plane": "control.plots",
     "plot_boundary": "control.plots",
+    # issue 22: order effects, the parametric gate, APA strings, trajectories
+    "order_effects": "analysis", "OrderEffects": "analysis", "parametric_checks": "stats",
+    "study_apa": "report.apa", "plot_trajectories": "report.figures",
 }
 
 __all__ = ["__version__", *_EXPORTS]
@@ -89,10 +92,12 @@ def __dir__():
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from .analysis import (
         MetricAnalysis,
+        OrderEffects,
         StudyAnalysis,
         alpha_breakpoints,
         alpha_sensitivity,
         analyse,
+        order_effects,
     )
     from .control import (
         ASC,
@@ -122,7 +127,8 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from .ingest import TrialTable, load_trials, trials_from_frame
     from .power import PowerResult, power
     from .report import build_report
-    from .report.figures import plot_scores
+    from .report.apa import study_apa
+    from .report.figures import plot_scores, plot_trajectories
     from .scoring import penalised_score, score_table
     from .sim import SimulationResult, load_circuit, load_pool, simulate_study
     from .solver import (
@@ -151,5 +157,6 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         paired_effects,
         paired_posthoc,
         parametric_alternative,
+        parametric_checks,
         resolve_ties,
     )
