@@ -20,6 +20,9 @@
 # builds the controller on it. Replace the file name by your own trials.
 
 # %%
+import glob
+import os
+import tempfile
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -55,6 +58,60 @@ am.plot_scores(res, metric="collisions", ax=axes[1]);
 
 # %%
 am.alpha_sensitivity(trials, [0, 5, 10])[["alpha", "statistic", "pvalue", "exact_pvalue"]]
+
+# %% [markdown]
+# ## Effect sizes, another pairwise test, a p-value adjustment
+# Each pair's Hodges-Lehmann shift (a - b) comes with its distribution-free interval at the
+# level it attains (with 4 participants at most 87.5 %), the matched-pairs rank-biserial
+# correlation and the common-language effect size.
+
+# %%
+res["score"].effects.table[["a", "b", "hl_estimate", "ci_low", "ci_high", "ci_level",
+                            "rank_biserial"]]
+
+# %%
+holm = am.analyse(trials, posthoc="wilcoxon-exact", p_adjust="holm", metrics="score")
+holm["score"].posthoc.table[["a", "b", "statistic", "pvalue", "p_adj", "r"]]
+
+# %% [markdown]
+# The same results as APA strings, ready for a paper.
+
+# %%
+am.study_apa(res)["metrics"]["score"]
+
+# %% [markdown]
+# ## Trial logs and the presentation order
+# A simulated study writes one log per participant (one row per sample), trials in the order
+# driven. Read back, the logs give the completion times and collisions, and their order the
+# design (counterbalanced or not) and Friedman's test of position.
+
+# %%
+work = tempfile.mkdtemp()
+sim = am.simulate_study(6, seed=1)
+sim.write(os.path.join(work, "sim"))
+logs = am.load_trials(sorted(glob.glob(os.path.join(work, "sim", "logs", "*.csv"))),
+                      conditions=["NA", "RB", "ASC"])
+from_logs = am.analyse(logs)
+print(from_logs.order.design)
+from_logs.order.to_frame()
+
+# %%
+fig, ax = plt.subplots(figsize=(9, 3.4), layout="constrained")
+am.plot_trajectories(sim, "NA", ax=ax);
+
+# %% [markdown]
+# ## A report, and the size of the next study
+# `build_report` writes report.md, a self-contained report.html, the tables and figures;
+# `power` resamples the participants to estimate the rejection rate at other sizes.
+
+# %%
+ctx = am.build_report([str(DATA / "paper_trials_long.csv")], os.path.join(work, "report"))
+sorted(os.listdir(os.path.join(work, "report")))
+
+# %%
+pw = am.power(DATA / "paper_trials_long.csv", participants=[4, 8, 12], studies=400, seed=1,
+              metrics="score", tests="exact")
+pw.rows[["n", "test", "power", "ci_low", "ci_high"]]
 
 # %% [markdown]
 # ## A cost map
