@@ -204,6 +204,9 @@ def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outli
         click.echo(analysis_markdown(res))
         click.echo("\n## Sensitivity to alpha\n\n" + markdown_table(sens)
                    + "".join(f"\n\n> {n}" for n in _sensitivity_notes(sens)))
+        for title, table, notes in _order_tables(res):
+            click.echo(f"\n## {md_inline(title)}\n\n" + markdown_table(table)
+                       + "".join(f"\n\n> {md_inline(n)}" for n in notes))
         for title, lines in apa_lines(res):
             click.echo(f"\n## {md_inline(title)}\n\n"
                        + "\n".join(f"- {md_inline(x)}" for x in lines))
@@ -230,6 +233,20 @@ def _sensitivity_notes(sens) -> list[str]:
     from .analysis import sensitivity_notes
 
     return sensitivity_notes(sens)
+
+
+def _order_tables(res) -> list:
+    """(title, table, notes) of the presentation order, when the data carry it."""
+    o = getattr(res, "order", None)
+    if o is None:
+        return []
+    from .report.statements import order_statements
+
+    if not o.friedman:
+        return [("presentation order", o.counts, list(o.notes) or order_statements(res))]
+    return [(f"presentation order ({o.design}): condition x position counts", o.counts, []),
+            ("presentation order: Friedman's test of position", o.to_frame(),
+             order_statements(res))]
 
 
 def _text_width() -> int:
@@ -273,7 +290,8 @@ def _print_text(res, sens) -> None:
         console.print(Text(f"dropped (incomplete blocks): "
                            f"{', '.join(res.dropped_participants)}"))
     sections = [*analysis_text_tables(res),
-                ("score: sensitivity to alpha", sens, _sensitivity_notes(sens))]
+                ("score: sensitivity to alpha", sens, _sensitivity_notes(sens)),
+                *_order_tables(res)]
     left = ("condition", "a", "b", "exact_method", "ci_method", "check", "metric")
     for title, frame, notes in sections:
         table = Table(title=Text(title), title_justify="left", show_edge=False,

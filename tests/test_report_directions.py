@@ -287,3 +287,44 @@ def test_breakpoints_print_at_the_data_resolution(tmp_path):
     rows = json.loads(r.stdout)["sensitivity"]
     assert rows[0]["alpha_to"] == 0.8 and rows[1]["alpha_from"] == 0.8
     assert "0.7999" not in r.stdout and "0.8000000" not in r.stdout
+
+
+# --------------------------------------------------------------------------- §9 README keys
+def _keys(obj, prefix=""):
+    out = set()
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            out.add(k)
+            out |= _keys(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            out |= _keys(v)
+    return out
+
+
+def test_readme_lists_every_json_key(tmp_path):
+    import re
+
+    from test_order import ALL6, _study
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
+    para = readme.split("**JSON.**")[1].split("**Run times**")[0]
+    listed = set(re.findall(r"`([A-Za-z_0-9.]+)`", para))
+    listed |= {k.strip().strip("{}").strip() for m in re.findall(r"`([^`]*,[^`]*)`", para)
+               for k in m.split(",")}
+    path = tmp_path / "order.csv"
+    _study(ALL6).to_csv(path, index=False)
+    docs = []
+    for args in ((DATA / "paper_trials_long.csv", "--sensitivity", "auto"),
+                 (path, "--posthoc", "wilcoxon-exact")):
+        r = run_cli("analyse", *args, "--format", "json")
+        assert r.returncode == 0, r.stderr
+        docs.append(json.loads(r.stdout))
+    keys = set().union(*(_keys(d) for d in docs))
+    conditions = {"NA", "RB", "ASC", "score", "time", "collisions"} | {
+        f"P{i:02d}" for i in range(1, 7)}
+    keys -= conditions
+    keys = {re.sub(r"^(mean_)?position_\d+$", r"\1position_1..", k) for k in keys}
+    assert keys <= listed, sorted(keys - listed)
+    top = set(docs[0])
+    assert {"posthoc", "sensitivity", "order", "metrics"} <= top
