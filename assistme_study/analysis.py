@@ -319,8 +319,8 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
     exact : bool, default True
         Compute the permutation p-value of Friedman's test.
     seed : int >= 0, optional
-        Seed of every Monte Carlo step (permutation p-values of large designs, the bootstrap
-        interval of Kendall's W, sign flips above n = 20). Validated once, whichever path
+        Seed of every Monte Carlo step (permutation p-values of large designs, sign flips
+        above n = 20). Validated once, whichever path
         runs.
     posthoc : {'conover', 'wilcoxon-exact', 'sign-flip'}, default 'conover'
         Pairwise test (:func:`stats.durbin_conover` or :func:`stats.paired_posthoc`).
@@ -338,7 +338,8 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
     Returns
     -------
     StudyAnalysis
-        Per metric also ``effects`` and, when every condition meets the normality check, the
+        Per metric also ``effects`` and, when Shapiro-Wilk does not reject normality of the
+        rm-ANOVA residuals or of any pair's differences (``parametric_checks``), the
         parametric alternative (``parametric``: rm-ANOVA with sphericity and paired t tests),
         reported beside the rank tests.
 

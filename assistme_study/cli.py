@@ -109,7 +109,7 @@ _STUDY_OPTIONS = [
                       "some participant's ranking changes (also in --format json)."),
     click.option("--seed", default="0", show_default=True,
                  help="Seed (integer >= 0) of Monte Carlo steps: permutation p-values of "
-                      "large designs, the bootstrap of Kendall's W, sign flips above n = 20."),
+                      "large designs, sign flips above n = 20."),
     click.option("--posthoc", type=click.Choice(["conover", "wilcoxon-exact", "sign-flip"]),
                  default="conover", show_default=True,
                  help="Pairwise test: Conover's t on Friedman ranks, the exact Wilcoxon "

@@ -138,9 +138,10 @@ TIE_RTOL = 1e-9
 def resolve_ties(values, *, rtol: float = TIE_RTOL, atol: float = 0.0) -> np.ndarray:
     r"""Values with near-ties snapped together, block by block (along the last axis).
 
-    Durations computed from logs (last ``t_s`` minus first) and scores with a fractional
-    alpha carry floating-point noise: ``124.99999999999999`` beside ``125``. Ranked as they
-    are, such values break what is a tie in the data and change chi-square, W, the exact p and
+    Scores with a fractional alpha (``100.1 + 0.1 * 1 = 100.19999999999999`` beside
+    ``100.2``) and values computed in floating point elsewhere carry rounding noise (log
+    durations do not: the reader subtracts the timestamps' decimal text exactly). Ranked as
+    they are, such values break what is a tie in the data and change chi-square, W, the exact p and
     the Conover p. Every rank test of this module (and the batched kernels
     :func:`friedman_arrays`, :func:`conover_arrays`) therefore ranks ``resolve_ties(values)``.
 
@@ -151,7 +152,7 @@ def resolve_ties(values, *, rtol: float = TIE_RTOL, atol: float = 0.0) -> np.nda
 
     and a run of such neighbours forms one tie group; each member is replaced by the group's
     smallest value. The default ``rtol = 1e-9`` (:data:`TIE_RTOL`) is far above the float
-    noise of sums and differences of a few terms (about 1e-16 relative) and far below any
+    noise of sums and differences of a few terms (a few 1e-16 relative) and far below any
     resolution a measurement has (1e-9 s per 1000 s). Values are compared after dividing by
     the block's largest magnitude, so values near the float range do not overflow.
 

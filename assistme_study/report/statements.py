@@ -220,7 +220,7 @@ def _pairwise(res: StudyAnalysis, metric: str, sig: bool, p_omni: float, pname: 
         pair = (str(row["a"]), str(row["b"]))
         if pair in tied:
             continue
-        n_nz = (int(row["n"]) if method != "conover" and method == "wilcoxon-exact"
+        n_nz = (int(row["n"]) if method == "wilcoxon-exact"      # the test's own count
                 else _nonzero_pairs(res, metric, *pair))
         floors[pair] = (n_nz, 2.0 / 2.0**n_nz if n_nz else 1.0, row[col])
     if method == "conover":
