@@ -19,15 +19,23 @@ The exact test at scale
 Under H0 every block's ranks are exchangeable, so the null distribution of Friedman's statistic
 depends only on ``(b, k)`` and the multiset of the blocks' rank patterns (which blocks have
 which ties), not on the data. :func:`exact_pvalues` groups the studies of a batch by that
-pattern, builds each pattern's null distribution once — by convolving the blocks'
-distributions of (centred, doubled) rank-sum vectors on a dense integer grid — and looks every
-study's p-value up in it. Blocks whose observations are all tied contribute nothing and drop
-out. Distributions are kept in a process-wide cache, so a sweep builds each one once.
+pattern, builds each pattern's null distribution once and looks every study's p-value up in
+it. Blocks whose observations are all tied contribute nothing and drop out. Distributions are
+kept in a process-wide cache, so a sweep builds each one once.
 
-Where the grid would exceed ``max_cells`` cells (``(2L+1)^(k-1)`` with ``L`` the largest
-possible centred rank sum; e.g. k = 4 beyond about 20 blocks, k >= 5 beyond about 6 blocks)
-the pattern's null distribution is approximated by ``n_resamples`` seeded Monte Carlo
-permutations, and p = (1 + #{T* >= T}) / (1 + n_resamples), the estimator that
+A distribution is built over the orbits of the (centred, doubled) rank-sum vector under
+relabelling of the conditions (:class:`_StateSpace`): the law is invariant under that
+relabelling, so one sorted representative per orbit carries the orbit's mass, about ``k!``
+times fewer states than the dense grid of rank sums, and adding one block is one sparse
+matrix-vector product (a matrix per block type, built once). The patterns of a batch are
+visited in lexicographic order of their counts, so each extends the previous one's partial
+products by the blocks that differ. For 10 participants x 4 conditions with integer
+collisions (n = 8, 12, 16; 1742 patterns) this takes about as long as the chi-square run.
+
+Where the state space for ``n`` blocks would exceed ``max_cells`` transition entries
+(states x ``k!``; e.g. k = 4 beyond 33 blocks, k = 5 beyond 6) the pattern's null
+distribution is approximated by ``n_resamples`` seeded Monte Carlo permutations, and
+p = (1 + #{T* >= T}) / (1 + n_resamples), the estimator that
 :func:`~assistme_study.stats.exact_friedman_pvalue` falls back to. The method used is
 returned with the p-values.
 """
@@ -45,7 +53,7 @@ __all__ = ["ranks", "friedman_batch", "conover_batch", "adjust_batch", "exact_pv
            "null_distribution", "MAX_CELLS", "N_RESAMPLES"]
 
 #: Largest dense grid (cells) used for an exact null distribution.
-MAX_CELLS = 2_000_000
+MAX_CELLS = 5_000_000
 #: Monte Carlo permutations per tie pattern where the exact grid is too large.
 N_RESAMPLES = 20_000
 
@@ -255,22 +263,176 @@ def null_distribution(k: int, pattern: tuple[tuple[int, int], ...], *,
     return _DISTS[key]
 
 
-def _grid_side(k, vecs, counts) -> tuple[int, int]:
-    L = int(max(sum(int(c) * int(np.abs(v).max()) for v, c in zip(vecs, row, strict=True))
-                for row in counts)) if len(counts) else 0
-    return L, (2 * L + 1) ** max(k - 1, 1)
+# ---- the exact null distribution on sorted rank-sum states ---------------------------------
+def _sorted_states(k: int, N: int) -> np.ndarray:
+    """Sorted (descending) integer vectors ``s`` of length ``k`` with sum 0 whose top-``j``
+    partial sums are at most ``N`` times the untied block's (``k-1, k-3, ..., 1-k``), in
+    increasing order of their encoding (see :class:`_StateSpace`)."""
+    v = 2 * np.arange(k, 0, -1, dtype=np.int64) - (k + 1)
+    bound = N * np.cumsum(v)
+    L = int(bound[0])
+    rows = np.arange(0, L + 1, dtype=np.int64)[:, None]        # the largest entry is >= 0
+    for j in range(1, k - 1):
+        P = rows.sum(axis=1)
+        rest = k - j                                             # entries still to come
+        lo = np.maximum(-(P // rest), -L)                        # ceil(-P / rest)
+        hi = np.minimum.reduce([rows[:, -1], bound[j] - P, (rest - 1) * L - P])
+        cnt = np.maximum(hi - lo + 1, 0)
+        rep = np.repeat(np.arange(rows.shape[0]), cnt)
+        start = np.cumsum(cnt) - cnt
+        x = lo[rep] + (np.arange(rep.size) - start[rep])
+        rows = np.column_stack([rows[rep], x])
+    last = -rows.sum(axis=1)
+    ok = (last <= rows[:, -1]) & (last >= -L)
+    states = np.column_stack([rows[ok], last[ok]]) if k > 1 else rows
+    return states
+
+
+class _StateSpace:
+    """Null distributions of Friedman's rank sums for up to ``N`` blocks of ``k`` conditions,
+    one sorted representative per orbit.
+
+    Every block's arrangements are equally likely and closed under relabelling the
+    conditions, so the law of the (centred, doubled) rank-sum vector is invariant under
+    permutations of its coordinates; one sorted representative per orbit carries the orbit's
+    mass, and a block whose sorted ranks are ``v`` moves the orbit of ``s`` to the orbit of
+    ``sort(s + a)`` for each distinct arrangement ``a`` of ``v`` (probability
+    1/#arrangements each) — from the representative alone, because the arrangements of ``v``
+    are equally likely from every member of the orbit. This holds about ``k!`` times fewer
+    states than the dense grid of rank sums, and one block is one sparse matrix-vector
+    product.
+
+    The states are the sorted vectors with sum 0 whose top-``j`` partial sums are at most
+    ``N`` times those of the untied block (every tied block is majorised by it, so this is a
+    superset of what ``N`` blocks reach); a transition that would leave the set starts from a
+    state that ``N`` blocks cannot reach and is sent to a sink whose mass is checked to stay 0.
+    """
+
+    __slots__ = ("k", "N", "states", "keys", "L", "base", "t_vals", "t_inv", "_mats")
+
+    def __init__(self, k: int, N: int):
+        self.k, self.N = k, N
+        self.L = int(N * (k - 1))
+        self.base = 2 * self.L + 1
+        states = _sorted_states(k, N)
+        keys = self._encode(states)
+        order = np.argsort(keys, kind="stable")
+        self.states, self.keys = states[order], keys[order]
+        self.t_vals, t_inv = np.unique((self.states**2).sum(axis=1), return_inverse=True)
+        self.t_inv = t_inv.ravel()
+        self._mats: dict = {}
+
+    @property
+    def size(self) -> int:
+        return int(self.states.shape[0])
+
+    def _encode(self, s: np.ndarray) -> np.ndarray:
+        w = self.base ** np.arange(self.k - 1, -1, -1, dtype=np.int64)
+        return (s + self.L) @ w
+
+    def origin(self) -> np.ndarray:
+        P = np.zeros(self.size)
+        P[int(np.searchsorted(self.keys, self._encode(np.zeros((1, self.k), np.int64))[0]))] = 1
+        return P
+
+    def matrix(self, v):
+        """Sparse ``(S + 1, S)`` transition of one block whose ranks are ``v`` (row S: the
+        sink); built once per block type."""
+        from scipy import sparse
+
+        key = tuple(sorted((int(x) for x in v), reverse=True))
+        mat = self._mats.get(key)
+        if mat is None:
+            arr = np.unique(np.array(list(itertools.permutations(key)), dtype=np.int64),
+                            axis=0)
+            S, a = self.size, arr.shape[0]
+            rows = np.empty((S, a), dtype=np.int64)
+            step = max(1, 1_000_000 // (a * self.k))
+            for lo in range(0, S, step):
+                new = -np.sort(-(self.states[lo:lo + step, None, :] + arr[None]), axis=-1)
+                code = self._encode(new.reshape(-1, self.k))
+                pos = np.minimum(np.searchsorted(self.keys, code), S - 1)
+                rows[lo:lo + step] = np.where(self.keys[pos] == code, pos, S).reshape(-1, a)
+            cols = np.repeat(np.arange(S, dtype=np.int64), a)
+            mat = sparse.csr_matrix((np.full(rows.size, 1.0 / a), (rows.ravel(), cols)),
+                                    shape=(S + 1, S))
+            mat.sum_duplicates()
+            self._mats[key] = mat
+        return mat
+
+    def cells(self) -> int:
+        """Transition entries of the largest block type (``S`` x ``k!``)."""
+        return self.size * math.factorial(self.k)
+
+    def step(self, P: np.ndarray, v) -> np.ndarray:
+        out = self.matrix(v) @ P
+        if out[-1] > 1e-9:  # pragma: no cover - would mean the state set is too small
+            raise RuntimeError("exact Friedman distribution: probability left the states")
+        return out[:-1]
+
+    def distribution(self, P: np.ndarray) -> NullDistribution:
+        mass = np.bincount(self.t_inv, weights=P, minlength=self.t_vals.size)
+        keep = mass > 0
+        vals, mass = self.t_vals[keep], mass[keep]
+        tail = np.cumsum(mass[::-1])[::-1]
+        return NullDistribution(vals, tail, "exact")
+
+
+#: State spaces by (k, N), at most _MAX_SPACES kept (they hold the transition matrices).
+_SPACES: dict = {}
+_MAX_SPACES = 3
+#: Largest N per (k, max_cells) whose state space fits max_cells.
+_N_FIT: dict = {}
+
+
+def _space_cells_upper(k: int, N: int) -> int:
+    """A quick upper bound of a state space's transition entries: the dense grid's cells."""
+    return (2 * N * (k - 1) + 1) ** max(k - 1, 1)
+
+
+def _fits(k: int, N: int, max_cells: int) -> bool:
+    if N < 1 or k < 2 or math.factorial(k) > max_cells:
+        return False
+    if _space_cells_upper(k, N) <= max_cells:
+        return True
+    if _space_cells_upper(k, N) > 4 * max_cells:  # about twice the sorted states' count
+        return False
+    return _sorted_states(k, N).shape[0] * math.factorial(k) <= max_cells
+
+
+def _largest_n(k: int, b: int, max_cells: int) -> int:
+    """Largest N <= b whose state space fits ``max_cells`` (0: none)."""
+    if _fits(k, b, max_cells):
+        return b
+    key = (k, max_cells)
+    if key not in _N_FIT:
+        N = 0
+        while _fits(k, N + 1, max_cells):
+            N += 1
+        _N_FIT[key] = N
+    return min(_N_FIT[key], b)
+
+
+def _space(k: int, N: int) -> _StateSpace:
+    sp = _SPACES.get((k, N))
+    if sp is None:
+        if len(_SPACES) >= _MAX_SPACES:
+            _SPACES.pop(next(iter(_SPACES)))
+        sp = _SPACES[(k, N)] = _StateSpace(k, N)
+    return sp
 
 
 def _build_many(k, vecs, counts, keys, b, max_cells, n_resamples, seed) -> None:
     """Build the null distributions of several patterns (rows of ``counts`` over the block
-    types ``vecs``) and cache them. Exact ones share their partial convolutions: the
-    patterns are visited in lexicographic order of their counts, so each step extends the
-    previous pattern's grid by the blocks that differ."""
+    types ``vecs``) and cache them. Exact ones share their partial products: the patterns
+    are visited in lexicographic order of their counts, so each step extends the previous
+    pattern's distribution by the blocks that differ (one sparse product per block)."""
     counts = np.asarray(counts, dtype=np.int64)
+    N = _largest_n(k, b, max_cells)
+    live = counts.sum(axis=1)
     feasible = []
     for i, row in enumerate(counts):
-        _, cells = _grid_side(k, vecs, row[None])
-        if k == 1 or cells > max_cells or not row.any():
+        if k == 1 or live[i] > N or not row.any():
             blocks = [vecs[t] for t, c in enumerate(row) for _ in range(int(c))]
             dist = (_mc_distribution(k, blocks, n_resamples, seed, keys[i]) if row.any()
                     else NullDistribution(np.zeros(1, dtype=np.int64), np.ones(1), "exact"))
@@ -280,48 +442,23 @@ def _build_many(k, vecs, counts, keys, b, max_cells, n_resamples, seed) -> None:
     if not feasible:
         return
     sub = counts[feasible]
-    L, _ = _grid_side(k, vecs, sub)
-    dims, side = k - 1, 2 * L + 1
-    arrs = [np.unique(np.array(list(itertools.permutations(v.tolist()))), axis=0)[:, :dims]
-            for v in vecs]
-    grids = np.meshgrid(*[np.arange(side, dtype=np.int64) - L] * dims, indexing="ij")
-    T = sum(g**2 for g in grids) + (-sum(grids)) ** 2
-    t_vals, t_inv = np.unique(T, return_inverse=True)
-    t_inv = t_inv.ravel()
-    base = np.zeros((side,) * dims)
-    base[(L,) * dims] = 1.0
+    sp = _space(k, N)
     n_types = len(vecs)
-    levels = [base] + [None] * n_types     # levels[j + 1] = levels[j] (x) type j ^ cnt[j]
+    levels = [sp.origin()] + [None] * n_types   # levels[j + 1] = levels[j] (x) type j ^ cnt[j]
     cnt = [-1] * n_types
     for idx in np.lexsort(sub.T[::-1]):
         row = sub[idx]
         j = next((t for t in range(n_types) if row[t] != cnt[t]), None)
         if j is not None:
             for t in range(j, n_types):
-                start, have = (levels[t + 1], cnt[t]) if (t == j and cnt[t] >= 0) else (
-                    levels[t], 0)
+                start, have = (levels[t + 1], cnt[t]) if (t == j and 0 <= cnt[t] <= row[t]) \
+                    else (levels[t], 0)
                 P = start
                 for _ in range(int(row[t]) - have):
-                    P = _convolve(P, arrs[t], side)
+                    P = sp.step(P, vecs[t])
                 levels[t + 1], cnt[t] = P, int(row[t])
-        mass = np.bincount(t_inv, weights=levels[n_types].ravel(), minlength=t_vals.size)
-        keep = mass > 0
-        vals, mass = t_vals[keep], mass[keep]
-        tail = np.cumsum(mass[::-1])[::-1]
         _store((k, keys[feasible[idx]], max_cells, n_resamples, seed),
-               NullDistribution(vals, tail, "exact"))
-
-
-def _convolve(P: np.ndarray, arr: np.ndarray, side: int) -> np.ndarray:
-    """Add one block whose (first k-1) centred doubled ranks take the rows of ``arr``,
-    each with probability 1/len(arr). The grid is large enough that no mass leaves it."""
-    new = np.zeros_like(P)
-    for a in arr:
-        dst = tuple(slice(max(0, int(s)), side + min(0, int(s))) for s in a)
-        src = tuple(slice(max(0, -int(s)), side + min(0, -int(s))) for s in a)
-        new[dst] += P[src]
-    new *= 1.0 / arr.shape[0]
-    return new
+               sp.distribution(levels[n_types]))
 
 
 def _mc_distribution(k, blocks, n_resamples, seed, pattern) -> NullDistribution:
