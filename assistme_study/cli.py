@@ -472,7 +472,11 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
 @click.option("--participants", default="4,6,8,12,16,24,32", show_default=True,
               help="Sample sizes to try, comma-separated.")
 @click.option("--studies", type=int, default=2000, show_default=True,
-              help="Simulated studies per sample size.")
+              help="Monte Carlo studies per sample size in the first round (sizes with at "
+                   "most this many compositions are enumerated exactly).")
+@click.option("--max-studies", "max_studies", type=int, default=None,
+              help="Cap of the Monte Carlo rounds per size (default 100000): studies are "
+                   "added until every interval is on one side of 80% and 90%.")
 @click.option("--alpha", default="5", show_default=True,
               help="Seconds added per collision in s = t + alpha*c.")
 @click.option("--metric", default="all", show_default=True,
@@ -483,16 +487,30 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
               help="Significance level: a study rejects when p <= level.")
 @click.option("--seed", type=int, default=1, show_default=True)
 @click.option("--pool", default=None, help="Simulated pool: experienced, impaired or FILE.")
+@click.option("--effect", default=None,
+              help="An assumed effect instead of data: 'means=130,142,135 sd=12 "
+                   "correlation=0.5 collisions=0.6,0.4,0.2' or 'kendall_w=0.3' (KEY=VALUE "
+                   "items; see am.Effect).")
 @click.option("--aggregate", default=None,
               help="Combine several trials per participant x condition of --from files "
                    "(as in analyse).")
 @click.option("--conditions", default=None,
-              help="Comma-separated condition order, e.g. NA,RB,ASC (default: order seen).")
+              help="Comma-separated condition order, e.g. NA,RB,ASC (default: order seen); "
+                   "the labels of an --effect.")
 @click.option("--pool-size", type=int, default=200, show_default=True,
               help="Participants simulated once for --pool; studies resample them.")
 @click.option("--from", "from_", multiple=True, type=click.Path(dir_okay=False),
               help="Real study to resample (long, wide or log CSV); more files may follow "
                    "as arguments (--from data/*.csv).")
+@click.option("--source-uncertainty", "source_uncertainty",
+              type=click.Choice(["none", "bayesian-bootstrap"]), default=None,
+              help="bayesian-bootstrap (default for --from): each study first draws random "
+                   "weights over the source's participants; none: resample them as if they "
+                   "were the population (default for --pool).")
+@click.option("--method", "method", type=click.Choice(["auto", "exact", "monte-carlo"]),
+              default="auto", show_default=True,
+              help="Enumerate the compositions of a study exactly (auto: where cheaper than "
+                   "the Monte Carlo run) or simulate.")
 @click.option("--null", "null", is_flag=True,
               help="Make H0 true (labels permuted within blocks): report each test's size.")
 @click.option("--p-adjust", "p_adjust", type=click.Choice(_P_ADJUST), default="none",
@@ -503,20 +521,24 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None,
               help="Also write power.csv, min_n.csv and power.json into this folder.")
 @click.option("--workers", type=int, default=None,
-              help="Run on a local Dask cluster of N worker processes (needs [dask]).")
+              help="Run on a local Dask cluster of N worker processes (needs [dask]; at "
+                   "most the machine's cores).")
 @click.option("--scheduler", default=None, help="Run on an existing Dask cluster "
                                                 "(tcp://HOST:PORT).")
 @click.option("--cache", type=click.Path(file_okay=False), default=None,
-              help="Folder of finished chunks: an interrupted sweep resumes.")
+              help="Folder of finished chunks: an interrupted sweep resumes (chunks that do "
+                   "not verify are recomputed).")
 @click.option("--chunk-size", type=int, default=250, show_default=True,
               help="Studies per chunk (part of the random streams).")
 @click.option("--timeout", type=float, default=10.0, show_default=True,
               help="Seconds to wait for the Dask scheduler.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress on stderr.")
 @_handle_errors
-def power(files, participants, studies, alpha, metric, test, level, seed, pool, aggregate,
-          conditions, pool_size, from_, null, p_adjust, pairs, fmt, out, workers, scheduler,
-          cache, chunk_size, timeout) -> None:
-    """Monte Carlo power (or size, with --null): how many participants the next study needs."""
+def power(files, participants, studies, max_studies, alpha, metric, test, level, seed, pool,
+          effect, aggregate, conditions, pool_size, from_, source_uncertainty, method, null,
+          p_adjust, pairs, fmt, out, workers, scheduler, cache, chunk_size, timeout,
+          quiet) -> None:
+    """Power (or size, with --null): how many participants the next study needs."""
     from .errors import ParameterError
     from .power import power as run
 
@@ -532,13 +554,15 @@ def power(files, participants, studies, alpha, metric, test, level, seed, pool, 
     paths = [*from_, *files]
     if files and not from_:
         raise ParameterError("study files given without --from (write --from FILES)")
-    if paths and pool:
-        raise ParameterError("give --from FILES or --pool, not both")
-    if not paths and not pool:
-        raise ParameterError("give --from FILES (resample a real study) or --pool NAME|FILE "
-                             "(simulated participants)")
-    if workers is not None and workers < 1:
-        raise ParameterError(f"--workers must be >= 1, got {workers}")
+    given = [name for name, v in (("--from FILES", paths), ("--pool", pool),
+                                  ("--effect", effect)) if v]
+    if len(given) > 1:
+        raise ParameterError(f"give one of --from FILES, --pool or --effect, not "
+                             f"{' and '.join(given)}")
+    if not given:
+        raise ParameterError("give --from FILES (resample a real study), --pool NAME|FILE "
+                             "(simulated participants) or --effect 'KEY=VALUE ...' (an "
+                             "assumed effect)")
     if workers is not None or scheduler:
         from .power import _dask_available
 
@@ -546,18 +570,25 @@ def power(files, participants, studies, alpha, metric, test, level, seed, pool, 
             raise ParameterError("--workers/--scheduler need Dask, which is not installed: "
                                  "pip install 'assistme_study[dask]'")
     pair_list = [p.strip() for p in pairs.split(",") if p.strip()] if pairs else None
-    bar = _progress_bar() if sys.stderr.isatty() else None
+    tty = sys.stderr.isatty()
+    bar = _progress_bar() if tty and not quiet else None
+    log = None if quiet or tty else (lambda m: click.echo(m, err=True))
     try:
-        source = None
+        source = eff = None
         if paths:
             from .ingest import load_trials
 
             source = load_trials(paths, aggregate=agg, conditions=conds)
-        res = run(source, pool=pool, pool_size=pool_size, participants=sizes,
-                  studies=studies, alpha=a, metrics=metric, tests=test, level=level,
-                  seed=seed, null=null, p_adjust=p_adjust, pairs=pair_list, workers=workers,
-                  scheduler=scheduler, cache=cache, chunk_size=chunk_size, timeout=timeout,
-                  progress=bar)
+        elif effect:
+            from .power import Effect
+
+            eff = Effect.parse(effect, conditions=conds)
+        res = run(source, pool=pool, effect=eff, pool_size=pool_size, participants=sizes,
+                  studies=studies, max_studies=max_studies, alpha=a, metrics=metric,
+                  tests=test, level=level, seed=seed, null=null, p_adjust=p_adjust,
+                  pairs=pair_list, source_uncertainty=source_uncertainty, method=method,
+                  workers=workers, scheduler=scheduler, cache=cache, chunk_size=chunk_size,
+                  timeout=timeout, progress=bar, log=log)
     finally:
         if bar is not None:
             bar.close()

@@ -1,29 +1,62 @@
-"""Monte Carlo power of the next study: how many participants, for which metric and test.
+"""Power of the next study: how many participants, for which metric and test.
 
-:func:`power` generates many studies of each size ``n`` — by resampling the participants
-(whole blocks, with replacement) of a real study (``trials=``), or from the simulated
-participant pool (``pool=``) — runs Friedman's test (chi-square, exact, Iman-Davenport F) and
-Conover's pairwise tests on each, and reports the rejection rate with a Wilson 95% interval
-and the smallest ``n`` that reaches 80% and 90% power. With ``null=True`` the condition labels
-are permuted within each block, so H0 holds and the rejection rate is the test's real size.
+:func:`power` generates studies of each size ``n`` — by resampling the participants (whole
+blocks) of a real study (``trials=``) or of a simulated participant pool (``pool=``), or from an
+assumed effect without data (``effect=``) — runs Friedman's test (chi-square, exact,
+Iman-Davenport F) and Conover's pairwise tests on each, and reports the rejection rate and the
+smallest ``n`` that reaches 80% and 90% power, with how sure that answer is. With
+``null=True`` the condition labels are permuted within each block, so H0 holds and the
+rejection rate is the test's real size.
 
-Engine
+Exact where it can be
+---------------------
+A study resampled from a finite source is a draw of block types: with ``V`` distinct rank
+vectors (under H0: every arrangement of the source's tie patterns) a study of ``n`` is a
+composition of ``n`` into ``V`` counts, and there are ``C(n + V - 1, V - 1)`` of them. When
+that is at most ``studies`` (the Monte Carlo run's first round; ``method="auto"``) every
+composition is evaluated once and weighted by its exact probability (``method: "exact"`` in
+the row); otherwise studies are drawn (``"monte-carlo"``). The probability of a composition
+``d`` (cells ``v`` in groups ``g``: under H0 the arrangements of one tie pattern, each
+equally likely; otherwise one cell per rank vector) over a source of ``B`` participants of
+which ``M_g`` fall in group ``g``:
+
+* ``source_uncertainty="none"``: multinomial, ``n!/prod d_v! prod (M_g / (B |g|))^d_v``;
+* ``"bayesian-bootstrap"``: each study first draws Dirichlet(1, ..., 1) weights over the
+  ``B`` participants (Rubin 1981), then ``n`` participants with those weights. Integrated over
+  the weights this is the Dirichlet-multinomial (Polya) law, in closed form:
+  ``n!/prod d_v! * Gamma(B)/Gamma(n + B) * prod_g Gamma(e_g + M_g)/Gamma(M_g) |g|^-e_g``
+  with ``e_g`` the group's total.
+
+Decided where it matters
+------------------------
+Monte Carlo studies run in chunks of ``chunk_size``; chunk ``c`` of size ``n`` draws from its
+own stream ``SeedSequence(seed, spawn_key=(n, c, null))``. After the first ``studies`` studies
+of a size, more are added in rounds (doubling, up to ``max_studies``) while some row's Wilson
+95% interval still contains one of the targets (80%, 90%); a round depends only on the counts
+of the rounds before it, so the numbers are the same in-process, on a local Dask cluster
+(``workers=N``) or on an existing one (``scheduler=``), and adding a size to the sweep leaves
+the other sizes' numbers unchanged. (The interval is checked after each round, at most
+``log2(max_studies / studies) + 1`` times: a 95% interval per look, not for the sequence.)
+Under ``null=True`` sizes are estimated from ``studies`` studies, without rounds.
+``min_n`` then says how the answer is bounded: ``exact`` (the smallest size tried that surely
+reaches the target, every smaller one surely not), ``at_most`` (the smallest size tried already
+does: "<= 4"), ``not_reached`` (no size tried does) or ``undecided`` (the cap left an interval
+around the target).
+
+Degenerate studies
+------------------
+A study in which every participant ranks the conditions alike has zero rank variance:
+Conover's t and the Iman-Davenport F are infinite and p = 0, from the zero variance rather
+than from evidence. Their rows count those studies (``degenerate``) and give
+``power_excluding_degenerate`` (such a study counted as no rejection, as scikit-posthocs'
+NaN p does); ``min_n`` and the rounds use the latter.
+
+Caches
 ------
-The studies of each size are cut into chunks of ``chunk_size`` (never a task per study).
-Chunk ``c`` of size ``n`` draws from its own random stream, ``SeedSequence(seed,
-spawn_key=(n, c, null))``, and returns integer rejection counts that are summed; the results
-are therefore bit-identical whether the chunks run in this process, on a local Dask cluster
-(``workers=N``) or on an existing one (``scheduler="tcp://HOST:PORT"``), and adding a size to
-the sweep leaves the other sizes' numbers unchanged. With ``cache=DIR`` every finished chunk
-is stored as a small JSON file keyed by everything it depends on, so an interrupted sweep
-resumes where it stopped.
-
-Pool mode
----------
-``pool=`` simulates one large pool of ``pool_size`` participants once (seeded) with
-``assistme_study.sim.simulate_study`` and then resamples studies from it exactly as for a real
-study: with a pool of thousands this approximates fresh draws from the simulated population
-and costs one simulation instead of one per study.
+With ``cache=DIR`` every finished chunk is a small JSON file that records the hash of its
+parameters and a checksum of its content; a chunk that does not verify (edited, truncated,
+of other parameters, counts outside ``[0, studies]``, not whole numbers) is recomputed and
+counted in the notes, never reused.
 """
 
 from __future__ import annotations
@@ -32,7 +65,6 @@ import hashlib
 import json
 import math
 import os
-import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -48,17 +80,35 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from .ingest import TrialTable
 
-__all__ = ["power", "PowerResult", "wilson_interval", "TESTS", "METRIC_NAMES",
-           "DEFAULT_PARTICIPANTS", "TARGETS"]
+__all__ = ["power", "PowerResult", "Effect", "wilson_interval", "TESTS", "METRIC_NAMES",
+           "DEFAULT_PARTICIPANTS", "TARGETS", "SOURCE_UNCERTAINTY", "METHODS",
+           "MAX_PARTICIPANTS", "MAX_STUDIES", "MAX_WORK", "CHUNK_MEMORY", "MAX_POOL_SIZE",
+           "MAX_COMPOSITIONS", "format_min_n"]
 
 DEFAULT_PARTICIPANTS = (4, 6, 8, 12, 16, 24, 32)
 TESTS = ("chi2", "exact", "iman-davenport", "conover")
 METRIC_NAMES = ("score", "time", "collisions")
 TARGETS = (0.8, 0.9)
+SOURCE_UNCERTAINTY = ("none", "bayesian-bootstrap")
+METHODS = ("auto", "exact", "monte-carlo")
+#: Default cap of Monte Carlo studies per size (the rounds stop there).
+DEFAULT_MAX_STUDIES = 100_000
+#: Documented caps, checked before anything is allocated or simulated.
+MAX_PARTICIPANTS = 10_000          # participants per simulated study
+MAX_STUDIES = 10_000_000           # studies / max_studies per size
+MAX_WORK = 10_000_000_000          # participant x condition draws of the sweep (at the cap)
+CHUNK_MEMORY = 2 * 1024**3         # bytes one chunk may need
+MAX_POOL_SIZE = 10_000             # participants simulated once for pool=
+MAX_COMPOSITIONS = 1_000_000       # compositions of method="exact"
 #: z of a two-sided 95% interval, scipy.stats.norm.ppf(0.975)
 Z95 = 1.959963984540054
-#: Version of the chunk computation; part of every cache key.
-_CACHE_VERSION = 1
+#: Version of the chunk computation; part of every chunk's parameter hash.
+_CACHE_VERSION = 2
+_CHUNK_FORMAT = "assistme-study power chunk"
+_CHUNK_MAX_BYTES = 1_000_000
+#: Bytes per participant x condition of a chunk's working arrays (measured with tracemalloc
+#: for every test and metric: about 150; rounded up).
+_BYTES_PER_CELL = 200
 
 
 # --------------------------------------------------------------------------------------------
@@ -68,12 +118,15 @@ _CACHE_VERSION = 1
 class PowerResult:
     """Result of :func:`power`.
 
-    ``rows``: one row per ``n, metric, test, pair`` with ``studies, rejections, power,
-    ci_low, ci_high`` (Wilson 95%); ``pair`` is ``"A-B"`` for Conover rows, empty otherwise.
-    ``min_n``: ``metric, test, pair, target, n`` (the smallest size tried whose estimated
-    power reaches the target; None: not reached within the sizes tried) and ``n_confident``
-    (the smallest whose Wilson interval lies at or above the target). Under ``null=True``
-    ``power`` is the rejection rate under H0 (the size).
+    ``rows``: one row per ``n, metric, test, pair`` with ``method`` (``exact`` or
+    ``monte-carlo``), ``studies, rejections`` (Monte Carlo; null when exact), ``power`` and its
+    Wilson 95% interval ``ci_low, ci_high`` (equal to ``power`` when exact), ``degenerate``
+    (studies with an infinite statistic from zero rank variance; Iman-Davenport and Conover
+    only), ``degenerate_rate``, ``power_excluding_degenerate`` with its interval
+    ``ci_low_excluding_degenerate, ci_high_excluding_degenerate``; ``pair`` is ``"A-B"`` for
+    Conover rows, empty otherwise. ``min_n``: ``metric, test, pair, target, n, bound,
+    n_high, text`` (see :func:`format_min_n`), from ``power_excluding_degenerate``. Under
+    ``null=True`` ``power`` is the rejection rate under H0 (the size).
     """
 
     rows: pd.DataFrame
@@ -92,26 +145,51 @@ class PowerResult:
     conditions: tuple[str, ...]
     exact_method: dict = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    source_uncertainty: str = "none"
+    max_studies: int = DEFAULT_MAX_STUDIES
+    effect: dict | None = None
 
     def to_frame(self) -> pd.DataFrame:
         return self.rows.copy()
 
     def to_dict(self) -> dict:
-        """JSON-ready: ``level, alpha, tests, metrics, rows, min_n, seed, engine`` and more."""
-        rows = [{**r, "n": int(r["n"]), "studies": int(r["studies"]),
-                 "rejections": int(r["rejections"]), "pair": r["pair"] or None}
-                for r in self.rows.to_dict(orient="records")]
+        """JSON-ready: ``level, alpha, tests, metrics, rows, min_n, seed, engine,
+        source_uncertainty`` and more (null where a value does not apply)."""
         import pandas as pd
 
-        mins = [{**r, "n": None if pd.isna(r["n"]) else int(r["n"]),
-                 "n_confident": None if pd.isna(r["n_confident"]) else int(r["n_confident"]),
-                 "pair": r["pair"] or None}
-                for r in self.min_n.to_dict(orient="records")]
+        def clean(v):
+            if v is None or (isinstance(v, float) and math.isnan(v)) or v is pd.NA:
+                return None
+            if isinstance(v, np.integer):
+                return int(v)
+            if isinstance(v, np.floating):
+                return float(v)
+            return v
+
+        ints = ("n", "studies", "rejections", "degenerate", "n_high")
+        rows = []
+        for r in self.rows.to_dict(orient="records"):
+            d = {key: clean(v) for key, v in r.items()}
+            for key in ints:
+                if d.get(key) is not None:
+                    d[key] = int(d[key])
+            d["pair"] = d["pair"] or None
+            rows.append(d)
+        mins = []
+        for r in self.min_n.to_dict(orient="records"):
+            d = {key: clean(v) for key, v in r.items()}
+            for key in ints:
+                if d.get(key) is not None:
+                    d[key] = int(d[key])
+            d["pair"] = d["pair"] or None
+            mins.append(d)
         return {"level": self.level, "alpha": self.alpha, "tests": list(self.tests),
                 "metrics": list(self.metrics), "rows": rows, "min_n": mins, "seed": self.seed,
                 "engine": self.engine, "null": self.null, "p_adjust": self.p_adjust,
-                "studies": self.studies, "participants": list(self.participants),
-                "source": self.source, "conditions": list(self.conditions),
+                "studies": self.studies, "max_studies": self.max_studies,
+                "participants": list(self.participants), "source": self.source,
+                "source_uncertainty": self.source_uncertainty,
+                "conditions": list(self.conditions), "effect": self.effect,
                 "exact_method": {str(k): v for k, v in self.exact_method.items()},
                 "notes": list(self.notes)}
 
@@ -140,19 +218,227 @@ def wilson_interval(successes, trials, z: float = Z95):
 
 
 # --------------------------------------------------------------------------------------------
-# sources: blocks of (time, collisions) per condition
+# an assumed effect (no data)
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Effect:
+    """An assumed effect from which :func:`power` generates studies without pilot data.
+
+    A participant's completion times in the ``k`` conditions are normal with the condition
+    means ``means``, a common SD ``sd`` and a within-participant correlation ``correlation``
+    (compound symmetry); collisions are Poisson with one rate per condition
+    (``collisions``), independent of the times. With ``kendall_w`` the means' differences are
+    scaled so that the population Kendall's W of the times equals it:
+
+    .. math:: W = \\frac{12 \\sum_j (\\rho_j - (k+1)/2)^2}{k(k^2-1)},\\qquad
+              \\rho_j = 1 + \\sum_{l \\ne j}
+              \\Phi\\left(\\frac{\\mu_j - \\mu_l}{\\sigma\\sqrt{2(1-r)}}\\right)
+
+    (``rho_j``: condition ``j``'s expected rank within a participant; the limit of the sample
+    W as n grows — at small n the sample W is larger on average). Without ``means`` the
+    scaled shape is equally spaced (the first condition fastest).
+
+    Attributes
+    ----------
+    means : sequence of float, optional
+        Mean completion time per condition (s); the shape only, with ``kendall_w``.
+    sd : float
+        Common SD of a completion time (s), > 0.
+    correlation : float
+        Correlation of one participant's times between conditions, in (-1/(k-1), 1).
+    kendall_w : float, optional
+        Target population Kendall's W of the times, in (0, 1).
+    collisions : sequence of float, optional
+        Poisson collision rate per condition (>= 0); zeros when omitted.
+    conditions : sequence of str, optional
+        Condition labels (default ``c1, c2, ...``).
+    k : int, optional
+        Number of conditions when neither means, collisions nor conditions give it.
+    """
+
+    means: tuple[float, ...] | None = None
+    sd: float = 10.0
+    correlation: float = 0.0
+    kendall_w: float | None = None
+    collisions: tuple[float, ...] | None = None
+    conditions: tuple[str, ...] | None = None
+    k: int | None = None
+
+    @classmethod
+    def parse(cls, text: str, *, conditions=None) -> Effect:
+        """From the command line: ``KEY=VALUE`` items separated by spaces or ``;``, e.g.
+        ``"means=130,142,135 sd=12 correlation=0.5 collisions=0.6,0.4,0.2"`` or
+        ``"kendall_w=0.3"``; lists are comma-separated."""
+        keys = {"means", "sd", "correlation", "kendall_w", "w", "collisions", "k"}
+        items: dict = {}
+        for part in text.replace(";", " ").split():
+            key, eq, value = part.partition("=")
+            key = key.strip().lower().replace("-", "_")
+            if not eq or key not in keys:
+                raise ParameterError(f"effect: expected KEY=VALUE items with KEY among "
+                                     f"{', '.join(sorted(keys - {'w'}))}, got {part!r}")
+            key = "kendall_w" if key == "w" else key
+            if key in items:
+                raise ParameterError(f"effect: {key} given twice")
+            items[key] = value
+        if not items:
+            raise ParameterError("effect: give at least one KEY=VALUE item (e.g. "
+                                 "'kendall_w=0.3' or 'means=130,142,135 sd=12')")
+        out: dict = {}
+        for key, value in items.items():
+            if key in ("means", "collisions"):
+                parts = [v.strip() for v in value.split(",")]
+                try:
+                    out[key] = tuple(float(v) for v in parts)
+                except ValueError:
+                    raise ParameterError(f"effect: {key} must be comma-separated numbers, "
+                                         f"got {value!r}") from None
+            elif key == "k":
+                try:
+                    out[key] = int(value)
+                except ValueError:
+                    raise ParameterError(f"effect: k must be a whole number >= 2, got "
+                                         f"{value!r}") from None
+            else:
+                try:
+                    out[key] = float(value)
+                except ValueError:
+                    raise ParameterError(f"effect: {key} must be a number, got "
+                                         f"{value!r}") from None
+        if conditions:
+            out["conditions"] = tuple(conditions)
+        return cls(**out)
+
+    def resolved(self) -> dict:
+        """Validated parameters: ``conditions, means, sd, correlation, collisions, scale,
+        kendall_w`` (the population W of the times); raises ParameterError naming the key."""
+        def finite(v, key):
+            try:
+                x = float(v)
+            except (TypeError, ValueError):
+                raise ParameterError(f"effect: {key} must be a number, got {v!r}") from None
+            if not math.isfinite(x):
+                raise ParameterError(f"effect: {key} must be finite, got {v!r}")
+            return x
+
+        sizes = {}
+        for key in ("means", "collisions", "conditions"):
+            v = getattr(self, key)
+            if v is not None:
+                if isinstance(v, str | bytes) or not hasattr(v, "__len__"):
+                    raise ParameterError(f"effect: {key} must be a list, got {v!r}")
+                sizes[key] = len(v)
+        if self.k is not None:
+            if isinstance(self.k, bool) or not isinstance(self.k, int | np.integer):
+                raise ParameterError(f"effect: k must be a whole number >= 2, got {self.k!r}")
+            sizes["k"] = int(self.k)
+        if len(set(sizes.values())) > 1:
+            raise ParameterError("effect: " + ", ".join(f"{key} has {n}" for key, n in
+                                                        sizes.items())
+                                 + " entries; they must agree (one per condition)")
+        if not sizes:
+            raise ParameterError("effect: give the conditions' means, collision rates, "
+                                 "conditions or k (how many conditions)")
+        k = next(iter(sizes.values()))
+        if k < 2:
+            raise ParameterError(f"effect: need at least 2 conditions, got {k}")
+        if k > 12:
+            raise ParameterError(f"effect: at most 12 conditions, got {k}")
+        conds = (tuple(str(c) for c in self.conditions) if self.conditions is not None
+                 else tuple(f"c{j + 1}" for j in range(k)))
+        if len(set(conds)) != k or any(not c for c in conds):
+            raise ParameterError(f"effect: conditions must be {k} distinct labels, got "
+                                 f"{', '.join(conds)}")
+        sd = finite(self.sd, "sd")
+        if sd <= 0 or sd > 1e6:
+            raise ParameterError(f"effect: sd must be in (0, 1e6] seconds, got {self.sd!r}")
+        rho = finite(self.correlation, "correlation")
+        if not -1.0 / (k - 1) < rho < 1:
+            raise ParameterError(f"effect: correlation must be in ({-1.0 / (k - 1):.4g}, 1) "
+                                 f"for {k} conditions, got {self.correlation!r}")
+        means = (np.array([finite(m, "means") for m in self.means]) if self.means is not None
+                 else None)
+        if means is not None and np.abs(means).max() > 1e6:
+            raise ParameterError("effect: means must be within +-1e6 seconds")
+        rates = (np.array([finite(r, "collisions") for r in self.collisions])
+                 if self.collisions is not None else np.zeros(k))
+        if (rates < 0).any() or (rates > 1000).any():
+            raise ParameterError(f"effect: collisions (Poisson rates per condition) must be "
+                                 f"in [0, 1000], got {', '.join(f'{r:g}' for r in rates)}")
+        scale = 1.0
+        if self.kendall_w is not None:
+            w = finite(self.kendall_w, "kendall_w")
+            if not 0 < w < 1:
+                raise ParameterError(f"effect: kendall_w must be in (0, 1), got "
+                                     f"{self.kendall_w!r}")
+            shape = (means - means.mean()) if means is not None else (
+                np.arange(k, dtype=float) - (k - 1) / 2) * sd
+            if not np.any(shape != 0):
+                raise ParameterError("effect: kendall_w needs means that are not all equal "
+                                     "(they give the effect's shape)")
+            top = _population_w(shape * 1e9, sd, rho)
+            if w >= top - 1e-9:
+                raise ParameterError(f"effect: kendall_w {w:g} is not reachable with means "
+                                     f"of this shape (at most {top:.4g}: equal means stay "
+                                     f"tied)")
+            from scipy.optimize import brentq
+
+            hi = 1.0
+            while _population_w(shape * hi, sd, rho) < w:
+                hi *= 2.0
+            scale = brentq(lambda f: _population_w(shape * f, sd, rho) - w, 0.0, hi,
+                           xtol=1e-14, rtol=1e-14)
+            centre = means.mean() if means is not None else 100.0
+            means = centre + shape * scale
+        elif means is None:
+            means = np.full(k, 100.0)
+        return {"conditions": conds, "means": means, "sd": sd, "correlation": rho,
+                "collisions": rates, "scale": scale,
+                "kendall_w": _population_w(means - means.mean(), sd, rho)}
+
+
+def _population_w(means, sd: float, rho: float) -> float:
+    """Population Kendall's W of normal times (see :class:`Effect`)."""
+    from scipy.special import ndtr
+
+    means = np.asarray(means, dtype=float)
+    k = means.size
+    s = sd * math.sqrt(2.0 * (1.0 - rho))
+    diff = (means[:, None] - means[None, :]) / s
+    prob = ndtr(diff)
+    np.fill_diagonal(prob, 0.0)
+    rho_j = 1.0 + prob.sum(axis=1)
+    return float(12.0 * ((rho_j - (k + 1) / 2.0) ** 2).sum() / (k * (k * k - 1)))
+
+
+# --------------------------------------------------------------------------------------------
+# sources: blocks of (time, collisions) per condition, or an effect
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class _Source:
-    blocks: np.ndarray          # (B, k, 2): time_s, collisions
+    blocks: np.ndarray | None      # (B, k, 2): time_s, collisions; None for an effect
     conditions: tuple[str, ...]
     label: str
+    kind: str = "resample"         # "resample" (trials / pool) or "effect"
+    effect: dict | None = None     # Effect.resolved() for kind "effect"
+    real: bool = True              # a real study (not a simulated pool)
 
     @property
     def fingerprint(self) -> str:
-        h = hashlib.sha256(np.ascontiguousarray(self.blocks, dtype="<f8").tobytes())
+        h = hashlib.sha256()
+        if self.blocks is not None:
+            h.update(np.ascontiguousarray(self.blocks, dtype="<f8").tobytes())
+        if self.effect is not None:
+            h.update(json.dumps(_effect_doc(self.effect), sort_keys=True).encode())
         h.update(json.dumps(self.conditions).encode())
         return h.hexdigest()[:20]
+
+
+def _effect_doc(e: dict) -> dict:
+    return {"conditions": list(e["conditions"]), "means": [float(x) for x in e["means"]],
+            "sd": e["sd"], "correlation": e["correlation"],
+            "collisions": [float(x) for x in e["collisions"]],
+            "kendall_w": e["kendall_w"]}
 
 
 def _blocks_from_frame(frame, where: str) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -198,11 +484,30 @@ def _pool_source(pool, *, pool_size: int, seed: int) -> _Source:
     frame = study.trials.to_frame()
     blocks, conds = _blocks_from_frame(frame, f"pool {pool}")
     return _Source(blocks, conds, f"simulated pool {pool!s} ({blocks.shape[0]} participants, "
-                                  f"seed {seed}), resampled")
+                                  f"seed {seed}), resampled", real=False)
+
+
+def _effect_source(effect) -> _Source:
+    if isinstance(effect, str):
+        effect = Effect.parse(effect)
+    elif isinstance(effect, dict):
+        try:
+            effect = Effect(**effect)
+        except TypeError as exc:
+            raise ParameterError(f"effect: {exc}") from None
+    elif not isinstance(effect, Effect):
+        raise ParameterError(f"effect must be an Effect, a dict or a 'KEY=VALUE ...' text, "
+                             f"got {effect!r}")
+    e = effect.resolved()
+    label = (f"assumed effect: times normal, means {', '.join(f'{m:.4g}' for m in e['means'])}"
+             f" s, SD {e['sd']:g} s, within-participant correlation {e['correlation']:g} "
+             f"(population Kendall's W of the times {e['kendall_w']:.3f}); collisions "
+             f"Poisson, rates {', '.join(f'{r:g}' for r in e['collisions'])}")
+    return _Source(None, e["conditions"], label, kind="effect", effect=e, real=False)
 
 
 # --------------------------------------------------------------------------------------------
-# one chunk of studies
+# the decisions of a batch of studies (Monte Carlo chunks and enumerated compositions alike)
 # --------------------------------------------------------------------------------------------
 def _columns(tests: Sequence[str], pairs: Sequence[tuple[int, int, str]]) -> list[tuple]:
     cols = []
@@ -219,64 +524,257 @@ def _reject(p: np.ndarray, level: float) -> np.ndarray:
     return p <= level * (1 + 1e-9)
 
 
-def run_chunk(spec: dict, blocks: np.ndarray, n: int, chunk: int, m: int) -> dict:
-    """Rejection counts of ``m`` studies of ``n`` participants (chunk ``chunk``).
+def _metric_values(blocks: np.ndarray, metric: str, alpha: float) -> np.ndarray:
+    if metric == "time":
+        return blocks[..., 0]
+    if metric == "collisions":
+        return blocks[..., 1]
+    return blocks[..., 0] + alpha * blocks[..., 1]
 
-    Returns ``{"counts": [[...] per metric], "exact_method": str}``; the studies come from
-    the random stream ``SeedSequence(spec["seed"], spawn_key=(n, chunk, null))``.
-    """
+
+def _decide(spec: dict, v: np.ndarray, r2: np.ndarray):
+    """Per study of ``v`` (S, n, k) with doubled ranks ``r2``: ``(reject, degenerate,
+    exact_method)`` — boolean (S, columns) arrays (a degenerate study: infinite statistic
+    from zero rank variance, for the Iman-Davenport and Conover columns)."""
     from . import batch
 
+    tests, level = spec["tests"], spec["level"]
+    pair_i = np.array([i for i, _, _ in spec["pairs"]], dtype=np.int64)
+    S = v.shape[0]
+    rej, deg = [], []
+    method = ""
+    f = None
+    if any(t != "conover" for t in tests) or "conover" in tests:
+        f = batch.friedman_batch(v, r2=r2, exact="exact" in tests, seed=spec["seed"])
+    perfect = f["perfect"].reshape(S)
+    none = np.zeros(S, dtype=bool)
+    for t in tests:
+        if t == "chi2":
+            rej.append(_reject(f["pvalue"], level))
+            deg.append(none)
+        elif t == "exact":
+            rej.append(_reject(f["exact_pvalue"], level))
+            deg.append(none)
+            method = f["exact_method"]
+        elif t == "iman-davenport":
+            rej.append(_reject(f["f_pvalue"], level))
+            deg.append(perfect)
+        else:
+            cv = batch.conover_batch(v, r2=r2, p_adjust=spec["p_adjust"])
+            hit = _reject(cv["p_adj"], level)[:, pair_i]
+            rej += [hit[:, j] for j in range(hit.shape[1])]
+            deg += [perfect] * hit.shape[1]
+    return np.stack(rej, axis=1), np.stack(deg, axis=1), method
+
+
+# --------------------------------------------------------------------------------------------
+# one Monte Carlo chunk of studies
+# --------------------------------------------------------------------------------------------
+def _draw(spec: dict, data, n: int, chunk: int, m: int, k: int):
+    """The chunk's studies: ``("idx", idx (m, n))`` indices into the source's blocks, or
+    ``("values", blocks (m, n, k, 2))`` for an effect; plus the H0 arrangement or None.
+
+    The stream ``SeedSequence(seed, spawn_key=(n, chunk, null))`` draws, in this order: for
+    ``source_uncertainty="none"`` ``integers(0, B, (m, n))``; for ``"bayesian-bootstrap"``
+    ``dirichlet(ones(B), m)`` then ``random((m, n))``, a participant being the first whose
+    cumulative weight exceeds the uniform; for an effect ``standard_normal((m, n, k))`` (times,
+    through the Cholesky factor of the covariance) then ``poisson(rates, (m, n, k))``; and
+    under H0 ``argsort(random((m, n, k)))``, the arrangement of each block.
+    """
     null = bool(spec["null"])
     rng = np.random.default_rng(np.random.SeedSequence(spec["seed"],
                                                        spawn_key=(n, chunk, int(null))))
-    B, k = blocks.shape[:2]
-    idx = rng.integers(0, B, size=(m, n))
-    order = np.argsort(rng.random((m, n, k)), axis=-1) if null else None  # H0: labels
-    level, tests = spec["level"], spec["tests"]                         # permuted in blocks
-    pair_i = np.array([i for i, _, _ in spec["pairs"]], dtype=np.int64)
+    if spec["kind"] == "effect":
+        e = data
+        cov = e["sd"] ** 2 * ((1 - e["correlation"]) * np.eye(k) + e["correlation"])
+        chol = np.linalg.cholesky(cov)
+        z = rng.standard_normal((m, n, k))
+        t = np.asarray(e["means"]) + z @ chol.T
+        c = rng.poisson(np.asarray(e["collisions"]), size=(m, n, k)).astype(float)
+        out = ("values", np.stack([t, c], axis=-1))
+    else:
+        B = data.shape[0]
+        if spec["source_uncertainty"] == "bayesian-bootstrap":
+            w = rng.dirichlet(np.ones(B), size=m)
+            u = rng.random((m, n))
+            cw = np.cumsum(w, axis=1)
+            cw[:, -1] = np.inf                      # rounding: the last participant closes it
+            idx = np.empty((m, n), dtype=np.int64)
+            for s in range(m):                       # m searches of n sorted lookups
+                idx[s] = np.searchsorted(cw[s], u[s], side="right")
+        else:
+            idx = rng.integers(0, B, size=(m, n))
+        out = ("idx", idx)
+    order = np.argsort(rng.random((m, n, k)), axis=-1) if null else None
+    return out, order
+
+
+def run_chunk(spec: dict, data, n: int, chunk: int, m: int) -> dict:
+    """Counts of ``m`` studies of ``n`` participants (chunk ``chunk``).
+
+    Returns ``{"counts": [[[rejections, rejections_not_degenerate, degenerate] per column]
+    per metric], "exact_method": str}`` for the metrics ``spec["metrics"]``; ``data`` is the
+    source's blocks (B, k, 2) or an effect's parameters. See :func:`_draw` for the streams.
+    """
+    from . import batch
+
+    if spec["kind"] == "effect":
+        k = len(data["conditions"])
+    else:
+        k = data.shape[1]
+    (what, drawn), order = _draw(spec, data, n, chunk, m, k)
     counts, methods = [], []
     for metric in spec["metrics"]:
-        if metric == "time":
-            pool = blocks[..., 0]
-        elif metric == "collisions":
-            pool = blocks[..., 1]
+        if what == "idx":
+            pool = _metric_values(data, metric, spec["alpha"])
+            # ranking is equivariant under permutations: rank each source block once
+            v, r2 = pool[drawn], batch.ranks(pool)[drawn]              # (m, n, k)
         else:
-            pool = blocks[..., 0] + spec["alpha"] * blocks[..., 1]
-        # ranking is equivariant under permutations: rank each source block once
-        v, r2 = pool[idx], batch.ranks(pool)[idx]                        # (m, n, k)
-        if null:
+            v = _metric_values(drawn, metric, spec["alpha"])
+            r2 = batch.ranks(v)
+        if order is not None:
             v = np.take_along_axis(v, order, axis=-1)
             r2 = np.take_along_axis(r2, order, axis=-1)
-        row = []
-        if any(t != "conover" for t in tests):
-            f = batch.friedman_batch(v, r2=r2, exact="exact" in tests, seed=spec["seed"])
-        if "conover" in tests:
-            cv = batch.conover_batch(v, r2=r2, p_adjust=spec["p_adjust"])
-            rej_pairs = _reject(cv["p_adj"], level)[:, pair_i].sum(axis=0)
-        for t in tests:
-            if t == "chi2":
-                row.append(int(_reject(f["pvalue"], level).sum()))
-            elif t == "exact":
-                row.append(int(_reject(f["exact_pvalue"], level).sum()))
-                methods.append(f["exact_method"])
-            elif t == "iman-davenport":
-                row.append(int(_reject(f["f_pvalue"], level).sum()))
-            else:
-                row += [int(c) for c in rej_pairs]
-        counts.append(row)
+        rej, deg, method = _decide(spec, v, r2)
+        if method:
+            methods.append(method)
+        counts.append([[int(rej[:, j].sum()), int((rej[:, j] & ~deg[:, j]).sum()),
+                        int(deg[:, j].sum())] for j in range(rej.shape[1])])
     method = next((m_ for m_ in methods if m_ != "exact"), "exact" if methods else "")
     return {"counts": counts, "exact_method": method}
 
 
-def _chunks(participants, studies, chunk_size):
-    for n in participants:
-        for c in range(math.ceil(studies / chunk_size)):
-            yield n, c, min(chunk_size, studies - c * chunk_size)
+# --------------------------------------------------------------------------------------------
+# exact power: every composition of the study, weighted by its probability
+# --------------------------------------------------------------------------------------------
+def _arrangements(pattern) -> np.ndarray:
+    """The distinct orderings of a multiset (rows, lexicographic)."""
+    vals, cnt = np.unique(np.asarray(pattern), return_counts=True)
+    out: list = []
+
+    def rec(prefix, cnt):
+        if not cnt.any():
+            out.append(prefix)
+            return
+        for i in np.flatnonzero(cnt):
+            cnt[i] -= 1
+            rec([*prefix, vals[i]], cnt)
+            cnt[i] += 1
+
+    rec([], cnt.copy())
+    return np.array(out, dtype=np.int64)
+
+
+def _n_arrangements(pattern) -> int:
+    _, cnt = np.unique(np.asarray(pattern), return_counts=True)
+    return math.factorial(int(cnt.sum())) // math.prod(math.factorial(int(c)) for c in cnt)
+
+
+def _cells(r2: np.ndarray, null: bool):
+    """Cells (distinct rank vectors a study can hold) of one metric's source ranks ``r2``
+    (B, k): ``(cells (V, k), group of each cell, M (source blocks per group), size of each
+    group)``. Under H0 a group is one tie pattern's arrangements (equally likely); otherwise
+    each rank vector is its own group."""
+    rows, mult = np.unique(r2, axis=0, return_counts=True)
+    if not null:
+        return rows, np.arange(rows.shape[0]), mult.astype(float), np.ones(rows.shape[0])
+    pats, pinv = np.unique(np.sort(r2, axis=1), axis=0, return_inverse=True)
+    M = np.bincount(pinv.ravel(), minlength=pats.shape[0]).astype(float)
+    cells, group, size = [], [], []
+    for g, pat in enumerate(pats):
+        arr = _arrangements(pat)
+        cells.append(arr)
+        group += [g] * arr.shape[0]
+        size.append(arr.shape[0])
+    return np.concatenate(cells), np.array(group), M, np.array(size, dtype=float)
+
+
+def _n_compositions(n: int, V: int) -> int:
+    return math.comb(n + V - 1, V - 1)
+
+
+def _compositions(n: int, V: int) -> np.ndarray:
+    """Every composition of ``n`` into ``V`` non-negative counts, (C(n+V-1, V-1), V)."""
+    parts = np.zeros((1, 0), dtype=np.int64)
+    left = np.array([n], dtype=np.int64)
+    for _ in range(V - 1):
+        cnt = left + 1
+        rep = np.repeat(np.arange(parts.shape[0]), cnt)
+        start = np.cumsum(cnt) - cnt
+        x = np.arange(rep.size) - start[rep]
+        parts = np.column_stack([parts[rep], x])
+        left = left[rep] - x
+    return np.column_stack([parts, left])
+
+
+def _log_probabilities(d: np.ndarray, group: np.ndarray, M: np.ndarray, size: np.ndarray,
+                       uncertainty: str) -> np.ndarray:
+    """log P(composition) for the rows of ``d`` (see the module notes)."""
+    from scipy.special import gammaln
+
+    n = int(d[0].sum())
+    B = float(M.sum())
+    base = gammaln(n + 1.0) - gammaln(d + 1.0).sum(axis=1)
+    if uncertainty == "none":
+        logp = np.log(M[group] / (B * size[group]))
+        return base + d @ logp
+    e = np.zeros((d.shape[0], M.size))
+    np.add.at(e.T, group, d.T)                      # group totals
+    return (base + gammaln(B) - gammaln(n + B)
+            + (gammaln(e + M) - gammaln(M) - e * np.log(size)).sum(axis=1))
+
+
+def _exact_counts(spec: dict, blocks: np.ndarray, n: int, metric: str) -> dict:
+    """Exact ``[power, power_excluding_degenerate, degenerate_rate]`` per column of one metric
+    at size ``n``, by enumerating compositions."""
+    from . import batch
+
+    v = _metric_values(blocks, metric, spec["alpha"])
+    r2 = batch.ranks(v)
+    cells, group, M, size = _cells(r2, bool(spec["null"]))
+    V = cells.shape[0]
+    d_all = _compositions(n, V)
+    logp = _log_probabilities(d_all, group, M, size, spec["source_uncertainty"])
+    prob = np.exp(logp)
+    total = float(prob.sum())
+    if not abs(total - 1.0) < 1e-9:  # pragma: no cover - a wrong probability formula
+        raise RuntimeError(f"composition probabilities sum to {total!r}")
+    acc = None
+    methods = []
+    step = max(1, 2_000_000 // max(1, n * cells.shape[1]))
+    for lo in range(0, d_all.shape[0], step):
+        d = d_all[lo:lo + step]
+        idx = np.repeat(np.tile(np.arange(V), d.shape[0]), d.ravel()).reshape(d.shape[0], n)
+        x = cells[idx]                                               # (S, n, k) ranks
+        rej, deg, method = _decide(spec, x.astype(float), x)
+        if method:
+            methods.append(method)
+        w = prob[lo:lo + step, None]
+        part = np.stack([(w * rej).sum(axis=0), (w * (rej & ~deg)).sum(axis=0),
+                         (w * deg).sum(axis=0)], axis=1)
+        acc = part if acc is None else acc + part
+    method = next((m_ for m_ in methods if m_ != "exact"), "exact" if methods else "")
+    return {"probs": np.minimum(acc, 1.0), "compositions": int(d_all.shape[0]),
+            "exact_method": method}
+
+
+def _plan_exact(spec: dict, blocks, n: int, metric: str) -> int | None:
+    """Compositions of the exact enumeration of (n, metric), or None when there is no finite
+    source."""
+    from . import batch
+
+    if blocks is None:
+        return None
+    r2 = batch.ranks(_metric_values(blocks, metric, spec["alpha"]))
+    if spec["null"]:
+        V = sum(_n_arrangements(p) for p in np.unique(np.sort(r2, axis=1), axis=0))
+    else:
+        V = np.unique(r2, axis=0).shape[0]
+    return _n_compositions(n, V)
 
 
 # --------------------------------------------------------------------------------------------
-# engines
+# engines: rounds of chunks, in this process or on Dask
 # --------------------------------------------------------------------------------------------
 def _dask_available() -> bool:
     import importlib.util
@@ -285,45 +783,95 @@ def _dask_available() -> bool:
             and importlib.util.find_spec("distributed") is not None)
 
 
-def _run_local(todo, spec, blocks, done_cb):
-    for n, c, m in todo:
-        done_cb((n, c, m), run_chunk(spec, blocks, n, c, m))
+class _Local:
+    label = "local (in-process)"
+
+    def run(self, tasks, done_cb):
+        for spec, key in tasks:
+            done_cb(key, run_chunk(spec, self.data, *key))
+
+    def start(self, data):
+        self.data = data
+
+    def close(self):
+        pass
 
 
-def _run_dask(todo, spec, blocks, done_cb, *, workers, scheduler, processes, timeout):
-    from distributed import Client, LocalCluster, as_completed
+class _Dask:
+    def __init__(self, *, workers, scheduler, processes, timeout):
+        self.workers, self.scheduler = workers, scheduler
+        self.processes, self.timeout = processes, timeout
+        self.client = self.cluster = self.data = None
+        self.label = (f"dask ({scheduler})" if scheduler else
+                      f"dask LocalCluster ({workers} worker{'s' if workers > 1 else ''})")
 
-    cluster = None
-    try:
-        if scheduler:
+    def start(self, data):
+        from distributed import Client, LocalCluster
+
+        if self.scheduler:
             try:
-                client = Client(scheduler, timeout=timeout)
-            except (OSError, TimeoutError) as exc:
+                self.client = Client(self.scheduler, timeout=self.timeout)
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:
                 raise ParameterError(f"scheduler: cannot reach the Dask scheduler at "
-                                     f"{scheduler} ({type(exc).__name__}: {exc})") from None
+                                     f"{self.scheduler} ({type(exc).__name__}: "
+                                     f"{str(exc).splitlines()[0] if str(exc) else ''})"
+                                     ) from None
         else:
             import logging
 
             # silence_logs: shutdown races (a last heartbeat) are logged as errors otherwise
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                   processes=processes, dashboard_address=None,
-                                   silence_logs=logging.CRITICAL)
-            client = Client(cluster)
+            self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
+                                        processes=self.processes, dashboard_address=None,
+                                        silence_logs=logging.CRITICAL)
+            self.client = Client(self.cluster)
+        self.data = self.client.scatter(data, broadcast=True)
+
+    def run(self, tasks, done_cb):
+        from distributed import as_completed
+
+        futs = {self.client.submit(run_chunk, spec, self.data, *key, pure=False): key
+                for spec, key in tasks}
+        for fut in as_completed(futs):
+            done_cb(futs[fut], fut.result())
+
+    def close(self):
         try:
-            data = client.scatter(blocks, broadcast=True)
-            futs = {client.submit(run_chunk, spec, data, n, c, m, pure=False): (n, c, m)
-                    for n, c, m in todo}
-            for fut in as_completed(futs):
-                done_cb(futs[fut], fut.result())
+            if self.client is not None:
+                self.client.close()
         finally:
-            client.close()
-    finally:
-        if cluster is not None:
-            cluster.close()
+            if self.cluster is not None:
+                self.cluster.close()
+
+
+def _round_targets(studies: int, max_studies: int, adaptive: bool) -> list[int]:
+    if not adaptive:
+        return [studies]
+    out, t = [], studies
+    while True:
+        out.append(min(t, max_studies))
+        if t >= max_studies:
+            return out
+        t *= 2
+
+
+def _chunks_between(n: int, first_chunk: int, done: int, target: int, chunk_size: int):
+    out, c = [], first_chunk
+    while done < target:
+        m = min(chunk_size, target - done)
+        out.append((n, c, m))
+        c, done = c + 1, done + m
+    return out
+
+
+def _decided(counts: np.ndarray, studies: int, targets=TARGETS) -> bool:
+    """Every column's interval (rejections that are not degenerate) on one side of every
+    target."""
+    lo, hi = wilson_interval(counts[..., 1], studies)
+    return all(bool(np.all((lo >= t) | (hi < t))) for t in targets)
 
 
 # --------------------------------------------------------------------------------------------
-# the public function
+# checks and refusals
 # --------------------------------------------------------------------------------------------
 def _parse_list(value, allowed: Sequence[str], name: str) -> tuple[str, ...]:
     if isinstance(value, str):
@@ -342,19 +890,117 @@ def _parse_list(value, allowed: Sequence[str], name: str) -> tuple[str, ...]:
 
 
 def _check_sizes(participants) -> tuple[int, ...]:
+    if isinstance(participants, str | bytes) or not hasattr(participants, "__iter__"):
+        raise ParameterError(f"participants must be a list of whole numbers >= 2, got "
+                             f"{participants!r}")
     sizes = []
     for p in participants:
         try:
             v = int(p)
-            ok = v == float(p)
-        except (TypeError, ValueError):
+            ok = not isinstance(p, bool) and v == float(p)
+        except (TypeError, ValueError, OverflowError):
             ok = False
         if not ok or v < 2:
             raise ParameterError(f"participants must be whole numbers >= 2, got {p!r}")
+        if v > MAX_PARTICIPANTS:
+            need = 250 * v * 2 * _BYTES_PER_CELL
+            raise ParameterError(f"participants: {v:,} per study is above the cap of "
+                                 f"{MAX_PARTICIPANTS:,} (one chunk of 250 such studies would "
+                                 f"need at least {_bytes_text(need)} of memory)")
         sizes.append(v)
     if not sizes:
         raise ParameterError("participants: give at least one sample size")
     return tuple(sorted(set(sizes)))
+
+
+def _check_count(value, name: str, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < lo:
+        raise ParameterError(f"{name} must be a whole number >= {lo}, got {value!r}")
+    if value > hi:
+        raise ParameterError(f"{name}: {int(value):,} is above the cap of {hi:,}")
+    return int(value)
+
+
+def _check_studies(value, name: str, sizes) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ParameterError(f"{name} must be a whole number >= 1, got {value!r}")
+    if value > MAX_STUDIES:
+        raise ParameterError(f"{name}: {int(value):,} studies per size is above the cap of "
+                             f"{MAX_STUDIES:,} (the sweep would simulate about "
+                             f"{int(value) * sum(sizes):.2g} participants)")
+    return int(value)
+
+
+def _bytes_text(b: float) -> str:
+    for unit, size in (("TiB", 1024**4), ("GiB", 1024**3), ("MiB", 1024**2)):
+        if b >= size:
+            return f"{b / size:.1f} {unit}"
+    return f"{b / 1024:.1f} KiB"
+
+
+def _check_budget(sizes, k: int, studies: int, max_studies: int, chunk_size: int,
+                  n_metrics: int, B: int, least: bool = False) -> None:
+    """Refuse, before anything is allocated, a sweep above the documented caps (``least``:
+    ``k`` and ``B`` are lower bounds, the source is not built yet)."""
+    n = max(sizes)
+    about = "at least" if least else "about"
+    conds = "conditions" if not least else "or more conditions"
+    mem = min(chunk_size, max_studies) * (n * k * _BYTES_PER_CELL + 16 * B)
+    if mem > CHUNK_MEMORY:
+        raise ParameterError(
+            f"chunk_size: a chunk of {min(chunk_size, max_studies):,} studies of {n:,} "
+            f"participants x {k} {conds} needs {about} {_bytes_text(mem)} of memory; the "
+            f"cap is {_bytes_text(CHUNK_MEMORY)} per chunk (lower the chunk size or the "
+            f"participants)")
+    work = max_studies * sum(sizes) * k * n_metrics
+    if work > MAX_WORK:
+        what = "studies" if max_studies == studies else "max_studies"
+        raise ParameterError(
+            f"{what}: up to {max_studies:,} studies per size would draw {about} {work:.2g} "
+            f"participant x condition values ({len(sizes)} sizes, {n_metrics} metrics); the "
+            f"cap is {MAX_WORK:.0e} (lower {what} or the sizes)")
+
+
+_PROTOCOLS = ("tcp", "tls", "inproc", "ucx", "ws", "wss")
+
+
+def _check_scheduler(address) -> str:
+    """A Dask scheduler address, checked here so a malformed one is one clear line."""
+    from urllib.parse import urlsplit
+
+    hint = "write tcp://HOST:PORT"
+    if not isinstance(address, str) or not address.strip():
+        raise ParameterError(f"scheduler must be an address such as tcp://HOST:PORT, got "
+                             f"{address!r}")
+    if any(ch.isspace() for ch in address) or "://" not in address:
+        raise ParameterError(f"scheduler must be an address such as tcp://HOST:PORT, got "
+                             f"{address!r}")
+    try:
+        u = urlsplit(address)
+        host, port = u.hostname, u.port
+    except ValueError as exc:
+        raise ParameterError(f"scheduler: {address!r} is not a valid address ({exc}); "
+                             f"{hint}") from None
+    scheme = u.scheme.lower()
+    if scheme not in _PROTOCOLS:
+        raise ParameterError(f"scheduler: {scheme or '(none)'}:// is not a protocol a Dask "
+                             f"scheduler listens on ({', '.join(_PROTOCOLS)}); {hint}")
+    if scheme != "inproc":
+        if not host:
+            raise ParameterError(f"scheduler: {address!r} names no host; {hint}")
+        if u.path not in ("", "/") or u.query or u.fragment:
+            raise ParameterError(f"scheduler: {address!r} has a path or query after the "
+                                 f"host; {hint}")
+        if port == 0:
+            raise ParameterError(f"scheduler: port 0 in {address!r}; {hint}")
+    return address
+
+
+def _cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def _check_pairs(pairs, conditions) -> list[tuple[int, int, str]]:
@@ -381,15 +1027,20 @@ def _check_pairs(pairs, conditions) -> list[tuple[int, int, str]]:
     return list(dict.fromkeys(out))
 
 
-def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
+# --------------------------------------------------------------------------------------------
+# the public function
+# --------------------------------------------------------------------------------------------
+def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, effect=None,
           participants: Sequence[int] = DEFAULT_PARTICIPANTS, studies: int = 2000,
-          alpha: float = 5.0, metrics="all", tests="all", level: float = 0.05, seed: int = 1,
-          null: bool = False, p_adjust: str | None = "none", pairs=None,
-          workers: int | None = None, scheduler: str | None = None, processes: bool = True,
-          cache: str | os.PathLike | None = None, chunk_size: int = 250,
-          pool_size: int = 200, timeout: float = 10.0,
-          progress: Callable[[int, int], None] | None = None) -> PowerResult:
-    """Monte Carlo power (or, with ``null=True``, size) of Friedman's and Conover's tests.
+          max_studies: int | None = None, alpha: float = 5.0, metrics="all", tests="all",
+          level: float = 0.05, seed: int = 1, null: bool = False,
+          p_adjust: str | None = "none", pairs=None, source_uncertainty: str | None = None,
+          method: str = "auto", workers: int | None = None, scheduler: str | None = None,
+          processes: bool = True, cache: str | os.PathLike | None = None,
+          chunk_size: int = 250, pool_size: int = 200, timeout: float = 10.0,
+          progress: Callable[[int, int], None] | None = None,
+          log: Callable[[str], None] | None = None) -> PowerResult:
+    """Power (or, with ``null=True``, size) of Friedman's and Conover's tests.
 
     Parameters
     ----------
@@ -397,12 +1048,18 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
         A real study to resample: each simulated study of ``n`` participants draws ``n``
         whole blocks (participants, all conditions) with replacement.
     pool : str or path, optional
-        Simulated participant pool (``experienced``, ``impaired`` or a pool file) instead of
-        ``trials``; see the module notes.
+        Simulated participant pool (``experienced``, ``impaired`` or a pool file): one pool
+        of ``pool_size`` participants is simulated once and resampled.
+    effect : Effect, dict or str, optional
+        An assumed effect instead of data (see :class:`Effect`).
     participants : sequence of int
-        Sample sizes (each >= 2).
+        Sample sizes (each in [2, :data:`MAX_PARTICIPANTS`]).
     studies : int
-        Studies simulated per sample size.
+        Monte Carlo studies per size in the first round (and the budget that decides
+        whether a size is enumerated exactly, ``method="auto"``).
+    max_studies : int, optional
+        Cap of the Monte Carlo rounds per size (default ``max(100000, studies)``; at most
+        :data:`MAX_STUDIES`). ``max_studies=studies`` turns the rounds off.
     alpha : float
         Seconds per collision in the score ``s = t + alpha c``.
     metrics : 'all' or some of 'score', 'time', 'collisions'
@@ -419,50 +1076,77 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
         Adjustment of Conover's p-values (``none, holm, bonferroni, fdr_bh, single-step``).
     pairs : sequence of 'A-B' or (A, B), optional
         Conover pairs to report (default every pair).
+    source_uncertainty : 'none' or 'bayesian-bootstrap', optional
+        How a resampled source stands for the population: ``bayesian-bootstrap`` (the
+        default for ``trials``) draws Dirichlet(1, ..., 1) weights over the source's
+        participants for every study, ``none`` (the default for ``pool``) resamples them
+        with equal weights. Not applicable to ``effect``.
+    method : 'auto', 'exact' or 'monte-carlo'
+        ``auto``: enumerate a size exactly when it has at most ``studies`` compositions;
+        ``exact`` for every size (up to :data:`MAX_COMPOSITIONS` compositions), or Monte
+        Carlo for every size.
     workers, scheduler, processes :
         ``workers=N`` runs the chunks on a local Dask cluster of N workers (separate
-        processes unless ``processes=False``); ``scheduler`` on an existing cluster.
+        processes unless ``processes=False``; more than the machine's cores are capped, with
+        a note); ``scheduler`` on an existing cluster (``tcp://HOST:PORT``).
     cache : path, optional
-        Folder of finished chunks: a sweep run again (or resumed) reuses them.
+        Folder of finished chunks: a sweep run again (or resumed) reuses the chunks that
+        verify.
     chunk_size : int
         Studies per chunk. Part of the random streams: the same seed and chunk size give the
         same numbers.
     pool_size : int
-        Participants simulated once for ``pool`` (studies resample them); 200 by default,
-        about a minute of simulation for the ``experienced`` pool on 2 cores and several for
-        ``impaired`` (its trials are long). Resampling a finite pool understates the spread
-        between participants of the population when the pool is small.
+        Participants simulated once for ``pool`` (at most :data:`MAX_POOL_SIZE`).
     timeout : float
         Seconds to wait for the Dask scheduler.
     progress : callable(done, total), optional
-        Called after each finished chunk.
+        Called after each finished chunk (``total``: the chunks planned so far).
+    log : callable(message), optional
+        Called once per size when it is finished, with a one-line summary.
 
     Returns
     -------
     PowerResult
+
+    Raises
+    ------
+    ParameterError
+        A parameter out of its range, or a sweep above the documented caps
+        (:data:`MAX_PARTICIPANTS`, :data:`MAX_STUDIES`, :data:`MAX_WORK`,
+        :data:`CHUNK_MEMORY`), refused before anything is allocated.
 
     Notes
     -----
     The chi-square and Iman-Davenport p-values are their asymptotic approximations; the
     exact p-value comes from each tie pattern's null distribution, built once and looked up
     (:func:`assistme_study.batch.exact_pvalues`, which names any Monte Carlo fallback). The
-    interval is Wilson's 95% score interval on the rejection count. The minimum n is the
-    smallest size tried whose estimated power reaches the target (``n_confident``: whose
-    interval's lower end does).
+    interval is Wilson's 95% score interval on the rejection count; it covers the Monte Carlo
+    error only. ``source_uncertainty`` covers how much the source's participants could
+    differ from the population's, under the assumption that they are a sample of it; neither
+    covers participants unlike any in the source.
+
+    References
+    ----------
+    Rubin, D. B. (1981). The Bayesian bootstrap. *The Annals of Statistics*, 9(1), 130-134.
 
     Examples
     --------
     >>> import assistme_study as am
-    >>> r = am.power("data/paper_trials_long.csv", participants=[4, 8], studies=200,
-    ...              metrics="collisions", tests="exact", seed=1)
-    >>> r.rows[["n", "test", "studies"]].to_numpy().tolist()
-    [[4, 'exact', 200], [8, 'exact', 200]]
+    >>> r = am.power("data/paper_trials_long.csv", participants=[4, 8], metrics="collisions",
+    ...              tests="exact", source_uncertainty="none")
+    >>> r.rows[["n", "method", "power"]].round(4).to_numpy().tolist()
+    [[4, 'exact', 0.0078], [8, 'exact', 0.3975]]
     """
     import pandas as pd
 
     sizes = _check_sizes(participants)
-    if isinstance(studies, bool) or not isinstance(studies, int | np.integer) or studies < 1:
-        raise ParameterError(f"studies must be a whole number >= 1, got {studies!r}")
+    studies = _check_studies(studies, "studies", sizes)
+    if max_studies is None:
+        max_studies = max(DEFAULT_MAX_STUDIES, studies)
+    max_studies = _check_studies(max_studies, "max_studies", sizes)
+    if max_studies < studies:
+        raise ParameterError(f"max_studies must be >= studies ({studies:,}), got "
+                             f"{max_studies:,}")
     a = check_alpha(alpha)
     try:
         lvl = float(level)
@@ -473,160 +1157,534 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None,
     mets = _parse_list(metrics, METRIC_NAMES, "metrics")
     tsts = _parse_list(tests, TESTS, "tests")
     padj = _check_p_adjust(p_adjust)
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise ParameterError(f"chunk_size must be a whole number >= 1, got {chunk_size!r}")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
-                                or workers < 1):
-        raise ParameterError(f"workers must be a whole number >= 1, got {workers!r}")
-    if (workers is not None or scheduler) and not _dask_available():
-        raise ParameterError("workers/scheduler need Dask, which is not installed: "
-                             "pip install 'assistme_study[dask]'")
+    chunk_size = _check_count(chunk_size, "chunk_size", 1, MAX_STUDIES)
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ParameterError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = int(seed)
+    if method not in METHODS:
+        raise ParameterError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    notes: list[str] = []
+    if workers is not None:
+        workers = _check_count(workers, "workers", 1, 10**6)
+    if scheduler is not None:
+        scheduler = _check_scheduler(scheduler)
     if workers is not None and scheduler:
         raise ParameterError("give workers (a local Dask cluster) or scheduler (an existing "
                              "one), not both")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ParameterError(f"seed must be a non-negative integer, got {seed!r}")
-    if scheduler is not None and not (isinstance(scheduler, str) and re.fullmatch(
-            r"[a-z][a-z0-9+.-]*://\S+", scheduler)):
-        raise ParameterError(f"scheduler must be an address such as tcp://HOST:PORT, got "
-                             f"{scheduler!r}")
+    if (workers is not None or scheduler) and not _dask_available():
+        raise ParameterError("workers/scheduler need Dask, which is not installed: "
+                             "pip install 'assistme_study[dask]'")
+    if workers is not None and workers > _cores():
+        notes.append(f"workers: {workers:,} asked for, capped at this machine's "
+                     f"{_cores()} cores (more worker processes than cores only wait)")
+        workers = _cores()
     if isinstance(timeout, bool) or not isinstance(timeout, int | float) \
-            or not math.isfinite(timeout) or timeout <= 0:
-        raise ParameterError(f"timeout must be a number of seconds > 0, got {timeout!r}")
-    if (trials is None) == (pool is None):
-        raise ParameterError("give either trials (a real study to resample, --from FILES) or "
-                             "pool (simulated participants, --pool), not both or neither")
-    if isinstance(pool_size, bool) or not isinstance(pool_size, int) or pool_size < 2:
-        raise ParameterError(f"pool_size must be a whole number >= 2, got {pool_size!r}")
-    src = (_trials_source(trials) if pool is None
-           else _pool_source(pool, pool_size=pool_size, seed=seed))
+            or not math.isfinite(timeout) or not 0 < timeout <= 3600:
+        raise ParameterError(f"timeout must be a number of seconds in (0, 3600], got "
+                             f"{timeout!r}")
+    given = [name for name, v in (("trials", trials), ("pool", pool), ("effect", effect))
+             if v is not None]
+    if len(given) != 1:
+        raise ParameterError("give one source: trials (a real study to resample, --from "
+                             "FILES), pool (simulated participants, --pool) or effect (an "
+                             "assumed effect, --effect), got "
+                             + (", ".join(given) if given else "none"))
+    pool_size = _check_count(pool_size, "pool_size", 2, MAX_POOL_SIZE)
+    kind = "effect" if effect is not None else "resample"
+    if source_uncertainty is None:
+        source_uncertainty = "bayesian-bootstrap" if trials is not None else "none"
+    if source_uncertainty not in SOURCE_UNCERTAINTY:
+        raise ParameterError(f"source_uncertainty must be one of "
+                             f"{', '.join(SOURCE_UNCERTAINTY)}, got {source_uncertainty!r}")
+    if kind == "effect" and source_uncertainty != "none":
+        raise ParameterError("source_uncertainty: an assumed effect has no source sample to "
+                             "be uncertain about (give none)")
+    if kind == "effect" and method == "exact":
+        raise ParameterError("method: exact enumerates the compositions of a finite source "
+                             "(trials or pool); an assumed effect is simulated (auto or "
+                             "monte-carlo)")
+    adaptive = not null and max_studies > studies
+    if pool is not None:  # the caps at the least k and B, before a pool is simulated
+        _check_budget(sizes, 2, studies, max_studies, chunk_size, len(mets), 2, least=True)
+
+    if kind == "effect":
+        src = _effect_source(effect)
+    elif pool is None:
+        src = _trials_source(trials)
+    else:
+        src = _pool_source(pool, pool_size=pool_size, seed=seed)
+    k = len(src.conditions)
+    B = src.blocks.shape[0] if src.blocks is not None else 0
+    _check_budget(sizes, k, studies, max_studies, chunk_size, len(mets), B)
     pr = _check_pairs(pairs, src.conditions)
     spec = {"seed": seed, "null": bool(null), "level": lvl, "alpha": a, "metrics": list(mets),
-            "tests": list(tsts), "p_adjust": padj, "pairs": [list(p) for p in pr]}
-    spec["pairs"] = [tuple(p) for p in spec["pairs"]]
-
-    all_chunks = list(_chunks(sizes, studies, chunk_size))
-    results: dict[tuple, dict] = {}
-    key = None
-    if cache is not None:
-        cache = os.fspath(cache)
-        if os.path.exists(cache) and not os.path.isdir(cache):
-            raise ParameterError(f"cache: {cache} exists and is not a folder")
-        key = hashlib.sha256(json.dumps({"v": _CACHE_VERSION, "source": src.fingerprint,
-                                         **spec}, sort_keys=True, default=list).encode()
-                             ).hexdigest()[:16]
-        for n, c, m in all_chunks:
-            got = _cache_read(cache, key, n, c, m)
-            if got is not None:
-                results[(n, c, m)] = got
-    todo = [ch for ch in all_chunks if ch not in results]
-    total = len(all_chunks)
-
-    def done_cb(ch, res):
-        results[ch] = res
-        if cache is not None:
-            _cache_write(cache, key, *ch, res)
-        if progress is not None:
-            progress(len(results), total)
-
-    if progress is not None and results:
-        progress(len(results), total)
-    if workers is None and not scheduler:
-        engine = "local (in-process)"
-        _run_local(todo, spec, src.blocks, done_cb)
-    else:
-        engine = (f"dask ({scheduler})" if scheduler else
-                  f"dask LocalCluster ({workers} worker{'s' if workers > 1 else ''})")
-        if todo:
-            _run_dask(todo, spec, src.blocks, done_cb, workers=workers, scheduler=scheduler,
-                      processes=processes, timeout=timeout)
-
+            "tests": list(tsts), "p_adjust": padj, "pairs": [tuple(p) for p in pr],
+            "kind": kind, "source_uncertainty": source_uncertainty}
+    data = src.effect if kind == "effect" else src.blocks
     cols = _columns(tsts, pr)
-    rows, exact_method = [], {}
+
+    # which sizes and metrics are enumerated exactly
+    plan: dict[tuple[int, str], tuple[str, int | None]] = {}
     for n in sizes:
-        mine = [results[ch] for ch in all_chunks if ch[0] == n]
-        counts = np.sum([np.asarray(r["counts"], dtype=np.int64) for r in mine], axis=0)
-        meths = {r["exact_method"] for r in mine if r["exact_method"]}
-        if meths:
-            exact_method[n] = "exact" if meths == {"exact"} else sorted(meths - {"exact"})[0]
-        for mi, metric in enumerate(mets):
+        for metric in mets:
+            comps = _plan_exact(spec, src.blocks, n, metric)
+            if comps is None or method == "monte-carlo":
+                plan[(n, metric)] = ("monte-carlo", comps)
+            elif method == "exact":
+                if comps > MAX_COMPOSITIONS:
+                    raise ParameterError(
+                        f"method: exact at n = {n} ({metric}) has {comps:,} compositions, "
+                        f"above the cap of {MAX_COMPOSITIONS:,} (use auto or monte-carlo)")
+                plan[(n, metric)] = ("exact", comps)
+            else:
+                plan[(n, metric)] = ("exact" if comps <= studies else "monte-carlo", comps)
+
+    cache_dir, base_key = None, None
+    if cache is not None:
+        cache_dir = os.fspath(cache)
+        if os.path.lexists(cache_dir) and not os.path.isdir(cache_dir):
+            raise ParameterError(f"cache: {cache_dir} exists and is not a folder")
+        base_key = hashlib.sha256(json.dumps(
+            {"v": _CACHE_VERSION, "source": src.fingerprint,
+             **{key: v for key, v in spec.items() if key != "metrics"}},
+            sort_keys=True, default=list).encode()).hexdigest()
+    engine = (_Local() if workers is None and not scheduler else
+              _Dask(workers=workers, scheduler=scheduler, processes=processes,
+                    timeout=timeout))
+
+    # per size: exact results, then the Monte Carlo rounds
+    exact_res: dict[tuple[int, str], dict] = {}
+    mc_counts: dict[int, np.ndarray] = {}
+    mc_done: dict[int, int] = {}
+    exact_method: dict[int, str] = {}
+    undecided: dict[int, bool] = {}
+    bad_chunks = [0]
+    progress_state = {"done": 0, "total": 0}
+    targets = _round_targets(studies, max_studies, adaptive)
+
+    def size_metrics(n):
+        return [m_ for m_ in mets if plan[(n, m_)][0] == "monte-carlo"]
+
+    def chunk_spec(n):
+        return {**spec, "metrics": size_metrics(n)}
+
+    def summary(n):
+        parts = []
+        ex = [m_ for m_ in mets if plan[(n, m_)][0] == "exact"]
+        if ex:
+            comps = ", ".join(f"{plan[(n, m_)][1]:,}" for m_ in ex)
+            parts.append(f"exact for {', '.join(ex)} ({comps} compositions)")
+        mc = size_metrics(n)
+        if mc:
+            state = (" (undecided at the cap)" if undecided.get(n) else "")
+            parts.append(f"{mc_done[n]:,} Monte Carlo studies for {', '.join(mc)}{state}")
+        return f"power: n = {n}: " + "; ".join(parts)
+
+    def do_exact(n):
+        for metric in mets:
+            if plan[(n, metric)][0] == "exact":
+                res = _exact_counts(spec, src.blocks, n, metric)
+                exact_res[(n, metric)] = res
+                if res["exact_method"]:
+                    _merge_method(exact_method, n, res["exact_method"])
+
+    # the rounds: state per open size
+    state = {n: {"round": 0, "chunk": 0} for n in sizes if size_metrics(n)}
+
+    def plan_round(n):
+        st = state[n]
+        target = targets[st["round"]]
+        chunks = _chunks_between(n, st["chunk"], mc_done.get(n, 0), target, chunk_size)
+        st["chunk"] += len(chunks)
+        st["round"] += 1
+        progress_state["total"] += len(chunks)
+        return chunks
+
+    def record(n, c, m, res):
+        arr = np.asarray(res["counts"], dtype=np.int64)
+        mc_counts[n] = arr if n not in mc_counts else mc_counts[n] + arr
+        mc_done[n] = mc_done.get(n, 0) + m
+        if res["exact_method"]:
+            _merge_method(exact_method, n, res["exact_method"])
+        progress_state["done"] += 1
+        if progress is not None:
+            progress(progress_state["done"], progress_state["total"])
+
+    def run_rounds(open_sizes):
+        engine_started = [False]
+        try:
+            while open_sizes:
+                tasks, planned = [], {}
+                for n in open_sizes:
+                    for ch in plan_round(n):
+                        planned[ch] = n
+                cached = {}
+                if cache_dir is not None:
+                    for ch in planned:
+                        got, status = _cache_read(cache_dir, base_key, *ch,
+                                                  chunk_spec(ch[0])["metrics"], len(cols))
+                        if got is not None:
+                            cached[ch] = got
+                        elif status == "bad":
+                            bad_chunks[0] += 1
+                for ch in sorted(planned):
+                    if ch in cached:
+                        record(*ch, cached[ch])
+                    else:
+                        tasks.append((chunk_spec(ch[0]), ch))
+                if tasks:
+                    if not engine_started[0]:
+                        engine.start(data)
+                        engine_started[0] = True
+                    def done_cb(ch, res):
+                        if cache_dir is not None:
+                            _cache_write(cache_dir, base_key, *ch,
+                                         chunk_spec(ch[0])["metrics"], res)
+                        record(*ch, res)
+
+                    engine.run(tasks, done_cb)
+                still = []
+                for n in open_sizes:
+                    done = mc_done[n]
+                    if (state[n]["round"] < len(targets) and done < max_studies
+                            and not _decided(mc_counts[n], done)):
+                        still.append(n)
+                    else:
+                        undecided[n] = adaptive and not _decided(mc_counts[n], done)
+                        if n in done_exact:
+                            _log(n)
+                open_sizes = still
+        finally:
+            if engine_started[0]:
+                engine.close()
+
+    done_exact: set[int] = set()
+
+    def _log(n):
+        if log is not None:
+            log(summary(n))
+
+    if isinstance(engine, _Local):
+        for n in sizes:
+            do_exact(n)
+            done_exact.add(n)
+            if n in state:
+                run_rounds([n])
+            else:
+                _log(n)
+    else:
+        for n in sizes:
+            do_exact(n)
+            done_exact.add(n)
+            if n not in state:
+                _log(n)
+        run_rounds([n for n in sizes if n in state])
+
+    # rows
+    rows = []
+    for n in sizes:
+        mc = size_metrics(n)
+        for metric in mets:
+            kind_m, comps = plan[(n, metric)]
             for ci, (test, pair) in enumerate(cols):
-                rows.append({"n": n, "metric": metric, "test": test, "pair": pair,
-                             "studies": studies, "rejections": int(counts[mi, ci])})
+                base = {"n": n, "metric": metric, "test": test, "pair": pair,
+                        "method": kind_m}
+                if kind_m == "exact":
+                    pw_, pe_, dr_ = (float(x) for x in exact_res[(n, metric)]["probs"][ci])
+                    rows.append({**base, "studies": None, "rejections": None, "power": pw_,
+                                 "ci_low": pw_, "ci_high": pw_, "degenerate": None,
+                                 "degenerate_rate": dr_, "power_excluding_degenerate": pe_,
+                                 "ci_low_excluding_degenerate": pe_,
+                                 "ci_high_excluding_degenerate": pe_, "compositions": comps})
+                else:
+                    rej, rej_nd, deg = (int(x) for x in mc_counts[n][mc.index(metric), ci])
+                    N = mc_done[n]
+                    lo, hi = wilson_interval(rej, N)
+                    lo2, hi2 = wilson_interval(rej_nd, N)
+                    rows.append({**base, "studies": N, "rejections": rej, "power": rej / N,
+                                 "ci_low": float(lo), "ci_high": float(hi), "degenerate": deg,
+                                 "degenerate_rate": deg / N,
+                                 "power_excluding_degenerate": rej_nd / N,
+                                 "ci_low_excluding_degenerate": float(lo2),
+                                 "ci_high_excluding_degenerate": float(hi2),
+                                 "compositions": None})
     frame = pd.DataFrame(rows)
-    lo, hi = wilson_interval(frame["rejections"].to_numpy(), frame["studies"].to_numpy())
-    frame["power"] = frame["rejections"] / frame["studies"]
-    frame["ci_low"], frame["ci_high"] = lo, hi
+    for col in ("studies", "rejections", "degenerate", "compositions"):
+        frame[col] = frame[col].astype("Int64")
+    min_frame = _min_n_frame(frame, sizes)
+    notes += _notes(src, mets, a, exact_method, null, source_uncertainty, frame, plan,
+                    undecided, max_studies, studies, adaptive)
+    if bad_chunks[0]:
+        notes.append(f"cache: {bad_chunks[0]} chunk{'s' if bad_chunks[0] != 1 else ''} in "
+                     f"{cache_dir} did not verify (edited, corrupt or of other parameters) "
+                     f"and {'were' if bad_chunks[0] != 1 else 'was'} recomputed")
+    return PowerResult(rows=frame, min_n=min_frame, level=lvl, alpha=a, tests=tsts,
+                       metrics=mets, participants=sizes, studies=studies, seed=seed,
+                       engine=engine.label, null=bool(null), p_adjust=padj, source=src.label,
+                       conditions=src.conditions, exact_method=exact_method,
+                       notes=tuple(notes), source_uncertainty=source_uncertainty,
+                       max_studies=max_studies,
+                       effect=_effect_doc(src.effect) if src.effect is not None else None)
+
+
+def _merge_method(store: dict, n: int, method: str) -> None:
+    """Keep, per size, the exact test's method: ``exact`` unless some chunk fell back to Monte
+    Carlo permutations (then the first such description in sorted order: independent of the
+    order in which chunks finish)."""
+    old = store.get(n)
+    if old is None or old == "exact" or (method != "exact" and method < old):
+        store[n] = method
+
+
+# --------------------------------------------------------------------------------------------
+# the smallest n, and how sure it is
+# --------------------------------------------------------------------------------------------
+def _state(row, target: float) -> str:
+    """``above`` / ``below`` / ``undecided``: where the power (excluding degenerate studies)
+    lies relative to ``target``."""
+    if row["method"] == "exact":
+        return "above" if row["power_excluding_degenerate"] >= target - 1e-12 else "below"
+    if row["ci_low_excluding_degenerate"] >= target:
+        return "above"
+    if row["ci_high_excluding_degenerate"] < target:
+        return "below"
+    return "undecided"
+
+
+def _min_n_frame(frame, sizes) -> pd.DataFrame:
+    import pandas as pd
+
     mins = []
     for (metric, test, pair), g in frame.groupby(["metric", "test", "pair"], sort=False):
         g = g.sort_values("n")
+        recs = g.to_dict(orient="records")
         for target in TARGETS:
-            hit = g.loc[g["power"] >= target, "n"]
-            sure = g.loc[g["ci_low"] >= target, "n"]
-            mins.append({"metric": metric, "test": test, "pair": pair, "target": target,
-                         "n": int(hit.iloc[0]) if len(hit) else None,
-                         "n_confident": int(sure.iloc[0]) if len(sure) else None})
-    min_frame = pd.DataFrame(mins, columns=["metric", "test", "pair", "target", "n",
-                                            "n_confident"])
-    for col in ("n", "n_confident"):
-        min_frame[col] = min_frame[col].astype("Int64")
-    notes = _notes(src, mets, a, exact_method, null)
-    return PowerResult(rows=frame, min_n=min_frame, level=lvl, alpha=a, tests=tsts,
-                       metrics=mets, participants=sizes, studies=studies, seed=seed,
-                       engine=engine, null=bool(null), p_adjust=padj, source=src.label,
-                       conditions=src.conditions, exact_method=exact_method,
-                       notes=tuple(notes))
-
-
-def _notes(src: _Source, metrics, alpha, exact_method, null) -> list[str]:
-    """Sentences that hold for these inputs (each printed only when its condition does)."""
-    from . import batch
-
-    out = []
-    if not null:
-        for metric in metrics:
-            v = {"time": src.blocks[..., 0], "collisions": src.blocks[..., 1]}.get(
-                metric, src.blocks[..., 0] + alpha * src.blocks[..., 1])
-            f = batch.friedman_batch(v[None], exact=False)
-            if bool(f["perfect"][0]):
-                out.append(f"{metric}: every participant of the source ranks the conditions "
-                           f"identically, so every resampled study does too; its power is "
-                           f"that of a population without disagreement between participants "
-                           f"(an optimistic bound)")
-            elif bool(f["all_tied"][0]):
-                out.append(f"{metric}: every source block is tied; no test can reject")
-    mc = {n: m for n, m in exact_method.items() if m != "exact"}
-    if mc:
-        out.append("exact test: " + "; ".join(f"n = {n}: {m}" for n, m in mc.items()))
-    if src.blocks.shape[0] < 10 and src.label.startswith("resampled"):
-        out.append(f"the source has {src.blocks.shape[0]} participants: resampled studies "
-                   f"repeat them, so the estimates describe a population of exactly these "
-                   f"participants")
+            states = [_state(r, target) for r in recs]
+            i = next((j for j, s_ in enumerate(states) if s_ != "below"), None)
+            n = n_high = studies = None
+            if i is None:
+                bound = "not_reached"
+            elif states[i] == "above":
+                bound = "at_most" if i == 0 else "exact"
+                n = int(recs[i]["n"])
+            else:
+                bound = "undecided"
+                n = int(recs[i]["n"])
+                studies = int(recs[i]["studies"])
+                j = next((j for j in range(i + 1, len(states)) if states[j] == "above"), None)
+                n_high = int(recs[j]["n"]) if j is not None else None
+            entry = {"metric": metric, "test": test, "pair": pair, "target": target,
+                     "n": n, "bound": bound, "n_high": n_high}
+            entry["text"] = format_min_n(entry, sizes, studies)
+            mins.append(entry)
+    out = pd.DataFrame(mins, columns=["metric", "test", "pair", "target", "n", "bound",
+                                      "n_high", "text"])
+    for col in ("n", "n_high"):
+        out[col] = out[col].astype("Int64")
     return out
 
 
+_SUP = str.maketrans("0123456789", "⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _studies_text(n: int) -> str:
+    """``10⁵`` for a power of ten (from 1000), else ``12,000``."""
+    e = round(math.log10(n)) if n > 0 else 0
+    if n >= 1000 and 10**e == n:
+        return "10" + str(e).translate(_SUP)
+    return f"{n:,}"
+
+
+def format_min_n(entry: dict, sizes: Sequence[int], studies: int | None = None) -> str:
+    """The smallest n of one ``min_n`` entry in words.
+
+    ``exact``: ``"12"``; ``at_most``: ``"≤ 4"`` (reached at the smallest size tried);
+    ``not_reached``: ``"not reached within 4–32"``; ``undecided``: ``"between 12 and 16
+    (undecided at 10⁵ studies)"``, or ``"12 or more (undecided at 10⁵ studies; not surely
+    reached within 4–32)"`` when no larger size surely reaches it.
+
+    Examples
+    --------
+    >>> format_min_n({"bound": "at_most", "n": 4}, [4, 8])
+    '≤ 4'
+    >>> format_min_n({"bound": "undecided", "n": 12, "n_high": 16}, [4, 12, 16], 100000)
+    'between 12 and 16 (undecided at 10⁵ studies)'
+    """
+    span = f"within {min(sizes)}–{max(sizes)}" if len(sizes) > 1 else f"at n = {sizes[0]}"
+    bound = entry["bound"]
+    if bound == "exact":
+        return str(int(entry["n"]))
+    if bound == "at_most":
+        return f"≤ {int(entry['n'])}"
+    if bound == "not_reached":
+        return f"not reached {span}"
+    at = f"undecided at {_studies_text(studies)} studies" if studies else "undecided"
+    high = entry.get("n_high")
+    if high is not None and not (isinstance(high, float) and math.isnan(high)) \
+            and high is not getattr(__import__("pandas"), "NA", None):
+        return f"between {int(entry['n'])} and {int(high)} ({at})"
+    return f"{int(entry['n'])} or more ({at}; not surely reached {span})"
+
+
 # --------------------------------------------------------------------------------------------
-# chunk cache
+# notes: sentences that hold for these inputs (each printed only when its condition does)
 # --------------------------------------------------------------------------------------------
+def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame, plan,
+           undecided, max_studies, studies, adaptive) -> list[str]:
+    from . import batch
+
+    out = []
+    if src.blocks is not None and not null:
+        for metric in metrics:
+            v = _metric_values(src.blocks, metric, alpha)
+            f = batch.friedman_batch(v[None], exact=False)
+            if bool(f["perfect"][0]):
+                out.append(f"{metric}: every participant of the source ranks the conditions "
+                           f"identically, so every resampled study does too; the power "
+                           f"describes a population in which nobody ranks them otherwise")
+            elif bool(f["all_tied"][0]):
+                out.append(f"{metric}: every source block is tied; no test can reject")
+    if src.kind == "effect":
+        e = src.effect
+        shape = (f"means scaled by {e['scale']:.4g} so that " if e["scale"] != 1.0 else "")
+        out.append(f"effect: {shape}the population Kendall's W of the times is "
+                   f"{e['kendall_w']:.3f} (expected ranks within a participant; the sample "
+                   f"W of a small study is larger on average); collisions are independent of "
+                   f"the times")
+    elif uncertainty == "bayesian-bootstrap":
+        B = src.blocks.shape[0]
+        out.append(f"source uncertainty (Bayesian bootstrap): every simulated study first "
+                   f"draws random Dirichlet(1, ..., 1) weights over the source's {B} "
+                   f"participants, so the power averages over populations these {B} could "
+                   f"have come from; this treats the {B} observed participants as a sample "
+                   f"of the population and does not cover participants unlike them")
+    else:
+        B = src.blocks.shape[0]
+        what = "real" if src.real else "simulated"
+        out.append(f"source uncertainty: none; studies resample the {B} {what} participants "
+                   f"with equal weights, as if they were the population, so the intervals "
+                   f"cover Monte Carlo error only")
+    deg = frame[(frame["degenerate_rate"] > 0) & frame["test"].isin(["iman-davenport",
+                                                                      "conover"])]
+    for metric, g in deg.groupby("metric", sort=False):
+        by_n = g.groupby("n", sort=True)["degenerate_rate"].max()
+        where = ", ".join(f"{_pct(r)} at n = {n}" for n, r in by_n.items() if r > 0)
+        out.append(f"{metric}: in {where} of the studies every participant ranks the "
+                   f"conditions alike (zero rank variance): the Iman-Davenport F and "
+                   f"Conover's t are infinite there (p = 0 from the zero variance, not from "
+                   f"evidence); power_excluding_degenerate counts them as no rejection and "
+                   f"is what the smallest n uses")
+    ex = sorted({n for (n, m_), (kind, _) in plan.items() if kind == "exact"})
+    mc = sorted({n for (n, m_), (kind, _) in plan.items() if kind == "monte-carlo"})
+    if ex and src.blocks is not None:
+        out.append(f"exact enumeration of every composition of the study (no Monte Carlo "
+                   f"error) at n = {', '.join(map(str, ex))}"
+                   + (f"; Monte Carlo at n = {', '.join(map(str, mc))}" if mc else ""))
+    if adaptive and mc:
+        grown = sorted(n for n in mc if frame.loc[(frame.n == n) & (frame.method ==
+                                                  "monte-carlo"), "studies"].max() > studies)
+        if grown:
+            out.append(f"Monte Carlo studies were added (in seeded rounds, up to "
+                       f"{max_studies:,}) until every interval lay on one side of 80% and "
+                       f"90%, at n = {', '.join(map(str, grown))}")
+        und = sorted(n for n, u in undecided.items() if u)
+        if und:
+            out.append(f"at n = {', '.join(map(str, und))} some interval still contains a "
+                       f"target after {max_studies:,} studies (undecided)")
+    mcx = {n: m_ for n, m_ in exact_method.items() if m_ != "exact"}
+    if mcx:
+        out.append("exact test: " + "; ".join(f"n = {n}: {m_}" for n, m_ in mcx.items()))
+    return out
+
+
+def _pct(r: float) -> str:
+    """A share as a percentage with two significant digits (``5.2%``, ``0.0031%``)."""
+    return f"{100 * r:.2g}%" if r < 0.1 else f"{100 * r:.1f}%"
+
+
+# --------------------------------------------------------------------------------------------
+# chunk cache: every chunk records the hash of its parameters and a checksum of its content
+# --------------------------------------------------------------------------------------------
+def _chunk_params(base_key: str, n: int, c: int, m: int, metrics) -> str:
+    return hashlib.sha256(json.dumps({"base": base_key, "n": n, "chunk": c, "m": m,
+                                      "metrics": list(metrics)}, sort_keys=True).encode()
+                          ).hexdigest()
+
+
+def _checksum(params: str, counts, method: str) -> str:
+    body = json.dumps({"params": params, "counts": counts, "exact_method": method},
+                      sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(body.encode()).hexdigest()
+
+
 def _cache_path(cache: str, key: str, n: int, c: int, m: int) -> str:
-    return os.path.join(cache, f"power-{key}-n{n}-c{c}-m{m}.json")
+    return os.path.join(cache, f"power-{key[:16]}-n{n}-c{c}-m{m}.json")
 
 
-def _cache_read(cache, key, n, c, m):
+def _valid_counts(counts, n_metrics: int, n_cols: int, m: int) -> bool:
+    if not isinstance(counts, list) or len(counts) != n_metrics:
+        return False
+    for row in counts:
+        if not isinstance(row, list) or len(row) != n_cols:
+            return False
+        for cell in row:
+            if not isinstance(cell, list) or len(cell) != 3:
+                return False
+            if any(type(x) is not int or not 0 <= x <= m for x in cell):
+                return False
+            rej, rej_nd, deg = cell
+            if rej_nd > rej or rej - rej_nd > deg:
+                return False
+    return True
+
+
+def _no_constants(name):
+    raise ValueError(f"{name} is not a count")
+
+
+def _cache_read(cache, key, n, c, m, metrics, n_cols):
+    """``(result, status)``: status ``missing`` (no file), ``ok`` or ``bad`` (present but it
+    does not verify; never raises)."""
+    path = _cache_path(cache, key, n, c, m)
     try:
-        with open(_cache_path(cache, key, n, c, m), encoding="utf-8") as fh:
-            doc = json.load(fh)
-    except (OSError, ValueError):
-        return None
-    if not isinstance(doc, dict) or "counts" not in doc or "exact_method" not in doc:
-        return None
-    return {"counts": doc["counts"], "exact_method": doc["exact_method"]}
+        flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0)
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        return None, "missing"
+    except OSError:
+        return None, "bad"
+    try:
+        with os.fdopen(fd, "rb") as fh:
+            import stat
+
+            if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+                return None, "bad"
+            raw = fh.read(_CHUNK_MAX_BYTES + 1)
+        if len(raw) > _CHUNK_MAX_BYTES:
+            return None, "bad"
+        doc = json.loads(raw.decode("utf-8"), parse_constant=_no_constants)
+    except (OSError, ValueError, RecursionError, UnicodeDecodeError):
+        return None, "bad"
+    params = _chunk_params(key, n, c, m, metrics)
+    if (not isinstance(doc, dict) or doc.get("format") != _CHUNK_FORMAT
+            or doc.get("params") != params or not isinstance(doc.get("exact_method"), str)
+            or len(doc["exact_method"]) > 500
+            or not _valid_counts(doc.get("counts"), len(metrics), n_cols, m)
+            or doc.get("checksum") != _checksum(params, doc["counts"], doc["exact_method"])):
+        return None, "bad"
+    return {"counts": doc["counts"], "exact_method": doc["exact_method"]}, "ok"
 
 
-def _cache_write(cache, key, n, c, m, res) -> None:
+def _cache_write(cache, key, n, c, m, metrics, res) -> None:
     from ._io import write_text
 
-    write_text(_cache_path(cache, key, n, c, m), json.dumps(res) + "\n")
+    params = _chunk_params(key, n, c, m, metrics)
+    doc = {"format": _CHUNK_FORMAT, "params": params, "n": n, "chunk": c, "studies": m,
+           "metrics": list(metrics), "counts": res["counts"],
+           "exact_method": res["exact_method"],
+           "checksum": _checksum(params, res["counts"], res["exact_method"])}
+    os.makedirs(cache, exist_ok=True)
+    write_text(_cache_path(cache, key, n, c, m), json.dumps(doc) + "\n")
 
 
 # --------------------------------------------------------------------------------------------
@@ -634,29 +1692,34 @@ def _cache_write(cache, key, n, c, m, res) -> None:
 # --------------------------------------------------------------------------------------------
 def format_text(res: PowerResult) -> str:
     """Plain-text tables of a :class:`PowerResult` (the CLI's ``--format text``)."""
-    import pandas as pd
-
     what = "size (rejection rate under H0)" if res.null else "power"
-    lines = [f"Monte Carlo {what}: {res.source}; conditions {', '.join(res.conditions)}",
-             f"{res.studies} studies per n; level {res.level:g}; alpha {res.alpha:g} s per "
-             f"collision; p_adjust {res.p_adjust}; seed {res.seed}; engine {res.engine}", ""]
-    head = f"{'metric':<11} {'test':<15} {'pair':<10} {'n':>4} {'rejections':>10} " \
-           f"{what.split()[0]:>6}  95% CI (Wilson)"
+    cap = (f"; rounds up to {res.max_studies:,} studies" if res.max_studies > res.studies
+           and not res.null else "")
+    lines = [f"{what[0].upper()}{what[1:]}: {res.source}; conditions "
+             f"{', '.join(res.conditions)}",
+             f"{res.studies:,} Monte Carlo studies per n{cap}; level {res.level:g}; alpha "
+             f"{res.alpha:g} s per collision; p_adjust {res.p_adjust}; source uncertainty "
+             f"{res.source_uncertainty}; seed {res.seed}; engine {res.engine}", ""]
+    head = (f"{'metric':<11} {'test':<15} {'pair':<10} {'n':>4} {'method':<11} "
+            f"{'studies':>8} {what.split()[0]:>6}  {'95% CI (Wilson)':<16} "
+            f"{'degenerate':>10} {'excl. deg.':>10}")
     lines += [head, "-" * len(head)]
     for r in res.rows.itertuples(index=False):
-        lines.append(f"{r.metric:<11} {r.test:<15} {r.pair:<10} {r.n:>4} {r.rejections:>10} "
-                     f"{r.power:>6.3f}  [{r.ci_low:.3f}, {r.ci_high:.3f}]")
+        exact = r.method == "exact"
+        studies = "-" if exact else f"{int(r.studies):,}"
+        ci = "(exact)" if exact else f"[{r.ci_low:.3f}, {r.ci_high:.3f}]"
+        deg = f"{r.degenerate_rate:.1%}" if r.test in ("iman-davenport", "conover") else "-"
+        excl = (f"{r.power_excluding_degenerate:.3f}"
+                if r.test in ("iman-davenport", "conover") else "-")
+        lines.append(f"{r.metric:<11} {r.test:<15} {r.pair:<10} {r.n:>4} {r.method:<11} "
+                     f"{studies:>8} {r.power:>6.3f}  {ci:<16} {deg:>10} {excl:>10}")
     if not res.null:
-        lines += ["", "Smallest n reaching the target power (point estimate):"]
+        lines += ["", "Smallest n reaching the target power (degenerate studies counted as "
+                      "no rejection):"]
         for (metric, test, pair), g in res.min_n.groupby(["metric", "test", "pair"],
                                                          sort=False):
-            parts = []
-            for t, n, sure in zip(g["target"], g["n"], g["n_confident"], strict=True):
-                got = "not reached within the sizes tried" if pd.isna(n) else str(int(n))
-                if not pd.isna(n) and (pd.isna(sure) or int(sure) != int(n)):
-                    got += (" (interval above the target: not within the sizes tried)"
-                            if pd.isna(sure) else f" (interval above the target: {int(sure)})")
-                parts.append(f"{t:.0%}: {got}")
+            parts = [f"{t:.0%}: {text}" for t, text in zip(g["target"], g["text"],
+                                                           strict=True)]
             label = f"{metric} {test}" + (f" {pair}" if pair else "")
             lines.append(f"  {label}: " + "; ".join(parts))
     for note in res.notes:

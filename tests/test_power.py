@@ -50,21 +50,35 @@ def long_of(x, conds):
                          "y": x.ravel()})
 
 
-@pytest.mark.parametrize("null", [False, True])
-def test_counts_equal_study_by_study_recomputation(null):
+def documented_indices(rng, B, m, n, uncertainty):
+    """The module's documented draws of the blocks of m studies of n."""
+    if uncertainty == "none":
+        return rng.integers(0, B, size=(m, n))
+    w = rng.dirichlet(np.ones(B), size=m)
+    u = rng.random((m, n))
+    cw = np.cumsum(w, axis=1)
+    return np.array([[min(int(np.sum(cw[s] <= u[s, i])), B - 1) for i in range(n)]
+                     for s in range(m)])
+
+
+@pytest.mark.parametrize(("null", "uncertainty"), [(False, "none"), (True, "none"),
+                                                   (False, "bayesian-bootstrap")])
+def test_counts_equal_study_by_study_recomputation(null, uncertainty):
     # the documented streams: SeedSequence(seed, spawn_key=(n, chunk, null)), then
-    # integers(0, B, (m, n)) for the blocks and, under H0, argsort(random((m, n, k)))
+    # integers(0, B, (m, n)) for the blocks (or Dirichlet weights and uniforms) and, under
+    # H0, argsort(random((m, n, k)))
     blocks = synthetic(12)
     trials = frame_from_blocks(blocks)
     n, studies, chunk, seed, level = 5, 10, 6, 7, 0.1
     res = pw.power(trials, participants=[n], studies=studies, chunk_size=chunk, seed=seed,
-                   level=level, null=null, p_adjust="holm", alpha=5)
+                   level=level, null=null, p_adjust="holm", alpha=5, method="monte-carlo",
+                   max_studies=studies, source_uncertainty=uncertainty)
     conds = ["NA", "RB", "ASC"]
     expect = {}
     for c in range(2):
         m = min(chunk, studies - c * chunk)
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(n, c, int(null))))
-        idx = rng.integers(0, len(blocks), size=(m, n))
+        idx = documented_indices(rng, len(blocks), m, n, uncertainty)
         order = np.argsort(rng.random((m, n, 3)), axis=-1) if null else None
         for s in range(m):
             x = blocks[idx[s]]
@@ -96,7 +110,7 @@ def test_chi2_size_at_n4_matches_exact_enumeration():
     size = hits / 6**4                                       # 0.0694, not 0.05
     trials = frame_from_blocks(synthetic(40, seed=3))
     res = pw.power(trials, participants=[4], studies=4000, null=True, metrics="time",
-                   tests="chi2,exact", seed=2)
+                   tests="chi2,exact", seed=2, method="monte-carlo")
     row = res.rows.set_index("test").loc["chi2"]
     assert row.ci_low <= size <= row.ci_high
     assert size > 0.06                                     # the approximation is liberal
@@ -104,42 +118,61 @@ def test_chi2_size_at_n4_matches_exact_enumeration():
     assert ex.ci_low <= 0.05                               # exact test keeps its level
 
 
-def test_power_monotone_effect_and_min_n():
+def test_power_monotone_effect_and_min_n_is_decided():
     blocks = synthetic(60, seed=1)
     blocks[:, 1, 0] += 15                                   # RB much slower: a real effect
     res = pw.power(frame_from_blocks(blocks), participants=[4, 8, 16], studies=300,
-                   metrics="time", tests="chi2", seed=1)
+                   max_studies=4800, metrics="time", tests="chi2", seed=1, method="monte-carlo")
     p = res.rows["power"].to_numpy()
+    assert (res.rows["method"] == "monte-carlo").all()
     assert p[0] < p[-1] and p[-1] > 0.95
     for r in res.min_n.itertuples():
-        reached = res.rows.loc[res.rows["power"] >= r.target, "n"]
-        assert (pd.isna(r.n) and reached.empty) or r.n == reached.min()
-        sure = res.rows.loc[res.rows["ci_low"] >= r.target, "n"]
-        assert (pd.isna(r.n_confident) and sure.empty) or r.n_confident == sure.min()
+        rows = res.rows.sort_values("n")
+        above = rows.loc[rows["ci_low"] >= r.target, "n"]
+        below = rows.loc[rows["ci_high"] < r.target, "n"]
+        # every size lies on one side of the target unless the cap was reached
+        for row in rows.itertuples():
+            straddles = row.ci_low < r.target <= row.ci_high
+            assert not straddles or row.studies == 4800
+        if r.bound in ("exact", "at_most"):
+            assert r.n == above.min() and set(rows.n[rows.n < r.n]) <= set(below)
+            assert (r.bound == "at_most") == (r.n == 4)
+        elif r.bound == "not_reached":
+            assert len(below) == 3
 
 
-def test_sizes_are_independent_of_the_other_sizes_in_the_sweep():
-    a = pw.power(PAPER, participants=[6, 8], studies=300, seed=4, metrics="collisions")
-    b = pw.power(PAPER, participants=[8], studies=300, seed=4, metrics="collisions")
+@pytest.mark.parametrize("method", ["monte-carlo", "auto"])
+def test_sizes_are_independent_of_the_other_sizes_in_the_sweep(method):
+    a = pw.power(PAPER, participants=[6, 8], studies=300, seed=4, metrics="collisions",
+                 method=method)
+    b = pw.power(PAPER, participants=[8], studies=300, seed=4, metrics="collisions",
+                 method=method)
     pd.testing.assert_frame_equal(a.rows[a.rows.n == 8].reset_index(drop=True), b.rows)
 
 
 def test_json_keys_and_am_power_callable_after_module_import():
     import assistme_study.power  # noqa: F401 - makes the package attribute the module
 
-    res = am.power(PAPER, participants=[4, 6], studies=50, seed=1)
+    res = am.power(PAPER, participants=[4, 6], studies=20, max_studies=20, seed=1)
     d = res.to_dict()
-    for key in ("level", "alpha", "tests", "metrics", "rows", "min_n", "seed", "engine"):
+    for key in ("level", "alpha", "tests", "metrics", "rows", "min_n", "seed", "engine",
+                "source_uncertainty", "max_studies"):
         assert key in d
+    assert d["source_uncertainty"] == "bayesian-bootstrap"       # the default for trials
     assert set(d["rows"][0]) >= {"n", "metric", "test", "studies", "rejections", "power",
-                                 "ci_low", "ci_high"}
-    assert set(d["min_n"][0]) >= {"metric", "test", "target", "n"}
+                                 "ci_low", "ci_high", "method", "degenerate",
+                                 "power_excluding_degenerate"}
+    assert set(d["min_n"][0]) >= {"metric", "test", "target", "n", "bound"}
+    assert {r["method"] for r in d["rows"]} == {"exact", "monte-carlo"}
+    for r in d["rows"]:                       # an exact row has no Monte Carlo counts
+        assert (r["studies"] is None) == (r["method"] == "exact") == (r["degenerate"] is None)
     json.dumps(d, allow_nan=False)
     assert d["tests"] == list(pw.TESTS) and d["metrics"] == list(pw.METRIC_NAMES)
 
 
 def test_cache_resumes_an_interrupted_sweep(tmp_path, monkeypatch):
-    kw = dict(participants=[4, 6], studies=100, chunk_size=25, seed=3, metrics="collisions")
+    kw = dict(participants=[4, 6], studies=100, chunk_size=25, seed=3, metrics="collisions",
+              method="monte-carlo", max_studies=100)
     ref = pw.power(PAPER, **kw)
     calls = []
     real = pw.run_chunk
@@ -168,7 +201,10 @@ def test_cache_resumes_an_interrupted_sweep(tmp_path, monkeypatch):
 
 def test_dask_local_cluster_gives_the_same_bytes():
     pytest.importorskip("distributed")
-    kw = dict(participants=[4, 8], studies=60, chunk_size=20, seed=5, metrics="score,collisions")
+    # rounds (60 -> 120 -> 240 studies) and an exact size: the rounds depend only on the
+    # counts of the rounds before, not on the order in which the chunks finish
+    kw = dict(participants=[4, 8], studies=60, max_studies=240, chunk_size=20, seed=5,
+              metrics="score,collisions", method="monte-carlo", tests="chi2,conover")
 
     def blob(r):
         d = r.to_dict()
@@ -197,6 +233,32 @@ def test_dask_local_cluster_gives_the_same_bytes():
     ({"alpha": -1}, ParameterError, "alpha must be a finite number >= 0"),
     ({"p_adjust": "sidak"}, ParameterError, "p_adjust must be one of"),
     ({"pairs": ["NA-XX"]}, ParameterError, "not a pair of the conditions"),
+    ({"max_studies": 5}, ParameterError, r"max_studies must be >= studies \(10\)"),
+    ({"source_uncertainty": "jackknife"}, ParameterError, "source_uncertainty must be one"),
+    ({"method": "fast"}, ParameterError, "method must be one of auto, exact, monte-carlo"),
+    ({"participants": [10**10]}, ParameterError,
+     r"participants: 10,000,000,000 per study is above the cap of 10,000 \(.* TiB"),
+    ({"studies": 10**11}, ParameterError,
+     r"studies: 100,000,000,000 studies per size is above the cap of 10,000,000 \(the "
+     r"sweep would simulate about 1e\+13 participants\)"),
+    ({"max_studies": 10**11}, ParameterError, "max_studies: .* above the cap of 10,000,000"),
+    ({"participants": [10_000], "chunk_size": 10_000}, ParameterError,
+     r"chunk_size: a chunk of 10,000 studies of 10,000 participants x 3 conditions needs "
+     r"about .* GiB of memory; the cap is 2\.0 GiB"),
+    ({"participants": [5000, 6000, 7000], "max_studies": 10**6}, ParameterError,
+     r"max_studies: up to 1,000,000 studies per size would draw about 1\.6e\+11 .* the "
+     r"cap is 1e\+10"),
+    ({"pool_size": 10**9}, ParameterError, "pool_size: 1,000,000,000 is above the cap"),
+    ({"scheduler": "tcp://[::1"}, ParameterError,
+     r"scheduler: 'tcp://\[::1' is not a valid address \(Invalid IPv6 URL\)"),
+    ({"scheduler": "file:///x"}, ParameterError,
+     "scheduler: file:// is not a protocol a Dask scheduler listens on"),
+    ({"scheduler": "tcp://host:99999"}, ParameterError, "is not a valid address"),
+    ({"scheduler": "tcp://:8786"}, ParameterError, "names no host"),
+    ({"scheduler": "host:8786"}, ParameterError, "scheduler must be an address such as"),
+    ({"method": "exact", "participants": [40], "null": True}, ParameterError,
+     r"method: exact at n = 40 \(score\) has [\d,]+ compositions, above the cap"),
+    ({"timeout": 0}, ParameterError, "timeout must be a number of seconds"),
 ])
 def test_bad_parameters(kwargs, exc, match):
     with pytest.raises(exc, match=match):
