@@ -48,8 +48,8 @@ Degenerate studies
 A study in which every participant ranks the conditions alike has zero rank variance:
 Conover's t and the Iman-Davenport F are infinite and p = 0, from the zero variance rather
 than from evidence. Their rows count those studies (``degenerate``) and give
-``power_excluding_degenerate`` (such a study counted as no rejection, as scikit-posthocs'
-NaN p does); ``min_n`` and the rounds use the latter.
+``power_excluding_degenerate`` (such a study counted as no rejection); ``min_n`` and the
+rounds use the latter.
 
 Caches
 ------
