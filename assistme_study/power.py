@@ -1258,7 +1258,7 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     mc_done: dict[int, int] = {}
     exact_method: dict[int, str] = {}
     undecided: dict[int, bool] = {}
-    bad_chunks = [0]
+    bad_chunks, unstored = [0], [0]
     progress_state = {"done": 0, "total": 0}
     targets = _round_targets(studies, max_studies, adaptive)
 
@@ -1337,9 +1337,9 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
                         engine.start(data)
                         engine_started[0] = True
                     def done_cb(ch, res):
-                        if cache_dir is not None:
-                            _cache_write(cache_dir, base_key, *ch,
-                                         chunk_spec(ch[0])["metrics"], res)
+                        if cache_dir is not None and not _cache_write(
+                                cache_dir, base_key, *ch, chunk_spec(ch[0])["metrics"], res):
+                            unstored[0] += 1
                         record(*ch, res)
 
                     engine.run(tasks, done_cb)
@@ -1418,6 +1418,10 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
         notes.append(f"cache: {bad_chunks[0]} chunk{'s' if bad_chunks[0] != 1 else ''} in "
                      f"{cache_dir} did not verify (edited, corrupt or of other parameters) "
                      f"and {'were' if bad_chunks[0] != 1 else 'was'} recomputed")
+    if unstored[0]:
+        notes.append(f"cache: {unstored[0]} chunk{'s' if unstored[0] != 1 else ''} could not "
+                     f"be stored in {cache_dir} (not writable there); the results are "
+                     f"complete")
     return PowerResult(rows=frame, min_n=min_frame, level=lvl, alpha=a, tests=tsts,
                        metrics=mets, participants=sizes, studies=studies, seed=seed,
                        engine=engine.label, null=bool(null), p_adjust=padj, source=src.label,
@@ -1675,7 +1679,9 @@ def _cache_read(cache, key, n, c, m, metrics, n_cols):
     return {"counts": doc["counts"], "exact_method": doc["exact_method"]}, "ok"
 
 
-def _cache_write(cache, key, n, c, m, metrics, res) -> None:
+def _cache_write(cache, key, n, c, m, metrics, res) -> bool:
+    """Store a finished chunk (atomically; a link of its name is replaced, not followed);
+    False when it cannot be stored (the run goes on: the cache is an optimisation)."""
     from ._io import write_text
 
     params = _chunk_params(key, n, c, m, metrics)
@@ -1683,8 +1689,12 @@ def _cache_write(cache, key, n, c, m, metrics, res) -> None:
            "metrics": list(metrics), "counts": res["counts"],
            "exact_method": res["exact_method"],
            "checksum": _checksum(params, res["counts"], res["exact_method"])}
-    os.makedirs(cache, exist_ok=True)
-    write_text(_cache_path(cache, key, n, c, m), json.dumps(doc) + "\n")
+    try:
+        os.makedirs(cache, exist_ok=True)
+        write_text(_cache_path(cache, key, n, c, m), json.dumps(doc) + "\n")
+    except OSError:
+        return False
+    return True
 
 
 # --------------------------------------------------------------------------------------------

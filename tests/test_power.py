@@ -4,6 +4,7 @@ statsmodels, results do not depend on the engine, the cache resumes a sweep."""
 
 import itertools
 import json
+import math
 
 import numpy as np
 import pandas as pd
@@ -312,3 +313,220 @@ def test_pairs_with_hyphenated_labels():
     res = pw.power(trials, participants=[4], studies=20, tests="conover", metrics="time",
                    pairs=["ASC-2D-NA", "RB-ASC-2D"])
     assert res.rows["pair"].tolist() == ["NA-ASC-2D", "ASC-2D-RB"]
+
+
+# --------------------------------------------------------------------------------------------
+# decided where it matters: rounds, bounds, independence of the schedule
+# --------------------------------------------------------------------------------------------
+def integer_study(B=10, k=4, seed=21):
+    """10 participants x 4 conditions with integer (Poisson) collisions: many ties."""
+    rng = np.random.default_rng(seed)
+    c = rng.poisson(np.linspace(1.5, 0.4, k), size=(B, k)).astype(float)
+    conds = [f"c{j}" for j in range(k)]
+    rows = [{"participant": f"p{i}", "condition": cond, "time_s": 100.0 + i + j,
+             "collisions": c[i, j]} for i in range(B) for j, cond in enumerate(conds)]
+    return am.trials_from_frame(pd.DataFrame(rows))
+
+
+def test_rounds_stop_at_the_cap_and_min_n_says_undecided():
+    res = pw.power(integer_study(), participants=[8, 12, 16], studies=500, max_studies=2000,
+                   metrics="collisions", tests="chi2", seed=1)
+    rows = res.rows.set_index("n")
+    for n, r in rows.iterrows():
+        straddles = [r.ci_low_excluding_degenerate < t <= r.ci_high_excluding_degenerate
+                     for t in pw.TARGETS]
+        # a size gets more studies only while some interval contains a target
+        assert r.studies in (500, 1000, 2000)
+        assert any(straddles) == (r.studies == 2000 and any(straddles))
+        if r.studies < 2000:
+            assert not any(straddles)
+    m90 = res.min_n[res.min_n.target == 0.9].iloc[0]
+    below = rows.index[rows.ci_high_excluding_degenerate < 0.9]
+    first_open = next(n for n in rows.index if n not in below)
+    assert m90.bound == "undecided" and m90.n == first_open
+    assert rows.loc[first_open, "studies"] == 2000
+    above = [n for n in rows.index if n > first_open and rows.loc[n, "ci_low"] >= 0.9]
+    assert m90.text == (f"between {first_open} and {above[0]} (undecided at 2,000 studies)"
+                        if above else f"{first_open} or more (undecided at 2,000 studies; "
+                        f"not surely reached within 8–16)")
+    assert any("undecided" in note for note in res.notes)
+
+
+def test_bounds_at_most_and_not_reached_on_the_papers_study():
+    # exact everywhere: the paper's score is ranked NA < ASC < RB by all four participants
+    res = pw.power(PAPER, participants=[4, 6, 8], metrics="score,collisions",
+                   tests="chi2,exact")
+    assert (res.rows.method == "exact").all()
+    for (metric, test), g in res.min_n.groupby(["metric", "test"]):
+        p = res.rows[(res.rows.metric == metric) & (res.rows.test == test)].sort_values("n")
+        for r in g.itertuples():
+            reach = p.loc[p.power_excluding_degenerate >= r.target, "n"]
+            if reach.empty:
+                assert (r.bound, r.text) == ("not_reached", "not reached within 4–8")
+            elif reach.min() == 4:
+                assert (r.bound, r.n, r.text) == ("at_most", 4, "≤ 4")
+            else:
+                assert (r.bound, r.n, r.text) == ("exact", reach.min(), str(reach.min()))
+    score = res.min_n[(res.min_n.metric == "score") & (res.min_n.test == "chi2")]
+    assert score.text.tolist() == ["≤ 4", "≤ 4"]            # issue 21: not "4"
+
+
+def test_results_do_not_depend_on_the_order_chunks_finish(monkeypatch):
+    kw = dict(participants=[8, 12], studies=100, max_studies=400, chunk_size=30,
+              metrics="collisions", tests="chi2,exact,conover", seed=2)
+    ref = pw.power(integer_study(), **kw)
+
+    def backwards(self, tasks, done_cb):
+        for spec, key in reversed(tasks):
+            done_cb(key, pw.run_chunk(spec, self.data, *key))
+
+    monkeypatch.setattr(pw._Local, "run", backwards)
+    other = pw.power(integer_study(), **kw)
+    assert json.dumps(other.to_dict(), sort_keys=True) == json.dumps(ref.to_dict(),
+                                                                     sort_keys=True)
+
+
+def test_log_once_per_size_and_progress_over_chunks():
+    lines, ticks = [], []
+    pw.power(PAPER, participants=[4, 6], studies=20, max_studies=40, chunk_size=10,
+             metrics="collisions", tests="chi2", method="monte-carlo", log=lines.append,
+             progress=lambda done, total: ticks.append((done, total)))
+    assert [line.split(":")[1].strip() for line in lines] == ["n = 4", "n = 6"]
+    assert all(line.startswith("power: n = ") for line in lines)
+    assert ticks[-1][0] == ticks[-1][1] and [d for d, _ in ticks] == list(
+        range(1, len(ticks) + 1))
+
+
+# --------------------------------------------------------------------------------------------
+# cache chunks you can trust (issue 18)
+# --------------------------------------------------------------------------------------------
+CORRUPT = ['{"counts":[[99999,-5]]}', "[[1,2,3]]", '"abc"', "null", "[[1e30,2]]",
+           "[[1.7,2.2]]", "", "garbage{", "[" * 100_000 + "]" * 100_000, "NaN",
+           "\xff\xfe binary"]
+
+
+def _one_chunk(tmp_path):
+    kw = dict(participants=[4], studies=40, max_studies=40, chunk_size=20, seed=3,
+              metrics="collisions", tests="chi2,conover", method="monte-carlo")
+    ref = pw.power(PAPER, cache=tmp_path, **kw)
+    files = sorted(tmp_path.glob("power-*.json"))
+    assert len(files) == 2
+    return kw, ref, files[0]
+
+
+@pytest.mark.parametrize("content", CORRUPT)
+def test_a_corrupt_chunk_is_recomputed_and_counted(tmp_path, content):
+    kw, ref, f = _one_chunk(tmp_path)
+    f.write_bytes(content.encode("utf-8", "surrogateescape") if "\xff" not in content
+                  else b"\xff\xfe binary")
+    res = pw.power(PAPER, cache=tmp_path, **kw)
+    pd.testing.assert_frame_equal(res.rows, ref.rows)
+    assert [n for n in res.notes if n.startswith("cache:")] == [
+        f"cache: 1 chunk in {tmp_path} did not verify (edited, corrupt or of other "
+        f"parameters) and was recomputed"]
+    again = pw.power(PAPER, cache=tmp_path, **kw)           # rewritten: it verifies now
+    assert not any(n.startswith("cache:") for n in again.notes)
+
+
+@pytest.mark.parametrize("edit", ["counts", "counts+checksum", "params", "extra"])
+def test_an_edited_chunk_is_never_reused(tmp_path, edit):
+    kw, ref, f = _one_chunk(tmp_path)
+    doc = json.loads(f.read_text())
+    if edit == "params":
+        doc["params"] = "0" * 64
+    elif edit == "extra":
+        doc["counts"][0].append([0, 0, 0])
+        doc["checksum"] = pw._checksum(doc["params"], doc["counts"], doc["exact_method"])
+    elif edit == "counts":                      # edited: the checksum no longer matches
+        doc["counts"][0][0] = [99999, 0, 0]
+    else:                                       # checksum recomputed, but 21 of 20 studies
+        doc["counts"][0][0] = [21, 0, 0]
+        doc["checksum"] = pw._checksum(doc["params"], doc["counts"], doc["exact_method"])
+    f.write_text(json.dumps(doc))
+    res = pw.power(PAPER, cache=tmp_path, **kw)
+    pd.testing.assert_frame_equal(res.rows, ref.rows)
+    assert any(n.startswith("cache: 1 chunk") for n in res.notes)
+
+
+def test_cache_entries_that_are_not_files(tmp_path):
+    kw, ref, f = _one_chunk(tmp_path)
+    f.unlink()
+    f.mkdir()                                                  # a folder of that name
+    res = pw.power(PAPER, cache=tmp_path, **kw)
+    pd.testing.assert_frame_equal(res.rows, ref.rows)
+    assert any(n.startswith("cache: 1 chunk in") for n in res.notes)
+    assert f"cache: 1 chunk could not be stored in {tmp_path} (not writable there); the " \
+           f"results are complete" in res.notes
+    assert f.is_dir() and not list(f.iterdir())                # left as it was
+
+
+def test_cache_chunk_that_is_a_symlink_is_not_followed(tmp_path):
+    kw, ref, f = _one_chunk(tmp_path)
+    elsewhere = tmp_path.parent / f"{tmp_path.name}-elsewhere.json"
+    elsewhere.write_text(f.read_text())
+    f.unlink()
+    f.symlink_to(elsewhere)
+    res = pw.power(PAPER, cache=tmp_path, **kw)
+    pd.testing.assert_frame_equal(res.rows, ref.rows)
+    assert any(n.startswith("cache: 1 chunk") for n in res.notes)
+
+
+# --------------------------------------------------------------------------------------------
+# workers, the effect's parameters
+# --------------------------------------------------------------------------------------------
+def test_workers_above_the_cores_are_capped_with_a_note(monkeypatch):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(pw, "_cores", lambda: 1)
+    kw = dict(participants=[4], studies=20, max_studies=20, chunk_size=10, seed=1,
+              metrics="collisions", tests="chi2", method="monte-carlo")
+    res = pw.power(PAPER, workers=1000, processes=False, **kw)
+    assert res.engine == "dask LocalCluster (1 worker)"
+    assert "workers: 1,000 asked for, capped at this machine's 1 cores" in res.notes[0]
+    pd.testing.assert_frame_equal(res.rows, pw.power(PAPER, **kw).rows)
+
+
+@pytest.mark.parametrize(("effect", "match"), [
+    ({"means": (1.0, 2.0), "sd": -1}, r"effect: sd must be in \(0, 1e6\]"),
+    ({"means": (1.0, 2.0), "sd": math.inf}, "effect: sd must be finite"),
+    ({"means": (1.0, 2.0, 3.0), "correlation": 1.0}, r"correlation must be in \(-0.5, 1\)"),
+    ({"means": (1.0, 2.0, 3.0), "correlation": -0.6}, r"correlation must be in \(-0.5, 1\)"),
+    ({"k": 3, "kendall_w": 1.5}, r"effect: kendall_w must be in \(0, 1\)"),
+    ({"k": 3, "kendall_w": 0.0}, r"effect: kendall_w must be in \(0, 1\)"),
+    ({"means": (1.0, 1.0, 2.0), "kendall_w": 0.9}, "kendall_w 0.9 is not reachable"),
+    ({"means": (5.0, 5.0), "kendall_w": 0.3}, "kendall_w needs means that are not all equal"),
+    ({"means": (1.0, 2.0), "collisions": (0.1, 0.2, 0.3)},
+     "effect: means has 2, collisions has 3 entries; they must agree"),
+    ({"means": (1.0, 2.0), "collisions": (0.1, -0.2)}, r"collisions .* must be in \[0, 1000\]"),
+    ({"means": (1.0, math.nan)}, "effect: means must be finite"),
+    ({"means": (1.0,)}, "effect: need at least 2 conditions, got 1"),
+    ({"sd": 3.0}, "effect: give the conditions' means, collision rates"),
+    ({"k": 3, "conditions": ("A", "A", "B")}, "effect: conditions must be 3 distinct"),
+    ("means=1,2 sd=x", "effect: sd must be a number, got 'x'"),
+    ("means=1,two", "effect: means must be comma-separated numbers, got '1,two'"),
+    ("speed=3", "effect: expected KEY=VALUE items with KEY among collisions, correlation"),
+    ("means=1,2 means=3,4", "effect: means given twice"),
+    ("   ", "effect: give at least one KEY=VALUE item"),
+    (42, "effect must be an Effect, a dict or a 'KEY=VALUE ...' text"),
+    ({"mean": (1.0, 2.0)}, "effect: .*unexpected keyword argument 'mean'"),
+])
+def test_effect_bad_parameters(effect, match):
+    with pytest.raises(ParameterError, match=match):
+        pw.power(effect=effect, participants=[4], studies=10)
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"source_uncertainty": "bayesian-bootstrap"}, "source_uncertainty: an assumed effect "
+                                                   "has no source sample"),
+    ({"method": "exact"}, "method: exact enumerates the compositions of a finite source"),
+])
+def test_effect_options_that_do_not_apply(kwargs, match):
+    with pytest.raises(ParameterError, match=match):
+        pw.power(effect="kendall_w=0.3 k=3", participants=[4], studies=10, **kwargs)
+
+
+def test_effect_text_matches_the_dataclass():
+    e = pw.Effect.parse("means=130,142,135; sd=12 correlation=0.5 collisions=0.6,0.4,0.2",
+                        conditions=["NA", "RB", "ASC"])
+    assert e == pw.Effect(means=(130.0, 142.0, 135.0), sd=12.0, correlation=0.5,
+                          collisions=(0.6, 0.4, 0.2), conditions=("NA", "RB", "ASC"))
+    assert pw.Effect.parse("w=0.3 k=4").kendall_w == 0.3
