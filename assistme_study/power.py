@@ -1424,7 +1424,8 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
                      f"complete")
     return PowerResult(rows=frame, min_n=min_frame, level=lvl, alpha=a, tests=tsts,
                        metrics=mets, participants=sizes, studies=studies, seed=seed,
-                       engine=engine.label, null=bool(null), p_adjust=padj, source=src.label,
+                       engine=engine.label if state else "exact enumeration (no Monte Carlo)",
+                       null=bool(null), p_adjust=padj, source=src.label,
                        conditions=src.conditions, exact_method=exact_method,
                        notes=tuple(notes), source_uncertainty=source_uncertainty,
                        max_studies=max_studies,
@@ -1705,7 +1706,7 @@ def format_text(res: PowerResult) -> str:
     what = "size (rejection rate under H0)" if res.null else "power"
     cap = (f"; rounds up to {res.max_studies:,} studies" if res.max_studies > res.studies
            and not res.null else "")
-    lines = [f"{what[0].upper()}{what[1:]}: {res.source}; conditions "
+    lines = [f"Estimated {what}: {res.source}; conditions "
              f"{', '.join(res.conditions)}",
              f"{res.studies:,} Monte Carlo studies per n{cap}; level {res.level:g}; alpha "
              f"{res.alpha:g} s per collision; p_adjust {res.p_adjust}; source uncertainty "

@@ -67,7 +67,7 @@ def _files(folder: Path) -> dict[str, bytes]:
     ["controller", "--driver", "naughty", "--evaluate", "2"],
     ["simulate", "--participants", "1", "--seed", "3", "--circuit", "{circuit}"],
     ["solve", "--driver", "expert", "--no-penalty"],
-    ["power", "--from", LONG, "--participants", "4", "--studies", "20"],
+    ["power", "--from", LONG, "--participants", "4", "--studies", "20", "--quiet"],
 ], ids=lambda a: a[0])
 def test_outputs_are_the_same_bytes_in_another_process(tmp_path, args):
     # determinism across processes: a child with another hash seed (and its own exit-time

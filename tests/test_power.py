@@ -332,14 +332,12 @@ def test_rounds_stop_at_the_cap_and_min_n_says_undecided():
     res = pw.power(integer_study(), participants=[8, 12, 16], studies=500, max_studies=2000,
                    metrics="collisions", tests="chi2", seed=1)
     rows = res.rows.set_index("n")
-    for n, r in rows.iterrows():
-        straddles = [r.ci_low_excluding_degenerate < t <= r.ci_high_excluding_degenerate
-                     for t in pw.TARGETS]
-        # a size gets more studies only while some interval contains a target
+    for r in rows.itertuples():
+        straddles = any(r.ci_low_excluding_degenerate < t <= r.ci_high_excluding_degenerate
+                        for t in pw.TARGETS)
+        # rounds double the studies; an interval around a target is left only at the cap
         assert r.studies in (500, 1000, 2000)
-        assert any(straddles) == (r.studies == 2000 and any(straddles))
-        if r.studies < 2000:
-            assert not any(straddles)
+        assert not straddles or r.studies == 2000
     m90 = res.min_n[res.min_n.target == 0.9].iloc[0]
     below = rows.index[rows.ci_high_excluding_degenerate < 0.9]
     first_open = next(n for n in rows.index if n not in below)

@@ -14,6 +14,7 @@ from clirun import run_cli
 ROOT = Path(__file__).parents[1]
 LONG = str(ROOT / "data" / "paper_trials_long.csv")
 SMALL = ["--participants", "4,6", "--studies", "40", "--chunk-size", "20"]
+MC = ["--method", "monte-carlo", "--max-studies", "40"]      # Monte Carlo, one round
 
 
 def run(*args, pre=None):
@@ -41,7 +42,11 @@ def test_json_output_and_out_folder(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == [
         ".assistme-study-outputs.json", "min_n.csv", "power.csv", "power.json"]
     assert json.loads((out / "power.json").read_text()) == d
-    assert r.stderr == ""                                  # no progress bar into a pipe
+    # no progress bar into a pipe: one line per size
+    assert r.stderr.splitlines() == ["power: n = 4: exact for collisions (15 compositions)",
+                                     "power: n = 6: exact for collisions (28 compositions)"]
+    quiet = run("power", "--from", LONG, *SMALL, "--metric", "collisions", "-q")
+    assert quiet.returncode == 0 and quiet.stderr == ""
 
 
 def test_text_output_names_min_n():
@@ -65,7 +70,26 @@ def test_null_reports_size():
     (["--test", "anova"], "tests must be among"),
     (["--level", "1.5"], r"level must be in (0, 1)"),
     (["--alpha", "-2"], "alpha must be a finite number >= 0"),
-    (["--pool", "impaired"], "give --from FILES or --pool, not both"),
+    (["--pool", "impaired"], "give one of --from FILES, --pool or --effect, not --from "
+                             "FILES and --pool"),
+    (["--effect", "kendall_w=0.3"], "not --from FILES and --effect"),
+    # issue 18: refused before allocating or looping, with the estimate and the cap
+    (["--participants", "10000000000"], "participants: 10,000,000,000 per study is above "
+                                        "the cap of 10,000 (one chunk of 250 such studies "
+                                        "would need at least 909.5 TiB of memory)"),
+    (["--studies", "100000000000"], "studies: 100,000,000,000 studies per size is above the "
+                                    "cap of 10,000,000 (the sweep would simulate about "
+                                    "1e+13 participants)"),
+    (["--max-studies", "100000000000"], "max_studies: 100,000,000,000 studies per size is "
+                                        "above the cap of 10,000,000"),
+    (["--max-studies", "5"], "max_studies must be >= studies (10), got 5"),
+    (["--scheduler", "tcp://[::1"], "scheduler: 'tcp://[::1' is not a valid address "
+                                    "(Invalid IPv6 URL); write tcp://HOST:PORT"),
+    (["--scheduler", "file:///x"], "scheduler: file:// is not a protocol a Dask scheduler "
+                                   "listens on (tcp, tls, inproc, ucx, ws, wss)"),
+    (["--workers", "0"], "workers must be a whole number >= 1, got 0"),
+    (["--chunk-size", "0"], "chunk_size must be a whole number >= 1, got 0"),
+    (["--method", "exact", "--participants", "32", "--null"], "method: exact at n = 32"),
 ])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, message):
     out = tmp_path / "pw"
@@ -106,7 +130,7 @@ def test_unreachable_scheduler(tmp_path):
     out = tmp_path / "pw"
     # a child process: distributed logs through its own handlers on the process's stderr,
     # which an in-process run would not see
-    r = run("power", "--from", LONG, *SMALL, "--scheduler", "tcp://127.0.0.1:9",
+    r = run("power", "--from", LONG, *SMALL, *MC, "--scheduler", "tcp://127.0.0.1:9",
             "--timeout", "1", "--out", str(out), pre="pass")
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
@@ -139,7 +163,8 @@ def test_progress_bar_on_a_terminal_only():
     import pty
 
     exe = Path(sys.executable).with_name("assistme-study")
-    cmd = [str(exe), "power", "--from", LONG, *SMALL, "--metric", "time", "--test", "chi2"]
+    cmd = [str(exe), "power", "--from", LONG, *SMALL, *MC, "--metric", "time", "--test",
+           "chi2"]
     master, slave = pty.openpty()
     try:
         r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=slave, timeout=120)
@@ -157,6 +182,7 @@ def test_progress_bar_on_a_terminal_only():
         os.close(master)
     assert r.returncode == 0
     assert b"chunks [" in err and b"4/4" in err
+    assert b"power: n = " not in err                      # the bar instead of the lines
 
 
 def test_from_several_files_with_aggregate():
@@ -172,3 +198,50 @@ def test_from_several_files_with_aggregate():
                    tests="chi2")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["rows"] == single.to_dict()["rows"]
+
+
+@pytest.mark.parametrize("content", ['{"counts":[[99999,-5]]}', "[[1,2,3]]", '"abc"', "null",
+                                     "[[1e30,2]]", "[[1.7,2.2]]"])
+def test_corrupt_cache_chunk_is_recomputed_not_a_traceback(tmp_path, content):
+    cache = tmp_path / "cache"
+    args = ["power", "--from", LONG, *SMALL, *MC, "--metric", "collisions", "--test",
+            "chi2", "--cache", str(cache), "--format", "json", "-q"]
+    ref = run(*args)
+    assert ref.returncode == 0, ref.stderr
+    chunk = sorted(cache.glob("power-*.json"))[0]
+    chunk.write_text(content)
+    r = run(*args)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    got, want = json.loads(r.stdout), json.loads(ref.stdout)
+    assert got["rows"] == want["rows"] and got["min_n"] == want["min_n"]
+    assert got["notes"][-1] == (f"cache: 1 chunk in {cache} did not verify (edited, corrupt "
+                                f"or of other parameters) and was recomputed")
+
+
+def test_workers_above_the_cores_are_capped_not_a_hang(tmp_path):
+    pytest.importorskip("distributed")
+    # a child that believes it has one core: --workers 1000 starts one worker process
+    r = run("power", "--from", LONG, "--participants", "4", "--studies", "20",
+            "--chunk-size", "10", *MC, "--metric", "collisions", "--test", "chi2",
+            "--workers", "1000", "--format", "json", "-q",
+            pre="import assistme_study.power as p; p._cores = lambda: 1")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["engine"] == "dask LocalCluster (1 worker)"
+    assert d["notes"][0].startswith("workers: 1,000 asked for, capped at this machine's 1 "
+                                    "cores")
+
+
+def test_effect_answers_how_many_participants(tmp_path):
+    r = run("power", "--effect", "kendall_w=0.3", "--conditions", "NA,RB,ASC",
+            "--participants", "6,8", "--studies", "200", "--max-studies", "200", "--metric",
+            "time", "--test", "chi2", "--format", "json", "-q")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["conditions"] == ["NA", "RB", "ASC"] and d["source_uncertainty"] == "none"
+    assert d["effect"]["kendall_w"] == pytest.approx(0.3, abs=1e-9)
+    assert {row["method"] for row in d["rows"]} == {"monte-carlo"}
+    bad = run("power", "--effect", "kendall_w=2 k=3", "--out", str(tmp_path / "o"))
+    assert bad.returncode == 2 and bad.stderr == ("error: effect: kendall_w must be in "
+                                                  "(0, 1), got 2.0\n")
+    assert not (tmp_path / "o").exists()
