@@ -106,9 +106,9 @@ Z95 = 1.959963984540054
 _CACHE_VERSION = 2
 _CHUNK_FORMAT = "assistme-study power chunk"
 _CHUNK_MAX_BYTES = 1_000_000
-#: Bytes per participant x condition of a chunk's working arrays (measured with tracemalloc
-#: for every test and metric: about 150; rounded up).
-_BYTES_PER_CELL = 200
+#: Bytes per participant x condition of a chunk's working arrays (peak measured with
+#: tracemalloc, every test and metric, n = 2000: at most 71; rounded up).
+_BYTES_PER_CELL = 100
 
 
 # --------------------------------------------------------------------------------------------
@@ -1579,12 +1579,16 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
                    f"Conover's t are infinite there (p = 0 from the zero variance, not from "
                    f"evidence); power_excluding_degenerate counts them as no rejection and "
                    f"is what the smallest n uses")
-    ex = sorted({n for (n, m_), (kind, _) in plan.items() if kind == "exact"})
     mc = sorted({n for (n, m_), (kind, _) in plan.items() if kind == "monte-carlo"})
-    if ex and src.blocks is not None:
+    ex = {metric: [n for (n, m_), (kind, _) in sorted(plan.items())
+                   if m_ == metric and kind == "exact"] for metric in metrics}
+    if any(ex.values()):
+        every = all(len(v) == len({n for n, _ in plan}) for v in ex.values())
+        where = ("every size and metric" if every else
+                 "; ".join(f"{metric} at n = {', '.join(map(str, v))}"
+                           for metric, v in ex.items() if v))
         out.append(f"exact enumeration of every composition of the study (no Monte Carlo "
-                   f"error) at n = {', '.join(map(str, ex))}"
-                   + (f"; Monte Carlo at n = {', '.join(map(str, mc))}" if mc else ""))
+                   f"error): {where}" + ("; Monte Carlo studies elsewhere" if mc else ""))
     if adaptive and mc:
         grown = sorted(n for n in mc if frame.loc[(frame.n == n) & (frame.method ==
                                                   "monte-carlo"), "studies"].max() > studies)

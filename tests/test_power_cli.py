@@ -76,7 +76,7 @@ def test_null_reports_size():
     # issue 18: refused before allocating or looping, with the estimate and the cap
     (["--participants", "10000000000"], "participants: 10,000,000,000 per study is above "
                                         "the cap of 10,000 (one chunk of 250 such studies "
-                                        "would need at least 909.5 TiB of memory)"),
+                                        "would need at least 454.7 TiB of memory)"),
     (["--studies", "100000000000"], "studies: 100,000,000,000 studies per size is above the "
                                     "cap of 10,000,000 (the sweep would simulate about "
                                     "1e+13 participants)"),

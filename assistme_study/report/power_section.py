@@ -1,9 +1,11 @@
-"""Report section: how many participants the next study needs (Monte Carlo power).
+"""Report section: how many participants the next study needs (power).
 
 For the resampled reference study (and the simulated ``impaired`` pool when
 ``assistme_study.sim`` is installed): power curves with Wilson intervals, one line per metric
-and test; the table of the smallest n reaching 80% / 90% power with each test's size under H0
-beside it. Every sentence is computed from the results and printed only when it holds.
+and test; the table of the smallest n reaching 80% / 90% power (with how it is bounded) and
+each test's size under H0 beside it. Sizes with few compositions are enumerated exactly, the
+others simulated in seeded rounds until decided (see :mod:`assistme_study.power`). Every
+sentence is computed from the results and printed only when it holds.
 """
 
 from __future__ import annotations
@@ -13,10 +15,12 @@ import os
 
 from .tables import fmt, html_table, markdown_table, md_inline
 
-__all__ = ["power_section", "STUDIES", "SIZES", "POOL_N"]
+__all__ = ["power_section", "STUDIES", "SIZES", "POOL_N", "MAX_STUDIES"]
 
-#: Studies simulated per sample size in the report (seeded: same bytes each run).
+#: Monte Carlo studies per sample size in the first round (seeded: same bytes each run).
 STUDIES = 2000
+#: Cap of the rounds per size (the library's default).
+MAX_STUDIES = 100_000
 SIZES = (4, 6, 8, 12, 16, 24, 32)
 OMNIBUS = ("chi2", "exact", "iman-davenport")
 #: Simulated impaired participants whose blocks the pool's studies are resampled from: the
@@ -42,27 +46,34 @@ def _sources(ctx):
     return out
 
 
+def _above_level(rows, level: float):
+    """Rows whose size is surely above the level: the exact value, or the Wilson interval's
+    lower end."""
+    exact = rows["method"] == "exact"
+    return (exact & (rows["power"] > level + 1e-12)) | (~exact & (rows["ci_low"] > level))
+
+
 def _min_n_table(res, size):
-    """min n per (metric, test, pair) with the size under H0 beside it (``n_80``: estimated
-    power >= 0.8; ``n_80_interval``: the Wilson interval's lower end >= 0.8)."""
+    """min n per (metric, test, pair) — ``n_80`` / ``n_90`` in words with their ``bound``
+    (exact, at_most, not_reached, undecided) — with the size under H0 beside it."""
     import pandas as pd
 
     rows = []
-    lvl = res.level
     for (metric, test, pair), g in res.min_n.groupby(["metric", "test", "pair"], sort=False):
         s = size.rows[(size.rows.metric == metric) & (size.rows.test == test)
                       & (size.rows.pair == pair)].sort_values("n")
+
         def pick(target, col, g=g):
-            v = g.loc[g.target == target, col].iloc[0]
-            return None if pd.isna(v) else int(v)
+            return g.loc[g.target == target, col].iloc[0]
 
         rows.append({
             "metric": metric, "test": test, "pair": pair,
-            "n_80": pick(0.8, "n"), "n_80_interval": pick(0.8, "n_confident"),
-            "n_90": pick(0.9, "n"), "n_90_interval": pick(0.9, "n_confident"),
+            "n_80": pick(0.8, "text"), "bound_80": pick(0.8, "bound"),
+            "n_90": pick(0.9, "text"), "bound_90": pick(0.9, "bound"),
             "size_at_smallest_n": float(s["power"].iloc[0]),
             "size_max": float(s["power"].max()),
-            "n_size_above_level": ", ".join(str(n) for n in s.loc[s.ci_low > lvl, "n"]),
+            "n_size_above_level": ", ".join(
+                str(n) for n in s.loc[_above_level(s, size.level), "n"]),
         })
     return pd.DataFrame(rows)
 
@@ -78,9 +89,12 @@ def _plot(res, path, title):
         for (test, pair), g in sub.groupby(["test", "pair"], sort=False):
             g = g.sort_values("n")
             label = test + (f" {pair}" if pair else "")
-            err = [(g["power"] - g["ci_low"]).clip(lower=0),
-                   (g["ci_high"] - g["power"]).clip(lower=0)]        # rounding at 0 and 1
-            ax.errorbar(g["n"], g["power"], yerr=err,
+            # the power the text uses: degenerate studies counted as no rejection; exact
+            # sizes have no interval
+            p = g["power_excluding_degenerate"]
+            err = [(p - g["ci_low_excluding_degenerate"]).clip(lower=0),
+                   (g["ci_high_excluding_degenerate"] - p).clip(lower=0)]  # rounding at 0, 1
+            ax.errorbar(g["n"], p, yerr=err,
                         marker="o", ms=3, lw=1, capsize=2, label=label,
                         ls="-" if not pair else "--")
         for target in (0.8, 0.9):
@@ -91,21 +105,12 @@ def _plot(res, path, title):
         ax.set_xlabel("participants n")
         ax.set_title(metric, fontsize=10)
         if i == 0:
-            ax.set_ylabel(f"power at level {res.level:g} (Wilson 95%)")
+            ax.set_ylabel(f"power at level {res.level:g} (Wilson 95%; exact: none)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6, frameon=False, loc="lower right")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     save_figure(fig, path)
-
-
-def _n_text(n) -> str:
-    """A minimum n as a whole number, or that the target was not reached (None / NaN / NA)."""
-    import pandas as pd
-
-    if n is None or pd.isna(n):
-        return "not reached within the sizes tried"
-    return str(int(n))
 
 
 def _sentences(res, table):
@@ -116,18 +121,24 @@ def _sentences(res, table):
             row = table[(table.metric == metric) & (table.test == test)]
             if row.empty:
                 continue
-            parts.append(f"{test} {_n_text(row['n_80'].iloc[0])}")
+            parts.append(f"{test} {row['n_80'].iloc[0]}")
         con = table[(table.metric == metric) & (table.test == "conover")]
         if not con.empty:
-            parts += [f"Conover {r.pair} {_n_text(r.n_80)}" for r in con.itertuples()]
+            parts += [f"Conover {r.pair} {r.n_80}" for r in con.itertuples()]
         if parts:
             out.append(f"{metric}: smallest n for 80% power: " + "; ".join(parts) + ".")
+    und = table[(table.bound_80 == "undecided") | (table.bound_90 == "undecided")]
+    if not und.empty:
+        out.append(f"Undecided at the cap of {res.max_studies:,} Monte Carlo studies (the "
+                   f"interval still contains the target): "
+                   + "; ".join(f"{r.metric} {r.test}{' ' + r.pair if r.pair else ''}"
+                               for r in und.itertuples()) + ".")
     liberal = table[table.n_size_above_level != ""]
     for (test, pair), g in liberal.groupby(["test", "pair"], sort=False):
         where = "; ".join(f"{r.metric} at n = {r.n_size_above_level}" for r in g.itertuples())
         out.append(f"{test}{' ' + pair if pair else ''} rejects a true H0 more often than "
-                   f"the level {res.level:g} (Wilson interval above it): {where}; largest "
-                   f"size {fmt(g.size_max.max())}.")
+                   f"the level {res.level:g} (exactly, or with the Wilson interval above it): "
+                   f"{where}; largest size {fmt(g.size_max.max())}.")
     exact = table[table.test == "exact"]
     if not exact.empty and (exact.n_size_above_level == "").all():
         out.append(f"The exact test's size is never significantly above the level at the "
@@ -143,18 +154,24 @@ def power_section(ctx) -> tuple[str, str]:
 
     md = ["## Planning the next study: Monte Carlo power", ""]
     htm = ["<h2>Planning the next study: Monte Carlo power</h2>"]
-    intro = (f"{STUDIES} simulated studies per sample size n in {', '.join(map(str, SIZES))}, "
-             f"level 0.05, alpha {fmt(ctx.alpha)} s per collision, seed {ctx.seed}; a study "
-             f"rejects when p <= 0.05. The size is the rejection rate when the condition "
-             f"labels are permuted within each participant (H0 true).")
+    intro = (f"Sample sizes n in {', '.join(map(str, SIZES))}, level 0.05, alpha "
+             f"{fmt(ctx.alpha)} s per collision, seed {ctx.seed}; a study rejects when "
+             f"p <= 0.05. A size whose studies have at most {STUDIES} compositions (of the "
+             f"source's rank patterns) is enumerated exactly; otherwise {STUDIES} Monte Carlo "
+             f"studies are drawn and more are added in seeded rounds, up to {MAX_STUDIES:,}, "
+             f"until every interval lies on one side of 80% and 90%. The size is the "
+             f"rejection rate when the condition labels are permuted within each participant "
+             f"(H0 true), from {STUDIES} studies or exactly.")
     md += [md_inline(intro), ""]
     htm.append(f"<p>{html.escape(intro)}</p>")
     for label, slug, kw in _sources(ctx):
         try:
-            res = power(participants=SIZES, studies=STUDIES, alpha=ctx.alpha, seed=ctx.seed,
-                        **kw)
+            ctx.say(f"power: {label}")
+            res = power(participants=SIZES, studies=STUDIES, max_studies=MAX_STUDIES,
+                        alpha=ctx.alpha, seed=ctx.seed, log=ctx.say, **kw)
+            ctx.say(f"power: {label}, size under H0")
             size = power(participants=SIZES, studies=STUDIES, alpha=ctx.alpha,
-                         seed=ctx.seed, null=True, **kw)
+                         seed=ctx.seed, null=True, log=ctx.say, **kw)
         except AssistmeError as exc:
             text = f"{label}: not computed ({exc})."
             md += [f"- {md_inline(text)}", ""]
