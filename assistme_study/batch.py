@@ -27,10 +27,13 @@ A distribution is built over the orbits of the (centred, doubled) rank-sum vecto
 relabelling of the conditions (:class:`_StateSpace`): the law is invariant under that
 relabelling, so one sorted representative per orbit carries the orbit's mass, about ``k!``
 times fewer states than the dense grid of rank sums, and adding one block is one sparse
-matrix-vector product (a matrix per block type, built once). The patterns of a batch are
-visited in lexicographic order of their counts, so each extends the previous one's partial
-products by the blocks that differ. For 10 participants x 4 conditions with integer
-collisions (n = 8, 12, 16; 1742 patterns) this takes about as long as the chi-square run.
+matrix-vector product (a matrix per block type, built once; after ``j`` blocks only the
+states whose partial sums ``j`` blocks can reach take part). Patterns share their partial
+products: a pattern's distribution is one block away from that of the pattern with one block
+less, which is kept while memory allows (:data:`_VECTOR_BYTES`). For 10 participants x 4
+conditions with integer collisions (n = 8, 12, 16; 2000 studies each, 1522 tie patterns) this
+took 2.5 s in-process on a loaded 2-core machine, against 88 s with the dense grid it
+replaces (see ``make bench``).
 
 Where the state space for ``n`` blocks would exceed ``max_cells`` transition entries
 (states x ``k!``; e.g. k = 4 beyond 33 blocks, k = 5 beyond 6) the pattern's null
@@ -42,6 +45,7 @@ returned with the p-values.
 
 from __future__ import annotations
 
+import collections
 import itertools
 import math
 
@@ -169,14 +173,15 @@ def exact_pvalues(values: np.ndarray, *, r2: np.ndarray | None = None,
     keys = [tuple(sorted((int(tcode[t]), int(cnt)) for t, cnt in zip(live, row, strict=True)
                          if cnt)) for row in pats]
     opts = (max_cells, n_resamples, seed)
-    missing = [i for i, key in enumerate(keys) if (k, key, *opts) not in _DISTS]
+    got = {key: _DISTS[(k, key, *opts)] for key in keys if (k, key, *opts) in _DISTS}
+    missing = [i for i, key in enumerate(keys) if key not in got]
     if missing:
-        _build_many(k, [cent[t] for t in live], pats[missing], [keys[i] for i in missing],
-                    b, *opts)
+        got.update(_build_many(k, [cent[t] for t in live], pats[missing],
+                               [keys[i] for i in missing], b, *opts))
     p = np.empty(S)
     n_mc = 0
     for i, key in enumerate(keys):
-        dist = _DISTS[(k, key, *opts)]
+        dist = got[key]
         n_mc += dist.method != "exact"
         sel = order[bounds[i]:bounds[i + 1]]
         p[sel] = dist.pvalue(T[sel])
@@ -255,12 +260,13 @@ def null_distribution(k: int, pattern: tuple[tuple[int, int], ...], *,
     ``(code, count)``, code = the sorted centred doubled ranks of a block type in base 2k-1
     (all-tied blocks left out); cached."""
     key = (k, tuple(pattern), max_cells, n_resamples, seed)
-    if key not in _DISTS:
-        vecs = [_decode(c, k) for c, _ in pattern]
-        counts = np.array([[cnt for _, cnt in pattern]], dtype=np.int64)
-        b = int(counts.sum())
-        _build_many(k, vecs, counts, [tuple(pattern)], b, max_cells, n_resamples, seed)
-    return _DISTS[key]
+    if key in _DISTS:
+        return _DISTS[key]
+    vecs = [_decode(c, k) for c, _ in pattern]
+    counts = np.array([[cnt for _, cnt in pattern]], dtype=np.int64)
+    b = int(counts.sum())
+    return _build_many(k, vecs, counts, [tuple(pattern)], b, max_cells, n_resamples,
+                       seed)[tuple(pattern)]
 
 
 # ---- the exact null distribution on sorted rank-sum states ---------------------------------
@@ -302,25 +308,39 @@ class _StateSpace:
     states than the dense grid of rank sums, and one block is one sparse matrix-vector
     product.
 
-    The states are the sorted vectors with sum 0 whose top-``j`` partial sums are at most
-    ``N`` times those of the untied block (every tied block is majorised by it, so this is a
-    superset of what ``N`` blocks reach); a transition that would leave the set starts from a
-    state that ``N`` blocks cannot reach and is sent to a sink whose mass is checked to stay 0.
+    The states are the sorted vectors with sum 0 whose top-``i`` partial sums are at most
+    ``N`` times those of the untied block (every tied block is majorised by it). A state's
+    *level* is the least ``j`` with partial sums within ``j`` times the untied block's: ``j``
+    blocks reach only levels <= ``j``, and one block raises the level by at most one. States
+    are ordered by level, so after ``j`` blocks the distribution is a vector over the first
+    ``bounds[j]`` states and the next block is the ``(bounds[j+1], bounds[j])`` corner of the
+    transition matrix.
     """
 
-    __slots__ = ("k", "N", "states", "keys", "L", "base", "t_vals", "t_inv", "_mats")
+    __slots__ = ("k", "N", "states", "keys", "pos", "L", "base", "t_vals", "t_inv",
+                 "bounds", "_depth", "_mats", "_corners", "_kept", "_bytes")
 
     def __init__(self, k: int, N: int):
         self.k, self.N = k, N
         self.L = int(N * (k - 1))
         self.base = 2 * self.L + 1
         states = _sorted_states(k, N)
+        untied = np.cumsum(2 * np.arange(k, 0, -1, dtype=np.int64) - (k + 1))[:-1]
+        part = np.cumsum(states, axis=1)[:, :-1]
+        level = (-(-part // untied)).max(axis=1) if k > 1 else np.zeros(len(states), int)
         keys = self._encode(states)
-        order = np.argsort(keys, kind="stable")
-        self.states, self.keys = states[order], keys[order]
+        order = np.lexsort((keys, level))
+        self.states, level, keys = states[order], level[order], keys[order]
+        self.bounds = np.searchsorted(level, np.arange(N + 1), side="right")
+        self._depth = {int(b): j for j, b in enumerate(self.bounds)}
+        by_key = np.argsort(keys, kind="stable")
+        self.keys, self.pos = keys[by_key], by_key          # lookup: key -> position
         self.t_vals, t_inv = np.unique((self.states**2).sum(axis=1), return_inverse=True)
         self.t_inv = t_inv.ravel()
         self._mats: dict = {}
+        self._corners: dict = {}
+        self._kept: collections.OrderedDict = collections.OrderedDict()
+        self._bytes = 0
 
     @property
     def size(self) -> int:
@@ -331,13 +351,11 @@ class _StateSpace:
         return (s + self.L) @ w
 
     def origin(self) -> np.ndarray:
-        P = np.zeros(self.size)
-        P[int(np.searchsorted(self.keys, self._encode(np.zeros((1, self.k), np.int64))[0]))] = 1
-        return P
+        return np.ones(1)                         # level 0: the zero vector alone
 
     def matrix(self, v):
         """Sparse ``(S + 1, S)`` transition of one block whose ranks are ``v`` (row S: the
-        sink); built once per block type."""
+        sink, reached only from level ``N``); built once per block type."""
         from scipy import sparse
 
         key = tuple(sorted((int(x) for x in v), reverse=True))
@@ -351,8 +369,9 @@ class _StateSpace:
             for lo in range(0, S, step):
                 new = -np.sort(-(self.states[lo:lo + step, None, :] + arr[None]), axis=-1)
                 code = self._encode(new.reshape(-1, self.k))
-                pos = np.minimum(np.searchsorted(self.keys, code), S - 1)
-                rows[lo:lo + step] = np.where(self.keys[pos] == code, pos, S).reshape(-1, a)
+                at = np.minimum(np.searchsorted(self.keys, code), S - 1)
+                rows[lo:lo + step] = np.where(self.keys[at] == code, self.pos[at],
+                                              S).reshape(-1, a)
             cols = np.repeat(np.arange(S, dtype=np.int64), a)
             mat = sparse.csr_matrix((np.full(rows.size, 1.0 / a), (rows.ravel(), cols)),
                                     shape=(S + 1, S))
@@ -360,24 +379,53 @@ class _StateSpace:
             self._mats[key] = mat
         return mat
 
-    def cells(self) -> int:
-        """Transition entries of the largest block type (``S`` x ``k!``)."""
-        return self.size * math.factorial(self.k)
-
     def step(self, P: np.ndarray, v) -> np.ndarray:
-        out = self.matrix(v) @ P
-        if out[-1] > 1e-9:  # pragma: no cover - would mean the state set is too small
-            raise RuntimeError("exact Friedman distribution: probability left the states")
-        return out[:-1]
+        """The distribution after one more block of ranks ``v`` (``P`` over the states of
+        level <= j, the result over those of level <= j + 1)."""
+        j = self._depth[P.size]
+        if j >= self.N:  # pragma: no cover - the caller keeps to N blocks
+            raise RuntimeError("exact Friedman distribution: more blocks than the states hold")
+        key = (tuple(sorted((int(x) for x in v), reverse=True)), j)
+        corner = self._corners.get(key)
+        if corner is None:
+            corner = self.matrix(v)[:self.bounds[j + 1], :self.bounds[j]].tocsr()
+            self._corners[key] = corner
+        return corner @ P
+
+    def vector(self, pattern: tuple) -> np.ndarray:
+        """The distribution over the states after the blocks ``pattern`` (sorted pairs
+        ``(sorted ranks, count)``): one block added to a pattern with one block less, taken
+        from the kept vectors where one is there (the blocks' order does not matter: the sum
+        of independent blocks commutes), else built the same way; every vector made is kept
+        (least recently used first out, within :data:`_VECTOR_BYTES`)."""
+        kept = self._kept
+        got = kept.get(pattern)
+        if got is not None:
+            kept.move_to_end(pattern)
+            return got
+        if not pattern:
+            return self.origin()
+        subs = [(tuple((v, c - (v == t)) for v, c in pattern if c - (v == t)), t)
+                for t, _ in pattern]
+        base, t = next(((q, t) for q, t in subs if q in kept), subs[-1])
+        out = self.step(self.vector(base), t)
+        kept[pattern] = out
+        self._bytes += out.nbytes
+        while self._bytes > _VECTOR_BYTES and len(kept) > 1:
+            _, old = kept.popitem(last=False)
+            self._bytes -= old.nbytes
+        return out
 
     def distribution(self, P: np.ndarray) -> NullDistribution:
-        mass = np.bincount(self.t_inv, weights=P, minlength=self.t_vals.size)
+        mass = np.bincount(self.t_inv[:P.size], weights=P, minlength=self.t_vals.size)
         keep = mass > 0
         vals, mass = self.t_vals[keep], mass[keep]
         tail = np.cumsum(mass[::-1])[::-1]
         return NullDistribution(vals, tail, "exact")
 
 
+#: Bytes of partial distributions a state space keeps for the patterns that follow.
+_VECTOR_BYTES = 64 * 1024**2
 #: State spaces by (k, N), at most _MAX_SPACES kept (they hold the transition matrices).
 _SPACES: dict = {}
 _MAX_SPACES = 3
@@ -422,12 +470,14 @@ def _space(k: int, N: int) -> _StateSpace:
     return sp
 
 
-def _build_many(k, vecs, counts, keys, b, max_cells, n_resamples, seed) -> None:
+def _build_many(k, vecs, counts, keys, b, max_cells, n_resamples, seed) -> dict:
     """Build the null distributions of several patterns (rows of ``counts`` over the block
-    types ``vecs``) and cache them. Exact ones share their partial products: the patterns
-    are visited in lexicographic order of their counts, so each step extends the previous
-    pattern's distribution by the blocks that differ (one sparse product per block)."""
+    types ``vecs``), cache them and return them by key. Exact ones share their partial
+    products: a pattern's rank-sum distribution is one block (one sparse product) away from
+    that of a pattern with one block less, which the state space keeps
+    (:meth:`_StateSpace.vector`); patterns are visited from the fewest blocks up."""
     counts = np.asarray(counts, dtype=np.int64)
+    built: dict = {}
     N = _largest_n(k, b, max_cells)
     live = counts.sum(axis=1)
     feasible = []
@@ -436,29 +486,21 @@ def _build_many(k, vecs, counts, keys, b, max_cells, n_resamples, seed) -> None:
             blocks = [vecs[t] for t, c in enumerate(row) for _ in range(int(c))]
             dist = (_mc_distribution(k, blocks, n_resamples, seed, keys[i]) if row.any()
                     else NullDistribution(np.zeros(1, dtype=np.int64), np.ones(1), "exact"))
+            built[keys[i]] = dist
             _store((k, keys[i], max_cells, n_resamples, seed), dist)
         else:
             feasible.append(i)
     if not feasible:
-        return
-    sub = counts[feasible]
+        return built
     sp = _space(k, N)
-    n_types = len(vecs)
-    levels = [sp.origin()] + [None] * n_types   # levels[j + 1] = levels[j] (x) type j ^ cnt[j]
-    cnt = [-1] * n_types
-    for idx in np.lexsort(sub.T[::-1]):
-        row = sub[idx]
-        j = next((t for t in range(n_types) if row[t] != cnt[t]), None)
-        if j is not None:
-            for t in range(j, n_types):
-                start, have = (levels[t + 1], cnt[t]) if (t == j and 0 <= cnt[t] <= row[t]) \
-                    else (levels[t], 0)
-                P = start
-                for _ in range(int(row[t]) - have):
-                    P = sp.step(P, vecs[t])
-                levels[t + 1], cnt[t] = P, int(row[t])
-        _store((k, keys[feasible[idx]], max_cells, n_resamples, seed),
-               sp.distribution(levels[n_types]))
+    codes = [tuple(sorted((int(x) for x in v), reverse=True)) for v in vecs]
+    # patterns with fewer blocks first: their distributions are the larger ones' steps
+    for idx in np.argsort(counts[feasible].sum(axis=1), kind="stable"):
+        row = counts[feasible[idx]]
+        key = tuple(sorted((codes[t], int(c)) for t, c in enumerate(row) if c))
+        dist = built[keys[feasible[idx]]] = sp.distribution(sp.vector(key))
+        _store((k, keys[feasible[idx]], max_cells, n_resamples, seed), dist)
+    return built
 
 
 def _mc_distribution(k, blocks, n_resamples, seed, pattern) -> NullDistribution:

@@ -4,8 +4,10 @@
   (chi-square, Iman-Davenport F, exact p) and :func:`batch.conover_batch`, against a loop
   over ``pingouin.friedman`` + ``scikit_posthocs.posthoc_conover_friedman`` timed on a subset
   and scaled up (median seconds per study x 100,000), with the agreement on that subset.
-* The whole default ``power`` sweep (7 sizes x 2000 studies x 3 metrics, every test) in
-  resampling mode on the bundled study, in-process, and on a 2-worker local Dask cluster.
+* The whole default ``power`` sweep (7 sizes x 3 metrics, every test) in resampling mode
+  on the bundled study, in-process, and on a 2-worker local Dask cluster.
+* Issue 21: the exact test with k = 4 and ties (a 10 x 4 study with integer collisions,
+  n = 8, 12, 16, 2000 studies) against the chi-square run, and the exact enumeration.
 """
 
 from __future__ import annotations
@@ -122,4 +124,96 @@ def power_bench_section(ctx: dict) -> str:
                          f"start included (s, one run) | {t_dask:.2f}; same numbers as "
                          f"in-process: {'yes' if same else 'NO'} |")
     lines.append(f"| CPUs visible | {os.cpu_count()} |")
+    lines += ["", *_exact_ties_lines(repeats)]
     return "\n".join([*lines, ""])
+
+
+def integer_study(participants: int = 10, conditions: int = 4, seed: int = 21):
+    """A study of ``participants`` x ``conditions`` with integer collisions (Poisson, rates
+    falling from 1.5 to 0.4 across the conditions; seeded) and normal times: the tie-heavy
+    case of issue 21."""
+    import pandas as pd
+
+    from .ingest import trials_from_frame
+
+    rng = np.random.default_rng(seed)
+    lam = np.linspace(1.5, 0.4, conditions)
+    rows = [{"participant": f"P{i:02d}", "condition": f"C{j + 1}",
+             "time_s": float(np.round(120 + 10 * rng.normal() + 5 * j)),
+             "collisions": int(rng.poisson(lam[j]))}
+            for i in range(participants) for j in range(conditions)]
+    return trials_from_frame(pd.DataFrame(rows))
+
+
+def _exact_ties_lines(repeats: int) -> list[str]:
+    """Issue 21 §6: the exact test with k = 4 and ties against the chi-square run."""
+    from . import batch
+    from .power import power
+
+    trials = integer_study()
+    kw = dict(participants=[8, 12, 16], studies=2000, metrics="collisions", seed=1)
+    out = ["Exact p for k >= 4 with ties (issue 21 §6): `power` on a 10 x 4 study with integer "
+           "collisions (`power_bench.integer_study()`, seeded), n = 8, 12, 16, 2000 Monte "
+           "Carlo studies each (`max_studies=2000`: one round, as the issue measured), metric "
+           "collisions; the exact test's null distributions (and their state spaces) built "
+           f"anew in every run; median of {repeats}. Measured as the issue did (the command "
+           "`python -m assistme_study power --from STUDY.csv ... --test chi2|exact`, start-up "
+           "included) and in-process (the `power()` call alone, the study loaded). Baseline: "
+           "the chi-square run, measured the same way in the same bench run. Target: the "
+           "exact command <= 10x the chi-square command. (Before this change: 88 s for the "
+           "exact run in-process on this machine, 1742 tie patterns on a dense grid of rank "
+           "sums; the issue measured 318 s.)", "",
+           "| source uncertainty | command, chi-square (s) | command, exact (s) | ratio | "
+           "in-process, chi-square (s) | in-process, exact (s) | ratio | tie patterns |",
+           "|---|---|---|---|---|---|---|---|"]
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        csv = os.path.join(tmp, "study.csv")
+        trials.to_frame().to_csv(csv, index=False)
+        cmd = [sys.executable, "-m", "assistme_study", "power", "--from", csv,
+               "--participants", "8,12,16", "--studies", "2000", "--max-studies", "2000",
+               "--metric", "collisions", "--method", "monte-carlo", "--seed", "1", "-q"]
+        cli = {}
+        for unc in ("none", "bayesian-bootstrap"):
+            for test in ("chi2", "exact"):
+                def call(test=test, unc=unc):
+                    subprocess.run([*cmd, "--test", test, "--source-uncertainty", unc],
+                                   check=True, capture_output=True, timeout=1200)
+
+                cli[(unc, test)] = _median(call, repeats)[0]
+    for unc in ("none", "bayesian-bootstrap"):
+        def run(tests, unc=unc):
+            batch._DISTS.clear()
+            batch._SPACES.clear()
+            return power(trials, tests=tests, max_studies=2000, source_uncertainty=unc,
+                         method="monte-carlo", **kw)
+
+        t_chi, _, _ = _median(lambda: run("chi2"), repeats)
+        t_ex, _, _ = _median(lambda: run("exact"), repeats)
+        patterns = len(batch._DISTS)
+        ratio = t_ex / t_chi
+        c_chi, c_ex = cli[(unc, "chi2")], cli[(unc, "exact")]
+        out.append(f"| {unc} | {c_chi:.2f} | {c_ex:.2f} | {c_ex / c_chi:.1f}x "
+                   f"({'meets' if c_ex <= 10 * c_chi else 'MISSES'} the 10x target) | "
+                   f"{t_chi:.2f} | {t_ex:.2f} | {ratio:.1f}x | {patterns} |")
+    batch._DISTS.clear()
+    batch._SPACES.clear()
+    t0 = time.perf_counter()
+    res = power(trials, tests="chi2,exact", **kw)
+    t_def = time.perf_counter() - t0
+    studies = res.rows.groupby("n")["studies"].max().to_dict()
+    out += ["", f"The same with the defaults (Bayesian bootstrap, rounds up to "
+                f"{res.max_studies:,} studies until decided, chi2 and exact): {t_def:.2f} s, "
+                f"one run; studies per size {studies}.", ""]
+    batch._DISTS.clear()
+    t0 = time.perf_counter()
+    ex = power(str(DATA), metrics="collisions", tests="all")
+    t_enum = time.perf_counter() - t0
+    methods = sorted(set(ex.rows["method"]))
+    out.append(f"Exact enumeration: the bundled study's collisions at n = "
+               f"{', '.join(map(str, ex.participants))}, every test, Bayesian bootstrap "
+               f"(methods {', '.join(methods)}): {t_enum:.2f} s, one run.")
+    return out
