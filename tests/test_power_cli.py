@@ -245,3 +245,25 @@ def test_effect_answers_how_many_participants(tmp_path):
     assert bad.returncode == 2 and bad.stderr == ("error: effect: kendall_w must be in "
                                                   "(0, 1), got 2.0\n")
     assert not (tmp_path / "o").exists()
+
+
+def test_readme_answers_the_w_question_with_what_the_program_prints():
+    # README: "How many participants for 80% power at W = 0.3": its command and the answer
+    # it quotes are what the program prints
+    import re
+    import shlex
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    line = next(x for x in readme.splitlines() if 'power --effect "kendall_w=0.3"' in x)
+    args = shlex.split(line)[1:]
+    r = run(*args)
+    assert r.returncode == 0, r.stderr
+    flat = " ".join(readme.split())
+    quoted = re.search(r"prints \(among the rows\) `([^`]+)`", flat).group(1)
+    assert quoted in r.stdout
+    quotes = re.findall(r"(\d\.\d{3})(?: \[[^\]]+\])? at (\d+)",
+                        flat[flat.index(quoted):][:200])
+    assert len(quotes) == 3                                  # power at 13, 14 and 15
+    for value, n in quotes:
+        row = next(x for x in r.stdout.splitlines() if re.match(rf"time\s+exact\s+{n}\b", x))
+        assert f" {value} " in row
