@@ -1137,8 +1137,6 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     >>> r.rows[["n", "method", "power"]].round(4).to_numpy().tolist()
     [[4, 'exact', 0.0078], [8, 'exact', 0.3975]]
     """
-    import pandas as pd
-
     sizes = _check_sizes(participants)
     studies = _check_studies(studies, "studies", sizes)
     if max_studies is None:
@@ -1220,10 +1218,43 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     spec = {"seed": seed, "null": bool(null), "level": lvl, "alpha": a, "metrics": list(mets),
             "tests": list(tsts), "p_adjust": padj, "pairs": [tuple(p) for p in pr],
             "kind": kind, "source_uncertainty": source_uncertainty}
-    data = src.effect if kind == "effect" else src.blocks
-    cols = _columns(tsts, pr)
 
-    # which sizes and metrics are enumerated exactly
+    plan = _plan(spec, src, sizes, mets, studies, method)
+    cache_dir, base_key = None, None
+    if cache is not None:
+        cache_dir = os.fspath(cache)
+        if os.path.lexists(cache_dir) and not os.path.isdir(cache_dir):
+            raise ParameterError(f"cache: {cache_dir} exists and is not a folder")
+        base_key = hashlib.sha256(json.dumps(
+            {"v": _CACHE_VERSION, "source": src.fingerprint,
+             **{key: v for key, v in spec.items() if key != "metrics"}},
+            sort_keys=True, default=list).encode()).hexdigest()
+    engine = (_Local() if workers is None and not scheduler else
+              _Dask(workers=workers, scheduler=scheduler, processes=processes,
+                    timeout=timeout))
+    sweep = _Sweep(spec, src, plan, sizes, mets, len(_columns(tsts, pr)), engine=engine,
+                   targets=_round_targets(studies, max_studies, adaptive),
+                   max_studies=max_studies, chunk_size=chunk_size, adaptive=adaptive,
+                   cache_dir=cache_dir, base_key=base_key, progress=progress, log=log)
+    sweep.run()
+    frame = sweep.rows(_columns(tsts, pr))
+    min_frame = _min_n_frame(frame, sizes)
+    notes += _notes(src, mets, a, sweep.exact_method, null, source_uncertainty, frame, plan,
+                    sweep.undecided, max_studies, studies, adaptive)
+    notes += sweep.cache_notes()
+    return PowerResult(rows=frame, min_n=min_frame, level=lvl, alpha=a, tests=tsts,
+                       metrics=mets, participants=sizes, studies=studies, seed=seed,
+                       engine=engine.label if sweep.state else "exact enumeration (no Monte "
+                                                               "Carlo)",
+                       null=bool(null), p_adjust=padj, source=src.label,
+                       conditions=src.conditions, exact_method=sweep.exact_method,
+                       notes=tuple(notes), source_uncertainty=source_uncertainty,
+                       max_studies=max_studies,
+                       effect=_effect_doc(src.effect) if src.effect is not None else None)
+
+
+def _plan(spec, src, sizes, mets, studies: int, method: str) -> dict:
+    """``(n, metric) -> (method, compositions)``: which sizes and metrics are enumerated."""
     plan: dict[tuple[int, str], tuple[str, int | None]] = {}
     for n in sizes:
         for metric in mets:
@@ -1238,167 +1269,159 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
                 plan[(n, metric)] = ("exact", comps)
             else:
                 plan[(n, metric)] = ("exact" if comps <= studies else "monte-carlo", comps)
+    return plan
 
-    cache_dir, base_key = None, None
-    if cache is not None:
-        cache_dir = os.fspath(cache)
-        if os.path.lexists(cache_dir) and not os.path.isdir(cache_dir):
-            raise ParameterError(f"cache: {cache_dir} exists and is not a folder")
-        base_key = hashlib.sha256(json.dumps(
-            {"v": _CACHE_VERSION, "source": src.fingerprint,
-             **{key: v for key, v in spec.items() if key != "metrics"}},
-            sort_keys=True, default=list).encode()).hexdigest()
-    engine = (_Local() if workers is None and not scheduler else
-              _Dask(workers=workers, scheduler=scheduler, processes=processes,
-                    timeout=timeout))
 
-    # per size: exact results, then the Monte Carlo rounds
-    exact_res: dict[tuple[int, str], dict] = {}
-    mc_counts: dict[int, np.ndarray] = {}
-    mc_done: dict[int, int] = {}
-    exact_method: dict[int, str] = {}
-    undecided: dict[int, bool] = {}
-    bad_chunks, unstored = [0], [0]
-    progress_state = {"done": 0, "total": 0}
-    targets = _round_targets(studies, max_studies, adaptive)
+class _Sweep:
+    """The work of one :func:`power` call: the exact enumerations, then the Monte Carlo
+    rounds of each size (chunks from the cache where they verify, the others on the engine).
+    A size's rounds depend only on its own earlier counts, so the numbers do not depend on
+    the engine or on the order in which chunks finish; in-process the sizes run one after
+    the other (a log line as each is finished), on Dask every open size's round at once."""
 
-    def size_metrics(n):
-        return [m_ for m_ in mets if plan[(n, m_)][0] == "monte-carlo"]
+    def __init__(self, spec, src, plan, sizes, mets, n_cols, *, engine, targets,
+                 max_studies, chunk_size, adaptive, cache_dir, base_key, progress, log):
+        self.spec, self.src, self.plan, self.sizes, self.mets = spec, src, plan, sizes, mets
+        self.n_cols, self.engine, self.targets = n_cols, engine, targets
+        self.max_studies, self.chunk_size, self.adaptive = max_studies, chunk_size, adaptive
+        self.cache_dir, self.base_key = cache_dir, base_key
+        self.progress, self.log = progress, log
+        self.data = src.effect if src.kind == "effect" else src.blocks
+        self.exact: dict[tuple[int, str], dict] = {}
+        self.counts: dict[int, np.ndarray] = {}
+        self.done: dict[int, int] = {}
+        self.exact_method: dict[int, str] = {}
+        self.undecided: dict[int, bool] = {}
+        self.bad = self.unstored = 0
+        self.chunks_done = self.chunks_total = 0
+        self.started = False
+        # Monte Carlo sizes: the next round and the next chunk index
+        self.state = {n: [0, 0] for n in sizes if self.mc_metrics(n)}
 
-    def chunk_spec(n):
-        return {**spec, "metrics": size_metrics(n)}
+    def mc_metrics(self, n: int) -> list[str]:
+        return [m for m in self.mets if self.plan[(n, m)][0] == "monte-carlo"]
 
-    def summary(n):
-        parts = []
-        ex = [m_ for m_ in mets if plan[(n, m_)][0] == "exact"]
-        if ex:
-            comps = ", ".join(f"{plan[(n, m_)][1]:,}" for m_ in ex)
-            parts.append(f"exact for {', '.join(ex)} ({comps} compositions)")
-        mc = size_metrics(n)
-        if mc:
-            state = (" (undecided at the cap)" if undecided.get(n) else "")
-            parts.append(f"{mc_done[n]:,} Monte Carlo studies for {', '.join(mc)}{state}")
-        return f"power: n = {n}: " + "; ".join(parts)
+    def chunk_spec(self, n: int) -> dict:
+        return {**self.spec, "metrics": self.mc_metrics(n)}
 
-    def do_exact(n):
-        for metric in mets:
-            if plan[(n, metric)][0] == "exact":
-                res = _exact_counts(spec, src.blocks, n, metric)
-                exact_res[(n, metric)] = res
+    def run(self) -> None:
+        try:
+            if isinstance(self.engine, _Local):
+                for n in self.sizes:
+                    self._exact(n)
+                    if n in self.state:
+                        self._rounds([n])
+                    else:
+                        self._log(n)
+            else:
+                for n in self.sizes:
+                    self._exact(n)
+                    if n not in self.state:
+                        self._log(n)
+                self._rounds([n for n in self.sizes if n in self.state])
+        finally:
+            if self.started:
+                self.engine.close()
+
+    def _exact(self, n: int) -> None:
+        for metric in self.mets:
+            if self.plan[(n, metric)][0] == "exact":
+                res = _exact_counts(self.spec, self.src.blocks, n, metric)
+                self.exact[(n, metric)] = res
                 if res["exact_method"]:
-                    _merge_method(exact_method, n, res["exact_method"])
+                    _merge_method(self.exact_method, n, res["exact_method"])
 
-    # the rounds: state per open size
-    state = {n: {"round": 0, "chunk": 0} for n in sizes if size_metrics(n)}
-
-    def plan_round(n):
-        st = state[n]
-        target = targets[st["round"]]
-        chunks = _chunks_between(n, st["chunk"], mc_done.get(n, 0), target, chunk_size)
-        st["chunk"] += len(chunks)
-        st["round"] += 1
-        progress_state["total"] += len(chunks)
+    def _plan_round(self, n: int) -> list[tuple[int, int, int]]:
+        st = self.state[n]
+        chunks = _chunks_between(n, st[1], self.done.get(n, 0), self.targets[st[0]],
+                                 self.chunk_size)
+        st[0] += 1
+        st[1] += len(chunks)
+        self.chunks_total += len(chunks)
         return chunks
 
-    def record(n, c, m, res):
+    def _record(self, ch, res) -> None:
+        n, _, m = ch
         arr = np.asarray(res["counts"], dtype=np.int64)
-        mc_counts[n] = arr if n not in mc_counts else mc_counts[n] + arr
-        mc_done[n] = mc_done.get(n, 0) + m
+        self.counts[n] = arr if n not in self.counts else self.counts[n] + arr
+        self.done[n] = self.done.get(n, 0) + m
         if res["exact_method"]:
-            _merge_method(exact_method, n, res["exact_method"])
-        progress_state["done"] += 1
-        if progress is not None:
-            progress(progress_state["done"], progress_state["total"])
+            _merge_method(self.exact_method, n, res["exact_method"])
+        self.chunks_done += 1
+        if self.progress is not None:
+            self.progress(self.chunks_done, self.chunks_total)
 
-    def run_rounds(open_sizes):
-        engine_started = [False]
-        try:
-            while open_sizes:
-                tasks, planned = [], {}
-                for n in open_sizes:
-                    for ch in plan_round(n):
-                        planned[ch] = n
-                cached = {}
-                if cache_dir is not None:
-                    for ch in planned:
-                        got, status = _cache_read(cache_dir, base_key, *ch,
-                                                  chunk_spec(ch[0])["metrics"], len(cols))
-                        if got is not None:
-                            cached[ch] = got
-                        elif status == "bad":
-                            bad_chunks[0] += 1
-                for ch in sorted(planned):
-                    if ch in cached:
-                        record(*ch, cached[ch])
-                    else:
-                        tasks.append((chunk_spec(ch[0]), ch))
-                if tasks:
-                    if not engine_started[0]:
-                        engine.start(data)
-                        engine_started[0] = True
-                    def done_cb(ch, res):
-                        if cache_dir is not None and not _cache_write(
-                                cache_dir, base_key, *ch, chunk_spec(ch[0])["metrics"], res):
-                            unstored[0] += 1
-                        record(*ch, res)
+    def _finished(self, ch, res) -> None:
+        if self.cache_dir is not None and not _cache_write(
+                self.cache_dir, self.base_key, *ch, self.mc_metrics(ch[0]), res):
+            self.unstored += 1
+        self._record(ch, res)
 
-                    engine.run(tasks, done_cb)
-                still = []
-                for n in open_sizes:
-                    done = mc_done[n]
-                    if (state[n]["round"] < len(targets) and done < max_studies
-                            and not _decided(mc_counts[n], done)):
-                        still.append(n)
-                    else:
-                        undecided[n] = adaptive and not _decided(mc_counts[n], done)
-                        if n in done_exact:
-                            _log(n)
-                open_sizes = still
-        finally:
-            if engine_started[0]:
-                engine.close()
-
-    done_exact: set[int] = set()
-
-    def _log(n):
-        if log is not None:
-            log(summary(n))
-
-    if isinstance(engine, _Local):
-        for n in sizes:
-            do_exact(n)
-            done_exact.add(n)
-            if n in state:
-                run_rounds([n])
-            else:
-                _log(n)
-    else:
-        for n in sizes:
-            do_exact(n)
-            done_exact.add(n)
-            if n not in state:
-                _log(n)
-        run_rounds([n for n in sizes if n in state])
-
-    # rows
-    rows = []
-    for n in sizes:
-        mc = size_metrics(n)
-        for metric in mets:
-            kind_m, comps = plan[(n, metric)]
-            for ci, (test, pair) in enumerate(cols):
-                base = {"n": n, "metric": metric, "test": test, "pair": pair,
-                        "method": kind_m}
-                if kind_m == "exact":
-                    pw_, pe_, dr_ = (float(x) for x in exact_res[(n, metric)]["probs"][ci])
-                    rows.append({**base, "studies": None, "rejections": None, "power": pw_,
-                                 "ci_low": pw_, "ci_high": pw_, "degenerate": None,
-                                 "degenerate_rate": dr_, "power_excluding_degenerate": pe_,
-                                 "ci_low_excluding_degenerate": pe_,
-                                 "ci_high_excluding_degenerate": pe_, "compositions": comps})
+    def _rounds(self, open_sizes: list[int]) -> None:
+        while open_sizes:
+            planned = [ch for n in open_sizes for ch in self._plan_round(n)]
+            tasks = []
+            for ch in planned:
+                got = None
+                if self.cache_dir is not None:
+                    got, status = _cache_read(self.cache_dir, self.base_key, *ch,
+                                              self.mc_metrics(ch[0]), self.n_cols)
+                    self.bad += status == "bad"
+                if got is not None:
+                    self._record(ch, got)
                 else:
-                    rej, rej_nd, deg = (int(x) for x in mc_counts[n][mc.index(metric), ci])
-                    N = mc_done[n]
+                    tasks.append((self.chunk_spec(ch[0]), ch))
+            if tasks:
+                if not self.started:
+                    self.engine.start(self.data)
+                    self.started = True
+                self.engine.run(tasks, self._finished)
+            still = []
+            for n in open_sizes:
+                decided = _decided(self.counts[n], self.done[n])
+                if self.state[n][0] < len(self.targets) and not decided:
+                    still.append(n)
+                else:
+                    self.undecided[n] = self.adaptive and not decided
+                    self._log(n)
+            open_sizes = still
+
+    def _log(self, n: int) -> None:
+        if self.log is None:
+            return
+        parts = []
+        ex = [m for m in self.mets if self.plan[(n, m)][0] == "exact"]
+        if ex:
+            comps = ", ".join(f"{self.plan[(n, m)][1]:,}" for m in ex)
+            parts.append(f"exact for {', '.join(ex)} ({comps} compositions)")
+        mc = self.mc_metrics(n)
+        if mc:
+            state = " (undecided at the cap)" if self.undecided.get(n) else ""
+            parts.append(f"{self.done[n]:,} Monte Carlo studies for {', '.join(mc)}{state}")
+        self.log(f"power: n = {n}: " + "; ".join(parts))
+
+    def rows(self, cols) -> pd.DataFrame:
+        import pandas as pd
+
+        rows = []
+        for n in self.sizes:
+            mc = self.mc_metrics(n)
+            for metric in self.mets:
+                kind, comps = self.plan[(n, metric)]
+                for ci, (test, pair) in enumerate(cols):
+                    base = {"n": n, "metric": metric, "test": test, "pair": pair,
+                            "method": kind}
+                    if kind == "exact":
+                        p, pe, dr = (float(x) for x in self.exact[(n, metric)]["probs"][ci])
+                        rows.append({**base, "studies": None, "rejections": None, "power": p,
+                                     "ci_low": p, "ci_high": p, "degenerate": None,
+                                     "degenerate_rate": dr, "power_excluding_degenerate": pe,
+                                     "ci_low_excluding_degenerate": pe,
+                                     "ci_high_excluding_degenerate": pe,
+                                     "compositions": comps})
+                        continue
+                    rej, rej_nd, deg = (int(x) for x in self.counts[n][mc.index(metric), ci])
+                    N = self.done[n]
                     lo, hi = wilson_interval(rej, N)
                     lo2, hi2 = wilson_interval(rej_nd, N)
                     rows.append({**base, "studies": N, "rejections": rej, "power": rej / N,
@@ -1408,28 +1431,23 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
                                  "ci_low_excluding_degenerate": float(lo2),
                                  "ci_high_excluding_degenerate": float(hi2),
                                  "compositions": None})
-    frame = pd.DataFrame(rows)
-    for col in ("studies", "rejections", "degenerate", "compositions"):
-        frame[col] = frame[col].astype("Int64")
-    min_frame = _min_n_frame(frame, sizes)
-    notes += _notes(src, mets, a, exact_method, null, source_uncertainty, frame, plan,
-                    undecided, max_studies, studies, adaptive)
-    if bad_chunks[0]:
-        notes.append(f"cache: {bad_chunks[0]} chunk{'s' if bad_chunks[0] != 1 else ''} in "
-                     f"{cache_dir} did not verify (edited, corrupt or of other parameters) "
-                     f"and {'were' if bad_chunks[0] != 1 else 'was'} recomputed")
-    if unstored[0]:
-        notes.append(f"cache: {unstored[0]} chunk{'s' if unstored[0] != 1 else ''} could not "
-                     f"be stored in {cache_dir} (not writable there); the results are "
-                     f"complete")
-    return PowerResult(rows=frame, min_n=min_frame, level=lvl, alpha=a, tests=tsts,
-                       metrics=mets, participants=sizes, studies=studies, seed=seed,
-                       engine=engine.label if state else "exact enumeration (no Monte Carlo)",
-                       null=bool(null), p_adjust=padj, source=src.label,
-                       conditions=src.conditions, exact_method=exact_method,
-                       notes=tuple(notes), source_uncertainty=source_uncertainty,
-                       max_studies=max_studies,
-                       effect=_effect_doc(src.effect) if src.effect is not None else None)
+        frame = pd.DataFrame(rows)
+        for col in ("studies", "rejections", "degenerate", "compositions"):
+            frame[col] = frame[col].astype("Int64")
+        return frame
+
+    def cache_notes(self) -> list[str]:
+        out = []
+        if self.bad:
+            many = self.bad != 1
+            out.append(f"cache: {self.bad} chunk{'s' * many} in {self.cache_dir} did not "
+                       f"verify (edited, corrupt or of other parameters) and "
+                       f"{'were' if many else 'was'} recomputed")
+        if self.unstored:
+            out.append(f"cache: {self.unstored} chunk{'s' * (self.unstored != 1)} could not "
+                       f"be stored in {self.cache_dir} (not writable there); the results "
+                       f"are complete")
+        return out
 
 
 def _merge_method(store: dict, n: int, method: str) -> None:
