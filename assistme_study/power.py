@@ -393,7 +393,8 @@ class Effect:
         elif means is None:
             means = np.full(k, 100.0)
         return {"conditions": conds, "means": means, "sd": sd, "correlation": rho,
-                "collisions": rates, "scale": scale,
+                "collisions": rates, "scale": scale, "given_means": self.means is not None,
+                "target_w": None if self.kendall_w is None else float(self.kendall_w),
                 "kendall_w": _population_w(means - means.mean(), sd, rho)}
 
 
@@ -1569,7 +1570,13 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
                 out.append(f"{metric}: every source block is tied; no test can reject")
     if src.kind == "effect":
         e = src.effect
-        shape = (f"means scaled by {e['scale']:.4g} so that " if e["scale"] != 1.0 else "")
+        if e["given_means"] and e["target_w"] is not None:
+            shape = f"the given means' differences scaled by {e['scale']:.4g} so that "
+        elif e["target_w"] is not None:
+            step = float(np.diff(e["means"])[0])
+            shape = f"equally spaced means ({step:.4g} s apart) so that "
+        else:
+            shape = ""
         out.append(f"effect: {shape}the population Kendall's W of the times is "
                    f"{e['kendall_w']:.3f} (expected ranks within a participant; the sample "
                    f"W of a small study is larger on average); collisions are independent of "
@@ -1591,9 +1598,12 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
                                                                       "conover"])]
     for metric, g in deg.groupby("metric", sort=False):
         by_n = g.groupby("n", sort=True)["degenerate_rate"].max()
-        where = ", ".join(f"{_pct(r)} at n = {n}" for n, r in by_n.items() if r > 0)
-        out.append(f"{metric}: in {where} of the studies every participant ranks the "
-                   f"conditions alike (zero rank variance): the Iman-Davenport F and "
+        if by_n.min() == by_n.max() and len(by_n) == len(frame["n"].unique()):
+            where = f"{_pct(by_n.iloc[0])} at every n"
+        else:
+            where = ", ".join(f"{_pct(r)} at n = {n}" for n, r in by_n.items() if r > 0)
+        out.append(f"{metric}: the share of studies in which every participant ranks the "
+                   f"conditions alike (zero rank variance) is {where}: the Iman-Davenport F and "
                    f"Conover's t are infinite there (p = 0 from the zero variance, not from "
                    f"evidence); power_excluding_degenerate counts them as no rejection and "
                    f"is what the smallest n uses")
@@ -1626,6 +1636,8 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
 
 def _pct(r: float) -> str:
     """A share as a percentage with two significant digits (``5.2%``, ``0.0031%``)."""
+    if r >= 1.0:
+        return "100%"
     return f"{100 * r:.2g}%" if r < 0.1 else f"{100 * r:.1f}%"
 
 

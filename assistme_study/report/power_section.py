@@ -152,8 +152,8 @@ def power_section(ctx) -> tuple[str, str]:
     from ..errors import AssistmeError
     from ..power import power
 
-    md = ["## Planning the next study: Monte Carlo power", ""]
-    htm = ["<h2>Planning the next study: Monte Carlo power</h2>"]
+    md = ["## Planning the next study: power", ""]
+    htm = ["<h2>Planning the next study: power</h2>"]
     intro = (f"Sample sizes n in {', '.join(map(str, SIZES))}, level 0.05, alpha "
              f"{fmt(ctx.alpha)} s per collision, seed {ctx.seed}; a study rejects when "
              f"p <= 0.05. A size whose studies have at most {STUDIES} compositions (of the "
