@@ -48,6 +48,7 @@ from __future__ import annotations
 import collections
 import itertools
 import math
+import threading
 
 import numpy as np
 
@@ -173,11 +174,12 @@ def exact_pvalues(values: np.ndarray, *, r2: np.ndarray | None = None,
     keys = [tuple(sorted((int(tcode[t]), int(cnt)) for t, cnt in zip(live, row, strict=True)
                          if cnt)) for row in pats]
     opts = (max_cells, n_resamples, seed)
-    got = {key: _DISTS[(k, key, *opts)] for key in keys if (k, key, *opts) in _DISTS}
-    missing = [i for i, key in enumerate(keys) if key not in got]
-    if missing:
-        got.update(_build_many(k, [cent[t] for t in live], pats[missing],
-                               [keys[i] for i in missing], b, *opts))
+    with _LOCK:   # the caches are shared by the threads of a process (Dask's threaded workers)
+        got = {key: _DISTS[(k, key, *opts)] for key in keys if (k, key, *opts) in _DISTS}
+        missing = [i for i, key in enumerate(keys) if key not in got]
+        if missing:
+            got.update(_build_many(k, [cent[t] for t in live], pats[missing],
+                                   [keys[i] for i in missing], b, *opts))
     p = np.empty(S)
     n_mc = 0
     for i, key in enumerate(keys):
@@ -241,6 +243,8 @@ def _decode(code: int, k: int) -> np.ndarray:
     return np.array(digits, dtype=np.int64) - (k - 1)
 
 
+#: Guards the process-wide caches below (and the state spaces' kept vectors).
+_LOCK = threading.RLock()
 #: Process-wide cache of null distributions: (k, pattern, max_cells, n_resamples, seed) ->
 #: NullDistribution. Bounded: cleared when it exceeds _MAX_CACHED entries.
 _DISTS: dict = {}
@@ -260,13 +264,14 @@ def null_distribution(k: int, pattern: tuple[tuple[int, int], ...], *,
     ``(code, count)``, code = the sorted centred doubled ranks of a block type in base 2k-1
     (all-tied blocks left out); cached."""
     key = (k, tuple(pattern), max_cells, n_resamples, seed)
-    if key in _DISTS:
-        return _DISTS[key]
-    vecs = [_decode(c, k) for c, _ in pattern]
-    counts = np.array([[cnt for _, cnt in pattern]], dtype=np.int64)
-    b = int(counts.sum())
-    return _build_many(k, vecs, counts, [tuple(pattern)], b, max_cells, n_resamples,
-                       seed)[tuple(pattern)]
+    with _LOCK:
+        if key in _DISTS:
+            return _DISTS[key]
+        vecs = [_decode(c, k) for c, _ in pattern]
+        counts = np.array([[cnt for _, cnt in pattern]], dtype=np.int64)
+        b = int(counts.sum())
+        return _build_many(k, vecs, counts, [tuple(pattern)], b, max_cells, n_resamples,
+                           seed)[tuple(pattern)]
 
 
 # ---- the exact null distribution on sorted rank-sum states ---------------------------------

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.stats import rankdata
 
 import assistme_study as am
 from assistme_study import power as pw
@@ -94,9 +95,18 @@ def test_counts_equal_study_by_study_recomputation(null, uncertainty):
                         ("iman-davenport", ""): f.f_pvalue}
                 for a, bb, p in zip(ph["a"], ph["b"], ph["p_adj"], strict=True):
                     hits[("conover", f"{a}-{bb}")] = p
+                # degenerate: every block ranks the conditions alike, not all tied
+                r = rankdata(v, axis=1)
+                same = bool((r == r[0]).all()) and not bool((v == v[:, :1]).all())
                 for key, p in hits.items():
-                    expect[(metric, *key)] = expect.get((metric, *key), 0) + (p <= level)
-    got = {(r.metric, r.test, r.pair): r.rejections for r in res.rows.itertuples()}
+                    cell = expect.setdefault((metric, *key), [0, 0, 0])
+                    infinite = same and key[0] in ("iman-davenport", "conover")
+                    cell[0] += p <= level
+                    cell[1] += (p <= level) and not infinite
+                    cell[2] += infinite
+    got = {(r.metric, r.test, r.pair): [r.rejections,
+                                        round(r.power_excluding_degenerate * r.studies),
+                                        r.degenerate] for r in res.rows.itertuples()}
     assert got == expect
 
 
@@ -435,10 +445,11 @@ def test_an_edited_chunk_is_never_reused(tmp_path, edit):
     elif edit == "extra":
         doc["counts"][0].append([0, 0, 0])
         doc["checksum"] = pw._checksum(doc["params"], doc["counts"], doc["exact_method"])
-    elif edit == "counts":                      # edited: the checksum no longer matches
-        doc["counts"][0][0] = [99999, 0, 0]
-    else:                                       # checksum recomputed, but 21 of 20 studies
-        doc["counts"][0][0] = [21, 0, 0]
+    elif edit == "counts":          # other valid counts: only the checksum shows the edit
+        rej = doc["counts"][0][0][0]
+        doc["counts"][0][0] = [rej + 1, rej + 1, 0] if rej < 20 else [19, 19, 0]
+    else:                           # checksum recomputed, but 21 rejections of 20 studies
+        doc["counts"][0][0] = [21, 21, 0]
         doc["checksum"] = pw._checksum(doc["params"], doc["counts"], doc["exact_method"])
     f.write_text(json.dumps(doc))
     res = pw.power(PAPER, cache=tmp_path, **kw)
@@ -473,13 +484,25 @@ def test_cache_chunk_that_is_a_symlink_is_not_followed(tmp_path):
 # workers, the effect's parameters
 # --------------------------------------------------------------------------------------------
 def test_workers_above_the_cores_are_capped_with_a_note(monkeypatch):
+    # the cluster is not started here (the CLI test starts a real one): the engine records
+    # the workers it was given and runs the chunks in this process
     pytest.importorskip("distributed")
-    monkeypatch.setattr(pw, "_cores", lambda: 1)
+    monkeypatch.setattr(pw, "_cores", lambda: 2)
+    asked = []
+
+    class Recorder(pw._Local):
+        def __init__(self, *, workers, **_):
+            asked.append(workers)
+            self.label = f"recorded ({workers})"
+
+    monkeypatch.setattr(pw, "_Dask", Recorder)
     kw = dict(participants=[4], studies=20, max_studies=20, chunk_size=10, seed=1,
               metrics="collisions", tests="chi2", method="monte-carlo")
-    res = pw.power(PAPER, workers=1000, processes=False, **kw)
-    assert res.engine == "dask LocalCluster (1 worker)"
-    assert "workers: 1,000 asked for, capped at this machine's 1 cores" in res.notes[0]
+    res = pw.power(PAPER, workers=1000, **kw)
+    assert asked == [2] and res.engine == "recorded (2)"
+    assert res.notes[0] == ("workers: 1,000 asked for, capped at this machine's 2 cores "
+                            "(more worker processes than cores only wait)")
+    assert pw.power(PAPER, workers=2, **kw).notes[0].startswith("source uncertainty")
     pd.testing.assert_frame_equal(res.rows, pw.power(PAPER, **kw).rows)
 
 

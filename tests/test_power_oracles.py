@@ -148,41 +148,33 @@ def test_exact_sizes_under_h0_equal_the_enumeration_of_every_arrangement(source,
         assert (round(chi, 4), round(ex, 4)) == published
 
 
-def integer_study(B=10, k=4, seed=21):
-    rng = np.random.default_rng(seed)
-    lam = np.linspace(1.5, 0.4, k)
-    while True:
-        c = rng.poisson(lam, size=(B, k)).astype(float)
-        if not np.any(np.all(c == c[:, :1], axis=1)):     # no all-tied block (see below)
-            return c
-
-
 def test_bayesian_bootstrap_monte_carlo_agrees_with_a_direct_scipy_loop():
-    # 2000 studies of 8 from a 10 x 4 study with integer collisions (ties), Dirichlet
-    # weights drawn per study; the loop is independent of the engine (its own stream,
-    # numpy's choice, SciPy's tie-corrected Friedman test)
-    src = integer_study()
-    conds = ["c0", "c1", "c2", "c3"]
+    # 2000 studies of 8 from a 4-participant source, Dirichlet weights drawn per study; the
+    # loop is independent of the engine (its own stream, numpy's choice, SciPy's Friedman
+    # test). With equal weights the power is 0.37, with the Bayesian bootstrap 0.53: the
+    # check would see the weights dropped
+    src = np.array([[1.0, 2, 3], [1, 2, 3], [1, 3, 2], [3, 2, 1]])
     S, n = 2000, 8
-    res = pw.power(trials_of(src, conds), participants=[n], studies=S, max_studies=S,
-                   metrics="collisions", tests="chi2", method="monte-carlo", seed=3)
+    trials = trials_of(src)
+    res = pw.power(trials, participants=[n], studies=S, max_studies=S, metrics="collisions",
+                   tests="chi2", method="monte-carlo", seed=3)
     ours = res.rows["power"].iloc[0]
     rng = np.random.default_rng(12345)
     hits = 0
     for _ in range(S):
         w = rng.dirichlet(np.ones(src.shape[0]))
         x = src[rng.choice(src.shape[0], size=n, p=w)]
-        if np.all(x == x[:, :1]):
-            continue
         hits += stats.friedmanchisquare(*x.T).pvalue <= LEVEL
     loop = hits / S
     se = math.sqrt(ours * (1 - ours) / S + loop * (1 - loop) / S)
     assert abs(ours - loop) <= 3 * se, (ours, loop, se)
-    # and not the equal-weights answer: the Bayesian bootstrap is what was computed
-    flat = pw.power(trials_of(src, conds), participants=[n], studies=S, max_studies=S,
-                    metrics="collisions", tests="chi2", method="monte-carlo", seed=3,
-                    source_uncertainty="none").rows["power"].iloc[0]
-    assert flat != ours
+    # the exact Polya sum (checked against SciPy above) and the equal-weights answer
+    exact = pw.power(trials, participants=[n], metrics="collisions", tests="chi2",
+                     method="exact").rows["power"].iloc[0]
+    flat = pw.power(trials, participants=[n], metrics="collisions", tests="chi2",
+                    method="exact", source_uncertainty="none").rows["power"].iloc[0]
+    one = math.sqrt(ours * (1 - ours) / S)
+    assert abs(ours - exact) <= 3 * one and abs(ours - flat) > 6 * one, (ours, exact, flat)
 
 
 def test_effect_agrees_with_a_plain_simulation_loop():
