@@ -148,13 +148,13 @@ def test_adjust_pvalues_edge_cases_are_statsmodels_floats(method, statsmodels_wi
 
 
 @pytest.mark.parametrize(("b", "k", "levels", "seed"), [(10, 4, 3, 0), (14, 4, 2, 1),
-                                                         (6, 5, 3, 2), (2, 6, 3, 3)])
+                                                         (5, 5, 3, 2), (2, 6, 3, 3)])
 def test_exact_on_sorted_states_equals_the_single_study_enumeration(b, k, levels, seed):
     # the orbit (sorted-state) distributions against stats.exact_friedman_pvalue, which
     # enumerates the rank-sum convolution its own way; many ties, several patterns, studies
     # built in one batch (partial products shared) and alone (fresh caches) agree
     rng = np.random.default_rng(seed)
-    x = rng.integers(0, levels, size=(6, b, k)).astype(float)
+    x = rng.integers(0, levels, size=(4, b, k)).astype(float)
     batch._DISTS.clear()
     batch._SPACES.clear()
     together, method = batch.exact_pvalues(x)

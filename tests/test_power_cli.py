@@ -218,16 +218,27 @@ def test_corrupt_cache_chunk_is_recomputed_not_a_traceback(tmp_path, content):
                                 f"or of other parameters) and was recomputed")
 
 
-def test_workers_above_the_cores_are_capped_not_a_hang(tmp_path):
+def test_workers_above_the_cores_are_capped_not_a_hang(monkeypatch):
+    # --workers 1000 used to start 1000 worker processes and hang: capped at the cores, with
+    # a note (the engine is recorded, not started, here; test_power starts real clusters)
     pytest.importorskip("distributed")
-    # a child that believes it has one core: --workers 1000 starts one worker process
+    import assistme_study.power as pw
+
+    asked = []
+
+    class Recorder(pw._Local):
+        def __init__(self, *, workers, **_):
+            asked.append(workers)
+            self.label = f"dask LocalCluster ({workers} worker{'s' * (workers > 1)})"
+
+    monkeypatch.setattr(pw, "_cores", lambda: 1)
+    monkeypatch.setattr(pw, "_Dask", Recorder)
     r = run("power", "--from", LONG, "--participants", "4", "--studies", "20",
             "--chunk-size", "10", *MC, "--metric", "collisions", "--test", "chi2",
-            "--workers", "1000", "--format", "json", "-q",
-            pre="import assistme_study.power as p; p._cores = lambda: 1")
+            "--workers", "1000", "--format", "json", "-q")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    assert d["engine"] == "dask LocalCluster (1 worker)"
+    assert asked == [1] and d["engine"] == "dask LocalCluster (1 worker)"
     assert d["notes"][0].startswith("workers: 1,000 asked for, capped at this machine's 1 "
                                     "cores")
 
