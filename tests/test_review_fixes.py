@@ -51,7 +51,8 @@ def test_power_text_with_a_target_reached_only_by_its_point_estimate():
     text = format_text(res)
     assert "Smallest n reaching the target power" in text
     row = res.min_n[(res.min_n.target == 0.8)].iloc[0]
-    if row["n"] is not None and row["n"] == row["n"]:
+    assert f"80%: {row['text']}" in text                     # exact, <= n, not reached ...
+    if row["bound"] == "exact":
         assert f"80%: {int(row['n'])}" in text
 
 
@@ -78,7 +79,8 @@ def test_sensitivity_with_an_empty_item_is_an_error():
 
 def test_power_from_the_simulated_pool():
     res = am.power(pool="experienced", pool_size=3, participants=[4], studies=40,
-                   metrics="time", tests="chi2", seed=2)
+                   max_studies=40, method="monte-carlo", metrics="time", tests="chi2",
+                   seed=2)
     row = res.rows.iloc[0]
     assert row["studies"] == 40 and 0 <= row["power"] <= 1
     assert row["ci_low"] <= row["power"] <= row["ci_high"]
