@@ -52,7 +52,7 @@ _EXPORTS = {
     "simulate_study": "sim", "SimulationResult": "sim", "load_circuit": "sim",
     "load_pool": "sim",
     # study planning
-    "power": "power", "PowerResult": "power",
+    "power": "power", "PowerResult": "power", "Effect": "power",
     # report
     "build_report": "report",
     # figures: each draws on a matplotlib Axes and returns it
@@ -120,7 +120,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         SolverError,
     )
     from .ingest import TrialTable, load_trials, trials_from_frame
-    from .power import PowerResult, power
+    from .power import Effect, PowerResult, power
     from .report import build_report
     from .report.figures import plot_scores
     from .scoring import penalised_score, score_table

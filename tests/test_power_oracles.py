@@ -180,7 +180,7 @@ def test_bayesian_bootstrap_monte_carlo_agrees_with_a_direct_scipy_loop():
 def test_effect_agrees_with_a_plain_simulation_loop():
     means, sd, rho, rates = np.array([100.0, 108, 104]), 10.0, 0.5, np.array([1.0, 0.4, 0.6])
     S, n = 1000, 8
-    eff = pw.Effect(means=tuple(means), sd=sd, correlation=rho, collisions=tuple(rates),
+    eff = am.Effect(means=tuple(means), sd=sd, correlation=rho, collisions=tuple(rates),
                     conditions=("NA", "RB", "ASC"))
     res = pw.power(effect=eff, participants=[n], studies=S, max_studies=S,
                    metrics="time,score", tests="chi2", seed=4)
