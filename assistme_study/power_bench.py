@@ -5,7 +5,8 @@
   over ``pingouin.friedman`` + ``scikit_posthocs.posthoc_conover_friedman`` timed on a subset
   and scaled up (median seconds per study x 100,000), with the agreement on that subset.
 * The whole default ``power`` sweep (7 sizes x 3 metrics, every test) in resampling mode
-  on the bundled study, in-process, and on a 2-worker local Dask cluster.
+  on the bundled study (exact enumeration), and the same sizes simulated in-process and on
+  a 2-worker local Dask cluster.
 * Issue 21: the exact test with k = 4 and ties (a 10 x 4 study with integer collisions,
   n = 8, 12, 16, 2000 studies) against the chi-square run, and the exact enumeration.
 """
@@ -80,7 +81,13 @@ def power_bench_section(ctx: dict) -> str:
         batch._DISTS.clear()
         return power(str(DATA))
 
+    def mc_sweep():   # the same sizes, every one simulated (one round of 2000 studies)
+        batch._DISTS.clear()
+        return power(str(DATA), method="monte-carlo", max_studies=2000)
+
     t_sweep, sweep_times, res = _median(sweep, repeats)
+    t_mc, mc_times, mc = _median(mc_sweep, repeats)
+    methods = ", ".join(f"{m}: {c}" for m, c in res.rows["method"].value_counts().items())
     lines = [
         "## Power analysis (issue 14 §2)", "",
         f"Batched statistics: {S:,} simulated studies of 20 participants x 3 conditions "
@@ -101,28 +108,33 @@ def power_bench_section(ctx: dict) -> str:
         f"| max abs difference on the subset: chi-square / Conover p | {diff_q:.1e} / "
         f"{diff_p:.1e} |", "",
         f"Default sweep: `assistme-study power --from {DATA.relative_to(DATA.parents[1])}` "
-        f"({len(res.participants)} sizes x {res.studies} studies x {len(res.metrics)} "
-        f"metrics, tests {', '.join(res.tests)}; engine {res.engine}), median of {repeats}. "
-        f"Target: under 20 s on 2 cores.", "",
+        f"({len(res.participants)} sizes x {len(res.metrics)} metrics, tests "
+        f"{', '.join(res.tests)}; rows by method: {methods}; engine {res.engine}), and the "
+        f"same sizes simulated (`--method monte-carlo --max-studies 2000`: {mc.studies} "
+        f"studies per size, one round), median of {repeats}. Target: under 20 s on 2 cores.",
+        "",
         "| measurement | value |", "|---|---|",
         f"| default sweep, in-process (s, median; runs) | {t_sweep:.2f} "
         f"({', '.join(f'{t:.2f}' for t in sweep_times)}) — "
         f"{'meets' if t_sweep < 20 else 'MISSES'} the 20 s target |",
+        f"| Monte Carlo sweep, in-process (s, median; runs) | {t_mc:.2f} "
+        f"({', '.join(f'{t:.2f}' for t in mc_times)}) — "
+        f"{'meets' if t_mc < 20 else 'MISSES'} the 20 s target |",
     ]
     if not quick:
         try:
             import distributed  # noqa: F401
         except ImportError:
-            lines.append("| default sweep, Dask LocalCluster of 2 workers | (dask not "
+            lines.append("| Monte Carlo sweep, Dask LocalCluster of 2 workers | (dask not "
                          "installed) |")
         else:
             t0 = time.perf_counter()
-            r2 = power(str(DATA), workers=2)
+            r2 = power(str(DATA), workers=2, method="monte-carlo", max_studies=2000)
             t_dask = time.perf_counter() - t0
-            same = r2.rows.equals(res.rows)
-            lines.append(f"| default sweep, Dask LocalCluster of 2 worker processes, cluster "
-                         f"start included (s, one run) | {t_dask:.2f}; same numbers as "
-                         f"in-process: {'yes' if same else 'NO'} |")
+            same = r2.rows.equals(mc.rows)
+            lines.append(f"| Monte Carlo sweep, Dask LocalCluster of 2 worker processes, "
+                         f"cluster start included (s, one run) | {t_dask:.2f}; same numbers "
+                         f"as in-process: {'yes' if same else 'NO'} |")
     lines.append(f"| CPUs visible | {os.cpu_count()} |")
     lines += ["", *_exact_ties_lines(repeats)]
     return "\n".join([*lines, ""])
