@@ -1598,7 +1598,7 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
                                                                       "conover"])]
     for metric, g in deg.groupby("metric", sort=False):
         by_n = g.groupby("n", sort=True)["degenerate_rate"].max()
-        if by_n.min() == by_n.max() and len(by_n) == len(frame["n"].unique()):
+        if by_n.min() == by_n.max() and len(by_n) == len(frame["n"].unique()) > 1:
             where = f"{_pct(by_n.iloc[0])} at every n"
         else:
             where = ", ".join(f"{_pct(r)} at n = {n}" for n, r in by_n.items() if r > 0)
