@@ -1605,8 +1605,8 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
         out.append(f"{metric}: the share of studies in which every participant ranks the "
                    f"conditions alike (zero rank variance) is {where}: the Iman-Davenport F and "
                    f"Conover's t are infinite there (p = 0 from the zero variance, not from "
-                   f"evidence); power_excluding_degenerate counts them as no rejection and "
-                   f"is what the smallest n uses")
+                   f"evidence); power_excluding_degenerate counts them as no rejection"
+                   + ("" if null else " and is what the smallest n uses"))
     mc = sorted({n for (n, m_), (kind, _) in plan.items() if kind == "monte-carlo"})
     ex = {metric: [n for (n, m_), (kind, _) in sorted(plan.items())
                    if m_ == metric and kind == "exact"] for metric in metrics}

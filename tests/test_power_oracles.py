@@ -268,3 +268,15 @@ def test_conover_degenerate_studies_against_scikit_posthocs(n):
     else:
         assert excl["NA-ASC"] >= 0.8
         assert (m80.n, m80.bound, m80.text) == (6, "exact", "6")
+
+
+def test_the_smallest_n_no_longer_depends_on_the_seed():
+    # issue 21: min n for 80% exact power on collisions was 12 with seeds 0, 2, 3 and "not
+    # reached" with seed 1 (true power at 12: 0.8213, by the enumeration above)
+    for uncertainty, expect in (("none", "12"), ("bayesian-bootstrap", None)):
+        texts = set()
+        for seed in range(4):
+            res = pw.power(PAPER, metrics="collisions", tests="exact", seed=seed,
+                           source_uncertainty=uncertainty)
+            texts.add(res.min_n[res.min_n.target == 0.8].iloc[0].text)
+        assert len(texts) == 1 and (expect is None or texts == {expect})
