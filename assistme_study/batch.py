@@ -57,7 +57,8 @@ from .stats import _check_p_adjust, _rank_rows
 __all__ = ["ranks", "friedman_batch", "conover_batch", "adjust_batch", "exact_pvalues",
            "null_distribution", "MAX_CELLS", "N_RESAMPLES"]
 
-#: Largest dense grid (cells) used for an exact null distribution.
+#: Largest transition matrix (states x k! entries) of an exact null distribution: about
+#: 12 bytes an entry, so at most 60 MB per block type (k = 4: up to 7 tied and untied types).
 MAX_CELLS = 5_000_000
 #: Monte Carlo permutations per tie pattern where the exact grid is too large.
 N_RESAMPLES = 20_000
@@ -318,8 +319,8 @@ class _StateSpace:
     *level* is the least ``j`` with partial sums within ``j`` times the untied block's: ``j``
     blocks reach only levels <= ``j``, and one block raises the level by at most one. States
     are ordered by level, so after ``j`` blocks the distribution is a vector over the first
-    ``bounds[j]`` states and the next block is the ``(bounds[j+1], bounds[j])`` corner of the
-    transition matrix.
+    ``bounds[j]`` states and the next block takes the first ``bounds[j+1]`` rows of the
+    transition matrix (a view on its arrays).
     """
 
     __slots__ = ("k", "N", "states", "keys", "pos", "L", "base", "t_vals", "t_inv",
@@ -391,11 +392,19 @@ class _StateSpace:
         if j >= self.N:  # pragma: no cover - the caller keeps to N blocks
             raise RuntimeError("exact Friedman distribution: more blocks than the states hold")
         key = (tuple(sorted((int(x) for x in v), reverse=True)), j)
-        corner = self._corners.get(key)
-        if corner is None:
-            corner = self.matrix(v)[:self.bounds[j + 1], :self.bounds[j]].tocsr()
-            self._corners[key] = corner
-        return corner @ P
+        rows = self._corners.get(key)
+        if rows is None:
+            # the first bounds[j + 1] rows of the matrix, sharing its arrays (no copy)
+            from scipy import sparse
+
+            full = self.matrix(v)
+            r = int(self.bounds[j + 1])
+            rows = sparse.csr_matrix((full.data, full.indices, full.indptr[:r + 1]),
+                                     shape=(r, self.size), copy=False)
+            self._corners[key] = rows
+        x = np.zeros(self.size)
+        x[:P.size] = P                      # states of higher level: no mass yet
+        return rows @ x
 
     def vector(self, pattern: tuple) -> np.ndarray:
         """The distribution over the states after the blocks ``pattern`` (sorted pairs
