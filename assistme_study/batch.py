@@ -442,7 +442,7 @@ class _StateSpace:
 _VECTOR_BYTES = 64 * 1024**2
 #: State spaces by (k, N), at most _MAX_SPACES kept (they hold the transition matrices).
 _SPACES: dict = {}
-_MAX_SPACES = 3
+_MAX_SPACES = 2
 #: Largest N per (k, max_cells) whose state space fits max_cells.
 _N_FIT: dict = {}
 
