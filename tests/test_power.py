@@ -4,10 +4,12 @@ statsmodels, results do not depend on the engine, the cache resumes a sweep."""
 
 import itertools
 import json
+import math
 
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.stats import rankdata
 
 import assistme_study as am
 from assistme_study import power as pw
@@ -50,21 +52,35 @@ def long_of(x, conds):
                          "y": x.ravel()})
 
 
-@pytest.mark.parametrize("null", [False, True])
-def test_counts_equal_study_by_study_recomputation(null):
+def documented_indices(rng, B, m, n, uncertainty):
+    """The module's documented draws of the blocks of m studies of n."""
+    if uncertainty == "none":
+        return rng.integers(0, B, size=(m, n))
+    w = rng.dirichlet(np.ones(B), size=m)
+    u = rng.random((m, n))
+    cw = np.cumsum(w, axis=1)
+    return np.array([[min(int(np.sum(cw[s] <= u[s, i])), B - 1) for i in range(n)]
+                     for s in range(m)])
+
+
+@pytest.mark.parametrize(("null", "uncertainty"), [(False, "none"), (True, "none"),
+                                                   (False, "bayesian-bootstrap")])
+def test_counts_equal_study_by_study_recomputation(null, uncertainty):
     # the documented streams: SeedSequence(seed, spawn_key=(n, chunk, null)), then
-    # integers(0, B, (m, n)) for the blocks and, under H0, argsort(random((m, n, k)))
+    # integers(0, B, (m, n)) for the blocks (or Dirichlet weights and uniforms) and, under
+    # H0, argsort(random((m, n, k)))
     blocks = synthetic(12)
     trials = frame_from_blocks(blocks)
     n, studies, chunk, seed, level = 5, 10, 6, 7, 0.1
     res = pw.power(trials, participants=[n], studies=studies, chunk_size=chunk, seed=seed,
-                   level=level, null=null, p_adjust="holm", alpha=5)
+                   level=level, null=null, p_adjust="holm", alpha=5, method="monte-carlo",
+                   max_studies=studies, source_uncertainty=uncertainty)
     conds = ["NA", "RB", "ASC"]
     expect = {}
     for c in range(2):
         m = min(chunk, studies - c * chunk)
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(n, c, int(null))))
-        idx = rng.integers(0, len(blocks), size=(m, n))
+        idx = documented_indices(rng, len(blocks), m, n, uncertainty)
         order = np.argsort(rng.random((m, n, 3)), axis=-1) if null else None
         for s in range(m):
             x = blocks[idx[s]]
@@ -79,9 +95,18 @@ def test_counts_equal_study_by_study_recomputation(null):
                         ("iman-davenport", ""): f.f_pvalue}
                 for a, bb, p in zip(ph["a"], ph["b"], ph["p_adj"], strict=True):
                     hits[("conover", f"{a}-{bb}")] = p
+                # degenerate: every block ranks the conditions alike, not all tied
+                r = rankdata(v, axis=1)
+                same = bool((r == r[0]).all()) and not bool((v == v[:, :1]).all())
                 for key, p in hits.items():
-                    expect[(metric, *key)] = expect.get((metric, *key), 0) + (p <= level)
-    got = {(r.metric, r.test, r.pair): r.rejections for r in res.rows.itertuples()}
+                    cell = expect.setdefault((metric, *key), [0, 0, 0])
+                    infinite = same and key[0] in ("iman-davenport", "conover")
+                    cell[0] += p <= level
+                    cell[1] += (p <= level) and not infinite
+                    cell[2] += infinite
+    got = {(r.metric, r.test, r.pair): [r.rejections,
+                                        round(r.power_excluding_degenerate * r.studies),
+                                        r.degenerate] for r in res.rows.itertuples()}
     assert got == expect
 
 
@@ -96,7 +121,7 @@ def test_chi2_size_at_n4_matches_exact_enumeration():
     size = hits / 6**4                                       # 0.0694, not 0.05
     trials = frame_from_blocks(synthetic(40, seed=3))
     res = pw.power(trials, participants=[4], studies=4000, null=True, metrics="time",
-                   tests="chi2,exact", seed=2)
+                   tests="chi2,exact", seed=2, method="monte-carlo")
     row = res.rows.set_index("test").loc["chi2"]
     assert row.ci_low <= size <= row.ci_high
     assert size > 0.06                                     # the approximation is liberal
@@ -104,42 +129,61 @@ def test_chi2_size_at_n4_matches_exact_enumeration():
     assert ex.ci_low <= 0.05                               # exact test keeps its level
 
 
-def test_power_monotone_effect_and_min_n():
+def test_power_monotone_effect_and_min_n_is_decided():
     blocks = synthetic(60, seed=1)
     blocks[:, 1, 0] += 15                                   # RB much slower: a real effect
     res = pw.power(frame_from_blocks(blocks), participants=[4, 8, 16], studies=300,
-                   metrics="time", tests="chi2", seed=1)
+                   max_studies=4800, metrics="time", tests="chi2", seed=1, method="monte-carlo")
     p = res.rows["power"].to_numpy()
+    assert (res.rows["method"] == "monte-carlo").all()
     assert p[0] < p[-1] and p[-1] > 0.95
     for r in res.min_n.itertuples():
-        reached = res.rows.loc[res.rows["power"] >= r.target, "n"]
-        assert (pd.isna(r.n) and reached.empty) or r.n == reached.min()
-        sure = res.rows.loc[res.rows["ci_low"] >= r.target, "n"]
-        assert (pd.isna(r.n_confident) and sure.empty) or r.n_confident == sure.min()
+        rows = res.rows.sort_values("n")
+        above = rows.loc[rows["ci_low"] >= r.target, "n"]
+        below = rows.loc[rows["ci_high"] < r.target, "n"]
+        # every size lies on one side of the target unless the cap was reached
+        for row in rows.itertuples():
+            straddles = row.ci_low < r.target <= row.ci_high
+            assert not straddles or row.studies == 4800
+        if r.bound in ("exact", "at_most"):
+            assert r.n == above.min() and set(rows.n[rows.n < r.n]) <= set(below)
+            assert (r.bound == "at_most") == (r.n == 4)
+        elif r.bound == "not_reached":
+            assert len(below) == 3
 
 
-def test_sizes_are_independent_of_the_other_sizes_in_the_sweep():
-    a = pw.power(PAPER, participants=[6, 8], studies=300, seed=4, metrics="collisions")
-    b = pw.power(PAPER, participants=[8], studies=300, seed=4, metrics="collisions")
+@pytest.mark.parametrize("method", ["monte-carlo", "auto"])
+def test_sizes_are_independent_of_the_other_sizes_in_the_sweep(method):
+    a = pw.power(PAPER, participants=[6, 8], studies=300, seed=4, metrics="collisions",
+                 method=method)
+    b = pw.power(PAPER, participants=[8], studies=300, seed=4, metrics="collisions",
+                 method=method)
     pd.testing.assert_frame_equal(a.rows[a.rows.n == 8].reset_index(drop=True), b.rows)
 
 
 def test_json_keys_and_am_power_callable_after_module_import():
     import assistme_study.power  # noqa: F401 - makes the package attribute the module
 
-    res = am.power(PAPER, participants=[4, 6], studies=50, seed=1)
+    res = am.power(PAPER, participants=[4, 6], studies=20, max_studies=20, seed=1)
     d = res.to_dict()
-    for key in ("level", "alpha", "tests", "metrics", "rows", "min_n", "seed", "engine"):
+    for key in ("level", "alpha", "tests", "metrics", "rows", "min_n", "seed", "engine",
+                "source_uncertainty", "max_studies"):
         assert key in d
+    assert d["source_uncertainty"] == "bayesian-bootstrap"       # the default for trials
     assert set(d["rows"][0]) >= {"n", "metric", "test", "studies", "rejections", "power",
-                                 "ci_low", "ci_high"}
-    assert set(d["min_n"][0]) >= {"metric", "test", "target", "n"}
+                                 "ci_low", "ci_high", "method", "degenerate",
+                                 "power_excluding_degenerate"}
+    assert set(d["min_n"][0]) >= {"metric", "test", "target", "n", "bound"}
+    assert {r["method"] for r in d["rows"]} == {"exact", "monte-carlo"}
+    for r in d["rows"]:                       # an exact row has no Monte Carlo counts
+        assert (r["studies"] is None) == (r["method"] == "exact") == (r["degenerate"] is None)
     json.dumps(d, allow_nan=False)
     assert d["tests"] == list(pw.TESTS) and d["metrics"] == list(pw.METRIC_NAMES)
 
 
 def test_cache_resumes_an_interrupted_sweep(tmp_path, monkeypatch):
-    kw = dict(participants=[4, 6], studies=100, chunk_size=25, seed=3, metrics="collisions")
+    kw = dict(participants=[4, 6], studies=100, chunk_size=25, seed=3, metrics="collisions",
+              method="monte-carlo", max_studies=100)
     ref = pw.power(PAPER, **kw)
     calls = []
     real = pw.run_chunk
@@ -168,7 +212,10 @@ def test_cache_resumes_an_interrupted_sweep(tmp_path, monkeypatch):
 
 def test_dask_local_cluster_gives_the_same_bytes():
     pytest.importorskip("distributed")
-    kw = dict(participants=[4, 8], studies=60, chunk_size=20, seed=5, metrics="score,collisions")
+    # rounds (60 -> 120 -> 240 studies) and an exact size: the rounds depend only on the
+    # counts of the rounds before, not on the order in which the chunks finish
+    kw = dict(participants=[4, 8], studies=60, max_studies=240, chunk_size=20, seed=5,
+              metrics="score,collisions", method="monte-carlo", tests="chi2,conover")
 
     def blob(r):
         d = r.to_dict()
@@ -197,6 +244,32 @@ def test_dask_local_cluster_gives_the_same_bytes():
     ({"alpha": -1}, ParameterError, "alpha must be a finite number >= 0"),
     ({"p_adjust": "sidak"}, ParameterError, "p_adjust must be one of"),
     ({"pairs": ["NA-XX"]}, ParameterError, "not a pair of the conditions"),
+    ({"max_studies": 5}, ParameterError, r"max_studies must be >= studies \(10\)"),
+    ({"source_uncertainty": "jackknife"}, ParameterError, "source_uncertainty must be one"),
+    ({"method": "fast"}, ParameterError, "method must be one of auto, exact, monte-carlo"),
+    ({"participants": [10**10]}, ParameterError,
+     r"participants: 10,000,000,000 per study is above the cap of 10,000 \(.* TiB"),
+    ({"studies": 10**11}, ParameterError,
+     r"studies: 100,000,000,000 studies per size is above the cap of 10,000,000 \(the "
+     r"sweep would simulate about 1e\+13 participants\)"),
+    ({"max_studies": 10**11}, ParameterError, "max_studies: .* above the cap of 10,000,000"),
+    ({"participants": [10_000], "chunk_size": 10_000}, ParameterError,
+     r"chunk_size: a chunk of 10,000 studies of 10,000 participants x 3 conditions needs "
+     r"about .* GiB of memory; the cap is 2\.0 GiB"),
+    ({"participants": [5000, 6000, 7000], "max_studies": 10**6}, ParameterError,
+     r"max_studies: up to 1,000,000 studies per size would draw about 1\.6e\+11 .* the "
+     r"cap is 1e\+10"),
+    ({"pool_size": 10**9}, ParameterError, "pool_size: 1,000,000,000 is above the cap"),
+    ({"scheduler": "tcp://[::1"}, ParameterError,
+     r"scheduler: 'tcp://\[::1' is not a valid address \(Invalid IPv6 URL\)"),
+    ({"scheduler": "file:///x"}, ParameterError,
+     "scheduler: file:// is not a protocol a Dask scheduler listens on"),
+    ({"scheduler": "tcp://host:99999"}, ParameterError, "is not a valid address"),
+    ({"scheduler": "tcp://:8786"}, ParameterError, "names no host"),
+    ({"scheduler": "host:8786"}, ParameterError, "scheduler must be an address such as"),
+    ({"method": "exact", "participants": [40], "null": True}, ParameterError,
+     r"method: exact at n = 40 \(score\) has [\d,]+ compositions, above the cap"),
+    ({"timeout": 0}, ParameterError, "timeout must be a number of seconds"),
 ])
 def test_bad_parameters(kwargs, exc, match):
     with pytest.raises(exc, match=match):
@@ -250,3 +323,231 @@ def test_pairs_with_hyphenated_labels():
     res = pw.power(trials, participants=[4], studies=20, tests="conover", metrics="time",
                    pairs=["ASC-2D-NA", "RB-ASC-2D"])
     assert res.rows["pair"].tolist() == ["NA-ASC-2D", "ASC-2D-RB"]
+
+
+# --------------------------------------------------------------------------------------------
+# decided where it matters: rounds, bounds, independence of the schedule
+# --------------------------------------------------------------------------------------------
+def integer_study(B=10, k=4, seed=21):
+    """10 participants x 4 conditions with integer (Poisson) collisions: many ties."""
+    rng = np.random.default_rng(seed)
+    c = rng.poisson(np.linspace(1.5, 0.4, k), size=(B, k)).astype(float)
+    conds = [f"c{j}" for j in range(k)]
+    rows = [{"participant": f"p{i}", "condition": cond, "time_s": 100.0 + i + j,
+             "collisions": c[i, j]} for i in range(B) for j, cond in enumerate(conds)]
+    return am.trials_from_frame(pd.DataFrame(rows))
+
+
+def test_rounds_stop_at_the_cap_and_min_n_says_undecided():
+    res = pw.power(integer_study(), participants=[8, 12, 16], studies=500, max_studies=2000,
+                   metrics="collisions", tests="chi2", seed=1)
+    rows = res.rows.set_index("n")
+    for r in rows.itertuples():
+        straddles = any(r.ci_low_excluding_degenerate < t <= r.ci_high_excluding_degenerate
+                        for t in pw.TARGETS)
+        # rounds double the studies; an interval around a target is left only at the cap
+        assert r.studies in (500, 1000, 2000)
+        assert not straddles or r.studies == 2000
+    m90 = res.min_n[res.min_n.target == 0.9].iloc[0]
+    below = rows.index[rows.ci_high_excluding_degenerate < 0.9]
+    first_open = next(n for n in rows.index if n not in below)
+    assert m90.bound == "undecided" and m90.n == first_open
+    assert rows.loc[first_open, "studies"] == 2000
+    above = [n for n in rows.index if n > first_open and rows.loc[n, "ci_low"] >= 0.9]
+    assert m90.text == (f"between {first_open} and {above[0]} (undecided at 2,000 studies)"
+                        if above else f"{first_open} or more (undecided at 2,000 studies; "
+                        f"not surely reached within 8–16)")
+    assert any("undecided" in note for note in res.notes)
+
+
+def test_bounds_at_most_and_not_reached_on_the_papers_study():
+    # exact everywhere: the paper's score is ranked NA < ASC < RB by all four participants
+    res = pw.power(PAPER, participants=[4, 6, 8], metrics="score,collisions",
+                   tests="chi2,exact")
+    assert (res.rows.method == "exact").all()
+    for (metric, test), g in res.min_n.groupby(["metric", "test"]):
+        p = res.rows[(res.rows.metric == metric) & (res.rows.test == test)].sort_values("n")
+        for r in g.itertuples():
+            reach = p.loc[p.power_excluding_degenerate >= r.target, "n"]
+            if reach.empty:
+                assert (r.bound, r.text) == ("not_reached", "not reached within 4–8")
+            elif reach.min() == 4:
+                assert (r.bound, r.n, r.text) == ("at_most", 4, "≤ 4")
+            else:
+                assert (r.bound, r.n, r.text) == ("exact", reach.min(), str(reach.min()))
+    score = res.min_n[(res.min_n.metric == "score") & (res.min_n.test == "chi2")]
+    assert score.text.tolist() == ["≤ 4", "≤ 4"]            # issue 21: not "4"
+
+
+def test_results_do_not_depend_on_the_order_chunks_finish(monkeypatch):
+    kw = dict(participants=[8, 12], studies=100, max_studies=400, chunk_size=30,
+              metrics="collisions", tests="chi2,exact,conover", seed=2)
+    ref = pw.power(integer_study(), **kw)
+
+    def backwards(self, tasks, done_cb):
+        for spec, key in reversed(tasks):
+            done_cb(key, pw.run_chunk(spec, self.data, *key))
+
+    monkeypatch.setattr(pw._Local, "run", backwards)
+    other = pw.power(integer_study(), **kw)
+    assert json.dumps(other.to_dict(), sort_keys=True) == json.dumps(ref.to_dict(),
+                                                                     sort_keys=True)
+
+
+def test_log_once_per_size_and_progress_over_chunks():
+    lines, ticks = [], []
+    pw.power(PAPER, participants=[4, 6], studies=20, max_studies=40, chunk_size=10,
+             metrics="collisions", tests="chi2", method="monte-carlo", log=lines.append,
+             progress=lambda done, total: ticks.append((done, total)))
+    assert [line.split(":")[1].strip() for line in lines] == ["n = 4", "n = 6"]
+    assert all(line.startswith("power: n = ") for line in lines)
+    assert ticks[-1][0] == ticks[-1][1] and [d for d, _ in ticks] == list(
+        range(1, len(ticks) + 1))
+
+
+# --------------------------------------------------------------------------------------------
+# cache chunks you can trust (issue 18)
+# --------------------------------------------------------------------------------------------
+CORRUPT = ['{"counts":[[99999,-5]]}', "[[1,2,3]]", '"abc"', "null", "[[1e30,2]]",
+           "[[1.7,2.2]]", "", "garbage{", "[" * 100_000 + "]" * 100_000, "NaN",
+           "\xff\xfe binary"]
+
+
+def _one_chunk(tmp_path):
+    kw = dict(participants=[4], studies=40, max_studies=40, chunk_size=20, seed=3,
+              metrics="collisions", tests="chi2,conover", method="monte-carlo")
+    ref = pw.power(PAPER, cache=tmp_path, **kw)
+    files = sorted(tmp_path.glob("power-*.json"))
+    assert len(files) == 2
+    return kw, ref, files[0]
+
+
+@pytest.mark.parametrize("content", CORRUPT)
+def test_a_corrupt_chunk_is_recomputed_and_counted(tmp_path, content):
+    kw, ref, f = _one_chunk(tmp_path)
+    f.write_bytes(content.encode("utf-8", "surrogateescape") if "\xff" not in content
+                  else b"\xff\xfe binary")
+    res = pw.power(PAPER, cache=tmp_path, **kw)
+    pd.testing.assert_frame_equal(res.rows, ref.rows)
+    assert [n for n in res.notes if n.startswith("cache:")] == [
+        f"cache: 1 chunk in {tmp_path} did not verify (edited, corrupt or of other "
+        f"parameters) and was recomputed"]
+    again = pw.power(PAPER, cache=tmp_path, **kw)           # rewritten: it verifies now
+    assert not any(n.startswith("cache:") for n in again.notes)
+
+
+@pytest.mark.parametrize("edit", ["counts", "counts+checksum", "params", "extra"])
+def test_an_edited_chunk_is_never_reused(tmp_path, edit):
+    kw, ref, f = _one_chunk(tmp_path)
+    doc = json.loads(f.read_text())
+    if edit == "params":
+        doc["params"] = "0" * 64
+    elif edit == "extra":
+        doc["counts"][0].append([0, 0, 0])
+        doc["checksum"] = pw._checksum(doc["params"], doc["counts"], doc["exact_method"])
+    elif edit == "counts":          # other valid counts: only the checksum shows the edit
+        rej = doc["counts"][0][0][0]
+        doc["counts"][0][0] = [rej + 1, rej + 1, 0] if rej < 20 else [19, 19, 0]
+    else:                           # checksum recomputed, but 21 rejections of 20 studies
+        doc["counts"][0][0] = [21, 21, 0]
+        doc["checksum"] = pw._checksum(doc["params"], doc["counts"], doc["exact_method"])
+    f.write_text(json.dumps(doc))
+    res = pw.power(PAPER, cache=tmp_path, **kw)
+    pd.testing.assert_frame_equal(res.rows, ref.rows)
+    assert any(n.startswith("cache: 1 chunk") for n in res.notes)
+
+
+def test_cache_entries_that_are_not_files(tmp_path):
+    kw, ref, f = _one_chunk(tmp_path)
+    f.unlink()
+    f.mkdir()                                                  # a folder of that name
+    res = pw.power(PAPER, cache=tmp_path, **kw)
+    pd.testing.assert_frame_equal(res.rows, ref.rows)
+    assert any(n.startswith("cache: 1 chunk in") for n in res.notes)
+    assert f"cache: 1 chunk could not be stored in {tmp_path} (not writable there); the " \
+           f"results are complete" in res.notes
+    assert f.is_dir() and not list(f.iterdir())                # left as it was
+
+
+def test_cache_chunk_that_is_a_symlink_is_not_followed(tmp_path):
+    kw, ref, f = _one_chunk(tmp_path)
+    elsewhere = tmp_path.parent / f"{tmp_path.name}-elsewhere.json"
+    elsewhere.write_text(f.read_text())
+    f.unlink()
+    f.symlink_to(elsewhere)
+    res = pw.power(PAPER, cache=tmp_path, **kw)
+    pd.testing.assert_frame_equal(res.rows, ref.rows)
+    assert any(n.startswith("cache: 1 chunk") for n in res.notes)
+
+
+# --------------------------------------------------------------------------------------------
+# workers, the effect's parameters
+# --------------------------------------------------------------------------------------------
+def test_workers_above_the_cores_are_capped_with_a_note(monkeypatch):
+    # the cluster is not started here (the CLI test starts a real one): the engine records
+    # the workers it was given and runs the chunks in this process
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(pw, "_cores", lambda: 2)
+    asked = []
+
+    class Recorder(pw._Local):
+        def __init__(self, *, workers, **_):
+            asked.append(workers)
+            self.label = f"recorded ({workers})"
+
+    monkeypatch.setattr(pw, "_Dask", Recorder)
+    kw = dict(participants=[4], studies=20, max_studies=20, chunk_size=10, seed=1,
+              metrics="collisions", tests="chi2", method="monte-carlo")
+    res = pw.power(PAPER, workers=1000, **kw)
+    assert asked == [2] and res.engine == "recorded (2)"
+    assert res.notes[0] == ("workers: 1,000 asked for, capped at this machine's 2 cores "
+                            "(more worker processes than cores only wait)")
+    assert pw.power(PAPER, workers=2, **kw).notes[0].startswith("source uncertainty")
+    pd.testing.assert_frame_equal(res.rows, pw.power(PAPER, **kw).rows)
+
+
+@pytest.mark.parametrize(("effect", "match"), [
+    ({"means": (1.0, 2.0), "sd": -1}, r"effect: sd must be in \(0, 1e6\]"),
+    ({"means": (1.0, 2.0), "sd": math.inf}, "effect: sd must be finite"),
+    ({"means": (1.0, 2.0, 3.0), "correlation": 1.0}, r"correlation must be in \(-0.5, 1\)"),
+    ({"means": (1.0, 2.0, 3.0), "correlation": -0.6}, r"correlation must be in \(-0.5, 1\)"),
+    ({"k": 3, "kendall_w": 1.5}, r"effect: kendall_w must be in \(0, 1\)"),
+    ({"k": 3, "kendall_w": 0.0}, r"effect: kendall_w must be in \(0, 1\)"),
+    ({"means": (1.0, 1.0, 2.0), "kendall_w": 0.9}, "kendall_w 0.9 is not reachable"),
+    ({"means": (5.0, 5.0), "kendall_w": 0.3}, "kendall_w needs means that are not all equal"),
+    ({"means": (1.0, 2.0), "collisions": (0.1, 0.2, 0.3)},
+     "effect: means has 2, collisions has 3 entries; they must agree"),
+    ({"means": (1.0, 2.0), "collisions": (0.1, -0.2)}, r"collisions .* must be in \[0, 1000\]"),
+    ({"means": (1.0, math.nan)}, "effect: means must be finite"),
+    ({"means": (1.0,)}, "effect: need at least 2 conditions, got 1"),
+    ({"sd": 3.0}, "effect: give the conditions' means, collision rates"),
+    ({"k": 3, "conditions": ("A", "A", "B")}, "effect: conditions must be 3 distinct"),
+    ("means=1,2 sd=x", "effect: sd must be a number, got 'x'"),
+    ("means=1,two", "effect: means must be comma-separated numbers, got '1,two'"),
+    ("speed=3", "effect: expected KEY=VALUE items with KEY among collisions, correlation"),
+    ("means=1,2 means=3,4", "effect: means given twice"),
+    ("   ", "effect: give at least one KEY=VALUE item"),
+    (42, "effect must be an Effect, a dict or a 'KEY=VALUE ...' text"),
+    ({"mean": (1.0, 2.0)}, "effect: .*unexpected keyword argument 'mean'"),
+])
+def test_effect_bad_parameters(effect, match):
+    with pytest.raises(ParameterError, match=match):
+        pw.power(effect=effect, participants=[4], studies=10)
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"source_uncertainty": "bayesian-bootstrap"}, "source_uncertainty: an assumed effect "
+                                                   "has no source sample"),
+    ({"method": "exact"}, "method: exact enumerates the compositions of a finite source"),
+])
+def test_effect_options_that_do_not_apply(kwargs, match):
+    with pytest.raises(ParameterError, match=match):
+        pw.power(effect="kendall_w=0.3 k=3", participants=[4], studies=10, **kwargs)
+
+
+def test_effect_text_matches_the_dataclass():
+    e = pw.Effect.parse("means=130,142,135; sd=12 correlation=0.5 collisions=0.6,0.4,0.2",
+                        conditions=["NA", "RB", "ASC"])
+    assert e == pw.Effect(means=(130.0, 142.0, 135.0), sd=12.0, correlation=0.5,
+                          collisions=(0.6, 0.4, 0.2), conditions=("NA", "RB", "ASC"))
+    assert pw.Effect.parse("w=0.3 k=4").kendall_w == 0.3
