@@ -1,19 +1,63 @@
-"""Atomic output: one file (temporary file + rename) or one run's folder (:func:`output_dir`)."""
+r"""Atomic output: one file (temporary file + rename) or one run's folder (:func:`output_dir`).
+
+The output folder is a small state machine, driven only by :func:`output_dir`:
+
+``absent`` or ``settled``
+    The folder does not exist, or it holds one complete run: the files its manifest
+    (:data:`MANIFEST`) lists, each with the SHA-256 of the bytes this program wrote, beside any
+    files of the user's.
+``committing``
+    A run is moving its files in. The manifest then holds the earlier run's list *and* a journal
+    of the commit (what is replaced, what is removed, where the earlier bytes are kept, the
+    earlier manifest's text). Whoever next opens the folder -- the same run on a failure, or the
+    next run after a crash or ``SIGKILL`` -- rolls the commit back from the journal, so the
+    folder is ``settled`` again and holds the earlier run exactly. The commit point, after
+    which the new run stands, is the atomic replacement of the manifest by the new run's.
+
+Rules that hold in every state:
+
+* Nothing is written, renamed or removed through a symbolic link: every folder below the
+  target is opened with ``O_NOFOLLOW`` relative to its parent's descriptor, a run that would
+  write into a linked (or non-folder) subfolder is refused, and a removal is an ``unlink`` of
+  a regular file inside the target. (The target itself may be a link to a folder: it is
+  resolved once, when the run starts.)
+* A file is replaced or removed only when the manifest lists it *and* its bytes still have
+  the SHA-256 recorded there; any other file with an output's name is refused (one line naming
+  it), never overwritten. A manifest that does not parse, has no ``kind`` or holds a malformed
+  entry is refused, never believed.
+* One run per folder: an advisory lock (``fcntl.flock``) on ``.NAME.lock`` beside the target is
+  held from the start of :func:`output_dir` to the end of its commit; a second run is refused
+  naming the first one's pid. Staging folders (``.NAME.tmp-*`` beside the target or
+  ``.assistme-study.tmp-*`` inside it) and kept earlier bytes (``.assistme-study.bak-*``) left
+  by a killed run are removed by the next run that gets the lock.
+
+Not covered: another program that writes into the folder without taking the lock, at the same
+time as a run; a power failure (nothing is ``fsync``-ed: the guarantees are those of a crashed
+or killed *process*); someone who can write the manifest and knows the exact bytes of a file
+inside the folder (a listed file whose checksum matches is taken for an output).
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import hashlib
 import json
 import os
+import re
+import secrets
 import shutil
+import signal
+import stat
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
 from .errors import OutputError
 
 __all__ = ["atomic_path", "write_text", "write_csv", "write_csvs", "save_png", "output_dir",
-           "MANIFEST"]
+           "tidy_output_dir", "MANIFEST"]
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -28,7 +72,7 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[str]:
     path = os.fspath(path)
     folder = os.path.dirname(path) or "."
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix or os.path.splitext(path)[1],
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix or os.path.splitext(path)[1][:16],
                                dir=folder)
     os.close(fd)
     try:
@@ -90,48 +134,738 @@ def save_png(fig, path: str | os.PathLike, dpi: int = 100) -> str:
     return os.fspath(path)
 
 
+# --------------------------------------------------------------------------------------------
+# the output folder
+# --------------------------------------------------------------------------------------------
 #: Name of the manifest that :func:`output_dir` writes into every folder it fills. It lists
-#: the files of the last run, so that the next run can remove exactly those (and never a file
-#: this program did not write).
+#: the files of the last run with the SHA-256 of their bytes, so that the next run replaces or
+#: removes exactly those (and never a file this program did not write).
 MANIFEST = ".assistme-study-outputs.json"
+_FORMAT = "assistme_study.outputs"
+_VERSION = 2
+_ALPHABET = "abcdefghijklmnopqrstuvwxyz0123456789_"
+_TOKEN = 8
+#: Names of ours inside a target: staging folders, temporary manifests, kept earlier bytes.
+_INSIDE = re.compile(r"^\.assistme-study\.(tmp|bak)-[a-z0-9_]{8}$")
+_RESERVED = (MANIFEST, ".assistme-study.")
+_HEX64 = re.compile(r"^[0-9a-f]{64}$")
+_KIND = re.compile(r"^[a-z][a-z0-9_-]{0,63}$")
+_DIR_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
+_MAX_OPEN = 256
 
 
-def _manifest(target: str) -> dict:
-    path = os.path.join(target, MANIFEST)
+class _FileSystem:
+    """Every change :func:`output_dir` makes to the file system goes through one of these
+    methods (names relative to an open folder's descriptor), so that tests can make any step
+    fail, or the process "die" there."""
+
+    def mkdir(self, name: str, dir_fd: int, mode: int = 0o777) -> None:
+        os.mkdir(name, mode, dir_fd=dir_fd)
+
+    def rename(self, src: str, dst: str, src_dir_fd: int, dst_dir_fd: int) -> None:
+        os.rename(src, dst, src_dir_fd=src_dir_fd, dst_dir_fd=dst_dir_fd)
+
+    def unlink(self, name: str, dir_fd: int) -> None:
+        os.unlink(name, dir_fd=dir_fd)
+
+    def rmdir(self, name: str, dir_fd: int) -> None:
+        os.rmdir(name, dir_fd=dir_fd)
+
+    def write(self, name: str, data: bytes, dir_fd: int) -> None:
+        fd = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC,
+                     0o666, dir_fd=dir_fd)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+        finally:
+            os.close(fd)
+
+    def rmtree(self, name: str, dir_fd: int) -> None:
+        shutil.rmtree(name, dir_fd=dir_fd)
+
+
+_fs = _FileSystem()
+
+
+def _token() -> str:
+    return "".join(secrets.choice(_ALPHABET) for _ in range(_TOKEN))
+
+
+def _short(name: str) -> str:
+    """``name``, or for a long one a short stand-in (temporary names must fit in 255 bytes)."""
+    raw = name.encode("utf-8", "surrogateescape")
+    if len(raw) <= 64:
+        return name
+    head = raw[:32].decode("utf-8", "ignore")
+    return f"{head}~{hashlib.sha256(raw).hexdigest()[:12]}"
+
+
+def _lstat(name: str, dir_fd: int) -> os.stat_result | None:
     try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
+        return os.stat(name, dir_fd=dir_fd, follow_symlinks=False)
     except FileNotFoundError:
-        return {}
-    except (OSError, ValueError):
-        return {}  # unreadable: treat as absent, remove nothing
-    return doc if isinstance(doc, dict) else {}
+        return None
+    except NotADirectoryError:
+        return None
 
 
-def _read_manifest(target: str) -> list[str]:
-    files = _manifest(target).get("files", [])
-    return [f for f in files if isinstance(f, str) and _safe_rel(f)] \
-        if isinstance(files, list) else []
+def _sha256_at(name: str, dir_fd: int) -> str | None:
+    """SHA-256 of the regular file ``name`` (never through a link); None if it is not one."""
+    try:
+        fd = os.open(name, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=dir_fd)
+    except OSError:
+        return None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return None
+        h = hashlib.sha256()
+        while True:
+            block = os.read(fd, 1 << 20)
+            if not block:
+                return h.hexdigest()
+            h.update(block)
+    finally:
+        os.close(fd)
 
 
-def _inside(path: str, folder: str) -> bool:
-    path, folder = os.path.realpath(path), os.path.realpath(folder)
-    return path == folder or path.startswith(folder.rstrip(os.sep) + os.sep)
+def _safe_rel(rel) -> bool:
+    if not isinstance(rel, str) or not rel or "\0" in rel or "\\" in rel:
+        return False
+    parts = rel.split("/")
+    return not os.path.isabs(rel) and all(p not in ("", ".", "..") for p in parts)
 
 
-def _safe_rel(rel: str) -> bool:
-    parts = rel.replace("\\", "/").split("/")
-    return bool(rel) and not os.path.isabs(rel) and ".." not in parts and "" not in parts
+def _reserved(rel: str) -> bool:
+    top = rel.split("/", 1)[0]
+    return top == MANIFEST or top.startswith(_RESERVED[1])
 
 
-def _staged_files(stage: str) -> list[str]:
-    out = []
-    for root, dirs, files in os.walk(stage):
-        dirs.sort()
-        for name in sorted(files):
-            rel = os.path.relpath(os.path.join(root, name), stage)
-            out.append(rel.replace(os.sep, "/"))
-    return sorted(out)
+class _Dirs:
+    """Folders below an open target, opened by descriptor and never through a link."""
+
+    def __init__(self, root_fd: int, display: str):
+        self.root = root_fd
+        self.display = display
+        self.fds: dict[str, int] = {}
+
+    def show(self, rel: str) -> str:
+        return os.path.join(self.display, *rel.split("/")) if rel else self.display
+
+    def get(self, rel: str, *, strict: bool = True) -> int | None:
+        """The folder ``rel`` ('' is the target), or None when it does not exist. A link or a
+        file on the way is an :class:`OutputError` (``strict``) or None."""
+        if not rel:
+            return self.root
+        fd = self.fds.get(rel)
+        if fd is not None:
+            return fd
+        parent, _, name = rel.rpartition("/")
+        pfd = self.get(parent, strict=strict)
+        if pfd is None:
+            return None
+        st = _lstat(name, pfd)
+        if st is None:
+            return None
+        if not stat.S_ISDIR(st.st_mode):
+            if not strict:
+                return None
+            if stat.S_ISLNK(st.st_mode):
+                raise OutputError(f"{self.show(rel)}: is a symbolic link; outputs are written "
+                                  f"only into real folders inside {self.display}: remove the "
+                                  f"link or choose another output folder")
+            raise OutputError(f"{self.show(rel)}: exists and is not a folder")
+        try:
+            fd = os.open(name, _DIR_FLAGS, dir_fd=pfd)
+        except OSError as exc:
+            if not strict:
+                return None
+            if exc.errno == errno.ELOOP:
+                raise OutputError(f"{self.show(rel)}: is a symbolic link; outputs are written "
+                                  f"only into real folders inside {self.display}") from None
+            raise OSError(exc.errno, exc.strerror, self.show(rel)) from None
+        if len(self.fds) >= _MAX_OPEN:
+            self.close()
+        self.fds[rel] = fd
+        return fd
+
+    def forget(self, rel: str) -> None:
+        for key in [k for k in self.fds if k == rel or k.startswith(rel + "/")]:
+            with contextlib.suppress(OSError):
+                os.close(self.fds.pop(key))
+
+    def close(self) -> None:
+        for fd in self.fds.values():
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self.fds.clear()
+
+
+# -- the manifest ----------------------------------------------------------------------------
+class _Manifest:
+    """A parsed, validated manifest: ``kind``, ``files`` (rel -> sha256), the raw text, and
+    the journal of an unfinished commit (``None`` when settled)."""
+
+    def __init__(self, kind: str, files: dict[str, str], raw: str, journal: dict | None):
+        self.kind, self.files, self.raw, self.journal = kind, files, raw, journal
+
+
+def _manifest_doc(kind: str, files: dict[str, str], journal: dict | None = None) -> str:
+    doc = {"format": _FORMAT, "version": _VERSION, "written_by": "assistme_study",
+           "kind": kind, "files": dict(sorted(files.items()))}
+    if journal is not None:
+        doc["state"] = "committing"
+        doc["commit"] = journal
+    return json.dumps(doc, indent=1) + "\n"
+
+
+def _bad_manifest(display: str, why: str) -> OutputError:
+    return OutputError(f"{os.path.join(display, MANIFEST)}: not a valid manifest ({why}): the "
+                       f"earlier outputs in {display} cannot be told from other files; remove "
+                       f"the manifest (and the files it lists) or choose another output folder")
+
+
+def _files_of(doc_files, display: str, where: str) -> dict[str, str]:
+    if not isinstance(doc_files, dict):
+        raise _bad_manifest(display, f"'{where}' is not a mapping of file -> sha256")
+    for rel, digest in doc_files.items():
+        if not _safe_rel(rel) or _reserved(rel):
+            raise _bad_manifest(display, f"'{where}' lists {str(rel)[:80]!r}, not a file "
+                                         f"inside the folder")
+        if not isinstance(digest, str) or not _HEX64.match(digest):
+            raise _bad_manifest(display, f"'{where}' gives {str(rel)[:80]!r} no sha256")
+    return doc_files
+
+
+def _check_journal(c, display: str, old: dict[str, str]) -> dict:
+    if not isinstance(c, dict):
+        raise _bad_manifest(display, "'commit' is not a table")
+    new = _files_of(c.get("files"), display, "commit.files")
+    for key in ("replace", "remove", "dirs"):
+        v = c.get(key)
+        if not isinstance(v, list) or not all(_safe_rel(x) for x in v):
+            raise _bad_manifest(display, f"'commit.{key}' is not a list of files")
+    if not all(x in old for x in c["replace"] + c["remove"]):
+        raise _bad_manifest(display, "the commit moves a file the manifest does not list")
+    if not all(x in new for x in c["replace"]):
+        raise _bad_manifest(display, "the commit replaces a file it does not write")
+    backup, where, name = c.get("backup"), c.get("stage_in"), c.get("stage")
+    if not (isinstance(backup, str) and _INSIDE.match(backup) and ".bak-" in backup):
+        raise _bad_manifest(display, "'commit.backup' is not a folder of ours")
+    if where not in ("target", "parent") or not isinstance(name, str) or "/" in name \
+            or not re.search(r"\.tmp-[a-z0-9_]{8}$", name):
+        raise _bad_manifest(display, "'commit.stage' is not a folder of ours")
+    if c.get("old") is not None and not isinstance(c["old"], str):
+        raise _bad_manifest(display, "'commit.old' is not text")
+    return {**c, "files": new}
+
+
+def _read_manifest(tfd: int, display: str) -> _Manifest | None:
+    """The target's manifest, None if there is none; an :class:`OutputError` if it cannot be
+    believed (not a regular file, not JSON, another format, a malformed entry)."""
+    st = _lstat(MANIFEST, tfd)
+    if st is None:
+        return None
+    if not stat.S_ISREG(st.st_mode):
+        raise OutputError(f"{os.path.join(display, MANIFEST)}: is not a regular file (a folder "
+                          f"or a link): remove it or choose another output folder")
+    try:
+        fd = os.open(MANIFEST, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=tfd)
+        with open(fd, "rb") as fh:
+            raw = fh.read().decode("utf-8")
+        doc = json.loads(raw)
+    except UnicodeDecodeError:
+        raise _bad_manifest(display, "not UTF-8 text") from None
+    except RecursionError:
+        raise _bad_manifest(display, "nested too deeply") from None
+    except ValueError as exc:
+        raise _bad_manifest(display, f"not JSON: {str(exc)[:80]}") from None
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, os.path.join(display, MANIFEST)) from None
+    if not isinstance(doc, dict):
+        raise _bad_manifest(display, "not a JSON object")
+    if doc.get("format") != _FORMAT or doc.get("version") != _VERSION:
+        if doc.get("written_by") == "assistme_study" and "version" not in doc:
+            raise OutputError(
+                f"{os.path.join(display, MANIFEST)}: written by an earlier version of "
+                f"assistme-study, without checksums, so the files it lists cannot be told "
+                f"from other files: remove them and the manifest, or choose another output "
+                f"folder")
+        raise _bad_manifest(display, f"format {doc.get('format')!r} version "
+                                     f"{doc.get('version')!r}, expected {_FORMAT!r} version "
+                                     f"{_VERSION}")
+    kind = doc.get("kind")
+    if not isinstance(kind, str) or not _KIND.match(kind):
+        raise _bad_manifest(display, "no 'kind' naming the command that wrote it")
+    files = _files_of(doc.get("files"), display, "files")
+    journal = None
+    if "state" in doc or "commit" in doc:
+        if doc.get("state") != "committing":
+            raise _bad_manifest(display, f"unknown state {doc.get('state')!r}")
+        journal = _check_journal(doc.get("commit"), display, files)
+    return _Manifest(kind, files, raw, journal)
+
+
+def _write_manifest(tfd: int, text: str | None, display: str) -> None:
+    """Replace the manifest atomically by ``text`` (None: remove it)."""
+    if text is None:
+        with contextlib.suppress(FileNotFoundError):
+            _fs.unlink(MANIFEST, tfd)
+        return
+    tmp = f".assistme-study.tmp-{_token()}"
+    try:
+        _fs.write(tmp, text.encode("utf-8"), tfd)
+        os.chmod(tmp, 0o666 & ~_UMASK, dir_fd=tfd, follow_symlinks=False)
+        _fs.rename(tmp, MANIFEST, tfd, tfd)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            _fs.unlink(tmp, tfd)
+        if isinstance(exc, OSError) and not isinstance(exc, OutputError):
+            raise OSError(exc.errno, exc.strerror, os.path.join(display, MANIFEST)) from None
+        raise
+
+
+# -- where a run writes ------------------------------------------------------------------------
+class _Place:
+    """The target as shown to the user (``display``), the real folder it names (``real``), its
+    parent and name, and the short name that temporary names are made of."""
+
+    def __init__(self, target):
+        display = os.path.abspath(os.fspath(target))
+        st = _lstat_path(display)
+        if st is not None and stat.S_ISLNK(st.st_mode):
+            real = os.path.realpath(display)
+            rst = _lstat_path(real)
+            if rst is None or not stat.S_ISDIR(rst.st_mode):
+                raise OutputError(f"{display}: is a symbolic link to "
+                                  f"{'nothing' if rst is None else 'something not a folder'}")
+        elif st is not None and not stat.S_ISDIR(st.st_mode):
+            raise OutputError(f"{display}: exists and is not a folder")
+        else:
+            real = os.path.join(os.path.realpath(os.path.dirname(display)),
+                                os.path.basename(display))
+        self.display, self.real = display, real
+        self.parent, self.name = os.path.dirname(real), os.path.basename(real)
+        if not self.name:
+            raise OutputError(f"{display}: choose a folder below the root folder")
+        short = _short(self.name)
+        self.lock_name = f".{short}.lock"
+        self.stage_prefix = f".{short}.tmp-"
+        self.leftover = re.compile(rf"^{re.escape(self.stage_prefix)}[a-z0-9_]{{{_TOKEN}}}$")
+
+    def open_parent(self) -> int:
+        return os.open(self.parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+
+    def open_target(self, pfd: int) -> int | None:
+        """The target's descriptor (a link only when the user named one), None if absent."""
+        st = _lstat(self.name, pfd)
+        if st is None:
+            return None
+        if not stat.S_ISDIR(st.st_mode):
+            raise OutputError(f"{self.display}: exists and is not a folder")
+        return os.open(self.name, _DIR_FLAGS, dir_fd=pfd)
+
+
+def _lstat_path(path: str) -> os.stat_result | None:
+    try:
+        return os.lstat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+
+
+class _Lock:
+    """``flock`` on ``.NAME.lock`` beside the target, removed on release (the inode is checked
+    after locking, so a lock file removed by its holder meanwhile is never shared)."""
+
+    def __init__(self, place: _Place, pfd: int):
+        self.pfd, self.fd, self.name, self.file = pfd, -1, place.lock_name, True
+        while True:
+            try:
+                fd = os.open(self.name, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC,
+                             0o644, dir_fd=pfd)
+            except OSError as exc:
+                if exc.errno in (errno.EACCES, errno.EROFS, errno.EPERM):
+                    self._lock_the_target(place, pfd)  # a parent we may not write into
+                    return
+                if exc.errno == errno.ELOOP:
+                    raise OutputError(f"{os.path.join(place.parent, self.name)}: is a symbolic "
+                                      f"link; remove it") from None
+                raise
+            if not self._flock(fd, place):
+                continue
+            self.fd = fd
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            return
+
+    def _flock(self, fd: int, place: _Place) -> bool:
+        import fcntl
+
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            try:
+                pid = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+            finally:
+                os.close(fd)
+            raise OutputError(f"{place.display} is being written by another assistme-study "
+                              f"run (pid {pid})") from None
+        here = os.fstat(fd)
+        now = _lstat(self.name, self.pfd) if self.file else here
+        if now is None or (now.st_ino, now.st_dev) != (here.st_ino, here.st_dev):
+            os.close(fd)  # its holder removed it as we opened it: lock the new one
+            return False
+        return True
+
+    def _lock_the_target(self, place: _Place, pfd: int) -> None:
+        fd = place.open_target(pfd)
+        if fd is None:
+            raise OSError(errno.EACCES, "Permission denied", place.parent)
+        self.file = False
+        if not self._flock(fd, place):  # pragma: no cover - a folder's inode does not change
+            raise OutputError(f"{place.display}: cannot be locked")
+        self.fd = fd
+
+    def release(self) -> None:
+        if self.fd < 0:
+            return
+        if self.file:
+            with contextlib.suppress(OSError):
+                os.unlink(self.name, dir_fd=self.pfd)
+        os.close(self.fd)
+        self.fd = -1
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT, SIGTERM and SIGHUP while the folder changes (they act right after)."""
+    if threading.current_thread() is not threading.main_thread() \
+            or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM,
+                                                    signal.SIGHUP})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+# -- recovery and leftovers --------------------------------------------------------------------
+def _rollback(place: _Place, pfd: int, tfd: int, journal: dict) -> None:
+    """Undo an unfinished commit from its journal; every step may be repeated (a rollback
+    that is itself cut short is finished by the next run)."""
+    dirs = _Dirs(tfd, place.display)
+    try:
+        new = journal["files"]
+        moved = list(journal["replace"]) + list(journal["remove"])
+        replaced = set(journal["replace"])
+        bfd = dirs.get(journal["backup"], strict=False)
+        for rel, digest in new.items():  # the new run's files that had no earlier namesake
+            if rel in replaced:
+                continue
+            parent, _, leaf = rel.rpartition("/")
+            fd = dirs.get(parent, strict=False)
+            if fd is not None and _sha256_at(leaf, fd) == digest:
+                _fs.unlink(leaf, fd)
+        for i, rel in enumerate(moved):  # the earlier bytes, back where they were
+            if bfd is None or _lstat(str(i), bfd) is None:
+                continue
+            parent, _, leaf = rel.rpartition("/")
+            fd = dirs.get(parent, strict=False)
+            if fd is None:
+                continue  # its folder is gone (or a link now): the bytes stay in the backup
+            there = _lstat(leaf, fd)
+            if there is not None:
+                if _sha256_at(leaf, fd) != new.get(rel):
+                    continue  # not the new run's file: never removed; the backup is kept
+                _fs.unlink(leaf, fd)
+            _fs.rename(str(i), leaf, bfd, fd)
+        for rel in reversed(journal["dirs"]):  # folders the commit made, if empty again
+            parent, _, leaf = rel.rpartition("/")
+            fd = dirs.get(parent, strict=False)
+            dirs.forget(rel)
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    _fs.rmdir(leaf, fd)
+        _write_manifest(tfd, journal.get("old"), place.display)
+    finally:
+        dirs.close()
+    _remove_ours(tfd, journal["backup"])
+    _remove_ours(pfd if journal["stage_in"] == "parent" else tfd, journal["stage"])
+
+
+def _remove_ours(dir_fd: int, name: str) -> None:
+    st = _lstat(name, dir_fd)
+    if st is None or st.st_uid != os.geteuid():
+        return
+    with contextlib.suppress(OSError):
+        if stat.S_ISDIR(st.st_mode):
+            _fs.rmtree(name, dir_fd)
+        else:
+            _fs.unlink(name, dir_fd)
+
+
+def _tidy(place: _Place, pfd: int) -> None:
+    """With the lock held: roll back an unfinished commit, then remove what killed runs left
+    (staging folders beside and inside the target, temporary manifests, kept bytes)."""
+    tfd = place.open_target(pfd)
+    try:
+        if tfd is not None:
+            m = _read_manifest(tfd, place.display)
+            if m is not None and m.journal is not None:
+                _rollback(place, pfd, tfd, m.journal)
+            for name in os.listdir(tfd):
+                if _INSIDE.match(name):
+                    _remove_ours(tfd, name)
+        for name in os.listdir(pfd):
+            if place.leftover.match(name):
+                st = _lstat(name, pfd)
+                if st is not None and stat.S_ISDIR(st.st_mode):
+                    _remove_ours(pfd, name)
+    finally:
+        if tfd is not None:
+            os.close(tfd)
+
+
+def tidy_output_dir(target: str | os.PathLike) -> None:
+    """Bring ``target`` back to a settled state, as the next run would before writing: roll
+    back a commit cut short by a crash, remove a killed run's staging folders. Refused (an
+    :class:`~assistme_study.errors.OutputError`) while another run holds the folder's lock."""
+    place = _Place(target)
+    if not os.path.isdir(place.parent):
+        return
+    pfd = place.open_parent()
+    try:
+        lock = _Lock(place, pfd)
+        try:
+            _tidy(place, pfd)
+        finally:
+            lock.release()
+    finally:
+        os.close(pfd)
+
+
+# -- staging ---------------------------------------------------------------------------------
+class _Stage:
+    """The folder a run writes into: beside a target that does not exist yet (it becomes the
+    target), inside one that does (its files move into place, on one file system)."""
+
+    def __init__(self, place: _Place, pfd: int, tfd: int | None):
+        self.where = "parent" if tfd is None else "target"
+        self.dir_fd = os.dup(pfd if tfd is None else tfd)  # held until close()
+        base = place.parent if tfd is None else place.real
+        prefix = place.stage_prefix if tfd is None else ".assistme-study.tmp-"
+        while True:
+            self.name = prefix + _token()
+            try:
+                _fs.mkdir(self.name, self.dir_fd, 0o700)
+                break
+            except FileExistsError:  # pragma: no cover - 37**8 names
+                continue
+        self.path = os.path.join(base, self.name)
+
+    def scan(self, display: str) -> dict[str, str]:
+        """Files (rel -> sha256) the run wrote; gives them the usual modes."""
+        files: dict[str, str] = {}
+        for root, dirs, names in os.walk(self.path):
+            dirs.sort()
+            rel_root = os.path.relpath(root, self.path).replace(os.sep, "/")
+            rel_root = "" if rel_root == "." else rel_root
+            for name in sorted(dirs + names):
+                full = os.path.join(root, name)
+                rel = f"{rel_root}/{name}" if rel_root else name
+                st = os.lstat(full)
+                if _reserved(rel) or not _safe_rel(rel):
+                    raise OutputError(f"{os.path.join(display, *rel.split('/'))}: a reserved "
+                                      f"name; outputs may not use it")
+                if stat.S_ISDIR(st.st_mode):
+                    continue
+                if stat.S_ISREG(st.st_mode):
+                    os.chmod(full, 0o666 & ~_UMASK)
+                    h = hashlib.sha256()
+                    with open(full, "rb") as fh:
+                        for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
+                            h.update(block)
+                    files[rel] = h.hexdigest()
+                else:
+                    raise OutputError(f"{os.path.join(display, *rel.split('/'))}: the run "
+                                      f"made something not a file or a folder")
+        return files
+
+    def remove(self) -> None:
+        _remove_ours(self.dir_fd, self.name)
+
+    def close(self) -> None:
+        os.close(self.dir_fd)
+
+
+# -- the commit ----------------------------------------------------------------------------------
+def _plan(place: _Place, tfd: int, dirs: _Dirs, old: _Manifest | None,
+          new: dict[str, str]) -> tuple[list[str], list[str], list[str]]:
+    """(files to replace, stale files to remove, folders to make); refuses a write into a link
+    or a non-folder, onto a folder, or onto a file the manifest does not vouch for."""
+    owned = old.files if old is not None else {}
+    replace, make = [], []
+    missing: set[str] = set()
+    for rel in sorted(new):
+        parent, _, leaf = rel.rpartition("/")
+        if parent and parent not in missing:
+            parts = parent.split("/")
+            for k in range(1, len(parts) + 1):
+                sub = "/".join(parts[:k])
+                if sub in missing or dirs.get(sub) is None:
+                    if sub not in missing:
+                        missing.add(sub)
+                        make.append(sub)
+        if parent in missing:
+            continue
+        fd = dirs.get(parent)
+        st = _lstat(leaf, fd)
+        if st is None:
+            continue
+        where = dirs.show(rel)
+        if stat.S_ISLNK(st.st_mode):
+            raise OutputError(f"{where}: is a symbolic link, not a file this program wrote; "
+                              f"remove it or choose another output folder")
+        if stat.S_ISDIR(st.st_mode):
+            raise OutputError(f"{where}: is a folder, cannot write a file there")
+        if rel not in owned:
+            raise OutputError(f"{where}: exists and was not written here by assistme-study (its "
+                              f"{MANIFEST} does not list it); move it away or choose another "
+                              f"output folder")
+        if _sha256_at(leaf, fd) != owned[rel]:
+            raise OutputError(f"{where}: changed since assistme-study wrote it (its bytes no "
+                              f"longer match the checksum in {MANIFEST}); move it away or "
+                              f"choose another output folder")
+        replace.append(rel)
+    remove = []
+    for rel, digest in owned.items():
+        if rel in new:
+            continue
+        parent, _, leaf = rel.rpartition("/")
+        fd = dirs.get(parent, strict=False)
+        if fd is not None and _sha256_at(leaf, fd) == digest:
+            remove.append(rel)
+    return replace, remove, make
+
+
+def _check_inputs(place: _Place, inputs, new: dict[str, str], remove: list[str]) -> None:
+    real = os.path.realpath(place.real)
+    touched = set(new) | set(remove)
+    for src in inputs:
+        path = os.path.realpath(os.fspath(src))
+        if path != real and not path.startswith(real.rstrip(os.sep) + os.sep):
+            continue
+        rel = os.path.relpath(path, real).replace(os.sep, "/")
+        if os.path.isdir(path):
+            hit = sorted(p for p in touched if rel == "." or p.startswith(rel + "/"))
+            if hit:
+                raise OutputError(f"{src}: an input folder of this run; writing to "
+                                  f"{place.display} would change {hit[0]} in it; choose "
+                                  f"another output folder")
+        elif rel in touched:
+            raise OutputError(f"{src}: an input of this run would be "
+                              f"{'overwritten' if rel in new else 'removed'} by writing to "
+                              f"{place.display}; choose another output folder")
+
+
+def _commit_new(place: _Place, pfd: int, stage: _Stage, kind: str,
+                files: dict[str, str]) -> None:
+    """A target that does not exist: the staging folder, manifest included, becomes it."""
+    sfd = os.open(stage.name, _DIR_FLAGS, dir_fd=pfd)
+    try:
+        _fs.write(MANIFEST, _manifest_doc(kind, files).encode("utf-8"), sfd)
+        os.chmod(MANIFEST, 0o666 & ~_UMASK, dir_fd=sfd)
+    finally:
+        os.close(sfd)
+    os.chmod(stage.name, 0o777 & ~_UMASK, dir_fd=pfd)
+    try:
+        _fs.rename(stage.name, place.name, pfd, pfd)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, place.display) from None
+
+
+def _commit_in_place(place: _Place, pfd: int, tfd: int, stage: _Stage, kind: str,
+                     files: dict[str, str], inputs) -> None:
+    """Move the staged files into an existing target under a journal (see the module notes)."""
+    dirs = _Dirs(tfd, place.display)
+    try:
+        old = _read_manifest(tfd, place.display)
+        if old is not None and old.kind != kind:
+            raise OutputError(f"{place.display}: holds the output of '{old.kind}' (see its "
+                              f"{MANIFEST}); write the {kind} output to another folder")
+        replace, remove, make = _plan(place, tfd, dirs, old, files)
+        _check_inputs(place, inputs, files, remove)
+        journal = {"kind": kind, "files": files, "replace": replace, "remove": remove,
+                   "dirs": make, "backup": f".assistme-study.bak-{_token()}",
+                   "stage_in": stage.where, "stage": stage.name,
+                   "old": None if old is None else old.raw}
+        with _signals_deferred():
+            _write_manifest(tfd, _manifest_doc(old.kind if old else kind,
+                                               old.files if old else {}, journal),
+                            place.display)
+            try:
+                _apply(place, tfd, dirs, stage, journal)
+            except BaseException:
+                with contextlib.suppress(Exception):
+                    _rollback(place, pfd, tfd, journal)
+                raise
+            _finish(tfd, dirs, journal)
+    finally:
+        dirs.close()
+
+
+def _apply(place: _Place, tfd: int, dirs: _Dirs, stage: _Stage, journal: dict) -> None:
+    def fail(exc: OSError, rel: str):
+        return OSError(exc.errno, exc.strerror, dirs.show(rel))
+
+    _fs.mkdir(journal["backup"], tfd, 0o700)
+    bfd = dirs.get(journal["backup"])
+    for i, rel in enumerate(journal["replace"] + journal["remove"]):
+        parent, _, leaf = rel.rpartition("/")
+        try:
+            _fs.rename(leaf, str(i), dirs.get(parent), bfd)
+        except OSError as exc:
+            raise fail(exc, rel) from None
+    for rel in journal["dirs"]:
+        parent, _, leaf = rel.rpartition("/")
+        try:
+            _fs.mkdir(leaf, dirs.get(parent))
+        except OSError as exc:
+            raise fail(exc, rel) from None
+    sdirs = _Dirs(os.open(stage.name, _DIR_FLAGS, dir_fd=stage.dir_fd), stage.path)
+    try:
+        for rel in sorted(journal["files"]):
+            parent, _, leaf = rel.rpartition("/")
+            try:
+                _fs.rename(leaf, leaf, sdirs.get(parent), dirs.get(parent))
+            except OSError as exc:
+                raise fail(exc, rel) from None
+    finally:
+        sdirs.close()
+        os.close(sdirs.root)
+    _write_manifest(tfd, _manifest_doc(journal["kind"], journal["files"]), place.display)
+
+
+def _finish(tfd: int, dirs: _Dirs, journal: dict) -> None:
+    """After the commit point: drop the earlier bytes and the folders stale files left empty."""
+    _remove_ours(tfd, journal["backup"])
+    dirs.forget(journal["backup"])
+    keep = {rel.rpartition("/")[0] for rel in journal["files"]}
+    for rel in sorted({r.rpartition("/")[0] for r in journal["remove"]} - {""}, reverse=True):
+        folder = rel
+        while folder and not any(k == folder or k.startswith(folder + "/") for k in keep):
+            parent, _, leaf = folder.rpartition("/")
+            fd = dirs.get(parent, strict=False)
+            dirs.forget(folder)
+            if fd is None:
+                break
+            try:
+                _fs.rmdir(leaf, fd)
+            except OSError:
+                break
+            folder = parent
 
 
 def _rename_error(exc: OSError, stage: str, target: str) -> OSError:
@@ -150,42 +884,30 @@ def _rename_error(exc: OSError, stage: str, target: str) -> OSError:
     return new
 
 
-def _check_target(target: str) -> None:
-    if os.path.exists(target) and not os.path.isdir(target):
-        raise OutputError(f"{target}: exists and is not a folder")
-
-
-def _conflicts(target: str, files: list[str]) -> None:
-    """Refuse before any rename when a new file's place is taken by a folder (or vice versa)."""
-    for rel in files:
-        dest = os.path.join(target, *rel.split("/"))
-        if os.path.isdir(dest):
-            raise OutputError(f"{dest}: is a folder, cannot write a file there")
-        parent = os.path.dirname(dest)
-        while len(parent) > len(target):
-            if os.path.exists(parent) and not os.path.isdir(parent):
-                raise OutputError(f"{parent}: exists and is not a folder")
-            parent = os.path.dirname(parent)
-
-
 @contextlib.contextmanager
 def output_dir(target: str | os.PathLike, *, kind: str | None = None,
                inputs=()) -> Iterator[Path]:
     """Stage one run's outputs and put them into ``target`` all or nothing.
 
-    Yields a fresh temporary folder beside ``target``; write every output file under it.
-    When the block finishes, the files replace their namesakes in ``target``, the files an
-    earlier run of this program wrote there (listed in its manifest, :data:`MANIFEST`) and
-    this run did not write are removed, and a new manifest is written. Files that this program
-    did not write are never touched. When the block raises (bad input, a full disk, an
-    interrupt) the staging folder is removed and ``target`` is left exactly as it was; an
-    ``OSError`` names the path in ``target``, not the temporary one.
+    Yields a fresh, private staging folder; write every output file under it. When the block
+    finishes, the files replace their namesakes in ``target``, the files the previous run of
+    this program wrote there (listed with their SHA-256 in its manifest, :data:`MANIFEST`) and
+    this run did not write are removed, and a new manifest is written -- under a journal, so
+    that a crash at any step leaves the folder as it was once the next run has opened it.
+    Files this program did not write are never replaced nor removed: a file with an output's
+    name that the manifest does not vouch for is refused. Nothing is written through a
+    symbolic link. When the block raises (bad input, a full disk, an interrupt) the staging
+    folder is removed and ``target`` is left exactly as it was; an ``OSError`` names the path
+    in ``target``, not the temporary one. See the module's notes for the whole state machine
+    and for what is not covered.
 
-    ``kind`` names the command whose output this is (``"analyse"``, ``"simulate"``, ...): a
-    folder that holds another command's output (by its manifest) is refused with an
-    :class:`~assistme_study.errors.OutputError`, so that, say, ``analyse --out`` into a
-    ``simulate`` folder never removes the simulation's files. ``inputs`` are the run's input
-    files: a run that would overwrite or remove one of them is refused before anything moves.
+    ``kind`` names the command whose output this is (``"analyse"``, ``"simulate"``, ...;
+    default ``"output"``): a folder that holds another command's output (by its manifest) is
+    refused with an :class:`~assistme_study.errors.OutputError`, so that, say, ``analyse
+    --out`` into a ``simulate`` folder never removes the simulation's files. ``inputs`` are the
+    run's input files and folders: a run that would overwrite or remove one of them (or change
+    anything inside an input folder) is refused before anything moves. A second run on the
+    same target while this one holds it is refused naming this one's pid.
 
     Examples
     --------
@@ -196,75 +918,61 @@ def output_dir(target: str | os.PathLike, *, kind: str | None = None,
     >>> sorted(p.name for p in d.iterdir())
     ['.assistme-study-outputs.json', 'a.csv']
     """
-    target = os.path.abspath(os.fspath(target))
-    _check_target(target)
-    owner = _manifest(target).get("kind") if os.path.isdir(target) else None
-    if kind is not None and owner is not None and owner != kind:
-        raise OutputError(f"{target}: holds the output of '{owner}' (see its {MANIFEST}); "
-                          f"write the {kind} output to another folder")
-    inputs = [os.fspath(p) for p in inputs if isinstance(p, str | os.PathLike)]
-    parent = os.path.dirname(target)
+    kind = "output" if kind is None else kind
+    if not isinstance(kind, str) or not _KIND.match(kind):
+        from .errors import ParameterError
+
+        raise ParameterError(f"kind must be a short lower-case name, got {kind!r}")
+    inputs = [p for p in inputs if isinstance(p, str | os.PathLike)]
+    place = _Place(target)
     created = []  # ancestors this call creates, removed again on failure
-    p = parent
-    while not os.path.exists(p):
+    p = place.parent
+    while not os.path.lexists(p):
         created.append(p)
         p = os.path.dirname(p)
-    os.makedirs(parent, exist_ok=True)
-    stage = tempfile.mkdtemp(prefix=f".{os.path.basename(target)}.tmp-", dir=parent)
+    os.makedirs(place.parent, exist_ok=True)
+    pfd = lock = stage = None
     committed = False
     try:
+        pfd = place.open_parent()
+        lock = _Lock(place, pfd)
+        _tidy(place, pfd)
+        tfd = place.open_target(pfd)
         try:
-            yield Path(stage)
+            if tfd is not None:
+                old = _read_manifest(tfd, place.display)
+                if old is not None and old.kind != kind:
+                    raise OutputError(f"{place.display}: holds the output of '{old.kind}' (see "
+                                      f"its {MANIFEST}); write the {kind} output to another "
+                                      f"folder")
+            stage = _Stage(place, pfd, tfd)
+        finally:
+            if tfd is not None:
+                os.close(tfd)
+        try:
+            yield Path(stage.path)
         except OSError as exc:
-            raise _rename_error(exc, stage, target) from None
-        files = _staged_files(stage)
-        _check_target(target)
-        _conflicts(target, files)
-        stale = [f for f in _read_manifest(target) if f not in set(files) and f != MANIFEST]
-        for src in inputs:
-            if not _inside(src, target):
-                continue
-            rel = os.path.relpath(os.path.realpath(src), os.path.realpath(target))
-            rel = rel.replace(os.sep, "/")
-            if rel in files or rel in stale:
-                raise OutputError(f"{src}: an input of this run would be "
-                                  f"{'overwritten' if rel in files else 'removed'} by "
-                                  f"writing to {target}; choose another output folder")
-        doc = {"written_by": "assistme_study", "files": files}
-        if kind is not None:
-            doc["kind"] = kind
-        manifest = json.dumps(doc, indent=1)
-        for root, _, names in os.walk(stage):
-            for name in names:
-                os.chmod(os.path.join(root, name), 0o666 & ~_UMASK)
-        if not os.path.exists(target):
-            with open(os.path.join(stage, MANIFEST), "w", encoding="utf-8") as fh:
-                fh.write(manifest + "\n")
-            os.chmod(stage, 0o777 & ~_UMASK)
-            os.rename(stage, target)
-            committed = True
-            return
-        for rel in files:
-            dest = os.path.join(target, *rel.split("/"))
-            os.makedirs(os.path.dirname(dest), exist_ok=True)
-            os.replace(os.path.join(stage, *rel.split("/")), dest)
+            raise _rename_error(exc, stage.path, place.display) from None
+        files = stage.scan(place.display)
+        tfd = place.open_target(pfd)
+        if tfd is None:
+            if stage.where != "parent":
+                raise OutputError(f"{place.display}: removed while this run wrote into it")
+            _commit_new(place, pfd, stage, kind, files)
+        else:
+            try:
+                _commit_in_place(place, pfd, tfd, stage, kind, files, inputs)
+            finally:
+                os.close(tfd)
         committed = True
-        for rel in stale:
-            dest = os.path.join(target, *rel.split("/"))
-            if os.path.isfile(dest) or os.path.islink(dest):
-                with contextlib.suppress(OSError):
-                    os.unlink(dest)
-                folder = os.path.dirname(dest)
-                while len(folder) > len(target):  # folders the earlier run made, now empty
-                    try:
-                        os.rmdir(folder)
-                    except OSError:
-                        break
-                    folder = os.path.dirname(folder)
-        write_text(os.path.join(target, MANIFEST), manifest + "\n")
     finally:
-        if os.path.isdir(stage):
-            shutil.rmtree(stage, ignore_errors=True)
+        if stage is not None:
+            stage.remove()  # empty after a commit; gone when it became the target
+            stage.close()
+        if lock is not None:
+            lock.release()
+        if pfd is not None:
+            os.close(pfd)
         if not committed:
             for p in created:
                 with contextlib.suppress(OSError):

@@ -1,5 +1,6 @@
 """The all-or-nothing output folder (``_io.output_dir``) that every ``--out`` uses."""
 
+import hashlib
 import json
 import os
 
@@ -21,7 +22,10 @@ def test_new_folder_gets_files_and_manifest(tmp_path):
         (stage / "sub" / "y.csv").write_text("2\n")
     assert _names(target) == sorted([MANIFEST, "sub", "x.csv"])
     doc = json.loads((target / MANIFEST).read_text())
-    assert doc["files"] == ["sub/y.csv", "x.csv"]
+    # each file with the SHA-256 of its bytes (hashlib, on the bytes written above)
+    assert doc["files"] == {"sub/y.csv": hashlib.sha256(b"2\n").hexdigest(),
+                            "x.csv": hashlib.sha256(b"1\n").hexdigest()}
+    assert doc["kind"] == "output" and doc["version"] == 2
     assert _names(tmp_path / "a") == ["b"]  # no staging folder left beside it
 
 
@@ -67,8 +71,10 @@ def test_target_that_is_a_file_is_refused_before_work(tmp_path):
 
 
 def test_folder_where_a_file_should_go_is_refused_before_any_rename(tmp_path):
+    with output_dir(tmp_path) as stage:
+        (stage / "a.csv").write_text("old\n")
     (tmp_path / "b.csv").mkdir()
-    (tmp_path / "a.csv").write_text("old\n")
+
     def run():
         with output_dir(tmp_path) as stage:
             (stage / "a.csv").write_text("new\n")
@@ -122,11 +128,9 @@ def test_simulate_folder_survives_analyse_and_report_into_it(tmp_path):
 
     out = tmp_path / "o"
     trials = out / "trials.csv"
-    out.mkdir()
-    trials.write_text("participant,condition,time_s,collisions\n1,NA,110,0\n1,RB,140,0\n"
-                      "2,NA,120,1\n2,RB,150,0\n")
     with output_dir(out, kind="simulate") as stage:  # what `simulate --out o` leaves
-        (stage / "trials.csv").write_text(trials.read_text())
+        (stage / "trials.csv").write_text("participant,condition,time_s,collisions\n1,NA,110,0\n"
+                                          "1,RB,140,0\n2,NA,120,1\n2,RB,150,0\n")
     before = sorted(p.name for p in out.iterdir())
     for cmd in (["analyse", str(trials), "--out", str(out)],
                 ["report", str(trials), "--out", str(out)]):
