@@ -23,6 +23,7 @@ _EXPORTS = {
     "AssistmeError": "errors", "DataError": "errors", "ParameterError": "errors",
     "SolverError": "errors", "OutputError": "errors", "AssistmeWarning": "errors",
     "IncompleteBlocksWarning": "errors", "ConvergenceWarning": "errors",
+    "UnfinishedTrialsWarning": "errors",
     # ingestion
     "TrialTable": "ingest", "load_trials": "ingest", "trials_from_frame": "ingest",
     # scoring
@@ -118,6 +119,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         OutputError,
         ParameterError,
         SolverError,
+        UnfinishedTrialsWarning,
     )
     from .ingest import TrialTable, load_trials, trials_from_frame
     from .power import PowerResult, power

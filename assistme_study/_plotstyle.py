@@ -50,6 +50,9 @@ def _rc() -> dict:
         "svg.fonttype": "none",  # text stays text (searchable, small files)
         "legend.frameon": True,
         "legend.framealpha": 0.85,
+        # labels come from the data: '$a$' is drawn as written, never as mathtext (which
+        # would also fail on an odd number of '$')
+        "text.parse_math": False,
     })
     return rc
 

@@ -211,6 +211,12 @@ def jsonable(obj: Any) -> Any:
 def _complete(trials: TrialTable, strict: bool) -> tuple[TrialTable, tuple[str, ...]]:
     from .ingest import TrialTable
 
+    unfinished = getattr(trials, "unfinished", ())
+    if strict and unfinished:
+        more = f" (and {len(unfinished) - 1} more)" if len(unfinished) > 1 else ""
+        raise DataError(f"{unfinished[0]}: an unfinished trial{more} (completed = 0: "
+                        f"stopped before the goal, so its time is not a completion time) "
+                        f"(--strict)")
     data = trials.data
     have = data.groupby("participant", sort=False)["condition"].nunique()
     k = len(trials.conditions)
@@ -231,7 +237,8 @@ def _complete(trials: TrialTable, strict: bool) -> tuple[TrialTable, tuple[str, 
     parts = tuple(p for p in trials.participants if p not in missing)
     return TrialTable(data=keep, trials=trials.trials, conditions=trials.conditions,
                       participants=parts, sources=trials.sources, formats=trials.formats,
-                      aggregate=trials.aggregate, notes=(*trials.notes, msg)), tuple(missing)
+                      aggregate=trials.aggregate, notes=(*trials.notes, msg),
+                      unfinished=unfinished), tuple(missing)
 
 
 def _check_metrics(metrics) -> tuple[str, ...]:
@@ -303,7 +310,8 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
     p_adjust : str, default 'none'
         Multiple-comparison method of the pairwise tests (see :data:`stats.P_ADJUST`).
     strict : bool, default False
-        Make incomplete blocks an error instead of dropping them with a warning.
+        Make incomplete blocks and unfinished trials an error instead of dropping them with a
+        warning.
     outlier_rule : {'tukey', 'quantile'}
     exact : bool, default True
         Compute the permutation p-value of Friedman's test.
@@ -332,6 +340,11 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
     IncompleteBlocksWarning
         When participants lacking some condition are dropped (listed in the message and in
         ``dropped_participants``).
+    UnfinishedTrialsWarning
+        When trials marked ``completed = 0`` were left out (``trials.unfinished``; also a
+        note). Such a trial was stopped before the goal, so its time is censored, not a
+        completion time: it is never analysed as one. Its block is incomplete unless the
+        participant has another, finished trial in that condition (with ``aggregate``).
 
     Examples
     --------
@@ -360,6 +373,11 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
         for v in sensitivity:
             check_alpha(v)
     complete, dropped = _complete(trials, strict)
+    if complete.unfinished:
+        from .errors import UnfinishedTrialsWarning
+
+        warnings.warn(next(n for n in complete.notes if "unfinished trial" in n),
+                      UnfinishedTrialsWarning, stacklevel=2)
     if len(complete.participants) < 1:
         where = ", ".join(trials.sources) or "data"
         raise DataError(f"{where}: no complete block: every participant misses some condition "

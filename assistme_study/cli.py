@@ -230,7 +230,7 @@ def _print_text(res, sens) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from .report.tables import analysis_text_tables, fmt
+    from .report.tables import analysis_text_tables, fmt, visible
 
     class _Console(Console):
         def on_broken_pipe(self) -> None:  # rich exits with 1; a closed pipe is no error
@@ -245,25 +245,25 @@ def _print_text(res, sens) -> None:
                        soft_wrap=False)
     head = Text("Study analysis", style="bold")
     head.append(f": alpha = {fmt(res.alpha)} s per collision; conditions "
-                f"{', '.join(res.conditions)}; {len(res.participants)} participants")
+                f"{visible(', '.join(res.conditions))}; {len(res.participants)} participants")
     console.print(head)
-    if res.dropped_participants:
+    if res.dropped_participants:  # a line break or tab in a label is shown as \n, \t
         console.print(Text(f"dropped (incomplete blocks): "
-                           f"{', '.join(res.dropped_participants)}"))
+                           f"{visible(', '.join(res.dropped_participants))}"))
     sections = [*analysis_text_tables(res),
                 ("score: sensitivity to alpha", sens, _sensitivity_notes(sens))]
     for title, frame, notes in sections:
         table = Table(title=Text(title), title_justify="left", show_edge=False,
                       pad_edge=False)
         for col in frame.columns:
-            table.add_column(Text(str(col)), justify="left" if col in (
+            table.add_column(Text(visible(col)), justify="left" if col in (
                 "condition", "a", "b", "exact_method") else "right")
         for row in frame.to_dict(orient="records"):
-            table.add_row(*[Text(fmt(row[c], c, row=row)) for c in frame.columns])
+            table.add_row(*[Text(visible(fmt(row[c], c, row=row))) for c in frame.columns])
         console.print()
         console.print(table)
         for n in notes:
-            console.print(Text(f"  note: {n}"))
+            console.print(Text(f"  note: {visible(n)}"))
 
 
 @cli.command()

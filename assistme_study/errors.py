@@ -16,6 +16,7 @@ __all__ = [
     "OutputError",
     "AssistmeWarning",
     "IncompleteBlocksWarning",
+    "UnfinishedTrialsWarning",
     "ConvergenceWarning",
 ]
 
@@ -46,6 +47,12 @@ class AssistmeWarning(UserWarning):
 
 class IncompleteBlocksWarning(AssistmeWarning):
     """Participants without a value for every condition were dropped listwise."""
+
+
+class UnfinishedTrialsWarning(IncompleteBlocksWarning):
+    """Trials marked unfinished (``completed = 0``) were left out of the analysis: their time
+    is where the trial was stopped, not a completion time. (A kind of incomplete data: a
+    filter on :class:`IncompleteBlocksWarning` covers it too.)"""
 
 
 class ConvergenceWarning(AssistmeWarning):

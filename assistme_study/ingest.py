@@ -51,12 +51,17 @@ _ALIASES: dict[str, tuple[str, ...]] = {
     "order": ("order", "session_order", "position", "sequence"),
     "t_s": ("t_s", "t", "timestamp_s", "sample_time_s"),
     "contact": ("contact", "bump", "in_contact"),
+    "completed": ("completed", "complete", "finished", "reached_goal"),
 }
 _LOG_OPTIONAL = ("x_m", "y_m", "heading_rad", "v_mps", "omega_radps", "vd_mps", "omegad_radps")
 
 #: Accepted names of ``aggregate`` (applied to time and collisions alike), or a mapping
 #: ``{"time_s": ..., "collisions": ...}`` for different rules per column.
 AGGREGATIONS = ("mean", "median", "sum", "min", "max", "first", "last")
+
+#: Longest label (participant, condition, trial) accepted: a label is a name, not a document
+#: (a longer one is refused at ingestion, naming the file, line and column).
+MAX_LABEL = 200
 
 _WIDE_CELL = re.compile(r"^(?P<t>[^()]*?)\s*\(\s*(?P<c>[^()]*?)\s*\)$")
 
@@ -79,6 +84,7 @@ class _Raw:
     collisions: float
     order: str | None
     where: str  # "file:line"
+    completed: bool = True  # False: the trial stopped before the goal (not a completion time)
 
 
 @dataclass(frozen=True)
@@ -103,6 +109,11 @@ class TrialTable:
         The format detected for each file (``long``, ``wide`` or ``log``).
     aggregate : str or dict or None
         How several trials per participant x condition were combined (None: one each).
+    notes : tuple of str
+    unfinished : tuple of str
+        The trials marked unfinished (``completed = 0``), as ``file:line (participant P,
+        condition C, trial T)``: they are in ``trials`` (``completed`` False) but not in
+        ``data``; a block left without a trial is incomplete (see :func:`analyse`).
     """
 
     data: pd.DataFrame
@@ -113,6 +124,7 @@ class TrialTable:
     formats: tuple[str, ...] = ()
     aggregate: str | Mapping[str, str] | None = None
     notes: tuple[str, ...] = field(default=())
+    unfinished: tuple[str, ...] = field(default=())
 
     def to_frame(self) -> pd.DataFrame:
         """The aggregated long table (a copy)."""
@@ -275,7 +287,24 @@ def _cell(path: str, line: int, cells: list[str], idx: int, header: Sequence[str
 def _label(path: str, line: int, col: str, text: str) -> str:
     if not text:
         raise DataError(f"{path}:{line}: column '{col}': expected a label, got an empty cell")
+    if len(text) > MAX_LABEL:
+        raise DataError(f"{path}:{line}: column '{col}': a label of {len(text):,} characters; "
+                        f"labels are limited to {MAX_LABEL} characters")
     return text
+
+
+_FLAGS = {"1": True, "0": False, "1.0": True, "0.0": False, "true": True, "false": False,
+          "yes": True, "no": False}
+
+
+def _flag(path: str, line: int, col: str, text: str) -> bool:
+    """A ``completed`` cell: 1/0 (also true/false, yes/no)."""
+    value = _FLAGS.get(text.strip().lower())
+    if value is None:
+        got = f"'{text}'" if text else "an empty cell"
+        raise DataError(f"{path}:{line}: column '{col}': expected 1 (the trial reached the "
+                        f"goal) or 0 (it was stopped before), got {got}")
+    return value
 
 
 def _read_long(path, hloc, header, rows, cols) -> list[_Raw]:
@@ -293,6 +322,8 @@ def _read_long(path, hloc, header, rows, cols) -> list[_Raw]:
             collisions=_count(path, line, header[cols["collisions"]], get("collisions")),
             order=get("order") or None if "order" in cols else None,
             where=f"{path}:{line}",
+            completed=(_flag(path, line, header[cols["completed"]], get("completed"))
+                       if "completed" in cols else True),
         ))
     return out
 
@@ -303,6 +334,9 @@ def _read_wide(path, hloc, header, rows) -> list[_Raw]:
     for j, c in enumerate(conds):
         if not c:
             raise DataError(f"{hloc}: column {j + 2}: empty condition name in the header")
+        if len(c) > MAX_LABEL:
+            raise DataError(f"{hloc}: column {j + 2}: a condition name of {len(c):,} "
+                            f"characters; labels are limited to {MAX_LABEL} characters")
         if c.casefold() in seen:
             raise DataError(f"{hloc}: conditions '{seen[c.casefold()]}' and '{c}' are the "
                             f"same (condition names are matched case-insensitively)")
@@ -362,11 +396,14 @@ def _read_log(path, hloc, header, rows, cols) -> list[_Raw]:
                 raise DataError(f"{path}:{line}: column '{header[i]}': expected a number, "
                                 f"got '{val}'")
         contact = c_text.startswith("1")
+        done = (_flag(path, line, header[cols["completed"]], get("completed"))
+                if "completed" in cols else True)
         rec = trials.get(key)
         if rec is None:
             trials[key] = {"t0": t, "t1": t, "episodes": int(contact), "prev": contact,
-                           "line": line, "n": 1, "cond": cond}
+                           "line": line, "n": 1, "cond": cond, "done": done}
             continue
+        rec["done"] = done  # a trial's last sample says whether it reached the goal
         rec["n"] += 1
         if t < rec["t1"]:
             raise DataError(f"{path}:{line}: column '{t_col}': time goes backwards within "
@@ -382,7 +419,8 @@ def _read_log(path, hloc, header, rows, cols) -> list[_Raw]:
                             f"time (last t_s - first t_s) is undefined")
     return [
         _Raw(participant=p, condition=rec["cond"], trial=tr, time_s=rec["t1"] - rec["t0"],
-             collisions=float(rec["episodes"]), order=None, where=f"{path}:{rec['line']}")
+             collisions=float(rec["episodes"]), order=None, where=f"{path}:{rec['line']}",
+             completed=rec["done"])
         for (p, _, tr), rec in trials.items()
     ]
 
@@ -560,9 +598,21 @@ def _assemble(raws: list[_Raw], *, conditions, aggregate, sources, formats,
     rule = _check_aggregate(aggregate)
     participants: dict[str, None] = {}
     cells: dict[tuple[str, str], list[_Raw]] = {}
+    unfinished = []
     for r in raws:
         participants.setdefault(r.participant, None)
+        if not r.completed:  # stopped before the goal: its time is not a completion time
+            trial = f", trial {r.trial}" if r.trial is not None else ""
+            unfinished.append(f"{r.where} (participant {r.participant}, condition "
+                              f"{canon[r.condition.casefold()]}{trial})")
+            continue
         cells.setdefault((r.participant, canon[r.condition.casefold()]), []).append(r)
+    if unfinished:
+        shown = "; ".join(unfinished[:10]) + (f"; and {len(unfinished) - 10} more"
+                                               if len(unfinished) > 10 else "")
+        notes = (*notes, f"{len(unfinished)} unfinished trial(s) (completed = 0: stopped before "
+                         f"the goal, so the time is not a completion time) left out of the "
+                         f"analysis: {shown}")
     if rule is None:
         for (p, c), rs in cells.items():
             if len(rs) > 1:
@@ -580,6 +630,7 @@ def _assemble(raws: list[_Raw], *, conditions, aggregate, sources, formats,
         "time_s": [r.time_s for r in raws],
         "collisions": [r.collisions for r in raws],
         "source": [r.where for r in raws],
+        "completed": [r.completed for r in raws],
     })
     order = {p: i for i, p in enumerate(participants)}
     rows = []
@@ -601,7 +652,8 @@ def _assemble(raws: list[_Raw], *, conditions, aggregate, sources, formats,
     })
     return TrialTable(data=data, trials=trials, conditions=conds,
                       participants=tuple(participants), sources=tuple(sources),
-                      formats=tuple(formats), aggregate=aggregate, notes=tuple(notes))
+                      formats=tuple(formats), aggregate=aggregate, notes=tuple(notes),
+                      unfinished=tuple(unfinished))
 
 
 def _agg(values: list[float], how: str) -> float:

@@ -40,6 +40,7 @@ def plot_scores(result, metric: str = "score", ax=None, *, whisker: float | None
 
     from ..errors import ParameterError
     from ..stats import tukey_hinges
+    from .tables import visible  # labels are data: a tab or line break is shown, not drawn
 
     if not (hasattr(result, "metrics") and hasattr(result, "conditions")):
         raise ParameterError(f"plot_scores: result must be an analysis result (from "
@@ -58,7 +59,7 @@ def plot_scores(result, metric: str = "score", ax=None, *, whisker: float | None
         inside = x[(x >= lo - step) & (x <= hi + step)]
         stats.append({"med": float(np.median(x)), "q1": lo, "q3": hi,
                       "whislo": float(inside.min()), "whishi": float(inside.max()),
-                      "fliers": x[(x < lo - step) | (x > hi + step)], "label": c})
+                      "fliers": x[(x < lo - step) | (x > hi + step)], "label": visible(c)})
     with theme():
         ax = _axes(ax, figsize=(6.0, 4.2))
         ax.bxp(stats, showfliers=True, widths=0.5,
@@ -70,7 +71,7 @@ def plot_scores(result, metric: str = "score", ax=None, *, whisker: float | None
         xs = np.arange(1, len(conds) + 1)
         for who, row in wide.iterrows():
             ax.plot(xs, row.to_numpy(dtype=float), marker="o", ms=4, lw=0.9, alpha=0.75,
-                    label=f"participant {who}")
+                    label=f"participant {visible(who)}")
         ax.set_xlabel("condition")
         ax.set_ylabel(metric_label(metric, result.alpha))
         ax.set_title(f"{metric} per condition (lower is better; n = {len(wide)})")

@@ -18,7 +18,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from ..analysis import StudyAnalysis
 
-__all__ = ["fmt", "md_inline", "markdown_table", "html_table", "analysis_markdown",
+__all__ = ["fmt", "md_inline", "visible", "markdown_table", "html_table", "analysis_markdown",
            "analysis_text_tables"]
 
 _P_COLUMNS = {"pvalue", "p_adj", "f_pvalue", "exact_pvalue", "posthoc_min_p"}
@@ -66,29 +66,73 @@ def fmt(value: Any, column: str = "", digits: int = 4, row: dict | None = None) 
 
 #: ``<`` that would open raw HTML in CommonMark (a tag, a closing tag, a comment, ``<?``)
 _RAW_HTML = re.compile(r"<(?=[A-Za-z/!?])")
+#: ``&`` that would start a character reference (``&lt;``, ``&#60;``, ``&#x3c;``)
+_ENTITY = re.compile(r"&(?=#?[0-9A-Za-z]+;)")
+#: characters that are markup wherever they stand (code, emphasis, strikethrough, maths,
+#: table cells, the closing bracket of a link or image); ``\`` first, so escapes stay single
+_ALWAYS = re.compile(r"([\\`*~$|\]])")
+#: ``_`` that could open or close emphasis: not between two letters or digits
+_UNDERSCORE = re.compile(r"(?<![^\W_])_|_(?![^\W_])")
+#: what opens a block at the start of a line (heading, quote, list, rule, setext underline)
+_BLOCK_START = re.compile(r"^([#>+=-])|^(\d+)([.)])")
+#: control and invisible format characters (line breaks, tabs, bidi overrides, zero widths)
+_INVISIBLE = re.compile("[\x00-\x1f\x7f-\x9f\u00ad\u061c\u180e\u200b-\u200f\u2028-\u202e"
+                        "\u2060-\u206f\ufeff\ufff9-\ufffb]")
+_NAMED = {"\n": "\\n", "\r": "\\r", "\t": "\\t"}
+
+
+def visible(text: object) -> str:
+    r"""``text`` with its control and invisible characters written out: a line break as
+    ``\n``, a tab as ``\t``, others as ``\xNN`` or ``\uNNNN``.
+
+    Used wherever a label from the data is shown (text tables, Markdown, figures), so a label
+    is one line and reads as what it is: ``'two\nlines'`` is not ``'two lines'``.
+
+    >>> print(visible("two\nlines\tand a tab"))
+    two\nlines\tand a tab
+    """
+    s = str(text)
+    if not _INVISIBLE.search(s):
+        return s
+
+    def one(m: re.Match) -> str:
+        ch = m.group(0)
+        if ch in _NAMED:
+            return _NAMED[ch]
+        return f"\\x{ord(ch):02x}" if ord(ch) < 0x100 else f"\\u{ord(ch):04x}"
+
+    return _INVISIBLE.sub(one, s)
 
 
 def md_inline(text: object, *, brackets: bool = False) -> str:
     """``text`` (a label, a file name, a sentence holding them) as literal inline Markdown.
 
-    Line breaks become spaces (they would end a list item or a table row) and a ``<`` that
-    would open raw HTML becomes ``&lt;``; "p < 0.05" is left as written. ``brackets`` also
-    escapes ``[``/``]`` (inside an image's alt text).
+    Whatever the text holds renders as that text in CommonMark and GitHub-flavoured Markdown,
+    in a paragraph, a list item, a quote or a table cell: no link, image, emphasis, code,
+    strikethrough, maths, raw HTML, character reference, heading, quote, list or table column
+    comes out of it. Control characters are shown (:func:`visible`), so a line break cannot end
+    a list item or a table row. Characters are escaped only where they would be markup, so
+    "p < 0.05", "p_adj" and "[0, 17)" read as written in the file too; ``brackets`` also
+    escapes ``[`` (inside an image's alt text).
     """
-    s = " ".join(str(text).splitlines())
+    s = visible(text).lstrip(" ")
+    s = _ALWAYS.sub(r"\\\1", s)
+    s = _UNDERSCORE.sub(r"\\_", s)
+    s = _ENTITY.sub("&amp;", s)
     s = _RAW_HTML.sub("&lt;", s)
     if brackets:
-        s = s.replace("[", "\\[").replace("]", "\\]")
-    return s
+        s = s.replace("[", "\\[")
+    return _BLOCK_START.sub(lambda m: f"\\{m.group(1)}" if m.group(1)
+                            else f"{m.group(2)}\\{m.group(3)}", s)
 
 
 def _md_cell(text: object) -> str:
-    return md_inline(text).replace("|", "\\|")
+    return md_inline(text)
 
 
 def markdown_table(df: pd.DataFrame) -> str:
     """A GitHub-flavoured Markdown table (no extra dependency); labels in the header and the
-    cells are escaped (:func:`md_inline`, ``|`` as ``\\|``)."""
+    cells are escaped (:func:`md_inline`, which writes ``|`` as ``\\|``)."""
     cols = list(df.columns)
     lines = ["| " + " | ".join(_md_cell(c) for c in cols) + " |",
              "|" + "|".join("---" for _ in cols) + "|"]
