@@ -795,6 +795,7 @@ def _commit_in_place(place: _Place, pfd: int, tfd: int, stage: _Stage, kind: str
         if old is not None and old.kind != kind:
             raise OutputError(f"{place.display}: holds the output of '{old.kind}' (see its "
                               f"{MANIFEST}); write the {kind} output to another folder")
+        _check_inputs(place, inputs, files, [])  # named as inputs before as unowned files
         replace, remove, make = _plan(place, tfd, dirs, old, files)
         _check_inputs(place, inputs, files, remove)
         journal = {"kind": kind, "files": files, "replace": replace, "remove": remove,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import signal
 import sys
 import warnings
 
@@ -28,6 +29,32 @@ class _PipeClosed(Exception):
     """stdout's reader went away (``assistme-study analyse ... | head``): not an error."""
 
 
+class _Signalled(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised where the program is, so that every clean-up that runs for
+    Ctrl-C runs for them too (an output folder's staging is removed, the folder left as it
+    was); the program then exits with 128 + the signal's number."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+        self.line = {signal.SIGTERM: "error: terminated (SIGTERM)",
+                     signal.SIGHUP: "error: hung up (SIGHUP)"}.get(signum, "error: interrupted")
+
+
+def _raise_signalled(signum, frame) -> None:
+    for sig in (signal.SIGTERM, signal.SIGHUP):  # once: a second one must not cut clean-up
+        signal.signal(sig, signal.SIG_IGN)
+    raise _Signalled(signum)
+
+
+def _exit_interrupted(exc: BaseException) -> None:
+    if isinstance(exc, _Signalled):
+        click.echo(exc.line, err=True)
+        sys.exit(128 + exc.signum)
+    click.echo("error: interrupted", err=True)
+    sys.exit(130)
+
+
 def _handle_errors(fn):
     """Turn AssistmeError into one stderr line and exit 2; print our warnings as one line."""
 
@@ -41,9 +68,8 @@ def _handle_errors(fn):
                 result = fn(*args, **kwargs)
             except BrokenPipeError:  # the reader went away (``| head``): quiet, in main();
                 raise _PipeClosed from None  # not an OSError, which Click turns into exit 1
-            except KeyboardInterrupt:  # before Click's handler, which prints a blank line
-                click.echo("error: interrupted", err=True)
-                sys.exit(130)
+            except KeyboardInterrupt as exc:  # before Click's, which prints a blank line
+                _exit_interrupted(exc)
             except AssistmeError as exc:  # one line: the run's warnings are moot
                 click.echo(f"error: {exc}", err=True)
                 sys.exit(2)
@@ -55,6 +81,61 @@ def _handle_errors(fn):
         return result
 
     return wrapper
+
+
+class _OutOfRange(click.BadParameter):
+    """``--rate must be a number in [1, 1000] (Hz), got inf``: the option and its real range."""
+
+    def format_message(self) -> str:
+        name = self.param.opts[0] if self.param is not None and self.param.opts else "value"
+        return f"{name} {self.message}"
+
+
+class _Number(click.ParamType):
+    """A number in a stated interval (finite always); the error names the interval.
+
+    ``lo``/``hi`` are the bounds (None: unbounded), ``open_lo``/``open_hi`` exclude them;
+    ``integer`` takes whole numbers only. The interval is the library's own for the option.
+    """
+
+    def __init__(self, lo=None, hi=None, *, open_lo=False, open_hi=False, integer=False,
+                 unit=""):
+        self.lo, self.hi, self.open_lo, self.open_hi = lo, hi, open_lo, open_hi
+        self.integer, self.unit = integer, unit
+        self.name = "integer" if integer else "float"
+
+    def range(self) -> str:
+        def show(x):
+            return str(x) if isinstance(x, int) else f"{x:g}"
+
+        what = "a whole number" if self.integer else "a number"
+        if self.lo is not None and self.hi is not None:
+            text = (f"{what} in {'(' if self.open_lo else '['}{show(self.lo)}, "
+                    f"{show(self.hi)}{')' if self.open_hi else ']'}")
+        elif self.lo is not None:
+            text = f"{'a finite ' + what[2:] if not self.integer else what} " \
+                   f"{'>' if self.open_lo else '>='} {show(self.lo)}"
+        else:
+            text = f"a finite {what[2:]}"
+        return f"{text}{f' ({self.unit})' if self.unit else ''}"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            x = value
+        else:
+            text = str(value).strip()
+            try:
+                x = int(text) if self.integer else float(text)
+            except ValueError:
+                x = None
+        ok = x is not None and math.isfinite(x)
+        if ok and self.lo is not None:
+            ok = x > self.lo if self.open_lo else x >= self.lo
+        if ok and self.hi is not None:
+            ok = x < self.hi if self.open_hi else x <= self.hi
+        if not ok:
+            raise _OutOfRange(f"must be {self.range()}, got {value}", ctx=ctx, param=param)
+        return x
 
 
 def _flush_warnings(caught) -> None:
@@ -272,8 +353,8 @@ def _print_text(res, sens) -> None:
 @click.option("--penalty/--no-penalty", "penalty", default=None,
               help="Solve with (or without) the boundary penalty; default both.")
 @click.option("--both", is_flag=True, help="Solve with and without the penalty (default).")
-@click.option("--beta", type=float, default=10.0, show_default=True,
-              help="Penalty factor on the unsafe stage cost.")
+@click.option("--beta", type=_Number(0, 1e6, open_lo=True), default=10.0, show_default=True,
+              help="Penalty factor on the unsafe stage cost, in (0, 1e6].")
 @click.option("--refine", type=int, default=1, show_default=True,
               help="Grid refinement factor r (divides the control step).")
 @click.option("--method", type=click.Choice(["policy", "value"]), default="policy",
@@ -338,11 +419,11 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
 @cli.command()
 @click.option("--driver", type=click.Choice(["expert", "naughty", "blind"]),
               default="naughty", show_default=True)
-@click.option("--threshold", type=float, default=7.0, show_default=True,
-              help="Threshold tau (s) on the driver's no-penalty map.")
-@click.option("--beta", type=float, default=10.0, show_default=True,
-              help="Penalty factor of the penalty map (safety areas).")
-@click.option("--delta", type=float, default=None,
+@click.option("--threshold", type=_Number(0, open_lo=True, unit="s"), default=7.0,
+              show_default=True, help="Threshold tau (s) on the driver's no-penalty map.")
+@click.option("--beta", type=_Number(1, 1e6, open_lo=True), default=10.0, show_default=True,
+              help="Penalty factor of the penalty map (safety areas), in (1, 1e6].")
+@click.option("--delta", type=_Number(0, open_lo=True, unit="s"), default=None,
               help="Safety-area criterion (s above the plateau); default (beta-1)*dt/2.")
 @click.option("--gate", type=click.Choice(["state", "demand"]), default="state",
               show_default=True, help="Reduce when speed and demand exceed the boundary "
@@ -354,13 +435,15 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
                                  "(default: the evidence-based default, quadratic).")
 @click.option("--refine", type=int, default=1, show_default=True,
               help="Build the ASC from maps solved on a grid refined r times.")
-@click.option("--speed-tol", "speed_tol", type=float, default=None,
+@click.option("--speed-tol", "speed_tol", type=_Number(0, unit="m/s"), default=None,
               help="Tolerance (m/s) of 'speed above the boundary'; default: the default "
                    "speed sensor's (half a count step + 2 noise sd).")
-@click.option("--evaluate", type=int, default=0, show_default=True,
+@click.option("--evaluate", type=_Number(0, 1_000_000, integer=True), default=0,
+              show_default=True,
               help="Episodes per driver of the chair-like closed loop (10 Hz, sensors, "
                    "latency) to run on the exported ASC; writes evaluation.csv. 0 = off.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of --evaluate.")
+@click.option("--seed", type=_Number(0, integer=True), default=0, show_default=True,
+              help="Seed of --evaluate (a whole number >= 0).")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
 def controller(driver, threshold, beta, delta, gate, fallback, foot, refine, speed_tol,
@@ -395,16 +478,17 @@ def controller(driver, threshold, beta, delta, gate, fallback, foot, refine, spe
 
 
 @cli.command()
-@click.option("--participants", type=click.IntRange(min=1), default=20, show_default=True)
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option("--participants", type=_Number(1, 100_000, integer=True), default=20,
+              show_default=True)
+@click.option("--seed", type=_Number(0, integer=True), default=0, show_default=True)
 @click.option("--pool", default="experienced", show_default=True,
               help="experienced, impaired or a pool file (TOML/JSON).")
 @click.option("--circuit", default="study", show_default=True,
               help="study, corridor or a circuit file (TOML/JSON).")
-@click.option("--rate", "rate", type=click.FloatRange(min=0, min_open=True), default=10.0,
-              show_default=True, help="Control rate (Hz).")
-@click.option("--latency", "latency", type=click.FloatRange(min=0), default=0.1,
-              show_default=True, help="Command latency (s).")
+@click.option("--rate", "rate", type=_Number(1, 1000, unit="Hz"), default=10.0,
+              show_default=True, help="Control rate (Hz), in [1, 1000].")
+@click.option("--latency", "latency", type=_Number(0, 10, unit="s"), default=0.1,
+              show_default=True, help="Command latency (s), in [0, 10].")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
 def simulate(participants, seed, pool, circuit, rate, latency, out) -> None:
@@ -571,7 +655,11 @@ def power(files, participants, studies, alpha, metric, test, level, seed, pool, 
     if out:
         from ._io import output_dir, write_csv, write_text
 
-        with output_dir(out, kind="power", inputs=paths) as stage:
+        import os
+
+        # every input is protected: trial files, a pool file, the chunk cache (a folder)
+        inputs = [*paths, *[p for p in (pool, cache) if p and os.path.exists(p)]]
+        with output_dir(out, kind="power", inputs=inputs) as stage:
             write_csv(stage / "power.csv", res.rows)
             write_csv(stage / "min_n.csv", res.min_n)
             write_text(stage / "power.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
@@ -603,6 +691,20 @@ def main(argv=None) -> None:
     errors included; ``--help`` and ``--version`` print as usual. A closed pipe
     (``assistme-study analyse ... | head``) ends the program quietly.
     """
+    import threading
+
+    saved = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGHUP):  # handled like Ctrl-C (exit 143, 129)
+            saved[sig] = signal.signal(sig, _raise_signalled)
+    try:
+        _main(argv)
+    finally:
+        for sig, old in saved.items():
+            signal.signal(sig, old)
+
+
+def _main(argv) -> None:
     try:
         code = cli.main(args=argv, prog_name="assistme-study", standalone_mode=False)
     except click.UsageError as exc:
@@ -612,9 +714,10 @@ def main(argv=None) -> None:
     except click.ClickException as exc:
         click.echo(f"error: {exc.format_message()}", err=True)
         sys.exit(2)
-    except click.Abort:
-        click.echo("error: interrupted", err=True)
-        sys.exit(130)
+    except click.Abort as exc:
+        _exit_interrupted(exc.__cause__ or exc.__context__ or exc)
+    except KeyboardInterrupt as exc:  # a signal outside a command (while Click parses)
+        _exit_interrupted(exc)
     except (_PipeClosed, BrokenPipeError):
         _quiet_stdout()
         sys.exit(0)

@@ -7,6 +7,7 @@ disk (nothing written, the target as it was, no ``.tmp-*`` left behind).
 import hashlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -138,14 +139,17 @@ def test_load_trials_and_analyse_take_a_dataframe_with_the_csv_rules():
     ({"max_iter": True}, "max_iter must be a positive integer or None, got True"),
     ({"penalty": "no"}, "penalty must be True or False, got 'no'"),
     ({"penalty": 0}, "penalty must be True or False, got 0"),
-    ({"beta": "10"}, "beta must be a finite number >= 0, got '10'"),
-    ({"beta": float("nan")}, "beta must be a finite number >= 0, got nan"),
+    ({"beta": "10"}, "beta must be a number in (0, 1e+06], got '10'"),
+    ({"beta": float("nan")}, "beta must be a number in (0, 1e+06], got nan"),
+    ({"beta": 0}, "beta must be a number in (0, 1e+06], got 0 (at 0 the penalised states cost "
+                  "nothing: no policy is proper)"),
+    ({"beta": 1e300}, "beta must be a number in (0, 1e+06], got 1e+300"),
     ({"refine_support": "yes"}, "refine_support must be True or False, got 'yes'"),
     ({"method": "newton"}, "method must be 'policy' or 'value', got 'newton'"),
     ({"params": "x"}, "params must be a WheelchairParams or None, got 'x'"),
 ])
 def test_solve_rejects_invalid_parameters(kwargs, message):
-    with pytest.raises(ParameterError, match=f"^{message.replace('(', '.').replace(')', '.')}$"):
+    with pytest.raises(ParameterError, match=f"^{re.escape(message)}$"):
         am.solve("expert", **kwargs)
 
 
@@ -234,7 +238,7 @@ def test_memory_estimate_covers_the_arrays_that_must_exist(refine):
                                 "DataFrame, got 3 (int)"),
     (lambda: am.load_trials([LONG, None]), "paths: expected file paths, got None"),
     (lambda: am.trials_from_frame([1, 2]), "frame must be a pandas DataFrame, got [1, 2]"),
-    (lambda: am.solve(beta="10"), "beta must be a finite number >= 0, got '10'"),
+    (lambda: am.solve(beta="10"), "beta must be a number in (0, 1e+06], got '10'"),
 ])
 def test_wrong_types_are_parameter_errors_naming_the_argument(call, message):
     with pytest.raises(ParameterError) as exc:

@@ -155,7 +155,7 @@ name = "expert"
     ("v_pref = 0.4", "speed = 0.4", r"p\.toml:4: key 'traits\.speed': unknown trait"),
     ("dwell_s = 2.0\n", "", r"key 'kind\[0\]': kind 'expert' has no value for trait\(s\) dwell_s"),
     ('name = "expert"', 'name = "expert"\nweight = -1',
-     r"p\.toml:17: key 'kind\[0\]\.weight': expected a number > 0"),
+     r"p\.toml:17: key 'kind\[0\]\.weight': expected a number in \(0, 1e\+06\]"),
 ])
 def test_bad_pool_file(tmp_path, old, new, match):
     assert old in POOL

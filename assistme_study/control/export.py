@@ -172,6 +172,10 @@ def write_controller(
     """
     from .._io import output_dir
 
+    if int(evaluate) > 0:  # refused before anything is solved or allocated
+        from .._limits import check_evaluation
+
+        check_evaluation(int(evaluate), 2)
     b = build_controller_boundary(driver, threshold=threshold, delta=delta, beta=beta,
                                   maps=maps, foot=foot, refine=refine, strict=strict)
     maps = b.areas.maps

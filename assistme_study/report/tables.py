@@ -73,8 +73,10 @@ _ENTITY = re.compile(r"&(?=#?[0-9A-Za-z]+;)")
 _ALWAYS = re.compile(r"([\\`*~$|\]])")
 #: ``_`` that could open or close emphasis: not between two letters or digits
 _UNDERSCORE = re.compile(r"(?<![^\W_])_|_(?![^\W_])")
-#: what opens a block at the start of a line (heading, quote, list, rule, setext underline)
-_BLOCK_START = re.compile(r"^([#>+=-])|^(\d+)([.)])")
+#: what opens a block at the start of a line: a heading, a quote, a list item (bullet or
+#: ordered), a rule or setext underline (a line of ``-``/``=``)
+_BLOCK_START = re.compile(r"^(?:#{1,6}(?=[ \t]|$)|>|[-+](?=[ \t]|$)|\d{1,9}(?=[.)](?:[ \t]|$))"
+                          r"|[-=][-= \t]*$)")
 #: control and invisible format characters (line breaks, tabs, bidi overrides, zero widths)
 _INVISIBLE = re.compile("[\x00-\x1f\x7f-\x9f\u00ad\u061c\u180e\u200b-\u200f\u2028-\u202e"
                         "\u2060-\u206f\ufeff\ufff9-\ufffb]")
@@ -122,8 +124,11 @@ def md_inline(text: object, *, brackets: bool = False) -> str:
     s = _RAW_HTML.sub("&lt;", s)
     if brackets:
         s = s.replace("[", "\\[")
-    return _BLOCK_START.sub(lambda m: f"\\{m.group(1)}" if m.group(1)
-                            else f"{m.group(2)}\\{m.group(3)}", s)
+    m = _BLOCK_START.match(s)
+    if m:  # a backslash before the marker (after the digits of '1.') keeps the line inline
+        cut = m.end() if s[:1].isdigit() else 0
+        s = f"{s[:cut]}\\{s[cut:]}"
+    return s
 
 
 def _md_cell(text: object) -> str:

@@ -35,6 +35,7 @@ its reason) and ``corridor`` (a corridor with staggered obstacles).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -47,7 +48,7 @@ import numpy as np
 
 from ..errors import DataError
 
-__all__ = ["Circuit", "load_circuit", "SHIPPED_CIRCUITS", "WALL_THICKNESS"]
+__all__ = ["Circuit", "load_circuit", "check_fits", "SHIPPED_CIRCUITS", "WALL_THICKNESS"]
 
 #: Names of the circuits shipped with the package (``assistme_study/sim/data/<name>.toml``).
 SHIPPED_CIRCUITS = ("study", "corridor")
@@ -56,6 +57,12 @@ WALL_THICKNESS = 0.2
 
 #: Most round trips a circuit may ask for (the study circuit has 4).
 MAX_ROUND_TRIPS = 100
+#: Largest |start heading| accepted (degrees): one turn either way.
+MAX_HEADING_DEG = 360.0
+#: Longest name (circuit, obstacle, pool, kind) accepted: a name is a label, not a document.
+MAX_NAME = 200
+#: Deepest nesting of tables and arrays in a circuit or pool file (the documented keys need 3).
+MAX_DEPTH = 16
 _TOP_KEYS = {"name", "description", "round_trips", "arena", "start", "obstacle", "route",
              "goal", "home"}
 
@@ -181,8 +188,32 @@ class _Where:
         return DataError(f"{loc}: key '{key}': {msg}")
 
 
+def _depth(doc) -> int:
+    """Deepest nesting of lists and tables in a parsed document (iteratively: no recursion)."""
+    deepest, stack = 0, [(doc, 1)]
+    while stack:
+        node, d = stack.pop()
+        deepest = max(deepest, d)
+        if d > MAX_DEPTH:
+            break
+        items = node.values() if isinstance(node, dict) else node
+        stack.extend((v, d + 1) for v in items if isinstance(v, dict | list))
+    return deepest
+
+
 def _read_doc(path: str) -> tuple[dict, str | None]:
-    """Parse a TOML or JSON file (by extension; ``.json`` is JSON, anything else TOML)."""
+    """Parse a TOML or JSON file (by extension; ``.json`` is JSON, anything else TOML).
+
+    Tables and arrays nested deeper than :data:`MAX_DEPTH` are refused (one line), before the
+    parser or a message's ``repr`` could run out of stack."""
+    doc, text = _parse_doc(path)
+    if _depth(doc) > MAX_DEPTH:
+        raise DataError(f"{path}: tables or arrays nested more than {MAX_DEPTH} deep; no key "
+                        f"of a circuit or pool file needs that")
+    return doc, text
+
+
+def _parse_doc(path: str) -> tuple[dict, str | None]:
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
@@ -196,6 +227,9 @@ def _read_doc(path: str) -> tuple[dict, str | None]:
             doc = json.loads(text)
         except json.JSONDecodeError as exc:
             raise DataError(f"{path}:{exc.lineno}: invalid JSON: {exc.msg}") from None
+        except RecursionError:
+            raise DataError(f"{path}: arrays or objects nested too deeply to read (more than "
+                            f"{MAX_DEPTH} levels are refused anyway)") from None
         if not isinstance(doc, dict):
             raise DataError(f"{path}: expected a JSON object at the top level")
         return doc, None
@@ -203,6 +237,9 @@ def _read_doc(path: str) -> tuple[dict, str | None]:
 
     try:
         doc = tomllib.loads(text)
+    except RecursionError:
+        raise DataError(f"{path}: arrays or tables nested too deeply to read (more than "
+                        f"{MAX_DEPTH} levels are refused anyway)") from None
     except tomllib.TOMLDecodeError as exc:
         msg = str(exc)
         m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
@@ -214,17 +251,23 @@ def _read_doc(path: str) -> tuple[dict, str | None]:
     return doc, text
 
 
+def _brief(value) -> str:
+    """``repr`` of a value from a file, cut short (a message is one line)."""
+    text = repr(value)
+    return text if len(text) <= 80 else f"{text[:77]}..."
+
+
 def _number(w: _Where, key: str, value, *, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise w.error(key, f"expected a number, got {value!r}")
+        raise w.error(key, f"expected a number, got {_brief(value)}")
     if positive and value <= 0:
-        raise w.error(key, f"expected a number > 0, got {value!r}")
+        raise w.error(key, f"expected a number > 0, got {_brief(value)}")
     return float(value)
 
 
 def _vector(w: _Where, key: str, value, n: int) -> tuple[float, ...]:
     if not isinstance(value, list) or len(value) != n:
-        raise w.error(key, f"expected a list of {n} numbers, got {value!r}")
+        raise w.error(key, f"expected a list of {n} numbers, got {_brief(value)}")
     return tuple(_number(w, key, v) for v in value)
 
 
@@ -235,7 +278,7 @@ def _table(w: _Where, doc: dict, key: str, *, required: bool = True) -> dict:
             raise w.error(key, "missing")
         return {}
     if not isinstance(t, dict):
-        raise w.error(key, f"expected a table, got {t!r}")
+        raise w.error(key, f"expected a table, got {_brief(t)}")
     return t
 
 
@@ -250,22 +293,26 @@ def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = N
     if unknown:
         raise w.error(unknown[0], f"unknown key (expected one of {', '.join(sorted(_TOP_KEYS))})")
     name = doc.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name:
-        raise w.error("name", f"expected a non-empty string, got {name!r}")
+    if not isinstance(name, str) or not name or len(name) > MAX_NAME:
+        raise w.error("name", f"expected a non-empty string of at most {MAX_NAME} characters, "
+                              f"got {_brief(name)}")
     desc = doc.get("description", "")
     if not isinstance(desc, str):
-        raise w.error("description", f"expected a string, got {desc!r}")
+        raise w.error("description", f"expected a string, got {_brief(desc)}")
     trips = doc.get("round_trips", 4)
     if isinstance(trips, int) and not isinstance(trips, bool) and trips > MAX_ROUND_TRIPS:
-        raise w.error("round_trips", f"expected at most {MAX_ROUND_TRIPS}, got {trips!r}")
+        raise w.error("round_trips", f"expected at most {MAX_ROUND_TRIPS}, got {_brief(trips)}")
     if isinstance(trips, bool) or not isinstance(trips, int) or trips < 1:
-        raise w.error("round_trips", f"expected an integer >= 1, got {trips!r}")
+        raise w.error("round_trips", f"expected an integer >= 1, got {_brief(trips)}")
     arena = _table(w, doc, "arena")
     size = _vector(w, "arena.size", arena.get("size"), 2)
     if min(size) <= 0:
         raise w.error("arena.size", f"expected positive sizes, got {list(size)}")
     start_t = _table(w, doc, "start")
     sx, sy, sh = _vector(w, "start.pose", start_t.get("pose"), 3)
+    if abs(sh) > MAX_HEADING_DEG:
+        raise w.error("start.pose", f"heading {sh:g} deg must be in [-{MAX_HEADING_DEG:g}, "
+                                    f"{MAX_HEADING_DEG:g}]")
     if not _inside(size, sx, sy):
         raise w.error("start.pose", f"start ({sx}, {sy}) lies outside the arena {list(size)}")
     obstacles = []
@@ -275,7 +322,7 @@ def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = N
     for i, o in enumerate(obs):
         key = f"obstacle[{i}]"
         if not isinstance(o, dict):
-            raise w.error(key, f"expected a table, got {o!r}")
+            raise w.error(key, f"expected a table, got {_brief(o)}")
         extra = sorted(set(o) - {"name", "rect"})
         if extra:
             raise w.error(f"{key}.{extra[0]}", "unknown key (expected name, rect)")
@@ -288,8 +335,9 @@ def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = N
         if r[0] <= sx <= r[2] and r[1] <= sy <= r[3]:
             raise w.error(f"{key}.rect", f"the start ({sx}, {sy}) lies inside this obstacle")
         oname = o.get("name", f"obstacle{i + 1}")
-        if not isinstance(oname, str) or not oname:
-            raise w.error(f"{key}.name", f"expected a non-empty string, got {oname!r}")
+        if not isinstance(oname, str) or not oname or len(oname) > MAX_NAME:
+            raise w.error(f"{key}.name", f"expected a non-empty string of at most {MAX_NAME} "
+                                         f"characters, got {_brief(oname)}")
         obstacles.append((oname, r))
     route = _table(w, doc, "route")
     legs = {}
@@ -297,7 +345,7 @@ def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = N
         pts = route.get(leg)
         key = f"route.{leg}"
         if not isinstance(pts, list) or not pts:
-            raise w.error(key, f"expected a non-empty list of [x, y] waypoints, got {pts!r}")
+            raise w.error(key, f"expected a non-empty list of [x, y] waypoints, got {_brief(pts)}")
         out = []
         for p in pts:
             x, y = _vector(w, key, p, 2)
@@ -320,6 +368,59 @@ def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = N
                    outbound=legs["outbound"], inbound=legs["inbound"],
                    goal_radius=radii["goal"], home_radius=radii["home"], round_trips=trips,
                    source=source)
+
+
+def _footprint(x: float, y: float, heading: float, rear: float, front: float,
+               half_width: float) -> np.ndarray:
+    """Corners ``(4, 2)`` of the chair's footprint at a pose (axle centre, heading in rad)."""
+    c, s = math.cos(heading), math.sin(heading)
+    local = np.array([(-rear, -half_width), (front, -half_width), (front, half_width),
+                      (-rear, half_width)])
+    return np.column_stack([x + c * local[:, 0] - s * local[:, 1],
+                            y + s * local[:, 0] + c * local[:, 1]])
+
+
+def _overlaps(corners: np.ndarray, rect) -> bool:
+    """Does the convex polygon ``corners`` overlap the axis-aligned ``rect`` (interiors)?
+    Separating-axis test on the rectangle's axes and the polygon's edge normals."""
+    box = np.array([(rect[0], rect[1]), (rect[2], rect[1]), (rect[2], rect[3]),
+                    (rect[0], rect[3])])
+    edges = np.diff(np.vstack([corners, corners[:1]]), axis=0)
+    axes = [np.array([1.0, 0.0]), np.array([0.0, 1.0]), *(np.array([-e[1], e[0]])
+                                                          for e in edges[:2])]
+    for a in axes:
+        p, q = corners @ a, box @ a
+        if min(p.max(), q.max()) - max(p.min(), q.min()) <= 1e-9 * max(1.0, float(abs(a).sum())):
+            return False
+    return True
+
+
+def check_fits(circuit: Circuit, *, rear: float, front: float, half_width: float) -> None:
+    """Refuse a circuit the chair does not fit: an arena smaller than the chair, or a start
+    pose where the chair's footprint (``rear``/``front`` of the axle, ``half_width``) crosses
+    a wall or an obstacle. One :class:`~assistme_study.errors.DataError` naming the key.
+    """
+    text = None
+    src = circuit.source
+    if os.path.isfile(src) and not src.lower().endswith(".json"):
+        with contextlib.suppress(OSError, UnicodeDecodeError):
+            text = Path(src).read_text(encoding="utf-8-sig")
+    w = _Where(src, text)
+    length, width = rear + front, 2 * half_width
+    size = circuit.size
+    if min(size) < width or max(size) < length:
+        raise w.error("arena.size", f"the arena {list(size)} is smaller than the chair "
+                                    f"({length:g} m x {width:g} m)")
+    corners = _footprint(*circuit.start, rear, front, half_width)
+    eps = 1e-9
+    if (corners[:, 0].min() < -eps or corners[:, 1].min() < -eps
+            or corners[:, 0].max() > size[0] + eps or corners[:, 1].max() > size[1] + eps):
+        raise w.error("start.pose", f"the chair ({length:g} m x {width:g} m) at the start "
+                                    f"pose crosses a wall of the arena {list(size)}")
+    for name, r in circuit.obstacles:
+        if _overlaps(corners, r):
+            raise w.error("start.pose", f"the chair ({length:g} m x {width:g} m) at the start "
+                                        f"pose overlaps obstacle '{name}'")
 
 
 def _shipped(kind: str, name: str) -> str:

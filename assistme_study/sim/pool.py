@@ -66,7 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DataError
-from .circuit import _read_doc, _Where
+from .circuit import MAX_NAME, _brief, _read_doc, _Where
 
 __all__ = ["Pool", "load_pool", "TRAITS", "SHIPPED_POOLS", "draw_participant"]
 
@@ -83,6 +83,13 @@ _LIMITS = {
 }
 _DIST_KEYS = {"normal": {"mean", "sd"}, "uniform": {"low", "high"},
               "lognormal": {"median", "sigma"}}
+#: Largest weight of a kind: weights are relative, and their sum must stay a finite number.
+MAX_WEIGHT = 1e6
+#: Largest ``sigma`` of a lognormal trait: a factor of e**10 (22,000) per standard deviation
+#: already spreads any trait over its whole range; beyond, exp() overflows.
+MAX_SIGMA = 10.0
+#: Largest ``sd`` of a normal trait (every trait's range is at most 100 wide).
+MAX_SD = 1e3
 
 
 @dataclass(frozen=True)
@@ -120,16 +127,16 @@ def _spec(w: _Where, key: str, value):
     trait = key.rsplit(".", 1)[-1]
     lo, hi = _LIMITS[trait]
     if isinstance(value, bool):
-        raise w.error(key, f"expected a number or a distribution table, got {value!r}")
+        raise w.error(key, f"expected a number or a distribution table, got {_brief(value)}")
     if isinstance(value, int | float):
         if not (math.isfinite(value) and lo <= value <= hi):
-            raise w.error(key, f"expected a number in [{lo}, {hi}], got {value!r}")
+            raise w.error(key, f"expected a number in [{lo}, {hi}], got {_brief(value)}")
         return float(value)
     if not isinstance(value, dict):
-        raise w.error(key, f"expected a number or a distribution table, got {value!r}")
+        raise w.error(key, f"expected a number or a distribution table, got {_brief(value)}")
     dist = value.get("dist")
     if dist not in _DIST_KEYS:
-        raise w.error(key, f"dist must be one of {', '.join(_DIST_KEYS)}, got {dist!r}")
+        raise w.error(key, f"dist must be one of {', '.join(_DIST_KEYS)}, got {_brief(dist)}")
     need = _DIST_KEYS[dist]
     allowed = need | {"dist", "low", "high"}
     extra = sorted(set(value) - allowed)
@@ -143,12 +150,13 @@ def _spec(w: _Where, key: str, value):
         if k == "dist":
             continue
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise w.error(key, f"parameter {k!r} must be a number, got {v!r}")
+            raise w.error(key, f"parameter {k!r} must be a number, got {_brief(v)}")
         out[k] = float(v)
-    if dist == "normal" and out["sd"] < 0:
-        raise w.error(key, f"sd must be >= 0, got {out['sd']}")
-    if dist == "lognormal" and (out["median"] <= 0 or out["sigma"] < 0):
-        raise w.error(key, "lognormal needs median > 0 and sigma >= 0")
+    if dist == "normal" and not 0 <= out["sd"] <= MAX_SD:
+        raise w.error(key, f"sd must be in [0, {MAX_SD:g}], got {out['sd']:g}")
+    if dist == "lognormal" and (out["median"] <= 0 or not 0 <= out["sigma"] <= MAX_SIGMA):
+        raise w.error(key, f"lognormal needs median > 0 and sigma in [0, {MAX_SIGMA:g}], got "
+                           f"median {out['median']:g}, sigma {out['sigma']:g}")
     if "low" in out and "high" in out and out["low"] > out["high"]:
         raise w.error(key, f"low must be <= high, got {out['low']} > {out['high']}")
     out["low"] = max(out.get("low", lo), lo)
@@ -172,18 +180,19 @@ def pool_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None
     if extra:
         raise w.error(extra[0], f"unknown key (expected one of {', '.join(sorted(allowed))})")
     name = doc.get("name", os.path.splitext(os.path.basename(source))[0])
-    if not isinstance(name, str) or not name:
-        raise w.error("name", f"expected a non-empty string, got {name!r}")
+    if not isinstance(name, str) or not name or len(name) > MAX_NAME:
+        raise w.error("name", f"expected a non-empty string of at most {MAX_NAME} characters, "
+                              f"got {_brief(name)}")
     desc = doc.get("description", "")
     if not isinstance(desc, str):
-        raise w.error("description", f"expected a string, got {desc!r}")
+        raise w.error("description", f"expected a string, got {_brief(desc)}")
     practice = doc.get("practice", 0.0)
     if isinstance(practice, bool) or not isinstance(practice, int | float) \
             or not (0 <= practice < 1):
-        raise w.error("practice", f"expected a number in [0, 1), got {practice!r}")
+        raise w.error("practice", f"expected a number in [0, 1), got {_brief(practice)}")
     base_t = doc.get("traits", {})
     if not isinstance(base_t, dict):
-        raise w.error("traits", f"expected a table, got {base_t!r}")
+        raise w.error("traits", f"expected a table, got {_brief(base_t)}")
     base = {}
     for k, v in base_t.items():
         if k not in TRAITS:
@@ -196,14 +205,16 @@ def pool_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None
     for i, kd in enumerate(kinds_doc):
         key = f"kind[{i}]"
         if not isinstance(kd, dict):
-            raise w.error(key, f"expected a table, got {kd!r}")
+            raise w.error(key, f"expected a table, got {_brief(kd)}")
         kname = kd.get("name")
-        if not isinstance(kname, str) or not kname:
-            raise w.error(f"{key}.name", f"expected a non-empty string, got {kname!r}")
+        if not isinstance(kname, str) or not kname or len(kname) > MAX_NAME:
+            raise w.error(f"{key}.name", f"expected a non-empty string of at most {MAX_NAME} "
+                                         f"characters, got {_brief(kname)}")
         weight = kd.get("weight", 1.0)
         if isinstance(weight, bool) or not isinstance(weight, int | float) \
-                or not (math.isfinite(weight) and weight > 0):
-            raise w.error(f"{key}.weight", f"expected a number > 0, got {weight!r}")
+                or not (math.isfinite(weight) and 0 < weight <= MAX_WEIGHT):
+            raise w.error(f"{key}.weight", f"expected a number in (0, {MAX_WEIGHT:g}] (weights "
+                                           f"are relative), got {_brief(weight)}")
         traits = dict(base)
         for k, v in kd.items():
             if k in ("name", "weight"):

@@ -171,7 +171,8 @@ class SimulationResult:
         from .._io import output_dir
 
         written = []
-        with output_dir(out, kind="simulate") as stage:
+        sources = [s for s in (self.pool_spec.source, self.circuit.source) if os.path.isfile(s)]
+        with output_dir(out, kind="simulate", inputs=sources) as stage:  # never over its inputs
             (stage / "trials.csv").write_text(self.trials_csv(), encoding="utf-8")
             (stage / "logs").mkdir()
             for p, text in self.log_csvs().items():
@@ -282,6 +283,11 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         raise ParameterError(f"conditions {list(conds)} must be distinct names of controllers "
                              f"{list(ctrls)}")
     chair = chair or Chair()
+    from .._limits import check_simulation
+    from .circuit import check_fits
+
+    check_simulation(int(participants), len(conds), timing.rate_hz, float(max_time_s))
+    check_fits(circ, rear=chair.rear, front=chair.front, half_width=chair.half_width)
     spec = DriveSpec(timing=timing, range_sensor=range_sensor or RangeSensor(),
                      speed_sensor=speed_sensor or SpeedSensor(), chair=chair,
                      sigma1=float(plant.sigma1), sigma2=float(plant.sigma2),

@@ -134,6 +134,16 @@ class MDPModel:
         """One :meth:`control_matrix` per control."""
         return [self.control_matrix(a) for a in range(self.grid.n_u)]
 
+#: Largest penalty factor beta: the penalised stage cost beta*dt and the costs to go stay far
+#: inside the float range (a factor of 1e300 makes policy evaluation meaningless).
+MAX_BETA = 1e6
+def beta_error(beta) -> ParameterError:
+    """The error for a beta outside (0, MAX_BETA] (0 makes the unsafe boundary states free, so
+    staying there forever costs nothing and no policy is proper)."""
+    why = (" (at 0 the penalised states cost nothing: no policy is proper)"
+           if isinstance(beta, int | float) and beta == 0 else "")
+    return ParameterError(f"beta must be a number in (0, {MAX_BETA:g}], got {beta!r}{why}")
+
 
 def build_model(
     grid: Grid,
@@ -161,8 +171,8 @@ def build_model(
     MDPModel
     """
     terminal = TerminalSet() if terminal is None else terminal
-    if not (np.isfinite(beta) and beta >= 0):
-        raise ParameterError(f"beta must be a finite number >= 0, got {beta!r}")
+    if not (np.isfinite(beta) and 0 < beta <= MAX_BETA):
+        raise beta_error(beta)
     p = grid.params
     n_v, n_x = grid.shape
     s = np.arange(n_v) + grid.j_lo  # signed speed index: x' = x + s·Δx
