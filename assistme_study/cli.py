@@ -653,9 +653,9 @@ def power(files, participants, studies, alpha, metric, test, level, seed, pool, 
 
         text = format_text(res)
     if out:
-        from ._io import output_dir, write_csv, write_text
-
         import os
+
+        from ._io import output_dir, write_csv, write_text
 
         # every input is protected: trial files, a pool file, the chunk cache (a folder)
         inputs = [*paths, *[p for p in (pool, cache) if p and os.path.exists(p)]]
