@@ -529,11 +529,13 @@ class _Lock:
     def release(self) -> None:
         if self.fd < 0:
             return
-        if self.file:
-            with contextlib.suppress(OSError):
-                os.unlink(self.name, dir_fd=self.pfd)
-        os.close(self.fd)
-        self.fd = -1
+        try:
+            if self.file:  # removed while still locked, so no one locks a file on its way out
+                with contextlib.suppress(OSError):
+                    _fs.unlink(self.name, self.pfd)
+        finally:
+            os.close(self.fd)
+            self.fd = -1
 
 
 @contextlib.contextmanager
@@ -592,7 +594,9 @@ def _rollback(place: _Place, pfd: int, tfd: int, journal: dict) -> None:
     finally:
         dirs.close()
     _remove_ours(tfd, journal["backup"])
-    _remove_ours(pfd if journal["stage_in"] == "parent" else tfd, journal["stage"])
+    beside = journal["stage_in"] == "parent"
+    if (place.leftover if beside else _INSIDE).match(journal["stage"]):  # only a stage of ours
+        _remove_ours(pfd if beside else tfd, journal["stage"])
 
 
 def _remove_ours(dir_fd: int, name: str) -> None:
@@ -967,14 +971,20 @@ def output_dir(target: str | os.PathLike, *, kind: str | None = None,
                 os.close(tfd)
         committed = True
     finally:
-        if stage is not None:
-            stage.remove()  # empty after a commit; gone when it became the target
-            stage.close()
-        if lock is not None:
-            lock.release()
-        if pfd is not None:
-            os.close(pfd)
-        if not committed:
-            for p in created:
-                with contextlib.suppress(OSError):
-                    os.rmdir(p)
+        try:
+            if stage is not None:
+                try:
+                    stage.remove()  # empty after a commit; gone when it became the target
+                finally:
+                    stage.close()
+        finally:
+            try:
+                if lock is not None:
+                    lock.release()
+            finally:
+                if pfd is not None:
+                    os.close(pfd)
+                if not committed:
+                    for p in created:
+                        with contextlib.suppress(OSError):
+                            os.rmdir(p)

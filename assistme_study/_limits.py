@@ -25,7 +25,8 @@ import os
 from .errors import ParameterError
 
 __all__ = ["MAX_SIM_PARTICIPANTS", "MIN_SIM_RATE_HZ", "MAX_EVALUATE_EPISODES",
-           "memory_available", "check_simulation", "check_evaluation"]
+           "MAX_REPORT_PARTICIPANTS", "memory_available", "check_simulation",
+           "check_evaluation", "check_report"]
 
 #: Most participants one simulated study may have (a within-subject study of more is not a
 #: study this simulator is for; the memory check below usually binds first).
@@ -36,6 +37,9 @@ MIN_SIM_RATE_HZ = 1.0
 #: Most closed-loop episodes per driver of ``controller --evaluate`` (about 5 minutes per
 #: driver and controller at 270 us per episode).
 MAX_EVALUATE_EPISODES = 1_000_000
+#: Most participants a report draws: its figures draw one line per participant and metric
+#: (about 6 ms each to lay out and write as PNG and SVG: 10,000 participants take 3 minutes).
+MAX_REPORT_PARTICIPANTS = 10_000
 _SIM_BYTES_PER_SAMPLE = 600
 _SIM_BYTES_PER_TRIAL = 40_000
 _EVAL_BYTES_PER_EPISODE_CONTROLLER = 3_000
@@ -107,3 +111,13 @@ def check_evaluation(n_episodes: int, n_controllers: int) -> None:
                              f"{n_controllers} controllers need an estimated {_size(need)} of "
                              f"memory, more than the {_size(limit)} available; evaluate fewer "
                              f"episodes")
+
+
+def check_report(n_participants: int, where: str) -> None:
+    """Refuse a report of more than :data:`MAX_REPORT_PARTICIPANTS` participants."""
+    if n_participants > MAX_REPORT_PARTICIPANTS:
+        from .errors import DataError
+
+        raise DataError(f"{where}: {n_participants:,} participants; a report draws each "
+                             f"one's line in every figure and takes at most "
+                             f"{MAX_REPORT_PARTICIPANTS:,} (analyse takes any number)")

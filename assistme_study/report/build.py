@@ -471,6 +471,9 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
             raise DataError(f"{', '.join(files)}: only one condition "
                             f"({', '.join(trials.conditions)}); the analysis compares at "
                             f"least 2")
+    from .._limits import check_report
+
+    check_report(len(trials.participants), ", ".join(files) or "data")
     auto = isinstance(alphas, str) and alphas == "auto"
     res = analyse(trials, alpha=alpha, metrics=metrics, p_adjust=p_adjust, strict=strict,
                   outlier_rule=outlier_rule, seed=seed, posthoc=posthoc,
