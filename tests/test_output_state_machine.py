@@ -16,7 +16,9 @@ Runs are in this process with tiny files, so several hundred sequences take seco
 Failures go through the one seam every change of the folder passes, ``_io._fs``: "raise"
 makes one call fail with ``ENOSPC`` (the run cleans up after itself), "crash" makes that call
 and every later one fail, as a ``SIGKILL`` would leave the folder (only the kernel's release
-of the lock and of descriptors happens).
+of the lock and of descriptors happens), "sigterm" sends this process a real SIGTERM at that
+call (held while the folder changes, it acts right after), "block" fails the command itself
+while it writes its outputs.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import hashlib
 import json
 import os
 import shutil
+import signal
 import tempfile
 from pathlib import Path
 
@@ -55,6 +58,10 @@ USER_PATHS = ("notes.txt", "friedman.csv", "report.md", "tables/mine.csv", "tabl
 _FAST = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
 
 
+def _terminated(signum, frame):
+    raise KeyboardInterrupt  # what the command line's SIGTERM handler raises
+
+
 class _Crash(BaseException):
     """The process died here (not an Exception: nothing may catch it as an error)."""
 
@@ -75,6 +82,9 @@ class _Injector:
                 raise _Crash
             self.n += 1
             if self.mode is not None and self.n == self.at:
+                if self.mode == "sigterm":  # a real signal to this process, at this step
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    return op(*args, **kwargs)
                 if self.mode == "crash":
                     self.dead = True
                     raise _Crash
@@ -134,7 +144,7 @@ class OutputFolder(RuleBasedStateMachine):
     # -- the runs ------------------------------------------------------------------------
     @rule(kind=st.sampled_from(sorted(FILES)), same=st.booleans(),
           pick=st.lists(st.integers(0, 5), min_size=1, max_size=6, unique=True),
-          fail=st.sampled_from([None, None, "raise", "crash", "block"]),
+          fail=st.sampled_from([None, None, "raise", "crash", "block", "sigterm"]),
           at=st.integers(1, 30))
     def run(self, kind, same, pick, fail, at):
         if same and self.kind is not None:
@@ -144,9 +154,10 @@ class OutputFolder(RuleBasedStateMachine):
         data = {n: f"run {self.runs}: {n}\n".encode() for n in names}
         self._tidy()  # (the run does this first: an earlier forged journal is undone)
         before = _snap(self.target)
-        inj = _Injector(fail if fail in ("raise", "crash") else None, at)
+        inj = _Injector(fail if fail in ("raise", "crash", "sigterm") else None, at)
         _io._fs = inj
         outcome = "ok"
+        old_handler = signal.signal(signal.SIGTERM, _terminated)
         try:
             with output_dir(self.target, kind=kind) as stage:
                 for i, n in enumerate(names):
@@ -160,8 +171,11 @@ class OutputFolder(RuleBasedStateMachine):
             outcome = "failed"
         except _Crash:
             outcome = "crashed"
+        except KeyboardInterrupt:  # SIGTERM, as the command line turns it into one
+            outcome = "crashed"  # (cleaned up in-process; the checks are the same)
         finally:
             _io._fs = inj.real
+            signal.signal(signal.SIGTERM, old_handler)
         if outcome == "ok" and (inj.mode is None or inj.n < inj.at):
             assert not [n for n in os.listdir(self.root) if ".tmp-" in n or n.endswith(".lock")]
         self._tidy()
