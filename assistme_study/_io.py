@@ -280,9 +280,10 @@ class _Dirs:
         except OSError as exc:
             if not strict:
                 return None
-            if exc.errno == errno.ELOOP:
-                raise OutputError(f"{self.show(rel)}: is a symbolic link; outputs are written "
-                                  f"only into real folders inside {self.display}") from None
+            if exc.errno in (errno.ELOOP, errno.ENOTDIR):  # swapped since the check
+                raise OutputError(f"{self.show(rel)}: is a symbolic link or not a folder; "
+                                  f"outputs are written only into real folders inside "
+                                  f"{self.display}") from None
             raise OSError(exc.errno, exc.strerror, self.show(rel)) from None
         if len(self.fds) >= _MAX_OPEN:
             self.close()

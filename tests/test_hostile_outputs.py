@@ -765,3 +765,28 @@ def test_md_inline_renders_as_the_text_itself(text):
         if ctx[0] == "|":  # a table cell is trimmed of any white space, U+00A0 too
             shown, want = shown.strip(), want.strip()
         assert shown == want, (ctx, escaped)
+
+
+def test_a_folder_swapped_for_a_link_after_the_check_is_still_not_followed(tmp_path, decoy,
+                                                                           monkeypatch):
+    # the race: the check sees a real folder, then someone puts a link there before it is
+    # opened; the open itself (O_NOFOLLOW, relative to the parent's descriptor) refuses it
+    t = tmp_path / "t"
+    with output_dir(t, kind="report") as stage:
+        (stage / "tables").mkdir()
+        (stage / "tables" / "a.csv").write_text("old\n")
+    real_lstat = _io._lstat
+
+    def swapped(name, dir_fd):
+        st = real_lstat(name, dir_fd)
+        if name == "tables" and not (t / "tables").is_symlink():
+            os.rename(t / "tables", tmp_path / "moved")
+            (t / "tables").symlink_to(decoy, target_is_directory=True)
+        return st
+
+    monkeypatch.setattr(_io, "_lstat", swapped)
+    with pytest.raises(OutputError, match=r"tables: is a symbolic link"), \
+            output_dir(t, kind="report") as stage:
+        (stage / "tables").mkdir()
+        (stage / "tables" / "a.csv").write_text("new\n")
+    assert (tmp_path / "moved" / "a.csv").read_text() == "old\n"
