@@ -316,6 +316,8 @@ SECTIONS: list[tuple[str, Callable[[dict], str]]] = [
 from assistme_study.stats_bench import stats_section  # noqa: E402 - issue 9 (statistics)
 
 SECTIONS.append(("stats", stats_section))
+SECTIONS.append(("output", lambda ctx: importlib.import_module("assistme_study.io_bench")
+                 .output_section(ctx)))  # issue 18 (output folders)
 # ---------------------------------------------------------------------------------------
 
 

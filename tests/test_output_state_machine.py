@@ -36,7 +36,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
+from hypothesis.stateful import RuleBasedStateMachine, invariant, rule
 
 from assistme_study import _io
 from assistme_study._io import MANIFEST, output_dir, tidy_output_dir
@@ -94,21 +94,27 @@ class _Injector:
         return call
 
 
-def _snap(folder: Path) -> dict:
-    """rel -> ('f', bytes) | ('l', link text) | ('d',) for everything below ``folder``."""
+def _snap(folder: Path, skip: str | None = None) -> dict:
+    """rel -> ('f', bytes) | ('l', link text) | ('d',) for everything below ``folder`` (a
+    top-level entry named ``skip`` left out)."""
     out = {}
-    if not os.path.lexists(folder):
+    top = os.fspath(folder)
+    if not os.path.lexists(top):
         return out
-    for root, dirs, files in os.walk(folder):
+    for root, dirs, files in os.walk(top):
+        if root == top and skip is not None:
+            dirs[:] = [d for d in dirs if d != skip]
+            files = [f for f in files if f != skip]
         for name in dirs + files:
-            p = Path(root) / name
-            rel = str(p.relative_to(folder))
-            if p.is_symlink():
+            p = os.path.join(root, name)
+            rel = os.path.relpath(p, top)
+            if os.path.islink(p):
                 out[rel] = ("l", os.readlink(p))
-            elif p.is_dir():
+            elif os.path.isdir(p):
                 out[rel] = ("d",)
             else:
-                out[rel] = ("f", p.read_bytes())
+                with open(p, "rb") as fh:
+                    out[rel] = ("f", fh.read())
     return out
 
 
@@ -138,15 +144,23 @@ class OutputFolder(RuleBasedStateMachine):
             tidy_output_dir(self.target)
 
     def _outside(self) -> dict:
-        snap = _snap(self.root)
-        return {k: v for k, v in snap.items() if k != "out" and not k.startswith("out/")}
+        return _snap(self.root, skip="out")
 
     # -- the runs ------------------------------------------------------------------------
-    @rule(kind=st.sampled_from(sorted(FILES)), same=st.booleans(),
-          pick=st.lists(st.integers(0, 5), min_size=1, max_size=6, unique=True),
-          fail=st.sampled_from([None, None, "raise", "crash", "block", "sigterm"]),
-          at=st.integers(1, 30))
+    _RUN = {"kind": st.sampled_from(sorted(FILES)), "same": st.booleans(),
+            "pick": st.lists(st.integers(0, 5), min_size=1, max_size=6, unique=True),
+            "fail": st.sampled_from([None, "raise", "crash", "block", "sigterm"]),
+            "at": st.integers(1, 20)}
+
+    @rule(**_RUN)
     def run(self, kind, same, pick, fail, at):
+        self._run(kind, same, pick, fail, at)
+
+    @rule(**_RUN)
+    def run_again(self, kind, same, pick, fail, at):  # runs are half of all steps
+        self._run(kind, same, pick, fail, at)
+
+    def _run(self, kind, same, pick, fail, at):
         if same and self.kind is not None:
             kind = self.kind
         names = sorted({FILES[kind][i % len(FILES[kind])] for i in pick})
@@ -225,7 +239,27 @@ class OutputFolder(RuleBasedStateMachine):
                 return False
         return True  # pragma: no cover
 
-    @rule(which=st.sampled_from(USER_PATHS))
+    @rule(action=st.sampled_from(["user_file", "user_edits_an_output",
+                                  "subfolder_becomes_a_link", "forge_manifest",
+                                  "user_repairs_the_folder", "user_removes_the_folder"]),
+          which=st.sampled_from(USER_PATHS), sub=st.sampled_from(SUBDIRS),
+          mode=st.sampled_from(["garbage", "nokind", "legacy", "victim", "traversal",
+                                "wrong-sha", "journal", "folder"]), data=st.data())
+    def tamper(self, action, which, sub, mode, data):
+        """What a user (or an attacker) does to the folder between runs."""
+        if action == "user_file":
+            self.user_file(which)
+        elif action == "user_edits_an_output":
+            self.user_edits_an_output(data)
+        elif action == "subfolder_becomes_a_link":
+            self.subfolder_becomes_a_link(sub)
+        elif action == "forge_manifest":
+            self.forge_manifest(mode)
+        elif action == "user_repairs_the_folder":
+            self.user_repairs_the_folder()
+        elif self.target.exists():
+            shutil.rmtree(self.target)
+
     def user_file(self, which):
         p = self.target / which
         if not self._real_folders(p.parent):
@@ -238,7 +272,6 @@ class OutputFolder(RuleBasedStateMachine):
         except OSError:
             return  # a file where a folder would be: the user gives up
 
-    @rule(data=st.data())
     def user_edits_an_output(self, data):
         mine = [rel for rel, v in _snap(self.target).items()
                 if v[0] == "f" and rel != MANIFEST and (rel, v[1]) in self.written]
@@ -246,7 +279,6 @@ class OutputFolder(RuleBasedStateMachine):
             rel = data.draw(st.sampled_from(sorted(mine)))
             (self.target / rel).write_bytes(b"edited by the user\n")
 
-    @rule(which=st.sampled_from(SUBDIRS))
     def subfolder_becomes_a_link(self, which):
         p = self.target / which
         if not self._real_folders(p.parent):
@@ -259,8 +291,6 @@ class OutputFolder(RuleBasedStateMachine):
             p.rename(p.with_name(p.name + ".moved"))
         p.symlink_to(self.root / "victim", target_is_directory=True)
 
-    @rule(mode=st.sampled_from(["garbage", "nokind", "legacy", "victim", "traversal",
-                                "wrong-sha", "journal", "folder"]))
     def forge_manifest(self, mode):
         self.target.mkdir(exist_ok=True)
         m = self.target / MANIFEST
@@ -296,7 +326,6 @@ class OutputFolder(RuleBasedStateMachine):
         else:
             m.write_text(docs[mode])
 
-    @rule()
     def user_repairs_the_folder(self):
         """The refusals say how: remove the manifest the program cannot believe."""
         m = self.target / MANIFEST
@@ -310,11 +339,6 @@ class OutputFolder(RuleBasedStateMachine):
                 ok = False
             if not ok:
                 m.unlink()
-
-    @precondition(lambda self: self.target.exists())
-    @rule()
-    def user_removes_the_folder(self):
-        shutil.rmtree(self.target)
 
     @rule(kind=st.sampled_from(sorted(FILES)))
     def second_run_while_one_holds_the_folder(self, kind):
@@ -342,6 +366,55 @@ class OutputFolder(RuleBasedStateMachine):
 
 
 OutputFolder.TestCase.settings = settings(
-    max_examples=300, stateful_step_count=8, deadline=None, derandomize=True, database=None,
+    max_examples=300, stateful_step_count=10, deadline=None, derandomize=True, database=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 test_output_folder_state_machine = OutputFolder.TestCase
+
+
+@pytest.mark.parametrize("start", ["absent", "earlier run", "earlier run, edited, linked"])
+@pytest.mark.parametrize("mode", ["crash", "raise", "sigterm"])
+def test_every_step_of_a_run_can_fail(start, mode):
+    """Exhaustively, besides the random sequences: a failure at each change a run makes, from
+    three starting folders, with the same invariants (checked inside ``_run``)."""
+    for at in range(1, 40):
+        m = OutputFolder()
+        try:
+            if start != "absent":
+                m._run("report", False, [0, 2, 3, 4], None, 1)
+            if start == "earlier run, edited, linked":
+                m.user_file("notes.txt")
+                m.user_edits_an_output(_Draw("report.md"))
+                m.subfolder_becomes_a_link("figures")
+            inj_calls = _count_calls(m, mode, at)
+        finally:
+            m.teardown()
+        if inj_calls < at:  # past the last change of the run: it went through
+            break
+    else:  # pragma: no cover
+        pytest.fail("a run makes more than 40 changes")
+
+
+class _Draw:
+    """Stands in for hypothesis' ``data`` where a test picks the value itself."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def draw(self, strategy):
+        return self.value
+
+
+def _count_calls(m: OutputFolder, mode: str, at: int) -> int:
+    seen = []
+    real = _Injector.__init__
+
+    def init(self, mode_, at_):
+        real(self, mode_, at_)
+        seen.append(self)
+
+    _Injector.__init__ = init
+    try:
+        m._run("report", True, [0, 1, 3, 5], mode, at)
+    finally:
+        _Injector.__init__ = real
+    return seen[0].n
