@@ -784,9 +784,12 @@ def test_a_folder_swapped_for_a_link_after_the_check_is_still_not_followed(tmp_p
             (t / "tables").symlink_to(decoy, target_is_directory=True)
         return st
 
+    def run():
+        with output_dir(t, kind="report") as stage:
+            (stage / "tables").mkdir()
+            (stage / "tables" / "a.csv").write_text("new\n")
+
     monkeypatch.setattr(_io, "_lstat", swapped)
-    with pytest.raises(OutputError, match=r"tables: is a symbolic link"), \
-            output_dir(t, kind="report") as stage:
-        (stage / "tables").mkdir()
-        (stage / "tables" / "a.csv").write_text("new\n")
+    with pytest.raises(OutputError, match=r"tables: is a symbolic link"):
+        run()
     assert (tmp_path / "moved" / "a.csv").read_text() == "old\n"
