@@ -242,12 +242,19 @@ def _reserved(rel: str) -> bool:
 
 
 class _Dirs:
-    """Folders below an open target, opened by descriptor and never through a link."""
+    """Folders below an open target, opened by descriptor and never through a link.
 
-    def __init__(self, root_fd: int, display: str):
+    A descriptor it returns stays open until :meth:`close` (or :meth:`forget`), unless
+    ``probe``: then it only looks (the folders do not change meanwhile), remembers the folders
+    it found missing, and keeps at most :data:`_MAX_OPEN` open, so a descriptor it returns is
+    valid only until its next call."""
+
+    def __init__(self, root_fd: int, display: str, *, probe: bool = False):
         self.root = root_fd
         self.display = display
         self.fds: dict[str, int] = {}
+        self.probe = probe
+        self.missing: set[str] = set()
 
     def show(self, rel: str) -> str:
         return os.path.join(self.display, *rel.split("/")) if rel else self.display
@@ -260,12 +267,14 @@ class _Dirs:
         fd = self.fds.get(rel)
         if fd is not None:
             return fd
+        if rel in self.missing:
+            return None
         parent, _, name = rel.rpartition("/")
         pfd = self.get(parent, strict=strict)
-        if pfd is None:
-            return None
-        st = _lstat(name, pfd)
+        st = None if pfd is None else _lstat(name, pfd)
         if st is None:
+            if self.probe:
+                self.missing.add(rel)
             return None
         if not stat.S_ISDIR(st.st_mode):
             if not strict:
@@ -285,7 +294,7 @@ class _Dirs:
                                   f"outputs are written only into real folders inside "
                                   f"{self.display}") from None
             raise OSError(exc.errno, exc.strerror, self.show(rel)) from None
-        if len(self.fds) >= _MAX_OPEN:
+        if self.probe and len(self.fds) >= _MAX_OPEN:
             self.close()
         self.fds[rel] = fd
         return fd
@@ -338,7 +347,7 @@ def _files_of(doc_files, display: str, where: str) -> dict[str, str]:
     return doc_files
 
 
-def _check_journal(c, display: str, old: dict[str, str]) -> dict:
+def _check_journal(c, display: str) -> dict:
     if not isinstance(c, dict):
         raise _bad_manifest(display, "'commit' is not a table")
     new = _files_of(c.get("files"), display, "commit.files")
@@ -346,8 +355,6 @@ def _check_journal(c, display: str, old: dict[str, str]) -> dict:
         v = c.get(key)
         if not isinstance(v, list) or not all(_safe_rel(x) for x in v):
             raise _bad_manifest(display, f"'commit.{key}' is not a list of files")
-    if not all(x in old for x in c["replace"] + c["remove"]):
-        raise _bad_manifest(display, "the commit moves a file the manifest does not list")
     if not all(x in new for x in c["replace"]):
         raise _bad_manifest(display, "the commit replaces a file it does not write")
     backup, where, name = c.get("backup"), c.get("stage_in"), c.get("stage")
@@ -403,7 +410,7 @@ def _read_manifest(tfd: int, display: str) -> _Manifest | None:
     if "state" in doc or "commit" in doc:
         if doc.get("state") != "committing":
             raise _bad_manifest(display, f"unknown state {doc.get('state')!r}")
-        journal = _check_journal(doc.get("commit"), display, files)
+        journal = _check_journal(doc.get("commit"), display)
     return _Manifest(kind, files, raw, journal)
 
 
@@ -745,13 +752,17 @@ def _plan(place: _Place, tfd: int, dirs: _Dirs, old: _Manifest | None,
                               f"choose another output folder")
         replace.append(rel)
     remove = []
-    for rel, digest in owned.items():
-        if rel in new:
-            continue
-        parent, _, leaf = rel.rpartition("/")
-        fd = dirs.get(parent, strict=False)
-        if fd is not None and _sha256_at(leaf, fd) == digest:
-            remove.append(rel)
+    probe = _Dirs(tfd, place.display, probe=True)  # a manifest may list millions of files
+    try:
+        for rel, digest in owned.items():
+            if rel in new:
+                continue
+            parent, _, leaf = rel.rpartition("/")
+            fd = probe.get(parent, strict=False)
+            if fd is not None and _sha256_at(leaf, fd) == digest:
+                remove.append(rel)
+    finally:
+        probe.close()
     return replace, remove, make
 
 
@@ -808,8 +819,8 @@ def _commit_in_place(place: _Place, pfd: int, tfd: int, stage: _Stage, kind: str
                    "stage_in": stage.where, "stage": stage.name,
                    "old": None if old is None else old.raw}
         with _signals_deferred():
-            _write_manifest(tfd, _manifest_doc(old.kind if old else kind,
-                                               old.files if old else {}, journal),
+            # the journal: the earlier manifest's text (put back by a rollback) and the plan
+            _write_manifest(tfd, _manifest_doc(old.kind if old else kind, {}, journal),
                             place.display)
             try:
                 _apply(place, tfd, dirs, stage, journal)

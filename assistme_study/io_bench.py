@@ -42,22 +42,22 @@ def _run(n: int) -> float:
 def _earlier(n: int) -> float:
     """The stale list as the earlier ``output_dir`` built it: ``set(files)`` per entry."""
     listed = list(_manifest(n)["files"])
-    files = [f"new{i}.csv" for i in range(16)] + listed[: n // 2]  # a run rewriting half
+    files = [f"new{i:02d}.csv" for i in range(14)]  # an analyse run's 14 tables
     t0 = time.perf_counter()
-    stale = [f for f in listed if f not in set(files)]
-    assert len(stale) == n - n // 2
+    stale = [f for f in listed if f not in set(files) and f != ".assistme-study-outputs.json"]
+    assert len(stale) == n
     return time.perf_counter() - t0
 
 
 def output_section(ctx: dict) -> str:
     sizes = (2_000, 20_000, 200_000) if ctx.get("quick") else (20_000, 200_000, 2_000_000)
-    old_sizes = sizes[:2]
+    old_sizes = sizes
     lines = ["## Output folders (issue 18)", "",
              "One run of `output_dir` into a folder whose manifest lists N missing files "
              "(each entry checked, none removed): seconds, and microseconds per entry; "
              "linear when the per-entry cost stays the same. Baseline: the earlier code's "
-             "stale-entry expression (`set(files)` rebuilt per entry, the new files being "
-             "half the listed ones) on the same N, in the same run.", "",
+             "stale-entry expression alone (`set(files)` of the run's 14 files rebuilt per "
+             "entry) on the same N, in the same run.", "",
              "| N entries | output_dir (s) | per entry (us) | earlier stale list (s) "
              "| ratio |", "|---|---|---|---|---|"]
     for n in sizes:
@@ -65,5 +65,5 @@ def output_section(ctx: dict) -> str:
         old = _earlier(n) if n in old_sizes else None
         ratio = f"{old / ours:.3g}" if old else "—"
         lines.append(f"| {n:,} | {ours:.3g} | {1e6 * ours / n:.3g} | "
-                     f"{f'{old:.3g}' if old else '— (quadratic: not run)'} | {ratio} |")
+                     f"{f'{old:.3g}' if old else '—'} | {ratio} |")
     return "\n".join([*lines, ""])
