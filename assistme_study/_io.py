@@ -7,12 +7,16 @@ The output folder is a small state machine, driven only by :func:`output_dir`:
     (:data:`MANIFEST`) lists, each with the SHA-256 of the bytes this program wrote, beside any
     files of the user's.
 ``committing``
-    A run is moving its files in. The manifest then holds the earlier run's list *and* a journal
-    of the commit (what is replaced, what is removed, where the earlier bytes are kept, the
-    earlier manifest's text). Whoever next opens the folder -- the same run on a failure, or the
-    next run after a crash or ``SIGKILL`` -- rolls the commit back from the journal, so the
-    folder is ``settled`` again and holds the earlier run exactly. The commit point, after
-    which the new run stands, is the atomic replacement of the manifest by the new run's.
+    A run is moving its files in. The manifest is then the journal of the commit: the earlier
+    manifest's text, the new files with their SHA-256, what is replaced, what is removed, the
+    folders made, where the earlier bytes are kept (``.assistme-study.bak-*`` inside the
+    target) and where the new ones wait (the staging folder). Whoever next opens the folder --
+    the same run on a failure, or the next run after a crash or ``SIGKILL`` -- rolls the
+    commit back from the journal (every step of which may be repeated), so the folder is
+    ``settled`` again and holds the earlier run exactly, its manifest byte for byte. The commit
+    point, after which the new run stands, is the atomic replacement (``rename``) of the
+    journal by the new run's manifest; what is left then (the earlier bytes, empty folders) is
+    removed.
 
 Rules that hold in every state:
 
@@ -172,9 +176,11 @@ class _FileSystem:
         os.rmdir(name, dir_fd=dir_fd)
 
     def write(self, name: str, data: bytes, dir_fd: int) -> None:
+        """A new file (never an existing one, never through a link), with the usual mode."""
         fd = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC,
-                     0o666, dir_fd=dir_fd)
+                     0o600, dir_fd=dir_fd)
         try:
+            os.fchmod(fd, 0o666 & ~_UMASK)
             view = memoryview(data)
             while view:
                 view = view[os.write(fd, view):]
@@ -423,7 +429,6 @@ def _write_manifest(tfd: int, text: str | None, display: str) -> None:
     tmp = f".assistme-study.tmp-{_token()}"
     try:
         _fs.write(tmp, text.encode("utf-8"), tfd)
-        os.chmod(tmp, 0o666 & ~_UMASK, dir_fd=tfd, follow_symlinks=False)
         _fs.rename(tmp, MANIFEST, tfd, tfd)
     except BaseException as exc:
         with contextlib.suppress(OSError):
@@ -792,10 +797,9 @@ def _commit_new(place: _Place, pfd: int, stage: _Stage, kind: str,
     sfd = os.open(stage.name, _DIR_FLAGS, dir_fd=pfd)
     try:
         _fs.write(MANIFEST, _manifest_doc(kind, files).encode("utf-8"), sfd)
-        os.chmod(MANIFEST, 0o666 & ~_UMASK, dir_fd=sfd)
     finally:
         os.close(sfd)
-    os.chmod(stage.name, 0o777 & ~_UMASK, dir_fd=pfd)
+    os.chmod(stage.name, 0o777 & ~_UMASK, dir_fd=pfd)  # a folder of ours (0700 until now)
     try:
         _fs.rename(stage.name, place.name, pfd, pfd)
     except OSError as exc:
