@@ -236,13 +236,18 @@ def _sha256_at(name: str, dir_fd: int) -> str | None:
 
 
 def _safe_rel(rel) -> bool:
+    """A relative path of files below a folder: no empty, '.' or '..' part, not absolute."""
     if not isinstance(rel, str) or not rel or "\0" in rel or "\\" in rel:
         return False
+    if "/." not in "/" + rel and "//" not in rel and rel[0] != "/" and rel[-1] != "/":
+        return True  # the common case, in one pass (a manifest may list millions)
     parts = rel.split("/")
     return not os.path.isabs(rel) and all(p not in ("", ".", "..") for p in parts)
 
 
 def _reserved(rel: str) -> bool:
+    if rel[0] != ".":
+        return False
     top = rel.split("/", 1)[0]
     return top == MANIFEST or top.startswith(_RESERVED[1])
 
@@ -374,15 +379,27 @@ def _check_journal(c, display: str) -> dict:
     return {**c, "files": new}
 
 
-def _read_manifest(tfd: int, display: str) -> _Manifest | None:
+def _read_manifest(tfd: int, display: str, memo: dict | None = None) -> _Manifest | None:
     """The target's manifest, None if there is none; an :class:`OutputError` if it cannot be
-    believed (not a regular file, not JSON, another format, a malformed entry)."""
+    believed (not a regular file, not JSON, another format, a malformed entry). ``memo``
+    keeps what one run read: the same file (device, inode, size, times) is parsed once."""
     st = _lstat(MANIFEST, tfd)
     if st is None:
         return None
     if not stat.S_ISREG(st.st_mode):
         raise OutputError(f"{os.path.join(display, MANIFEST)}: is not a regular file (a folder "
                           f"or a link): remove it or choose another output folder")
+    key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    if memo is not None and key in memo:
+        return memo[key]
+    m = _parse_manifest(tfd, display)
+    if memo is not None:
+        memo.clear()
+        memo[key] = m
+    return m
+
+
+def _parse_manifest(tfd: int, display: str) -> _Manifest:
     try:
         fd = os.open(MANIFEST, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=tfd)
         with open(fd, "rb") as fh:
@@ -623,13 +640,13 @@ def _remove_ours(dir_fd: int, name: str) -> None:
             _fs.unlink(name, dir_fd)
 
 
-def _tidy(place: _Place, pfd: int) -> None:
+def _tidy(place: _Place, pfd: int, memo: dict | None = None) -> None:
     """With the lock held: roll back an unfinished commit, then remove what killed runs left
     (staging folders beside and inside the target, temporary manifests, kept bytes)."""
     tfd = place.open_target(pfd)
     try:
         if tfd is not None:
-            m = _read_manifest(tfd, place.display)
+            m = _read_manifest(tfd, place.display, memo)
             if m is not None and m.journal is not None:
                 _rollback(place, pfd, tfd, m.journal)
             for name in os.listdir(tfd):
@@ -807,11 +824,11 @@ def _commit_new(place: _Place, pfd: int, stage: _Stage, kind: str,
 
 
 def _commit_in_place(place: _Place, pfd: int, tfd: int, stage: _Stage, kind: str,
-                     files: dict[str, str], inputs) -> None:
+                     files: dict[str, str], inputs, memo: dict | None = None) -> None:
     """Move the staged files into an existing target under a journal (see the module notes)."""
     dirs = _Dirs(tfd, place.display)
     try:
-        old = _read_manifest(tfd, place.display)
+        old = _read_manifest(tfd, place.display, memo)
         if old is not None and old.kind != kind:
             raise OutputError(f"{place.display}: holds the output of '{old.kind}' (see its "
                               f"{MANIFEST}); write the {kind} output to another folder")
@@ -957,11 +974,12 @@ def output_dir(target: str | os.PathLike, *, kind: str | None = None,
     try:
         pfd = place.open_parent()
         lock = _Lock(place, pfd)
-        _tidy(place, pfd)
+        memo: dict = {}  # the manifest, read once unless it changes
+        _tidy(place, pfd, memo)
         tfd = place.open_target(pfd)
         try:
             if tfd is not None:
-                old = _read_manifest(tfd, place.display)
+                old = _read_manifest(tfd, place.display, memo)
                 if old is not None and old.kind != kind:
                     raise OutputError(f"{place.display}: holds the output of '{old.kind}' (see "
                                       f"its {MANIFEST}); write the {kind} output to another "
@@ -982,7 +1000,7 @@ def output_dir(target: str | os.PathLike, *, kind: str | None = None,
             _commit_new(place, pfd, stage, kind, files)
         else:
             try:
-                _commit_in_place(place, pfd, tfd, stage, kind, files, inputs)
+                _commit_in_place(place, pfd, tfd, stage, kind, files, inputs, memo)
             finally:
                 os.close(tfd)
         committed = True
