@@ -346,9 +346,22 @@ def _bad_manifest(display: str, why: str) -> OutputError:
                        f"the manifest (and the files it lists) or choose another output folder")
 
 
+#: Any part of a listed path that is not a plain name below the folder, or one of our names
+#: at its top (one search over all the paths, one per line: a manifest may list millions).
+_BAD_PATHS = re.compile(r"(?:^|/)\.\.?(?:/|$)|^/|//|/$|^$|[\\\0]"
+                        r"|^\.assistme-study(?:-outputs\.json(?:/|$)|\.)", re.M)
+
+
 def _files_of(doc_files, display: str, where: str) -> dict[str, str]:
     if not isinstance(doc_files, dict):
         raise _bad_manifest(display, f"'{where}' is not a mapping of file -> sha256")
+    rels = "\n".join(doc_files)
+    digests = list(doc_files.values())
+    fast = (rels.count("\n") == max(len(doc_files) - 1, 0) and not _BAD_PATHS.search(rels)
+            and set(map(type, digests)) <= {str}
+            and all(map(_HEX64.match, digests)))  # the common case, at C speed
+    if fast:
+        return doc_files
     for rel, digest in doc_files.items():
         if not _safe_rel(rel) or _reserved(rel):
             raise _bad_manifest(display, f"'{where}' lists {str(rel)[:80]!r}, not a file "
