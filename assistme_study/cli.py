@@ -190,7 +190,7 @@ _STUDY_OPTIONS = [
                       "some participant's ranking changes (also in --format json)."),
     click.option("--seed", default="0", show_default=True,
                  help="Seed (integer >= 0) of Monte Carlo steps: permutation p-values of "
-                      "large designs, the bootstrap of Kendall's W, sign flips above n = 20."),
+                      "large designs, sign flips above n = 20."),
     click.option("--posthoc", type=click.Choice(["conover", "wilcoxon-exact", "sign-flip"]),
                  default="conover", show_default=True,
                  help="Pairwise test: Conover's t on Friedman ranks, the exact Wilcoxon "
@@ -275,13 +275,22 @@ def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outli
             for name, frame in {**res.tables(), "alpha_sensitivity": sens}.items():
                 write_csv(stage / f"{name}.csv", frame)
     if fmt == "json":
-        click.echo(json.dumps(res.to_dict(), indent=2, allow_nan=False))
+        from .report.apa import add_apa
+
+        click.echo(json.dumps(add_apa(res.to_dict(), res), indent=2, allow_nan=False))
     elif fmt == "markdown":
-        from .report.tables import analysis_markdown, markdown_table
+        from .report.apa import apa_lines
+        from .report.tables import analysis_markdown, markdown_table, md_inline
 
         click.echo(analysis_markdown(res))
         click.echo("\n## Sensitivity to alpha\n\n" + markdown_table(sens)
                    + "".join(f"\n\n> {n}" for n in _sensitivity_notes(sens)))
+        for title, table, notes in _order_tables(res):
+            click.echo(f"\n## {md_inline(title)}\n\n" + markdown_table(table)
+                       + "".join(f"\n\n> {md_inline(n)}" for n in notes))
+        for title, lines in apa_lines(res):
+            click.echo(f"\n## {md_inline(title)}\n\n"
+                       + "\n".join(f"- {md_inline(x)}" for x in lines))
     else:
         _print_text(res, sens)
 
@@ -307,10 +316,40 @@ def _sensitivity_notes(sens) -> list[str]:
     return sensitivity_notes(sens)
 
 
+def _order_tables(res) -> list:
+    """(title, table, notes) of the presentation order, when the data carry it."""
+    o = getattr(res, "order", None)
+    if o is None:
+        return []
+    from .report.statements import order_statements
+
+    if not o.friedman:
+        return [("presentation order", o.counts, list(o.notes) or order_statements(res))]
+    return [(f"presentation order ({o.design}): condition x position counts", o.counts, []),
+            ("presentation order: Friedman's test of position", o.to_frame(),
+             order_statements(res))]
+
+
+def _text_width() -> int:
+    """Width of the text output: ``COLUMNS`` when set (as a shell exports it), else the
+    terminal's, else 100 (a file or a pipe; tables too wide for it are printed vertically,
+    never cut)."""
+    import os
+    import shutil
+
+    text = os.environ.get("COLUMNS", "").strip()
+    if text.isdigit() and int(text) >= 20:
+        return int(text)
+    if sys.stdout.isatty():
+        return max(20, shutil.get_terminal_size((100, 24)).columns)
+    return 100
+
+
 def _print_text(res, sens) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    from .report.apa import apa_lines
     from .report.tables import analysis_text_tables, fmt, visible
 
     class _Console(Console):
@@ -322,8 +361,8 @@ def _print_text(res, sens) -> None:
 
     # labels and notes come from the data: printed literally (a label '[/x]' or '[bold]B'
     # is text, not console markup), so every string goes in as a Text
-    console = _Console(width=None if sys.stdout.isatty() else 140, highlight=False,
-                       soft_wrap=False)
+    width = _text_width()
+    console = _Console(width=width, highlight=False, soft_wrap=False)
     head = Text("Study analysis", style="bold")
     head.append(f": alpha = {fmt(res.alpha)} s per collision; conditions "
                 f"{visible(', '.join(res.conditions))}; {len(res.participants)} participants")
@@ -332,19 +371,42 @@ def _print_text(res, sens) -> None:
         console.print(Text(f"dropped (incomplete blocks): "
                            f"{visible(', '.join(res.dropped_participants))}"))
     sections = [*analysis_text_tables(res),
-                ("score: sensitivity to alpha", sens, _sensitivity_notes(sens))]
+                ("score: sensitivity to alpha", sens, _sensitivity_notes(sens)),
+                *_order_tables(res)]
+    left = ("condition", "a", "b", "exact_method", "ci_method", "check", "metric")
     for title, frame, notes in sections:
         table = Table(title=Text(title), title_justify="left", show_edge=False,
                       pad_edge=False)
         for col in frame.columns:
-            table.add_column(Text(visible(col)), justify="left" if col in (
-                "condition", "a", "b", "exact_method") else "right")
-        for row in frame.to_dict(orient="records"):
+            table.add_column(Text(visible(col)), justify="left" if col in left else "right",
+                             no_wrap=True)
+        rows = frame.to_dict(orient="records")
+        for row in rows:
             table.add_row(*[Text(visible(fmt(row[c], c, row=row))) for c in frame.columns])
         console.print()
-        console.print(table)
+        natural = console.measure(table, options=console.options.update(max_width=10**6))
+        if natural.maximum <= width:
+            console.print(table)
+        else:   # too wide: one small table per row, full column names, nothing cut
+            console.print(Text(title))
+            for i, row in enumerate(rows, start=1):
+                key = visible(" vs ".join(str(row[c]) for c in ("a", "b") if c in row) or str(
+                    row.get("condition", row.get("metric", f"row {i}"))))
+                sub = Table(title=Text(f"  {key}") if len(rows) > 1 else None,
+                            title_justify="left", show_edge=False,
+                            pad_edge=False, show_header=False)
+                sub.add_column(no_wrap=True)
+                sub.add_column(justify="left", overflow="fold")
+                for c in frame.columns:
+                    sub.add_row(Text(f"  {visible(c)}"), Text(visible(fmt(row[c], c, row=row))))
+                console.print(sub)
         for n in notes:
             console.print(Text(f"  note: {visible(n)}"))
+    for title, lines in apa_lines(res):
+        console.print()
+        console.print(Text(title))
+        for line in lines:
+            console.print(Text(f"  {visible(line)}"))
 
 
 @cli.command()
