@@ -583,17 +583,31 @@ class _Lock:
 
 @contextlib.contextmanager
 def _signals_deferred() -> Iterator[None]:
-    """Hold SIGINT, SIGTERM and SIGHUP while the folder changes (they act right after)."""
-    if threading.current_thread() is not threading.main_thread() \
-            or not hasattr(signal, "pthread_sigmask"):
+    """Hold SIGINT, SIGTERM and SIGHUP while the folder changes; each acts right after, as
+    its handler would have (a signal of the default action is sent again then).
+
+    Done with Python-level handlers, not a signal mask: in a process with threads a signal
+    can be taken by another thread, and its Python handler still runs in the main thread at
+    any point. (Outside the main thread Python cannot change handlers: nothing is held.)"""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM,
-                                                    signal.SIGHUP})
+    got: list[int] = []
+    saved = {}
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        with contextlib.suppress(ValueError, OSError):
+            saved[sig] = signal.signal(sig, lambda signum, frame: got.append(signum))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for sig, old in saved.items():
+            signal.signal(sig, old)
+        if got:
+            old = saved.get(got[0])
+            if callable(old):
+                old(got[0], None)  # raises KeyboardInterrupt, or the command line's error
+            elif old == signal.SIG_DFL:
+                os.kill(os.getpid(), got[0])
 
 
 # -- recovery and leftovers --------------------------------------------------------------------

@@ -793,3 +793,19 @@ def test_a_folder_swapped_for_a_link_after_the_check_is_still_not_followed(tmp_p
     with pytest.raises(OutputError, match=r"tables: is a symbolic link"):
         run()
     assert (tmp_path / "moved" / "a.csv").read_text() == "old\n"
+
+
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
+@given(st.lists(st.text(alphabet=_MARKUP + "^x", max_size=16), min_size=2, max_size=4))
+def test_no_label_can_define_a_link_for_another(texts):
+    """A label cannot plant a link reference definition (``[x]: url``, a footnote ``[^x]:``)
+    that turns ``[x]`` in another label into a link: a document of several escaped items has
+    no link or image."""
+    from markdown_it import MarkdownIt
+
+    from assistme_study.report.tables import md_inline
+
+    doc = "\n".join(f"- {md_inline(t)}" for t in texts) + "\n\n" + md_inline(texts[0]) + "\n"
+    tokens = MarkdownIt("commonmark").enable("table").parse(doc)
+    kids = [c.type for t in tokens if t.type == "inline" for c in t.children or []]
+    assert not [k for k in kids if k in ("link_open", "image")], doc

@@ -31,6 +31,7 @@ import os
 import shutil
 import signal
 import tempfile
+import threading
 from pathlib import Path
 
 import pytest
@@ -82,8 +83,8 @@ class _Injector:
                 raise _Crash
             self.n += 1
             if self.mode is not None and self.n == self.at:
-                if self.mode == "sigterm":  # a real signal to this process, at this step
-                    os.kill(os.getpid(), signal.SIGTERM)
+                if self.mode == "sigterm":  # a real signal, to the main thread, at this step
+                    signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
                     return op(*args, **kwargs)
                 if self.mode == "crash":
                     self.dead = True

@@ -69,8 +69,12 @@ _RAW_HTML = re.compile(r"<(?=[A-Za-z/!?])")
 #: ``&`` that would start a character reference (``&lt;``, ``&#60;``, ``&#x3c;``)
 _ENTITY = re.compile(r"&(?=#?[0-9A-Za-z]+;)")
 #: characters that are markup wherever they stand (code, emphasis, strikethrough, maths,
-#: table cells, the closing bracket of a link or image); ``\`` first, so escapes stay single
-_ALWAYS = re.compile(r"([\\`*~$|\]])")
+#: table cells); ``\`` first, so escapes stay single
+_ALWAYS = re.compile(r"([\\`*~$|])")
+#: ``]`` that would close a link, an image, a reference or its definition: before ``(``, ``[``
+#: or ``:`` ("[0, 17]" stays as written; a ``[x]`` alone is a link only with a definition,
+#: and no definition can come out of a label)
+_CLOSE = re.compile(r"\](?=[(\[:])")
 #: ``_`` that could open or close emphasis: not between two letters or digits
 _UNDERSCORE = re.compile(r"(?<![^\W_])_|_(?![^\W_])")
 #: what opens a block at the start of a line: a heading, a quote, a list item (bullet or
@@ -114,11 +118,12 @@ def md_inline(text: object, *, brackets: bool = False) -> str:
     strikethrough, maths, raw HTML, character reference, heading, quote, list or table column
     comes out of it. Control characters are shown (:func:`visible`), so a line break cannot end
     a list item or a table row. Characters are escaped only where they would be markup, so
-    "p < 0.05", "p_adj" and "[0, 17)" read as written in the file too; ``brackets`` also
-    escapes ``[`` (inside an image's alt text).
+    "p < 0.05", "p_adj", "[0, 17)" and "CI [1, 2]" read as written in the file too;
+    ``brackets`` escapes every ``[`` and ``]`` (inside an image's alt text).
     """
     s = visible(text).lstrip(" ")
     s = _ALWAYS.sub(r"\\\1", s)
+    s = s.replace("]", "\\]") if brackets else _CLOSE.sub(r"\\]", s)
     s = _UNDERSCORE.sub(r"\\_", s)
     s = _ENTITY.sub("&amp;", s)
     s = _RAW_HTML.sub("&lt;", s)
