@@ -121,10 +121,9 @@ def test_report_refuses_a_linked_tables_folder(tmp_path, decoy, small_figures):
 
 def test_simulate_refuses_a_logs_folder_replaced_by_a_link(tmp_path, decoy):
     t3 = tmp_path / "t3"
-    sim = ["simulate", "--participants", "3", "--circuit", "corridor", "--out", t3]
+    sim = ["simulate", "--participants", "1", "--circuit", "corridor", "--out", t3]
     assert run_cli(*sim).returncode == 0
-    assert sorted(p.name for p in (t3 / "logs").iterdir()) == ["P001.csv", "P002.csv",
-                                                                "P003.csv"]
+    assert sorted(p.name for p in (t3 / "logs").iterdir()) == ["P001.csv"]
     os.rename(t3 / "logs", tmp_path / "old_logs")
     (t3 / "logs").symlink_to(decoy, target_is_directory=True)
     before = tree(t3)
@@ -393,8 +392,8 @@ def test_power_never_writes_into_its_cache_or_over_its_pool_file(tmp_path, decoy
 # -- signals and leftovers ------------------------------------------------------------------
 def _start_report(out: Path) -> subprocess.Popen:
     cmd = [str(EXE)] if EXE.exists() else [sys.executable, "-m", "assistme_study"]
-    return subprocess.Popen([*cmd, "report", LONG, "--out", str(out), "--sections",
-                             "study,maps", "-q"], stdout=subprocess.PIPE,
+    return subprocess.Popen([*cmd, "report", LONG, "--out", str(out), "-q"],
+                            stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
 
