@@ -554,6 +554,9 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
                 f"--compare paper: the paper's numbers describe its own design (conditions "
                 f"{', '.join(PAPER_CONDITIONS)}, {len(PAPER_TRIALS)} participants); these data "
                 f"differ: {'; '.join(design['differs'])}")
+    from .._limits import check_report
+
+    check_report(len(trials.participants), ", ".join(files) or "data")
     auto = isinstance(alphas, str) and alphas == "auto"
     res = analyse(trials, alpha=alpha, metrics=metrics, p_adjust=p_adjust, strict=strict,
                   outlier_rule=outlier_rule, seed=seed, posthoc=posthoc,

@@ -74,6 +74,7 @@ def plot_scores(result, metric: str = "score", ax=None, *, whisker: float | None
     from .._plotstyle import palette
     from ..errors import ParameterError
     from ..stats import tukey_hinges
+    from .tables import visible  # labels are data: a tab or line break is shown, not drawn
 
     if not (hasattr(result, "metrics") and hasattr(result, "conditions")):
         raise ParameterError(f"plot_scores: result must be an analysis result (from "
@@ -95,7 +96,7 @@ def plot_scores(result, metric: str = "score", ax=None, *, whisker: float | None
         inside = x[(x >= lo - step) & (x <= hi + step)]
         stats.append({"med": float(np.median(x)), "q1": lo, "q3": hi,
                       "whislo": float(inside.min()), "whishi": float(inside.max()),
-                      "fliers": x[(x < lo - step) | (x > hi + step)], "label": c})
+                      "fliers": x[(x < lo - step) | (x > hi + step)], "label": visible(c)})
     with theme():
         ax = _axes(ax, figsize=(6.0, 4.2))
         ax.bxp(stats, showfliers=True, widths=0.5,
@@ -115,7 +116,8 @@ def plot_scores(result, metric: str = "score", ax=None, *, whisker: float | None
             colour = "0.55" if grey else pal[i]
             ax.plot(xs + offsets[i], row.to_numpy(dtype=float), marker="o",
                     ms=3 if grey else 4, lw=0.7 if grey else 0.9,
-                    alpha=0.6 if grey else 0.85, color=colour, label=f"participant {who}")
+                    alpha=0.6 if grey else 0.85, color=colour,
+                    label=f"participant {visible(who)}")
         handles = None
         if grey:
             med = [s_["med"] for s_ in stats]
@@ -127,7 +129,7 @@ def plot_scores(result, metric: str = "score", ax=None, *, whisker: float | None
                               label="median per condition")]
         if count:
             ax.yaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_xticks(xs, conds)
+        ax.set_xticks(xs, [visible(c) for c in conds])
         ax.set_xlabel("condition")
         ax.set_ylabel(metric_label(metric, result.alpha))
         ax.set_title(f"{metric} per condition (lower is better; n = {n})")
