@@ -822,7 +822,11 @@ class _Dask:
 
             # silence_logs: shutdown races (a last heartbeat) are logged as errors otherwise
             self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                        processes=self.processes, dashboard_address=None,
+                                        processes=self.processes,
+                                        # an HTTP server starts even without a dashboard;
+                                        # a free port, never the default 8787 (taken by
+                                        # another cluster it warns and moves)
+                                        dashboard_address="127.0.0.1:0",
                                         silence_logs=logging.CRITICAL)
             self.client = Client(self.cluster)
         self.data = self.client.scatter(data, broadcast=True)

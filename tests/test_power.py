@@ -229,7 +229,7 @@ def test_dask_local_cluster_gives_the_same_bytes():
     assert two.engine.startswith("dask LocalCluster (2 workers)")
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=1, processes=False, dashboard_address="127.0.0.1:0") as cluster:
         there = pw.power(PAPER, scheduler=cluster.scheduler_address, **kw)
     assert blob(there) == blob(local) and there.engine.startswith("dask (")
 
