@@ -715,6 +715,8 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
         if not _dask_available():
             raise ParameterError("--workers/--scheduler need Dask, which is not installed: "
                                  "pip install 'assistme_study[dask]'")
+    if out and cache:
+        _separate_folders(cache, out)
     pair_list = [p.strip() for p in pairs.split(",") if p.strip()] if pairs else None
     tty = sys.stderr.isatty()
     bar = _progress_bar() if tty and not quiet else None
@@ -757,6 +759,21 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
             write_csv(stage / "min_n.csv", res.min_n)
             write_text(stage / "power.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
     click.echo(text)
+
+
+def _separate_folders(cache, out) -> None:
+    """Refuse a chunk cache that is the output folder, inside it or around it, before any
+    work (whether or not the cache exists yet: an exact run writes no chunk, a later Monte
+    Carlo run would write chunks into a folder whose files the output manifest manages)."""
+    import os
+
+    from .errors import ParameterError
+
+    c, o = os.path.realpath(cache), os.path.realpath(out)
+    if c == o or any(a.startswith(b.rstrip(os.sep) + os.sep) for a, b in ((c, o), (o, c))):
+        raise ParameterError(f"--cache {cache}: an input folder of this run, and the output "
+                             f"folder {out} {'is' if c == o else 'overlaps'} it; give the "
+                             f"cache and --out separate folders")
 
 
 class _progress_bar:  # noqa: N801 - used like a function

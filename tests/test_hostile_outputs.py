@@ -383,7 +383,9 @@ def test_power_never_writes_into_its_cache_or_over_its_pool_file(tmp_path, decoy
     t.mkdir()
     pool = _json_pool(t / "power.json")  # a pool file with the name of an output
     before = tree(t)
-    msg = one_line(run_cli("power", "--pool", pool, "--pool-size", "3", *small, "--out", t))
+    # -q: the refusal comes at commit, after the per-size progress lines of a piped run
+    msg = one_line(run_cli("power", "--pool", pool, "--pool-size", "3", *small, "-q",
+                           "--out", t))
     assert msg == (f"error: {pool}: an input of this run would be overwritten by writing to "
                    f"{t}; choose another output folder")
     assert tree(t) == before
