@@ -979,12 +979,29 @@ def _pairs(values: np.ndarray, conds: list):
 
 
 def _diffs(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Paired differences with near-ties among them resolved (|d| and d)."""
-    d = x - y
-    d = np.where(x == y, 0.0, d)
+    """Paired differences with near-ties among them resolved (|d| and d).
+
+    ``x`` and ``y`` are tie-resolved within their blocks, so a difference is 0 or exceeds
+    ``TIE_RTOL`` times its own values' magnitude ``max(|x_i|, |y_i|)``. Two neighbouring
+    |d| (in sorted order) are tied when their gap is at most ``TIE_RTOL`` times the largest
+    of their magnitudes and of the values each non-zero one was computed from (the
+    resolution of a difference of values near 1e6 is 1e-3, that of values near 1e-7 is
+    1e-16); a run of such neighbours takes its smallest |d|. An exact zero carries no such
+    scale, so a non-zero difference is never tied with it.
+    """
+    d = np.where(x == y, 0.0, x - y)
     mag = np.abs(d)
-    mag = resolve_ties(mag, atol=TIE_RTOL * float(max(np.max(np.abs(x)), np.max(np.abs(y)))))
-    return np.sign(d) * mag
+    if mag.size < 2:
+        return d
+    scale = np.where(mag > 0, np.maximum(np.abs(x), np.abs(y)), 0.0)
+    order = np.argsort(mag, kind="stable")
+    m, s = mag[order], np.maximum(scale[order], mag[order])
+    tied = np.diff(m) <= TIE_RTOL * np.maximum(s[1:], s[:-1])
+    start = np.concatenate([[True], ~tied])
+    first = np.maximum.accumulate(np.where(start, np.arange(m.size), 0))
+    out = np.empty_like(m)
+    out[order] = m[first]
+    return np.sign(d) * out
 
 
 def signed_rank_null(ranks) -> np.ndarray:
