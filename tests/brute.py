@@ -5,6 +5,7 @@ arrangement of the ranks, every sign pattern, every crossing of two score lines.
 """
 
 import itertools
+from fractions import Fraction
 
 import numpy as np
 from scipy.stats import rankdata
@@ -39,12 +40,14 @@ def friedman_exact_p(values) -> float:
 
 def sign_flip_exact_p(d) -> float:
     """Two-sided p of the paired sign-flip test of the mean from all 2^m sign patterns of
-    the non-zero differences: 2 min(P(S <= s), P(S >= s)), capped at 1."""
-    d = np.asarray([v for v in d if v != 0], dtype=float)
-    if d.size == 0:
+    the non-zero differences: 2 min(P(S <= s), P(S >= s)), capped at 1. The sums are exact
+    (rational arithmetic on the floats given), so no comparison tolerance is involved."""
+    d = [Fraction(float(v)) for v in d if v != 0]
+    if not d:
         return 1.0
-    signs = np.array(list(itertools.product([1.0, -1.0], repeat=d.size)))
-    s = signs @ d
-    obs = d.sum()
-    tol = 1e-9 * np.abs(d).sum()
-    return float(min(1.0, 2 * min(np.mean(s <= obs + tol), np.mean(s >= obs - tol))))
+    obs = sum(d)
+    sums = [sum(s * v for s, v in zip(signs, d, strict=True))
+            for signs in itertools.product([1, -1], repeat=len(d))]
+    le = sum(1 for s in sums if s <= obs) / len(sums)
+    ge = sum(1 for s in sums if s >= obs) / len(sums)
+    return float(min(1.0, 2 * min(le, ge)))
