@@ -17,11 +17,86 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from ..analysis import MetricAnalysis, StudyAnalysis
 
-__all__ = ["LEVEL", "study_statements", "metric_statements", "sensitivity_statements",
-           "order_statements", "significant"]
+__all__ = ["LEVEL", "RULES", "Sentence", "study_statements", "metric_statements",
+           "sensitivity_statements", "order_statements", "significant"]
 
 #: Significance level of the statements (the tests themselves report exact p-values).
 LEVEL = 0.05
+
+#: Every rule that can put a sentence in the report: its id and the condition under which
+#: the sentence appears (``tests/test_statement_rules.py`` holds, for each, data on which
+#: it must appear and data on which it must not, under every post-hoc method and metric).
+RULES: dict[str, str] = {
+    "dropped-listwise": "some participants lack a condition and are left out listwise",
+    "best-single": "exactly one condition has the lowest mean",
+    "best-shared": "several conditions, not all, share the lowest mean",
+    "best-all-equal": "every condition has the same mean",
+    "all-tied": "every block is tied (all conditions equal within each participant)",
+    "means-ranks-disagree": "the lowest mean and the lowest mean rank name different "
+                            "(single) conditions",
+    "omnibus-significant": "Friedman's p (the exact p where there is one) is below LEVEL",
+    "omnibus-not-significant": "Friedman's p (the exact p where there is one) is not below "
+                               "LEVEL, not every block tied",
+    "chi2-exact-disagree": "the chi-square p and the exact p fall on different sides of LEVEL",
+    "conover-degenerate": "Conover post-hoc tests and every participant ranks the conditions "
+                          "identically (W = 1)",
+    "pair-tied": "two conditions are equal in every block",
+    "pairs-exploratory": "post-hoc tests after an omnibus test that is not significant",
+    "pairs-significant": "a pair not tied everywhere has a (adjusted) p below LEVEL; not a "
+                         "degenerate Conover test",
+    "pairs-none": "no such pair; not a degenerate Conover test",
+    "conover-floor": "Conover post-hoc tests, a pair below LEVEL whose differing participants "
+                     "are too few for an exact paired test to reach LEVEL",
+    "exact-floor": "exact paired post-hoc tests (Wilcoxon, sign-flip) where no pair has enough "
+                   "non-zero differences to reach LEVEL",
+    "effects": "paired effect sizes were computed (not every block tied)",
+    "parametric": "the parametric alternative was computed (its Shapiro-Wilk checks pass)",
+    "friedman-floor": "an exact p and a smallest attainable exact p (k!)^(1-n) of at least "
+                      "0.001 (first metric)",
+    "normality-rejected": "Shapiro-Wilk rejects normality in some condition (first metric)",
+    "normality-not-rejected": "Shapiro-Wilk computable in some condition and rejecting in none "
+                              "(first metric)",
+    "parametric-not-reported": "a check of the parametric alternative fails or is not "
+                               "computable (first metric)",
+    "parametric-reported": "every check of the parametric alternative passes (first metric)",
+    "outliers": "some condition has values outside its outlier fences (first metric)",
+    "alpha-same": "the score's Friedman result is on the same side of LEVEL for every alpha",
+    "alpha-depends": "the score's Friedman result is below LEVEL for some alphas, not others",
+    "alpha-best-changes": "the condition with the lowest mean score changes with alpha",
+    "order-note": "the presentation order is present but unusable (a note says why)",
+    "order-confounded": "every participant drove the conditions in the same order",
+    "order-complete": "every one of the k! orders was used equally often",
+    "order-balanced": "each condition equally often at each position, not every order used",
+    "order-partial": "the orders used are neither complete, balanced nor one",
+    "position-effect": "Friedman's test of position is significant",
+    "position-no-effect": "Friedman's test of position is not significant (not every block "
+                          "tied)",
+}
+
+
+class Sentence(str):
+    """A sentence of the report: a ``str`` that also names the rule that produced it
+    (``rule``, a key of :data:`RULES`) and the metric it is about (``metric``; None for a
+    sentence about the study as a whole)."""
+
+    rule: str
+    metric: str | None
+
+    def __new__(cls, text: str, rule: str, metric: str | None = None):
+        obj = super().__new__(cls, text)
+        obj.rule, obj.metric = rule, metric
+        return obj
+
+    def __reduce__(self):
+        return (Sentence, (str(self), self.rule, self.metric))
+
+
+def _say(rule: str, metric: str | None, text: str) -> Sentence:
+    """The sentence of a registered rule (an unregistered id is a programming error)."""
+    if rule not in RULES:
+        raise KeyError(f"statement rule {rule!r} is not registered in RULES")
+    return Sentence(text, rule, metric)
+
 
 _UNITS = {"score": " s", "time": " s", "collisions": ""}
 _NOUNS = {"score": "score", "time": "completion time", "collisions": "number of collisions"}
@@ -135,12 +210,13 @@ def _disagreement(res: StudyAnalysis, metric: str, means: dict[str, float],
     vals = resolve_ties(wide[[a, b]].to_numpy(dtype=float))
     n_b = int((vals[:, 1] < vals[:, 0]).sum())
     unit = _UNITS.get(metric, "")
-    return [f"For {metric} the means and the ranks disagree: {a} has the lowest mean "
-            f"({_mean_text(res, metric, means[a])}{unit} against {b}'s "
-            f"{_mean_text(res, metric, means[b])}{unit}) but {b} the lowest "
-            f"mean rank ({ranks[b]:.2f} against {a}'s {ranks[a]:.2f}; {n_b} of {len(wide)} "
-            f"participants had a lower {metric} under {b} than under {a}). The rank tests "
-            f"compare ranks, so their direction is the ranks', not the means'."]
+    return [_say("means-ranks-disagree", metric,
+                 f"For {metric} the means and the ranks disagree: {a} has the lowest mean "
+                 f"({_mean_text(res, metric, means[a])}{unit} against {b}'s "
+                 f"{_mean_text(res, metric, means[b])}{unit}) but {b} the lowest "
+                 f"mean rank ({ranks[b]:.2f} against {a}'s {ranks[a]:.2f}; {n_b} of {len(wide)} "
+                 f"participants had a lower {metric} under {b} than under {a}). The rank tests "
+                 f"compare ranks, so their direction is the ranks', not the means'.")]
 
 
 def _nonzero_pairs(res: StudyAnalysis, metric: str, a: str, b: str) -> int:
@@ -195,8 +271,10 @@ def _pairwise(res: StudyAnalysis, metric: str, sig: bool, p_omni: float, pname: 
     col = "p_adj" if "p_adj" in ph.table.columns else "pvalue"
     rows = ph.table.to_dict(orient="records")
     if not sig:
-        out.append(f"The omnibus test of {metric} was not significant ({p_apa(p_omni, name=pname)}"
-                   f"); the pairwise results below are exploratory.")
+        out.append(_say("pairs-exploratory", metric,
+                        f"The omnibus test of {metric} was not significant "
+                        f"({p_apa(p_omni, name=pname)}); the pairwise results below are "
+                        f"exploratory."))
     ranks = _mean_ranks(res, metric)
     effects = {}
     if m.effects is not None:
@@ -208,12 +286,14 @@ def _pairwise(res: StudyAnalysis, metric: str, sig: bool, p_omni: float, pname: 
                 hits.append(f"{row['a']} vs {row['b']} ({pair_apa(row, method, ph.p_adjust)}; "
                             f"{_direction(res, metric, method, row, ranks, effects)})")
         if hits:
-            out.append(f"Pairwise {test} tests on {metric} ({adj}) below {LEVEL:g}: "
-                       f"{'; '.join(hits)}.")
+            out.append(_say("pairs-significant", metric,
+                            f"Pairwise {test} tests on {metric} ({adj}) below {LEVEL:g}: "
+                            f"{'; '.join(hits)}."))
         else:
-            out.append(f"No pair of conditions differs in {metric} at the {LEVEL:g} level in "
-                       f"the pairwise {test} tests ({adj}; smallest "
-                       f"{_p(min(r[col] for r in rows))}).")
+            out.append(_say("pairs-none", metric,
+                            f"No pair of conditions differs in {metric} at the {LEVEL:g} level in "
+                            f"the pairwise {test} tests ({adj}; smallest "
+                            f"{_p(min(r[col] for r in rows))})."))
     # what limits an exact paired claim: the participants whose two values differ
     floors = {}
     for row in rows:
@@ -228,19 +308,21 @@ def _pairwise(res: StudyAnalysis, metric: str, sig: bool, p_omni: float, pname: 
                  if p < LEVEL and fl >= LEVEL]
         if small:
             ns = sorted({n for _, n, _ in small})
-            out.append(f"The pairwise {metric} claims ({', '.join(x for x, _, _ in small)}) "
-                       f"rest on {_join([str(n) for n in ns])} participants whose two values "
-                       f"differ: Conover's t is a large-sample approximation on "
-                       f"{int(rows[0]['df'])} df and has no floor, but an exact paired test "
-                       f"(sign-flip or Wilcoxon signed-rank) on that many pairs cannot give p "
-                       f"below " + _join([f"2/2^{n} = {2 / 2**n:.4g}" for n in ns])
-                       + f", so they are not established at {LEVEL:g} by an exact test.")
+            out.append(_say("conover-floor", metric,
+                            f"The pairwise {metric} claims ({', '.join(x for x, _, _ in small)}) "
+                            f"rest on {_join([str(n) for n in ns])} participants whose two values "
+                            f"differ: Conover's t is a large-sample approximation on "
+                            f"{int(rows[0]['df'])} df and has no floor, but an exact paired test "
+                            f"(sign-flip or Wilcoxon signed-rank) on that many pairs cannot give p "
+                            f"below " + _join([f"2/2^{n} = {2 / 2**n:.4g}" for n in ns])
+                            + f", so they are not established at {LEVEL:g} by an exact test."))
     elif floors and all(fl >= LEVEL for _, fl, _ in floors.values()):
         ns = sorted({n for n, _, _ in floors.values()})
-        out.append(f"With {_join([str(n) for n in ns])} non-zero paired differences per pair "
-                   f"the {test} test cannot give p below "
-                   + _join([f"2/2^{n} = {2 / 2**n:.4g}" for n in ns])
-                   + f": no pair of {metric} can reach p < {LEVEL:g}, whatever the data.")
+        out.append(_say("exact-floor", metric,
+                        f"With {_join([str(n) for n in ns])} non-zero paired differences per pair "
+                        f"the {test} test cannot give p below "
+                        + _join([f"2/2^{n} = {2 / 2**n:.4g}" for n in ns])
+                        + f": no pair of {metric} can reach p < {LEVEL:g}, whatever the data."))
     return out
 
 
@@ -254,9 +336,10 @@ def _effects_sentence(res: StudyAnalysis, metric: str) -> list[str]:
     places = _places(res.scores[metric]) if res.scores is not None else 2
     parts = [f"{r['a']} - {r['b']}: {effect_apa(r, unit, places)}"
              for r in m.effects.table.to_dict(orient="records")]
-    return [f"Effect sizes for {metric} (Hodges-Lehmann shift of the paired differences "
-            f"a - b with its distribution-free interval, matched-pairs rank-biserial r_rb): "
-            + "; ".join(parts) + "."]
+    return [_say("effects", metric,
+                 f"Effect sizes for {metric} (Hodges-Lehmann shift of the paired differences "
+                 f"a - b with its distribution-free interval, matched-pairs rank-biserial r_rb): "
+                 + "; ".join(parts) + ".")]
 
 
 def _parametric_sentence(res: StudyAnalysis, metric: str) -> list[str]:
@@ -270,9 +353,10 @@ def _parametric_sentence(res: StudyAnalysis, metric: str) -> list[str]:
     row = m.parametric.anova.to_dict(orient="records")[0]
     pairs = "; ".join(f"{r['a']} vs {r['b']} {paired_t_apa(r, m.parametric.pairwise.p_adjust)}"
                       for r in m.parametric.pairwise.table.to_dict(orient="records"))
-    return [f"Parametric alternative for {metric} (beside the rank tests, not instead; "
-            f"checked on {n_res} rm-ANOVA residuals): repeated-measures ANOVA "
-            f"{rm_anova_apa(row)}; paired t: {pairs}."]
+    return [_say("parametric", metric,
+                 f"Parametric alternative for {metric} (beside the rank tests, not instead; "
+                 f"checked on {n_res} rm-ANOVA residuals): repeated-measures ANOVA "
+                 f"{rm_anova_apa(row)}; paired t: {pairs}.")]
 
 
 def metric_statements(res: StudyAnalysis, metric: str) -> list[str]:
@@ -289,31 +373,38 @@ def metric_statements(res: StudyAnalysis, metric: str) -> list[str]:
         show = {c: _mean_text(res, metric, v) for c, v in means.items()}
         others = ", ".join(f"{c} {show[c]}" for c in means if c not in best)
         if len(best) == 1:
-            out.append(f"{best[0]} had the lowest mean {noun} ({show[best[0]]}{unit}; "
-                       f"{others}).")
+            out.append(_say("best-single", metric,
+                            f"{best[0]} had the lowest mean {noun} ({show[best[0]]}{unit}; "
+                            f"{others})."))
         elif len(best) < len(means):
-            out.append(f"{_join(best)} share the lowest mean {noun} ({show[best[0]]}{unit}; "
-                       f"{others}).")
+            out.append(_say("best-shared", metric,
+                            f"{_join(best)} share the lowest mean {noun} ({show[best[0]]}{unit}; "
+                            f"{others})."))
         else:
-            out.append(f"All conditions have the same mean {noun} ({show[best[0]]}{unit}).")
+            out.append(_say("best-all-equal", metric,
+                            f"All conditions have the same mean {noun} ({show[best[0]]}{unit})."))
     sig, p, pname = significant(f)
     wide = _wide(res, metric)
     if len(wide) and bool((wide.max(axis=1) == wide.min(axis=1)).all()):  # 0/0: every block tied
-        out.append(f"Friedman's test on {metric} is not computable: every block is tied "
-                   f"(all conditions equal within each participant).")
+        out.append(_say("all-tied", metric,
+                        f"Friedman's test on {metric} is not computable: every block is tied "
+                        f"(all conditions equal within each participant)."))
         return out
     out += _disagreement(res, metric, means, _mean_ranks(res, metric))
     if sig:
-        out.append(f"The conditions differ in {metric}: {_friedman_text(f)}.")
+        out.append(_say("omnibus-significant", metric,
+                        f"The conditions differ in {metric}: {_friedman_text(f)}."))
     else:
-        out.append(f"No evidence at the {LEVEL:g} level that the conditions differ in "
-                   f"{metric}: {_friedman_text(f)}.")
+        out.append(_say("omnibus-not-significant", metric,
+                        f"No evidence at the {LEVEL:g} level that the conditions differ in "
+                        f"{metric}: {_friedman_text(f)}."))
     if f.exact_pvalue is not None and math.isfinite(f.exact_pvalue) and (
             (f.pvalue < LEVEL) != (f.exact_pvalue < LEVEL)):
-        out.append(f"For {metric} the chi-square approximation ({_p(f.pvalue)}) and the "
-                   f"exact permutation p-value ({_p(f.exact_pvalue, 'exact p')}) fall on different "
-                   f"sides of {LEVEL:g}; with {_n(f.n, 'block')} the exact value is the one to "
-                   f"report.")
+        out.append(_say("chi2-exact-disagree", metric,
+                        f"For {metric} the chi-square approximation ({_p(f.pvalue)}) and the "
+                        f"exact permutation p-value ({_p(f.exact_pvalue, 'exact p')}) fall on "
+                        f"different sides of {LEVEL:g}; with {_n(f.n, 'block')} the exact "
+                        f"value is the one to report."))
     same_ranks, tied = _degenerate_pairs(res, metric)
     ph = m.posthoc
     if ph is not None and len(ph.table):
@@ -322,14 +413,16 @@ def metric_statements(res: StudyAnalysis, metric: str) -> list[str]:
         # degenerate when every block ranks alike (they sit at their smallest p instead)
         same_ranks = same_ranks and method == "conover"
         if same_ranks:
-            out.append(f"The pairwise Durbin-Conover p-values for {metric} are degenerate: all "
-                       f"{f.n} participants rank the conditions identically (Kendall's W = "
-                       f"{fmt(f.kendall_w)}), the rank variance in the test's denominator is "
-                       f"zero and the statistic is infinite. They reflect no spread in the "
-                       f"ranks, not strong evidence.")
+            out.append(_say("conover-degenerate", metric,
+                            f"The pairwise Durbin-Conover p-values for {metric} are "
+                            f"degenerate: all {f.n} participants rank the conditions "
+                            f"identically (Kendall's W = {fmt(f.kendall_w)}), the rank variance "
+                            f"in the test's denominator is zero and the statistic is infinite. "
+                            f"They reflect no spread in the ranks, not strong evidence."))
         for a, b in tied:
-            out.append(f"{a} and {b} have equal {metric} in every block: their pairwise "
-                       f"comparison is degenerate and carries no information.")
+            out.append(_say("pair-tied", metric,
+                            f"{a} and {b} have equal {metric} in every block: their pairwise "
+                            f"comparison is degenerate and carries no information."))
         out += _pairwise(res, metric, sig, p, pname, tied, same_ranks)
     out += _effects_sentence(res, metric)
     out += _parametric_sentence(res, metric)
@@ -344,10 +437,11 @@ def _exact_floor(res: StudyAnalysis, metric: str) -> list[str]:
     floor = math.factorial(f.k) ** (1 - f.n)
     if floor < 1e-3:
         return []
-    return [f"With {_n(f.n, 'block')} and {f.k} conditions the smallest exact p-value Friedman's "
-            f"test can give is ({f.k}!)^(1-{f.n}) = {floor:.4g} (every participant ranking "
-            f"the conditions alike); the chi-square p-value is an approximation at this "
-            f"size."]
+    return [_say("friedman-floor", metric,
+                 f"With {_n(f.n, 'block')} and {f.k} conditions the smallest exact p-value "
+                 f"Friedman's test can give is ({f.k}!)^(1-{f.n}) = {floor:.4g} (every "
+                 f"participant ranking the conditions alike); the chi-square p-value is an "
+                 f"approximation at this size.")]
 
 
 def _normality(res: StudyAnalysis, metric: str) -> list[str]:
@@ -358,40 +452,45 @@ def _normality(res: StudyAnalysis, metric: str) -> list[str]:
     out = []
     bad = [r for r in rows if r["pvalue"] < level]
     if bad:
-        out.append(f"Shapiro-Wilk rejects normality of {metric} for "
-                   + _join([f"{r['condition']} ({_p(r['pvalue'])})" for r in bad])
-                   + "; these are the raw values of a condition, which also carry the "
-                     "differences between participants.")
+        out.append(_say("normality-rejected", metric,
+                        f"Shapiro-Wilk rejects normality of {metric} for "
+                        + _join([f"{r['condition']} ({_p(r['pvalue'])})" for r in bad])
+                        + "; these are the raw values of a condition, which also carry the "
+                          "differences between participants."))
     elif rows:
-        out.append(f"Shapiro-Wilk does not reject normality of {metric} in any condition "
-                   f"(smallest {_p(min(r['pvalue'] for r in rows))}); with "
-                   f"{min(int(r['n']) for r in rows)} values per condition that is weak "
-                   f"evidence of normality.")
+        out.append(_say("normality-not-rejected", metric,
+                        f"Shapiro-Wilk does not reject normality of {metric} in any condition "
+                        f"(smallest {_p(min(r['pvalue'] for r in rows))}); with "
+                        f"{min(int(r['n']) for r in rows)} values per condition that is weak "
+                        f"evidence of normality."))
     chk = res[metric].parametric_checks
     if chk is not None and len(chk):
         fail = [r for r in chk.to_dict(orient="records") if r["normal"] is not True]
         if fail:
-            out.append("The parametric alternative is not reported for "
-                       f"{metric}: " + _join([
-                           f"{r['check']} ({_p(r['pvalue'])})" if r["normal"] is False
-                           else f"{r['check']} (not computable)" for r in fail])
-                       + (" fail" if len(fail) > 1 else " fails")
-                       + " Shapiro-Wilk's check of what the repeated-measures ANOVA and the "
-                         "paired t tests assume normal; read the rank tests.")
+            out.append(_say("parametric-not-reported", metric,
+                            "The parametric alternative is not reported for "
+                            f"{metric}: " + _join([
+                                f"{r['check']} ({_p(r['pvalue'])})" if r["normal"] is False
+                                else f"{r['check']} (not computable)" for r in fail])
+                            + (" fail" if len(fail) > 1 else " fails")
+                            + " Shapiro-Wilk's check of what the repeated-measures ANOVA and the "
+                              "paired t tests assume normal; read the rank tests."))
         else:
             n = int(chk["n"].iloc[1]) if len(chk) > 1 else int(chk["n"].iloc[0])
-            out.append(f"Shapiro-Wilk does not reject normality of the rm-ANOVA residuals or "
-                       f"of any pair's differences of {metric} (smallest "
-                       f"{_p(float(chk['pvalue'].min()))}; {n} differences per pair, weak "
-                       f"evidence at this size): the parametric alternative is reported "
-                       f"beside the rank tests.")
+            out.append(_say("parametric-reported", metric,
+                            f"Shapiro-Wilk does not reject normality of the rm-ANOVA residuals or "
+                            f"of any pair's differences of {metric} (smallest "
+                            f"{_p(float(chk['pvalue'].min()))}; {n} differences per pair, weak "
+                            f"evidence at this size): the parametric alternative is reported "
+                            f"beside the rank tests."))
     outl = [(r["condition"], r["outliers"]) for r in t.to_dict(orient="records")
             if len(r["outliers"])]
     if outl:
         rule = res[metric].normality.outlier_rule
-        out.append(f"Outliers of {metric} ({rule} fences): "
-                   + "; ".join(f"{c}: {', '.join(fmt(v) for v in vals)}" for c, vals in outl)
-                   + ".")
+        out.append(_say("outliers", metric,
+                        f"Outliers of {metric} ({rule} fences): "
+                        + "; ".join(f"{c}: {', '.join(fmt(v) for v in vals)}" for c, vals in outl)
+                        + "."))
     return out
 
 
@@ -409,20 +508,23 @@ def sensitivity_statements(sens: pd.DataFrame | None) -> list[str]:
             f"{name} from {_p(lo, '').strip()} to {_p(hi, '').strip()}")
     if sig.all() or (~sig).all():
         verdict = "below" if sig.all() else "not below"
-        out.append(f"The score's Friedman result is the same for every alpha tried ({alphas} "
-                   f"s per collision): {verdict} {LEVEL:g}, {span}.")
+        out.append(_say("alpha-same", "score",
+                        f"The score's Friedman result is the same for every alpha tried ({alphas} "
+                        f"s per collision): {verdict} {LEVEL:g}, {span}."))
     else:
         yes = ", ".join(fmt(a) for a in sens.loc[sig, "alpha"])
         no = ", ".join(fmt(a) for a in sens.loc[~sig, "alpha"])
-        out.append(f"The score's Friedman result depends on alpha: below {LEVEL:g} for alpha "
-                   f"= {yes}, not for alpha = {no} (s per collision).")
+        out.append(_say("alpha-depends", "score",
+                        f"The score's Friedman result depends on alpha: below {LEVEL:g} for alpha "
+                        f"= {yes}, not for alpha = {no} (s per collision)."))
     mean_cols = [c for c in sens.columns if c.startswith("mean_")]
     if mean_cols:
         best = sens[mean_cols].idxmin(axis=1).str.removeprefix("mean_")
         if bool((best != best.iloc[0]).any()):
-            out.append("The condition with the lowest mean score changes with alpha: "
-                       + "; ".join(f"alpha = {fmt(a)}: {b}" for a, b in
-                                   zip(sens["alpha"], best, strict=True)) + ".")
+            out.append(_say("alpha-best-changes", "score",
+                            "The condition with the lowest mean score changes with alpha: "
+                            + "; ".join(f"alpha = {fmt(a)}: {b}" for a, b in
+                                        zip(sens["alpha"], best, strict=True)) + "."))
     return out
 
 
@@ -439,7 +541,8 @@ def order_statements(res: StudyAnalysis) -> list[str]:
     o = getattr(res, "order", None)
     if o is None:
         return []
-    out = [f"Presentation order: {n}" for n in o.notes if "not used" in n or "no participant"
+    out = [_say("order-note", None,
+                f"Presentation order: {n}") for n in o.notes if "not used" in n or "no participant"
            in n]
     if not o.sequences:
         return out
@@ -453,14 +556,17 @@ def order_statements(res: StudyAnalysis) -> list[str]:
     counts = o.counts.set_index("condition")
     if o.design == "confounded":
         seq = next(iter(used))
-        out.append(f"Condition and presentation order are confounded ({src}): all {n} "
-                   f"participants drove {', '.join(seq)} in that order, so a learning or "
-                   f"fatigue effect cannot be told apart from a condition effect.")
+        out.append(_say("order-confounded", None,
+                        f"Condition and presentation order are confounded ({src}): all {n} "
+                        f"participants drove {', '.join(seq)} in that order, so a learning or "
+                        f"fatigue effect cannot be told apart from a condition effect."))
     elif o.design == "complete":
         m = next(iter(used.values()))
-        out.append(f"The presentation order was completely counterbalanced ({src}): each of "
-                   f"the {k}! = {math.factorial(k)} orders was driven by {_n(m, 'participant')}"
-                   f", so an effect of position does not favour any condition.")
+        out.append(_say("order-complete", None,
+                        f"The presentation order was completely counterbalanced ({src}): each of "
+                        f"the {k}! = {math.factorial(k)} orders was driven by "
+                        f"{_n(m, 'participant')}, so an effect of position does not favour "
+                        f"any condition."))
     else:
         per = []
         for c in res.conditions:
@@ -468,13 +574,15 @@ def order_statements(res: StudyAnalysis) -> list[str]:
             per.append(f"{c} " + "/".join(str(int(v)) for v in row))
         pos = "/".join(_ordinal(i) for i in range(k))
         if o.design == "balanced":
-            out.append(f"The presentation order was balanced ({src}): each condition was "
-                       f"driven {pos} equally often ({'; '.join(per)}), though only "
-                       f"{len(used)} of the {math.factorial(k)} orders were used.")
+            out.append(_say("order-balanced", None,
+                            f"The presentation order was balanced ({src}): each condition was "
+                            f"driven {pos} equally often ({'; '.join(per)}), though only "
+                            f"{len(used)} of the {math.factorial(k)} orders were used."))
         else:
-            out.append(f"The presentation order was not counterbalanced ({src}): times each "
-                       f"condition was driven {pos}: {'; '.join(per)}; condition and position "
-                       f"are partly confounded.")
+            out.append(_say("order-partial", None,
+                            f"The presentation order was not counterbalanced ({src}): times each "
+                            f"condition was driven {pos}: {'; '.join(per)}; condition and position "
+                            f"are partly confounded."))
     from .apa import friedman_apa
 
     for metric, f in o.friedman.items():
@@ -487,16 +595,18 @@ def order_statements(res: StudyAnalysis) -> list[str]:
                           for i, v in enumerate(means))
         noun = _NOUNS.get(metric, metric)
         if sig:
-            out.append(f"The {noun} differs by position ({_ordinal(0)} to "
-                       f"{_ordinal(k - 1)} drive; Friedman's test of position: "
-                       f"{friedman_apa(f, exact=True)}; means {mtext}): a learning or fatigue "
-                       f"effect."
-                       + (" With this confounded order it is the condition effect itself."
-                          if o.design == "confounded" else ""))
+            out.append(_say("position-effect", metric,
+                            f"The {noun} differs by position ({_ordinal(0)} to "
+                            f"{_ordinal(k - 1)} drive; Friedman's test of position: "
+                            f"{friedman_apa(f, exact=True)}; means {mtext}): a learning or fatigue "
+                            f"effect."
+                            + (" With this confounded order it is the condition effect itself."
+                               if o.design == "confounded" else "")))
         else:
-            out.append(f"No evidence at the {LEVEL:g} level that the {noun} depends on the "
-                       f"position of the drive (Friedman's test of position: "
-                       f"{friedman_apa(f, exact=True)}; means {mtext}).")
+            out.append(_say("position-no-effect", metric,
+                            f"No evidence at the {LEVEL:g} level that the {noun} depends on the "
+                            f"position of the drive (Friedman's test of position: "
+                            f"{friedman_apa(f, exact=True)}; means {mtext})."))
     return out
 
 
@@ -505,10 +615,11 @@ def study_statements(res: StudyAnalysis, sens: pd.DataFrame | None = None) -> li
     out = []
     if res.dropped_participants:
         d = res.dropped_participants
-        out.append(f"{_n(len(d), 'participant')} ({', '.join(map(str, d))}) "
-                   f"{'lacks' if len(d) == 1 else 'lack'} a condition and "
-                   f"{'was' if len(d) == 1 else 'were'} left out listwise; the tests use the "
-                   f"{_n(len(res.participants), 'complete block')}.")
+        out.append(_say("dropped-listwise", None,
+                        f"{_n(len(d), 'participant')} ({', '.join(map(str, d))}) "
+                        f"{'lacks' if len(d) == 1 else 'lack'} a condition and "
+                        f"{'was' if len(d) == 1 else 'were'} left out listwise; the tests use the "
+                        f"{_n(len(res.participants), 'complete block')}."))
     first = "score" if "score" in res.metrics else next(iter(res.metrics))
     for metric in res.metrics:
         out += metric_statements(res, metric)
