@@ -136,3 +136,16 @@ def test_sizes_under_h0_scatter_around_their_enumerated_values():
     got = res.rows.set_index("test")["rejections"]
     for test, q in (("chi2", size_chi2), ("exact", size_exact)):
         assert abs(got[test] - studies * q) <= 4.5 * math.sqrt(studies * q * (1 - q)), test
+
+
+def test_a_p_value_equal_to_the_level_rejects():
+    # "a study rejects when p <= level": identical blocks make every study the same study
+    # with exact p = 6/6^5 = 1/1296; at that level it rejects, just below it does not
+    time = np.tile([120.0, 131.0, 127.5], (6, 1))
+    coll = np.tile([2, 0, 1], (6, 1))
+    p = friedman_exact_p(time[:5])
+    assert p == pytest.approx(1 / 1296, rel=1e-12)
+    for level, expect in ((p, 20), (p * 0.999, 0)):
+        res = am.power(_trials(time, coll), participants=[5], studies=20, seed=1,
+                       metrics="time", tests="exact", level=level)
+        assert int(res.rows["rejections"].iloc[0]) == expect, level

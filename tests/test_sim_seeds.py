@@ -97,3 +97,21 @@ def test_each_trial_stream_follows_the_conditions_position_not_its_name(tiny):
         assert _same(ta[(p, "A")], tb[(p, "B")])          # both the first condition
         assert _same(ta[(p, "B")], tb[(p, "A")])
         assert not _same(ta[(p, "A")], ta[(p, "B")])      # streams (i, 1) and (i, 2) differ
+
+
+def test_a_trial_stream_does_not_depend_on_when_the_condition_is_driven(tiny):
+    # the stream of condition c is (i, 1 + c) whether c is driven first or later: without
+    # a practice effect, a participant's A trial is the same in a study of A alone (where A
+    # is always driven first) and in a study of A and B, for the participants who drove B
+    # first there
+    pool = replace(load_pool("experienced"), practice=0.0)
+    alone = am.simulate_study(3, seed=5, circuit=tiny, pool=pool,
+                              controllers={"A": am.NA()}, conditions=["A"])
+    both = am.simulate_study(3, seed=5, circuit=tiny, pool=pool,
+                             controllers={"A": am.NA(), "B": am.NA()}, conditions=["A", "B"])
+    later = [r["participant"] for r in both.pool.to_dict(orient="records")
+             if r["order"].split()[0] == "B"]
+    assert later, "no participant drove A second: choose another seed"
+    ta, tb = _trajectories(alone), _trajectories(both)
+    for p in alone.pool["participant"]:
+        assert _same(ta[(p, "A")], tb[(p, "A")]), p

@@ -81,6 +81,10 @@ DATA = {
     "null7": _frame(NULL),
     # a clear effect on 5 participants: Conover below .05, no exact paired test can be
     "small5": _frame(STRONG[:4] + [STRONG[7]]),
+    # 7 participants, NA = RB for two: one pair with 5 non-zero differences (its exact
+    # tests cannot reach .05), two pairs with 7 (they can)
+    "mixed7": _frame([[2, 2, 0], [3, 3, 1], [4, 2, 0], [5, 3, 1], [4, 1, 0], [3, 2, 1],
+                      [4, 3, 0]]),
     # every participant ranks NA > RB > ASC (W = 1), 4 participants
     "perfect4": _frame([[4, 2, 0], [5, 3, 1], [6, 2, 0], [4, 1, 0]]),
     # rank sums 9, 10, 17 on 6 blocks: chi-square p .042, exact p .052; unusable order
@@ -415,7 +419,7 @@ TABLE = {
     "pairs-significant": ("strong8", "null7", METHODS, ALL_METRICS),
     "pairs-none": ("null7", "strong8", METHODS, ALL_METRICS),
     "conover-floor": ("small5", "strong8", ("conover",), ALL_METRICS),
-    "exact-floor": ("small5", "strong8", ("wilcoxon-exact", "sign-flip"), ALL_METRICS),
+    "exact-floor": ("small5", "mixed7", ("wilcoxon-exact", "sign-flip"), ALL_METRICS),
     "effects": ("strong8", "alltied6", METHODS, ALL_METRICS),
     "parametric": ("param8", "strong8", METHODS, ALL_METRICS),
     "friedman-floor": ("perfect4", "strong8", METHODS, SCORE),
