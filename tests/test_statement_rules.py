@@ -458,17 +458,23 @@ def _is_say(node) -> bool:
 
 
 def test_every_sentence_comes_from_a_registered_rule():
-    # parse the module: every sentence put into a list of sentences (out.append(...),
-    # out = [...], out += [...], return [...]) is a _say(rule, ...) call with a registered
-    # rule, and every registered rule is said somewhere
+    # parse the module: every sentence put into a list of sentences (out.append / insert /
+    # extend, out = [...], out += [...], return [...]) is a _say(rule, ...) call with a
+    # registered rule, and every registered rule is said somewhere
     tree = ast.parse(inspect.getsource(statements))
     said, loose = [], []
     for node in ast.walk(tree):
         items = []
         if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
-                and node.func.attr == "append" and isinstance(node.func.value, ast.Name)
-                and node.func.value.id == "out"):
-            items = node.args
+                and isinstance(node.func.value, ast.Name) and node.func.value.id == "out"):
+            if node.func.attr == "append":
+                items = node.args
+            elif node.func.attr == "insert":
+                items = node.args[1:]
+            elif node.func.attr == "extend":
+                arg = node.args[0]
+                items = arg.elts if isinstance(arg, ast.List | ast.Tuple) else [arg.elt] \
+                    if isinstance(arg, ast.ListComp | ast.GeneratorExp) else []
         elif isinstance(node, ast.Return) and isinstance(node.value, ast.List):
             items = node.value.elts
         elif (isinstance(node, ast.Assign | ast.AugAssign | ast.AnnAssign)
