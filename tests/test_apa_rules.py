@@ -186,7 +186,7 @@ def test_every_public_function_has_rows():
     assert funcs == covered, (funcs - covered, covered - funcs)
 
 
-@pytest.mark.parametrize("key", sorted(ROWS))
+@pytest.mark.parametrize("key", sorted(ROWS), ids=lambda k: f"{k[0]}: {k[1]}")
 def test_clause_shows_where_it_must_and_not_elsewhere(key):
     present, text, absent, other = ROWS[key]
     assert present() == text
@@ -194,7 +194,7 @@ def test_clause_shows_where_it_must_and_not_elsewhere(key):
     assert text != other
 
 
-@pytest.mark.parametrize("key", sorted(AGGREGATE_ROWS))
+@pytest.mark.parametrize("key", sorted(AGGREGATE_ROWS), ids=lambda k: f"{k[0]}: {k[1]}")
 def test_aggregate_parts_follow_the_results(key, studies):
     present, absent = AGGREGATE_ROWS[key]
     assert present(studies)
