@@ -2,7 +2,9 @@
 package on the same resampled studies.
 
 Kept to ``power``'s public contract (its arguments and ``rows``: ``n, metric, test, pair,
-studies, rejections``) and its documented random stream (chunk ``c`` of size ``n`` draws from
+studies, rejections``), run as plain Monte Carlo (``method="monte-carlo"``, equal-weight
+resampling ``source_uncertainty="none"``, no adaptive rounds ``max_studies=studies``), and its
+documented random stream (chunk ``c`` of size ``n`` draws from
 ``SeedSequence(seed, spawn_key=(n, c, null))``: ``integers(0, B, (m, n))`` picks the blocks,
 under H0 ``argsort(random((m, n, k)))`` permutes each block's labels). The references:
 ``scipy.stats.friedmanchisquare``, SciPy's F distribution for Iman-Davenport,
@@ -26,6 +28,8 @@ from scipy import stats
 import assistme_study as am
 
 CONDS = ("NA", "RB", "ASC")
+#: plain Monte Carlo with equal weights: the documented stream, rejection counts in every row
+MONTE_CARLO = {"method": "monte-carlo", "source_uncertainty": "none"}
 
 
 def _trials(time, coll):
@@ -86,7 +90,8 @@ def test_rejections_equal_outside_tests_on_the_same_resampled_studies(null,
     time, coll = _source()
     n, studies, chunk, seed, level = 4, 32, 15, 3, 0.1   # chunks of 15, 15 and 2 studies
     res = am.power(_trials(time, coll), participants=[n], studies=studies, chunk_size=chunk,
-                   seed=seed, level=level, null=null, p_adjust="holm", alpha=5)
+                   seed=seed, level=level, null=null, p_adjust="holm", alpha=5,
+                   max_studies=studies, **MONTE_CARLO)
     expect = _reference_counts(time, coll, n=n, studies=studies, chunk=chunk, seed=seed,
                                null=null, level=level, alpha=5, p_adjust="holm")
     got = {(r.metric, r.test, r.pair): int(r.rejections) for r in res.rows.itertuples()}
@@ -103,7 +108,8 @@ def test_identical_blocks_give_every_study_the_same_decision():
     coll = np.tile([2, 0, 1], (6, 1))
     n, studies = 5, 40
     res = am.power(_trials(time, coll), participants=[n], studies=studies, seed=1,
-                   metrics="time", tests="chi2,exact", level=0.05)
+                   metrics="time", tests="chi2,exact", level=0.05, max_studies=studies,
+                   **MONTE_CARLO)
     x = time[:n]
     expect = {"chi2": stats.friedmanchisquare(*x.T).pvalue <= 0.05,
               "exact": friedman_exact_p(x) <= 0.05}
@@ -130,7 +136,7 @@ def test_sizes_under_h0_scatter_around_their_enumerated_values():
     time, coll = _source(b=30, seed=5)
     studies, level = 1500, 0.05
     res = am.power(_trials(time, coll), participants=[4], studies=studies, null=True,
-                   metrics="time", tests="chi2,exact", seed=11, level=level)
+                   metrics="time", tests="chi2,exact", seed=11, level=level, **MONTE_CARLO)
     size_chi2, size_exact = _null_size(4, level)
     assert size_exact <= level < size_chi2                 # exact keeps its level at n = 4
     got = res.rows.set_index("test")["rejections"]
@@ -147,5 +153,6 @@ def test_a_p_value_equal_to_the_level_rejects():
     assert p == pytest.approx(1 / 1296, rel=1e-12)
     for level, expect in ((p, 20), (p * 0.999, 0)):
         res = am.power(_trials(time, coll), participants=[5], studies=20, seed=1,
-                       metrics="time", tests="exact", level=level)
+                       metrics="time", tests="exact", level=level, max_studies=20,
+                       **MONTE_CARLO)
         assert int(res.rows["rejections"].iloc[0]) == expect, level
