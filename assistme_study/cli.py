@@ -338,8 +338,9 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
 @cli.command()
 @click.option("--driver", type=click.Choice(["expert", "naughty", "blind"]),
               default="naughty", show_default=True)
-@click.option("--threshold", type=float, default=7.0, show_default=True,
-              help="Threshold tau (s) on the driver's no-penalty map.")
+@click.option("--threshold", type=float, default=None,
+              help="Threshold tau (s) on the driver's no-penalty map (default: toolkit: A "
+                   "where a chair at top speed must start braking; paper: 7).")
 @click.option("--beta", type=float, default=10.0, show_default=True,
               help="Penalty factor of the penalty map (safety areas).")
 @click.option("--delta", type=float, default=None,
@@ -352,8 +353,24 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
 @click.option("--foot", type=click.Choice(["quadratic", "linear", "braking", "none"]),
               default=None, help="Cap of the map boundary near the obstacle "
                                  "(default: the evidence-based default, quadratic).")
-@click.option("--refine", type=int, default=1, show_default=True,
-              help="Build the ASC from maps solved on a grid refined r times.")
+@click.option("--refine", type=int, default=None,
+              help="Build the ASC from maps solved on a grid refined r times (default: "
+                   "toolkit 8, the converged maps, cached; paper 1).")
+@click.option("--variant", type=click.Choice(["toolkit", "paper"]), default="toolkit",
+              show_default=True, help="toolkit: certified boundary and law; paper: the "
+                                      "paper's construction (tau 7, quadratic foot).")
+@click.option("--certify", "certify_", is_flag=True,
+              help="Compute the certificate (worst case over every demand, margins, price), "
+                   "print it and write certificate.json.")
+@click.option("--profile", type=click.Choice(["paper", "deployed"]), default="paper",
+              show_default=True, help="Drive profile: the paper's 0.536 m/s or the authors' "
+                                      "deployed 0.715 m/s.")
+@click.option("--rate", "rate", type=click.FloatRange(min=0, min_open=True), default=10.0,
+              show_default=True, help="Control rate (Hz) the boundary is certified for.")
+@click.option("--latency", "latency", type=click.FloatRange(min=0), default=0.1,
+              show_default=True, help="Command latency (s) the boundary is certified for.")
+@click.option("--contact-limit", "contact_limit", type=click.FloatRange(min=0, min_open=True),
+              default=0.02, show_default=True, help="Contact-speed limit (m/s).")
 @click.option("--speed-tol", "speed_tol", type=float, default=None,
               help="Tolerance (m/s) of 'speed above the boundary'; default: the default "
                    "speed sensor's (half a count step + 2 noise sd).")
@@ -363,10 +380,10 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of --evaluate.")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
-def controller(driver, threshold, beta, delta, gate, fallback, foot, refine, speed_tol,
-               evaluate, seed, out) -> None:
+def controller(driver, threshold, beta, delta, gate, fallback, foot, refine, variant, certify_,
+               profile, rate, latency, contact_limit, speed_tol, evaluate, seed, out) -> None:
     """ASC boundary lookup table (CSV), C header and controller JSON for an embedded node."""
-    from .control import LimiterParams, SpeedSensor, write_controller
+    from .control import ControlTiming, LimiterParams, SpeedSensor, write_controller
 
     tol = SpeedSensor().tolerance if speed_tol is None else speed_tol
     params = LimiterParams(gate=gate, fallback=fallback, speed_tol=tol)
@@ -374,12 +391,20 @@ def controller(driver, threshold, beta, delta, gate, fallback, foot, refine, spe
 
     if evaluate < 0:
         raise ParameterError(f"--evaluate must be >= 0 episodes, got {evaluate}")
+    if refine is not None and refine < 1:
+        raise ParameterError(f"--refine must be an integer >= 1, got {refine}")
+    timing = ControlTiming(rate_hz=rate, latency_s=latency)
     written = write_controller(out, driver=driver, threshold=threshold, beta=beta,
                                delta=delta, params=params, foot=foot, refine=refine,
-                               evaluate=evaluate, seed=seed)
+                               evaluate=evaluate, seed=seed, variant=variant,
+                               profile=profile, timing=timing, contact_limit=contact_limit,
+                               certify=certify_)
     for note in written["notes"]:
         click.echo(f"note: {note}", err=True)
-    for key in ("csv", "header", "json", "evaluation_csv"):
+    if "certified" in written:
+        for line in written["certified"].lines():
+            click.echo(line)
+    for key in ("csv", "header", "json", "certificate", "evaluation_csv"):
         if key in written:
             click.echo(f"wrote {written[key]}")
     if "evaluation" in written:

@@ -1,8 +1,20 @@
 """Shared fixtures."""
 
 import gc
+import os
 
 import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _map_cache(tmp_path_factory):
+    """Converged maps are cached in a folder of this test session (shared by the xdist
+    workers, written atomically), never in the user's cache folder; child processes inherit
+    it through the environment."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent
+    os.environ["ASSISTME_STUDY_CACHE"] = str(root / "assistme-cache")
 
 
 @pytest.fixture

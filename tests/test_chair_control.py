@@ -162,7 +162,7 @@ def test_quantised_speed_without_tolerance_hides_the_resting_chair():
 def test_exact_law_loop_with_quantised_speed_needs_the_tolerance(naughty_maps):
     # closed loop at the model step, speed rounded to 1 mm/s: without a tolerance the chair
     # that rests a few cm short of the wall gets the full demand and hits
-    b = asc_boundary(naughty_maps, foot="linear")
+    b = asc_boundary(naughty_maps, variant="paper", foot="linear")
     ctrls = {"plain": ASC(b, LimiterParams(blend=0.0)),
              "tol": ASC(b, LimiterParams(blend=0.0, speed_tol=0.0005))}
     df = evaluate_on_chair(ctrls, ["naughty"], timing=ControlTiming(2.0, 0.0),
@@ -189,9 +189,9 @@ def test_speed_tol_round_trips_through_json(tmp_path):
 
 
 def test_quadratic_foot_is_placed_by_tau_and_stays_under_the_map_edge(naughty_maps):
-    lo, hi = asc_boundary(naughty_maps).threshold_range
+    lo, hi = asc_boundary(naughty_maps, variant="paper").threshold_range
     taus = np.linspace(lo, hi, 4)
-    bs = [asc_boundary(naughty_maps, threshold=t, foot="quadratic") for t in taus]
+    bs = [asc_boundary(naughty_maps, variant="paper", threshold=t, foot="quadratic") for t in taus]
     depths = [b.delta_s for b in bs]
     assert all(np.diff(depths) > 0)  # a larger tau starts assistance earlier
     s = np.linspace(0.0, 3.0, 600)
@@ -207,7 +207,7 @@ def test_quadratic_foot_is_placed_by_tau_and_stays_under_the_map_edge(naughty_ma
 
 
 def test_linear_foot_is_the_minimum_of_edge_and_critical_line(naughty_maps):
-    b = asc_boundary(naughty_maps, foot="linear")
+    b = asc_boundary(naughty_maps, variant="paper", foot="linear")
     p = naughty_maps.plant
     kappa = (1 - p.sigma1) ** 2 / (4 * p.sigma2 * p.dt)
     s = np.linspace(0.0, b.delta_s, 400)
@@ -217,7 +217,7 @@ def test_linear_foot_is_the_minimum_of_edge_and_critical_line(naughty_maps):
 
 def test_braking_foot_is_the_zero_command_stopping_line(naughty_maps):
     p = naughty_maps.plant
-    b = asc_boundary(naughty_maps, foot="braking")
+    b = asc_boundary(naughty_maps, variant="paper", foot="braking")
     # independent: distance of the sampled loop under a zero command from speed v
     v0 = 0.2
     dist = sum(v0 * p.sigma1**k * p.dt for k in range(400))
@@ -225,18 +225,18 @@ def test_braking_foot_is_the_zero_command_stopping_line(naughty_maps):
 
 
 def test_threshold_range_is_where_tau_places_a(naughty_maps):
-    lo, hi = asc_boundary(naughty_maps).threshold_range
-    inside = asc_boundary(naughty_maps, threshold=0.5 * (lo + hi))
+    lo, hi = asc_boundary(naughty_maps, variant="paper").threshold_range
+    inside = asc_boundary(naughty_maps, variant="paper", threshold=0.5 * (lo + hi))
     assert inside.x_A == inside.x_A_level < inside.x_F
-    below = asc_boundary(naughty_maps, threshold=lo - 0.5)
+    below = asc_boundary(naughty_maps, variant="paper", threshold=lo - 0.5)
     assert below.x_A == below.x_F and below.notes
-    above = asc_boundary(naughty_maps, threshold=hi + 0.5)
+    above = asc_boundary(naughty_maps, variant="paper", threshold=hi + 0.5)
     assert above.x_A == naughty_maps.x[0]
 
 
 def test_unknown_foot_is_an_error(naughty_maps):
     with pytest.raises(ParameterError, match="foot"):
-        asc_boundary(naughty_maps, foot="cubic")
+        asc_boundary(naughty_maps, variant="paper", foot="cubic")
 
 
 # ---------------------------------------------------------------- the default rule
@@ -356,7 +356,7 @@ def test_sigma_rederivation_is_not_an_exact_discretisation():
 @settings(max_examples=300, deadline=None)
 @given(s=st.floats(-0.1, 1.2))
 def test_property_scalar_boundary_speed_equals_the_array_path(s):
-    b = asc_boundary(_toy_pair(), threshold=6.0)
+    b = asc_boundary(_toy_pair(), variant="paper", threshold=6.0)
     for bnd in (b, b.table, PowerBoundary(0.85, 2.0, V_TOP)):
         assert bnd.speed_scalar(s) == pytest.approx(float(bnd.speed(s)), rel=1e-12, abs=1e-15)
 
@@ -365,8 +365,8 @@ def test_grid_convergence_rows_are_the_boundaries_of_refined_maps(naughty_maps):
     from assistme_study.control import grid_convergence
 
     df = grid_convergence("naughty", (1, 2)).set_index("refine")
-    b1 = asc_boundary(naughty_maps)
-    b2 = asc_boundary(MapPair.from_solver("naughty", refine=2))
+    b1 = asc_boundary(naughty_maps, variant="paper")
+    b2 = asc_boundary(MapPair.from_solver("naughty", refine=2), variant="paper")
     assert (df.loc[1, "x_F_m"], df.loc[1, "x_A_m"]) == (b1.x_F, b1.x_A)
     assert (df.loc[2, "x_F_m"], df.loc[2, "x_A_m"]) == (b2.x_F, b2.x_A)
     assert df.loc[2, "n_x"] == 2 * df.loc[1, "n_x"] - 1  # dx halves on the same track
@@ -375,7 +375,7 @@ def test_grid_convergence_rows_are_the_boundaries_of_refined_maps(naughty_maps):
 def test_controller_refine_builds_from_refined_maps(tmp_path):
     r = _cli("controller", "--refine", "2", "--threshold", "6", "--out", str(tmp_path / "c"))
     assert r.returncode == 0, r.stderr
-    b2 = asc_boundary(MapPair.from_solver("naughty", refine=2), threshold=6.0)
+    b2 = asc_boundary(MapPair.from_solver("naughty", refine=2), variant="paper", threshold=6.0)
     assert f"x_A = {b2.x_A:.4g}" in r.stdout
 
 

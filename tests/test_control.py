@@ -146,20 +146,21 @@ def _check_monotone_to_zero(b):
 
 
 def test_asc_boundary_monotone_on_toy(toy):
-    _check_monotone_to_zero(asc_boundary(toy, threshold=2.0))
+    _check_monotone_to_zero(asc_boundary(toy, variant="paper", threshold=2.0))
 
 
 def test_asc_boundary_stays_in_feasibility_region(toy):
-    b = asc_boundary(toy, threshold=2.0)
+    b = asc_boundary(toy, variant="paper", threshold=2.0)
     assert np.all(b.speed_at_x(toy.x) <= b.edge_v + 1e-12)
 
 
 def test_asc_boundary_larger_threshold_starts_earlier(toy):
-    assert asc_boundary(toy, threshold=3.0).x_A <= asc_boundary(toy, threshold=1.5).x_A
+    early = asc_boundary(toy, variant="paper", threshold=3.0)
+    assert early.x_A <= asc_boundary(toy, variant="paper", threshold=1.5).x_A
 
 
 def test_asc_boundary_threshold_below_map_falls_back_to_edge(toy):
-    b = asc_boundary(toy, threshold=0.01)
+    b = asc_boundary(toy, variant="paper", threshold=0.01)
     assert b.x_A == b.x_F
     assert any("misses" in n for n in b.notes)
 
@@ -167,11 +168,11 @@ def test_asc_boundary_threshold_below_map_falls_back_to_edge(toy):
 @pytest.mark.parametrize("tau", [0, -2, math.nan, "seven"])
 def test_asc_boundary_rejects_bad_threshold(toy, tau):
     with pytest.raises(ParameterError, match="threshold"):
-        asc_boundary(toy, threshold=tau)
+        asc_boundary(toy, variant="paper", threshold=tau)
 
 
 def test_naughty_boundary_monotone_and_ends_at_terminal(naughty_maps):
-    b = asc_boundary(naughty_maps, threshold=7.0)
+    b = asc_boundary(naughty_maps, variant="paper", threshold=7.0)
     _check_monotone_to_zero(b)
     assert b.x_C == pytest.approx(naughty_maps.x[-1])
     # independent: A is where the top speed row of J_nopen (feasible states) falls to tau
@@ -185,7 +186,7 @@ def test_naughty_boundary_monotone_and_ends_at_terminal(naughty_maps):
 
 
 def test_naughty_level_set_alone_stops_short_of_terminal(naughty_maps):
-    b = asc_boundary(naughty_maps, threshold=6.5)
+    b = asc_boundary(naughty_maps, variant="paper", threshold=6.5)
     lowest = b.level_x[0]  # crossing on the slowest positive speed row
     assert lowest < b.x_C - 0.2  # a brake wall ~0.23 m before the obstacle
 
@@ -457,7 +458,7 @@ def test_closed_loop_authors_limiter_cuts_hits_for_every_driver(plant):
 
 def test_closed_loop_map_asc_cuts_hits_for_every_driver(naughty_maps):
     # feasibility edge + threshold + the sampled-loop stopping cap (linear foot)
-    ctrls = {"NA": NA(), "ASC": ASC(asc_boundary(naughty_maps, foot="linear"))}
+    ctrls = {"NA": NA(), "ASC": ASC(asc_boundary(naughty_maps, variant="paper", foot="linear"))}
     df = closed_loop_frame(
         closed_loop(ctrls, plant=naughty_maps.plant, n_episodes=400, seed=0)
     )
@@ -470,7 +471,7 @@ def test_closed_loop_map_asc_cuts_hits_for_every_driver(naughty_maps):
 def test_closed_loop_without_stopping_cap_does_not_cut_forward_drivers_hits(naughty_maps):
     # measured fact, kept as a test: the paper's construction alone (feasibility edge and
     # threshold) is steeper than kappa_c next to C, so the 0.5 s loop overshoots into the wall
-    ctrls = {"NA": NA(), "ASC": ASC(asc_boundary(naughty_maps, stop_cap=False))}
+    ctrls = {"NA": NA(), "ASC": ASC(asc_boundary(naughty_maps, variant="paper", stop_cap=False))}
     df = closed_loop_frame(closed_loop(ctrls, ["expert", "naughty"],
                                        plant=naughty_maps.plant, n_episodes=200, seed=0))
     rates = df.pivot(index="driver", columns="controller", values="hit_rate")
@@ -480,7 +481,7 @@ def test_closed_loop_without_stopping_cap_does_not_cut_forward_drivers_hits(naug
 
 def test_stopping_cap_slope_is_the_critical_damping_of_the_sampled_loop(naughty_maps):
     p = naughty_maps.plant
-    b = asc_boundary(naughty_maps, foot="linear")
+    b = asc_boundary(naughty_maps, variant="paper", foot="linear")
     kappa = (1 - p.sigma1) ** 2 / (4 * p.sigma2 * p.dt)
     assert b.cap_slope == pytest.approx(kappa)
     assert b.cap_slope == pytest.approx(0.2392, abs=1e-4)
@@ -501,7 +502,7 @@ def test_closed_loop_rejects_bad_episode_count(plant):
 def test_plots_write_small_pngs(tmp_path, toy, small_figures):
     from assistme_study.control import plots
 
-    b = asc_boundary(toy, threshold=2.0)
+    b = asc_boundary(toy, variant="paper", threshold=2.0)
     paths = [
         plots.plot_safety_areas(b.areas, tmp_path / "a.png"),
         plots.plot_threshold_plane(b, tmp_path / "b.png"),
@@ -533,8 +534,8 @@ def test_fast_limiter_equals_the_general_law(toy, gate, fallback, blend, tol):
 
     params = LimiterParams(gate=gate, fallback=fallback, blend=blend, speed_tol=tol)
     rng = np.random.default_rng(7)
-    for b in (asc_boundary(toy, threshold=2.0), PowerBoundary(delta_s=0.85, exponent=2.0,
-                                                              v_top=0.536)):
+    for b in (asc_boundary(toy, variant="paper", threshold=2.0),
+              PowerBoundary(delta_s=0.85, exponent=2.0, v_top=0.536)):
         for _ in range(30):
             n = int(rng.integers(1, 40))
             s = rng.uniform(-0.2, 3.0, n)

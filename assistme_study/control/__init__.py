@@ -8,13 +8,25 @@ from .boundary import (
     DEFAULT_FOOT,
     DEFAULT_THRESHOLD,
     FEET,
+    VARIANTS,
     AscBoundary,
     BoundaryFit,
     PowerBoundary,
     TableBoundary,
     asc_boundary,
     fit_power_boundary,
+    map_boundary,
 )
+from .certified import (
+    DEFAULT_CONTACT_LIMIT,
+    PROFILES,
+    CertifiedBoundary,
+    ChairProfile,
+    SensorBounds,
+    certify_boundary,
+    chair_profile,
+)
+from .certify import Certificate, certify, price_of
 from .closedloop import (
     HIT_THRESHOLDS,
     ChairEpisodes,
@@ -27,6 +39,7 @@ from .closedloop import (
     simulate_chair_many,
     simulate_episodes,
 )
+from .converged import CONVERGED_REFINE, continuous_x_A, converged_maps, default_threshold
 from .controllers import (
     ASC,
     NA,
@@ -53,6 +66,22 @@ from .sensors import RANGE_MAX, RANGE_MIN, RangeHold, hold_last_valid, valid_ran
 from .twod import ASC2D, SensorLayout, distance_to_go, parabola_arc_length
 
 __all__ = [
+    "CONVERGED_REFINE",
+    "DEFAULT_CONTACT_LIMIT",
+    "PROFILES",
+    "VARIANTS",
+    "Certificate",
+    "CertifiedBoundary",
+    "ChairProfile",
+    "SensorBounds",
+    "certify",
+    "certify_boundary",
+    "chair_profile",
+    "continuous_x_A",
+    "converged_maps",
+    "default_threshold",
+    "map_boundary",
+    "price_of",
     "AUTHORS_V_MAX_DEPLOYED",
     "DEFAULT_FOOT",
     "FEET",

@@ -20,7 +20,7 @@ Three families:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -33,18 +33,21 @@ __all__ = [
     "AscBoundary",
     "BoundaryFit",
     "asc_boundary",
+    "map_boundary",
+    "VARIANTS",
     "fit_power_boundary",
     "DEFAULT_THRESHOLD",
     "DEFAULT_FOOT",
     "FEET",
 ]
 
-#: Default threshold tau (s) on the no-penalty map. On the naughty child's map it puts A at
-#: x_A ~ 2.15 m, i.e. an assist region ~0.78 m deep, close to the authors' deployed 0.85 m.
+#: Threshold tau (s) of the paper variant. On the naughty child's map of the paper's grid it
+#: puts A at x_A ~ 2.17 m (an assist region ~0.76 m deep, close to the authors' deployed
+#: 0.85 m); on refined grids the same tau puts A elsewhere (see :mod:`.converged`).
 DEFAULT_THRESHOLD = 7.0
-#: The caps ("feet") :func:`asc_boundary` offers near the obstacle.
+#: The caps ("feet") :func:`map_boundary` offers near the obstacle.
 FEET = ("braking", "linear", "quadratic", "none")
-#: The default foot (chosen on the closed-loop evidence; see the report's controller section).
+#: The foot of the paper variant (the toolkit variant uses "none" and the certificate).
 DEFAULT_FOOT = "quadratic"
 
 
@@ -272,20 +275,47 @@ class AscBoundary(_BoundaryMixin):
     notes: tuple[str, ...] = ()
     foot: str = "linear"
     threshold_range: tuple[float, float] = (math.nan, math.nan)
+    variant: str = "paper"
+    certified_boundary: object = None
+
+    @property
+    def certified(self) -> bool:
+        """True when the certified boundary (and law) is attached."""
+        return self.certified_boundary is not None
 
     @property
     def delta_s(self) -> float:  # type: ignore[override]
+        if self.certified_boundary is not None:
+            return self.certified_boundary.delta_s
         return self.table.delta_s
 
     @property
     def v_top(self) -> float:  # type: ignore[override]
+        if self.certified_boundary is not None:
+            return self.certified_boundary.v_top
         return self.table.v_top
 
     def _shape(self, s: np.ndarray) -> np.ndarray:
         return self.table._shape(s)
 
+    def speed(self, s):
+        """The boundary the controller keeps: the certified one when attached."""
+        if self.certified_boundary is not None:
+            return self.certified_boundary.speed(s)
+        return super().speed(s)
+
+    def limit(self, s):
+        if self.certified_boundary is not None:
+            return self.certified_boundary.limit(s)
+        return super().limit(s)
+
+    def __call__(self, s):
+        return self.speed(s)
+
     def speed_scalar(self, s: float) -> float:
         """:meth:`speed` for one finite float."""
+        if self.certified_boundary is not None:
+            return self.certified_boundary.speed_scalar(s)
         return self.table.speed_scalar(s)
 
     def speed_at_x(self, x):
@@ -293,6 +323,8 @@ class AscBoundary(_BoundaryMixin):
         return self.speed(self.x_C - np.asarray(x, dtype=float))
 
     def to_dict(self) -> dict:
+        if self.certified_boundary is not None:
+            return self.certified_boundary.to_dict()
         return self.table.to_dict()
 
 
@@ -313,7 +345,115 @@ def _row_crossing(x: np.ndarray, row: np.ndarray, tau: float) -> float:
     return float(x[k] + frac * (x[j] - x[k]))
 
 
+VARIANTS = ("toolkit", "paper")
+
+
 def asc_boundary(
+    maps: MapPair,
+    *,
+    threshold: float | None = None,
+    variant: str = "toolkit",
+    certify: bool | None = None,
+    delta: float | None = None,
+    areas: SafetyAreas | None = None,
+    stop_cap: bool = True,
+    foot: str | None = None,
+    latency_steps: int = 0,
+    profile=None,
+    timing=None,
+    speed_sensor="default",
+    range_sensor="default",
+    contact_limit: float | None = None,
+) -> AscBoundary:
+    r"""The ASC boundary of one driver's maps: certified (default) or the paper's construction.
+
+    Parameters
+    ----------
+    maps : MapPair
+        The driver's maps without and with penalty. The toolkit's default controller uses
+        grid-converged maps (:func:`~assistme_study.control.converged.converged_maps`).
+    threshold : float, optional
+        tau (s) on the no-penalty map. Default: ``variant="paper"``: 7 s
+        (:data:`DEFAULT_THRESHOLD`); ``"toolkit"``: the rule of
+        :func:`~assistme_study.control.converged.default_threshold` (A where a chair at top
+        speed must start braking).
+    variant : {"toolkit", "paper"}
+        ``"paper"``: the construction the paper's results were reproduced with (quadratic
+        foot, tau = 7 s, A at the top grid row's crossing, not certified), kept for
+        reproduction; its failure modes are computed in the report. ``"toolkit"``: the map
+        boundary from the feasibility edge and tau (foot ``"none"``), A continuous in tau
+        (:func:`~assistme_study.control.converged.continuous_x_A`), certified.
+    certify : bool, optional
+        Make the boundary admissible for the chair loop
+        (:func:`~assistme_study.control.certified.certify_boundary`: the largest admissible
+        boundary under the map-derived one, kept by the certified law). Default True for
+        ``"toolkit"``, False for ``"paper"``.
+    delta, areas, stop_cap, foot, latency_steps
+        The map construction (:func:`map_boundary`).
+    profile, timing, speed_sensor, range_sensor, contact_limit
+        What the certified boundary is built for (:func:`~assistme_study.control.certified.
+        certify_boundary`); the profile defaults to the maps' own top speed.
+
+    Returns
+    -------
+    AscBoundary
+        With :attr:`AscBoundary.certified_boundary` set when certified; an :class:`ASC` built
+        on it then runs the certified law.
+
+    See Also
+    --------
+    assistme_study.control.certify.certify : the worst-case certificate of any controller.
+    """
+    if variant not in VARIANTS:
+        raise ParameterError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    paper = variant == "paper"
+    if certify is None:
+        certify = not paper
+    notes = []
+    if threshold is None:
+        if paper:
+            threshold = DEFAULT_THRESHOLD
+        else:
+            from .converged import default_threshold
+
+            if areas is None:
+                areas = safety_areas(maps, delta=delta)
+            threshold, s_b = default_threshold(maps, profile=_profile_of(maps, profile),
+                                               timing=timing, areas=areas)
+            notes.append(f"tau = {threshold:.4g} s by the default rule (A where a chair at top "
+                         f"speed must start braking, {s_b:.3f} m before C)")
+    if foot is None and not paper:
+        foot = "none"
+    b = map_boundary(maps, threshold=threshold, delta=delta, areas=areas, stop_cap=stop_cap,
+                     foot=foot, latency_steps=latency_steps,
+                     x_A_rule="row" if paper else "continuous")
+    b = replace(b, variant=variant, notes=tuple(notes) + b.notes)
+    if not certify:
+        return b
+    from .certified import DEFAULT_CONTACT_LIMIT, certify_boundary
+
+    cb = certify_boundary(b, profile=_profile_of(maps, profile), timing=timing,
+                          speed_sensor=speed_sensor, range_sensor=range_sensor,
+                          contact_limit=DEFAULT_CONTACT_LIMIT if contact_limit is None
+                          else contact_limit)
+    return replace(b, certified_boundary=cb, notes=b.notes + cb.notes)
+
+
+def _profile_of(maps: MapPair, profile):
+    """The profile a boundary of ``maps`` is certified for: given, or the maps' top speed."""
+    from .certified import ChairProfile, chair_profile
+
+    if profile is not None:
+        return chair_profile(profile)
+    paper = ChairProfile.paper()
+    if math.isclose(maps.plant.v_max, paper.v_max, rel_tol=0, abs_tol=1e-12):
+        return paper
+    from dataclasses import replace as _r
+
+    return chair_profile(_r(paper.params, v_max=float(maps.plant.v_max)))
+
+
+def map_boundary(
     maps: MapPair,
     *,
     threshold: float = DEFAULT_THRESHOLD,
@@ -322,8 +462,9 @@ def asc_boundary(
     stop_cap: bool = True,
     foot: str | None = None,
     latency_steps: int = 0,
+    x_A_rule: str = "row",
 ) -> AscBoundary:
-    r"""The ASC speed boundary AC of one driver, from the threshold tau and the safety areas.
+    r"""The map-derived boundary AC of one driver, from the threshold tau and the safety areas.
 
     Parameters
     ----------
@@ -346,6 +487,10 @@ def asc_boundary(
         by tau), ``"none"``: no cap.
     latency_steps : int, default 0
         Command latency L (model steps) in the braking line.
+    x_A_rule : {"row", "continuous"}
+        ``"row"``: A where the top grid row's finite values stay at or below tau (linear
+        between columns; a staircase in tau on coarse grids, the paper variant);
+        ``"continuous"``: :func:`~assistme_study.control.converged.continuous_x_A`.
 
     Returns
     -------
@@ -463,7 +608,14 @@ def asc_boundary(
     else:
         tau_lo = tau_hi = math.nan
     level_x = np.array([_row_crossing(x, j0[i], tau) for i in pos])
-    x_A_level = _row_crossing(x, j0[-1], tau)
+    if x_A_rule == "row":
+        x_A_level = _row_crossing(x, j0[-1], tau)
+    elif x_A_rule == "continuous":
+        from .converged import continuous_x_A
+
+        x_A_level = continuous_x_A(maps, tau, areas)
+    else:
+        raise ParameterError(f"x_A_rule must be 'row' or 'continuous', got {x_A_rule!r}")
     if math.isnan(x_A_level):
         notes.append(f"the level set J_nopen = {tau:g} s misses the top speed row; x_A = x_F")
         x_A = x_F

@@ -163,6 +163,11 @@ def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams):
     -------
     v_r, omega_r : ndarray
     """
+    if getattr(boundary, "certified", False):
+        from .certified import certified_command
+
+        cb = getattr(boundary, "certified_boundary", None) or boundary
+        return certified_command(distance, v, v_d, omega_d, cb, params)
     if hasattr(boundary, "delta_s") and hasattr(boundary, "speed"):
         return _limit_fast(distance, v, v_d, omega_d, boundary, params)
     return _limit_general(distance, v, v_d, omega_d, boundary, params)
@@ -267,6 +272,12 @@ def _limit_scalar(s: float, v: float, vd: float, wd: float, boundary, params: Li
     """Scalar fast path of :func:`limit_command` (same law, no array overhead)."""
     if vd <= 0:
         return vd, wd
+    if getattr(boundary, "certified", False):
+        from .certified import certified_command
+
+        cb = getattr(boundary, "certified_boundary", None) or boundary
+        a, b = certified_command(s, v, vd, wd, cb, params)
+        return float(a), float(b)
     if math.isnan(s):
         if params.fallback == "passthrough":
             return vd, wd
@@ -396,6 +407,10 @@ def save_controller(controller, path) -> Path:
 
 def _boundary_from_dict(d: dict):
     kind = d.get("kind")
+    if kind == "certified":
+        from .certified import CertifiedBoundary
+
+        return CertifiedBoundary.from_dict(d)
     if kind == "table":
         return TableBoundary(s=d["s"], v=d["v"], v_top=d["v_top"])
     if kind == "power":

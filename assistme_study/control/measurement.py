@@ -86,14 +86,38 @@ class SpeedSensor:
         Standard deviation of the additive Gaussian noise (m/s), >= 0.
     resolution : float
         Quantisation step (m/s), >= 0; 0 = continuous.
+    bound_sd : float
+        The noise is taken to stay within ``bound_sd * noise_sd`` (default 4): the bound the
+        certificate (:func:`~assistme_study.control.certify.certify`) allows for, see
+        :attr:`error_bound`.
+    truncate : bool
+        Clip the simulated noise at that bound (a sensor that never exceeds it); default False
+        (Gaussian tails, exceeding 4 sd with probability 6.3e-5 per sample).
     """
 
     noise_sd: float = 0.005
     resolution: float = 2 * math.pi * _P.r / 4096 * 10.0
+    bound_sd: float = 4.0
+    truncate: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "noise_sd", _nonneg("noise_sd", self.noise_sd))
         object.__setattr__(self, "resolution", _nonneg("resolution", self.resolution))
+        object.__setattr__(self, "bound_sd", _nonneg("bound_sd", self.bound_sd))
+        if not isinstance(self.truncate, bool):
+            raise ParameterError(f"truncate must be True or False, got {self.truncate!r}")
+
+    @property
+    def error_bound(self) -> float:
+        """Largest measurement error (m/s) the certificate allows for:
+        ``resolution / 2 + bound_sd * noise_sd``.
+
+        Examples
+        --------
+        >>> SpeedSensor(noise_sd=0.005, resolution=0.002).error_bound
+        0.021
+        """
+        return 0.5 * self.resolution + self.bound_sd * self.noise_sd
 
     @property
     def tolerance(self) -> float:
@@ -128,7 +152,10 @@ class SpeedSensor:
         """Measured speeds for true speeds ``v`` (any shape)."""
         v = np.asarray(v, dtype=float)
         if self.noise_sd > 0:
-            v = v + rng.normal(0.0, self.noise_sd, size=v.shape)
+            z = rng.normal(0.0, self.noise_sd, size=v.shape)
+            if self.truncate:
+                z = np.clip(z, -self.bound_sd * self.noise_sd, self.bound_sd * self.noise_sd)
+            v = v + z
         return quantise(v, self.resolution)
 
 
@@ -149,6 +176,14 @@ class RangeSensor:
     r_min, r_max : float
         Valid range (m). A true distance beyond ``r_max`` gives no echo (0.0); one below
         ``r_min`` is reported as measured (and rejected by the controller as invalid).
+    bound_sd, truncate : float, bool
+        As for :class:`SpeedSensor`: the noise bound (in standard deviations) the certificate
+        allows for, and whether the simulated noise is clipped at it.
+    max_loss_run : int or None
+        Longest run of lost samples (dropouts and bad echoes) of one sensor; None (default):
+        independent losses, runs of any length. The chair loop
+        (:func:`~assistme_study.control.closedloop.simulate_chair`) enforces it by giving a
+        fresh reading after that many losses; the certificate uses it as the hold length.
     """
 
     noise_sd: float = 0.01
@@ -157,8 +192,19 @@ class RangeSensor:
     invalid: float = 0.01
     r_min: float = _P.range_min
     r_max: float = _P.range_max
+    bound_sd: float = 4.0
+    truncate: bool = False
+    max_loss_run: int | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "bound_sd", _nonneg("bound_sd", self.bound_sd))
+        if not isinstance(self.truncate, bool):
+            raise ParameterError(f"truncate must be True or False, got {self.truncate!r}")
+        if self.max_loss_run is not None:
+            m = self.max_loss_run
+            if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 0:
+                raise ParameterError(f"max_loss_run must be None or an integer >= 0, got {m!r}")
+            object.__setattr__(self, "max_loss_run", int(m))
         for name in ("noise_sd", "resolution", "r_min", "r_max"):
             object.__setattr__(self, name, _nonneg(name, getattr(self, name)))
         for name in ("dropout", "invalid"):
@@ -173,17 +219,36 @@ class RangeSensor:
         """Exact readings, never lost (still limited to the valid range)."""
         return cls(noise_sd=0.0, resolution=0.0, dropout=0.0, invalid=0.0)
 
+    @property
+    def error_bound(self) -> float:
+        """Largest error (m) of a valid reading the certificate allows for:
+        ``resolution / 2 + bound_sd * noise_sd``."""
+        return 0.5 * self.resolution + self.bound_sd * self.noise_sd
+
     def measure(self, distance, rng: np.random.Generator) -> np.ndarray:
         """Readings for true distances ``distance`` (any shape; ``inf`` = nothing in view)."""
+        r, lost = self.measure_parts(distance, rng)
+        return np.where(lost == 1, 0.0, np.where(lost == 2, np.nan, r))
+
+    def measure_parts(self, distance, rng: np.random.Generator):
+        """``(reading, lost)``: the reading before any loss and the loss code per sample
+        (0 none, 1 bad echo, 2 dropout); :meth:`measure` combines them (same draws)."""
         d = np.asarray(distance, dtype=float)
-        r = d + rng.normal(0.0, self.noise_sd, size=d.shape) if self.noise_sd > 0 else d.copy()
+        if self.noise_sd > 0:
+            z = rng.normal(0.0, self.noise_sd, size=d.shape)
+            if self.truncate:
+                z = np.clip(z, -self.bound_sd * self.noise_sd, self.bound_sd * self.noise_sd)
+            r = d + z
+        else:
+            r = d.copy()
         r = quantise(np.where(np.isfinite(r), r, 0.0), self.resolution)
         r = np.where(np.isfinite(d) & (d <= self.r_max), np.maximum(r, 0.0), 0.0)
+        lost = np.zeros(d.shape, dtype=np.int8)
         if self.dropout > 0 or self.invalid > 0:
             u = rng.random(size=d.shape)
-            r = np.where(u < self.invalid, 0.0, r)
-            r = np.where((u >= self.invalid) & (u < self.invalid + self.dropout), np.nan, r)
-        return r
+            lost = np.where(u < self.invalid, 1,
+                            np.where(u < self.invalid + self.dropout, 2, 0)).astype(np.int8)
+        return r, lost
 
 
 @dataclass(frozen=True)

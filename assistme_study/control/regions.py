@@ -211,6 +211,14 @@ class MapPair:
         j1 = solve(driver=driver, penalty=True, beta=beta, **solve_kw)
         return cls.from_costmaps(j0, j1, beta=beta)
 
+    @classmethod
+    def converged(cls, driver: Any = "naughty", **kw: Any) -> MapPair:
+        """Grid-converged maps, solved once and cached
+        (:func:`~assistme_study.control.converged.converged_maps`)."""
+        from .converged import converged_maps
+
+        return converged_maps(driver, **kw)
+
 
 @dataclass(frozen=True)
 class SafetyAreas:
