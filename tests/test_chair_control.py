@@ -302,7 +302,8 @@ def test_controller_outputs_are_byte_identical_for_the_same_inputs(tmp_path):
 
 
 @pytest.mark.parametrize(("args", "match"), [
-    (["--threshold", "3"], r"threshold must be in \[6.0\d*, 11.0\d*\] s"),
+    (["--variant", "paper", "--threshold", "3"], r"threshold must be in \[6.0\d*, 11.0\d*\] s"),
+    (["--threshold", "1"], r"threshold must be in \[2.5\d*, 7.4\d*\] s"),
     (["--threshold", "20"], r"threshold must be in \["),
     (["--beta", "1"], "beta must be"),
     (["--refine", "0"], "refine"),
@@ -375,8 +376,8 @@ def test_grid_convergence_rows_are_the_boundaries_of_refined_maps(naughty_maps):
 def test_controller_refine_builds_from_refined_maps(tmp_path):
     r = _cli("controller", "--refine", "2", "--threshold", "6", "--out", str(tmp_path / "c"))
     assert r.returncode == 0, r.stderr
-    b2 = asc_boundary(MapPair.from_solver("naughty", refine=2), variant="paper", threshold=6.0)
-    assert f"x_A = {b2.x_A:.4g}" in r.stdout
+    b2 = asc_boundary(MapPair.from_solver("naughty", refine=2), threshold=6.0)
+    assert f"x_A = {b2.x_A:.4g}" in r.stdout and "refine = 2" in r.stdout
 
 
 def test_many_controllers_at_once_equal_separate_runs():

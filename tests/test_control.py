@@ -405,7 +405,7 @@ def test_load_rejects_foreign_json(tmp_path):
 
 
 def test_write_controller_files(tmp_path, toy):
-    out = write_controller(tmp_path / "ctl", maps=toy, threshold=6.0)
+    out = write_controller(tmp_path / "ctl", maps=toy, threshold=6.0, variant="paper")
     header = out["header"].read_text()
     assert "static const float ASC_BOUNDARY_S[" in header
     assert "#define ASC_FIT_N" in header
@@ -424,7 +424,7 @@ def test_c_header_float_literals_are_valid_c(tmp_path, toy):
     import re
     import shutil
 
-    out = write_controller(tmp_path / "ctl", maps=toy, threshold=6.0)
+    out = write_controller(tmp_path / "ctl", maps=toy, threshold=6.0, variant="paper")
     header = out["header"].read_text()
     # every float literal has a point or an exponent: "0f" is not C
     assert not re.search(r"(?<![\w.])\d+f\b", header)

@@ -39,7 +39,6 @@ from .closedloop import (
     simulate_chair_many,
     simulate_episodes,
 )
-from .converged import CONVERGED_REFINE, continuous_x_A, converged_maps, default_threshold
 from .controllers import (
     ASC,
     NA,
@@ -51,6 +50,7 @@ from .controllers import (
     load_controller,
     save_controller,
 )
+from .converged import CONVERGED_REFINE, continuous_x_A, converged_maps, default_threshold
 from .evaluation import (
     AUTHORS_V_MAX_DEPLOYED,
     boundary_variants,

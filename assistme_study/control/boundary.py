@@ -418,10 +418,8 @@ def asc_boundary(
 
             if areas is None:
                 areas = safety_areas(maps, delta=delta)
-            threshold, s_b = default_threshold(maps, profile=_profile_of(maps, profile),
-                                               timing=timing, areas=areas)
-            notes.append(f"tau = {threshold:.4g} s by the default rule (A where a chair at top "
-                         f"speed must start braking, {s_b:.3f} m before C)")
+            threshold, _ = default_threshold(maps, profile=_profile_of(maps, profile),
+                                             timing=timing, areas=areas)
     if foot is None and not paper:
         foot = "none"
     b = map_boundary(maps, threshold=threshold, delta=delta, areas=areas, stop_cap=stop_cap,

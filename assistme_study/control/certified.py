@@ -640,10 +640,6 @@ def certify_boundary(upper=None, *, profile=None, timing=None, speed_sensor="def
                             contact_limit=limit, s_stale=0.0, profile=prof)
     s_z = _stale_threshold(tmp)
     notes = []
-    if upper is not None and np.any(cut[1:]):
-        c = np.asarray(cut)
-        notes.append(f"the upper boundary was cut on {np.mean(c):.0%} of the knots (where it "
-                     f"is steeper than the chair can brake, or near the obstacle)")
     if s_arr[-1] > bounds.r_max - bounds.range_error:
         notes.append(f"the certified boundary's depth {s_arr[-1]:.3f} m exceeds the sensor's "
                      f"range {bounds.r_max:g} m minus its error; the certificate assumes a "

@@ -334,11 +334,17 @@ def simulate_chair_many(
     rng: np.random.Generator | None = None,
     stop_tol: float = 0.02,
     stop_distance: float = 0.3,
+    front_sensors: int = 1,
 ) -> list[ChairEpisodes]:
     """:func:`simulate_chair` for several controllers at once, on the same demands and the same
     sensor noise (common random numbers); one :class:`ChairEpisodes` per controller, equal to
-    what :func:`simulate_chair` gives each with a generator in the same state."""
-    from .sensors import valid_ranges
+    what :func:`simulate_chair` gives each with a generator in the same state.
+
+    ``front_sensors`` range sensors read the distance independently (their own noise and
+    losses); the controller gets the nearest of their held readings, as the authors' node did
+    with its two front sensors. A range sensor with ``max_loss_run`` never loses more samples
+    in a row: the next one is read without loss."""
+    from .sensors import nearest_distance, valid_ranges
 
     d = np.asarray(demands, dtype=float)
     if d.ndim != 2:
@@ -355,9 +361,14 @@ def simulate_chair_many(
     shape = (n_c, n)
     k_max = n_draws * hold
     dt = plant.dt
+    k_s = int(front_sensors)
+    if k_s < 1:
+        raise ParameterError(f"front_sensors must be >= 1, got {front_sensors!r}")
     x = np.full(shape, plant.x_lo)
     v = np.zeros(shape)
-    held = np.full(shape, np.nan)
+    held = np.full((k_s, *shape), np.nan)
+    run = np.zeros((k_s, *shape), dtype=np.int64)
+    max_run = getattr(range_sensor, "max_loss_run", None)
     queue = [np.zeros(shape) for _ in range(lat)]
     impact = np.zeros(shape)
     t_contact = np.full(shape, np.nan)
@@ -371,10 +382,15 @@ def simulate_chair_many(
         vd = d[:, k // hold]
         s_true = plant.x_hi - x
         if range_sensor is not None:
-            r = range_sensor.measure(s_true, shared)
-            ok = valid_ranges(r, r_min=range_sensor.r_min, r_max=range_sensor.r_max)
-            held = np.where(ok, r, held)
-            s_meas = held
+            for i in range(k_s):
+                r, lost = range_sensor.measure_parts(s_true, shared)
+                if max_run is not None:
+                    lost = np.where(run[i] >= max_run, 0, lost)
+                    run[i] = np.where(lost > 0, run[i] + 1, 0)
+                r = np.where(lost == 1, 0.0, np.where(lost == 2, np.nan, r))
+                ok = valid_ranges(r, r_min=range_sensor.r_min, r_max=range_sensor.r_max)
+                held[i] = np.where(ok, r, held[i])
+            s_meas = held[0] if k_s == 1 else nearest_distance(held, axis=0)
         else:
             s_meas = s_true
         v_meas = v if speed_sensor is None else speed_sensor.measure(v, shared)

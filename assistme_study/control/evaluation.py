@@ -26,6 +26,7 @@ __all__ = [
     "choose_default",
     "threshold_sweep",
     "grid_convergence",
+    "x_A_against_tau",
 ]
 
 #: The forward speed of the profile the authors' node ran with in the study (spec §7), m/s.
@@ -43,8 +44,8 @@ def boundary_variants(maps: MapPair, *, threshold: float = DEFAULT_THRESHOLD,
                       params: LimiterParams | None = None) -> dict[str, ASC]:
     """One ASC per foot of :data:`~assistme_study.control.boundary.FEET` (label -> ASC)."""
     params = LimiterParams() if params is None else params
-    return {f"ASC: {_FOOT_LABEL[f]}": ASC(asc_boundary(maps, threshold=threshold, foot=f),
-                                          params) for f in FEET}
+    return {f"ASC: {_FOOT_LABEL[f]}": ASC(asc_boundary(maps, threshold=threshold, foot=f,
+                                                       variant="paper"), params) for f in FEET}
 
 
 def compare_variants(controllers: Mapping[str, object], **evaluate_kw):
@@ -100,8 +101,12 @@ def choose_default(summary, candidates: Sequence[str] | None = None) -> dict:
 
 def threshold_sweep(maps_by_driver: Mapping[str, MapPair], thresholds: Sequence[float] = (
         5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0), *, foot: str | None = None,
-        params: LimiterParams | None = None, own_driver_only: bool = False, **evaluate_kw):
+        params: LimiterParams | None = None, own_driver_only: bool = False,
+        variant: str = "paper", **evaluate_kw):
     """How A, the boundary and the closed-loop metrics move with tau and the maps' driver.
+
+    ``variant`` (default ``"paper"``, the construction the sweep studies) is passed to
+    :func:`~assistme_study.control.boundary.asc_boundary`.
 
     For every driver whose maps build the ASC and every tau: the boundary's ``x_A``, depth
     ``delta_s``, whether tau lies in the range that places A, the boundary speed at 0.1, 0.3
@@ -120,7 +125,7 @@ def threshold_sweep(maps_by_driver: Mapping[str, MapPair], thresholds: Sequence[
     for mdrv, maps in maps_by_driver.items():
         ctrls, info = {}, {}
         for tau in thresholds:
-            b = asc_boundary(maps, threshold=tau, foot=foot)
+            b = asc_boundary(maps, threshold=tau, foot=foot, variant=variant)
             lo, hi = b.threshold_range
             key = f"{mdrv}|{tau:g}"
             ctrls[key] = ASC(b, params)
@@ -141,31 +146,66 @@ def threshold_sweep(maps_by_driver: Mapping[str, MapPair], thresholds: Sequence[
 
 
 def grid_convergence(driver="naughty", refines: Sequence[int] = (1, 2, 4), *,
-                     threshold: float = DEFAULT_THRESHOLD, foot: str | None = None,
-                     terminal: str = "cell"):
+                     threshold: float | None = DEFAULT_THRESHOLD, foot: str | None = None,
+                     terminal: str = "cell", variant: str = "paper", maps_by_refine=None):
     """The feasibility edge, A and the boundary at refinements ``r`` of the solver grid.
+
+    ``variant="paper"`` (default) at ``threshold`` (default 7 s) shows how the paper's
+    construction moves with the grid; ``variant="toolkit"`` with ``threshold=None`` applies the
+    default rule on each grid (A where a chair at top speed must start braking), so the rows
+    show the threshold that rule needs on each grid. ``maps_by_refine`` may pass solved maps
+    (e.g. cached :func:`~assistme_study.control.converged.converged_maps`).
 
     Returns
     -------
     pandas.DataFrame
         One row per ``r``: grid size, mean J of both maps, ``x_F`` (where the feasibility edge
-        leaves v_top), the edge speed at 0.1 / 0.3 m to go, ``x_A``, ``delta_s`` and the
+        leaves v_top), the edge speed at 0.1 / 0.3 m to go, tau, ``x_A``, ``delta_s`` and the
         boundary speed at 0.1, 0.3, 0.5 m to go.
     """
     import pandas as pd
 
     rows = []
     for r in refines:
-        maps = MapPair.from_solver(driver, refine=int(r), terminal=terminal)
-        b = asc_boundary(maps, threshold=threshold, foot=foot)
+        if maps_by_refine is not None and int(r) in maps_by_refine:
+            maps = maps_by_refine[int(r)]
+        else:
+            maps = MapPair.from_solver(driver, refine=int(r), terminal=terminal)
+        b = asc_boundary(maps, threshold=threshold, foot=foot, variant=variant)
         ok = np.isfinite(maps.J_nopen)
         rows.append({
             "refine": int(r), "n_x": int(maps.x.size), "n_v": int(maps.v.size),
+            "variant": variant,
             "mean_J_nopen_s": float(np.mean(maps.J_nopen[ok])),
             "mean_J_pen_s": float(np.nanmean(maps.J_pen)),
+            "tau_s": float(b.threshold),
             "x_F_m": b.x_F, "x_A_m": b.x_A, "delta_s_m": b.delta_s,
             "tau_range_lo_s": b.threshold_range[0], "tau_range_hi_s": b.threshold_range[1],
             **{f"edge_at_{s:g}m": float(b.edge_table.speed(s)) for s in (0.1, 0.3)},
             **{f"v_bnd_at_{s:g}m": float(b.speed(s)) for s in (0.1, 0.3, 0.5)},
         })
     return pd.DataFrame(rows)
+
+
+def x_A_against_tau(maps: MapPair, taus: Sequence[float]):
+    """A against tau on one map pair, by the paper variant's row crossing and by the
+    continuous rule (:func:`~assistme_study.control.converged.continuous_x_A`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``tau_s, x_A_row_m, x_A_continuous_m`` (NaN where tau does not place A).
+    """
+    import pandas as pd
+
+    from .boundary import _row_crossing
+    from .converged import continuous_x_A
+    from .regions import FEASIBLE, safety_areas
+
+    areas = safety_areas(maps)
+    j0 = np.where(areas.label == FEASIBLE, maps.J_nopen, np.nan)
+    return pd.DataFrame({
+        "tau_s": [float(t) for t in taus],
+        "x_A_row_m": [_row_crossing(maps.x, j0[-1], float(t)) for t in taus],
+        "x_A_continuous_m": [continuous_x_A(maps, float(t), areas) for t in taus],
+    })

@@ -373,6 +373,8 @@ def write_controller(
         "fit_rmse": fit.rmse,
         "n_table": int(b.certified_boundary.s.size if b.certified else b.table.s.size),
     }
+    if b.certified:
+        summary["share_cut"] = float(np.mean(b.certified_boundary.cut))
     if not all(math.isfinite(v) for v in summary.values() if isinstance(v, float)):
         raise ParameterError(f"non-finite boundary summary: {summary}")
     ctrl = ASC(boundary=b.certified_boundary if b.certified else b.table, params=params)
