@@ -51,6 +51,8 @@ __all__ = [
     "simulate_chair",
     "simulate_chair_many",
     "evaluate_on_chair",
+    "WORST_CASE_DRIVERS",
+    "worst_case_demands",
 ]
 
 
@@ -454,10 +456,61 @@ def _episode_row(ep: ChairEpisodes, thresholds) -> dict:
     return row
 
 
+#: The worst-case drivers :func:`evaluate_on_chair` accepts by name.
+WORST_CASE_DRIVERS = ("sweep", "full-stick", "re-press")
+#: Step (m/s) of the constant-demand sweep.
+SWEEP_STEP = 0.05
+#: Release-and-re-press schedules: release every this many periods ...
+REPRESS_EVERY = 2
+#: ... held released for each of these numbers of periods.
+REPRESS_OFF = (1, 2, 3, 5, 8, 13, 21)
+
+
+def worst_case_demands(kind: str, v_max: float, n_steps: int, *, step: float = SWEEP_STEP,
+                       every: int = REPRESS_EVERY, offs: Sequence[int] = REPRESS_OFF):
+    """Deterministic demand sequences, one value per control period.
+
+    Parameters
+    ----------
+    kind : {"sweep", "full-stick", "re-press"}
+        ``"sweep"``: constant demands ``step, 2 step, ...`` up to ``v_max`` (and ``v_max``
+        itself); ``"full-stick"``: ``v_max`` throughout; ``"re-press"``: full stick, released
+        (demand 0) at period ``t`` for ``off`` periods, then full stick again, for every
+        ``t = 0, every, 2 every, ...`` and every ``off`` in ``offs`` (one schedule per row: the
+        worst moment is the row of the largest contact speed).
+    v_max : float
+    n_steps : int
+
+    Returns
+    -------
+    list of (label, ndarray (rows, n_steps), info)
+        ``info`` per row: ``(release_period, off_periods)`` for re-press, else None.
+    """
+    if kind == "sweep":
+        k = int(math.floor(v_max / step + 1e-9))
+        levels = [round(step * (i + 1), 10) for i in range(k)]
+        if not levels or levels[-1] < v_max - 1e-9:
+            levels.append(float(v_max))
+        return [(f"constant {v:.3g} m/s", np.full((1, n_steps), v), None) for v in levels]
+    if kind == "full-stick":
+        return [(f"full stick {v_max:.3g} m/s", np.full((1, n_steps), float(v_max)), None)]
+    if kind == "re-press":
+        rows, info = [], []
+        for t0 in range(0, n_steps, int(every)):
+            for off in offs:
+                d = np.full(n_steps, float(v_max))
+                d[t0:t0 + int(off)] = 0.0
+                rows.append(d)
+                info.append((t0, int(off)))
+        return [(f"release and re-press (worst of {len(rows)})", np.array(rows), info)]
+    raise ParameterError(f"worst-case driver must be one of {WORST_CASE_DRIVERS}, got {kind!r}")
+
+
 def evaluate_on_chair(
     controllers: Mapping[str, object] | Sequence[object],
     drivers: Sequence = ("expert", "naughty", "blind"),
     *,
+    profile=None,
     params=None,
     timing=None,
     speed_sensor="default",
@@ -475,7 +528,14 @@ def evaluate_on_chair(
     Parameters
     ----------
     controllers : mapping name -> controller (or ``driver_name -> controller`` callable)
-    drivers : sequence of driver names / models
+    drivers : sequence of driver names / models, or worst-case drivers
+        Stochastic driver models (:func:`~assistme_study.solver.drivers.driver_model`), and
+        the names of :data:`WORST_CASE_DRIVERS` (:func:`worst_case_demands`: a constant-demand
+        sweep in 0.05 m/s steps up to the profile's top speed, full stick, release and
+        re-press at every moment; demands change at the control period).
+    profile : "paper", "deployed", ChairProfile or WheelchairParams, optional
+        The chair; sets ``params`` and the number of front sensors (the deployed node takes
+        the nearest of two). Default: ``params``.
     params : WheelchairParams, optional
         The vehicle (default: the paper's).
     timing : ControlTiming, optional
@@ -494,10 +554,12 @@ def evaluate_on_chair(
     Returns
     -------
     pandas.DataFrame
-        ``driver, controller, setting``, hit rates (and their binomial standard errors) per
-        threshold, contact rate, impact speed median / 90th percentile / max, stop rate, mean
-        time to stop, median rest gap, mean reduced-demand distance and share, median
-        distance to go at the first reduction.
+        ``driver, controller, setting, demand`` (``"stochastic"`` or the worst-case kind),
+        hit rates (and their binomial standard errors) per threshold, contact rate, impact
+        speed median / 90th percentile / max, stop rate, mean time to stop, median rest gap,
+        mean reduced-demand distance and share, median distance to go at the first
+        reduction; for re-press rows the worst schedule (``worst_release_s``,
+        ``worst_off_s``).
 
     Notes
     -----
@@ -513,6 +575,12 @@ def evaluate_on_chair(
 
     if int(n_episodes) < 1:
         raise ParameterError(f"n_episodes must be >= 1, got {n_episodes!r}")
+    n_front = 1
+    if profile is not None:
+        from .certified import chair_profile
+
+        prof = chair_profile(profile)
+        params, n_front = prof.params, int(prof.front_sensors)
     params = WheelchairParams() if params is None else params
     if not (math.isfinite(horizon_s) and horizon_s >= params.dt):
         raise ParameterError(f"horizon_s must be >= dt, got {horizon_s!r}")
@@ -529,26 +597,50 @@ def evaluate_on_chair(
                 f"the control period {timing.dt:g} s must divide the model step {params.dt:g} s")
         lat = timing.latency_steps
         ss = SpeedSensor() if speed_sensor == "default" else speed_sensor
-        rs = RangeSensor() if range_sensor == "default" else range_sensor
+        rs = RangeSensor(r_min=float(params.range_min), r_max=float(params.range_max)) \
+            if range_sensor == "default" else range_sensor
         setting = (f"{timing.rate_hz:g} Hz, latency {timing.latency_s:g} s, "
                    f"{'sensor' if ss is not None else 'true'} speed, "
                    f"{'sensor' if rs is not None else 'true'} range")
     if not isinstance(controllers, Mapping):
         controllers = {c.name: c for c in controllers}
     n_draws = int(math.ceil(horizon_s / params.dt - 1e-9))
+    n_steps = n_draws * hold
     rows = []
+    names = list(controllers)
     for i, drv in enumerate(drivers):
+        if isinstance(drv, str) and drv in WORST_CASE_DRIVERS:
+            cases = worst_case_demands(drv, float(params.v_max), n_steps)
+            for j, (label, dem, info) in enumerate(cases):
+                built = [c(label) if callable(c) and not hasattr(c, "command_many") else c
+                         for c in controllers.values()]
+                reps = 1 if drv == "re-press" else int(n_episodes)
+                d = np.repeat(dem, reps, axis=0)
+                rng = np.random.default_rng([int(seed), i, 1, j])
+                eps = simulate_chair_many(built, d, plant, hold_steps=1, latency_steps=lat,
+                                          speed_sensor=ss, range_sensor=rs, rng=rng,
+                                          stop_tol=stop_tol, stop_distance=stop_distance,
+                                          front_sensors=n_front)
+                for cname, ep in zip(names, eps, strict=True):
+                    row = {"driver": label, "controller": cname, "setting": setting,
+                           "demand": drv, "seed": int(seed), **_episode_row(ep, thresholds)}
+                    if info is not None:
+                        w = int(np.argmax(ep.impact_speed))
+                        row["worst_release_s"] = info[w][0] * plant.dt
+                        row["worst_off_s"] = info[w][1] * plant.dt
+                    rows.append(row)
+            continue
         name, values, probs = _driver_dist(drv)
         demands = np.random.default_rng([int(seed), i]).choice(
             values, size=(int(n_episodes), n_draws), p=probs)
-        names = list(controllers)
         built = [c(name) if callable(c) and not hasattr(c, "command_many") else c
                  for c in controllers.values()]
         rng = np.random.default_rng([int(seed), i, 1])
         eps = simulate_chair_many(built, demands, plant, hold_steps=hold, latency_steps=lat,
                                   speed_sensor=ss, range_sensor=rs, rng=rng, stop_tol=stop_tol,
-                                  stop_distance=stop_distance)
+                                  stop_distance=stop_distance, front_sensors=n_front)
         for cname, ep in zip(names, eps, strict=True):
             rows.append({"driver": name, "controller": cname, "setting": setting,
-                         "seed": int(seed), **_episode_row(ep, thresholds)})
+                         "demand": "stochastic", "seed": int(seed),
+                         **_episode_row(ep, thresholds)})
     return pd.DataFrame(rows)
