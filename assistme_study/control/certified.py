@@ -98,8 +98,9 @@ DEFAULT_LOSS_RUN = 3
 #: exceeds it).
 BOUND_SD = 4.0
 #: The law's bound on the distance travelled while a reading is held takes speeds up to this
-#: factor times ``B`` (at most ``v_hi``): 1 is what the theorem needs, the rest is slack for the
-#: certificate's grid, whose reachable speeds exceed ``B`` by a small fraction.
+#: factor times ``B``, plus the contact limit (at most ``v_hi``): ``B`` is what the theorem
+#: needs, the rest is slack for the certificate's grid, whose reachable speeds exceed ``B`` by a
+#: small fraction (more, relatively, near the obstacle where ``B`` is small).
 TRAVEL_SLACK = 1.5
 #: Knot spacing (m) of the certified boundary table.
 _KNOT = 0.002
@@ -392,6 +393,12 @@ class CertifiedBoundary:
         return cache
 
     # -- the law -----------------------------------------------------------------------
+    def travel_speed(self, s):
+        """The speed the law allows for while a reading is held, at distances up to ``s``:
+        ``min(v_hi, TRAVEL_SLACK B(s) + contact_limit)`` (``B(s)`` is what the theorem needs;
+        the rest is slack for the certificate's grid)."""
+        return np.minimum(self.v_hi, TRAVEL_SLACK * self.speed(s) + self.contact_limit)
+
     @property
     def max_slope(self) -> float:
         """Largest slope of ``B`` (1/s)."""
@@ -409,8 +416,8 @@ class CertifiedBoundary:
         """``s_hat``: a distance certainly not larger than the true one, from a held reading."""
         b = self.bounds
         s_m = np.asarray(s_m, dtype=float)
-        travel = b.loss_run * self.dt * np.minimum(self.v_hi, TRAVEL_SLACK * self.speed(
-            s_m + b.range_error + self.reverse_margin(b.loss_run)))
+        travel = b.loss_run * self.dt * self.travel_speed(
+            s_m + b.range_error + self.reverse_margin(b.loss_run))
         lo = np.maximum(s_m - b.range_error - travel, 0.0)
         return np.where(s_m < self.s_stale, 0.0, lo)
 
@@ -491,7 +498,7 @@ def _stale_threshold(cb: CertifiedBoundary) -> float:
     m = cb.reverse_margin(k)
 
     def gap(r):
-        travel = min(cb.v_hi, TRAVEL_SLACK * float(cb.speed(r + e_r + m)))
+        travel = float(cb.travel_speed(r + e_r + m))
         return r - k * dt * travel - (r_min + 2 * e_r)
 
     lo, hi = r_min, r_min + 2 * e_r + k * dt * 10.0 + 1.0

@@ -194,7 +194,8 @@ def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorB
         vh1 = envelope(top_speed, L + 1)
         s_z = float(hold_reach(vh1, np.array([bounds.r_min + e_r]), L + 1)[0]) + e_r
         sm = np.where(s_lo < zone, np.maximum(sm, min(s_z, bounds.r_max)), sm)
-        sm = np.maximum(sm, bounds.r_min)
+        # non-decreasing in s (a larger bound is only more conservative)
+        sm = np.maximum.accumulate(np.maximum(sm, bounds.r_min))
         S = np.broadcast_to(sm[:, None], (J, n_v))
         Vm = np.broadcast_to(v_cell_lo[None, :] - e_v, (J, n_v))
         U = _controller_cap(controller, S, Vm, v_max)
@@ -613,12 +614,23 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
     v_max, v_min = float(prof.params.v_max), float(prof.params.v_min)
     d = timing.latency_steps
     kw = {"v_max": v_max, "v_min": v_min, "rel": rel}
+    kw_used = rel
     res = worst_case_contact(controller, plant, latency_steps=d, bounds=bounds, **kw)
+    # a bound just above the limit is retried on finer grids (every grid gives a sound bound,
+    # so the smallest is one too); the margins stay at the base resolution
+    for finer in (2, 4):
+        if not limit < res.worst_contact <= 3 * limit:  # far above: a finer grid won't do
+            break
+        again = worst_case_contact(controller, plant, latency_steps=d, bounds=bounds,
+                                   check_monotone=False, **{**kw, "rel": rel / finer})
+        if again.worst_contact < res.worst_contact:
+            res = again
+            kw_used = rel / finer
     worst = res.worst_contact
     safe = worst <= limit
     notes = []
     if getattr(getattr(controller, "boundary", None), "certified", False):
-        cb = controller.boundary
+        cb = getattr(controller.boundary, "certified_boundary", None) or controller.boundary
         if (cb.latency_steps, round(cb.dt, 12)) != (d, round(plant.dt, 12)):
             notes.append(f"the controller's boundary was built for {cb.rate_hz:g} Hz and "
                          f"{cb.latency_steps} period(s) of latency; certified here at "
@@ -635,7 +647,7 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
     pr: dict = {}
     if price:
         pr = price_of(controller, prof, timing)
-    grid = {"relative_cell": rel, "s_far_m": float(res.s_edges[-1]),
+    grid = {"relative_cell": kw_used, "s_far_m": float(res.s_edges[-1]),
             "cells": res.n_cells, "rounds": res.rounds, "sweeps": res.sweeps}
     return Certificate(
         controller=name or str(getattr(controller, "name", type(controller).__name__)),

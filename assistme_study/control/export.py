@@ -136,7 +136,7 @@ def certified_c_header(boundary, certificate=None, *, name: str = "ASC",
         "        return v_d;",
         "    }",
         f"    travel = {n}_TRAVEL_SLACK * {n}_boundary(s_m + {n}_RANGE_ERROR + "
-        f"{n}_REVERSE_MARGIN);",
+        f"{n}_REVERSE_MARGIN) + {n}_CONTACT_LIMIT;",
         f"    if (travel > {n}_V_HI) travel = {n}_V_HI;",
         f"    s_hat = s_m - {n}_RANGE_ERROR - {n}_LOSS_RUN * {n}_DT * travel;",
         "    if (s_hat < 0.0) s_hat = 0.0;",

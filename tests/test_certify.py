@@ -1,0 +1,417 @@
+"""The certified ASC (issue 19): admissible boundary, the law that keeps it, the worst-case
+certificate, margins, price, converged maps and a continuous A, worst-case drivers, the
+paper variant's regression, the exported header."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import assistme_study as am
+from assistme_study.control import (
+    ASC,
+    NA,
+    RB,
+    ControlTiming,
+    LimiterParams,
+    MapPair,
+    PowerBoundary,
+    RangeSensor,
+    SensorBounds,
+    SpeedSensor,
+    asc_boundary,
+    certify,
+    certify_boundary,
+    chair_plant,
+    chair_profile,
+    continuous_x_A,
+    converged_maps,
+    evaluate_on_chair,
+    price_of,
+    simulate_chair_many,
+)
+from assistme_study.control.certify import worst_case_contact
+from assistme_study.errors import ParameterError
+
+V_TOP = 0.536448  # spec §1: 1.2 mph
+
+
+@pytest.fixture(scope="module")
+def paper_maps():
+    return MapPair.from_solver("naughty")
+
+
+@pytest.fixture(scope="module")
+def cb():
+    """The certified boundary of the braking envelope alone, default timing and sensors."""
+    return certify_boundary()
+
+
+@pytest.fixture(scope="module")
+def toolkit(paper_maps):
+    return asc_boundary(converged_maps("naughty"))
+
+
+# ---------------------------------------------------------------- the issue's regression
+
+
+def test_paper_variant_reproduces_the_issue_table(paper_maps):
+    # the issue's table (its snippet, the paper variant): contact > 0.05, > 0.10, worst impact
+    b = asc_boundary(paper_maps, variant="paper")
+    drivers = [am.DriverModel(f"const {v}", [v], [1.0]) for v in (0.30, 0.40, 0.45, V_TOP)]
+    df = evaluate_on_chair({"ASC": ASC(b)}, drivers=drivers, n_episodes=200, seed=0)
+    issue = [(0.0, 0.0, 0.018), (0.82, 0.0, 0.062), (1.00, 0.0, 0.088), (1.00, 1.00, 0.134)]
+    for (_, r), (h05, h10, imp) in zip(df.iterrows(), issue, strict=True):
+        # rates to the issue's two decimals, impact speeds to its three
+        assert r["hit_rate_0.05"] == pytest.approx(h05, abs=0.005)
+        assert r["hit_rate_0.1"] == pytest.approx(h10, abs=0.005)
+        assert r["impact_max_mps"] == pytest.approx(imp, abs=0.0005)
+
+
+def test_paper_variant_x_A_is_a_staircase_in_tau_and_moves_with_the_grid(paper_maps):
+    # the issue: x_A = 2.167 m at tau = 7.00 and 1.966 m at tau = 7.05 (r = 1); at tau = 7,
+    # x_A = 2.17 / 0.88 / 0.28 / 0.21 m at r = 1 / 2 / 4 / 8 while x_F = 2.50 / 2.43 / 2.46 /
+    # 2.51 m
+    assert asc_boundary(paper_maps, variant="paper").x_A == pytest.approx(2.167, abs=5e-4)
+    assert asc_boundary(paper_maps, variant="paper", threshold=7.05).x_A == pytest.approx(
+        1.966, abs=5e-4)
+    for r, x_a, x_f in ((2, 0.88, 2.43), (4, 0.28, 2.46), (8, 0.21, 2.51)):
+        maps = converged_maps("naughty", refine=r)
+        b = asc_boundary(maps, variant="paper")
+        assert (b.x_A, b.x_F) == (pytest.approx(x_a, abs=0.005), pytest.approx(x_f, abs=0.005))
+
+
+def test_continuous_x_A_has_no_steps_and_falls_with_tau(paper_maps):
+    taus = np.linspace(6.1, 11.0, 491)  # steps of 0.01 s over the range that places A
+    x = np.array([continuous_x_A(paper_maps, t) for t in taus])
+    assert np.all(np.isfinite(x))
+    assert np.all(np.diff(x) <= 1e-12)
+    # the row rule jumps 0.2 m between tau = 7.00 and 7.05; the continuous one moves by at most
+    # the steepest slope of the piecewise-linear curve times the step
+    from assistme_study.control.converged import top_row_curve
+
+    kx, kj = top_row_curve(paper_maps)
+    steepest = np.max(np.diff(kx) / -np.diff(kj))  # m per s of tau
+    assert np.max(np.abs(np.diff(x))) <= steepest * 0.01 + 1e-9
+    assert np.max(np.abs(np.diff(x))) < 0.2
+
+
+def test_default_threshold_rule_puts_A_at_the_braking_depth():
+    maps = converged_maps("naughty")
+    b = asc_boundary(maps)
+    brake = certify_boundary(speed_sensor=None, range_sensor=None)
+    assert b.x_C - b.x_A == pytest.approx(brake.delta_s, abs=2e-3)
+    assert b.threshold_range[0] <= b.threshold <= b.threshold_range[1]
+
+
+# ---------------------------------------------------------------- the certified boundary
+
+
+@pytest.mark.parametrize("refine", [1, 4])
+def test_certified_table_is_admissible_on_its_grid_and_a_finer_one(cb, refine):
+    assert cb.admissibility_violation(refine) <= 0
+
+
+def _one_step_excess(cb, s, v, q, s_m, v_m, v_d):
+    """v' - B(s') of the predicted state one period after the command takes effect (written
+    here from the plant's equations, independently of the law's own derivation)."""
+    p = cb  # same constants as the chair loop (chair_plant at the control period)
+    sP = np.maximum(0.0, s - v * p.dt) if p.latency_steps else s
+    vP = np.clip(p.sigma1 * v + p.sigma2 * np.clip(q, p.v_lo, p.v_hi), p.v_lo, p.v_hi) \
+        if p.latency_steps else v
+    under = vP <= cb.speed(sP)
+    u, _ = ASC(cb).command_many(s_m, v_m, v_d, 0.0)
+    s2 = np.maximum(0.0, sP - vP * p.dt)
+    v2 = np.clip(p.sigma1 * vP + p.sigma2 * np.clip(u, p.v_lo, p.v_hi), p.v_lo, p.v_hi)
+    return np.where(under, v2 - cb.speed(s2), -np.inf)
+
+
+@pytest.mark.parametrize("finer", [1, 4])
+@pytest.mark.parametrize("latency", [0.0, 0.1])
+def test_exhaustive_one_step_admissibility(finer, latency):
+    # every state on or under B on a grid (and a 4x finer one), every pending command, every
+    # demand, every measurement the sensor bounds allow (their corners; the law is monotone in
+    # each), including a reading held L periods at up to B and the blind zone's stale readings
+    cb = certify_boundary(timing=ControlTiming(latency_s=latency))
+    b = cb.bounds
+    s = np.arange(0.0, cb.delta_s + 0.1, 0.004 / finer)[:, None]
+    v = np.arange(cb.v_lo, cb.v_hi + 1e-9, 0.01 / finer)[None, :]
+    qs = np.linspace(cb.v_lo, cb.v_hi, 7 if finer == 1 else 9) if cb.latency_steps else [0.0]
+    # a reading at most L periods old was taken at most L dt B(s + L dt v_hi) further away (the
+    # chair was on or under B); one older than L was taken before the blind zone, at most
+    # (L + 1) periods of travel before it (the fixed point below)
+    L = b.loss_run
+    travel = L * cb.dt * cb.speed(s + L * cb.dt * cb.v_hi)
+    fresh = [s - b.range_error, s + b.range_error + travel]
+    stale_top = b.r_min + 2 * b.range_error
+    for _ in range(100):
+        stale_top = b.r_min + 2 * b.range_error + (L + 1) * cb.dt * float(
+            cb.speed(stale_top + b.range_error))
+    in_blind = s < b.r_min + b.range_error
+    worst = -np.inf
+    for q in qs:
+        for s_m in [*fresh, np.where(in_blind, stale_top, fresh[1]),
+                    np.where(in_blind, b.r_min, fresh[0])]:
+            s_m = np.clip(s_m, b.r_min, b.r_max)
+            for v_m in (v - b.speed_error, v + b.speed_error):
+                for v_d in (V_TOP, 0.05, -0.2):
+                    worst = max(worst, float(np.max(_one_step_excess(cb, s, v, q, s_m, v_m,
+                                                                     v_d))))
+    assert worst <= 1e-12
+
+
+def test_certified_law_never_reverses_or_exceeds_the_demand(cb):
+    rng = np.random.default_rng(3)
+    s = rng.uniform(-0.1, 3.0, 20_000)
+    s[::50] = np.nan
+    v, vd, wd = rng.uniform(-0.4, 0.6, (3, 20_000))
+    vr, wr = ASC(cb).command_many(s, v, vd, wd)
+    fwd = vd > 0
+    assert np.all(vr[~fwd] == vd[~fwd]) and np.all(wr[~fwd] == wd[~fwd])
+    assert np.all((vr[fwd] >= 0) & (vr[fwd] <= vd[fwd]))
+    ratio = np.where(fwd, vr / np.where(fwd, vd, 1.0), 1.0)
+    np.testing.assert_allclose(wr, wd * ratio, rtol=1e-12, atol=0)
+
+
+def test_certified_boundary_round_trips_through_json(tmp_path, cb):
+    path = am.control.save_controller(ASC(cb), tmp_path / "c.json")
+    back = am.control.load_controller(path)
+    s = np.linspace(0, 1, 101)
+    v = np.linspace(-0.2, 0.5, 101)
+    np.testing.assert_array_equal(back.command_many(s, v, 0.5)[0],
+                                  ASC(cb).command_many(s, v, 0.5)[0])
+
+
+@pytest.mark.parametrize(("kw", "match"), [
+    ({"contact_limit": 0.0}, "contact_limit"),
+    ({"contact_limit": 0.02, "b0": 0.05}, "b0"),
+    ({"knot": 0.0}, "knot"),
+    ({"upper": 3.0}, "upper"),
+    ({"profile": "fast"}, "profile"),
+])
+def test_certify_boundary_rejects_impossible_parameters(kw, match):
+    with pytest.raises(ParameterError, match=match):
+        certify_boundary(**kw)
+
+
+# ---------------------------------------------------------------- the certificate
+
+
+def test_certificate_of_no_assistance_is_the_top_speed():
+    # without assistance the chair can meet the obstacle at its top speed v_hi (the paper
+    # grid's speed limit, floor(v_max / dv) dv)
+    c = certify(NA(), margins=False, price=False)
+    assert not c.safe
+    assert c.worst_contact == pytest.approx(chair_plant().v_hi, abs=1e-12)
+
+
+def test_certified_controller_is_certified(cb):
+    c = certify(ASC(cb), margins=False)
+    assert c.safe and c.worst_contact <= c.contact_limit
+    d = json.loads(json.dumps(c.to_dict(), allow_nan=False))
+    assert d["safe"] is True and d["demands"]["v_max_mps"] == pytest.approx(V_TOP)
+    assert "every sequence of joystick demands" in d["demands"]["covers"]
+    assert d["price"]["extra_time_s"] > 0
+
+
+def test_paper_variant_is_not_certified(paper_maps):
+    c = certify(ASC(asc_boundary(paper_maps, variant="paper")), margins=False, price=False)
+    assert not c.safe and c.worst_contact > 0.134  # at least what full stick reaches
+
+
+def test_price_is_the_extra_time_against_no_assistance(cb):
+    p = price_of(ASC(cb))
+    # no assistance, written out: rest at 3 m, full stick, one period of latency
+    plant = chair_plant()
+    s, v, pending, t = 3.0, 0.0, 0.0, 0
+    while s > 0.3:
+        s, v, pending = s - v * plant.dt, plant.sigma1 * v + plant.sigma2 * min(
+            pending, plant.v_hi), V_TOP
+        t += 1
+    assert p["na_time_s"] == pytest.approx(t * plant.dt)
+    assert p["extra_time_s"] == pytest.approx(p["time_s"] - p["na_time_s"])
+    assert p["extra_time_s"] > 0 and 0.3 > p["rest_gap_m"] > cb.bounds.r_min
+
+
+def test_certify_refuses_a_controller_that_is_not_a_monotone_limiter():
+    class Pushy:
+        name = "pushy"
+
+        def command_many(self, distance, v, v_d, omega_d=0.0):
+            v = np.asarray(v, dtype=float)
+            return np.minimum(np.asarray(v_d, dtype=float), 0.2 + v), np.asarray(omega_d)
+
+    with pytest.raises(ParameterError, match="monotone limiter"):
+        certify(Pushy(), margins=False, price=False)
+
+
+# ---------------------------------------------------------------- certificate vs simulation
+
+
+def _sim_max_impact(ctrl, profile, timing, speed_sensor, range_sensor, seed, n_random=40):
+    """Largest contact speed the chair loop reaches with worst-case and random demands."""
+    prof = chair_profile(profile)
+    plant = chair_plant(prof.params, timing)
+    n = int(round(40.0 * timing.rate_hz))
+    rng = np.random.default_rng(seed)
+    v_max = prof.v_max
+    dem = [np.full(n, v_max)]
+    for t0 in range(0, n // 2, max(1, n // 40)):
+        for off in (1, 3, 8):
+            d = np.full(n, v_max)
+            d[t0:t0 + off] = 0.0
+            dem.append(d)
+    for _ in range(n_random):  # random piecewise-constant demands, changing at any period
+        k = rng.integers(2, 30)
+        cuts = np.sort(rng.choice(np.arange(1, n), size=k, replace=False))
+        levels = rng.uniform(-0.3, v_max, size=k + 1)
+        levels[rng.random(k + 1) < 0.5] = v_max
+        dem.append(np.repeat(levels, np.diff(np.r_[0, cuts, n])))
+    eps = simulate_chair_many([ctrl], np.array(dem), plant, hold_steps=1,
+                              latency_steps=timing.latency_steps, speed_sensor=speed_sensor,
+                              range_sensor=range_sensor, rng=rng)
+    return float(eps[0].impact_speed.max())
+
+
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(v_max=st.sampled_from([0.4, V_TOP, 0.715]), rate=st.sampled_from([5.0, 10.0, 20.0]),
+       lat=st.integers(0, 2), noise=st.floats(0.0, 0.01), loss=st.integers(0, 3),
+       seed=st.integers(0, 2**16))
+def test_property_simulation_never_exceeds_the_certificate(v_max, rate, lat, noise, loss, seed):
+    prof = chair_profile(am.WheelchairParams(v_max=v_max))
+    timing = ControlTiming(rate_hz=rate, latency_s=lat / rate)
+    ss = SpeedSensor(noise_sd=noise / 2, truncate=True)
+    rs = RangeSensor(noise_sd=noise, dropout=0.2 if loss else 0.0, invalid=0.05 if loss else 0.0,
+                     truncate=True, max_loss_run=loss)
+    certified = ASC(certify_boundary(profile=prof, timing=timing, speed_sensor=ss,
+                                     range_sensor=rs))
+    for ctrl in (certified, RB(v_top=v_max)):
+        c = certify(ctrl, profile=prof, timing=timing, speed_sensor=ss, range_sensor=rs,
+                    margins=False, price=False)
+        sim = _sim_max_impact(ctrl, prof, timing, ss, rs, seed)
+        assert sim <= c.worst_contact + 1e-12
+        if ctrl is certified:
+            assert c.safe
+
+
+def test_worst_case_drivers_agree_with_the_certificate(toolkit, paper_maps):
+    # both profiles; sensors that keep to the bounds certified (4 sd, at most 3 losses in a row)
+    ss = SpeedSensor(truncate=True)
+    rs = RangeSensor(truncate=True, max_loss_run=3)
+    deployed = am.WheelchairParams(v_max=0.715)
+    cases = [("paper", ASC(toolkit)), ("paper", ASC(asc_boundary(paper_maps, variant="paper"))),
+             ("deployed", ASC(certify_boundary(PowerBoundary(0.85, 2.0, 0.715),
+                                               profile="deployed"))),
+             ("deployed", ASC(PowerBoundary(0.85, 2.0, 0.715), LimiterParams(blend=0.0)))]
+    for prof, ctrl in cases:
+        df = evaluate_on_chair({"c": ctrl}, drivers=("sweep", "full-stick", "re-press"),
+                               profile=prof, n_episodes=3, horizon_s=20.0, speed_sensor=ss,
+                               range_sensor=rs, seed=1)
+        c = certify(ctrl, profile=prof, margins=False, price=False)
+        assert df["impact_max_mps"].max() <= c.worst_contact + 1e-12
+        if c.safe:
+            assert (df["hit_rate_0.02"] == 0).all()
+    del deployed
+
+
+def test_constant_demand_sweep_on_the_chair_loop_has_no_contact_above_the_limit(toolkit):
+    # the chair as it runs by default (Gaussian sensor noise, independent losses)
+    df = evaluate_on_chair({"ASC": ASC(toolkit)}, drivers=("sweep", "full-stick"),
+                           n_episodes=20, horizon_s=40.0, seed=2)
+    levels = [float(d.split()[1]) for d in df["driver"] if d.startswith("constant")]
+    assert levels[:3] == [0.05, 0.1, 0.15] and levels[-1] == pytest.approx(V_TOP, abs=1e-3)
+    assert (df["impact_max_mps"] <= 0.02).all()
+    assert (df.loc[df["driver"] != "constant 0.05 m/s", "stop_rate"] == 1.0).all()
+
+
+# ---------------------------------------------------------------- converged maps, cache
+
+
+def test_converged_maps_are_cached_by_parameters(tmp_path, monkeypatch):
+    monkeypatch.setenv("ASSISTME_STUDY_CACHE", str(tmp_path))
+    a = converged_maps("expert", refine=2)
+    files = list((tmp_path / "maps").glob("*.npz"))
+    assert len(files) == 1
+
+    def no_solver(*args, **kwargs):
+        raise AssertionError("solved again instead of reading the cache")
+
+    monkeypatch.setattr(MapPair, "from_solver", no_solver)
+    b = converged_maps("expert", refine=2)
+    np.testing.assert_array_equal(a.J_pen, b.J_pen)
+    assert (a.driver, a.plant) == (b.driver, b.plant)
+    monkeypatch.undo()
+    monkeypatch.setenv("ASSISTME_STUDY_CACHE", str(tmp_path))
+    converged_maps("expert", refine=2, beta=5.0)  # another parameter, another file
+    assert len(list((tmp_path / "maps").glob("*.npz"))) == 2
+    files[0].write_bytes(b"not an npz")           # a broken file is solved again
+    c = converged_maps("expert", refine=2)
+    np.testing.assert_array_equal(a.J_pen, c.J_pen)
+
+
+def test_cache_folder_follows_the_environment(tmp_path, monkeypatch):
+    from assistme_study.control.converged import cache_dir
+
+    monkeypatch.delenv("ASSISTME_STUDY_CACHE", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_dir() == tmp_path / "xdg" / "assistme_study"
+    monkeypatch.setenv("ASSISTME_STUDY_CACHE", str(tmp_path / "mine"))
+    assert cache_dir() == tmp_path / "mine"
+
+
+# ---------------------------------------------------------------- export
+
+
+def test_controller_certify_writes_certificate_margins_and_a_header_with_the_law(tmp_path):
+    from clirun import run_cli
+
+    r = run_cli("controller", "--certify", "--out", str(tmp_path / "ctl"))
+    assert r.returncode == 0, r.stderr
+    assert "worst-case contact speed" in r.stdout and "margins" in r.stdout
+    cert = json.loads((tmp_path / "ctl" / "certificate.json").read_text())
+    assert cert["safe"] is True and cert["profile"]["name"] == "paper"
+    m = cert["margins"]
+    assert m["speed_error_mps"] >= cert["sensor_bounds"]["speed_error_mps"]
+    assert m["loss_run"] >= cert["sensor_bounds"]["loss_run"] and m["latency_s"] >= 0.1
+    # the margins are what they say: safe at the value, not at "lost at" (independent reruns)
+    ctrl = am.control.load_controller(tmp_path / "ctl" / "controller.json")
+    bounds = ctrl.boundary.bounds
+    plant = chair_plant()
+    kw = {"v_max": V_TOP, "v_min": -0.357632}
+    limit = cert["contact_limit_mps"]
+    for e, ok in ((m["speed_error_mps"], True), (m["speed_error_mps_lost_at"], False)):
+        w = worst_case_contact(ctrl, plant, latency_steps=1, **kw,
+                               bounds=replace(bounds, speed_error=e)).worst_contact
+        assert (w <= limit) is ok
+    header = (tmp_path / "ctl" / "asc_boundary.h").read_text()
+    assert "profile paper" in header and "Margins" in header and "ASC_command" in header
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler on this machine")
+    # the C law gives the Python law's commands
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0.0, 1.2, 400)
+    v = rng.uniform(-0.3, 0.55, 400)
+    vd = rng.uniform(-0.2, 0.6, 400)
+    src = tmp_path / "t.c"
+    data = ",".join(f"{float(a)!r},{float(b)!r},{float(c)!r}"
+                    for a, b, c in zip(s, v, vd, strict=True))
+    src.write_text('#include <stdio.h>\n#include "asc_boundary.h"\n'
+                   f"static const double D[] = {{{data}}};\n"
+                   "int main(void) { int i; for (i = 0; i < 400; ++i) "
+                   'printf("%.17g\\n", ASC_command(D[3*i], 1, D[3*i+1], D[3*i+2])); '
+                   "return 0; }\n")
+    exe = tmp_path / "t"
+    r = subprocess.run([cc, "-std=c99", "-Wall", "-Werror", "-pedantic", str(src), "-I",
+                        str(tmp_path / "ctl"), "-o", str(exe)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    got = np.array([float(x) for x in subprocess.run([str(exe)], capture_output=True,
+                                                     text=True).stdout.split()])
+    np.testing.assert_allclose(got, ctrl.command_many(s, v, vd)[0], rtol=0, atol=1e-12)
