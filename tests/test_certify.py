@@ -24,7 +24,6 @@ from assistme_study.control import (
     MapPair,
     PowerBoundary,
     RangeSensor,
-    SensorBounds,
     SpeedSensor,
     asc_boundary,
     certify,
@@ -305,7 +304,6 @@ def test_worst_case_drivers_agree_with_the_certificate(toolkit, paper_maps):
     # both profiles; sensors that keep to the bounds certified (4 sd, at most 3 losses in a row)
     ss = SpeedSensor(truncate=True)
     rs = RangeSensor(truncate=True, max_loss_run=3)
-    deployed = am.WheelchairParams(v_max=0.715)
     cases = [("paper", ASC(toolkit)), ("paper", ASC(asc_boundary(paper_maps, variant="paper"))),
              ("deployed", ASC(certify_boundary(PowerBoundary(0.85, 2.0, 0.715),
                                                profile="deployed"))),
@@ -318,7 +316,6 @@ def test_worst_case_drivers_agree_with_the_certificate(toolkit, paper_maps):
         assert df["impact_max_mps"].max() <= c.worst_contact + 1e-12
         if c.safe:
             assert (df["hit_rate_0.02"] == 0).all()
-    del deployed
 
 
 def test_constant_demand_sweep_on_the_chair_loop_has_no_contact_above_the_limit(toolkit):
