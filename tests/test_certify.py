@@ -36,7 +36,7 @@ from assistme_study.control import (
     price_of,
     simulate_chair_many,
 )
-from assistme_study.control.certify import worst_case_contact
+from assistme_study.control.certificate import worst_case_contact
 from assistme_study.errors import ParameterError
 
 V_TOP = 0.536448  # spec §1: 1.2 mph

@@ -27,6 +27,9 @@ def report(tmp_path_factory):
         mp.setattr(cs, "N_SWEEP", 30)
         mp.setattr(cs, "REFINES", (1, 2))
         mp.setattr(cs, "SWEEP_TAUS", (5.0, 7.0, 10.0))  # out of range, the default, the far one
+        mp.setattr(cs, "N_WORST", 2)
+        mp.setattr(cs, "MARGINS", False)  # margins: tests/test_certify.py
+        mp.setattr(cs, "PROFILES_SHOWN", ("paper",))  # the deployed one: test_certify.py
         ctx = build_report([LONG], str(out), sections=("study", "maps", "controller"),
                            compare=("paper",))
     return out, ctx
@@ -103,6 +106,36 @@ def test_closed_loop_asc_cuts_hits(report):
     rates = chair.pivot(index="driver", columns="controller", values="hit_rate_0.05")
     default = "ASC: map boundary, quadratic foot through A"  # the library default (issue 12)
     assert (rates[default] < rates["NA (no assistance)"]).all()
+
+
+def test_controller_safety_sentences_come_from_certificates(report):
+    out, _ = report
+    md = (out / "report.md").read_text()
+    certs = pd.read_csv(out / "tables" / "control_certificates.csv")
+    tk = certs.set_index("controller").loc["ASC: toolkit default (certified, converged maps)"]
+    assert bool(tk["certified"]) and tk["worst_contact_mps"] <= tk["contact_limit_mps"]
+    assert "is certified: over those demands" in md
+    assert "every sequence of joystick demands" in md
+    # the sampled worst case never exceeds the bound, for every controller
+    assert (certs["sampled_worst_mps"] <= certs["worst_contact_mps"] + 1e-12).all()
+    # sampled stochastic drivers are not presented as a safety claim
+    assert "say nothing about faster demands" in md
+    assert "paper variant's failure modes" in md
+
+
+def test_certificate_sentences_only_certify_what_is_safe():
+    from assistme_study.control import NA, certify
+    from assistme_study.report.control_section import certificate_sentences
+
+    c = certify(NA(), margins=False, price=False, name="NA")
+    tab = pd.DataFrame([{"profile": "paper", "controller": "NA", "worst_contact_mps":
+                         c.worst_contact, "certified": c.safe, "sampled_worst_mps": 0.5}])
+    worst = pd.DataFrame({"driver": ["full stick"], "controller": ["NA"]})
+    text = " ".join(certificate_sentences({("paper", "NA"): c}, tab, worst))
+    assert "is certified" not in text and "Not certified" in text
+    tab.loc[0, "sampled_worst_mps"] = 0.6  # above the bound: said, not hidden
+    text = " ".join(certificate_sentences({("paper", "NA"): c}, tab, worst))
+    assert "EXCEEDS the certified bound" in text and "no run exceeds" not in text
 
 
 def test_default_is_the_study_alone_without_paper(tmp_path, small_figures):

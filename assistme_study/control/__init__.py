@@ -17,6 +17,7 @@ from .boundary import (
     fit_power_boundary,
     map_boundary,
 )
+from .certificate import Certificate, certify, price_of
 from .certified import (
     DEFAULT_CONTACT_LIMIT,
     PROFILES,
@@ -26,9 +27,9 @@ from .certified import (
     certify_boundary,
     chair_profile,
 )
-from .certify import Certificate, certify, price_of
 from .closedloop import (
     HIT_THRESHOLDS,
+    WORST_CASE_DRIVERS,
     ChairEpisodes,
     ClosedLoopResult,
     chair_plant,
@@ -38,6 +39,7 @@ from .closedloop import (
     simulate_chair,
     simulate_chair_many,
     simulate_episodes,
+    worst_case_demands,
 )
 from .controllers import (
     ASC,
@@ -58,6 +60,7 @@ from .evaluation import (
     compare_variants,
     grid_convergence,
     threshold_sweep,
+    x_A_against_tau,
 )
 from .export import build_controller_boundary, write_controller
 from .measurement import ControlTiming, RangeSensor, SpeedSensor, quantise
@@ -97,6 +100,9 @@ __all__ = [
     "simulate_chair",
     "simulate_chair_many",
     "threshold_sweep",
+    "x_A_against_tau",
+    "WORST_CASE_DRIVERS",
+    "worst_case_demands",
     "ASC",
     "ASC2D",
     "DEFAULT_THRESHOLD",

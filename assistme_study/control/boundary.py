@@ -402,7 +402,7 @@ def asc_boundary(
 
     See Also
     --------
-    assistme_study.control.certify.certify : the worst-case certificate of any controller.
+    assistme_study.control.certificate.certify : the worst-case certificate of any controller.
     """
     if variant not in VARIANTS:
         raise ParameterError(f"variant must be one of {VARIANTS}, got {variant!r}")

@@ -539,7 +539,7 @@ def certify_boundary(upper=None, *, profile=None, timing=None, speed_sensor="def
         The contact-speed limit (m/s), default 0.02.
     b0 : float, optional
         ``B(0)``, default ``contact_limit / 2`` (the other half is left to the grid of the
-        certificate, :func:`~assistme_study.control.certify.certify`).
+        certificate, :func:`~assistme_study.control.certificate.certify`).
     knot : float
         Knot spacing (m) of the table.
 

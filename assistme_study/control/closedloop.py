@@ -462,12 +462,16 @@ WORST_CASE_DRIVERS = ("sweep", "full-stick", "re-press")
 SWEEP_STEP = 0.05
 #: Release-and-re-press schedules: release every this many periods ...
 REPRESS_EVERY = 2
-#: ... held released for each of these numbers of periods.
+#: ... held released for each of these numbers of periods ...
 REPRESS_OFF = (1, 2, 3, 5, 8, 13, 21)
+#: ... from the start to this time (s; at full stick the chair has met the obstacle or been
+#: stopped well before).
+REPRESS_UNTIL_S = 20.0
 
 
 def worst_case_demands(kind: str, v_max: float, n_steps: int, *, step: float = SWEEP_STEP,
-                       every: int = REPRESS_EVERY, offs: Sequence[int] = REPRESS_OFF):
+                       every: int = REPRESS_EVERY, offs: Sequence[int] = REPRESS_OFF,
+                       until: int | None = None):
     """Deterministic demand sequences, one value per control period.
 
     Parameters
@@ -477,7 +481,7 @@ def worst_case_demands(kind: str, v_max: float, n_steps: int, *, step: float = S
         itself); ``"full-stick"``: ``v_max`` throughout; ``"re-press"``: full stick, released
         (demand 0) at period ``t`` for ``off`` periods, then full stick again, for every
         ``t = 0, every, 2 every, ...`` and every ``off`` in ``offs`` (one schedule per row: the
-        worst moment is the row of the largest contact speed).
+        worst moment is the row of the largest contact speed), ``t < until`` (default all).
     v_max : float
     n_steps : int
 
@@ -496,7 +500,8 @@ def worst_case_demands(kind: str, v_max: float, n_steps: int, *, step: float = S
         return [(f"full stick {v_max:.3g} m/s", np.full((1, n_steps), float(v_max)), None)]
     if kind == "re-press":
         rows, info = [], []
-        for t0 in range(0, n_steps, int(every)):
+        for t0 in range(0, n_steps if until is None else min(n_steps, int(until)),
+                        int(every)):
             for off in offs:
                 d = np.full(n_steps, float(v_max))
                 d[t0:t0 + int(off)] = 0.0
@@ -610,7 +615,8 @@ def evaluate_on_chair(
     names = list(controllers)
     for i, drv in enumerate(drivers):
         if isinstance(drv, str) and drv in WORST_CASE_DRIVERS:
-            cases = worst_case_demands(drv, float(params.v_max), n_steps)
+            cases = worst_case_demands(drv, float(params.v_max), n_steps,
+                                       until=int(round(REPRESS_UNTIL_S / plant.dt)))
             for j, (label, dem, info) in enumerate(cases):
                 built = [c(label) if callable(c) and not hasattr(c, "command_many") else c
                          for c in controllers.values()]

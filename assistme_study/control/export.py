@@ -336,7 +336,7 @@ def write_controller(
     variant, profile, timing, contact_limit
         What the boundary is built and certified for.
     certify : bool
-        Also compute :func:`~assistme_study.control.certify.certify` of the exported
+        Also compute :func:`~assistme_study.control.certificate.certify` of the exported
         controller (worst case, margins, price) and write ``certificate.json``; the header
         then carries it.
 
@@ -345,7 +345,7 @@ def write_controller(
     dict
         ``{"csv": path, "header": path, "json": path}`` (and ``"certificate"``) plus summary
         numbers under ``"summary"``, the boundary's notes under ``"notes"`` and the
-        :class:`~assistme_study.control.certify.Certificate` under ``"certified"``.
+        :class:`~assistme_study.control.certificate.Certificate` under ``"certified"``.
     """
     import json
 
@@ -380,7 +380,7 @@ def write_controller(
     ctrl = ASC(boundary=b.certified_boundary if b.certified else b.table, params=params)
     cert = None
     if certify:
-        from .certify import certify as _certify
+        from .certificate import certify as _certify
 
         cert = _certify(ctrl, profile=b.certified_boundary.profile if b.certified else profile,
                         timing=timing, name=f"ASC ({b.variant})",

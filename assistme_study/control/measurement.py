@@ -88,7 +88,7 @@ class SpeedSensor:
         Quantisation step (m/s), >= 0; 0 = continuous.
     bound_sd : float
         The noise is taken to stay within ``bound_sd * noise_sd`` (default 4): the bound the
-        certificate (:func:`~assistme_study.control.certify.certify`) allows for, see
+        certificate (:func:`~assistme_study.control.certificate.certify`) allows for, see
         :attr:`error_bound`.
     truncate : bool
         Clip the simulated noise at that bound (a sensor that never exceeds it); default False

@@ -25,20 +25,32 @@ N_SWEEP = 150
 SWEEP_TAUS = (5.0, 6.0, 7.0, 8.0, 10.0, 12.0)
 #: Rest tolerance (m/s) of "time to stop" (the evaluation's default).
 STOP_TOL = 0.02
-#: Grid refinements of the convergence table.
-REFINES = (1, 2, 4)
+#: Grid refinements of the convergence table (x_A against r).
+REFINES = (1, 2, 4, 8, 16)
+#: Episodes per constant demand of the worst-case drivers (each with its own sensor noise).
+N_WORST = 20
+#: Compute the certificates' margins (a few dozen reachability runs per certified controller).
+MARGINS = True
+#: The drive profiles whose controllers are certified and run with the worst-case drivers.
+PROFILES_SHOWN = ("paper", "deployed")
+#: Thresholds of the x_A-against-tau table (s).
+X_A_TAUS = (3.0, 4.0, 5.0, 6.0, 7.0, 7.05, 8.0, 9.0, 10.0)
 
 #: In-process memo of the seeded closed-loop runs (pure functions of the keys: a second build
 #: in the same process, e.g. the report's determinism check, reuses them).
 _MEMO: dict = {}
 
 NA_LABEL = "NA (no assistance)"
+TOOLKIT_LABEL = "ASC: toolkit default (certified, converged maps)"
+PAPER_LABEL = "ASC: paper variant (quadratic, tau 7, paper grid)"
+TOOLKIT_DEP_LABEL = "ASC: toolkit default for the deployed profile (certified)"
+NODE_CERT_LABEL = "ASC: authors' node made admissible (certified, deployed profile)"
 RB_LABEL = "RB (linear, ours)"
 AUTHORS_LABEL = "ASC: authors' N=2, 0.85 m (v_max 0.536)"
 NODE_LABEL = "ASC: authors' node as deployed (v_max 0.715, exact law)"
 NODE_TOL_LABEL = "ASC: authors' node as deployed, exact law with speed tolerance"
-EXACT_LABEL = "ASC: default boundary, exact law"
-EXACT_TOL_LABEL = "ASC: default boundary, exact law with speed tolerance"
+EXACT_LABEL = "ASC: paper variant, exact law"
+EXACT_TOL_LABEL = "ASC: paper variant, exact law with speed tolerance"
 
 
 def _pct(x: float) -> str:
@@ -48,6 +60,179 @@ def _pct(x: float) -> str:
 def _rate_list(rows, controller: str, column: str) -> str:
     r = rows[rows["controller"] == controller]
     return ", ".join(f"{d} {_pct(v)}" for d, v in zip(r["driver"], r[column], strict=True))
+
+
+def certificate_sentences(certs: dict, cert_tab, worst) -> list[str]:
+    """The safety sentences, each computed from the certificates (``certs``: (profile, label)
+    -> Certificate; ``cert_tab``: their table with the worst-case drivers' largest contact
+    speed per controller; ``worst``: the worst-case drivers' rows). A controller is called
+    certified only when its certificate is within the limit, and every sentence says which
+    demands and sensor errors it covers."""
+    text = []
+    if not certs:
+        return text
+    b0 = next(iter(certs.values()))
+    bounds = b0.bounds
+    text.append(
+        f"Certificates (table control_certificates) cover {b0.covers}, every speed-sensor error "
+        f"up to {fmt(bounds.speed_error)} m/s, every range error up to "
+        f"{fmt(bounds.range_error)} m with up to {bounds.loss_run} lost readings in a row and "
+        f"the {fmt(bounds.r_min)} m blind zone, and commands applied {b0.latency_steps} "
+        f"period(s) late at {fmt(b0.rate_hz)} Hz: the worst-case contact speed is an upper "
+        f"bound from a reachability computation over the discretised loop, not a sample.")
+    for (prof, label), c in certs.items():
+        if not c.safe:
+            continue
+        s = (f"{label} ({prof} profile, v_max {fmt(c.profile['v_max'])} m/s) is certified: "
+             f"over those demands it meets the obstacle no faster than "
+             f"{fmt(c.worst_contact)} m/s (limit {fmt(c.contact_limit)} m/s)")
+        m = c.margins
+        if m and m.get("latency_s") is not None:
+            s += (f"; safety is kept up to {fmt(m['latency_s'])} s latency, "
+                  f"{fmt(m['speed_error_mps'])} m/s speed error and {m['loss_run']} lost "
+                  f"readings in a row (each with the others at the certified values)")
+        p = c.price
+        if p and math.isfinite(p["time_s"]):
+            s += (f"; its price: {fmt(p['extra_time_s'])} s more than no assistance to come "
+                  f"from {fmt(p['from_m'])} m to {fmt(p['to_m'])} m of the obstacle at full "
+                  f"stick, at rest {fmt(p['rest_gap_m'])} m from it")
+        elif p:
+            s += (f"; at full stick it never comes within {fmt(p['to_m'])} m of the obstacle "
+                  f"(at rest {fmt(p['rest_gap_m'])} m from it)")
+        text.append(s + ".")
+    unsafe = cert_tab[~cert_tab["certified"].astype(bool)]
+    if len(unsafe):
+        text.append(
+            "Not certified (their worst case over the same demands exceeds the limit): "
+            + "; ".join(f"{r['controller']} ({r['profile']}): bound {fmt(r['worst_contact_mps'])}"
+                        f" m/s, worst-case drivers reach {fmt(r['sampled_worst_mps'])} m/s"
+                        for _, r in unsafe.iterrows()) + ".")
+    over = cert_tab["sampled_worst_mps"] > cert_tab["worst_contact_mps"] + 1e-12
+    rep = worst.loc[worst["driver"].str.startswith("release"), "driver"]
+    n_rep = rep.str.extract(r"worst of (\d+)")[0].astype(int).max() if len(rep) else 0
+    if not over.any():
+        text.append(
+            f"Worst-case drivers (table control_worst_case: constant demands in 0.05 m/s steps "
+            f"up to the profile's top speed, full stick, and releasing and re-pressing at "
+            f"{n_rep} moments and durations; sensors that keep to the certified bounds): no run "
+            f"exceeds its controller's certified bound.")
+    else:
+        text.append("A worst-case driver EXCEEDS the certified bound for: "
+                    + ", ".join(cert_tab.loc[over, "controller"])
+                    + " (a defect of the certificate).")
+    return text
+
+
+def _certified_part(ctx: ReportContext):
+    """The certified default and its certificate, the comparison controllers' certificates,
+    the worst-case drivers on both profiles and the paper variant's failure modes.
+
+    Returns (sentences, {table name: frame}, controllers by label)."""
+    import pandas as pd
+
+    from ..control import (
+        ASC,
+        AUTHORS_V_MAX_DEPLOYED,
+        NA,
+        RB,
+        LimiterParams,
+        MapPair,
+        PowerBoundary,
+        RangeSensor,
+        SpeedSensor,
+        asc_boundary,
+        certify,
+        certify_boundary,
+        chair_plant,
+        chair_profile,
+        evaluate_on_chair,
+    )
+    from ..control.converged import converged_maps
+
+    tol = SpeedSensor().tolerance
+    ramp = LimiterParams(speed_tol=tol)
+    paper_maps = MapPair.from_solver("naughty")
+    tk = asc_boundary(converged_maps("naughty"))
+    paper_b = asc_boundary(paper_maps, variant="paper")
+    ctrls = {
+        "paper": {TOOLKIT_LABEL: ASC(tk), PAPER_LABEL: ASC(paper_b),
+                  RB_LABEL: RB(params=ramp),
+                  AUTHORS_LABEL: ASC(PowerBoundary(0.85, 2.0, paper_maps.plant.v_max), ramp),
+                  NA_LABEL: NA()}}
+    if "deployed" in PROFILES_SHOWN:
+        dep = chair_profile("deployed")
+        tk_dep = asc_boundary(converged_maps("naughty", params=dep.params), profile=dep)
+        node = PowerBoundary(0.85, 2.0, AUTHORS_V_MAX_DEPLOYED)
+        ctrls["deployed"] = {TOOLKIT_DEP_LABEL: ASC(tk_dep),
+                             NODE_CERT_LABEL: ASC(certify_boundary(node, profile=dep)),
+                             NODE_LABEL: ASC(node, LimiterParams(blend=0.0)), NA_LABEL: NA()}
+    key = ("certificates", MARGINS, PROFILES_SHOWN)
+    if key not in _MEMO:
+        certs = {}
+        for prof, group in ctrls.items():
+            for label, c in group.items():
+                first = certify(c, profile=prof, margins=False, price=False, name=label)
+                if first.safe:  # margins and price only mean something for a safe one
+                    first = certify(c, profile=prof, margins=MARGINS, price=True, name=label)
+                certs[(prof, label)] = first
+        _MEMO[key] = certs
+    certs = _MEMO[key]
+    # worst-case drivers, with sensors that keep to the certified bounds
+    bounds = next(iter(certs.values())).bounds
+    ss = SpeedSensor(truncate=True)
+    rs = RangeSensor(truncate=True, max_loss_run=bounds.loss_run)
+    key = ("worst", ctx.seed, N_WORST, PROFILES_SHOWN)
+    if key not in _MEMO:
+        _MEMO[key] = pd.concat([
+            evaluate_on_chair(group, drivers=("sweep", "full-stick", "re-press"), profile=prof,
+                              n_episodes=N_WORST, speed_sensor=ss, range_sensor=rs,
+                              seed=ctx.seed).assign(profile=prof)
+            for prof, group in ctrls.items()], ignore_index=True)
+    worst = _MEMO[key].copy()
+    cert_rows = []
+    for (prof, label), c in certs.items():
+        sim = worst[(worst["profile"] == prof) & (worst["controller"] == label)]
+        m, p = c.margins, c.price
+        cert_rows.append({
+            "profile": prof, "controller": label, "worst_contact_mps": c.worst_contact,
+            "contact_limit_mps": c.contact_limit, "certified": c.safe,
+            "sampled_worst_mps": float(sim["impact_max_mps"].max()),
+            "margin_latency_s": m.get("latency_s"),
+            "margin_speed_error_mps": m.get("speed_error_mps"),
+            "margin_loss_run": m.get("loss_run"),
+            "price_extra_s": p.get("extra_time_s"), "rest_gap_m": p.get("rest_gap_m")})
+    cert_tab = pd.DataFrame(cert_rows)
+    text = certificate_sentences(certs, cert_tab, worst)
+    # the paper variant's failure modes, computed
+    pv = worst[(worst["profile"] == "paper") & (worst["controller"] == PAPER_LABEL)]
+    const = pv[pv["driver"].str.startswith("constant")].copy()
+    const["v_d"] = [float(d.split()[1]) for d in const["driver"]]
+    hits = const[const["hit_rate_0.05"] > 0.5]
+    if len(hits):
+        full = pv[pv["driver"].str.startswith("full stick")].iloc[0]
+        rep = pv[pv["driver"].str.startswith("release")].iloc[0]
+        text.append(
+            f"The paper variant's failure modes: a constant demand of {fmt(hits['v_d'].min())} "
+            f"m/s or more meets the obstacle faster than 0.05 m/s in most runs (the sampled "
+            f"drivers demand at most {fmt(_max_demand())} m/s); full stick reaches "
+            f"{fmt(full['impact_max_mps'])} m/s and releasing and re-pressing at the worst "
+            f"moment {fmt(rep['impact_max_mps'])} m/s.")
+    p10 = chair_plant()
+    slope_a = 2 * paper_b.v_top / paper_b.delta_s
+    brake = (1 - p10.sigma1) / p10.dt
+    if slope_a > brake:
+        text.append(
+            f"Cause: its quadratic foot is steeper at A ({fmt(slope_a)} 1/s) than the chair can "
+            f"brake at {fmt(1 / p10.dt)} Hz ((1 - sigma1)/dt = {fmt(brake)} 1/s) and its law "
+            f"commands v_bnd(s) as if the speed were at its request (steady state), so the "
+            f"chair lags its boundary; the certified law uses the speed loop itself.")
+    return text, {"control_certificates": cert_tab, "control_worst_case": worst}, ctrls
+
+
+def _max_demand() -> float:
+    from ..solver.drivers import driver_model
+
+    return float(max(max(driver_model(d).values) for d in ("expert", "naughty", "blind")))
 
 
 @register_section
@@ -78,12 +263,18 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         grid_convergence,
         plots,
         threshold_sweep,
+        x_A_against_tau,
     )
+    from ..control.converged import CONVERGED_REFINE, converged_maps
     from ..solver.params import WheelchairParams
     from ..solver.sweeps import demand_mix_sweep, snap_mechanism
 
+    cert_text, cert_tables, cert_ctrls = _certified_part(ctx)
+    for name, frame in cert_tables.items():
+        ctx.table(name, frame)
+    max_demand = _max_demand()
     maps = MapPair.from_solver("naughty")
-    b = asc_boundary(maps)  # the library default foot
+    b = asc_boundary(maps, variant="paper")  # the paper variant (its construction's analysis)
     areas = b.areas
     counts = areas.counts()
     edge_top_x = areas.obstacle_edge()[-1][1]
@@ -97,7 +288,7 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
 
     # ---------------------------------------------------------------- boundary variants
     v_top = maps.plant.v_max
-    feet = {f: asc_boundary(maps, foot=f) for f in FEET}
+    feet = {f: asc_boundary(maps, foot=f, variant="paper") for f in FEET}
     s_grid = [i * 0.005 for i in range(1, int(b.x_C / 0.005))]
     var_rows = []
     for f, bf in feet.items():
@@ -115,7 +306,8 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
     fit = fit_power_boundary(b)
     edge_fit = fit_power_boundary(b.edge_table)
     ctx.table("control_boundary_fits", pd.DataFrame([
-        {"boundary": f"default (foot = {b.foot})", "x_A_m": fit.x_A, "delta_s_m": fit.delta_s,
+        {"boundary": f"paper variant (foot = {b.foot})", "x_A_m": fit.x_A,
+         "delta_s_m": fit.delta_s,
          "N": fit.exponent, "rmse_mps": fit.rmse, "max_abs_error_mps": fit.max_abs_error,
          "authors_N2_rmse_mps": fit.authors_rmse},
         {"boundary": "edge + threshold (paper's construction)", "x_A_m": edge_fit.x_A,
@@ -132,7 +324,8 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
     ramp = LimiterParams(speed_tol=tol)  # the default law with the sensor tolerance, as exported
     candidates = boundary_variants(maps, params=ramp)
     default_label = next(k for k, c in candidates.items() if c.boundary.foot == DEFAULT_FOOT)
-    ctrls = {NA_LABEL: NA(), RB_LABEL: RB(params=ramp), **candidates,
+    ctrls = {NA_LABEL: NA(), TOOLKIT_LABEL: cert_ctrls["paper"][TOOLKIT_LABEL],
+             RB_LABEL: RB(params=ramp), **candidates,
              AUTHORS_LABEL: ASC(authors, ramp),
              EXACT_LABEL: ASC(b, exact), EXACT_TOL_LABEL: ASC(b, exact_tol),
              NODE_LABEL: ASC(node, exact), NODE_TOL_LABEL: ASC(node, exact_tol)}
@@ -161,11 +354,19 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
                                      own_driver_only=True)
     sweep = _MEMO[key].copy()
     ctx.table("control_threshold_sweep", sweep)
-    sweep_bnd = {f"tau = {t:g} s": asc_boundary(maps, threshold=t) for t in SWEEP_TAUS}
+    sweep_bnd = {f"tau = {t:g} s": asc_boundary(maps, threshold=t, variant="paper")
+                 for t in SWEEP_TAUS}
 
     # ---------------------------------------------------------------- grid convergence
-    conv = grid_convergence("naughty", REFINES)
+    by_r = {int(r): converged_maps("naughty", refine=int(r)) for r in REFINES}
+    conv = pd.concat([grid_convergence("naughty", REFINES, maps_by_refine=by_r),
+                      grid_convergence("naughty", REFINES, maps_by_refine=by_r,
+                                       variant="toolkit", threshold=None)],
+                     ignore_index=True)
     ctx.table("control_grid_convergence", conv)
+    x_tau = pd.concat([x_A_against_tau(by_r[r], X_A_TAUS).assign(refine=r)
+                       for r in (min(REFINES), max(REFINES))], ignore_index=True)
+    ctx.table("control_x_A_against_tau", x_tau)
 
     # ---------------------------------------------------------------- drivers' ordering
     mix = demand_mix_sweep()
@@ -194,6 +395,18 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         f"a plateau of {fmt(areas.plateau)} s; a state is unsafe where D exceeds it by more "
         f"than delta = {fmt(areas.delta)} s. States: {counts_txt}. The obstacle area's edge at "
         f"the top speed row is at x = {fmt(edge_top_x)} m.")
+    text.extend(cert_text)
+    text.append(
+        "ASC2D (the 2-D chair) keeps the 1-D certificate for a frontal obstacle when: the "
+        "obstacle's face is perpendicular to the heading across the footprint's front edge "
+        "(the front edge meets it everywhere at once, so the path's distance to go is the 1-D "
+        "s); it lies in a sensor's cone within its valid range from before the assist region "
+        "on (sensed), with the reading's errors within the certified bounds; the chair drives "
+        "straight at it (|omega| small, so the distance travelled along the path is the 1-D "
+        "travel); and the 2-D distance to go (the nearest parabolic path over the sensors) is "
+        "never larger than that reading, which holds because the axis sensor's point lies on "
+        "the heading. Contacts outside these conditions (lateral, outside every sensor cone, "
+        "at a corner) are classified in the simulated studies' contacts.csv.")
     vt = variants.set_index("foot")
     lin = vt.loc["linear"]
     text.append(
@@ -217,19 +430,22 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         f"and its least-squares closed form has N = {fmt(q['fit_N'])}, x_A = "
         f"{fmt(q['fit_x_A_m'])} m; the maps shape it through A (tau on J_nopen) and the edge.")
     text.append(
-        f"Closed loop as on the chair ({setting}; the driver model draws v_d every "
-        f"0.5 s; {N_EPISODES} seeded episodes per driver x controller; hit = touching the "
-        f"obstacle faster than the threshold; RB and the ramped ASCs use the default law, a "
-        f"0.05 m/s ramp, with the speed sensor's tolerance {fmt(tol)} m/s, as "
-        f"`assistme-study controller` exports them; the MDP-step perfect-sensing case is kept "
-        f"as separate rows). Hit rate at 0.05 m/s, NA: "
-        f"{_rate_list(rows, NA_LABEL, 'hit_rate_0.05')}"
-        f"; RB: {_rate_list(rows, RB_LABEL, 'hit_rate_0.05')}; default ASC: "
-        f"{_rate_list(rows, default_label, 'hit_rate_0.05')}.")
+        f"Sampled stochastic drivers, closed loop as on the chair ({setting}; the driver model "
+        f"draws v_d every 0.5 s; {N_EPISODES} seeded episodes per driver x controller; hit = "
+        f"touching the obstacle faster than the threshold; RB and the ramped ASCs of the "
+        f"paper's construction use its law, a 0.05 m/s ramp, with the speed sensor's tolerance "
+        f"{fmt(tol)} m/s; the MDP-step perfect-sensing case is kept as separate rows). These "
+        f"drivers demand at most {fmt(max_demand)} m/s, so their hit rates say nothing about "
+        f"faster demands; the safety statements are the certificates'. Hit rate at 0.05 m/s, "
+        f"NA: {_rate_list(rows, NA_LABEL, 'hit_rate_0.05')}"
+        f"; RB: {_rate_list(rows, RB_LABEL, 'hit_rate_0.05')}; paper variant: "
+        f"{_rate_list(rows, default_label, 'hit_rate_0.05')}; toolkit default: "
+        f"{_rate_list(rows, TOOLKIT_LABEL, 'hit_rate_0.05')}.")
     srt = summary.set_index("controller")
     cand = srt.loc[[*candidates, AUTHORS_LABEL]]
     text.append(
-        "Default by the rule safety first (mean over the thresholds "
+        "Among the feet of the paper's construction, by the rule safety first on the sampled "
+        "drivers (mean over the thresholds "
         + ", ".join(f"{t:g}" for t in HIT_THRESHOLDS)
         + " m/s of the worst driver's hit rate, the risk score, lower is safer; within two "
         "standard errors of the best), then "
@@ -238,18 +454,16 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
                     for k, r in cand.iterrows())
         + f". As safe as the best: {', '.join(pick['as_safe'])}. Winner: {pick['winner']}.")
     if pick["winner"] == default_label:
-        text.append(f"The library's default boundary (foot = {DEFAULT_FOOT}) is this winner.")
+        text.append(f"The paper variant's foot ({DEFAULT_FOOT}) is this winner.")
     else:
-        text.append(
-            f"The library's default boundary (foot = {DEFAULT_FOOT}) is NOT the winner on "
-            f"this run; the default should be revisited.")
+        text.append(f"The paper variant's foot ({DEFAULT_FOOT}) is not the winner on this run.")
     ex, ext = srt.loc[EXACT_LABEL], srt.loc[EXACT_TOL_LABEL]
     nd, ndt = srt.loc[NODE_LABEL], srt.loc[NODE_TOL_LABEL]
     verb = "lowers" if ext["safety"] < ex["safety"] else "does not lower"  # risk: lower=safer
     text.append(
         f"Exact switching law with measured (noisy, quantised) speed: a speed tolerance of "
         f"{fmt(tol)} m/s (half an encoder count step plus two noise sd) {verb} the risk score "
-        f"of the default boundary from {_pct(ex['safety'])} to {_pct(ext['safety'])}, and of "
+        f"of the paper variant from {_pct(ex['safety'])} to {_pct(ext['safety'])}, and of "
         f"the authors' node as deployed from {_pct(nd['safety'])} to {_pct(ndt['safety'])} "
         f"(worst-driver hit rate at 0.05 m/s: {_pct(nd['worst_hit_rate_0.05'])} -> "
         f"{_pct(ndt['worst_hit_rate_0.05'])}).")
@@ -261,7 +475,7 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
     # blind zone: inside 0.040 m the node holds the last valid reading, so the limit stays at
     # v_bnd(r_min) there; a limiter whose v_bnd(r_min) exceeds the rest tolerance keeps pushing
     r_min = RangeSensor().r_min
-    lim = {RB_LABEL: RB().boundary, default_label: b, AUTHORS_LABEL: authors}
+    lim = {RB_LABEL: RB().boundary, PAPER_LABEL: b, AUTHORS_LABEL: authors}
     pushing = [(k, float(bb.speed(r_min))) for k, bb in lim.items()
                if float(bb.speed(r_min)) > STOP_TOL]
     resting = [(k, float(bb.speed(r_min))) for k, bb in lim.items()
@@ -296,18 +510,31 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
                 f"{fmt(hi['tau_s'])} s A moves from x = {fmt(lo['x_A_m'])} to "
                 f"{fmt(hi['x_A_m'])} m and the reduced-demand distance from "
                 f"{fmt(lo['mean_reduced_distance_m'])} to {fmt(hi['mean_reduced_distance_m'])} "
-                f"m; no hit at 0.05 m/s for tau in {{"
+                f"m; no sampled hit at 0.05 m/s (own stochastic driver) for tau in {{"
                 + ", ".join(fmt(t) for t in safe["tau_s"]) + "} s.")
-    c1 = conv.set_index("refine")
+    cp = conv[conv["variant"] == "paper"].set_index("refine")
+    ck = conv[conv["variant"] == "toolkit"].set_index("refine")
+    r_lo = int(cp.index.min())
     text.append(
-        f"Grid convergence (naughty, tau = {fmt(b.threshold)} s): the feasibility edge leaves "
-        f"v_top at x_F = " + ", ".join(f"{fmt(r['x_F_m'])}" for _, r in c1.iterrows())
-        + f" m for r = {', '.join(str(r) for r in c1.index)} (spread "
-        f"{fmt(c1['x_F_m'].max() - c1['x_F_m'].min())} m), while mean J_nopen goes "
-        + ", ".join(f"{fmt(v)}" for v in c1["mean_J_nopen_s"]) + " s and A moves "
-        + ", ".join(f"{fmt(v)}" for v in c1["x_A_m"]) + " m. The default builds the ASC "
-        "from the paper's grid (r = 1), where tau was chosen; a tau means a different A on "
-        "each grid because J is not grid-converged (--refine builds from refined maps).")
+        "Grid convergence (naughty): the feasibility edge leaves v_top at x_F = "
+        + ", ".join(f"{fmt(r['x_F_m'])}" for _, r in cp.iterrows())
+        + f" m for r = {', '.join(str(r) for r in cp.index)} (spread "
+        f"{fmt(cp['x_F_m'].max() - cp['x_F_m'].min())} m), while at the paper's tau = "
+        f"{fmt(b.threshold)} s A moves " + ", ".join(f"{fmt(v)}" for v in cp["x_A_m"])
+        + " m: the paper variant's A is a property of the grid. The toolkit's rule (A where a "
+        "chair at top speed must start braking) needs tau = "
+        + ", ".join(f"{fmt(v)}" for v in ck["tau_s"]) + " s on these grids (x_A = "
+        + ", ".join(f"{fmt(v)}" for v in ck["x_A_m"]) + " m); the default is built from the "
+        f"converged maps (r = {CONVERGED_REFINE}, cached).")
+    xt = x_tau[x_tau["refine"] == r_lo].set_index("tau_s")
+    if 7.0 in xt.index and 7.05 in xt.index:
+        jr = abs(xt.loc[7.0, "x_A_row_m"] - xt.loc[7.05, "x_A_row_m"])
+        jc = abs(xt.loc[7.0, "x_A_continuous_m"] - xt.loc[7.05, "x_A_continuous_m"])
+        text.append(
+            f"A against tau (r = {r_lo}, table control_x_A_against_tau): between tau = 7.00 and "
+            f"7.05 s the top row's crossing jumps by {fmt(jr)} m (a step of the staircase J "
+            f"has on the grid), the continuous A (plateau centres of J, linear between) moves "
+            f"by {fmt(jc)} m.")
     proper = mix[mix["proper"]]
     improper = mix[~mix["proper"]]
     text.append(
@@ -331,26 +558,36 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
                "reproduced from its published definitions." if "paper" in ctx.compare
                else "."))
 
+    cert_tab = cert_tables["control_certificates"]
+    wc = cert_tables["control_worst_case"]
+    wc_short = wc[["profile", "driver", "controller", "hit_rate_0.02", "hit_rate_0.05",
+                   "impact_max_mps", "median_stop_gap_m", "mean_time_to_stop_s"]]
     md = ["## Assist-as-needed controller (ASC)", "", *[f"- {t}" for t in text], "",
           *[f"![{os.path.basename(r)}]({r})" for r in rel], "",
+          "### Certificates (worst case over every demand sequence)", "",
+          markdown_table(cert_tab), "",
+          "### Worst-case drivers on both profiles", "", markdown_table(wc_short), "",
+          "### x_A against the grid (r) and against tau", "", markdown_table(conv), "",
+          markdown_table(x_tau), "",
           "### Safety areas", "", markdown_table(ctx.tables["control_safety_areas"]), "",
           "### Boundary variants", "", markdown_table(variants), "",
           "### Closed loop as on the chair (and MDP-step rows)", "", markdown_table(short), "",
-          "### Variant summary (the default rule's inputs)", "", markdown_table(summary), "",
+          "### Variant summary (the feet rule's inputs)", "", markdown_table(summary), "",
           "### Threshold / driver sweep (own driver)", "",
           markdown_table(own[["maps_driver", "tau_s", "tau_places_A", "x_A_m", "delta_s_m",
                               *hit_cols, "mean_time_to_stop_s", "mean_reduced_distance_m",
                               "mean_reduced_share"]]), "",
-          "### Grid convergence of the boundary", "", markdown_table(conv), "",
           "### Drivers' ordering: two-point driver sweep", "", markdown_table(mix), ""]
     htm = ["<h2>Assist-as-needed controller (ASC)</h2><ul>",
            *[f"<li>{html.escape(t)}</li>" for t in text], "</ul>",
            *[f'<img src="{html.escape(r)}" width="420">' for r in rel],
+           "<h3>Certificates</h3>", html_table(cert_tab),
+           "<h3>Worst-case drivers</h3>", html_table(wc_short),
+           "<h3>x_A against r and tau</h3>", html_table(conv), html_table(x_tau),
            "<h3>Safety areas</h3>", html_table(ctx.tables["control_safety_areas"]),
            "<h3>Boundary variants</h3>", html_table(variants),
            "<h3>Closed loop</h3>", html_table(short),
            "<h3>Variant summary</h3>", html_table(summary),
            "<h3>Threshold / driver sweep</h3>", html_table(own),
-           "<h3>Grid convergence</h3>", html_table(conv),
            "<h3>Drivers' ordering</h3>", html_table(mix)]
     return "\n".join(md), "\n".join(htm)
