@@ -154,29 +154,29 @@ def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorB
 
     def hold_reach(vhat, s_from, periods):
         """Largest distance the chair can have been at ``periods`` periods ago, for current
-        distances ``s_from``: the fixed point of ``r = s + periods dt Vhat(r)`` (``Vhat`` is
-        half-Lipschitz in ``1/(periods dt)``, so the iteration contracts by 1/2)."""
-        if periods == 0:
-            return np.asarray(s_from, dtype=float)
+        distances ``s_from``: ``g^periods(s)``, ``g(s)`` the largest ``r`` with
+        ``r - Vhat(r) dt <= s`` (the inverse of the fastest descent; ``Vhat`` is
+        ``0.5 / dt``-Lipschitz, so the fixed-point iteration ``r = s + Vhat(r) dt`` contracts)."""
         ext = np.r_[vhat, v_hi]
-        r = np.array(s_from, dtype=float)
-        for _ in range(80):
-            nxt = s_from + periods * dt * ext[np.minimum(col_of(r), J)]
-            if np.all(nxt <= r + 1e-12):
-                break
-            r = np.maximum(r, nxt)
-        return r
+        s = np.array(s_from, dtype=float)
+        for _ in range(int(periods)):
+            r = s.copy()
+            for _ in range(200):
+                nxt = s + dt * ext[np.minimum(col_of(r), J)]
+                if np.all(nxt <= r + 1e-12):
+                    break
+                r = np.maximum(r, nxt)
+            s = r
+        return s
 
-    def envelope(top_speed, periods):
-        """``Vhat``: non-decreasing in s, >= every reachable speed at or below s, and rising by
-        at most ``R / (2 periods dt)`` over a distance R (module docstring)."""
+    def envelope(top_speed):
+        """``Vhat``: non-decreasing in s, at least every reachable speed at or below s, rising
+        by at most ``0.5 / dt`` per metre (a step up is spread over the columns before it)."""
         vt = np.maximum.accumulate(np.maximum(top_speed, 0.0))
-        if periods == 0:
-            return vt
         w = vt.copy()
         nxt = v_hi  # the far region beyond
         for j in range(J - 1, -1, -1):
-            w[j] = max(w[j], nxt - width[min(j + 1, J - 1)] / (2.0 * periods * dt))
+            w[j] = max(w[j], nxt - 0.5 * width[min(j + 1, J - 1)] / dt)
             nxt = w[j]
         return np.maximum(w, np.r_[w[1:], v_hi])
 
@@ -185,14 +185,15 @@ def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorB
         fixed point is reached in few steps)."""
         return ve[np.clip(np.searchsorted(ve, u - 1e-12, side="left"), 0, n_v)]
 
-    zone = bounds.r_min + e_r + L * abs(v_lo) * dt   # a stale reading needs s below this
+    # a stale reading needs the chair in the blind zone within the last L + 1 periods; it may
+    # have backed off since
+    zone = bounds.r_min + e_r + L * abs(v_lo) * dt
 
     def caps(top_speed):
         """U[j, c]: the largest command a state in cell (j, c) can issue (unclipped)."""
-        vh = envelope(top_speed, L)
+        vh = envelope(top_speed)
         sm = np.minimum(bounds.r_max, hold_reach(vh, s_hi, L) + e_r)
-        vh1 = envelope(top_speed, L + 1)
-        s_z = float(hold_reach(vh1, np.array([bounds.r_min + e_r]), L + 1)[0]) + e_r
+        s_z = float(hold_reach(vh, np.array([bounds.r_min + e_r]), L + 1)[0]) + e_r
         sm = np.where(s_lo < zone, np.maximum(sm, min(s_z, bounds.r_max)), sm)
         # non-decreasing in s (a larger bound is only more conservative)
         sm = np.maximum.accumulate(np.maximum(sm, bounds.r_min))

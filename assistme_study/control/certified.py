@@ -58,10 +58,13 @@ The distance bound needs the range reading's age: a reading is at most ``L`` per
 (:attr:`SensorBounds.loss_run` lost samples in a row) unless the chair was inside the blind
 zone (a true distance below ``r_min + e_r`` gives invalid readings however long it stays
 there). Between the reading and now the chair stayed on or under ``B`` (the theorem, by
-induction), so it travelled at most ``L dt B(s_m + e_r + L |v_lo| dt)``, and a reading that
-can be older than ``L`` periods is below the fixed point ``s_z`` of
-``r = r_min + 2 e_r + (L + 1) dt B(r + e_r + (L + 1) |v_lo| dt)``; for such readings the law
-takes ``s_hat = 0``.
+induction), so each period it came at most ``B(s) dt`` closer: with
+``f(s) = max(0, s - B(s) dt)`` (increasing, as ``B' dt < 1``) the distance now is at least
+``f^L(s_m - e_r)`` (a period spent backing off only moves it further, ``s_{k+1} >= f(s_k)``
+whatever the speed's sign). A reading older than ``L`` periods was taken at most ``L + 1``
+periods before the chair was in the blind zone, so it is below ``s_z``, the smallest ``r``
+with ``f^(L+1)(r - e_r) >= r_min + e_r``; for such readings the law takes ``s_hat = 0``. (The
+law uses ``TRAVEL_SLACK B + limit`` in ``f``, more than the theorem needs.)
 """
 
 from __future__ import annotations
@@ -404,21 +407,21 @@ class CertifiedBoundary:
         """Largest slope of ``B`` (1/s)."""
         return float(np.max(np.diff(self.v) / np.diff(self.s)))
 
-    def reverse_margin(self, periods: int) -> float:
-        """Distance (m) added to the argument of ``B`` in the travel bound over ``periods``
-        periods: 0 when ``periods dt max_slope <= 1`` (a chair that backs off first cannot
-        come forward by more, see the module docstring), else ``periods |v_lo| dt``."""
-        if periods * self.dt * TRAVEL_SLACK * self.max_slope <= 1.0:
-            return 0.0
-        return periods * abs(self.v_lo) * self.dt
+    def descent(self, s, periods: int):
+        """``f^periods(s)`` with ``f(s) = max(0, s - travel_speed(s) dt)``: the closest the
+        chair can come in ``periods`` periods from distance ``s`` while on or under ``B``
+        (``f`` increases, so this bounds every trajectory from any distance >= s)."""
+        s = np.asarray(s, dtype=float)
+        for _ in range(int(periods)):
+            s = np.maximum(s - self.travel_speed(s) * self.dt, 0.0)
+        return s
 
     def distance_bound(self, s_m):
-        """``s_hat``: a distance certainly not larger than the true one, from a held reading."""
+        """``s_hat``: a distance certainly not larger than the true one, from a held reading:
+        ``f^L(s_m - e_r)``, or 0 for a reading below :attr:`s_stale`."""
         b = self.bounds
         s_m = np.asarray(s_m, dtype=float)
-        travel = b.loss_run * self.dt * self.travel_speed(
-            s_m + b.range_error + self.reverse_margin(b.loss_run))
-        lo = np.maximum(s_m - b.range_error - travel, 0.0)
+        lo = self.descent(np.maximum(s_m - b.range_error, 0.0), b.loss_run)
         return np.where(s_m < self.s_stale, 0.0, lo)
 
     def command_cap(self, s_m, v_m):
@@ -489,26 +492,23 @@ class CertifiedBoundary:
 
 
 def _stale_threshold(cb: CertifiedBoundary) -> float:
-    """Smallest reading ``r`` with ``r - (L + 1) dt B(r + e_r + m) >= r_min + 2 e_r`` (``m`` the
-    reverse margin over ``L + 1`` periods): a valid reading at or above it is at most ``L``
-    periods old."""
+    """Smallest reading ``r`` with ``f^(L+1)(r - e_r) >= r_min + e_r``: a valid reading at or
+    above it is at most ``L`` periods old (module docstring)."""
     b = cb.bounds
     k = b.loss_run + 1
-    r_min, e_r, dt = b.r_min, b.range_error, cb.dt
-    m = cb.reverse_margin(k)
+    z = b.r_min + b.range_error
 
-    def gap(r):
-        travel = float(cb.travel_speed(r + e_r + m))
-        return r - k * dt * travel - (r_min + 2 * e_r)
+    def fresh(r):
+        return float(cb.descent(max(r - b.range_error, 0.0), k)) >= z
 
-    lo, hi = r_min, r_min + 2 * e_r + k * dt * 10.0 + 1.0
-    if gap(lo) >= 0:
+    lo, hi = b.r_min, b.r_max + b.range_error
+    if fresh(lo):
         return lo
-    while gap(hi) < 0:  # pragma: no cover - B is bounded, so this ends
-        hi *= 2
+    if not fresh(hi):  # pragma: no cover - the chair cannot cross the range in L + 1 periods
+        return hi
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if gap(mid) >= 0:
+        if fresh(mid):
             hi = mid
         else:
             lo = mid
@@ -645,6 +645,9 @@ def certify_boundary(upper=None, *, profile=None, timing=None, speed_sensor="def
                             dt=dt, v_lo=plant.v_lo, v_hi=v_hi,
                             latency_steps=timing.latency_steps, bounds=bounds,
                             contact_limit=limit, s_stale=0.0, profile=prof)
+    if TRAVEL_SLACK * tmp.max_slope * dt >= 1.0:  # pragma: no cover - B is far flatter
+        raise ParameterError(f"the boundary is too steep for the hold bound at dt = {dt:g} s "
+                             f"(slope {tmp.max_slope:.3g} 1/s); use a finer knot spacing")
     s_z = _stale_threshold(tmp)
     notes = []
     if s_arr[-1] > bounds.r_max - bounds.range_error:

@@ -201,6 +201,13 @@ def simulation_section(ctx, *, experienced_n: int = EXPERIENCED_N,
         htm += [f"<h3>{html.escape(name)} pool</h3><ul>",
                 *[f"<li>{html.escape(s)}</li>" for s in text], "</ul>",
                 f'<img src="{html.escape(rel)}" width="520">', html_table(tab)]
+        from ..sim.contacts import contact_kind_table  # issue 19: what each contact was
+
+        kinds = contact_kind_table(res.contacts)
+        ctx.table(f"sim_{name}_contact_kinds", kinds)
+        md += ["Contacts by kind (contacts.csv `kind`; only \"frontal, sensed\" contacts are "
+               "the 1-D certificate's subject):", "", markdown_table(kinds), ""]
+        htm += [html_table(kinds)]
         if name == "experienced" and "paper" in ctx.compare:
             beside = _paper_beside(res)
             ctx.table("sim_experienced_vs_paper", beside)

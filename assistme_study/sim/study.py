@@ -51,7 +51,11 @@ def default_controllers() -> dict[str, Any]:
     """
     from ..control import ASC, NA, RB, MapPair, asc_boundary
 
-    return {"NA": NA(), "RB": RB(), "ASC": ASC(asc_boundary(MapPair.from_solver("naughty")))}
+    # the paper variant (issue 19 made the certified boundary asc_boundary's default; in the
+    # 2-D circuit its stateless law stops the chair beside boxes, so the study keeps the
+    # construction it was calibrated with until the controller set is chosen explicitly)
+    return {"NA": NA(), "RB": RB(),
+            "ASC": ASC(asc_boundary(MapPair.from_solver("naughty"), variant="paper"))}
 
 
 @dataclass(frozen=True)
@@ -69,7 +73,8 @@ class SimulationResult:
     pool : pandas.DataFrame
         One row per participant: kind, drawn traits, order of conditions.
     contacts : pandas.DataFrame
-        One row per contact episode: where, when, which obstacle, impact speed.
+        One row per contact episode: where, when, which obstacle, impact speed, and its
+        ``kind`` (:func:`~assistme_study.sim.contacts.classify_contact`).
     summary : pandas.DataFrame
         One row per trial: time, collisions, completed, share of samples with the demand
         reduced, impact speeds.
@@ -377,6 +382,9 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
     summary = pd.DataFrame(summary_rows)
     contacts = pd.DataFrame(contact_rows, columns=["participant", "condition", "t_s", "x_m",
                                                    "y_m", "impact_speed_mps", "obstacle"])
+    from .contacts import classify_contacts  # which part met what, sensed or not (issue 19)
+
+    contacts = classify_contacts(contacts, logs, circ, chair, dt)
     notes = []
     unfinished = summary.loc[~summary["completed"]]
     if len(unfinished):
