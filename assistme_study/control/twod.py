@@ -135,6 +135,21 @@ class ASC2D:
     -----
     Readings passed in should already be held (:class:`~.sensors.RangeHold`); invalid values
     left in are ignored, and with no known reading the controller's fallback applies.
+
+    **When the 1-D certificate carries over** (a certified ``ASC``, see
+    :func:`~assistme_study.control.certificate.certify`). The 1-D law sees the distance to go;
+    its guarantee holds for an obstacle when (1) the obstacle's face is perpendicular to the
+    heading across the footprint's front edge, so the front edge meets it everywhere at once
+    and the distance the chair travels before contact is the 1-D ``s``; (2) it lies in a
+    sensor's cone, within the valid range, from before the assist region on, and that
+    sensor's readings keep to the certified bounds (noise, losses, blind zone); (3) the chair
+    drives straight at it (``|omega|`` small: the distance travelled along the path is the
+    1-D travel); and (4) the distance given to the law is never larger than that sensor's
+    reading, which holds here because the axis sensor's point lies on the heading (its path
+    length is its reading) and the distance is the smallest over the sensors (tested). A
+    contact met sideways, by a corner of the footprint, or by an obstacle outside every cone
+    is not covered; :mod:`assistme_study.sim.contacts` classifies the contacts of simulated
+    studies by these conditions.
     """
 
     controller: object
