@@ -308,6 +308,8 @@ def controller_section(ctx: dict) -> str:
 SECTIONS: list[tuple[str, Callable[[dict], str]]] = [
     ("solver", solver_section),
     ("controller", controller_section),
+    ("certified", lambda ctx: importlib.import_module("assistme_study.control.bench")
+     .certified_section(ctx)),  # issue 19
     ("simulation", lambda ctx: importlib.import_module("assistme_study.sim.bench")
      .simulation_section(ctx)),  # issue 13
     ("power", lambda ctx: importlib.import_module("assistme_study.power_bench")

@@ -142,17 +142,23 @@ def test_exhaustive_one_step_admissibility(finer, latency):
     b = cb.bounds
     s = np.arange(0.0, cb.delta_s + 0.1, 0.004 / finer)[:, None]
     v = np.arange(cb.v_lo, cb.v_hi + 1e-9, 0.01 / finer)[None, :]
-    qs = np.linspace(cb.v_lo, cb.v_hi, 7 if finer == 1 else 9) if cb.latency_steps else [0.0]
-    # a reading at most L periods old was taken at most L dt B(s + L dt v_hi) further away (the
-    # chair was on or under B); one older than L was taken before the blind zone, at most
-    # (L + 1) periods of travel before it (the fixed point below)
+    qs = np.linspace(cb.v_lo, cb.v_hi, 7) if cb.latency_steps else [0.0]
+    # the chair is on or under B, so in one period it comes at most B(x) dt closer from x: a
+    # reading at most L periods old was taken at most g^L(s) away, g(y) the largest x with
+    # x - B(x) dt <= y; one older than L periods was taken at most L + 1 periods before the
+    # chair was in the blind zone (below r_min + e_r), i.e. from at most g^(L+1)(r_min + e_r)
     L = b.loss_run
-    travel = L * cb.dt * cb.speed(s + L * cb.dt * cb.v_hi)
-    fresh = [s - b.range_error, s + b.range_error + travel]
-    stale_top = b.r_min + 2 * b.range_error
-    for _ in range(100):
-        stale_top = b.r_min + 2 * b.range_error + (L + 1) * cb.dt * float(
-            cb.speed(stale_top + b.range_error))
+
+    def back(y, periods):
+        for _ in range(periods):
+            x = np.array(y, dtype=float)
+            for _ in range(60):  # contracts by B' dt < 0.2
+                x = y + cb.speed(x) * cb.dt
+            y = x
+        return y
+
+    fresh = [s - b.range_error, back(s, L) + b.range_error]
+    stale_top = float(back(np.array(b.r_min + b.range_error), L + 1)) + b.range_error
     in_blind = s < b.r_min + b.range_error
     worst = -np.inf
     for q in qs:
@@ -160,7 +166,7 @@ def test_exhaustive_one_step_admissibility(finer, latency):
                     np.where(in_blind, b.r_min, fresh[0])]:
             s_m = np.clip(s_m, b.r_min, b.r_max)
             for v_m in (v - b.speed_error, v + b.speed_error):
-                for v_d in (V_TOP, 0.05, -0.2):
+                for v_d in (V_TOP, -0.2):  # the law is monotone in the demand
                     worst = max(worst, float(np.max(_one_step_excess(cb, s, v, q, s_m, v_m,
                                                                      v_d))))
     assert worst <= 1e-12

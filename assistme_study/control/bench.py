@@ -9,7 +9,7 @@ import numpy as np
 from .boundary import PowerBoundary
 from .controllers import ASC, NA, Observation
 
-__all__ = ["controller_bench"]
+__all__ = ["controller_bench", "certified_bench", "certified_section"]
 
 
 def _median_of(fn, repeat: int, number: int) -> float:
@@ -79,3 +79,65 @@ def controller_bench(n_samples: int = 1_000_000, maps=None) -> list[tuple[str, s
          f"{t_chair * 1e3:.0f} ms ({steps / t_chair:.3g} episode-steps/s)"),
         ("control: chair / MDP-step loop", f"{t_chair / t_mdp:.1f}x (5x the steps)"),
     ]
+
+
+def certified_bench(n_samples: int = 1_000_000, repeat: int = 5) -> list[tuple[str, str]]:
+    """Issue 19's targets: certifying a boundary from cached maps (<= 1 s) and the certified
+    controller's ``command_many`` within 2x of the paper variant's (measured in the same run).
+
+    The maps are solved once first (so "from cached maps" is timed), the cache being the
+    user's (or ``$ASSISTME_STUDY_CACHE``).
+    """
+    from .boundary import asc_boundary
+    from .certificate import certify
+    from .converged import converged_maps
+    from .regions import MapPair
+
+    converged_maps("naughty")  # solve and cache once (not timed)
+    paper_maps = MapPair.from_solver("naughty")
+
+    def build_and_certify():
+        b = asc_boundary(converged_maps("naughty"))
+        return certify(ASC(b), margins=False, price=False)
+
+    t_build = _median_of(lambda: asc_boundary(converged_maps("naughty")), repeat=3, number=1)
+    t_cert = _median_of(build_and_certify, repeat=3, number=1)
+    cert = build_and_certify()
+    t_full = _median_of(lambda: certify(ASC(asc_boundary(converged_maps("naughty")))),
+                        repeat=1, number=1)
+    certified = ASC(asc_boundary(converged_maps("naughty")))
+    paper = ASC(asc_boundary(paper_maps, variant="paper"))
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0, 2.9, n_samples)
+    v = rng.uniform(-0.35, 0.53, n_samples)
+    vd = rng.uniform(-0.36, 0.54, n_samples)
+    wd = rng.uniform(-1.3, 1.3, n_samples)
+    t_paper = _median_of(lambda: paper.command_many(s, v, vd, wd), repeat=repeat, number=1)
+    t_cert_many = _median_of(lambda: certified.command_many(s, v, vd, wd), repeat=repeat,
+                             number=1)
+    return [
+        ("certified: build the boundary from cached converged maps (median of 3)",
+         f"{t_build * 1e3:.0f} ms"),
+        ("certified: build + certify (worst case over every demand; median of 3; target <= 1 s)",
+         f"{t_cert:.2f} s (worst contact {cert.worst_contact:.4f} m/s, "
+         f"{cert.grid['cells']:,} cells)"),
+        ("certified: certify with margins and price (once)", f"{t_full:.1f} s"),
+        (f"paper variant: ASC.command_many ({n_samples:,} samples; baseline, median of "
+         f"{repeat})", f"{t_paper * 1e3:.1f} ms"),
+        (f"certified: ASC.command_many ({n_samples:,} samples, median of {repeat})",
+         f"{t_cert_many * 1e3:.1f} ms"),
+        ("certified / paper variant command_many (target <= 2x)",
+         f"{t_cert_many / t_paper:.2f}x"),
+    ]
+
+
+def certified_section(ctx: dict) -> str:
+    """The ``certified`` section of BENCHMARKS.md (issue 19)."""
+    n = 100_000 if ctx.get("quick") else 1_000_000
+    rows = certified_bench(n_samples=n)
+    lines = ["## Certified controller (issue 19)", "",
+             "Targets: certifying a boundary from cached maps <= 1 s; the certified "
+             "controller's `command_many` at 10^6 samples within 2x of the paper variant's "
+             "(same run).", "", "| measurement | value |", "|---|---|"]
+    lines += [f"| {label} | {value} |" for label, value in rows]
+    return "\n".join([*lines, ""])

@@ -60,8 +60,9 @@ zone (a true distance below ``r_min + e_r`` gives invalid readings however long 
 there). Between the reading and now the chair stayed on or under ``B`` (the theorem, by
 induction), so each period it came at most ``B(s) dt`` closer: with
 ``f(s) = max(0, s - B(s) dt)`` (increasing, as ``B' dt < 1``) the distance now is at least
-``f^L(s_m - e_r)`` (a period spent backing off only moves it further, ``s_{k+1} >= f(s_k)``
-whatever the speed's sign). A reading older than ``L`` periods was taken at most ``L + 1``
+``f^L(s_m - e_r) >= r - L dt B(r)``, ``r = s_m - e_r`` (a period spent backing off only
+moves it further, ``s_{k+1} >= f(s_k)`` whatever the speed's sign; the descent stays below
+``r``). A reading older than ``L`` periods was taken at most ``L + 1``
 periods before the chair was in the blind zone, so it is below ``s_z``, the smallest ``r``
 with ``f^(L+1)(r - e_r) >= r_min + e_r``; for such readings the law takes ``s_hat = 0``. (The
 law uses ``TRAVEL_SLACK B + limit`` in ``f``, more than the theorem needs.)
@@ -366,9 +367,30 @@ class CertifiedBoundary:
         return float(self.v[0])
 
     def speed(self, s):
-        """``B(s)``: ``v[0]`` at and below 0, ``v_top`` beyond the table."""
+        """``B(s)``: ``v[0]`` at and below 0, ``v_top`` beyond the table; piecewise linear.
+
+        Knots on a uniform grid (as :func:`certify_boundary` makes them) are found by
+        indexing instead of a binary search (the same segment, and the value to rounding)."""
         s = np.asarray(s, dtype=float)
-        return np.interp(s, self.s, self.v, left=self.v[0], right=self.v_top)
+        h = self.__dict__.get("_uniform")
+        if h is None:
+            d = np.diff(self.s)
+            h = float(d[0]) if np.allclose(d, d[0], rtol=1e-9, atol=0) else 0.0
+            object.__setattr__(self, "_uniform", h)
+        if h == 0.0 or s.size < 64:
+            return np.interp(s, self.s, self.v, left=self.v[0], right=self.v_top)
+        xs, vs = self.s, self.v
+        n = xs.size
+        inside = np.clip(s, 0.0, xs[-1])
+        j = np.minimum((inside * (1.0 / h)).astype(np.intp), n - 2)
+        j -= inside < xs[j]                      # rounding: step back into the segment
+        j += inside >= xs[np.minimum(j + 1, n - 1)]
+        j = np.clip(j, 0, n - 2)
+        x0 = xs[j]
+        v0 = vs[j]
+        out = v0 + (vs[j + 1] - v0) / (xs[j + 1] - x0) * (inside - x0)
+        out = np.where(s >= xs[-1], self.v_top, out)
+        return np.where(s <= 0.0, vs[0], out)
 
     __call__ = speed
 
@@ -407,6 +429,29 @@ class CertifiedBoundary:
         """Largest slope of ``B`` (1/s)."""
         return float(np.max(np.diff(self.v) / np.diff(self.s)))
 
+    @property
+    def s_free(self) -> float:
+        """Readings at or beyond this distance give a target distance past :attr:`delta_s` for
+        every speed bound up to ``v_hi``: ``s_hat(s) - (d + 1) v_hi dt >= delta_s``."""
+        cache = self.__dict__.get("_s_free")
+        if cache is None:
+            b = self.bounds
+            need = self.delta_s + (self.latency_steps + 1) * self.v_hi * self.dt
+
+            def far(r):
+                return float(self.distance_bound(r)) >= need
+
+            lo, hi = 0.0, need + b.range_error + (b.loss_run + 1) * self.v_hi * self.dt + 1.0
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                if far(mid):
+                    hi = mid
+                else:
+                    lo = mid
+            cache = max(hi, self.s_stale)
+            object.__setattr__(self, "_s_free", cache)
+        return cache
+
     def descent(self, s, periods: int):
         """``f^periods(s)`` with ``f(s) = max(0, s - travel_speed(s) dt)``: the closest the
         chair can come in ``periods`` periods from distance ``s`` while on or under ``B``
@@ -418,11 +463,23 @@ class CertifiedBoundary:
 
     def distance_bound(self, s_m):
         """``s_hat``: a distance certainly not larger than the true one, from a held reading:
-        ``f^L(s_m - e_r)``, or 0 for a reading below :attr:`s_stale`."""
+        ``r - L dt travel_speed(r)`` with ``r = s_m - e_r`` (a lower bound of ``f^L(r)``: the
+        descent passes only distances below ``r``, where the travel speed is no larger), or 0
+        for a reading below :attr:`s_stale`."""
         b = self.bounds
-        s_m = np.asarray(s_m, dtype=float)
-        lo = self.descent(np.maximum(s_m - b.range_error, 0.0), b.loss_run)
+        r = np.maximum(np.asarray(s_m, dtype=float) - b.range_error, 0.0)
+        if self.stepwise:
+            lo = self.descent(r, b.loss_run)
+        else:
+            lo = np.maximum(r - b.loss_run * self.dt * self.travel_speed(r), 0.0)
         return np.where(s_m < self.s_stale, 0.0, lo)
+
+    @property
+    def stepwise(self) -> bool:
+        """True where ``r - L dt travel_speed(r)`` would not increase with ``r`` (a steep
+        boundary, many losses, a slow rate): the distance bound is then the descent
+        ``f^L(r)`` itself, period by period."""
+        return bool(TRAVEL_SLACK * self.max_slope * self.dt * self.bounds.loss_run >= 1.0)
 
     def command_cap(self, s_m, v_m):
         """The largest command ``max(u*, 0)`` of the law for measurements ``(s_m, v_m)``."""
@@ -645,9 +702,11 @@ def certify_boundary(upper=None, *, profile=None, timing=None, speed_sensor="def
                             dt=dt, v_lo=plant.v_lo, v_hi=v_hi,
                             latency_steps=timing.latency_steps, bounds=bounds,
                             contact_limit=limit, s_stale=0.0, profile=prof)
+    # the hold bounds need f(s) = s - travel(s) dt increasing (a monotone limiter)
     if TRAVEL_SLACK * tmp.max_slope * dt >= 1.0:  # pragma: no cover - B is far flatter
-        raise ParameterError(f"the boundary is too steep for the hold bound at dt = {dt:g} s "
-                             f"(slope {tmp.max_slope:.3g} 1/s); use a finer knot spacing")
+        raise ParameterError(
+            f"the boundary is too steep for the hold bound at dt = {dt:g} s (slope "
+            f"{tmp.max_slope:.3g} 1/s)")
     s_z = _stale_threshold(tmp)
     notes = []
     if s_arr[-1] > bounds.r_max - bounds.range_error:
@@ -670,18 +729,36 @@ def _check_limit(value) -> float:
 
 def certified_command(distance, v, v_d, omega_d, boundary: CertifiedBoundary, params):
     """The law of the module docstring, vectorised (``params``: a ``LimiterParams``, for the
-    fallback without any valid reading)."""
-    s, vm, vd, wd = np.broadcast_arrays(
-        *(np.asarray(a, dtype=float) for a in (distance, v, v_d, omega_d)))
-    unknown = np.isnan(s)
-    cap = boundary.command_cap(np.where(unknown, boundary.delta_s + 1.0, s), vm)
-    if params.fallback == "creep":
-        cap = np.where(unknown, params.creep_speed, cap)
-    else:
-        cap = np.where(unknown, np.inf, cap)
-    forward = vd > 0
-    v_r = np.where(forward, np.minimum(vd, cap), vd)
-    changed = forward & (v_r < vd)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(changed, v_r / np.where(forward, vd, 1.0), 1.0)
-    return v_r, wd * ratio
+    fallback without any valid reading).
+
+    Only forward demands that the law can reduce are evaluated: a reading at or beyond
+    :attr:`CertifiedBoundary.s_free` with a speed bound ``v_m + e_v`` of at most ``v_hi`` puts
+    the target past the boundary's depth (``B = v_top``), where the cap is at least
+    ``v_hi (1 - sigma1) / sigma2`` and a demand below that passes unchanged."""
+    s, vm, vd, wd = (np.asarray(a, dtype=float) for a in (distance, v, v_d, omega_d))
+    shape = np.broadcast_shapes(s.shape, vm.shape, vd.shape, wd.shape)
+
+    def flat(a):
+        return (a if a.shape == shape else np.broadcast_to(a, shape)).reshape(-1)
+
+    v_r = np.array(flat(vd), dtype=float)
+    w_r = np.array(flat(wd), dtype=float)
+    b = boundary
+    e_v = b.bounds.speed_error
+    fs, fv = flat(s), flat(vm)
+    c_min = b.v_hi * (1.0 - b.sigma1) / b.sigma2
+    free = (fs >= b.s_free) & (v_r <= c_min) & (fv + e_v <= b.v_hi)
+    idx = np.flatnonzero((v_r > 0) & ~free)   # NaN distances are candidates (not >= s_free)
+    if idx.size == 0:
+        return v_r.reshape(shape), w_r.reshape(shape)
+    sc, vc = fs[idx], fv[idx]
+    unknown = np.isnan(sc)
+    cap = b.command_cap(np.where(unknown, b.s_free, sc), vc)
+    if unknown.any():
+        cap[unknown] = params.creep_speed if params.fallback == "creep" else np.inf
+    vdc = v_r[idx]
+    new = np.minimum(vdc, cap)
+    changed = new < vdc
+    v_r[idx] = new
+    w_r[idx] = w_r[idx] * np.where(changed, new / vdc, 1.0)
+    return v_r.reshape(shape), w_r.reshape(shape)
