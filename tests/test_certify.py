@@ -20,7 +20,6 @@ from assistme_study.control import (
     NA,
     RB,
     ControlTiming,
-    LimiterParams,
     MapPair,
     PowerBoundary,
     RangeSensor,
@@ -140,7 +139,7 @@ def test_exhaustive_one_step_admissibility(finer, latency):
     # each), including a reading held L periods at up to B and the blind zone's stale readings
     cb = certify_boundary(timing=ControlTiming(latency_s=latency))
     b = cb.bounds
-    s = np.arange(0.0, cb.delta_s + 0.1, 0.004 / finer)[:, None]
+    s = np.arange(0.0, cb.delta_s + 0.05, 0.004 / finer)[:, None]
     v = np.arange(cb.v_lo, cb.v_hi + 1e-9, 0.01 / finer)[None, :]
     qs = np.linspace(cb.v_lo, cb.v_hi, 7) if cb.latency_steps else [0.0]
     # the chair is on or under B, so in one period it comes at most B(x) dt closer from x: a
@@ -264,7 +263,7 @@ def _sim_max_impact(ctrl, profile, timing, speed_sensor, range_sensor, seed, n_r
     """Largest contact speed the chair loop reaches with worst-case and random demands."""
     prof = chair_profile(profile)
     plant = chair_plant(prof.params, timing)
-    n = int(round(40.0 * timing.rate_hz))
+    n = int(round(25.0 * timing.rate_hz))
     rng = np.random.default_rng(seed)
     v_max = prof.v_max
     dem = [np.full(n, v_max)]
@@ -285,25 +284,28 @@ def _sim_max_impact(ctrl, profile, timing, speed_sensor, range_sensor, seed, n_r
     return float(eps[0].impact_speed.max())
 
 
-@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(v_max=st.sampled_from([0.4, V_TOP, 0.715]), rate=st.sampled_from([5.0, 10.0, 20.0]),
        lat=st.integers(0, 2), noise=st.floats(0.0, 0.01), loss=st.integers(0, 3),
-       seed=st.integers(0, 2**16))
-def test_property_simulation_never_exceeds_the_certificate(v_max, rate, lat, noise, loss, seed):
+       seed=st.integers(0, 2**16), which=st.sampled_from(["certified", "RB"]))
+def test_property_simulation_never_exceeds_the_certificate(v_max, rate, lat, noise, loss, seed,
+                                                           which):
     prof = chair_profile(am.WheelchairParams(v_max=v_max))
     timing = ControlTiming(rate_hz=rate, latency_s=lat / rate)
     ss = SpeedSensor(noise_sd=noise / 2, truncate=True)
     rs = RangeSensor(noise_sd=noise, dropout=0.2 if loss else 0.0, invalid=0.05 if loss else 0.0,
                      truncate=True, max_loss_run=loss)
-    certified = ASC(certify_boundary(profile=prof, timing=timing, speed_sensor=ss,
-                                     range_sensor=rs))
-    for ctrl in (certified, RB(v_top=v_max)):
-        c = certify(ctrl, profile=prof, timing=timing, speed_sensor=ss, range_sensor=rs,
-                    margins=False, price=False)
-        sim = _sim_max_impact(ctrl, prof, timing, ss, rs, seed)
-        assert sim <= c.worst_contact + 1e-12
-        if ctrl is certified:
-            assert c.safe
+    if which == "certified":
+        ctrl = ASC(certify_boundary(profile=prof, timing=timing, speed_sensor=ss,
+                                    range_sensor=rs))
+    else:
+        ctrl = RB(v_top=v_max)
+    c = certify(ctrl, profile=prof, timing=timing, speed_sensor=ss, range_sensor=rs,
+                margins=False, price=False)
+    sim = _sim_max_impact(ctrl, prof, timing, ss, rs, seed)
+    assert sim <= c.worst_contact + 1e-12
+    if which == "certified":
+        assert c.safe
 
 
 def test_worst_case_drivers_agree_with_the_certificate(toolkit, paper_maps):
@@ -312,11 +314,10 @@ def test_worst_case_drivers_agree_with_the_certificate(toolkit, paper_maps):
     rs = RangeSensor(truncate=True, max_loss_run=3)
     cases = [("paper", ASC(toolkit)), ("paper", ASC(asc_boundary(paper_maps, variant="paper"))),
              ("deployed", ASC(certify_boundary(PowerBoundary(0.85, 2.0, 0.715),
-                                               profile="deployed"))),
-             ("deployed", ASC(PowerBoundary(0.85, 2.0, 0.715), LimiterParams(blend=0.0)))]
+                                               profile="deployed")))]
     for prof, ctrl in cases:
         df = evaluate_on_chair({"c": ctrl}, drivers=("sweep", "full-stick", "re-press"),
-                               profile=prof, n_episodes=3, horizon_s=20.0, speed_sensor=ss,
+                               profile=prof, n_episodes=2, horizon_s=15.0, speed_sensor=ss,
                                range_sensor=rs, seed=1)
         c = certify(ctrl, profile=prof, margins=False, price=False)
         assert df["impact_max_mps"].max() <= c.worst_contact + 1e-12

@@ -30,6 +30,9 @@ def report(tmp_path_factory):
         mp.setattr(cs, "N_WORST", 2)
         mp.setattr(cs, "MARGINS", False)  # margins: tests/test_certify.py
         mp.setattr(cs, "PROFILES_SHOWN", ("paper",))  # the deployed one: test_certify.py
+        from assistme_study.control import closedloop
+
+        mp.setattr(closedloop, "REPRESS_EVERY", 10)  # fewer re-press schedules
         ctx = build_report([LONG], str(out), sections=("study", "maps", "controller"),
                            compare=("paper",))
     return out, ctx

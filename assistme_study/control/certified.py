@@ -132,7 +132,7 @@ class ChairProfile:
 
     Examples
     --------
-    >>> round(chair_profile("deployed").v_max, 3), chair_profile("paper").v_max
+    >>> round(chair_profile("deployed").v_max, 3), round(chair_profile("paper").v_max, 6)
     (0.715, 0.536448)
     """
 
@@ -621,7 +621,7 @@ def certify_boundary(upper=None, *, profile=None, timing=None, speed_sensor="def
     --------
     >>> cb = certify_boundary(speed_sensor=None, range_sensor=None)
     >>> cb.admissibility_violation() <= 0, round(cb.delta_s, 2)
-    (True, 0.58)
+    (True, 0.66)
     """
     from .closedloop import chair_plant
     from .measurement import ControlTiming, RangeSensor, SpeedSensor

@@ -615,7 +615,7 @@ def evaluate_on_chair(
     names = list(controllers)
     for i, drv in enumerate(drivers):
         if isinstance(drv, str) and drv in WORST_CASE_DRIVERS:
-            cases = worst_case_demands(drv, float(params.v_max), n_steps,
+            cases = worst_case_demands(drv, float(params.v_max), n_steps, every=REPRESS_EVERY,
                                        until=int(round(REPRESS_UNTIL_S / plant.dt)))
             for j, (label, dem, info) in enumerate(cases):
                 built = [c(label) if callable(c) and not hasattr(c, "command_many") else c
