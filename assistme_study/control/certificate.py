@@ -18,7 +18,10 @@ measured speed within ``e_v`` of the true one and a held range reading (error at
 ``e_r``, at most ``L`` periods old outside the blind zone ``s < r_min + e_r``).
 
 **The abstraction, and why it is sound.** The ``(s, v)`` plane is cut into cells (column 0
-is ``s = 0`` itself, column ``j >= 1`` is ``((j-1) h_s, j h_s]``; speed cells of width ``h_v``).
+is ``s = 0`` itself, column ``j >= 1`` is ``(s_{j-1}, s_j]``; the cells grow geometrically away
+from ``s = 0`` and ``v = 0``, widths ``rel`` (1 %) of their distance from 0, so the
+over-approximation of one period is a fraction of the speed that the chair's braking
+outweighs, and the commands bounds are rounded up onto the speed edges).
 For every cell the computation keeps an upper bound on each pending command of the states
 that can be in it (``-inf``: no state can). A cell's successors are bounded by its corners,
 because the plant is monotone (a larger speed or pending command gives a larger next speed and
@@ -30,10 +33,15 @@ exceeds the demand, does not decrease with the distance reading or the demand an
 increase with the speed reading; checked on the grid, a controller that is not is refused).
 Every speed below a reached one counts as reached too (the demand can be any lower value, and
 the chair can have slowed anywhere), which only adds states. The largest reading consistent
-with a cell uses the travel during the hold, bounded by the largest speed reachable nearby;
-the bounds are iterated from below to a fixed point (the least one), at which every
-trajectory of the real loop stays inside the computed set (induction over time: its history is
-inside, so its readings are within the bounds used). The chair enters from beyond ``s_far``
+with a cell uses the travel during the hold: with ``V`` the largest reachable speed at or below
+a distance (made non-decreasing and ``0.5/dt``-Lipschitz), a reading at most ``L`` periods old
+was taken at most ``g^L(s)`` away, ``g(y)`` the largest ``x`` with ``x - V(x) dt <= y``, and
+one older than that (the blind zone) at most ``g^(L+1)(r_min + e_r)``. ``V`` comes from the
+computed set itself: the computation is iterated until the speeds it reaches are within the
+ones assumed (a post-fixed point; from below, or from a certified boundary's guess), at which
+every trajectory of the real loop stays inside the computed set (induction over time: its
+history is inside, so its readings are within the bounds used). A bound just above the limit is
+recomputed on grids 2 and 4 times finer (each is a bound; the smallest is reported). The chair enters from beyond ``s_far``
 (where any speed up to ``v_hi`` and any pending command may be), or starts at rest anywhere.
 The worst contact speed is the largest speed of a reached cell at ``s = 0`` or of one that can
 reach ``s = 0`` within one period. The result is an upper bound (the abstraction only adds
