@@ -40,9 +40,10 @@ one older than that (the blind zone) at most ``g^(L+1)(r_min + e_r)``. ``V`` com
 computed set itself: the computation is iterated until the speeds it reaches are within the
 ones assumed (a post-fixed point; from below, or from a certified boundary's guess), at which
 every trajectory of the real loop stays inside the computed set (induction over time: its
-history is inside, so its readings are within the bounds used). A bound just above the limit is
-recomputed on grids 2 and 4 times finer (each is a bound; the smallest is reported). The chair enters from beyond ``s_far``
-(where any speed up to ``v_hi`` and any pending command may be), or starts at rest anywhere.
+history is inside, so its readings are within the bounds used). A bound just above the limit
+is recomputed on grids 2 and 4 times finer (each is a bound; the smallest is reported). The
+chair enters from beyond ``s_far`` (where any speed up to ``v_hi`` and any pending command may
+be), or starts at rest anywhere.
 The worst contact speed is the largest speed of a reached cell at ``s = 0`` or of one that can
 reach ``s = 0`` within one period. The result is an upper bound (the abstraction only adds
 behaviour); how tight it is shows in the agreement with the worst-case drivers of
