@@ -620,6 +620,9 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
         raise ParameterError(f"rel must be in [0.001, 0.2], got {rel!r}")
     if not hasattr(controller, "command_many"):
         raise ParameterError("controller must offer command_many (NA, RB, ASC)")
+    if hasattr(controller, "layout") and hasattr(controller, "controller"):
+        raise ParameterError("certify the 1-D controller inside ASC2D (controller.controller); "
+                             "ASC2D's docstring states when its certificate carries over")
     plant = chair_plant(prof.params, timing)
     v_max, v_min = float(prof.params.v_max), float(prof.params.v_min)
     d = timing.latency_steps

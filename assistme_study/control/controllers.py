@@ -376,7 +376,12 @@ class ASC(_Limiter):
 
     Parameters
     ----------
-    boundary : TableBoundary, PowerBoundary or AscBoundary
+    boundary : TableBoundary, PowerBoundary, AscBoundary or CertifiedBoundary
+        A certified boundary (:func:`~assistme_study.control.certified.certify_boundary`, or
+        an ``AscBoundary`` that carries one) runs the certified law
+        (:func:`~assistme_study.control.certified.certified_command`), which allows for the
+        sensor bounds it was built for; ``params.blend``, ``gate`` and ``speed_tol`` do not
+        apply to it, ``params.fallback`` and ``creep_speed`` do.
     params : LimiterParams
 
     See Also
