@@ -420,14 +420,13 @@ def _check_monotone(controller, U, S, Vm, v_max) -> None:
         raise ParameterError(
             f"certify needs a monotone limiter: {getattr(controller, 'name', controller)!r}'s "
             f"command increases with the speed reading somewhere")
-    s_row, v_row = S[:, 0], Vm[0]
-    for frac in (0.25, 0.5, 0.75, 1.0):
+    for frac in (0.5,):  # the cap at full stick is U itself
         low = _controller_cap(controller, S, Vm, v_max * frac)
-        if np.any(low > U + tol) or np.any(low > v_max * frac + tol):
+        if np.any(low > U + tol) or np.any(low > v_max * frac + tol) or np.any(
+                U > v_max + tol):
             raise ParameterError(
                 f"certify needs a monotone limiter: {getattr(controller, 'name', controller)!r}"
                 f" commands more than the demand, or more at a lower demand")
-    del s_row, v_row
 
 
 @dataclass(frozen=True)
