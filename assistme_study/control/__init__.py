@@ -8,15 +8,28 @@ from .boundary import (
     DEFAULT_FOOT,
     DEFAULT_THRESHOLD,
     FEET,
+    VARIANTS,
     AscBoundary,
     BoundaryFit,
     PowerBoundary,
     TableBoundary,
     asc_boundary,
     fit_power_boundary,
+    map_boundary,
+)
+from .certificate import Certificate, certify, price_of
+from .certified import (
+    DEFAULT_CONTACT_LIMIT,
+    PROFILES,
+    CertifiedBoundary,
+    ChairProfile,
+    SensorBounds,
+    certify_boundary,
+    chair_profile,
 )
 from .closedloop import (
     HIT_THRESHOLDS,
+    WORST_CASE_DRIVERS,
     ChairEpisodes,
     ClosedLoopResult,
     chair_plant,
@@ -26,6 +39,7 @@ from .closedloop import (
     simulate_chair,
     simulate_chair_many,
     simulate_episodes,
+    worst_case_demands,
 )
 from .controllers import (
     ASC,
@@ -38,6 +52,7 @@ from .controllers import (
     load_controller,
     save_controller,
 )
+from .converged import CONVERGED_REFINE, continuous_x_A, converged_maps, default_threshold
 from .evaluation import (
     AUTHORS_V_MAX_DEPLOYED,
     boundary_variants,
@@ -45,6 +60,7 @@ from .evaluation import (
     compare_variants,
     grid_convergence,
     threshold_sweep,
+    x_A_against_tau,
 )
 from .export import build_controller_boundary, write_controller
 from .measurement import ControlTiming, RangeSensor, SpeedSensor, quantise
@@ -53,6 +69,22 @@ from .sensors import RANGE_MAX, RANGE_MIN, RangeHold, hold_last_valid, valid_ran
 from .twod import ASC2D, SensorLayout, distance_to_go, parabola_arc_length
 
 __all__ = [
+    "CONVERGED_REFINE",
+    "DEFAULT_CONTACT_LIMIT",
+    "PROFILES",
+    "VARIANTS",
+    "Certificate",
+    "CertifiedBoundary",
+    "ChairProfile",
+    "SensorBounds",
+    "certify",
+    "certify_boundary",
+    "chair_profile",
+    "continuous_x_A",
+    "converged_maps",
+    "default_threshold",
+    "map_boundary",
+    "price_of",
     "AUTHORS_V_MAX_DEPLOYED",
     "DEFAULT_FOOT",
     "FEET",
@@ -68,6 +100,9 @@ __all__ = [
     "simulate_chair",
     "simulate_chair_many",
     "threshold_sweep",
+    "x_A_against_tau",
+    "WORST_CASE_DRIVERS",
+    "worst_case_demands",
     "ASC",
     "ASC2D",
     "DEFAULT_THRESHOLD",
