@@ -57,13 +57,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..control.measurement import ControlTiming, RangeSensor, SpeedSensor
-from ..control.sensors import valid_ranges
+from ..control.sensors import nearest_distance, valid_ranges
 from ..control.twod import SensorLayout
 
 __all__ = ["Chair", "DriveSpec", "run_trials", "CHUNK", "RAYS_PER_CONE", "LOG_COLUMNS"]
 
 #: Steps of random numbers drawn per row at a time.
 CHUNK = 256
+#: Finished rows are dropped from the arrays every this many steps (they cost nothing after).
+DROP_EVERY = 16
 #: Rays per sensor cone: its axis and its two edges (a 0.5 m box is always hit by one of them
 #: within 1.2 m of the sensor; further away a box between two rays is missed, an
 #: approximation of the echo of the nearest object in the cone).
@@ -152,6 +154,11 @@ class _Draws:
         return self.u
 
 
+def _clip(a, lo, hi):
+    """``np.clip`` for arrays, without its dispatch overhead (the same floats)."""
+    return np.minimum(np.maximum(a, lo), hi)
+
+
 def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
@@ -182,7 +189,7 @@ def ray_cast(ox, oy, dx, dy, rects: np.ndarray, *, arena=None) -> np.ndarray:
         out = np.maximum(np.minimum(tw, th), 0.0)
     if rects.shape[0]:  # in single precision (sub-micrometre here), twice as fast
         f = np.float32
-        rects = rects.astype(f)
+        rects = np.asarray(rects, dtype=f)
         ix = ix.astype(f)[..., None]
         iy = iy.astype(f)[..., None]
         ox = np.asarray(ox, dtype=f)[..., None]
@@ -217,6 +224,43 @@ def footprint_overlap(x, y, th, chair: Chair, rects: np.ndarray) -> np.ndarray:
     sep |= (np.abs(dx * c + dy * s) >= hl + bx * ac + by * as_)
     sep |= (np.abs(-dx * s + dy * c) >= hw + bx * as_ + by * ac)
     return ~sep
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """How the runner evaluates the controllers each period (the same numbers, less work).
+
+    ``passthrough[j]``: controller ``j`` is NA (its command is the demand). ``shared``: every
+    other controller sees the same distance (all :class:`~assistme_study.control.twod.ASC2D`
+    with one layout, or all fed the nearest held reading), so it is computed once for all rows
+    by ``distance`` and each row's 1-D controller ``inner[j]`` runs on its share.
+    """
+
+    passthrough: tuple
+    shared: bool
+    inner: tuple
+    distance: object
+
+
+def _controller_plan(controllers, distance: str) -> _Plan:
+    from ..control.controllers import NA
+    from ..control.twod import ASC2D, distance_to_go
+
+    def is_na(c):
+        inner = c.controller if isinstance(c, ASC2D) else c
+        return type(inner) is NA
+
+    passthrough = tuple(is_na(c) for c in controllers)
+    rest = [c for c, p in zip(controllers, passthrough, strict=True) if not p]
+    if distance == "2d":
+        layouts = {c.layout for c in rest if isinstance(c, ASC2D)}
+        if all(isinstance(c, ASC2D) for c in rest) and len(layouts) <= 1:
+            lay = layouts.pop() if layouts else None
+            inner = tuple(c.controller if isinstance(c, ASC2D) else c for c in controllers)
+            return _Plan(passthrough, bool(rest),
+                         inner, lambda h, lay=lay: distance_to_go(h, lay))
+        return _Plan(passthrough, False, tuple(controllers), None)
+    return _Plan(passthrough, bool(rest), tuple(controllers), nearest_distance)
 
 
 @dataclass
@@ -312,33 +356,53 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     for ci, idx in enumerate(rows_of):
         cond_of[idx] = ci
     max_steps = int(math.ceil(spec.max_time_s / dt))
-    chunks: list[tuple[np.ndarray, np.ndarray]] = []
+    chunks: list[list] = []  # [row ids, log segment, steps it holds]
     buf = None
+    seg0 = 0
     zbuf = ubuf = None
     inner, inner_r = _split_rects(rects, circuit.size)
+    inner = inner.astype(np.float32)  # ray_cast works in single precision: convert once
     arena = circuit.size
+    plan = _controller_plan(controllers, spec.distance)
+    # the route's segments, per waypoint index: from P (the previous waypoint, or the start)
+    # to Q = pts[wp], and on to R = pts[wp + 1] (the same arithmetic as per row, done once)
+    tab_P = np.vstack([np.array(circuit.start[:2])[None, :], pts[:-1]])
+    seg = pts - tab_P
+    tab_len = np.hypot(seg[:, 0], seg[:, 1])
+    tab_u = seg / np.maximum(tab_len, 1e-9)[:, None]
+    nseg = pts[np.minimum(np.arange(n_wp) + 1, n_wp - 1)] - pts
+    tab_nlen = np.hypot(nseg[:, 0], nseg[:, 1])
+    tab_nu = nseg / np.maximum(tab_nlen, 1e-9)[:, None]
 
     for k in range(max_steps + 1):
         j = k % CHUNK
+        if (j == 0 or k % DROP_EVERY == 0) and done.any():
+            # drop the finished rows: every array is per active row
+            keep = ~done
+            (x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, careful, lapse,
+             lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done, react, ou_a,
+             ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids) = (
+                a[keep] for a in (
+                    x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, careful,
+                    lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done,
+                    react, ou_a, ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids))
+            tr = {t: a[keep] for t, a in tr.items()}
+            gens = [g for g, kp in zip(gens, keep, strict=True) if kp]
+            n = int(keep.sum())
+            rows = np.arange(n)
+            rows_of = [np.flatnonzero(cond_of == ci) for ci in range(len(controllers))]
+            if j != 0:  # the rest of this block: the kept rows' numbers, a new log segment
+                zbuf, ubuf = zbuf[keep], ubuf[keep]
+                buf = np.full((n, CHUNK - j, len(LOG_COLUMNS)), np.nan)
+                chunks[-1][2] = k - seg0  # the old segment holds steps seg0 .. k - 1
+                seg0 = k
+                chunks.append([ids, buf, CHUNK - j])
         if j == 0:
-            if done.any():  # drop the finished rows: every array is per active row
-                keep = ~done
-                (x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, careful, lapse,
-                 lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done, react, ou_a,
-                 ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids) = (
-                    a[keep] for a in (
-                        x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, careful,
-                        lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done,
-                        react, ou_a, ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids))
-                tr = {t: a[keep] for t, a in tr.items()}
-                gens = [g for g, kp in zip(gens, keep, strict=True) if kp]
-                n = int(keep.sum())
-                rows = np.arange(n)
-                rows_of = [np.flatnonzero(cond_of == ci) for ci in range(len(controllers))]
             zbuf = np.stack([g.standard_normal((CHUNK, nz)) for g in gens])
             ubuf = np.stack([g.random((CHUNK, nu)) for g in gens])
             buf = np.full((n, CHUNK, len(LOG_COLUMNS)), np.nan)
-            chunks.append((ids, buf))
+            seg0 = k
+            chunks.append([ids, buf, CHUNK])
         z = zbuf[:, j]
         u = ubuf[:, j]
         c, s = np.cos(th), np.sin(th)
@@ -354,14 +418,11 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         held = np.where(ok, r, held)
         v_meas = spec.speed_sensor.measure(v, _Draws(z[:, n_s], u[:, 0]))
         # 2. driver -------------------------------------------------------------------
-        P = np.where(wp[:, None] == 0, np.array(circuit.start[:2])[None, :],
-                     pts[np.maximum(wp - 1, 0)])
+        P = tab_P[wp]
         Q = pts[wp]
-        seg = Q - P
-        seg_len = np.hypot(seg[:, 0], seg[:, 1])
-        useg = seg / np.maximum(seg_len, 1e-9)[:, None]
-        rel = np.column_stack([x, y]) - P
-        proj = np.clip(rel[:, 0] * useg[:, 0] + rel[:, 1] * useg[:, 1], 0.0, seg_len)
+        seg_len = tab_len[wp]
+        useg = tab_u[wp]
+        proj = _clip((x - P[:, 0]) * useg[:, 0] + (y - P[:, 1]) * useg[:, 1], 0.0, seg_len)
         d_q = np.hypot(Q[:, 0] - x, Q[:, 1] - y)
         is_stop = kind[wp] > 0
         # arrival at a stop: dwell
@@ -376,11 +437,9 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         # stop)
         ahead = proj + tr["lookahead_m"]
         beyond = ahead >= seg_len
-        R = pts[np.minimum(wp + 1, n_wp - 1)]
-        nseg = R - Q
-        nlen = np.hypot(nseg[:, 0], nseg[:, 1])
+        nlen = tab_nlen[wp]
         spill = np.where(is_stop, 0.0, np.minimum(ahead - seg_len, nlen))
-        nu_ = nseg / np.maximum(nlen, 1e-9)[:, None]
+        nu_ = tab_nu[wp]
         cx = np.where(beyond, Q[:, 0] + spill * nu_[:, 0], P[:, 0] + ahead * useg[:, 0])
         cy = np.where(beyond, Q[:, 1] + spill * nu_[:, 1], P[:, 1] + ahead * useg[:, 1])
         alpha = _wrap(np.arctan2(cy - y, cx - x) - th)
@@ -390,21 +449,21 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         # turn on the spot beyond _SPIN_ALPHA, until the heading error is below _SPIN_EXIT
         spinning = np.where(spinning, np.abs(alpha) > _SPIN_EXIT, np.abs(alpha) > _SPIN_ALPHA)
         spin = spinning
-        vd = tr["v_pref"] * np.clip(np.cos(alpha), 0.0, 1.0) ** 2
+        vd = tr["v_pref"] * _clip(np.cos(alpha), 0.0, 1.0) ** 2
         # own slowing; for CAREFUL_S after a contact everyone slows as a cautious driver
         gain = np.where(careful > 0, np.maximum(tr["caution"], CAREFUL_GAIN), tr["caution"])
         vd = np.minimum(vd, gain * np.maximum(free_ahead - 0.05, 0.0)
                         + np.where(gain > 0, 0.0, np.inf))
         vd = np.where(is_stop, np.minimum(vd, _STOP_V0 + _STOP_GAIN * d_q), vd)
-        wd = np.clip(2.0 * tr["v_pref"] * np.sin(alpha) / l_c, -w_turn, w_turn)
+        wd = _clip(2.0 * tr["v_pref"] * np.sin(alpha) / l_c, -w_turn, w_turn)
         vd = np.where(spin, 0.0, vd)
         # on the spot: proportional to the heading error, with a gain a driver with this
         # reaction time can hold without overshooting (1.5 / (1 + 2 * reaction) per second)
         wd = np.where(spin, np.sign(alpha) * np.minimum(w_turn, np.abs(alpha) * spin_gain), wd)
         ou_v = ou_a * ou_v + ou_b * tr["speed_noise"] * z[:, n_s + 1]
         ou_w = ou_a * ou_w + ou_b * tr["steer_noise"] * z[:, n_s + 2]
-        vd = np.clip(vd * (1.0 + ou_v), 0.0, spec.v_max)
-        wd = np.clip(wd + ou_w, -spec.omega_max, spec.omega_max)
+        vd = _clip(vd * (1.0 + ou_v), 0.0, spec.v_max)
+        wd = _clip(wd + ou_w, -spec.omega_max, spec.omega_max)
         vd = np.where(at_stop, 0.0, vd)
         wd = np.where(at_stop, 0.0, wd)
         # lapses: the demand of the lapse's first sample is held
@@ -430,14 +489,19 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         # 3. controller ---------------------------------------------------------------
         vr = np.empty(n)
         wr = np.empty(n)
-        for ctrl, idx in zip(controllers, rows_of, strict=True):
+        s_all = plan.distance(held) if plan.shared else None
+        for ci, (ctrl, idx) in enumerate(zip(controllers, rows_of, strict=True)):
             if idx.size == 0:
                 continue
-            if spec.distance == "2d":
+            if plan.passthrough[ci]:  # NA: the demand unchanged (what NA.command_many gives)
+                vr[idx] = vd[idx]
+                wr[idx] = wd[idx]
+                continue
+            if s_all is not None:
+                a, b = plan.inner[ci].command_many(s_all[idx], v_meas[idx], vd[idx], wd[idx])
+            elif spec.distance == "2d":
                 a, b = ctrl.command_many(held[idx], v_meas[idx], vd[idx], wd[idx])
             else:
-                from ..control.sensors import nearest_distance
-
                 a, b = ctrl.command_many(nearest_distance(held[idx]), v_meas[idx], vd[idx],
                                          wd[idx])
             vr[idx] = a
@@ -473,15 +537,18 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         careful = np.where(new_ep, CAREFUL_S, np.maximum(careful - dt, 0.0))
         lapse = np.where(new_ep, 0.0, lapse)  # a bump ends a lapse
         episode = contact_now | (recover > 0)
-        buf[:, j] = np.column_stack([np.full(n, k * dt), episode, x, y, th, v, w, vd, wd,
-                                     vr, wr])
+        bj = buf[:, k - seg0]
+        bj[:, 0] = k * dt
+        bj[:, 1] = episode
+        for col, val in enumerate((x, y, th, v, w, vd, wd, vr, wr), start=2):
+            bj[:, col] = val
         reduced[ids] += live & (vd > 0) & (vr < vd - 1e-9)
         step = live & ~contact_now
         x = np.where(step, nx, x)
         y = np.where(step, ny, y)
         th = np.where(step, nth, th)
-        v_next = spec.sigma1 * v + spec.sigma2 * np.clip(va, spec.v_min, spec.v_max)
-        w_next = turn_a * w + (1.0 - turn_a) * np.clip(wa, -spec.omega_max, spec.omega_max)
+        v_next = spec.sigma1 * v + spec.sigma2 * _clip(va, spec.v_min, spec.v_max)
+        w_next = turn_a * w + (1.0 - turn_a) * _clip(wa, -spec.omega_max, spec.omega_max)
         v = np.where(live, np.where(contact_now, 0.0, v_next), v)
         w = np.where(live, np.where(contact_now, 0.0, w_next), w)
         prev_contact = np.where(live, episode, prev_contact)
@@ -500,9 +567,9 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         if done.all():
             break
     pieces: list[list[np.ndarray]] = [[] for _ in range(n_all)]
-    for cid, cbuf in chunks:
+    for cid, cbuf, used in chunks:
         for local, i in enumerate(cid):
-            pieces[i].append(cbuf[local])
+            pieces[i].append(cbuf[local, :used])
     log = []
     for i in range(n_all):
         m = n_steps[i] + 1
