@@ -109,7 +109,11 @@ def test_speed_follows_the_models_first_order_response(result):
     # (sigma1 = 1 + dt*A, sigma2 = dt*B), so at 10 Hz:
     s1 = 1 + 0.1 * (0.543546 - 1) / 0.5
     s2 = 0.1 * 0.435560 / 0.5
-    v_hi = 1.2 * 0.44704
+    # the profile: the study's chair (1.6 mph forward, 0.32 m/s back; the authors' node) for the
+    # default "paper" set of the experienced pool, the model's 1.2 / 0.8 mph otherwise
+    paper = result.settings["controller_set"] == "paper"
+    v_hi = (1.6 if paper else 1.2) * 0.44704
+    v_lo = -0.32 if paper else -0.8 * 0.44704
     lat = 1  # 0.1 s latency at 10 Hz
     for _, g in result.logs.groupby(["participant", "condition"], sort=False):
         v = g["v_mps"].to_numpy()
@@ -117,7 +121,7 @@ def test_speed_follows_the_models_first_order_response(result):
         contact = g["contact"].to_numpy().astype(bool)
         k = np.arange(lat, len(v) - 1)
         free = ~contact[k] & ~contact[k + 1]  # the chair stops at a contact
-        pred = s1 * v[k] + s2 * np.clip(vr[k - lat], -0.8 * 0.44704, v_hi)
+        pred = s1 * v[k] + s2 * np.clip(vr[k - lat], v_lo, v_hi)
         np.testing.assert_allclose(v[k + 1][free], pred[free], atol=1e-4)  # log: 4 decimals
 
 

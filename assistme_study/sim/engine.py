@@ -100,7 +100,10 @@ class Chair:
 
     Defaults: a mid-size rear-wheel-drive power chair, 1.05 m long (0.30 m behind the axle,
     0.75 m in front, footrests included) and 0.65 m wide (0.55 m between the drive wheels plus
-    the tyres); the three front sensors on the front edge, 0.25 m apart.
+    the tyres); the three front sensors on the front edge, 0.25 m apart. ``sensor_y``
+    (m, to the left) places the sensors across the front edge explicitly, one per sensor of
+    ``layout`` (default: ``sensor_spacing`` times the axis angle / 45 degrees, clipped to one
+    spacing).
     """
 
     rear: float = 0.30
@@ -108,10 +111,25 @@ class Chair:
     half_width: float = 0.325
     sensor_spacing: float = 0.25
     layout: SensorLayout = SensorLayout()
+    sensor_y: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.sensor_y is not None:
+            y = tuple(float(t) for t in self.sensor_y)
+            if len(y) != self.layout.n_sensors or not all(
+                    math.isfinite(t) and abs(t) <= self.half_width for t in y):
+                from ..errors import ParameterError
+
+                raise ParameterError(f"sensor_y must give one offset within the half width "
+                                     f"{self.half_width} m per sensor "
+                                     f"({self.layout.n_sensors}), got {self.sensor_y!r}")
+            object.__setattr__(self, "sensor_y", y)
 
     def sensor_mounts(self) -> tuple[np.ndarray, np.ndarray]:
         """Sensor positions ``(n, 2)`` in the chair frame and their axis angles (rad)."""
         a = np.deg2rad(np.asarray(self.layout.angles_deg))
+        if self.sensor_y is not None:
+            return np.column_stack([np.full(a.size, self.front), self.sensor_y]), a
         y = np.clip(np.asarray(self.layout.angles_deg) / 45.0, -1, 1) * self.sensor_spacing
         pos = np.column_stack([np.full(a.size, self.front), y])
         return pos, a
@@ -273,10 +291,13 @@ class Trials:
     reduced_share: np.ndarray  # share of samples with v_r < v_d
     contacts: list             # (row, step, x, y, impact speed, rect index)
     log: list                  # per row: ndarray (n_samples, len(LOG_COLUMNS))
+    inputs: list | None = None  # per row, with record_inputs: (n_samples, n_sensors + 1),
+    #                             the raw range readings and the measured speed per sample
 
 
 def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controllers,
-               rows_of: list[np.ndarray], seeds: list, progress=None) -> Trials:
+               rows_of: list[np.ndarray], seeds: list, progress=None,
+               record_inputs: bool = False) -> Trials:
     """Run ``n`` trials together.
 
     Parameters
@@ -290,6 +311,9 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     seeds : list of numpy.random.SeedSequence, one per row
     progress : callable, optional
         Called as ``progress(rows_done, n)`` every :data:`CHUNK` steps.
+    record_inputs : bool
+        Also return what the controllers were given: per row and sample the raw range readings
+        (before the hold) and the measured speed (:attr:`Trials.inputs`).
     """
     n = len(seeds)
     dt = spec.timing.dt
@@ -357,6 +381,7 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         cond_of[idx] = ci
     max_steps = int(math.ceil(spec.max_time_s / dt))
     chunks: list[list] = []  # [row ids, log segment, steps it holds]
+    rec_in: list = []
     buf = None
     seg0 = 0
     zbuf = ubuf = None
@@ -417,6 +442,8 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         ok = valid_ranges(r, r_min=spec.range_sensor.r_min, r_max=spec.range_sensor.r_max)
         held = np.where(ok, r, held)
         v_meas = spec.speed_sensor.measure(v, _Draws(z[:, n_s], u[:, 0]))
+        if record_inputs:
+            rec_in.append((ids, np.column_stack([r, v_meas])))
         # 2. driver -------------------------------------------------------------------
         P = tab_P[wp]
         Q = pts[wp]
@@ -574,6 +601,13 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     for i in range(n_all):
         m = n_steps[i] + 1
         log.append(np.concatenate(pieces[i])[:m].copy())
+    inputs = None
+    if record_inputs:
+        per: list[list[np.ndarray]] = [[] for _ in range(n_all)]
+        for cid, arr in rec_in:
+            for local, i in enumerate(cid):
+                per[i].append(arr[local])
+        inputs = [np.array(per[i][: n_steps[i] + 1]) for i in range(n_all)]
     share = reduced / (n_steps + 1)
     return Trials(n_steps=n_steps, completed=completed, collisions=collisions,
-                  reduced_share=share, contacts=contacts, log=log)
+                  reduced_share=share, contacts=contacts, log=log, inputs=inputs)

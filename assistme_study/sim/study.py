@@ -190,6 +190,16 @@ class SimulationResult:
                 f"{self.seed}</p>" + self.controller_table().to_html(index=False))
 
 
+def default_controller_set(pool: Pool) -> str:
+    """The controller set a pool is simulated with by default: the one its calibration used,
+    else ``"paper"`` for the ``experienced`` pool (the study's participants drove the
+    authors' node) and ``"toolkit"`` otherwise."""
+    cal = getattr(pool, "calibration", None) or {}
+    if cal.get("controller_set"):
+        return str(cal["controller_set"])
+    return "paper" if pool.name == "experienced" else "toolkit"
+
+
 def _participant_seed(seed: int, i: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(seed, spawn_key=(i,))
 
@@ -201,8 +211,9 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
                    controllers: Mapping[str, Any] | None = None,
                    conditions: Sequence[str] | None = None,
                    range_sensor=None, speed_sensor=None, chair: Chair | None = None,
-                   params=None, distance: str = "2d", max_time_s: float = 900.0,
-                   vectorise: bool = True, progress=None) -> SimulationResult:
+                   params=None, distance: str | None = None, max_time_s: float = 900.0,
+                   vectorise: bool = True, progress=None, controller_set: str | None = None,
+                   record_inputs: bool = False) -> SimulationResult:
     """Simulate a within-subject study on a circuit.
 
     Parameters
@@ -219,8 +230,16 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         Control rate and command latency (:class:`~assistme_study.control.measurement.
         ControlTiming`); the simulation steps at the control rate.
     controllers : mapping name -> controller, optional
-        Default :func:`default_controllers` (NA, RB, ASC). Any object with the controllers'
-        ``command_many(distance, v, v_d, omega_d)``.
+        Explicit controllers (any object with the controllers' ``command_many(distance, v,
+        v_d, omega_d)``), driven with ``distance``, ``chair`` and ``params`` as given (default
+        "2d", :class:`Chair`, the model's profile). Without them ``controller_set`` applies.
+    controller_set : {"paper", "toolkit"}, optional
+        Used when ``controllers`` is not given (see :mod:`.controllers`): ``"paper"`` -- the
+        authors' deployed node + RB on the study's chair and profile; ``"toolkit"`` -- the
+        three :func:`default_controllers` through :class:`~assistme_study.control.ASC2D`.
+        Default: the pool's calibration set if it has one, else ``"paper"`` for the
+        ``experienced`` pool and ``"toolkit"`` otherwise. ``chair``, ``params`` and
+        ``range_sensor`` given explicitly replace the set's.
     conditions : sequence of str, optional
         Which of ``controllers`` to run, in analysis order (default: all, in their order).
     range_sensor, speed_sensor : optional
@@ -230,10 +249,11 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         Footprint and sensor mounting.
     params : WheelchairParams, optional
         The vehicle (default: the paper's); sigma1, sigma2 are re-derived for ``1/rate_hz``.
-    distance : {"2d", "nearest"}
-        What the controller sees: ``"2d"`` wraps it in :class:`~assistme_study.control.
-        ASC2D` (readings -> distance to go along a parabolic path, the paper's 2-D
-        extension); ``"nearest"``: the nearest held reading (the authors' node).
+    distance : {"2d", "nearest"}, optional
+        What explicit ``controllers`` see: ``"2d"`` (default) wraps them in
+        :class:`~assistme_study.control.ASC2D` (readings -> distance to go along a parabolic
+        path, the paper's 2-D extension); ``"nearest"``: the nearest held reading (the
+        authors' node). Only with ``controllers``.
     max_time_s : float
         A trial not finished by then stops there (``completed = 0``; noted).
     vectorise : bool
@@ -241,6 +261,9 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         baseline; same results).
     progress : callable, optional
         ``progress(done, total)`` in trials.
+    record_inputs : bool
+        Keep what the controllers were given (raw readings, measured speed) per sample in
+        ``settings["_inputs"][(participant, condition)]`` (for checking a controller's law).
 
     Returns
     -------
@@ -266,16 +289,41 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         raise ParameterError(f"participants must be an integer >= 1, got {participants!r}")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ParameterError(f"seed must be an integer >= 0, got {seed!r}")
-    if distance not in ("2d", "nearest"):
+    if distance is not None and distance not in ("2d", "nearest"):
         raise ParameterError(f"distance must be '2d' or 'nearest', got {distance!r}")
     if not (isinstance(max_time_s, int | float) and math.isfinite(max_time_s)
             and max_time_s > 0):
         raise ParameterError(f"max_time_s must be a number > 0, got {max_time_s!r}")
     timing = ControlTiming(rate_hz=rate_hz, latency_s=latency_s)
-    plant = timing.plant(params or WheelchairParams())
     circ = load_circuit(circuit)
     pl = load_pool(pool)
-    ctrls = dict(controllers) if controllers is not None else default_controllers()
+    set_name = None
+    omega_max = None
+    if controllers is not None:
+        if controller_set is not None:
+            raise ParameterError("give controllers or controller_set, not both")
+        ctrls = dict(controllers)
+        distance = distance or "2d"
+    else:
+        from .controllers import controller_set as _set
+
+        if distance is not None:
+            raise ParameterError("distance applies to explicit controllers only (a "
+                                 "controller set says what its controllers see)")
+        set_name = controller_set or default_controller_set(pl)
+        cs = _set(set_name)
+        ctrls = dict(cs.controllers)
+        distance = cs.distance
+        if chair is None:
+            chair = cs.chair
+        if params is None and cs.v_max is not None:
+            from ..solver.params import WheelchairParams as _WP
+
+            params = _WP(v_max=cs.v_max, v_min=cs.v_min)
+            omega_max = cs.omega_max
+        if range_sensor is None and cs.range_resolution is not None:
+            range_sensor = RangeSensor(resolution=cs.range_resolution)
+    plant = timing.plant(params or WheelchairParams())
     conds = tuple(conditions) if conditions is not None else tuple(ctrls)
     missing = [c for c in conds if c not in ctrls]
     if missing or not conds or len(set(conds)) != len(conds):
@@ -286,8 +334,8 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
                      speed_sensor=speed_sensor or SpeedSensor(), chair=chair,
                      sigma1=float(plant.sigma1), sigma2=float(plant.sigma2),
                      v_min=float(plant.v_min), v_max=float(plant.v_max),
-                     omega_max=float(plant.omega_max), max_time_s=float(max_time_s),
-                     distance=distance)
+                     omega_max=float(omega_max if omega_max is not None else plant.omega_max),
+                     max_time_s=float(max_time_s), distance=distance)
     run_ctrls = [ASC2D(ctrls[c], chair.layout) if distance == "2d" else ctrls[c]
                  for c in conds]
     n_c = len(conds)
@@ -335,7 +383,7 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         sub_tr = {t: v[rows] for t, v in traits.items()}
         rows_of = [np.flatnonzero(cond_idx[rows] == c) for c in range(n_c)]
         out = run_trials(spec, circ, sub_tr, run_ctrls, rows_of, [row_seeds[r] for r in rows],
-                         progress=prog)
+                         progress=prog, record_inputs=record_inputs)
         for local, r in enumerate(rows):
             results[int(r)] = (out, local)
         done_so_far += rows.size
@@ -389,7 +437,11 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         table = replace(table, notes=tuple(table.notes) + tuple(notes))
     settings = {"participants": participants, "conditions": list(conds), "rate_hz": rate_hz,
                 "latency_s": latency_s, "distance": distance, "max_time_s": max_time_s,
-                "circuit": circ.name, "pool": pl.name, "_log_bounds": bounds}
+                "circuit": circ.name, "pool": pl.name, "controller_set": set_name,
+                "_log_bounds": bounds}
+    if record_inputs:
+        settings["_inputs"] = {(row_meta[r][0], row_meta[r][1]):
+                               results[r][0].inputs[results[r][1]] for r in range(n)}
     return SimulationResult(trials=table, logs=logs, pool=pd.DataFrame(people),
                             contacts=contacts, summary=summary, circuit=circ, pool_spec=pl,
                             seed=int(seed), settings=settings, notes=tuple(notes))
