@@ -190,6 +190,96 @@ class SimulationResult:
                 f"{self.seed}</p>" + self.controller_table().to_html(index=False))
 
 
+def _setup(*, pool, circuit, rate_hz, latency_s, controllers, controller_set, conditions,
+           range_sensor, speed_sensor, chair, params, distance, max_time_s):
+    """Validate and resolve everything a batch of trials shares (see :func:`simulate_study`).
+
+    Returns ``(spec, circuit, pool, conditions, run_controllers, controller_set_name)``.
+    """
+    from ..control import ASC2D, ControlTiming, RangeSensor, SpeedSensor
+    from ..solver.params import WheelchairParams
+
+    timing = ControlTiming(rate_hz=rate_hz, latency_s=latency_s)
+    circ = load_circuit(circuit)
+    pl = load_pool(pool)
+    set_name = None
+    omega_max = None
+    if controllers is not None:
+        if controller_set is not None:
+            raise ParameterError("give controllers or controller_set, not both")
+        ctrls = dict(controllers)
+        distance = distance or "2d"
+    else:
+        from .controllers import controller_set as _set
+
+        if distance is not None:
+            raise ParameterError("distance applies to explicit controllers only (a "
+                                 "controller set says what its controllers see)")
+        set_name = controller_set or default_controller_set(pl)
+        cs = _set(set_name)
+        ctrls = dict(cs.controllers)
+        distance = cs.distance
+        if chair is None:
+            chair = cs.chair
+        if params is None and cs.v_max is not None:
+            from ..solver.params import WheelchairParams as _WP
+
+            params = _WP(v_max=cs.v_max, v_min=cs.v_min)
+            omega_max = cs.omega_max
+        if range_sensor is None and cs.range_resolution is not None:
+            range_sensor = RangeSensor(resolution=cs.range_resolution)
+    plant = timing.plant(params or WheelchairParams())
+    conds = tuple(conditions) if conditions is not None else tuple(ctrls)
+    missing = [c for c in conds if c not in ctrls]
+    if missing or not conds or len(set(conds)) != len(conds):
+        raise ParameterError(f"conditions {list(conds)} must be distinct names of controllers "
+                             f"{list(ctrls)}")
+    chair = chair or Chair()
+    spec = DriveSpec(timing=timing, range_sensor=range_sensor or RangeSensor(),
+                     speed_sensor=speed_sensor or SpeedSensor(), chair=chair,
+                     sigma1=float(plant.sigma1), sigma2=float(plant.sigma2),
+                     v_min=float(plant.v_min), v_max=float(plant.v_max),
+                     omega_max=float(omega_max if omega_max is not None else plant.omega_max),
+                     max_time_s=float(max_time_s), distance=distance)
+    run_ctrls = [ASC2D(ctrls[c], chair.layout) if distance == "2d" else ctrls[c]
+                 for c in conds]
+    return spec, circ, pl, conds, run_ctrls, set_name
+
+
+def _draw_rows(pl: Pool, seed: int, indices, conds: Sequence[str], v_max: float):
+    """Participants ``indices`` (0-based) of a study seeded ``seed``: their draws and one row
+    per condition (traits adjusted for practice, the trial's seed, (label, condition, order)).
+    A participant's rows depend on ``seed``, its index and ``conds`` only."""
+    n_c = len(conds)
+    # draw participants: traits, kind, order of conditions
+    people = []
+    row_traits = {t: [] for t in TRAITS}
+    row_seeds = []
+    row_meta = []  # (participant, condition, order)
+    for i in indices:
+        label = f"P{i + 1:03d}"
+        ss = _participant_seed(seed, i).spawn(1 + n_c)
+        g = np.random.default_rng(ss[0])
+        drawn = draw_participant(pl, g)
+        order = g.permutation(n_c)  # order[k] = index of the condition driven k-th
+        position = np.empty(n_c, dtype=int)
+        position[order] = np.arange(n_c)
+        people.append({"participant": label, **drawn,
+                       "order": " ".join(conds[k] for k in order)})
+        for c in range(n_c):
+            f = (1.0 + pl.practice) ** position[c]
+            for t in TRAITS:
+                val = drawn[t]
+                if t == "v_pref":
+                    val = min(val * f, v_max)
+                elif t in ("steer_noise", "speed_noise"):
+                    val = val / f
+                row_traits[t].append(val)
+            row_seeds.append(ss[1 + c])
+            row_meta.append((label, conds[c], int(position[c]) + 1))
+    return people, row_traits, row_seeds, row_meta
+
+
 def default_controller_set(pool: Pool) -> str:
     """The controller set a pool is simulated with by default: the one its calibration used,
     else ``"paper"`` for the ``experienced`` pool (the study's participants drove the
@@ -213,7 +303,9 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
                    range_sensor=None, speed_sensor=None, chair: Chair | None = None,
                    params=None, distance: str | None = None, max_time_s: float = 900.0,
                    vectorise: bool = True, progress=None, controller_set: str | None = None,
-                   record_inputs: bool = False) -> SimulationResult:
+                   record_inputs: bool = False, workers: int | None = None,
+                   scheduler: str | None = None, chunk_size: int = 250,
+                   timeout: float = 10.0) -> SimulationResult:
     """Simulate a within-subject study on a circuit.
 
     Parameters
@@ -261,6 +353,11 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         baseline; same results).
     progress : callable, optional
         ``progress(done, total)`` in trials.
+    workers, scheduler : optional
+        Run on a local Dask cluster of ``workers`` processes, or on the existing cluster at
+        ``scheduler`` (``tcp://HOST:PORT``; needs the ``[dask]`` extra): participants in chunks
+        of ``chunk_size``, each participant with its own seeds, so the result is the same,
+        byte for byte, as in-process. ``timeout``: seconds to wait for the scheduler.
     record_inputs : bool
         Keep what the controllers were given (raw readings, measured speed) per sample in
         ``settings["_inputs"][(participant, condition)]`` (for checking a controller's law).
@@ -280,118 +377,79 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
     """
     import pandas as pd
 
-    from ..control import ASC2D, ControlTiming, RangeSensor, SpeedSensor
     from ..ingest import trials_from_frame
-    from ..solver.params import WheelchairParams
 
     if isinstance(participants, bool) or not isinstance(participants, int | np.integer) \
             or participants < 1:
         raise ParameterError(f"participants must be an integer >= 1, got {participants!r}")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ParameterError(f"seed must be an integer >= 0, got {seed!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or not 1 <= workers <= 256):
+        raise ParameterError(f"workers must be a whole number in [1, 256], got {workers!r}")
+    if workers is not None and scheduler is not None:
+        raise ParameterError("give workers (a local Dask cluster) or scheduler (an existing "
+                             "one), not both")
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ParameterError(f"chunk_size must be a whole number >= 1, got {chunk_size!r}")
     if distance is not None and distance not in ("2d", "nearest"):
         raise ParameterError(f"distance must be '2d' or 'nearest', got {distance!r}")
     if not (isinstance(max_time_s, int | float) and math.isfinite(max_time_s)
             and max_time_s > 0):
         raise ParameterError(f"max_time_s must be a number > 0, got {max_time_s!r}")
-    timing = ControlTiming(rate_hz=rate_hz, latency_s=latency_s)
-    circ = load_circuit(circuit)
-    pl = load_pool(pool)
-    set_name = None
-    omega_max = None
-    if controllers is not None:
-        if controller_set is not None:
-            raise ParameterError("give controllers or controller_set, not both")
-        ctrls = dict(controllers)
-        distance = distance or "2d"
-    else:
-        from .controllers import controller_set as _set
-
-        if distance is not None:
-            raise ParameterError("distance applies to explicit controllers only (a "
-                                 "controller set says what its controllers see)")
-        set_name = controller_set or default_controller_set(pl)
-        cs = _set(set_name)
-        ctrls = dict(cs.controllers)
-        distance = cs.distance
-        if chair is None:
-            chair = cs.chair
-        if params is None and cs.v_max is not None:
-            from ..solver.params import WheelchairParams as _WP
-
-            params = _WP(v_max=cs.v_max, v_min=cs.v_min)
-            omega_max = cs.omega_max
-        if range_sensor is None and cs.range_resolution is not None:
-            range_sensor = RangeSensor(resolution=cs.range_resolution)
-    plant = timing.plant(params or WheelchairParams())
-    conds = tuple(conditions) if conditions is not None else tuple(ctrls)
-    missing = [c for c in conds if c not in ctrls]
-    if missing or not conds or len(set(conds)) != len(conds):
-        raise ParameterError(f"conditions {list(conds)} must be distinct names of controllers "
-                             f"{list(ctrls)}")
-    chair = chair or Chair()
-    spec = DriveSpec(timing=timing, range_sensor=range_sensor or RangeSensor(),
-                     speed_sensor=speed_sensor or SpeedSensor(), chair=chair,
-                     sigma1=float(plant.sigma1), sigma2=float(plant.sigma2),
-                     v_min=float(plant.v_min), v_max=float(plant.v_max),
-                     omega_max=float(omega_max if omega_max is not None else plant.omega_max),
-                     max_time_s=float(max_time_s), distance=distance)
-    run_ctrls = [ASC2D(ctrls[c], chair.layout) if distance == "2d" else ctrls[c]
-                 for c in conds]
+    spec, circ, pl, conds, run_ctrls, set_name = _setup(
+        pool=pool, circuit=circuit, rate_hz=rate_hz, latency_s=latency_s,
+        controllers=controllers, controller_set=controller_set, conditions=conditions,
+        range_sensor=range_sensor, speed_sensor=speed_sensor, chair=chair, params=params,
+        distance=distance, max_time_s=max_time_s)
     n_c = len(conds)
-    labels = [f"P{i + 1:03d}" for i in range(participants)]
-    # draw participants: traits, kind, order of conditions
-    people = []
-    row_traits = {t: [] for t in TRAITS}
-    row_seeds = []
-    row_meta = []  # (participant, condition, order)
-    for i, label in enumerate(labels):
-        ss = _participant_seed(seed, i).spawn(1 + n_c)
-        g = np.random.default_rng(ss[0])
-        drawn = draw_participant(pl, g)
-        order = g.permutation(n_c)  # order[k] = index of the condition driven k-th
-        position = np.empty(n_c, dtype=int)
-        position[order] = np.arange(n_c)
-        people.append({"participant": label, **drawn,
-                       "order": " ".join(conds[k] for k in order)})
-        for c in range(n_c):
-            f = (1.0 + pl.practice) ** position[c]
-            for t in TRAITS:
-                val = drawn[t]
-                if t == "v_pref":
-                    val = min(val * f, spec.v_max)
-                elif t in ("steer_noise", "speed_noise"):
-                    val = val / f
-                row_traits[t].append(val)
-            row_seeds.append(ss[1 + c])
-            row_meta.append((label, conds[c], int(position[c]) + 1))
+    people, row_traits, row_seeds, row_meta = _draw_rows(pl, seed, range(participants), conds,
+                                                         spec.v_max)
     n = len(row_seeds)
     cond_idx = np.array([conds.index(m[1]) for m in row_meta])
     traits = {t: np.array(v) for t, v in row_traits.items()}
 
-    if vectorise:
+    dask = workers is not None or scheduler is not None
+    if dask:  # participants in chunks (each keeps its own seeds: the same trials)
+        per = int(chunk_size)
+        batches = [np.arange(i * n_c, min(i + per, participants) * n_c)
+                   for i in range(0, participants, per)]
+    elif vectorise:
         batches = [np.arange(n)]
     else:
         batches = [np.arange(i * n_c, (i + 1) * n_c) for i in range(participants)]
-    results = {}
-    done_so_far = 0
+    jobs = []
     for rows in batches:
-        def prog(d, total, base=done_so_far):
-            if progress is not None:
-                progress(base + d, n)
-
         sub_tr = {t: v[rows] for t, v in traits.items()}
         rows_of = [np.flatnonzero(cond_idx[rows] == c) for c in range(n_c)]
-        out = run_trials(spec, circ, sub_tr, run_ctrls, rows_of, [row_seeds[r] for r in rows],
-                         progress=prog, record_inputs=record_inputs)
+        jobs.append((sub_tr, rows_of, [row_seeds[r] for r in rows]))
+    results = {}
+    if dask:
+        from ._dask import run_batches
+
+        outs = run_batches(spec, circ, run_ctrls, jobs, record_inputs=record_inputs,
+                           workers=workers, scheduler=scheduler, timeout=timeout,
+                           progress=(None if progress is None else
+                                     lambda d: progress(min(d * per * n_c, n), n)))
+    else:
+        outs = []
+        done_so_far = 0
+        for (sub_tr, rows_of, seeds_b), rows in zip(jobs, batches, strict=True):
+            def prog(d, total, base=done_so_far):
+                if progress is not None:
+                    progress(base + d, n)
+
+            outs.append(run_trials(spec, circ, sub_tr, run_ctrls, rows_of, seeds_b,
+                                   progress=prog, record_inputs=record_inputs))
+            done_so_far += rows.size
+    for out, rows in zip(outs, batches, strict=True):
         for local, r in enumerate(rows):
             results[int(r)] = (out, local)
-        done_so_far += rows.size
     # assemble
     summary_rows, log_parts, contact_rows = [], [], []
     bounds = {}
     pos = 0
-    dt = timing.dt
+    dt = spec.timing.dt
     names = circ.rect_names
     for r in range(n):
         out, local = results[r]
