@@ -156,6 +156,62 @@ def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
 
 @cli.command()
 @click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True,
+              help="Folder to write (all or nothing): pool.toml, calibration.csv, "
+                   "calibration.png.")
+@click.option("--conditions", default="NA", show_default=True,
+              help="Calibration conditions, comma-separated; the others are predicted.")
+@click.option("--circuit", default="study", show_default=True,
+              help="study, corridor or a circuit file (TOML/JSON).")
+@click.option("--controller-set", "controller_set", type=click.Choice(["paper", "toolkit"]),
+              default="paper", show_default=True, help="What the assisted conditions drive.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option("--budget", type=click.IntRange(min=1, max=1000), default=8, show_default=True,
+              help="Most optimiser steps (each simulates 4 x --simulated trials).")
+@click.option("--simulated", type=click.IntRange(min=4, max=100000), default=40,
+              show_default=True, help="Simulated participants per candidate.")
+@click.option("--bootstrap", type=click.IntRange(min=10, max=100000), default=100,
+              show_default=True, help="Parametric bootstrap studies.")
+@_handle_errors
+def calibrate(files, out, conditions, circuit, controller_set, seed, budget, simulated,
+              bootstrap) -> None:
+    """Fit a simulated pool to the study in trial FILES; predict the other conditions.
+
+    Writes OUT/pool.toml (for simulate --pool), OUT/calibration.csv and OUT/calibration.png.
+    """
+    from .ingest import load_trials
+    from .sim.calibrate import calibrate_pool
+
+    conds = [c.strip() for c in conditions.split(",") if c.strip()]
+    table = load_trials(list(files))
+    bar = None
+    progress = None
+    if sys.stderr.isatty():
+        bar = click.progressbar(length=1, label="calibrating", file=sys.stderr)
+        bar.__enter__()
+
+        def progress(done, total, bar=bar):
+            bar.length = total
+            bar.update(done - bar.pos)
+    try:
+        res = calibrate_pool(table, conditions=conds, circuit=circuit,
+                             controller_set=controller_set, seed=seed, budget=budget,
+                             simulated=simulated, bootstrap=bootstrap)
+    finally:
+        if bar is not None:
+            bar.__exit__(None, None, None)
+    files_w = res.write(out)
+    click.echo(f"wrote {', '.join(files_w)} to {out}")
+    for r in res.parameters.itertuples(index=False):
+        click.echo(f"{r.parameter} = {r.estimate:.4g} (95 % {r.lo:.4g} to {r.hi:.4g})")
+    for line in res.statements():
+        click.echo(line)
+    for note in res.notes:
+        click.echo(f"note: {note}", err=True)
+
+
+@cli.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @study_options
 @click.option("--format", "fmt", type=click.Choice(["text", "markdown", "json"]),
               default="text", show_default=True)
@@ -405,9 +461,17 @@ def controller(driver, threshold, beta, delta, gate, fallback, foot, refine, spe
               show_default=True, help="Control rate (Hz).")
 @click.option("--latency", "latency", type=click.FloatRange(min=0), default=0.1,
               show_default=True, help="Command latency (s).")
+@click.option("--controller-set", "controller_set", type=click.Choice(["paper", "toolkit"]),
+              default=None, help="paper: the authors' deployed node + RB (default for the "
+                                 "experienced pool); toolkit: today's ASC2D set.")
+@click.option("--workers", type=click.IntRange(min=1, max=256), default=None,
+              help="Run on a local Dask cluster of N worker processes (needs [dask]).")
+@click.option("--scheduler", default=None, help="Run on an existing Dask cluster "
+                                                "(tcp://HOST:PORT).")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
-def simulate(participants, seed, pool, circuit, rate, latency, out) -> None:
+def simulate(participants, seed, pool, circuit, rate, latency, controller_set, workers,
+             scheduler, out) -> None:
     """Simulated study: PARTICIPANTS drive the circuit under NA, RB and ASC.
 
     Writes OUT/trials.csv (long format), OUT/logs/<participant>.csv (per-sample logs),
@@ -426,7 +490,9 @@ def simulate(participants, seed, pool, circuit, rate, latency, out) -> None:
             bar.update(done - bar.pos)
     try:
         res = simulate_study(participants, seed=seed, pool=pool, circuit=circuit,
-                             rate_hz=rate, latency_s=latency, progress=progress)
+                             rate_hz=rate, latency_s=latency, progress=progress,
+                             controller_set=controller_set, workers=workers,
+                             scheduler=scheduler)
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)

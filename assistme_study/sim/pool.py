@@ -97,6 +97,9 @@ class Pool:
     practice : float
         Practice effect (fraction per condition already driven).
     source : str
+    calibration : dict or None
+        A calibrated pool's ``[calibration]`` table (:mod:`.calibrate`): what it was fitted
+        to, the fitted parameters with their intervals and covariance.
     """
 
     name: str
@@ -104,6 +107,7 @@ class Pool:
     kinds: tuple[tuple[str, float, dict], ...]
     practice: float
     source: str = "<memory>"
+    calibration: dict | None = None
 
     @property
     def weights(self) -> np.ndarray:
@@ -111,9 +115,12 @@ class Pool:
         return w / w.sum()
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "description": self.description,
-                "practice": self.practice,
-                "kinds": [{"name": n, "weight": w, "traits": t} for n, w, t in self.kinds]}
+        out = {"name": self.name, "description": self.description,
+               "practice": self.practice,
+               "kinds": [{"name": n, "weight": w, "traits": t} for n, w, t in self.kinds]}
+        if self.calibration is not None:
+            out["calibration"] = self.calibration
+        return out
 
 
 def _spec(w: _Where, key: str, value):
@@ -167,7 +174,7 @@ def _spec(w: _Where, key: str, value):
 def pool_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None) -> Pool:
     """Validate a parsed pool document (see the module docstring)."""
     w = _Where(source, text)
-    allowed = {"name", "description", "practice", "traits", "kind"}
+    allowed = {"name", "description", "practice", "traits", "kind", "calibration"}
     extra = sorted(set(doc) - allowed)
     if extra:
         raise w.error(extra[0], f"unknown key (expected one of {', '.join(sorted(allowed))})")
@@ -219,8 +226,13 @@ def pool_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None
     names = [k[0] for k in kinds]
     if len(set(names)) != len(names):
         raise w.error("kind", f"duplicate kind names {names}")
+    calibration = None
+    if "calibration" in doc:
+        from .calibrate import check_calibration_table
+
+        calibration = check_calibration_table(doc["calibration"], w, kinds)
     return Pool(name=name, description=desc, kinds=tuple(kinds), practice=float(practice),
-                source=source)
+                source=source, calibration=calibration)
 
 
 def load_pool(pool: str | os.PathLike | Pool = "experienced") -> Pool:

@@ -111,7 +111,7 @@ class SimulationResult:
                 "condition": cond,
                 "trials": len(s),
                 "collisions_per_trial": float(s["collisions"].mean()),
-                "trials_with_collision": float((s["collisions"] > 0).mean()),
+                "share_trials_with_collision": float((s["collisions"] > 0).mean()),
                 "impact_speed_median_mps": float(imp.median()) if len(imp) else math.nan,
                 "impact_speed_p90_mps": float(imp.quantile(0.9)) if len(imp) else math.nan,
                 "time_mean_s": float(s["time_s"].mean()),
