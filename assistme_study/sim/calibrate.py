@@ -72,6 +72,9 @@ __all__ = ["calibrate_pool", "CalibrationResult", "PARAMETERS", "MOMENTS", "pool
 
 #: Moments per calibration condition.
 MOMENTS = ("time_mean_s", "time_sd_s", "collision_rate")
+_MOMENT_WORDS = {"time_mean_s": "mean time (s)", "time_sd_s": "SD of time between participants (s)",
+                 "collision_rate": "collisions per trial",
+                 "time_mean_diff_s": "mean within-participant time difference (s)"}
 
 
 @dataclass(frozen=True)
@@ -301,8 +304,7 @@ class CalibrationResult:
         for r in m[m["role"] == "prediction"].itertuples(index=False):
             if r.simulated_in_study_interval is None:
                 continue
-            what = ("mean time difference" if r.moment == "time_mean_diff_s"
-                    else r.moment.replace("_", " "))
+            what = _MOMENT_WORDS.get(r.moment, r.moment)
             verdict = "inside" if r.simulated_in_study_interval else "outside"
             out.append(f"{r.condition} {what}: the simulator predicts {r.simulated:.4g}, "
                        f"{verdict} the study's 95 % interval [{r.study_lo:.4g}, "
@@ -538,14 +540,17 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
     md = np.array([_moments(f, conds) for f in frames_d])
     coef = np.linalg.lstsq(_quad(grid, x_hat, _HALF_WIDTH), md, rcond=None)[0]
     infl = math.sqrt(1.0 + n / simulated)  # the fit's own simulation noise (M participants)
-    xb = []
-    for b in range(bootstrap):
-        target = mb.mean(axis=0) + infl * (mb[b] - mb.mean(axis=0))
-        sol = least_squares(
-            lambda x, t=target: (_quad(x[None, :], x_hat, _HALF_WIDTH) @ coef - t)[0] / scale,
-            x_hat, bounds=(box_lo, box_hi), method="trf")
-        xb.append(sol.x)
-    xb = np.clip(np.array(xb), box_lo, box_hi)
+
+    def inverse(target):
+        return least_squares(
+            lambda x: (_quad(x[None, :], x_hat, _HALF_WIDTH) @ coef - target)[0] / scale,
+            x_hat, bounds=(box_lo, box_hi), method="trf").x
+
+    # centred on the fit: the surrogate's own error at the fit cancels (first order)
+    centre = inverse(mb.mean(axis=0))
+    xb = np.array([x_hat + inverse(mb.mean(axis=0) + infl * (mb[b] - mb.mean(axis=0)))
+                   - centre for b in range(bootstrap)])
+    xb = np.clip(xb, box_lo, box_hi)
     draws = np.array([nat(r) for r in xb])
     cov = np.cov(xb, rowvar=False)
 
@@ -622,6 +627,11 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
                        for j, p in enumerate(PARAMETERS)},
         "covariance": [[float(v) for v in row] for row in np.atleast_2d(cov)],
         "fixed": [t for t in b_traits if t not in {p.trait for p in PARAMETERS}],
+        # the validation rows (finite ones), for reports that use the pool without refitting
+        "validation": {f"{r['condition']}__{r['moment']}": {
+            k: r[k] for k in ("observed", "study_lo", "study_hi", "simulated", "lo", "hi")}
+            for r in rows if all(math.isfinite(r[k]) for k in
+                                 ("observed", "study_lo", "study_hi", "simulated", "lo", "hi"))},
     }
     desc = (f"Calibrated on {cal['source']} ({', '.join(conds)}; {n} participants) by "
             f"simulated moments; other traits from pool {base.name!r}")

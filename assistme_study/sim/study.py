@@ -484,6 +484,8 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
     contacts = pd.DataFrame(contact_rows, columns=["participant", "condition", "t_s", "x_m",
                                                    "y_m", "impact_speed_mps", "obstacle"])
     notes = []
+    if pl.calibration is None:
+        notes.append(f"pool {pl.name!r} is illustrative: it is not calibrated to any data")
     unfinished = summary.loc[~summary["completed"]]
     if len(unfinished):
         notes.append(f"{len(unfinished)} trial(s) did not finish within {max_time_s:g} s and "
