@@ -63,4 +63,28 @@ def simulation_section(ctx: dict) -> str:
         f"| all runs (s): loop | {', '.join(f'{t:.2f}' for t in all_loop)} |",
         "",
     ]
+    if not quick:
+        lines += _calibration_lines()
     return "\n".join(lines)
+
+
+def _calibration_lines() -> list[str]:
+    """Calibration of the bundled study (issue 20 §7, target <= 60 s), and the paper set."""
+    import os
+
+    from .calibrate import calibrate_pool
+    from .study import simulate_study
+
+    here = os.path.join(os.path.dirname(__file__), "..", "..", "data", "paper_trials_long.csv")
+    if not os.path.exists(here):
+        return ["(calibration: data/paper_trials_long.csv not found; skipped)", ""]
+    t_cal, _, res = _timed(lambda: calibrate_pool(here, seed=0), 1)
+    t_paper, _, _ = _timed(lambda: simulate_study(100, seed=1, controller_set="paper"), 1)
+    return [
+        "## Calibration of a pool to a study (issue 20 §7)", "",
+        "| measurement | value |", "|---|---|",
+        f"| `calibrate_pool(data/paper_trials_long.csv, seed=0)` (defaults: budget 8, 40 "
+        f"simulated, 100 bootstrap; {res.settings['trials_simulated']:,} trials) | "
+        f"{t_cal:.1f} s |",
+        f"| `simulate_study(100, controller_set='paper')` on the study circuit | "
+        f"{t_paper:.2f} s |", ""]

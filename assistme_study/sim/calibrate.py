@@ -384,7 +384,7 @@ def _int_param(name, value, lo, hi=None):
 
 def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
                    circuit="study", controller_set: str = "paper",
-                   base_pool="experienced", seed: int = 0, budget: int = 12,
+                   base_pool="experienced", seed: int = 0, budget: int = 8,
                    simulated: int = 40, bootstrap: int = 100, name: str = "calibrated",
                    progress=None) -> CalibrationResult:
     """Fit a pool's preferred speed (location, spread) and steering noise to a study.
