@@ -214,3 +214,59 @@ def test_bad_parameters(kw, match):
     n = kw.pop("participants")
     with pytest.raises(am.ParameterError, match=match):
         am.simulate_study(n, circuit="corridor", **kw)
+
+
+def test_turn_rate_follows_the_wheels_differential_mode(result):
+    # spec §1: the two wheel equations [a b; b a] with damping c and P gain k_p e; the speed is
+    # their common mode (time constant (a + b) / (c + k_p e) = 1.095 s), the turn rate their
+    # differential mode ((a - b) / (c + k_p e)), written out here from the spec's parameters
+    m_w, r, l_w, m_b = 2.6, 13 * 0.0254 / 2, 0.55, 200.0
+    i_w, i_zz = 0.5 * m_w * r**2, m_b / 12 * (0.45**2 + 0.25**2)
+    j_m = 8.31e-5 + 1.3e-5
+    b_m = 1.106646108604682e-04 + 7.383476741376615e-05
+    a = (m_w + m_b / 4 + i_zz / l_w**2) * r**2 + i_w + 0.97 * j_m * 26**2
+    b = (m_b / 4) * r**2 - i_zz * (r / l_w) ** 2
+    damp = 0.97 * b_m * 26**2 + 0.1 * 0.97 * 26
+    assert (a + b) / damp == pytest.approx(1.0954, abs=1e-4)
+    tau = (a - b) / damp
+    assert am.sim.engine.yaw_time_constant() == pytest.approx(tau, rel=1e-12)
+    k_a = math.exp(-0.1 / tau)
+    w_max = 1.0 if result.settings["controller_set"] == "paper" else 2 * 0.8 * 0.44704 / 0.55
+    for _, g in result.logs.groupby(["participant", "condition"], sort=False):
+        w = g["omega_radps"].to_numpy()
+        wr = g["omegar_radps"].to_numpy()
+        contact = g["contact"].to_numpy().astype(bool)
+        k = np.arange(1, len(w) - 1)
+        free = ~contact[k] & ~contact[k + 1]
+        pred = k_a * w[k] + (1 - k_a) * np.clip(wr[k - 1], -w_max, w_max)
+        np.testing.assert_allclose(w[k + 1][free], pred[free], atol=1e-4)
+
+
+def test_after_a_contact_the_driver_backs_off_clear_of_it(tmp_path):
+    from assistme_study.sim.engine import RECOVER_M, RECOVER_MAX_S
+
+    tiny = tiny_circuit(tmp_path)
+    bold = tmp_path / "bold.toml"  # no own slowing, a wobbly hand: contacts on the tiny circuit
+    bold.write_text(
+        'name = "bold"\n[traits]\nv_pref = 0.7\nturn_speed = 0.8\nlookahead_m = 0.9\n'
+        'caution = 0.0\nsteer_noise = 0.4\nspeed_noise = 0.05\nnoise_tau_s = 1.0\n'
+        'reaction_s = 0.3\nlapse_per_min = 0.0\nlapse_s = 1.0\ndwell_s = 1.0\n'
+        '[[kind]]\nname = "naughty"\n', encoding="utf-8")
+    res = am.simulate_study(4, seed=3, circuit=tiny, pool=bold, conditions=["NA"],
+                            max_time_s=120.0)
+    episodes = 0
+    for _, g in res.logs.groupby(["participant", "condition"], sort=False):
+        c = g["contact"].to_numpy()
+        xy = g[["x_m", "y_m"]].to_numpy()
+        starts = np.flatnonzero(np.diff(np.concatenate([[0], c])) == 1)
+        ends = np.flatnonzero(np.diff(np.concatenate([c, [0]])) == -1)  # last contact sample
+        for s, e in zip(starts, ends, strict=True):
+            if e + 1 >= len(c):
+                continue  # the trial ended during the back-off
+            episodes += 1
+            moved = float(np.hypot(*(xy[e + 1] - xy[s])))
+            lasted = (e + 1 - s) * 0.1
+            # backed off by RECOVER_M (within one step's travel), or stopped by the time cap
+            assert moved >= RECOVER_M - 1e-3 or lasted >= RECOVER_MAX_S - 0.15, (moved, lasted)
+            assert moved <= RECOVER_M + 0.05  # and no further than one step beyond it
+    assert episodes >= 3

@@ -34,19 +34,22 @@ One control period ``dt = 1 / rate_hz`` (default 10 Hz), in this order:
    :class:`~assistme_study.solver.params.WheelchairParams` (``ControlTiming.plant``), and the
    turn rate a first-order lag of the same kind,
    :math:`\omega_{k+1} = a\,\omega_k + (1 - a)\,\mathrm{clip}(\omega_r, \pm\omega_\text{max})`,
-   :math:`a = e^{-dt/\tau_\omega}` with :data:`TURN_TAU_S`.
+   :math:`a = e^{-dt/\tau_\omega}`, with :math:`\tau_\omega` the time constant of the wheels'
+   differential mode under the same parameters (:func:`yaw_time_constant`, 0.365 s for the
+   paper's chair; the common mode, the speed, has 1.095 s).
 
 **Contact.** A collision is the chair's rectangular footprint touching an obstacle (separating
 axis test against every rectangle, walls included). A move that would make the footprint
 overlap is not made: the chair stays where it was and stops (``v = omega = 0``), a contact
 episode begins and its impact speed (the speed just before) is recorded. The driver then backs
-off for :data:`RECOVER_S` seconds at :data:`RECOVER_SPEED` (the only backward driving; the task
-is forward-only otherwise), and resumes, slowing for what is ahead for :data:`CAREFUL_S`
-seconds (:data:`CAREFUL_GAIN`); a bump ends a lapse of attention. The episode lasts from the
-blocked move to the end of the back-off (logged ``contact = 1`` throughout); blocked moves
-within it (the command still in the latency queue pushing forward again) do not count again. It
-counts once, as the log reader counts a run of contact samples once. The controllers never
-change backward demands.
+off at :data:`RECOVER_SPEED` (the only backward driving; the task is forward-only otherwise)
+until the chair is :data:`RECOVER_M` from where it touched (at most :data:`RECOVER_MAX_S`
+seconds), and resumes, slowing for what is ahead for :data:`CAREFUL_S` seconds
+(:data:`CAREFUL_GAIN`); a bump ends a lapse of attention. The episode lasts from the blocked
+move to the end of the back-off (logged ``contact = 1`` throughout); blocked moves within it
+(the command still in the latency queue pushing forward again) do not count again. It counts
+once, as the log reader counts a run of contact samples once. The controllers never change
+backward demands.
 """
 
 from __future__ import annotations
@@ -60,7 +63,8 @@ from ..control.measurement import ControlTiming, RangeSensor, SpeedSensor
 from ..control.sensors import nearest_distance, valid_ranges
 from ..control.twod import SensorLayout
 
-__all__ = ["Chair", "DriveSpec", "run_trials", "CHUNK", "RAYS_PER_CONE", "LOG_COLUMNS"]
+__all__ = ["Chair", "DriveSpec", "run_trials", "CHUNK", "RAYS_PER_CONE", "LOG_COLUMNS",
+           "yaw_time_constant", "TURN_TAU_S"]
 
 #: Steps of random numbers drawn per row at a time.
 CHUNK = 256
@@ -70,8 +74,14 @@ DROP_EVERY = 16
 #: within 1.2 m of the sensor; further away a box between two rays is missed, an
 #: approximation of the echo of the nearest object in the cone).
 RAYS_PER_CONE = 3
-#: Back-off after a contact: duration (s) and speed demand (m/s).
-RECOVER_S = 1.0
+#: Back-off after a contact: the driver reverses at ``RECOVER_SPEED`` (m/s) until the chair is
+#: ``RECOVER_M`` (m) from where it touched, for at most ``RECOVER_MAX_S`` (s). A fixed second
+#: of reversing (the rule before) moved the chair 2 cm on average -- the speed's 1.1 s lag
+#: barely lets it start -- so the chair stayed against the obstacle and touched it again.
+#: 0.2 m is our choice: clear of the obstacle by more than the footprint's sweep in the first
+#: tenth of a radian of a turn.
+RECOVER_M = 0.2
+RECOVER_MAX_S = 5.0
 RECOVER_SPEED = -0.12
 #: After a contact the driver slows for what is ahead with at least this gain (1/s), for this
 #: long (s): having just bumped into something, everyone looks.
@@ -83,12 +93,33 @@ _PASS_R = 0.4
 #: Heading error (rad) beyond which the driver turns on the spot instead of driving on.
 _SPIN_ALPHA = math.radians(55.0)
 _SPIN_EXIT = math.radians(15.0)
-#: Time constant (s) of the turn-rate lag. The longitudinal model's own lag (about 1.1 s at
-#: 10 Hz: ``dt / (1 - sigma1)``) is the response of the wheels' common mode to the speed
-#: request; the chair's yaw (the wheels' differential mode, a body of far less inertia about
-#: its axis than its mass along the path) follows faster. 0.4 s is our choice: with the
-#: longitudinal 1.1 s the steering loop of a driver with 0.3 s reaction time oscillates.
-TURN_TAU_S = 0.4
+
+
+def yaw_time_constant(params=None) -> float:
+    r"""Time constant (s) of the turn rate's response: the wheels' differential mode.
+
+    The longitudinal model (spec §1-2) is the wheels' common mode,
+    :math:`\dot v = -v/\tau_v + \ldots` with :math:`1/\tau_v = (c + k_p e)/(a + b)`
+    (:math:`\sigma_1 = 1 - \Delta t/\tau_v`); the same two wheel equations give the
+    differential mode (the turn rate) :math:`1/\tau_\omega = (c + k_p e)/(a - b)`, i.e.
+    :math:`-(\xi_1 - \xi_2) + k_p(\xi_4 - \xi_5)`. For the paper's chair
+    :math:`\tau_v` = 1.095 s and :math:`\tau_\omega` = 0.365 s: the chair's yaw follows a
+    request three times faster than its speed.
+
+    Examples
+    --------
+    >>> round(yaw_time_constant(), 4)
+    0.3652
+    """
+    from ..solver.params import WheelchairParams
+
+    p = params or WheelchairParams()
+    xi1, xi2, xi4, xi5 = p._xi()
+    return float(1.0 / (-(xi1 - xi2) + p.k_p * (xi4 - xi5)))
+
+
+#: The paper's chair's turn-rate time constant (:func:`yaw_time_constant`), s.
+TURN_TAU_S = yaw_time_constant()
 #: Per-sample log columns (after participant, condition, trial).
 LOG_COLUMNS = ("t_s", "contact", "x_m", "y_m", "heading_rad", "v_mps", "omega_radps",
                "vd_mps", "omegad_radps", "vr_mps", "omegar_radps")
@@ -357,7 +388,9 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     dwell = np.zeros(n)            # remaining dwell (s); > 0 while at a stop
     at_stop = np.zeros(n, dtype=bool)
     spinning = np.zeros(n, dtype=bool)
-    recover = np.zeros(n)
+    recover = np.zeros(n)          # remaining back-off time (s); > 0 while backing off
+    rec_x = np.zeros(n)            # where the back-off started
+    rec_y = np.zeros(n)
     careful = np.zeros(n)
     lapse = np.zeros(n)
     lapse_vd = np.zeros(n)
@@ -404,13 +437,13 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         if (j == 0 or k % DROP_EVERY == 0) and done.any():
             # drop the finished rows: every array is per active row
             keep = ~done
-            (x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, careful, lapse,
-             lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done, react, ou_a,
-             ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids) = (
+            (x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, rec_x, rec_y,
+             careful, lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done,
+             react, ou_a, ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids) = (
                 a[keep] for a in (
-                    x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, careful,
-                    lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done,
-                    react, ou_a, ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids))
+                    x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, rec_x, rec_y,
+                    careful, lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact,
+                    done, react, ou_a, ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids))
             tr = {t: a[keep] for t, a in tr.items()}
             gens = [g for g, kp in zip(gens, keep, strict=True) if kp]
             n = int(keep.sum())
@@ -508,11 +541,13 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         slot = (k - np.minimum(react, k)) % hist_len
         vd = hist[rows, slot, 0]
         wd = hist[rows, slot, 1]
-        # back-off after a contact (a reflex, not delayed)
+        # back-off after a contact (a reflex, not delayed): until RECOVER_M from the contact
         rec = recover > 0
+        if rec.any():
+            rec &= np.hypot(x - rec_x, y - rec_y) < RECOVER_M
         vd = np.where(rec, RECOVER_SPEED, vd)
         wd = np.where(rec, 0.0, wd)
-        recover = np.maximum(recover - dt, 0.0)
+        recover = np.where(rec, np.maximum(recover - dt, 0.0), 0.0)
         # 3. controller ---------------------------------------------------------------
         vr = np.empty(n)
         wr = np.empty(n)
@@ -560,7 +595,9 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
                 contacts.append((int(ids[i]), k, float(x[i]), float(y[i]), float(abs(v[i])),
                                  int(hit_rect[i])))
         collisions[ids] += new_ep
-        recover = np.where(new_ep, RECOVER_S, recover)
+        recover = np.where(new_ep, RECOVER_MAX_S, recover)
+        rec_x = np.where(new_ep, x, rec_x)
+        rec_y = np.where(new_ep, y, rec_y)
         careful = np.where(new_ep, CAREFUL_S, np.maximum(careful - dt, 0.0))
         lapse = np.where(new_ep, 0.0, lapse)  # a bump ends a lapse
         episode = contact_now | (recover > 0)

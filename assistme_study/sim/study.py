@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from .circuit import Circuit, load_circuit
-from .engine import LOG_COLUMNS, Chair, DriveSpec, run_trials
+from .engine import LOG_COLUMNS, Chair, DriveSpec, run_trials, yaw_time_constant
 from .pool import TRAITS, Pool, draw_participant, load_pool
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -240,7 +240,8 @@ def _setup(*, pool, circuit, rate_hz, latency_s, controllers, controller_set, co
                      sigma1=float(plant.sigma1), sigma2=float(plant.sigma2),
                      v_min=float(plant.v_min), v_max=float(plant.v_max),
                      omega_max=float(omega_max if omega_max is not None else plant.omega_max),
-                     max_time_s=float(max_time_s), distance=distance)
+                     max_time_s=float(max_time_s), distance=distance,
+                     turn_tau_s=yaw_time_constant(plant))
     run_ctrls = [ASC2D(ctrls[c], chair.layout) if distance == "2d" else ctrls[c]
                  for c in conds]
     return spec, circ, pl, conds, run_ctrls, set_name
