@@ -236,40 +236,58 @@ def ray_cast(ox, oy, dx, dy, rects: np.ndarray, *, arena=None) -> np.ndarray:
         tw = np.where(dx > 0, (arena[0] - ox) * ix, -ox * ix)
         th = np.where(dy > 0, (arena[1] - oy) * iy, -oy * iy)
         out = np.maximum(np.minimum(tw, th), 0.0)
-    if rects.shape[0]:  # in single precision (sub-micrometre here), twice as fast
+    if rects.shape[0]:
+        # in single precision (sub-micrometre here), the rectangles along the first axis:
+        # NumPy's reductions over a short last axis cost ten times more than the arithmetic
         f = np.float32
-        rects = np.asarray(rects, dtype=f)
-        ix = ix.astype(f)[..., None]
-        iy = iy.astype(f)[..., None]
-        ox = np.asarray(ox, dtype=f)[..., None]
-        oy = np.asarray(oy, dtype=f)[..., None]
-        tx1 = (rects[:, 0] - ox) * ix
-        tx2 = (rects[:, 2] - ox) * ix
-        ty1 = (rects[:, 1] - oy) * iy
-        ty2 = (rects[:, 3] - oy) * iy
+        r = np.asarray(rects, dtype=f).T.reshape((4, -1) + (1,) * np.ndim(ix))
+        ix = ix.astype(f)
+        iy = iy.astype(f)
+        ox = np.asarray(ox, dtype=f)
+        oy = np.asarray(oy, dtype=f)
+        tx1 = (r[0] - ox) * ix
+        tx2 = (r[2] - ox) * ix
+        ty1 = (r[1] - oy) * iy
+        ty2 = (r[3] - oy) * iy
         t_in = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
         t_out = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
         t = np.where((t_out >= t_in) & (t_out > 0), np.maximum(t_in, 0.0), np.inf)
-        t = t.min(axis=-1).astype(float)
+        t = t.min(axis=0).astype(float)
         out = t if out is None else np.minimum(out, t)
     return out if out is not None else np.full(np.shape(ox), np.inf)
 
 
 def footprint_overlap(x, y, th, chair: Chair, rects: np.ndarray) -> np.ndarray:
-    """Boolean ``(n, m)``: does the footprint at axle pose ``(x, y, th)`` overlap rectangle j."""
-    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+    """Boolean ``(n, m)``: does the footprint at axle pose ``(x, y, th)`` overlap rectangle j.
+
+    A separating-axis test of two rectangles (the footprint and the obstacle): they overlap
+    unless one of the four axes (the obstacle's two, the footprint's two) separates them.
+    """
+    th = np.asarray(th, dtype=float)
+    return _overlap_t(np.asarray(x, dtype=float), np.asarray(y, dtype=float), th, chair,
+                      _rect_columns(rects)).T
+
+
+def _rect_columns(rects: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Half sizes and centres of ``rects`` as ``(m, 1)`` columns (for :func:`_overlap_t`)."""
+    rects = np.asarray(rects, dtype=float)
+    return (0.5 * (rects[:, 2] - rects[:, 0])[:, None], 0.5 * (rects[:, 3] - rects[:, 1])[:, None],
+            0.5 * (rects[:, 0] + rects[:, 2])[:, None], 0.5 * (rects[:, 1] + rects[:, 3])[:, None])
+
+
+def _overlap_t(x, y, th, chair: Chair, cols) -> np.ndarray:
+    """:func:`footprint_overlap` transposed, ``(m, n)``, the rectangles as :func:`_rect_columns`
+    (the same separating-axis test; rectangles first, so that reductions over them are fast)."""
+    c, s = np.cos(th), np.sin(th)
     hl = 0.5 * (chair.front + chair.rear)
     off = 0.5 * (chair.front - chair.rear)
-    cx = x[:, None] + off * c
-    cy = y[:, None] + off * s
     hw = chair.half_width
-    bx = 0.5 * (rects[:, 2] - rects[:, 0])
-    by = 0.5 * (rects[:, 3] - rects[:, 1])
-    dx = 0.5 * (rects[:, 0] + rects[:, 2]) - cx
-    dy = 0.5 * (rects[:, 1] + rects[:, 3]) - cy
+    bx, by, mx, my = cols
+    dx = mx - (x + off * c)
+    dy = my - (y + off * s)
     ac, as_ = np.abs(c), np.abs(s)
-    sep = (np.abs(dx) >= bx + hl * ac + hw * as_)
-    sep |= (np.abs(dy) >= by + hl * as_ + hw * ac)
+    sep = (np.abs(dx) >= bx + (hl * ac + hw * as_))
+    sep |= (np.abs(dy) >= by + (hl * as_ + hw * ac))
     sep |= (np.abs(dx * c + dy * s) >= hl + bx * ac + by * as_)
     sep |= (np.abs(-dx * s + dy * c) >= hw + bx * as_ + by * ac)
     return ~sep
@@ -359,9 +377,12 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     half = math.radians(chair.layout.beam_deg) / 2
     ray_off = np.linspace(-half, half, RAYS_PER_CONE)
     ray_ang = (axis[:, None] + ray_off[None, :]).ravel()        # (n_s * K,)
-    ray_mx = np.repeat(mount[:, 0], RAYS_PER_CONE)
-    ray_my = np.repeat(mount[:, 1], RAYS_PER_CONE)
-    eye = np.abs(ray_ang) <= half + 1e-9                          # the driver's own view
+    # rays along the first axis (R = n_s * K rays, then the rows): per-ray columns
+    ray_mx = np.repeat(mount[:, 0], RAYS_PER_CONE)[:, None]
+    ray_my = np.repeat(mount[:, 1], RAYS_PER_CONE)[:, None]
+    ray_ca = np.cos(ray_ang)[:, None]
+    ray_sa = np.sin(ray_ang)[:, None]
+    eye = np.flatnonzero(np.abs(ray_ang) <= half + 1e-9)          # the driver's own view
     nz, nu = n_s + 3, n_s + 1
 
     tr = {k: np.asarray(v, dtype=float) for k, v in traits.items()}
@@ -418,6 +439,7 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     buf = None
     seg0 = 0
     zbuf = ubuf = None
+    rect_cols = _rect_columns(rects)
     inner, inner_r = _split_rects(rects, circuit.size)
     inner = inner.astype(np.float32)  # ray_cast works in single precision: convert once
     arena = circuit.size
@@ -465,12 +487,13 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         u = ubuf[:, j]
         c, s = np.cos(th), np.sin(th)
         # 1. sensors ------------------------------------------------------------------
-        ga = th[:, None] + ray_ang[None, :]
-        ox = x[:, None] + ray_mx * c[:, None] - ray_my * s[:, None]
-        oy = y[:, None] + ray_mx * s[:, None] + ray_my * c[:, None]
-        dist = ray_cast(ox, oy, np.cos(ga), np.sin(ga), inner, arena=arena)  # (n, n_s*K)
-        true_r = dist.reshape(n, n_s, RAYS_PER_CONE).min(axis=2)
-        free_ahead = np.min(np.where(eye[None, :], dist, np.inf), axis=1)
+        ox = x + ray_mx * c - ray_my * s                              # (R, n)
+        oy = y + ray_mx * s + ray_my * c
+        # the rays' directions cos(th + a), sin(th + a) by the angle-sum formulas
+        dist = ray_cast(ox, oy, ray_ca * c - ray_sa * s, ray_sa * c + ray_ca * s, inner,
+                        arena=arena)                                  # (R, n)
+        true_r = dist.reshape(n_s, RAYS_PER_CONE, n).min(axis=1).T    # (n, n_s)
+        free_ahead = dist[eye].min(axis=0)
         r = spec.range_sensor.measure(true_r, _Draws(z[:, :n_s], u[:, :n_s]))
         ok = valid_ranges(r, r_min=spec.range_sensor.r_min, r_max=spec.range_sensor.r_max)
         held = np.where(ok, r, held)
@@ -583,14 +606,12 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         nth = th + w * dt
         moving = live & ((v != 0) | (w != 0))
         if moving.any():
-            ov = np.zeros((n, rects.shape[0]), dtype=bool)
-            mi = np.flatnonzero(moving)
-            ov[mi] = footprint_overlap(nx[mi], ny[mi], nth[mi], chair, rects)
-            contact_now = ov.any(axis=1)
+            ov = _overlap_t(nx, ny, nth, chair, rect_cols) & moving   # (m, n)
+            contact_now = ov.any(axis=0)
         # one episode: from the first blocked move until the back-off is over
         new_ep = contact_now & ~prev_contact & ~(recover > 0)
         if new_ep.any():
-            hit_rect = np.argmax(ov, axis=1)
+            hit_rect = np.argmax(ov, axis=0)
             for i in np.flatnonzero(new_ep):
                 contacts.append((int(ids[i]), k, float(x[i]), float(y[i]), float(abs(v[i])),
                                  int(hit_rect[i])))
