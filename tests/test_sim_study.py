@@ -243,7 +243,7 @@ def test_turn_rate_follows_the_wheels_differential_mode(result):
 
 
 def test_after_a_contact_the_driver_backs_off_clear_of_it(tmp_path):
-    from assistme_study.sim.engine import RECOVER_M, RECOVER_MAX_S
+    from assistme_study.sim.engine import CLEAR_M, RECOVER_M, RECOVER_MAX_S
 
     tiny = tiny_circuit(tmp_path)
     bold = tmp_path / "bold.toml"  # no own slowing, a wobbly hand: contacts on the tiny circuit
@@ -254,19 +254,35 @@ def test_after_a_contact_the_driver_backs_off_clear_of_it(tmp_path):
         '[[kind]]\nname = "naughty"\n', encoding="utf-8")
     res = am.simulate_study(4, seed=3, circuit=tiny, pool=bold, conditions=["NA"],
                             max_time_s=120.0)
+    grown = Chair(rear=0.30 + CLEAR_M, front=0.75 + CLEAR_M, half_width=0.325 + CLEAR_M)
+    rect = dict(zip(res.circuit.rect_names, res.circuit.rects, strict=True))
     episodes = 0
-    for _, g in res.logs.groupby(["participant", "condition"], sort=False):
-        c = g["contact"].to_numpy()
-        xy = g[["x_m", "y_m"]].to_numpy()
-        starts = np.flatnonzero(np.diff(np.concatenate([[0], c])) == 1)
-        ends = np.flatnonzero(np.diff(np.concatenate([c, [0]])) == -1)  # last contact sample
-        for s, e in zip(starts, ends, strict=True):
-            if e + 1 >= len(c):
-                continue  # the trial ended during the back-off
+    for (p, c), g in res.logs.groupby(["participant", "condition"], sort=False):
+        contact = g["contact"].to_numpy()
+        pose = g[["x_m", "y_m", "heading_rad"]].to_numpy()
+        hits = res.contacts[(res.contacts.participant == p) & (res.contacts.condition == c)]
+        starts = np.flatnonzero(np.diff(np.concatenate([[0], contact])) == 1)
+        ends = np.flatnonzero(np.diff(np.concatenate([contact, [0]])) == -1)
+        assert len(starts) == len(hits)
+        for s_, e, obstacle in zip(starts, ends, hits["obstacle"], strict=True):
+            if e + 1 >= len(contact):
+                continue  # the trial ended during the episode
             episodes += 1
-            moved = float(np.hypot(*(xy[e + 1] - xy[s])))
-            lasted = (e + 1 - s) * 0.1
-            # backed off by RECOVER_M (within one step's travel), or stopped by the time cap
-            assert moved >= RECOVER_M - 1e-3 or lasted >= RECOVER_MAX_S - 0.15, (moved, lasted)
-            assert moved <= RECOVER_M + 0.05  # and no further than one step beyond it
+            # the driver reversed RECOVER_M from where it touched (or for RECOVER_MAX_S) ...
+            moved = np.hypot(*(pose[s_:e + 2, :2] - pose[s_, :2]).T).max()
+            assert moved >= RECOVER_M - 1e-3 or (e + 1 - s_) * 0.1 >= RECOVER_MAX_S - 0.15
+            # ... and the episode ends only once the chair is CLEAR_M clear of that obstacle
+            x, y, th = pose[e + 1]
+            assert not footprint_overlap(np.array([x]), np.array([y]), np.array([th]), grown,
+                                         rect[obstacle][None, :]).any()
     assert episodes >= 3
+
+
+def test_without_logs_the_outcomes_are_the_same_and_nothing_is_written(result, tiny, tmp_path):
+    lean = am.simulate_study(N, seed=7, circuit=tiny, logs=False)
+    assert lean.summary.equals(result.summary)
+    assert lean.contacts.equals(result.contacts)
+    assert len(lean.logs) == 0 and list(lean.logs.columns) == list(result.logs.columns)
+    with pytest.raises(am.ParameterError, match="logs=False"):
+        lean.write(tmp_path / "out")
+    assert not (tmp_path / "out").exists()

@@ -21,19 +21,20 @@ def dask_available() -> bool:
             and importlib.util.find_spec("distributed") is not None)
 
 
-def _one(spec, circuit, controllers, job, record_inputs):
+def _one(spec, circuit, controllers, job, record_inputs, keep_log=True):
     from .engine import run_trials
 
     traits, rows_of, seeds = job
     return run_trials(spec, circuit, traits, controllers, rows_of, seeds,
-                      record_inputs=record_inputs)
+                      record_inputs=record_inputs, keep_log=keep_log)
 
 
 def run_batches(spec, circuit, controllers, jobs, *, record_inputs=False, workers=None,
-                scheduler=None, timeout=10.0, progress=None):
+                scheduler=None, timeout=10.0, progress=None, processes=True, keep_log=True):
     """Run ``jobs`` (``(traits, rows_of, seeds)`` each) on Dask; results in the jobs' order.
 
-    ``progress(batches_done)`` after each batch.
+    ``progress(batches_done)`` after each batch. ``processes=False`` runs the local cluster's
+    workers as threads of this process (tests; the same results).
     """
     if not dask_available():
         raise ParameterError("workers/scheduler need Dask, which is not installed: "
@@ -55,12 +56,12 @@ def run_batches(spec, circuit, controllers, jobs, *, record_inputs=False, worker
         else:
             import logging
 
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes,
                                    dashboard_address=None, silence_logs=logging.CRITICAL)
             client = Client(cluster)
         try:
             shared = client.scatter([spec, circuit, controllers], broadcast=True)
-            futs = {client.submit(_one, *shared, job, record_inputs, pure=False): i
+            futs = {client.submit(_one, *shared, job, record_inputs, keep_log, pure=False): i
                     for i, job in enumerate(jobs)}
             out = [None] * len(jobs)
             done = 0

@@ -46,10 +46,11 @@ off at :data:`RECOVER_SPEED` (the only backward driving; the task is forward-onl
 until the chair is :data:`RECOVER_M` from where it touched (at most :data:`RECOVER_MAX_S`
 seconds), and resumes, slowing for what is ahead for :data:`CAREFUL_S` seconds
 (:data:`CAREFUL_GAIN`); a bump ends a lapse of attention. The episode lasts from the blocked
-move to the end of the back-off (logged ``contact = 1`` throughout); blocked moves within it
-(the command still in the latency queue pushing forward again) do not count again. It counts
-once, as the log reader counts a run of contact samples once. The controllers never change
-backward demands.
+move until the back-off is over and the footprint is :data:`CLEAR_M` clear of the obstacle it
+touched (logged ``contact = 1`` throughout); blocked moves within it (the command still in the
+latency queue pushing forward again, scraping along the obstacle, nudging it while turning
+away) make the driver back off again but do not count again. It counts once, as the log reader
+counts a run of contact samples once. The controllers never change backward demands.
 """
 
 from __future__ import annotations
@@ -83,6 +84,12 @@ RAYS_PER_CONE = 3
 RECOVER_M = 0.2
 RECOVER_MAX_S = 5.0
 RECOVER_SPEED = -0.12
+#: A contact episode ends when the chair is this far (m) clear of the obstacle it touched
+#: (and the back-off is over): scraping along a box, or nudging it again while turning away,
+#: is one collision, as an observer counts "obstacles hit". Counted as separate bumps, a
+#: driver scraping along a box was 11 collisions in 44 s (at impact speeds down to 0.0 m/s).
+#: 0.1 m is our choice: a hand's width.
+CLEAR_M = 0.1
 #: After a contact the driver slows for what is ahead with at least this gain (1/s), for this
 #: long (s): having just bumped into something, everyone looks.
 CAREFUL_GAIN, CAREFUL_S = 1.5, 5.0
@@ -346,7 +353,7 @@ class Trials:
 
 def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controllers,
                rows_of: list[np.ndarray], seeds: list, progress=None,
-               record_inputs: bool = False) -> Trials:
+               record_inputs: bool = False, keep_log: bool = True) -> Trials:
     """Run ``n`` trials together.
 
     Parameters
@@ -363,6 +370,9 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     record_inputs : bool
         Also return what the controllers were given: per row and sample the raw range readings
         (before the hold) and the measured speed (:attr:`Trials.inputs`).
+    keep_log : bool
+        Keep every sample (:attr:`Trials.log`); False: the outcomes only (``log`` empty), for
+        studies too large to hold their samples in memory. The outcomes are the same.
     """
     n = len(seeds)
     dt = spec.timing.dt
@@ -420,7 +430,7 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     ou_w = np.zeros(n)
     hist = np.zeros((n, hist_len, 2))
     cmdq = np.zeros((n, lat + 1, 2))
-    prev_contact = np.zeros(n, dtype=bool)
+    ep_rect = np.full(n, -1)            # the obstacle of the current contact episode
     done = np.zeros(n, dtype=bool)
     completed = np.zeros(n, dtype=bool)
     n_steps = np.zeros(n, dtype=int)
@@ -440,6 +450,8 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     seg0 = 0
     zbuf = ubuf = None
     rect_cols = _rect_columns(rects)
+    grown = Chair(rear=chair.rear + CLEAR_M, front=chair.front + CLEAR_M,
+                  half_width=chair.half_width + CLEAR_M)
     inner, inner_r = _split_rects(rects, circuit.size)
     inner = inner.astype(np.float32)  # ray_cast works in single precision: convert once
     arena = circuit.size
@@ -460,11 +472,11 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
             # drop the finished rows: every array is per active row
             keep = ~done
             (x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, rec_x, rec_y,
-             careful, lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done,
+             careful, lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, ep_rect, done,
              react, ou_a, ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids) = (
                 a[keep] for a in (
                     x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, rec_x, rec_y,
-                    careful, lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact,
+                    careful, lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, ep_rect,
                     done, react, ou_a, ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids))
             tr = {t: a[keep] for t, a in tr.items()}
             gens = [g for g, kp in zip(gens, keep, strict=True) if kp]
@@ -473,16 +485,18 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
             rows_of = [np.flatnonzero(cond_of == ci) for ci in range(len(controllers))]
             if j != 0:  # the rest of this block: the kept rows' numbers, a new log segment
                 zbuf, ubuf = zbuf[keep], ubuf[keep]
-                buf = np.full((n, CHUNK - j, len(LOG_COLUMNS)), np.nan)
-                chunks[-1][2] = k - seg0  # the old segment holds steps seg0 .. k - 1
-                seg0 = k
-                chunks.append([ids, buf, CHUNK - j])
+                if keep_log:
+                    buf = np.full((n, CHUNK - j, len(LOG_COLUMNS)), np.nan)
+                    chunks[-1][2] = k - seg0  # the old segment holds steps seg0 .. k - 1
+                    seg0 = k
+                    chunks.append([ids, buf, CHUNK - j])
         if j == 0:
             zbuf = np.stack([g.standard_normal((CHUNK, nz)) for g in gens])
             ubuf = np.stack([g.random((CHUNK, nu)) for g in gens])
-            buf = np.full((n, CHUNK, len(LOG_COLUMNS)), np.nan)
-            seg0 = k
-            chunks.append([ids, buf, CHUNK])
+            if keep_log:
+                buf = np.full((n, CHUNK, len(LOG_COLUMNS)), np.nan)
+                seg0 = k
+                chunks.append([ids, buf, CHUNK])
         z = zbuf[:, j]
         u = ubuf[:, j]
         c, s = np.cos(th), np.sin(th)
@@ -608,25 +622,37 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         if moving.any():
             ov = _overlap_t(nx, ny, nth, chair, rect_cols) & moving   # (m, n)
             contact_now = ov.any(axis=0)
-        # one episode: from the first blocked move until the back-off is over
-        new_ep = contact_now & ~prev_contact & ~(recover > 0)
+        # one episode: from the first blocked move until the chair has backed off and is
+        # CLEAR_M clear of that obstacle; touching it (or another) again before is the same
+        # collision, but every blocked move makes the driver back off again
+        in_ep = ep_rect >= 0
+        near = np.zeros(n, dtype=bool)
+        if in_ep.any():
+            ie = np.flatnonzero(in_ep)
+            cols = tuple(col[ep_rect[ie], 0][None, :] for col in rect_cols)
+            near[ie] = _overlap_t(x[ie], y[ie], th[ie], grown, cols)[0]
+        new_ep = contact_now & ~in_ep
         if new_ep.any():
             hit_rect = np.argmax(ov, axis=0)
             for i in np.flatnonzero(new_ep):
                 contacts.append((int(ids[i]), k, float(x[i]), float(y[i]), float(abs(v[i])),
                                  int(hit_rect[i])))
+            ep_rect = np.where(new_ep, hit_rect, ep_rect)
         collisions[ids] += new_ep
-        recover = np.where(new_ep, RECOVER_MAX_S, recover)
-        rec_x = np.where(new_ep, x, rec_x)
-        rec_y = np.where(new_ep, y, rec_y)
-        careful = np.where(new_ep, CAREFUL_S, np.maximum(careful - dt, 0.0))
-        lapse = np.where(new_ep, 0.0, lapse)  # a bump ends a lapse
-        episode = contact_now | (recover > 0)
-        bj = buf[:, k - seg0]
-        bj[:, 0] = k * dt
-        bj[:, 1] = episode
-        for col, val in enumerate((x, y, th, v, w, vd, wd, vr, wr), start=2):
-            bj[:, col] = val
+        rearm = contact_now & ~(recover > 0)
+        recover = np.where(rearm, RECOVER_MAX_S, recover)
+        rec_x = np.where(rearm, x, rec_x)
+        rec_y = np.where(rearm, y, rec_y)
+        careful = np.where(contact_now, CAREFUL_S, np.maximum(careful - dt, 0.0))
+        lapse = np.where(contact_now, 0.0, lapse)  # a bump ends a lapse
+        episode = contact_now | (recover > 0) | near
+        ep_rect = np.where(live & ~episode, -1, ep_rect)
+        if keep_log:
+            bj = buf[:, k - seg0]
+            bj[:, 0] = k * dt
+            bj[:, 1] = episode
+            for col, val in enumerate((x, y, th, v, w, vd, wd, vr, wr), start=2):
+                bj[:, col] = val
         reduced[ids] += live & (vd > 0) & (vr < vd - 1e-9)
         step = live & ~contact_now
         x = np.where(step, nx, x)
@@ -636,7 +662,6 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         w_next = turn_a * w + (1.0 - turn_a) * _clip(wa, -spec.omega_max, spec.omega_max)
         v = np.where(live, np.where(contact_now, 0.0, v_next), v)
         w = np.where(live, np.where(contact_now, 0.0, w_next), w)
-        prev_contact = np.where(live, episode, prev_contact)
         # dwell and the end of the task
         dwell = np.where(live & at_stop, dwell - dt, dwell)
         leave = live & at_stop & (dwell <= 1e-9)
@@ -656,7 +681,7 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         for local, i in enumerate(cid):
             pieces[i].append(cbuf[local, :used])
     log = []
-    for i in range(n_all):
+    for i in range(n_all if keep_log else 0):
         m = n_steps[i] + 1
         log.append(np.concatenate(pieces[i])[:m].copy())
     inputs = None

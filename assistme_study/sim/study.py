@@ -170,6 +170,9 @@ class SimulationResult:
         ``out``, all or nothing (:func:`assistme_study._io.output_dir`)."""
         from .._io import output_dir
 
+        if not self.settings.get("logs", True):
+            raise ParameterError("this study was simulated with logs=False: it has no samples "
+                                 "to write")
         written = []
         with output_dir(out, kind="simulate") as stage:
             (stage / "trials.csv").write_text(self.trials_csv(), encoding="utf-8")
@@ -306,7 +309,8 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
                    vectorise: bool = True, progress=None, controller_set: str | None = None,
                    record_inputs: bool = False, workers: int | None = None,
                    scheduler: str | None = None, chunk_size: int = 250,
-                   timeout: float = 10.0) -> SimulationResult:
+                   timeout: float = 10.0, processes: bool = True,
+                   logs: bool = True) -> SimulationResult:
     """Simulate a within-subject study on a circuit.
 
     Parameters
@@ -358,7 +362,12 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         Run on a local Dask cluster of ``workers`` processes, or on the existing cluster at
         ``scheduler`` (``tcp://HOST:PORT``; needs the ``[dask]`` extra): participants in chunks
         of ``chunk_size``, each participant with its own seeds, so the result is the same,
-        byte for byte, as in-process. ``timeout``: seconds to wait for the scheduler.
+        byte for byte, as in-process. ``timeout``: seconds to wait for the scheduler;
+        ``processes=False``: the local cluster's workers are threads of this process.
+    logs : bool
+        Keep every sample (default). False: the trials, contacts and summary only (``logs``
+        empty; :meth:`SimulationResult.write` refuses), for studies whose samples would not
+        fit in memory (10,000 participants hold about 3 GB of samples); the same outcomes.
     record_inputs : bool
         Keep what the controllers were given (raw readings, measured speed) per sample in
         ``settings["_inputs"][(participant, condition)]`` (for checking a controller's law).
@@ -430,6 +439,7 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
 
         outs = run_batches(spec, circ, run_ctrls, jobs, record_inputs=record_inputs,
                            workers=workers, scheduler=scheduler, timeout=timeout,
+                           processes=processes, keep_log=logs,
                            progress=(None if progress is None else
                                      lambda d: progress(min(d * per * n_c, n), n)))
     else:
@@ -441,7 +451,8 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
                     progress(base + d, n)
 
             outs.append(run_trials(spec, circ, sub_tr, run_ctrls, rows_of, seeds_b,
-                                   progress=prog, record_inputs=record_inputs))
+                                   progress=prog, record_inputs=record_inputs,
+                                   keep_log=logs))
             done_so_far += rows.size
     for out, rows in zip(outs, batches, strict=True):
         for local, r in enumerate(rows):
@@ -455,16 +466,18 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
     for r in range(n):
         out, local = results[r]
         label, cond, order = row_meta[r]
-        lg = out.log[local]
-        # round time exactly as it is written, so files and tables agree
-        lg[:, 0] = np.round(np.arange(lg.shape[0]) * dt, 3)
-        bounds[(label, cond)] = (pos, pos + lg.shape[0])
-        pos += lg.shape[0]
-        log_parts.append(lg)
+        if logs:
+            lg = out.log[local]
+            # round time exactly as it is written, so files and tables agree
+            lg[:, 0] = np.round(np.arange(lg.shape[0]) * dt, 3)
+            bounds[(label, cond)] = (pos, pos + lg.shape[0])
+            pos += lg.shape[0]
+            log_parts.append(lg)
         imps = [cr[4] for cr in out.contacts if cr[0] == local]
         summary_rows.append({
             "participant": label, "condition": cond, "trial": 1, "order": order,
-            "time_s": float(lg[-1, 0]), "collisions": int(out.collisions[local]),
+            "time_s": float(np.round(int(out.n_steps[local]) * dt, 3)),
+            "collisions": int(out.collisions[local]),
             "completed": bool(out.completed[local]),
             "reduced_share": float(out.reduced_share[local]),
             "impact_speed_max_mps": float(max(imps)) if imps else math.nan,
@@ -475,12 +488,14 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
                 contact_rows.append({"participant": label, "condition": cond,
                                      "t_s": round(cr[1] * dt, 3), "x_m": cr[2], "y_m": cr[3],
                                      "impact_speed_mps": cr[4], "obstacle": names[cr[5]]})
-    logs = pd.DataFrame(np.concatenate(log_parts), columns=list(LOG_COLUMNS))
+    keep = logs
+    logs = pd.DataFrame(np.concatenate(log_parts) if keep else np.empty((0, len(LOG_COLUMNS))),
+                        columns=list(LOG_COLUMNS))
     logs["contact"] = logs["contact"].astype(int)
     reps = [b - a for a, b in bounds.values()]
     logs.insert(0, "trial", 1)
-    logs.insert(0, "condition", np.repeat([m[1] for m in row_meta], reps))
-    logs.insert(0, "participant", np.repeat([m[0] for m in row_meta], reps))
+    logs.insert(0, "condition", np.repeat([m[1] for m in row_meta], reps) if keep else [])
+    logs.insert(0, "participant", np.repeat([m[0] for m in row_meta], reps) if keep else [])
     summary = pd.DataFrame(summary_rows)
     contacts = pd.DataFrame(contact_rows, columns=["participant", "condition", "t_s", "x_m",
                                                    "y_m", "impact_speed_mps", "obstacle"])
@@ -499,7 +514,7 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
     settings = {"participants": participants, "conditions": list(conds), "rate_hz": rate_hz,
                 "latency_s": latency_s, "distance": distance, "max_time_s": max_time_s,
                 "circuit": circ.name, "pool": pl.name, "controller_set": set_name,
-                "_log_bounds": bounds}
+                "logs": bool(keep), "_log_bounds": bounds}
     if record_inputs:
         settings["_inputs"] = {(row_meta[r][0], row_meta[r][1]):
                                results[r][0].inputs[results[r][1]] for r in range(n)}
