@@ -166,8 +166,9 @@ def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
 @click.option("--controller-set", "controller_set", type=click.Choice(["paper", "toolkit"]),
               default="paper", show_default=True, help="What the assisted conditions drive.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
-@click.option("--budget", type=click.IntRange(min=1, max=1000), default=8, show_default=True,
-              help="Most optimiser steps (each simulates 4 x --simulated trials).")
+@click.option("--budget", type=click.IntRange(min=1, max=1000), default=4, show_default=True,
+              help="Most rounds of the response-surface search (each simulates 15 "
+                   "candidates x --simulated participants).")
 @click.option("--simulated", type=click.IntRange(min=4, max=100000), default=40,
               show_default=True, help="Simulated participants per candidate.")
 @click.option("--bootstrap", type=click.IntRange(min=10, max=100000), default=100,
@@ -468,10 +469,12 @@ def controller(driver, threshold, beta, delta, gate, fallback, foot, refine, spe
               help="Run on a local Dask cluster of N worker processes (needs [dask]).")
 @click.option("--scheduler", default=None, help="Run on an existing Dask cluster "
                                                 "(tcp://HOST:PORT).")
+@click.option("--chunk-size", "chunk_size", type=click.IntRange(min=1), default=250,
+              show_default=True, help="Participants per Dask task (with --workers/--scheduler).")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True)
 @_handle_errors
 def simulate(participants, seed, pool, circuit, rate, latency, controller_set, workers,
-             scheduler, out) -> None:
+             scheduler, chunk_size, out) -> None:
     """Simulated study: PARTICIPANTS drive the circuit under NA, RB and ASC.
 
     Writes OUT/trials.csv (long format), OUT/logs/<participant>.csv (per-sample logs),
@@ -492,7 +495,7 @@ def simulate(participants, seed, pool, circuit, rate, latency, controller_set, w
         res = simulate_study(participants, seed=seed, pool=pool, circuit=circuit,
                              rate_hz=rate, latency_s=latency, progress=progress,
                              controller_set=controller_set, workers=workers,
-                             scheduler=scheduler)
+                             scheduler=scheduler, chunk_size=chunk_size)
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)

@@ -25,24 +25,32 @@ def _pool(v_mean, v_sd, steer):
 
 def test_calibration_recovers_the_generating_parameters():
     # a "study" of 40 participants simulated with known traits (its own seed); the fit uses
-    # other seeds and must find the generating values within its 95 % intervals
+    # other seeds and must find the generating values -- the collision-driving steering
+    # noise among them -- within its 95 % intervals, and converge
     truth = (0.60, 0.05, 0.10)
     study = am.simulate_study(40, seed=11, pool=_pool(*truth), controller_set="paper",
-                              conditions=["NA"])
-    res = calibrate_pool(study.trials, seed=3, budget=8, simulated=40, bootstrap=20)
+                              conditions=["NA"], logs=False)
+    res = calibrate_pool(study.trials, seed=3, simulated=40, bootstrap=20)
+    assert res.settings["converged"] and res.settings["corrected"], res.notes
     p = res.parameters.set_index("parameter")
     for name, value in zip(("v_pref_mean", "v_pref_sd", "steer_noise_median"), truth,
                            strict=True):
         assert p.loc[name, "lo"] <= value <= p.loc[name, "hi"], (name, p.loc[name].to_dict())
     # the location is pinned down tightly by 40 participants
     assert abs(p.loc["v_pref_mean", "estimate"] - 0.60) < 0.03
+    # the corrected surfaces reproduce the observed moments (the fit has converged)
+    m = res.moments[(res.moments["condition"] == "NA")].set_index("moment")
+    t = study.summary["time_s"].to_numpy()
+    assert m.loc["time_mean_s", "observed"] == pytest.approx(t.mean())
+    assert any(n.startswith("fitted moments (surfaces, corrected) off the observed by +0.00")
+               or "off the observed by -0.00" in n for n in res.notes), res.notes
 
 
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory):
     out = tmp_path_factory.mktemp("cal") / "cal"
-    r = run_cli(*["calibrate", "data/paper_trials_long.csv", "--out", str(out), "--budget", "4",
-                 "--simulated", "16", "--bootstrap", "12"])
+    r = run_cli(*["calibrate", "data/paper_trials_long.csv", "--out", str(out), "--budget", "3",
+                 "--simulated", "40", "--bootstrap", "20"])
     assert r.returncode == 0, r.stderr
     return out, r
 
@@ -80,14 +88,14 @@ def test_calibrate_then_simulate_reproduces_the_study(calibrated):
     assert 0.5 <= t.std(ddof=1) / study.std(ddof=1) <= 2.0
 
 
-def test_calibration_is_deterministic(calibrated, tmp_path):
-    out, _ = calibrated
-    again = tmp_path / "again"
-    r = run_cli(*["calibrate", "data/paper_trials_long.csv", "--out", str(again), "--budget",
-                 "4", "--simulated", "16", "--bootstrap", "12"])
-    assert r.returncode == 0, r.stderr
-    for f in ("pool.toml", "calibration.csv"):
-        assert (again / f).read_bytes() == (out / f).read_bytes()
+def test_calibration_is_deterministic(tmp_path):
+    args = ["calibrate", "data/paper_trials_long.csv", "--budget", "1", "--simulated", "6",
+            "--bootstrap", "10", "--seed", "5"]
+    r1 = run_cli(*args, "--out", str(tmp_path / "a"))
+    r2 = run_cli(*args, "--out", str(tmp_path / "b"))
+    assert r1.returncode == 0 and r2.returncode == 0, r1.stderr + r2.stderr
+    for f in ("pool.toml", "calibration.csv", "calibration.png"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
 
 
 def test_pool_toml_round_trips_through_tomllib():

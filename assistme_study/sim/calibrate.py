@@ -1,4 +1,4 @@
-r"""Calibrating a participant pool to a real study: simulated moments, common random numbers.
+r"""Calibrating a participant pool to a real study: simulated moments on response surfaces.
 
 :func:`calibrate_pool` fits three parameters of a one-kind pool to the per-participant times
 and collisions of a study in the *calibration conditions* (default ``NA``: the unassisted
@@ -8,48 +8,65 @@ behaviour), and treats the other conditions as predictions to check.
 between-participant standard deviation of the time (ddof 1) and the collision rate (mean
 collisions per trial).
 
-**Parameters** (:data:`PARAMETERS`): the location and the spread of the preferred speed
-(``v_pref`` mean and sd of its normal distribution) and the median of the steering noise (what
-makes the simulated drivers touch obstacles). With one calibration condition these are three
-parameters for three moments (exactly identified); the other traits (dwell, caution,
-lookahead, reaction, lapses, ...) are not identified by times and collision counts of a few
-participants and keep the base pool's distributions (listed as ``fixed`` in ``pool.toml``).
+**Parameters and identifiability** (:data:`PARAMETERS`): the location and the spread of the
+preferred speed (``v_pref`` mean and sd of its normal distribution) and the median of the
+steering noise -- the trait that drives collisions: on the study circuit the simulated
+collision rate rises steeply and monotonically with it (0.13, 0.54, 3.1 per trial at medians
+0.04, 0.08, 0.16 rad/s), while the driver's own slowing (``caution``) barely moves it. With
+one calibration condition these are three parameters for three moments: the mean time fixes
+the speed's location, the spread of times its spread, the collision rate the steering noise
+(the rate also depends on the speed, and the times on the collisions' back-offs: the fit is
+joint). The other traits stay at the base pool's distributions (``fixed`` in ``pool.toml``):
+dwell and turn speed shift the mean time as the speed does, and reaction time and lapses
+raise the collision rate as the steering noise does, so times and collision counts cannot
+tell them apart from the fitted three -- fitting them too would leave the moments' equations
+underdetermined.
 
-**Method.** Simulated method of moments: the moments of ``simulated`` participants drawn with
-the candidate parameters are matched to the observed ones by
-:func:`scipy.optimize.least_squares` (``trf``, bounded), residuals scaled by the observed
-moments' standard errors. The simulated participants always come from the same seeds
-(*common random numbers*: a participant's standard-normal draws are the same for every
-candidate, only the distribution's location and scale move them), so the objective is a
-deterministic, nearly smooth function of the parameters and the same seed gives the same
-bytes. The Jacobian is a forward difference on the same seeds, all candidates of one step
-simulated in one vectorised batch.
+**Method.** Simulated method of moments on quadratic response surfaces (*metamodels*). A
+face-centred central composite design of 15 candidates around the start (the base pool's
+values; half-widths :data:`_HALF_WIDTH` on the fitting scale: m/s, log, log) is simulated
+with ``simulated`` participants each, all candidates with the same participants' seeds
+(*common random numbers*: only the distributions' location and scale move a participant's
+draws), in one vectorised batch. Quadratic surfaces of the moments over the box are fitted by
+least squares -- the mean time directly, the SD of times on the log scale, and the collision
+moment *smoothed* as an empirical log rate (weighted least squares on
+:math:`\log((C + \tfrac12)/m)` of each candidate's total count :math:`C` of :math:`m` trials):
+the simulated count is a step function of the parameters (a contact appears or not), the
+surface is smooth. :func:`scipy.optimize.least_squares` (``trf``, bounded, the surfaces'
+exact Jacobian, residuals in units of the observed moments' standard errors) solves the
+surfaces for the observed moments; a solution outside the middle of the box recentres the
+box there (at most ``budget`` rounds; the search converges when the solution lies inside
+the box, a quarter half-width from each side that is not a parameter bound).
 
-**Uncertainty.** A parametric bootstrap of the moments: ``bootstrap`` studies of the observed
-size simulated from the fitted pool give the sampling distribution of the moments (spread by
-:math:`\sqrt{1 + n/M}` for the simulation noise of the fit's ``M`` participants). Each
-bootstrap study is fitted again -- on a quadratic response surface of the moments, fitted to a
-3 x 3 x 3 design of candidates around the fit (:data:`_HALF_WIDTH`, common random numbers),
-within that design box -- which gives draws of the parameters, their 95 % percentile
-intervals and covariance (on the fitting scale: log for the spreads). A bootstrap study whose
-moments no parameter in the box reproduces (say a spread of times below what the fixed traits
-already give) lands on the box's edge. A study of four participants pins little down: the
+**Correction and uncertainty.** ``bootstrap`` studies of the observed size, simulated on
+their own seeds at the search's fit, give the sampling distribution of the moments. Their
+mean also shows where the surfaces are off the model's expectation at the observed size --
+the design participants' own chance deviation (shared by every candidate under common random
+numbers) and the small-sample bias of the SD of a few times -- and that offset corrects the
+fit (the corrected surfaces reproduce the observed moments; the residuals are in the notes).
+Each bootstrap study's moments, matched again on the corrected surfaces, give a draw of the
+parameters (centred on the fit): their 2.5-97.5 % percentiles are the reported intervals,
+their covariance (fitting scale: log for the spreads) is stored for :func:`draw_pool`. When
+the fit's linearised standard errors exceed what the search's box spans (a small study pins
+little down) the draws are matched on one wider design around the fit; draws cut at that
+box's reach are counted in the notes. A study of four participants pins little down: the
 intervals say how little.
 
-**Predictions.** Each bootstrap draw of the parameters drives a simulated study of the
-observed size in *every* condition; the 2.5-97.5 % range of its moments is the prediction
-interval a study like the observed one should fall in. ``calibration.csv`` lists each moment
-with the observed value, the simulated value at the fit (``simulated`` participants) and that
-interval; for the non-calibration conditions these are out-of-sample predictions
-(``role = prediction``), and ``inside`` says whether the observed value falls in the interval.
+**Predictions.** Each draw of the parameters drives a simulated study of the observed size in
+*every* condition; the 2.5-97.5 % range of its moments is the range a study like the
+observed one should fall in. ``calibration.csv`` lists each moment with the observed value
+and the study's own 95 % interval, the simulated value at the fit (``simulated``
+participants on their own seeds) and that range; for the non-calibration conditions these
+are out-of-sample predictions (``role = prediction``).
 
-Why not ABC (pyabc, ELFI): with three summary statistics, a prior we could not defend for
-four lab members, and a simulator of about 30 ms per trial on two cores, an ABC-SMC
-posterior needs 10^4-10^5 simulated studies (minutes to hours) for what the moment fit and
-its bootstrap give in under a minute; the method of simulated moments needs no new
-dependency (SciPy's optimiser) and is deterministic under a seed.
+Why not ABC (pyabc's ABC-SMC, ELFI): the simulator advances all trials of a batch together,
+so one study of four participants costs nearly what a batch of hundreds does (about 0.3 s on
+two cores); ABC-SMC evaluates one candidate study at a time and needs 10^4-10^5 of them for
+three parameters (hours), and a prior for four lab members' traits would be ours, not the
+data's. The response surfaces need about 3,000 simulated trials in a few batches, are
+deterministic under a seed, and need no new dependency (NumPy's least squares, SciPy's
+optimiser).
 """
-
 from __future__ import annotations
 
 import math
@@ -147,10 +164,9 @@ class _Runner:
         self.trials_run = 0
 
     def run(self, studies, run_conditions, progress=None):
-        """``studies``: list of (pool, seed, participants). Returns one per-trial frame per
-        study (participant, condition, time_s, collisions, completed)."""
-        import pandas as pd
-
+        """``studies``: list of (pool, seed, participants), ``seed`` an int or a tuple of
+        ints (a :class:`numpy.random.SeedSequence` entropy). Returns one :class:`_Sim` per
+        study."""
         from .engine import run_trials
         from .study import _draw_rows
 
@@ -175,12 +191,28 @@ class _Runner:
                          progress=progress)
         self.trials_run += len(seeds)
         dt = self.spec.timing.dt
-        frame = pd.DataFrame({
-            "study": [m[0] for m in meta], "participant": [m[1] for m in meta],
-            "condition": [m[2] for m in meta],
-            "time_s": np.round(out.n_steps * dt, 3), "collisions": out.collisions,
-            "completed": out.completed.astype(int)})
-        return [frame[frame["study"] == si].drop(columns="study") for si in range(len(studies))]
+        study = np.array([m[0] for m in meta])
+        part = np.array([m[1] for m in meta])
+        cond = np.array([m[2] for m in meta])
+        time_s = np.round(out.n_steps * dt, 3)
+        sims = []
+        for si in range(len(studies)):
+            r = np.flatnonzero(study == si)
+            sims.append(_Sim(part[r], cond[r], time_s[r], out.collisions[r].astype(float),
+                             out.completed[r].astype(int)))
+        return sims
+
+
+@dataclass(frozen=True)
+class _Sim:
+    """One simulated study's trials as arrays, participant by participant (each with one
+    trial per condition it ran, in the conditions' order)."""
+
+    participant: np.ndarray
+    condition: np.ndarray
+    time_s: np.ndarray
+    collisions: np.ndarray
+    completed: np.ndarray
 
 
 def _mean_ci(x) -> tuple[float, float]:
@@ -213,6 +245,11 @@ def _study_intervals(g) -> list[tuple[float, float]]:
 
 
 def _paired(frame, b, a) -> np.ndarray:
+    """Within-participant differences of times, ``b - a``."""
+    if isinstance(frame, _Sim):
+        tb = frame.time_s[frame.condition == b]
+        ta = frame.time_s[frame.condition == a]
+        return tb - ta if tb.size == ta.size else np.array([])
     w = frame.pivot_table(index="participant", columns="condition", values="time_s")
     if a not in w or b not in w:
         return np.array([])
@@ -230,8 +267,29 @@ def _row(cond, moment, role, obs, sim, lo, hi, study_ci, n) -> dict:
             "participants": int(n)}
 
 
-#: Half-widths (fitting scale) of the design box around the fit for the response surface.
-_HALF_WIDTH = np.array([0.08, 1.0, 0.8])
+#: Half-widths (fitting scale: m/s, log, log) of the first design box around the start.
+_HALF_WIDTH = np.array([0.08, 0.7, 0.5])
+#: A round's solution inside its design box, at least this fraction of the half-width from
+#: each side that is not a bound of the parameter, ends the search: the surfaces are then
+#: interpolated, not extrapolated, at the fit.
+_MARGIN = 0.25
+#: How far (in half-widths from the centre) a solve may leave the design box.
+_REACH = 1.5
+#: Most rounds of the bootstrap correction (see :func:`calibrate_pool`).
+_CORRECTIONS = 4
+
+
+def _ccd(k: int) -> np.ndarray:
+    """Face-centred central composite design on ``[-1, 1]^k``: the centre, the ``2k`` face
+    centres and the ``2^k`` corners (15 points for ``k = 3``), enough for a full quadratic."""
+    pts = [np.zeros(k)]
+    for i in range(k):
+        for sgn in (-1.0, 1.0):
+            e = np.zeros(k)
+            e[i] = sgn
+            pts.append(e)
+    grid = np.array(np.meshgrid(*[[-1.0, 1.0]] * k, indexing="ij")).reshape(k, -1).T
+    return np.vstack([np.array(pts), grid])
 
 
 def _quad(x, centre, width) -> np.ndarray:
@@ -242,13 +300,122 @@ def _quad(x, centre, width) -> np.ndarray:
     return np.column_stack(cols)
 
 
+def _design_arrays(sims, conds) -> tuple[np.ndarray, np.ndarray]:
+    """Times and collision counts ``(points, conditions, participants)`` of the design."""
+    t = np.array([[f.time_s[f.condition == c] for c in conds] for f in sims])
+    k = np.array([[f.collisions[f.condition == c] for c in conds] for f in sims])
+    return t, k
+
+
+def _point_stats(arrays, index=None) -> np.ndarray:
+    """Per design point and condition: mean time, SD of times (ddof 1), total collisions
+    and the number of trials; ``index`` resamples the participants (the same ones at every
+    point: common random numbers)."""
+    t, k = arrays
+    if index is not None:
+        t, k = t[:, :, index], k[:, :, index]
+    m = np.full(t.shape[:2], float(t.shape[2]))
+    return np.stack([t.mean(axis=2), t.std(axis=2, ddof=1), k.sum(axis=2), m], axis=2)
+
+
+def _features(z, centre, width) -> tuple[np.ndarray, np.ndarray]:
+    """The quadratic features of one point (as :func:`_quad`) and their Jacobian ``(10, k)``."""
+    u = (np.asarray(z, float) - centre) / width
+    k = u.size
+    f = [1.0, *u]
+    jac = [np.zeros(k)] + [np.eye(k)[i] / width for i in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            f.append(u[i] * u[j])
+            d = np.zeros(k)
+            d[i] += u[j] / width[i]
+            d[j] += u[i] / width[j]
+            jac.append(d)
+    return np.array(f), np.array(jac)
+
+
+@dataclass(frozen=True)
+class _Surface:
+    """Quadratic response surfaces of the moments over a design box (fitting scale).
+
+    Mean time: least squares on the points' mean times. SD of times: on their logarithm.
+    Collision rate: weighted least squares on the empirical log rate
+    ``log((C + 1/2) / m)`` of the points' total counts ``C`` over ``m`` trials, weights
+    ``C + 1/2`` (the inverse of its delta-method variance; the half keeps a point without
+    contacts finite): a smoothed collision moment, so that the solve sees a smooth function
+    where the simulated count is a step function of the parameters.
+    """
+
+    centre: np.ndarray
+    width: np.ndarray
+    coef: np.ndarray  # (10, 3 * conditions): mean, log sd, log rate per condition
+    logged: np.ndarray  # which outputs are exponentiated
+
+    @classmethod
+    def fit(cls, z, stats, centre, width):
+        x = _quad(z, centre, width)
+        cols = []
+        for ci in range(stats.shape[1]):
+            mean, sd, cnt, m = (stats[:, ci, j] for j in range(4))
+            cols.append(np.linalg.lstsq(x, mean, rcond=None)[0])
+            cols.append(np.linalg.lstsq(x, np.log(np.maximum(sd, 1e-3)), rcond=None)[0])
+            w = np.sqrt(cnt + 0.5)
+            cols.append(np.linalg.lstsq(x * w[:, None], np.log((cnt + 0.5) / m) * w,
+                                        rcond=None)[0])
+        logged = np.tile([False, True, True], stats.shape[1])
+        return cls(np.asarray(centre, float), np.asarray(width, float),
+                   np.column_stack(cols), logged)
+
+    def predict(self, z) -> np.ndarray:
+        f, _ = _features(z, self.centre, self.width)
+        y = f @ self.coef
+        y[self.logged] = np.exp(np.minimum(y[self.logged], 50.0))
+        return y
+
+    def jacobian(self, z) -> np.ndarray:
+        """Derivatives of the predicted moments with respect to the parameters at ``z``."""
+        f, df = _features(z, self.centre, self.width)
+        y = f @ self.coef
+        j = self.coef.T @ df
+        j[self.logged] *= np.exp(np.minimum(y[self.logged], 50.0))[:, None]
+        return j
+
+    def solve(self, target, scale, z0, lo, hi):
+        """The parameters whose predicted moments are nearest ``target`` (in ``scale`` units),
+        within ``[lo, hi]`` (bounded least squares with the surfaces' exact Jacobian)."""
+        from scipy.optimize import least_squares
+
+        z0 = np.clip(z0, lo + 1e-12, hi - 1e-12)
+        return least_squares(lambda z: (self.predict(z) - target) / scale, z0,
+                             jac=lambda z: self.jacobian(z) / scale[:, None], bounds=(lo, hi),
+                             method="trf", xtol=1e-9, ftol=1e-10, gtol=1e-10).x
+
+
+def _linear_se(surf: _Surface, z, scale) -> np.ndarray:
+    """Linearised standard errors of the parameters at ``z`` (fitting scale) from the
+    surfaces' Jacobian, the moments' standard errors ``scale`` as unit; inf where the
+    moments do not determine a parameter."""
+    js = surf.jacobian(z) / scale[:, None]
+    info = js.T @ js
+    if not np.all(np.isfinite(info)) or np.linalg.matrix_rank(info) < info.shape[0]:
+        return np.full(info.shape[0], np.inf)
+    return np.sqrt(np.clip(np.diag(np.linalg.inv(info)), 0.0, np.inf))
+
+
 def _moments(frame, conditions) -> np.ndarray:
+    """Per condition: mean time, SD of times between participants (ddof 1), collisions per
+    trial."""
     out = []
     for c in conditions:
-        g = frame[frame["condition"] == c]
-        t = g["time_s"].to_numpy(dtype=float)
+        if isinstance(frame, _Sim):
+            m = frame.condition == c
+            t, k = frame.time_s[m], frame.collisions[m]
+        else:
+            g = frame[frame["condition"] == c]
+            t = g["time_s"].to_numpy(dtype=float)
+            k = g["collisions"].to_numpy(dtype=float)
         out += [float(t.mean()), float(t.std(ddof=1)) if t.size > 1 else 0.0,
-                float(g["collisions"].to_numpy(dtype=float).mean())]
+                float(k.mean())]
     return np.array(out)
 
 
@@ -384,7 +551,7 @@ def _int_param(name, value, lo, hi=None):
 
 def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
                    circuit="study", controller_set: str = "paper",
-                   base_pool="experienced", seed: int = 0, budget: int = 8,
+                   base_pool="experienced", seed: int = 0, budget: int = 4,
                    simulated: int = 40, bootstrap: int = 100, name: str = "calibrated",
                    progress=None) -> CalibrationResult:
     """Fit a pool's preferred speed (location, spread) and steering noise to a study.
@@ -405,7 +572,8 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
     seed : int
         Root seed: the fit's simulated participants, the bootstrap and the predictions.
     budget : int
-        Most optimiser steps (each simulates ``4 x simulated`` trials).
+        Most rounds of the response-surface search (each simulates a design of 15
+        candidates x ``simulated`` participants in the calibration conditions).
     simulated : int
         Simulated participants per candidate (M).
     bootstrap : int
@@ -426,7 +594,6 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
     trial (``completed = 0``, stopped at the cap) enters with its capped time and is noted.
     """
     import pandas as pd
-    from scipy.optimize import least_squares
 
     from ..ingest import TrialTable, load_trials
     from .controllers import CONTROLLER_SETS
@@ -466,6 +633,7 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
                              f"condition, got {n_obs}")
     n = max(int(observed["participant"].nunique()), 2)
     m_obs = _moments(observed, conds)
+    # the observed moments' standard errors: the residuals' scale
     scale = []
     for c in conds:
         g = observed[observed["condition"] == c]
@@ -479,87 +647,109 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
     hi = np.array([_to_fit(p, min(p.hi, v_max) if p.name == "v_pref_mean" else p.hi)
                    for p in PARAMETERS])
     b_traits = base.kinds[0][2]
-    x0 = np.array([_to_fit(p, b_traits[p.trait][p.field]) for p in PARAMETERS])
-    x0[1] = max(x0[1], math.log(0.03))  # start the spread off the floor
-    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
-    steps = np.array([p.step for p in PARAMETERS])
+    start = np.array([_to_fit(p, b_traits[p.trait][p.field]) for p in PARAMETERS])
+    start = np.clip(start, lo, hi)
+    k_par = len(PARAMETERS)
+    unit = _ccd(k_par)
+    n_design = len(unit)
 
-    total_est = (budget + 1 + 7) * 4 * simulated * len(conds) + bootstrap * n * (
-        len(conds) + len(all_conds)) + simulated * len(all_conds)
+    total_est = (min(budget, 3) * n_design * simulated * len(conds) + bootstrap * n * (
+        len(conds) + len(all_conds)) + simulated * len(all_conds))
     done = [0]
 
     def prog(d, total):
         if progress is not None:
             progress(min(done[0] + d, total_est), total_est)
 
-    def nat(x):
-        return [_from_fit(p, v) for p, v in zip(PARAMETERS, x, strict=True)]
+    def nat(z):
+        return [_from_fit(p, v) for p, v in zip(PARAMETERS, z, strict=True)]
 
-    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    def box(centre, width):
+        """The design box around ``centre``, moved inside the bounds where it would cross
+        them (the same width)."""
+        width = np.minimum(width, (hi - lo) / 2)
+        c = np.clip(centre, lo + width, hi - width)
+        return c, width
 
-    def batch(x):
-        key = np.asarray(x, dtype=float).tobytes()
-        if key in cache:
-            return cache[key]
-        cands = [np.asarray(x, float)]
-        for j in range(len(PARAMETERS)):
-            xj = np.array(x, float)
-            xj[j] = xj[j] + steps[j] if xj[j] + steps[j] <= hi[j] else xj[j] - steps[j]
-            cands.append(xj)
-        studies = [(_pool_with(base, nat(c), v_max=v_max), seed, simulated) for c in cands]
-        frames = runner.run(studies, conds, progress=lambda d, t: prog(d, t))
-        done[0] += len(cands) * simulated * len(conds)
-        ms = [_moments(f, conds) for f in frames]
-        r0 = (ms[0] - m_obs) / scale
-        jac = np.column_stack([(ms[j + 1] - ms[0]) / (cands[j + 1][j] - cands[0][j])
-                               for j in range(len(PARAMETERS))]) / scale[:, None]
-        cache[key] = (r0, jac)
-        return r0, jac
+    crn = (seed, 0)  # the design's participants: the same seeds for every candidate
+    centre, width = box(start, _HALF_WIDTH)
+    rounds, converged, widened = 0, False, False
+    history = []
+    for _ in range(budget):
+        rounds += 1
+        z_design = centre + unit * width
+        frames_d = runner.run([(_pool_with(base, nat(z), v_max=v_max), crn, simulated)
+                               for z in z_design], conds, progress=prog)
+        done[0] += n_design * simulated * len(conds)
+        arrays = _design_arrays(frames_d, conds)
+        surf = _Surface.fit(z_design, _point_stats(arrays), centre, width)
+        reach_lo = np.maximum(lo, centre - _REACH * width)
+        reach_hi = np.minimum(hi, centre + _REACH * width)
+        z_hat = surf.solve(m_obs, scale, centre, reach_lo, reach_hi)
+        history.append(nat(z_hat))
+        # the fit's linearised standard errors (the moments' errors as unit): where a small
+        # study pins the parameters down less than the box spans, the next box is wider, so
+        # that the bootstrap refits (below) stay within its reach (about three of them)
+        need = np.minimum(3.0 * _linear_se(surf, z_hat, scale) / _REACH, (hi - lo) / 2)
+        wider = bool(np.any(need > 1.25 * width))
+        b_lo, b_hi = centre - width, centre + width
+        m_lo = np.where(b_lo <= lo + 1e-9, 0.0, _MARGIN * width)
+        m_hi = np.where(b_hi >= hi - 1e-9, 0.0, _MARGIN * width)
+        if not wider and np.all((z_hat >= b_lo + m_lo - 1e-12)
+                                & (z_hat <= b_hi - m_hi + 1e-12)):
+            converged = True
+            break
+        widened |= wider
+        centre, width = box(z_hat, np.maximum(width, need) if wider else width)
+    z_search = z_hat
 
-    fit = least_squares(lambda x: batch(x)[0], x0, jac=lambda x: batch(x)[1],
-                        bounds=(lo, hi), method="trf", max_nfev=budget, x_scale="jac")
-    x_hat = fit.x
-    theta = nat(x_hat)
+    # parametric bootstrap: studies of the observed size, on their own seeds, simulated at the
+    # fit. Their mean moments show where the surfaces (fitted to the design's `simulated`
+    # participants) are off the model's expectation at the observed size -- the design
+    # participants' own chance deviation and the small-sample bias of an SD of n times --
+    # and that offset corrects the fit; repeated at the corrected fit (the same studies'
+    # seeds) until the studies' mean moments are the observed ones within a fifth of the
+    # observed moments' standard errors (or the mean's own noise, 2 / sqrt(B) of them): a
+    # fixed point where the model's expected moments at the observed size are the observed
+    # ones, the surfaces serving as the Jacobian. Each study's moments, matched again on the
+    # corrected surfaces, give a draw of the parameters.
+    z_at = z_search
+    corrections = 0
+    tol = max(0.2, 2.0 / math.sqrt(bootstrap))
+    for corrections in range(1, _CORRECTIONS + 1):
+        boot = runner.run([(_pool_with(base, nat(z_at), v_max=v_max), (seed, 1, b), n)
+                           for b in range(bootstrap)], conds, progress=prog)
+        done[0] += bootstrap * n * len(conds)
+        mb = np.array([_moments(f, conds) for f in boot])
+        gap = np.abs(mb.mean(axis=0) - m_obs) / scale
+        offset = mb.mean(axis=0) - surf.predict(z_at)
+        z_hat = surf.solve(m_obs - offset, scale, z_at, reach_lo, reach_hi)
+        if np.all(gap <= tol) or corrections == _CORRECTIONS:
+            break
+        # the first step in full, then halved: the surfaces' slopes are those of the design's
+        # participants, and a full step can overshoot back and forth
+        z_at = z_at + (1.0 if corrections == 1 else 0.5) * (z_hat - z_at)
+    corrected = bool(np.all(gap <= tol))
+    theta = nat(z_hat)
     fitted = _pool_with(base, theta, v_max=v_max)
-
-    # parametric bootstrap of the moments at the fit -> parameter draws: each bootstrap
-    # study's moments are matched again, on a quadratic response surface of the moments
-    # fitted to a 3 x 3 x 3 design around the fit (common random numbers, like the fit)
-    boot = runner.run([(fitted, seed + 1 + b, n) for b in range(bootstrap)], conds,
-                      progress=lambda d, t: prog(d, t))
-    done[0] += bootstrap * n * len(conds)
-    mb = np.array([_moments(f, conds) for f in boot])
-    box_lo = np.maximum(x_hat - _HALF_WIDTH, lo)
-    box_hi = np.minimum(x_hat + _HALF_WIDTH, hi)
-    grid = np.array(np.meshgrid(*[np.linspace(a, b, 3) for a, b in zip(box_lo, box_hi,
-                                                                         strict=True)],
-                                indexing="ij")).reshape(len(PARAMETERS), -1).T
-    frames_d = runner.run([(_pool_with(base, nat(g), v_max=v_max), seed, simulated)
-                           for g in grid], conds, progress=lambda d, t: prog(d, t))
-    done[0] += len(grid) * simulated * len(conds)
-    md = np.array([_moments(f, conds) for f in frames_d])
-    coef = np.linalg.lstsq(_quad(grid, x_hat, _HALF_WIDTH), md, rcond=None)[0]
-    infl = math.sqrt(1.0 + n / simulated)  # the fit's own simulation noise (M participants)
-
-    def inverse(target):
-        return least_squares(
-            lambda x: (_quad(x[None, :], x_hat, _HALF_WIDTH) @ coef - target)[0] / scale,
-            x_hat, bounds=(box_lo, box_hi), method="trf").x
-
-    # centred on the fit: the surrogate's own error at the fit cancels (first order)
-    centre = inverse(mb.mean(axis=0))
-    xb = np.array([x_hat + inverse(mb.mean(axis=0) + infl * (mb[b] - mb.mean(axis=0)))
-                   - centre for b in range(bootstrap)])
-    xb = np.clip(xb, box_lo, box_hi)
-    draws = np.array([nat(r) for r in xb])
-    cov = np.cov(xb, rowvar=False)
+    zb = np.array([surf.solve(mb[b] - offset, scale, z_at, reach_lo, reach_hi)
+                   for b in range(bootstrap)])
+    edge = np.any((np.abs(zb - reach_lo) < 1e-7) & (reach_lo > lo + 1e-9)
+                  | (np.abs(zb - reach_hi) < 1e-7) & (reach_hi < hi - 1e-9), axis=1)
+    at_edge = int(edge.sum())
+    # centred on the corrected fit; sqrt(1 + 1/B): the offset's own error (B studies)
+    zb = np.clip(z_hat + math.sqrt(1.0 + 1.0 / bootstrap) * (zb - z_at), lo, hi)
+    draws = np.array([nat(r) for r in zb])
+    cov = np.cov(zb, rowvar=False)
+    resid = (surf.predict(z_hat) + offset - m_obs) / scale
 
     # predictions: each draw drives a study of the observed size in every condition; the
-    # fit itself with `simulated` participants gives the "simulated" column
-    studies = [(_pool_with(base, list(d), v_max=v_max), seed + 100_003 + b, n)
+    # fit itself with `simulated` participants of their own seeds gives the "simulated"
+    # column
+    studies = [(_pool_with(base, list(d), v_max=v_max), (seed, 2, b), n)
                for b, d in enumerate(draws)]
-    studies.append((fitted, seed, simulated))
-    frames = runner.run(studies, all_conds, progress=lambda d, t: prog(d, t))
+    studies.append((fitted, (seed, 3), simulated))
+    frames = runner.run(studies, all_conds, progress=prog)
     done[0] = total_est
     prog(0, total_est)
     at_fit = _moments(frames[-1], all_conds).reshape(len(all_conds), 3)
@@ -603,22 +793,36 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
         notes.append(f"{len(unfinished)} unfinished trial(s) (completed = 0) enter with their "
                      f"capped time: " + ", ".join(f"{p}/{c}" for p, c in zip(
                          unfinished["participant"], unfinished["condition"], strict=True)))
-    if not fit.success or fit.status == 0:
-        notes.append(f"the optimiser stopped after its budget of {budget} step(s) "
-                     f"({fit.message}); the fit may not be converged")
-    resid = (at_fit[[all_conds.index(c) for c in conds]].ravel() - m_obs) / scale
-    notes.append("fitted moments off the observed by " + ", ".join(
+    if converged:
+        notes.append(f"the response-surface search converged in {rounds} round(s) of "
+                     f"{n_design} candidates x {simulated} simulated participants")
+    else:
+        notes.append(f"the response-surface search did not converge within its budget of "
+                     f"{budget} round(s): the fit lies outside the middle of the last design "
+                     f"box; the estimate is an extrapolation")
+    if not corrected:
+        notes.append(f"after {corrections} round(s) of the bootstrap correction the simulated "
+                     f"studies' mean moments are still off the observed by " + ", ".join(
+                         f"{g:.2f}" for g in gap) + f" standard errors (more than {tol:.2g})")
+    if widened:
+        notes.append("the design box was widened around the fit: the study pins the "
+                     "parameters down less than the first box spans")
+    if at_edge:
+        notes.append(f"{at_edge} of {bootstrap} bootstrap refits reached the edge of the design "
+                     f"box's reach: the intervals are cut there")
+    notes.append("fitted moments (surfaces, corrected) off the observed by " + ", ".join(
         f"{r:+.2f}" for r in resid) + " standard errors (" + ", ".join(
         f"{c}:{m}" for c in conds for m in MOMENTS) + ")")
     sources = tuple(table.sources)
     cal = {
-        "method": "simulated method of moments (scipy.optimize.least_squares, common random "
-                  "numbers); uncertainty: parametric bootstrap of the moments, refitted on a "
-                  "quadratic response surface",
+        "method": "simulated method of moments on quadratic response surfaces (common random "
+                  "numbers; collision moment smoothed as an empirical log rate); uncertainty: "
+                  "parametric bootstrap of the moments, refitted on the surfaces",
         "source": ", ".join(os.path.basename(s) for s in sources) or "<table>",
         "conditions": list(conds), "circuit": runner.circuit.name,
         "controller_set": runner.set_name, "seed": seed, "participants": n,
         "simulated": simulated, "bootstrap": bootstrap, "budget": budget,
+        "rounds": rounds, "converged": converged, "corrections": corrections,
         "parameters": {p.name: {"trait": p.trait, "field": p.field, "scale": p.scale,
                                 "estimate": float(theta[j]), "lo": float(params["lo"][j]),
                                 "hi": float(params["hi"][j]),
@@ -641,7 +845,9 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
                 "participants": n, "simulated": simulated, "bootstrap": bootstrap,
                 "seed": seed, "budget": budget, "controller_set": runner.set_name,
                 "circuit": runner.circuit.name, "sources": sources,
-                "trials_simulated": runner.trials_run, "optimizer_steps": int(fit.nfev)}
+                "trials_simulated": runner.trials_run, "rounds": rounds, "widened": widened,
+                "corrections": corrections, "corrected": corrected,
+                "converged": converged, "search": history}
     return CalibrationResult(pool=fitted, moments=moments, parameters=params, draws=draws,
                              observed=observed.reset_index(drop=True), predicted=pred,
                              settings=settings, notes=tuple(notes))
