@@ -122,11 +122,16 @@ def test_draw_pool_follows_the_calibration_covariance():
                    np.log(tr["steer_noise"]["median"])])
     xs = np.array(xs)
     cov = np.asarray(cal["covariance"])
-    # draws kept within the bounds: the spread is at most the covariance's (clipping only
-    # shrinks); the location's sd is close to the stored one
+    # draws kept within the bounds: the location's marginal is the normal of the stored
+    # estimate and variance clipped to its bounds (its sd computed here on a quantile grid)
+    from scipy.stats import norm
+
     assert names[0] == "v_pref_mean"
-    assert xs[:, 0].std() == pytest.approx(np.sqrt(cov[0, 0]), rel=0.25)
-    assert np.all(xs[:, 0] <= cal["parameters"]["v_pref_mean"]["bound_hi"] + 1e-12)
+    par = cal["parameters"]["v_pref_mean"]
+    grid = par["estimate"] + np.sqrt(cov[0, 0]) * norm.ppf((np.arange(20000) + 0.5) / 20000)
+    expected = np.clip(grid, par["bound_lo"], par["bound_hi"]).std()
+    assert xs[:, 0].std() == pytest.approx(expected, rel=0.2)
+    assert np.all(xs[:, 0] <= par["bound_hi"] + 1e-12)
 
 
 @pytest.mark.parametrize(("args", "msg"), [

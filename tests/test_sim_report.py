@@ -20,6 +20,10 @@ def test_section_builds_tables_figures_and_text(tmp_path, small_figures):
         assert (tmp_path / "rep" / "figures").joinpath(fig.rsplit("/", 1)[-1]).exists()
     assert "## Simulated studies on the tiny circuit" in md and "<h2>" in htm
     assert "is the fastest condition" in md
+    # the experienced pool drives the deployed set; the impaired pool is labelled
+    assert "Controllers: the deployed set" in md
+    assert "### impaired pool (illustrative)" in md and "is illustrative" in md
+    assert "### experienced pool\n" in md
 
 
 class _F:
@@ -74,4 +78,46 @@ def test_section_without_compare_has_no_paper_table(tmp_path, small_figures):
     md, _ = simulation_section(ctx, experienced_n=1, impaired_n=1,
                                circuit=tiny_circuit(tmp_path))
     assert "sim_experienced_vs_paper" not in ctx.tables
-    assert "paper" not in md.lower() and "issue" not in md.lower()
+    # the calibration's source file may be named; the paper may not
+    text = md.lower().replace("paper_trials_long.csv", "")
+    assert "paper" not in text and "issue" not in text
+
+
+def test_unfinished_trials_are_listed_by_participant_and_condition():
+    import pandas as pd
+
+    res = _Res()
+    res.summary = pd.DataFrame({"participant": ["P001", "P001", "P002", "P003"],
+                                "condition": ["NA", "RB", "ASC", "NA"],
+                                "completed": [False, True, False, True]})
+    tab = pd.DataFrame({"condition": ["NA", "RB", "ASC"], "time_mean_s": [110, 150, 130],
+                        "collisions_per_trial": [0.5, 0.25, 0.0],
+                        "reduced_share": [0.0, 0.3, 0.8]})
+    text = " ".join(_sentences("x", res, {"score": type("M", (), {"friedman": _F(0.2)})}, tab))
+    assert "2 trial(s) did not finish within 900 s" in text
+    assert "P001 (NA); P002 (ASC)." in text
+    res.summary["completed"] = True
+    text = " ".join(_sentences("x", res, {"score": type("M", (), {"friedman": _F(0.2)})}, tab))
+    assert "did not finish" not in text
+
+
+def test_validation_sentences_follow_the_pool_table():
+    from types import SimpleNamespace
+
+    from assistme_study.report.simulation_section import _validation_sentences
+
+    val = {"NA__time_mean_s": dict(observed=112, study_lo=97, study_hi=127, simulated=113,
+                                   lo=100, hi=130),
+           "RB__time_mean_s": dict(observed=150, study_lo=126, study_hi=173, simulated=118,
+                                   lo=110, hi=130),
+           "ASC-RB__time_mean_diff_s": dict(observed=-12.5, study_lo=-25, study_hi=0.1,
+                                            simulated=-3, lo=-9, hi=4)}
+    pool = SimpleNamespace(calibration={"validation": val, "conditions": ["NA"],
+                                        "source": "s.csv"})
+    out = _validation_sentences(pool)
+    assert out[0].startswith("Calibrated on s.csv (NA); 1 of 2 predictions")
+    assert any(s.startswith("RB mean time (s): predicted 118, outside") for s in out)
+    assert any(s.startswith("ASC-RB mean within-participant time difference (s): predicted "
+                            "-3, inside") for s in out)
+    assert not any(s.startswith("NA ") for s in out)  # fitted, not predicted
+    assert _validation_sentences(SimpleNamespace(calibration=None)) == []

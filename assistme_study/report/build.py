@@ -129,15 +129,19 @@ class ReportContext:
             alt or _humanise(os.path.splitext(name)[0]))
         return path
 
-    def simulated(self, pool: str, participants: int, *, seed: int = 0, circuit="study"):
+    def simulated(self, pool: str, participants: int, *, seed: int = 0, circuit="study",
+                  controller_set: str | None = None):
         """``am.simulate_study`` of one pool, computed once per report and shared by the
-        sections that use it (the simulation and power sections)."""
-        key = ("simulate", pool, int(participants), int(seed), str(circuit))
+        sections that use it (the simulation and power sections); ``controller_set`` given:
+        that set (``"paper"``, ``"toolkit"``), else the toolkit's default controllers."""
+        key = ("simulate", pool, int(participants), int(seed), str(circuit), controller_set)
         if key not in self.cache:
             from ..sim import default_controllers, simulate_study
 
+            ctrl = ({"controller_set": controller_set} if controller_set is not None
+                    else {"controllers": default_controllers()})
             self.cache[key] = simulate_study(participants, seed=seed, pool=pool,
-                                             circuit=circuit, controllers=default_controllers())
+                                             circuit=circuit, **ctrl)
         return self.cache[key]
 
     def say(self, message: str) -> None:

@@ -2,11 +2,15 @@
 
 Two simulated studies, each analysed end to end with :func:`assistme_study.analyse` (the same
 tables as for the user's own data): the ``experienced`` pool of four participants (beside the
-paper's table with ``--compare paper``) and the ``impaired`` pool. Figures: trajectories over
-the circuit per condition, speed against the free distance ahead. Table: the per-controller figures
-(collisions, impact speed, completion time, share of time with the demand reduced). Every
-sentence is computed from the results by a rule and appears only when its condition holds;
-the paper is named only with ``--compare paper``.
+paper's table with ``--compare paper``), driving the controller set its calibration used (the
+study's: the authors' deployed node and RB, :mod:`assistme_study.sim.controllers`), and the
+``impaired`` pool, labelled illustrative wherever it appears when it is not calibrated to data.
+Figures: trajectories over the circuit per condition, speed against the free distance ahead.
+Table: the per-controller figures (collisions, impact speed, completion time, share of time
+with the demand reduced). For a calibrated pool the section states, for each predicted moment
+of its calibration, whether the simulator's prediction falls inside the calibration study's
+95 % interval. Every sentence is computed from the results by a rule and appears only when its
+condition holds; the paper is named only with ``--compare paper``.
 
 The report's ``simulation`` section (:data:`assistme_study.report.build.SECTIONS`).
 """
@@ -78,14 +82,20 @@ def _plot_trajectories(res, path) -> str:
         ax.set_xlim(-0.25, w + 0.25)
         ax.set_ylim(-0.25, h + 0.25)
         ax.set_aspect("equal")
-        ax.set_title(f"{cond}: {res.pool_spec.name} pool, {lg['participant'].nunique()} "
+        ax.set_title(f"{cond}: {_pool_label(res)}, {lg['participant'].nunique()} "
                      f"participants", fontsize=9)
         ax.legend(loc="upper right", fontsize=7)
     save_figure(fig, path)
     return path
 
 
-def _plot_speed(profiles, path) -> str:
+def _pool_label(res) -> str:
+    """The pool's name, with "(illustrative)" when it is not calibrated to any data."""
+    pool = res.pool_spec
+    return f"{pool.name} pool" + ("" if pool.calibration else " (illustrative)")
+
+
+def _plot_speed(profiles, path, illustrative=()) -> str:
     from .figures import new_figure, save_figure
 
     fig = new_figure(figsize=(4.2 * len(profiles), 3.4))
@@ -96,7 +106,8 @@ def _plot_speed(profiles, path) -> str:
             ax.plot(mids, tab[cond], marker="o", ms=3, label=cond)
         ax.set_xlabel("free distance ahead of the chair's front (m)")
         ax.set_ylabel("median speed (m/s)")
-        ax.set_title(f"{name} pool", fontsize=9)
+        ax.set_title(f"{name} pool" + ("" if name not in illustrative else " (illustrative)"),
+                     fontsize=9)
         ax.legend(fontsize=7)
     save_figure(fig, path)
     return path
@@ -151,15 +162,72 @@ def _sentences(name: str, res, an, tab, paper: bool = False) -> list[str]:
     out.append(f"Friedman's test on the score (alpha = 5 s): chi2({f.df}) = "
                f"{fmt(f.statistic)}, p = {fmt(f.pvalue)}, n = {f.n}: the conditions "
                f"{verdict} at the 5 % level.")
-    unfinished = int((~res.summary["completed"]).sum())
-    if unfinished:
-        out.append(f"{unfinished} trial(s) did not finish within "
-                   f"{fmt(res.settings['max_time_s'])} s and were stopped there.")
+    unf = res.summary.loc[~res.summary["completed"].astype(bool)]
+    if len(unf):
+        by_p = {}
+        for p, c in zip(unf["participant"], unf["condition"], strict=True):
+            by_p.setdefault(p, []).append(str(c))
+        out.append(f"{len(unf)} trial(s) did not finish within "
+                   f"{fmt(res.settings['max_time_s'])} s and were stopped there (completed = 0, "
+                   f"their time the cap): " + "; ".join(
+                       f"{p} ({', '.join(cs)})" for p, cs in by_p.items()) + ".")
     red = dict(zip(tab["condition"], tab["reduced_share"], strict=True))
     lim = [k for k in red if red[k] > 0]
     if lim:
         out.append("Share of samples with the demand reduced: " + ", ".join(
             f"{k} {fmt(red[k] * 100, digits=3)} %" for k in lim) + ".")
+    return out
+
+
+def _turn_cuts(res, window_s: float = 2.0) -> dict:
+    """Per limiting condition: (contacts, contacts within ``window_s`` after the controller
+    reduced a demand that was turning by more than 0.3 rad/s)."""
+    out = {}
+    lg, con = res.logs, res.contacts
+    if not len(lg):
+        return out
+    dt = 1.0 / float(res.settings["rate_hz"])
+    w = int(round(window_s / dt))
+    for cond in res.settings["conditions"]:
+        c = con[con["condition"] == cond]
+        g = lg[lg["condition"] == cond]
+        cut = ((g["vr_mps"] < g["vd_mps"] - 1e-9) & (g["omegad_radps"].abs() > 0.3)).to_numpy()
+        if not cut.any() or not len(c):
+            continue
+        key = {pt: i for i, pt in enumerate(zip(g["participant"], g["t_s"].round(3),
+                                                 strict=True))}
+        n = 0
+        for p, t in zip(c["participant"], c["t_s"], strict=True):
+            i = key.get((p, round(float(t), 3)))
+            if i is not None and cut[max(0, i - w):i + 1].any():
+                n += 1
+        out[cond] = (len(c), n)
+    return out
+
+
+def _validation_sentences(pool) -> list[str]:
+    """For a calibrated pool: each predicted moment of its calibration against the
+    calibration study's own 95 % interval (from the pool file's validation table)."""
+    from ..sim.calibrate import _MOMENT_WORDS
+
+    cal = pool.calibration or {}
+    val = cal.get("validation") or {}
+    fitted = set(cal.get("conditions") or ())
+    out = []
+    for key, r in val.items():
+        cond, moment = key.split("__", 1)
+        if cond in fitted:
+            continue
+        inside = r["study_lo"] <= r["simulated"] <= r["study_hi"]
+        out.append(f"{cond} {_MOMENT_WORDS.get(moment, moment)}: predicted "
+                   f"{fmt(r['simulated'])}, {'inside' if inside else 'outside'} the "
+                   f"calibration study's 95 % interval [{fmt(r['study_lo'])}, "
+                   f"{fmt(r['study_hi'])}] (observed {fmt(r['observed'])}).")
+    if out:
+        n_in = sum("inside the" in s for s in out)
+        out.insert(0, f"Calibrated on {cal.get('source', 'a study')} "
+                      f"({', '.join(sorted(fitted))}); {n_in} of {len(out)} predictions of the "
+                      f"other conditions fall inside that study's 95 % intervals:")
     return out
 
 
@@ -173,12 +241,14 @@ def simulation_section(ctx, *, experienced_n: int = EXPERIENCED_N,
     import pandas as pd
 
     from ..analysis import analyse
+    from ..sim.pool import load_pool
+    from ..sim.study import default_controller_set
     from .tables import analysis_markdown
 
-    studies = {
-        "experienced": ctx.simulated("experienced", experienced_n, seed=seed, circuit=circuit),
-        "impaired": ctx.simulated("impaired", impaired_n, seed=seed, circuit=circuit),
-    }
+    studies = {name: ctx.simulated(name, n, seed=seed, circuit=circuit,
+                                   controller_set=default_controller_set(load_pool(name)))
+               for name, n in (("experienced", experienced_n), ("impaired", impaired_n))}
+    illustrative = [k for k, r in studies.items() if not r.pool_spec.calibration]
     md = [f"## Simulated studies on the {studies['impaired'].circuit.name} circuit", ""]
     htm = [f"<h2>Simulated studies on the {studies['impaired'].circuit.name} circuit</h2>"]
     bins = np.arange(0.0, 2.85, 0.25)
@@ -193,12 +263,28 @@ def simulation_section(ctx, *, experienced_n: int = EXPERIENCED_N,
         ctx.table(f"sim_{name}_speed_profile", prof)
         fig = _plot_trajectories(res, ctx.figure(f"sim_{name}_trajectories.png"))
         rel = os.path.relpath(fig, ctx.out)
-        text = _sentences(f"{name} pool ({len(res.trials.participants)} participants, "
+        label = _pool_label(res)
+        text = _sentences(f"{label} ({len(res.trials.participants)} participants, "
                           f"seed {res.seed})", res, an, tab, paper="paper" in ctx.compare)
-        md += [f"### {name} pool", "", *[f"- {s}" for s in text], "",
+        cs = res.settings.get("controller_set")
+        if cs:
+            text.insert(0, "Controllers: " + (
+                "the deployed set (the authors' node: two front sensors, nearest held "
+                "reading, quadratic ASC boundary; RB its linear variant)" if cs == "paper" else
+                "the toolkit's set (ASC2D over three front sensors)") + ".")
+        if name in illustrative:
+            text.insert(0, f"The {name} pool is illustrative: it is not calibrated to any "
+                           f"data, so its numbers show what the simulator does, not what such "
+                           f"users would do.")
+        for cond, (n_c, n_cut) in _turn_cuts(res).items():
+            text.append(f"{cond}: {n_cut} of {n_c} contacts came within 2 s after the "
+                        f"controller reduced a turning demand (it scales the turn with the "
+                        f"speed).")
+        text += _validation_sentences(res.pool_spec)
+        md += [f"### {label}", "", *[f"- {s}" for s in text], "",
                f"![{os.path.basename(rel)}]({rel})", "",
                "Per controller:", "", markdown_table(tab), ""]
-        htm += [f"<h3>{html.escape(name)} pool</h3><ul>",
+        htm += [f"<h3>{html.escape(label)}</h3><ul>",
                 *[f"<li>{html.escape(s)}</li>" for s in text], "</ul>",
                 f'<img src="{html.escape(rel)}" width="520">', html_table(tab)]
         if name == "experienced" and "paper" in ctx.compare:
@@ -209,7 +295,7 @@ def simulation_section(ctx, *, experienced_n: int = EXPERIENCED_N,
             htm += [html_table(beside)]
         md += [analysis_markdown(an, heading="####"), ""]
         htm += [f"<pre>{html.escape(analysis_markdown(an, heading='####'))}</pre>"]
-    fig = _plot_speed(profiles, ctx.figure("sim_speed_profiles.png"))
+    fig = _plot_speed(profiles, ctx.figure("sim_speed_profiles.png"), illustrative)
     rel = os.path.relpath(fig, ctx.out)
     md += ["### Speed near obstacles", "",
            "Median speed (samples not in contact, moving) against the true free distance "
