@@ -243,7 +243,9 @@ def test_turn_rate_follows_the_wheels_differential_mode(result):
 
 
 def test_after_a_contact_the_driver_backs_off_clear_of_it(tmp_path):
-    from assistme_study.sim.engine import CLEAR_M, RECOVER_M, RECOVER_MAX_S
+    from assistme_study.sim.engine import RECOVER_M, RECOVER_MAX_S
+
+    clear_m = 0.1  # the documented rule: the episode ends 0.1 m clear of the obstacle
 
     tiny = tiny_circuit(tmp_path)
     bold = tmp_path / "bold.toml"  # no own slowing, a wobbly hand: contacts on the tiny circuit
@@ -254,7 +256,7 @@ def test_after_a_contact_the_driver_backs_off_clear_of_it(tmp_path):
         '[[kind]]\nname = "naughty"\n', encoding="utf-8")
     res = am.simulate_study(4, seed=3, circuit=tiny, pool=bold, conditions=["NA"],
                             max_time_s=120.0)
-    grown = Chair(rear=0.30 + CLEAR_M, front=0.75 + CLEAR_M, half_width=0.325 + CLEAR_M)
+    grown = Chair(rear=0.30 + clear_m, front=0.75 + clear_m, half_width=0.325 + clear_m)
     rect = dict(zip(res.circuit.rect_names, res.circuit.rects, strict=True))
     episodes = 0
     for (p, c), g in res.logs.groupby(["participant", "condition"], sort=False):
@@ -271,7 +273,7 @@ def test_after_a_contact_the_driver_backs_off_clear_of_it(tmp_path):
             # the driver reversed RECOVER_M from where it touched (or for RECOVER_MAX_S) ...
             moved = np.hypot(*(pose[s_:e + 2, :2] - pose[s_, :2]).T).max()
             assert moved >= RECOVER_M - 1e-3 or (e + 1 - s_) * 0.1 >= RECOVER_MAX_S - 0.15
-            # ... and the episode ends only once the chair is CLEAR_M clear of that obstacle
+            # ... and the episode ends only once the chair is 0.1 m clear of that obstacle
             x, y, th = pose[e + 1]
             assert not footprint_overlap(np.array([x]), np.array([y]), np.array([th]), grown,
                                          rect[obstacle][None, :]).any()
@@ -286,3 +288,18 @@ def test_without_logs_the_outcomes_are_the_same_and_nothing_is_written(result, t
     with pytest.raises(am.ParameterError, match="logs=False"):
         lean.write(tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_trials_stopped_at_the_cap_are_unfinished_everywhere(tiny, tmp_path):
+    res = am.simulate_study(2, seed=7, circuit=tiny, max_time_s=8.0)  # too short to finish
+    assert not res.summary["completed"].any()
+    assert (res.summary["time_s"] == 8.0).all()
+    res.write(tmp_path / "out")
+    import pandas as pd
+
+    written = pd.read_csv(tmp_path / "out" / "trials.csv")
+    assert (written["completed"] == 0).all() and len(written) == 6
+    assert res.notes[-1].startswith("6 trial(s) did not finish within 8 s")
+    assert "P001/NA" in res.notes[-1] and "P002/ASC" in res.notes[-1]
+    # and a trial that ends in time is completed
+    assert am.simulate_study(1, seed=7, circuit=tiny).summary["completed"].all()
