@@ -11,9 +11,9 @@ collisions per trial).
 **Parameters and identifiability** (:data:`PARAMETERS`): the location and the spread of the
 preferred speed (``v_pref`` mean and sd of its normal distribution) and the median of the
 steering noise -- the trait that drives collisions: on the study circuit the simulated
-collision rate rises steeply and monotonically with it (about fivefold per doubling of the
-median, in a sensitivity run of 100 participants per value), while the driver's own slowing
-(``caution``, 0.8 to 3 per second) barely moves it. With
+collision rate rises steeply and monotonically with it (0.17, 0.75, 3.3 per trial at medians
+0.04, 0.08, 0.16 rad/s, the shipped pool's other traits, 100 participants each), while the
+driver's own slowing barely moves it (0.71 and 0.74 at ``caution`` 0.8 and 3 per second). With
 one calibration condition these are three parameters for three moments: the mean time fixes
 the speed's location, the spread of times its spread, the collision rate the steering noise
 (the rate also depends on the speed, and the times on the collisions' back-offs: the fit is
