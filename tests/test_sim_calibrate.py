@@ -118,7 +118,7 @@ def test_draw_pool_follows_the_calibration_covariance():
     for _ in range(400):
         q = draw_pool(p, rng)
         tr = q.kinds[0][2]
-        xs.append([tr["v_pref"]["mean"], np.log(tr["v_pref"]["sd"]),
+        xs.append([tr["v_pref"]["mean"], tr["v_pref"]["sd"],
                    np.log(tr["steer_noise"]["median"])])
     xs = np.array(xs)
     cov = np.asarray(cal["covariance"])

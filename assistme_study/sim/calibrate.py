@@ -24,8 +24,8 @@ tell them apart from the fitted three -- fitting them too would leave the moment
 underdetermined.
 
 **Method.** Simulated method of moments on quadratic response surfaces (*metamodels*). A
-face-centred central composite design of 15 candidates around the start (the base pool's
-values; half-widths :data:`_HALF_WIDTH` on the fitting scale: m/s, log, log) is simulated
+face-centred central composite design of 15 candidates around a fixed start
+(:data:`_START`; half-widths :data:`_HALF_WIDTH` on the fitting scale: m/s, m/s, log) is simulated
 with ``simulated`` participants each, all candidates with the same participants' seeds
 (*common random numbers*: only the distributions' location and scale move a participant's
 draws), in one vectorised batch. Quadratic surfaces of the moments over the box are fitted by
@@ -44,14 +44,17 @@ their own seeds at the search's fit, give the sampling distribution of the momen
 mean also shows where the surfaces are off the model's expectation at the observed size --
 the design participants' own chance deviation (shared by every candidate under common random
 numbers) and the small-sample bias of the SD of a few times -- and that offset corrects the
-fit (the corrected surfaces reproduce the observed moments; the residuals are in the notes).
+fit, repeated at the corrected fit (at most :data:`_CORRECTIONS` rounds, the studies' seeds
+kept) until the studies' mean moments are the observed ones: the model's expected moments at
+the observed size then match the study, the surfaces serving only as the Jacobian (the
+remaining gap, if any, is in the notes).
 Each bootstrap study's moments, matched again on the corrected surfaces, give a draw of the
 parameters (centred on the fit): their 2.5-97.5 % percentiles are the reported intervals,
-their covariance (fitting scale: log for the spreads) is stored for :func:`draw_pool`. When
+their covariance (fitting scale: log for the steering noise) is stored for :func:`draw_pool`. When
 the fit's linearised standard errors exceed what the search's box spans (a small study pins
-little down) the draws are matched on one wider design around the fit; draws cut at that
-box's reach are counted in the notes. A study of four participants pins little down: the
-intervals say how little.
+little down) the search goes on in a box wide enough for the draws; a draw stopped at the
+box's reach counts as reaching the parameter's bound (the interval extends to it; counted in
+the notes). A study of four participants pins little down: the intervals say how little.
 
 **Predictions.** Each draw of the parameters drives a simulated study of the observed size in
 *every* condition; the 2.5-97.5 % range of its moments is the range a study like the
@@ -103,13 +106,17 @@ class _Param:
     scale: str      # "linear" or "log": the fitting scale
     lo: float
     hi: float
-    step: float     # forward-difference step on the fitting scale
+    step: float     # a typical step on the fitting scale (not used by the surfaces' fit)
 
 
-#: The fitted parameters: (name, trait, distribution field, fitting scale, bounds, step).
+#: The fitted parameters: (name, trait, distribution field, fitting scale, bounds, step). The
+#: speed's spread is fitted on the linear scale: the spread of times grows as
+#: sqrt(a + b sd^2), flat near sd = 0, which a quadratic in sd follows and one in log sd
+#: does not (with log sd, estimates at the floor came with intervals that missed 0.05 m/s in
+#: 2 of 4 recovery replications).
 PARAMETERS = (
     _Param("v_pref_mean", "v_pref", "mean", "linear", 0.15, 0.715, 0.01),
-    _Param("v_pref_sd", "v_pref", "sd", "log", 0.002, 0.25, 0.15),
+    _Param("v_pref_sd", "v_pref", "sd", "linear", 0.0, 0.25, 0.01),
     _Param("steer_noise_median", "steer_noise", "median", "log", 0.005, 1.5, 0.15),
 )
 _REQUIRED_DIST = {"v_pref": "normal", "steer_noise": "lognormal"}
@@ -268,8 +275,10 @@ def _row(cond, moment, role, obs, sim, lo, hi, study_ci, n) -> dict:
             "participants": int(n)}
 
 
-#: Half-widths (fitting scale: m/s, log, log) of the first design box around the start.
-_HALF_WIDTH = np.array([0.08, 0.7, 0.5])
+#: Where the search starts (natural scale: m/s, m/s, rad/s).
+_START = (0.55, 0.05, 0.08)
+#: Half-widths (fitting scale: m/s, m/s, log) of the first design box around the start.
+_HALF_WIDTH = np.array([0.08, 0.04, 0.5])
 #: A round's solution inside its design box, at least this fraction of the half-width from
 #: each side that is not a bound of the parameter, ends the search: the surfaces are then
 #: interpolated, not extrapolated, at the fit.
@@ -648,7 +657,9 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
     hi = np.array([_to_fit(p, min(p.hi, v_max) if p.name == "v_pref_mean" else p.hi)
                    for p in PARAMETERS])
     b_traits = base.kinds[0][2]
-    start = np.array([_to_fit(p, b_traits[p.trait][p.field]) for p in PARAMETERS])
+    # a fixed start (not the base pool's values, which may be an earlier calibration): the
+    # same data, base traits and seed give the same fit, whatever pool file it started from
+    start = np.array([_to_fit(p, v) for p, v in zip(PARAMETERS, _START, strict=True)])
     start = np.clip(start, lo, hi)
     k_par = len(PARAMETERS)
     unit = _ccd(k_par)
@@ -717,6 +728,7 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
     z_at = z_search
     corrections = 0
     tol = max(0.2, 2.0 / math.sqrt(bootstrap))
+    tried = []
     for corrections in range(1, _CORRECTIONS + 1):
         boot = runner.run([(_pool_with(base, nat(z_at), v_max=v_max), (seed, 1, b), n)
                            for b in range(bootstrap)], conds, progress=prog)
@@ -725,21 +737,33 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
         gap = np.abs(mb.mean(axis=0) - m_obs) / scale
         offset = mb.mean(axis=0) - surf.predict(z_at)
         z_hat = surf.solve(m_obs - offset, scale, z_at, reach_lo, reach_hi)
+        tried.append((float(np.sum(gap**2)), z_at, mb, gap, offset))
         if np.all(gap <= tol) or corrections == _CORRECTIONS:
             break
         # the first step in full, then halved: the surfaces' slopes are those of the design's
         # participants, and a full step can overshoot back and forth
         z_at = z_at + (1.0 if corrections == 1 else 0.5) * (z_hat - z_at)
     corrected = bool(np.all(gap <= tol))
+    if not corrected:
+        # no fixed point within the rounds (the model may not reach the observed moments):
+        # the fit is the evaluated point whose simulated studies came nearest the study
+        _, z_at, mb, gap, offset = min(tried, key=lambda t: t[0])
+        z_hat = z_at
+    # a fit within rounding of a bound is on it (a spread of 2e-19 m/s is a spread of 0)
+    eps = 1e-9 * (hi - lo)
+    z_hat = np.where(z_hat - lo < eps, lo, np.where(hi - z_hat < eps, hi, z_hat))
     theta = nat(z_hat)
     fitted = _pool_with(base, theta, v_max=v_max)
     zb = np.array([surf.solve(mb[b] - offset, scale, z_at, reach_lo, reach_hi)
                    for b in range(bootstrap)])
-    edge = np.any((np.abs(zb - reach_lo) < 1e-7) & (reach_lo > lo + 1e-9)
-                  | (np.abs(zb - reach_hi) < 1e-7) & (reach_hi < hi - 1e-9), axis=1)
-    at_edge = int(edge.sum())
     # centred on the corrected fit; sqrt(1 + 1/B): the offset's own error (B studies)
-    zb = np.clip(z_hat + math.sqrt(1.0 + 1.0 / bootstrap) * (zb - z_at), lo, hi)
+    zb_c = np.clip(z_hat + math.sqrt(1.0 + 1.0 / bootstrap) * (zb - z_at), lo, hi)
+    # a refit stopped at the reach of the design box (not at a bound of the parameter) is not
+    # bounded by the surfaces there: it stands for everything out to the parameter's bound
+    at_lo = (np.abs(zb - reach_lo) < 1e-7) & (reach_lo > lo + 1e-9)
+    at_hi = (np.abs(zb - reach_hi) < 1e-7) & (reach_hi < hi - 1e-9)
+    at_edge = int(np.any(at_lo | at_hi, axis=1).sum())
+    zb = np.where(at_lo, lo, np.where(at_hi, hi, zb_c))
     draws = np.array([nat(r) for r in zb])
     cov = np.cov(zb, rowvar=False)
     resid = (surf.predict(z_hat) + offset - m_obs) / scale
@@ -803,14 +827,17 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
                      f"box; the estimate is an extrapolation")
     if not corrected:
         notes.append(f"after {corrections} round(s) of the bootstrap correction the simulated "
-                     f"studies' mean moments are still off the observed by " + ", ".join(
-                         f"{g:.2f}" for g in gap) + f" standard errors (more than {tol:.2g})")
+                     f"studies' mean moments are still off the observed by more than {tol:.2g} "
+                     f"standard errors; the fit is the evaluated point nearest the study (off "
+                     f"by " + ", ".join(f"{g:.2f}" for g in gap) + "): the model does not "
+                     "reproduce these moments together")
     if widened:
         notes.append("the design box was widened around the fit: the study pins the "
                      "parameters down less than the first box spans")
     if at_edge:
         notes.append(f"{at_edge} of {bootstrap} bootstrap refits reached the edge of the design "
-                     f"box's reach: the intervals are cut there")
+                     f"box's reach: they count as reaching the parameter's bound (the "
+                     f"intervals extend to it)")
     notes.append("fitted moments (surfaces, corrected) off the observed by " + ", ".join(
         f"{r:+.2f}" for r in resid) + " standard errors (" + ", ".join(
         f"{c}:{m}" for c in conds for m in MOMENTS) + ")")
@@ -946,8 +973,9 @@ def draw_pool(pool: Pool, rng: np.random.Generator) -> Pool:
     """A pool with its calibrated parameters drawn from the calibration's uncertainty.
 
     The parameters are drawn from a normal distribution with the fit's estimate and
-    covariance on the fitting scale (log for spreads), kept within the fit's bounds; a pool
-    without a calibration table (or without a covariance) is returned unchanged.
+    covariance on the fitting scale (log for the steering noise), kept within the fit's
+    bounds; a pool without a calibration table (or without a covariance) is returned
+    unchanged.
 
     Examples
     --------
