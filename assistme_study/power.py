@@ -71,6 +71,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ._dask import check_scheduler, cores, dask_available, local_cluster
 from .errors import DataError, ParameterError
 from .scoring import check_alpha
 from .stats import _check_p_adjust
@@ -777,13 +778,6 @@ def _plan_exact(spec: dict, blocks, n: int, metric: str) -> int | None:
 # --------------------------------------------------------------------------------------------
 # engines: rounds of chunks, in this process or on Dask
 # --------------------------------------------------------------------------------------------
-def _dask_available() -> bool:
-    import importlib.util
-
-    return (importlib.util.find_spec("dask") is not None
-            and importlib.util.find_spec("distributed") is not None)
-
-
 class _Local:
     label = "local (in-process)"
 
@@ -807,7 +801,7 @@ class _Dask:
                       f"dask LocalCluster ({workers} worker{'s' if workers > 1 else ''})")
 
     def start(self, data):
-        from distributed import Client, LocalCluster
+        from distributed import Client
 
         if self.scheduler:
             try:
@@ -818,16 +812,7 @@ class _Dask:
                                      f"{str(exc).splitlines()[0] if str(exc) else ''})"
                                      ) from None
         else:
-            import logging
-
-            # silence_logs: shutdown races (a last heartbeat) are logged as errors otherwise
-            self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                        processes=self.processes,
-                                        # an HTTP server starts even without a dashboard;
-                                        # a free port, never the default 8787 (taken by
-                                        # another cluster it warns and moves)
-                                        dashboard_address="127.0.0.1:0",
-                                        silence_logs=logging.CRITICAL)
+            self.cluster = local_cluster(self.workers, processes=self.processes)
             self.client = Client(self.cluster)
         self.data = self.client.scatter(data, broadcast=True)
 
@@ -964,48 +949,6 @@ def _check_budget(sizes, k: int, studies: int, max_studies: int, chunk_size: int
             f"{what}: up to {max_studies:,} studies per size would draw {about} {work:.2g} "
             f"participant x condition values ({len(sizes)} sizes, {n_metrics} metrics); the "
             f"cap is {MAX_WORK:.0e} (lower {what} or the sizes)")
-
-
-_PROTOCOLS = ("tcp", "tls", "inproc", "ucx", "ws", "wss")
-
-
-def _check_scheduler(address) -> str:
-    """A Dask scheduler address, checked here so a malformed one is one clear line."""
-    from urllib.parse import urlsplit
-
-    hint = "write tcp://HOST:PORT"
-    if not isinstance(address, str) or not address.strip():
-        raise ParameterError(f"scheduler must be an address such as tcp://HOST:PORT, got "
-                             f"{address!r}")
-    if any(ch.isspace() for ch in address) or "://" not in address:
-        raise ParameterError(f"scheduler must be an address such as tcp://HOST:PORT, got "
-                             f"{address!r}")
-    try:
-        u = urlsplit(address)
-        host, port = u.hostname, u.port
-    except ValueError as exc:
-        raise ParameterError(f"scheduler: {address!r} is not a valid address ({exc}); "
-                             f"{hint}") from None
-    scheme = u.scheme.lower()
-    if scheme not in _PROTOCOLS:
-        raise ParameterError(f"scheduler: {scheme or '(none)'}:// is not a protocol a Dask "
-                             f"scheduler listens on ({', '.join(_PROTOCOLS)}); {hint}")
-    if scheme != "inproc":
-        if not host:
-            raise ParameterError(f"scheduler: {address!r} names no host; {hint}")
-        if u.path not in ("", "/") or u.query or u.fragment:
-            raise ParameterError(f"scheduler: {address!r} has a path or query after the "
-                                 f"host; {hint}")
-        if port == 0:
-            raise ParameterError(f"scheduler: port 0 in {address!r}; {hint}")
-    return address
-
-
-def _cores() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def _check_pairs(pairs, conditions) -> list[tuple[int, int, str]]:
@@ -1170,17 +1113,17 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     if workers is not None:
         workers = _check_count(workers, "workers", 1, 10**6)
     if scheduler is not None:
-        scheduler = _check_scheduler(scheduler)
+        scheduler = check_scheduler(scheduler)
     if workers is not None and scheduler:
         raise ParameterError("give workers (a local Dask cluster) or scheduler (an existing "
                              "one), not both")
-    if (workers is not None or scheduler) and not _dask_available():
+    if (workers is not None or scheduler) and not dask_available():
         raise ParameterError("workers/scheduler need Dask, which is not installed: "
                              "pip install 'assistme_study[dask]'")
-    if workers is not None and workers > _cores():
+    if workers is not None and workers > cores():
         notes.append(f"workers: {workers:,} asked for, capped at this machine's "
-                     f"{_cores()} cores (more worker processes than cores only wait)")
-        workers = _cores()
+                     f"{cores()} cores (more worker processes than cores only wait)")
+        workers = cores()
     if isinstance(timeout, bool) or not isinstance(timeout, int | float) \
             or not math.isfinite(timeout) or not 0 < timeout <= 3600:
         raise ParameterError(f"timeout must be a number of seconds in (0, 3600], got "

@@ -109,7 +109,11 @@ def test_speed_follows_the_models_first_order_response(result):
     # (sigma1 = 1 + dt*A, sigma2 = dt*B), so at 10 Hz:
     s1 = 1 + 0.1 * (0.543546 - 1) / 0.5
     s2 = 0.1 * 0.435560 / 0.5
-    v_hi = 1.2 * 0.44704
+    # the profile: the study's chair (1.6 mph forward, 0.32 m/s back; the authors' node) for the
+    # default "paper" set of the experienced pool, the model's 1.2 / 0.8 mph otherwise
+    paper = result.settings["controller_set"] == "paper"
+    v_hi = (1.6 if paper else 1.2) * 0.44704
+    v_lo = -0.32 if paper else -0.8 * 0.44704
     lat = 1  # 0.1 s latency at 10 Hz
     for _, g in result.logs.groupby(["participant", "condition"], sort=False):
         v = g["v_mps"].to_numpy()
@@ -117,7 +121,7 @@ def test_speed_follows_the_models_first_order_response(result):
         contact = g["contact"].to_numpy().astype(bool)
         k = np.arange(lat, len(v) - 1)
         free = ~contact[k] & ~contact[k + 1]  # the chair stops at a contact
-        pred = s1 * v[k] + s2 * np.clip(vr[k - lat], -0.8 * 0.44704, v_hi)
+        pred = s1 * v[k] + s2 * np.clip(vr[k - lat], v_lo, v_hi)
         np.testing.assert_allclose(v[k + 1][free], pred[free], atol=1e-4)  # log: 4 decimals
 
 
@@ -210,3 +214,92 @@ def test_bad_parameters(kw, match):
     n = kw.pop("participants")
     with pytest.raises(am.ParameterError, match=match):
         am.simulate_study(n, circuit="corridor", **kw)
+
+
+def test_turn_rate_follows_the_wheels_differential_mode(result):
+    # spec §1: the two wheel equations [a b; b a] with damping c and P gain k_p e; the speed is
+    # their common mode (time constant (a + b) / (c + k_p e) = 1.095 s), the turn rate their
+    # differential mode ((a - b) / (c + k_p e)), written out here from the spec's parameters
+    m_w, r, l_w, m_b = 2.6, 13 * 0.0254 / 2, 0.55, 200.0
+    i_w, i_zz = 0.5 * m_w * r**2, m_b / 12 * (0.45**2 + 0.25**2)
+    j_m = 8.31e-5 + 1.3e-5
+    b_m = 1.106646108604682e-04 + 7.383476741376615e-05
+    a = (m_w + m_b / 4 + i_zz / l_w**2) * r**2 + i_w + 0.97 * j_m * 26**2
+    b = (m_b / 4) * r**2 - i_zz * (r / l_w) ** 2
+    damp = 0.97 * b_m * 26**2 + 0.1 * 0.97 * 26
+    assert (a + b) / damp == pytest.approx(1.0954, abs=1e-4)
+    tau = (a - b) / damp
+    assert am.sim.engine.yaw_time_constant() == pytest.approx(tau, rel=1e-12)
+    k_a = math.exp(-0.1 / tau)
+    w_max = 1.0 if result.settings["controller_set"] == "paper" else 2 * 0.8 * 0.44704 / 0.55
+    for _, g in result.logs.groupby(["participant", "condition"], sort=False):
+        w = g["omega_radps"].to_numpy()
+        wr = g["omegar_radps"].to_numpy()
+        contact = g["contact"].to_numpy().astype(bool)
+        k = np.arange(1, len(w) - 1)
+        free = ~contact[k] & ~contact[k + 1]
+        pred = k_a * w[k] + (1 - k_a) * np.clip(wr[k - 1], -w_max, w_max)
+        np.testing.assert_allclose(w[k + 1][free], pred[free], atol=1e-4)
+
+
+def test_after_a_contact_the_driver_backs_off_clear_of_it(tmp_path):
+    from assistme_study.sim.engine import RECOVER_M, RECOVER_MAX_S
+
+    clear_m = 0.1  # the documented rule: the episode ends 0.1 m clear of the obstacle
+
+    tiny = tiny_circuit(tmp_path)
+    bold = tmp_path / "bold.toml"  # no own slowing, a wobbly hand: contacts on the tiny circuit
+    bold.write_text(
+        'name = "bold"\n[traits]\nv_pref = 0.7\nturn_speed = 0.8\nlookahead_m = 0.9\n'
+        'caution = 0.0\nsteer_noise = 0.4\nspeed_noise = 0.05\nnoise_tau_s = 1.0\n'
+        'reaction_s = 0.3\nlapse_per_min = 0.0\nlapse_s = 1.0\ndwell_s = 1.0\n'
+        '[[kind]]\nname = "naughty"\n', encoding="utf-8")
+    res = am.simulate_study(4, seed=3, circuit=tiny, pool=bold, conditions=["NA"],
+                            max_time_s=120.0)
+    grown = Chair(rear=0.30 + clear_m, front=0.75 + clear_m, half_width=0.325 + clear_m)
+    rect = dict(zip(res.circuit.rect_names, res.circuit.rects, strict=True))
+    episodes = 0
+    for (p, c), g in res.logs.groupby(["participant", "condition"], sort=False):
+        contact = g["contact"].to_numpy()
+        pose = g[["x_m", "y_m", "heading_rad"]].to_numpy()
+        hits = res.contacts[(res.contacts.participant == p) & (res.contacts.condition == c)]
+        starts = np.flatnonzero(np.diff(np.concatenate([[0], contact])) == 1)
+        ends = np.flatnonzero(np.diff(np.concatenate([contact, [0]])) == -1)
+        assert len(starts) == len(hits)
+        for s_, e, obstacle in zip(starts, ends, hits["obstacle"], strict=True):
+            if e + 1 >= len(contact):
+                continue  # the trial ended during the episode
+            episodes += 1
+            # the driver reversed RECOVER_M from where it touched (or for RECOVER_MAX_S) ...
+            moved = np.hypot(*(pose[s_:e + 2, :2] - pose[s_, :2]).T).max()
+            assert moved >= RECOVER_M - 1e-3 or (e + 1 - s_) * 0.1 >= RECOVER_MAX_S - 0.15
+            # ... and the episode ends only once the chair is 0.1 m clear of that obstacle
+            x, y, th = pose[e + 1]
+            assert not footprint_overlap(np.array([x]), np.array([y]), np.array([th]), grown,
+                                         rect[obstacle][None, :]).any()
+    assert episodes >= 3
+
+
+def test_without_logs_the_outcomes_are_the_same_and_nothing_is_written(result, tiny, tmp_path):
+    lean = am.simulate_study(N, seed=7, circuit=tiny, logs=False)
+    assert lean.summary.equals(result.summary)
+    assert lean.contacts.equals(result.contacts)
+    assert len(lean.logs) == 0 and list(lean.logs.columns) == list(result.logs.columns)
+    with pytest.raises(am.ParameterError, match="logs=False"):
+        lean.write(tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_trials_stopped_at_the_cap_are_unfinished_everywhere(tiny, tmp_path):
+    res = am.simulate_study(2, seed=7, circuit=tiny, max_time_s=8.0)  # too short to finish
+    assert not res.summary["completed"].any()
+    assert (res.summary["time_s"] == 8.0).all()
+    res.write(tmp_path / "out")
+    import pandas as pd
+
+    written = pd.read_csv(tmp_path / "out" / "trials.csv")
+    assert (written["completed"] == 0).all() and len(written) == 6
+    assert res.notes[-1].startswith("6 trial(s) did not finish within 8 s")
+    assert "P001/NA" in res.notes[-1] and "P002/ASC" in res.notes[-1]
+    # and a trial that ends in time is completed
+    assert am.simulate_study(1, seed=7, circuit=tiny).summary["completed"].all()

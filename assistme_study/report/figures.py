@@ -225,7 +225,9 @@ def plot_trajectories(sim, condition: str, ax=None):
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-        ax.set_title(f"{condition}: {sim.pool_spec.name} pool, {len(people)} participants",
+        illustrative = getattr(sim.pool_spec, "calibration", True) is None
+        ax.set_title(f"{condition}: {sim.pool_spec.name} pool"
+                     f"{' (illustrative)' if illustrative else ''}, {len(people)} participants",
                      fontsize=9)
         handles = None
         if grey:

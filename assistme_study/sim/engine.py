@@ -34,19 +34,23 @@ One control period ``dt = 1 / rate_hz`` (default 10 Hz), in this order:
    :class:`~assistme_study.solver.params.WheelchairParams` (``ControlTiming.plant``), and the
    turn rate a first-order lag of the same kind,
    :math:`\omega_{k+1} = a\,\omega_k + (1 - a)\,\mathrm{clip}(\omega_r, \pm\omega_\text{max})`,
-   :math:`a = e^{-dt/\tau_\omega}` with :data:`TURN_TAU_S`.
+   :math:`a = e^{-dt/\tau_\omega}`, with :math:`\tau_\omega` the time constant of the wheels'
+   differential mode under the same parameters (:func:`yaw_time_constant`, 0.365 s for the
+   paper's chair; the common mode, the speed, has 1.095 s).
 
 **Contact.** A collision is the chair's rectangular footprint touching an obstacle (separating
 axis test against every rectangle, walls included). A move that would make the footprint
 overlap is not made: the chair stays where it was and stops (``v = omega = 0``), a contact
 episode begins and its impact speed (the speed just before) is recorded. The driver then backs
-off for :data:`RECOVER_S` seconds at :data:`RECOVER_SPEED` (the only backward driving; the task
-is forward-only otherwise), and resumes, slowing for what is ahead for :data:`CAREFUL_S`
-seconds (:data:`CAREFUL_GAIN`); a bump ends a lapse of attention. The episode lasts from the
-blocked move to the end of the back-off (logged ``contact = 1`` throughout); blocked moves
-within it (the command still in the latency queue pushing forward again) do not count again. It
-counts once, as the log reader counts a run of contact samples once. The controllers never
-change backward demands.
+off at :data:`RECOVER_SPEED` (the only backward driving; the task is forward-only otherwise)
+until the chair is :data:`RECOVER_M` from where it touched (at most :data:`RECOVER_MAX_S`
+seconds), and resumes, slowing for what is ahead for :data:`CAREFUL_S` seconds
+(:data:`CAREFUL_GAIN`); a bump ends a lapse of attention. The episode lasts from the blocked
+move until the back-off is over and the footprint is :data:`CLEAR_M` clear of the obstacle it
+touched (logged ``contact = 1`` throughout); blocked moves within it (the command still in the
+latency queue pushing forward again, scraping along the obstacle, nudging it while turning
+away) make the driver back off again but do not count again. It counts once, as the log reader
+counts a run of contact samples once. The controllers never change backward demands.
 """
 
 from __future__ import annotations
@@ -57,20 +61,35 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..control.measurement import ControlTiming, RangeSensor, SpeedSensor
-from ..control.sensors import valid_ranges
+from ..control.sensors import nearest_distance, valid_ranges
 from ..control.twod import SensorLayout
 
-__all__ = ["Chair", "DriveSpec", "run_trials", "CHUNK", "RAYS_PER_CONE", "LOG_COLUMNS"]
+__all__ = ["Chair", "DriveSpec", "run_trials", "CHUNK", "RAYS_PER_CONE", "LOG_COLUMNS",
+           "yaw_time_constant", "TURN_TAU_S"]
 
 #: Steps of random numbers drawn per row at a time.
 CHUNK = 256
+#: Finished rows are dropped from the arrays every this many steps (they cost nothing after).
+DROP_EVERY = 16
 #: Rays per sensor cone: its axis and its two edges (a 0.5 m box is always hit by one of them
 #: within 1.2 m of the sensor; further away a box between two rays is missed, an
 #: approximation of the echo of the nearest object in the cone).
 RAYS_PER_CONE = 3
-#: Back-off after a contact: duration (s) and speed demand (m/s).
-RECOVER_S = 1.0
+#: Back-off after a contact: the driver reverses at ``RECOVER_SPEED`` (m/s) until the chair is
+#: ``RECOVER_M`` (m) from where it touched, for at most ``RECOVER_MAX_S`` (s). A fixed second
+#: of reversing (the rule before) moved the chair 2 cm on average -- the speed's 1.1 s lag
+#: barely lets it start -- so the chair stayed against the obstacle and touched it again.
+#: 0.2 m is our choice: clear of the obstacle by more than the footprint's sweep in the first
+#: tenth of a radian of a turn.
+RECOVER_M = 0.2
+RECOVER_MAX_S = 5.0
 RECOVER_SPEED = -0.12
+#: A contact episode ends when the chair is this far (m) clear of the obstacle it touched
+#: (and the back-off is over): scraping along a box, or nudging it again while turning away,
+#: is one collision, as an observer counts "obstacles hit". Counted as separate bumps, a
+#: driver scraping along a box was 11 collisions in 44 s (at impact speeds down to 0.0 m/s).
+#: 0.1 m is our choice: a hand's width.
+CLEAR_M = 0.1
 #: After a contact the driver slows for what is ahead with at least this gain (1/s), for this
 #: long (s): having just bumped into something, everyone looks.
 CAREFUL_GAIN, CAREFUL_S = 1.5, 5.0
@@ -81,12 +100,33 @@ _PASS_R = 0.4
 #: Heading error (rad) beyond which the driver turns on the spot instead of driving on.
 _SPIN_ALPHA = math.radians(55.0)
 _SPIN_EXIT = math.radians(15.0)
-#: Time constant (s) of the turn-rate lag. The longitudinal model's own lag (about 1.1 s at
-#: 10 Hz: ``dt / (1 - sigma1)``) is the response of the wheels' common mode to the speed
-#: request; the chair's yaw (the wheels' differential mode, a body of far less inertia about
-#: its axis than its mass along the path) follows faster. 0.4 s is our choice: with the
-#: longitudinal 1.1 s the steering loop of a driver with 0.3 s reaction time oscillates.
-TURN_TAU_S = 0.4
+
+
+def yaw_time_constant(params=None) -> float:
+    r"""Time constant (s) of the turn rate's response: the wheels' differential mode.
+
+    The longitudinal model (spec §1-2) is the wheels' common mode,
+    :math:`\dot v = -v/\tau_v + \ldots` with :math:`1/\tau_v = (c + k_p e)/(a + b)`
+    (:math:`\sigma_1 = 1 - \Delta t/\tau_v`); the same two wheel equations give the
+    differential mode (the turn rate) :math:`1/\tau_\omega = (c + k_p e)/(a - b)`, i.e.
+    :math:`-(\xi_1 - \xi_2) + k_p(\xi_4 - \xi_5)`. For the paper's chair
+    :math:`\tau_v` = 1.095 s and :math:`\tau_\omega` = 0.365 s: the chair's yaw follows a
+    request three times faster than its speed.
+
+    Examples
+    --------
+    >>> round(yaw_time_constant(), 4)
+    0.3652
+    """
+    from ..solver.params import WheelchairParams
+
+    p = params or WheelchairParams()
+    xi1, xi2, xi4, xi5 = p._xi()
+    return float(1.0 / (-(xi1 - xi2) + p.k_p * (xi4 - xi5)))
+
+
+#: The paper's chair's turn-rate time constant (:func:`yaw_time_constant`), s.
+TURN_TAU_S = yaw_time_constant()
 #: Per-sample log columns (after participant, condition, trial).
 LOG_COLUMNS = ("t_s", "contact", "x_m", "y_m", "heading_rad", "v_mps", "omega_radps",
                "vd_mps", "omegad_radps", "vr_mps", "omegar_radps")
@@ -98,7 +138,10 @@ class Chair:
 
     Defaults: a mid-size rear-wheel-drive power chair, 1.05 m long (0.30 m behind the axle,
     0.75 m in front, footrests included) and 0.65 m wide (0.55 m between the drive wheels plus
-    the tyres); the three front sensors on the front edge, 0.25 m apart.
+    the tyres); the three front sensors on the front edge, 0.25 m apart. ``sensor_y``
+    (m, to the left) places the sensors across the front edge explicitly, one per sensor of
+    ``layout`` (default: ``sensor_spacing`` times the axis angle / 45 degrees, clipped to one
+    spacing).
     """
 
     rear: float = 0.30
@@ -106,10 +149,25 @@ class Chair:
     half_width: float = 0.325
     sensor_spacing: float = 0.25
     layout: SensorLayout = SensorLayout()
+    sensor_y: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.sensor_y is not None:
+            y = tuple(float(t) for t in self.sensor_y)
+            if len(y) != self.layout.n_sensors or not all(
+                    math.isfinite(t) and abs(t) <= self.half_width for t in y):
+                from ..errors import ParameterError
+
+                raise ParameterError(f"sensor_y must give one offset within the half width "
+                                     f"{self.half_width} m per sensor "
+                                     f"({self.layout.n_sensors}), got {self.sensor_y!r}")
+            object.__setattr__(self, "sensor_y", y)
 
     def sensor_mounts(self) -> tuple[np.ndarray, np.ndarray]:
         """Sensor positions ``(n, 2)`` in the chair frame and their axis angles (rad)."""
         a = np.deg2rad(np.asarray(self.layout.angles_deg))
+        if self.sensor_y is not None:
+            return np.column_stack([np.full(a.size, self.front), self.sensor_y]), a
         y = np.clip(np.asarray(self.layout.angles_deg) / 45.0, -1, 1) * self.sensor_spacing
         pos = np.column_stack([np.full(a.size, self.front), y])
         return pos, a
@@ -152,6 +210,11 @@ class _Draws:
         return self.u
 
 
+def _clip(a, lo, hi):
+    """``np.clip`` for arrays, without its dispatch overhead (the same floats)."""
+    return np.minimum(np.maximum(a, lo), hi)
+
+
 def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
@@ -180,43 +243,98 @@ def ray_cast(ox, oy, dx, dy, rects: np.ndarray, *, arena=None) -> np.ndarray:
         tw = np.where(dx > 0, (arena[0] - ox) * ix, -ox * ix)
         th = np.where(dy > 0, (arena[1] - oy) * iy, -oy * iy)
         out = np.maximum(np.minimum(tw, th), 0.0)
-    if rects.shape[0]:  # in single precision (sub-micrometre here), twice as fast
+    if rects.shape[0]:
+        # in single precision (sub-micrometre here), the rectangles along the first axis:
+        # NumPy's reductions over a short last axis cost ten times more than the arithmetic
         f = np.float32
-        rects = rects.astype(f)
-        ix = ix.astype(f)[..., None]
-        iy = iy.astype(f)[..., None]
-        ox = np.asarray(ox, dtype=f)[..., None]
-        oy = np.asarray(oy, dtype=f)[..., None]
-        tx1 = (rects[:, 0] - ox) * ix
-        tx2 = (rects[:, 2] - ox) * ix
-        ty1 = (rects[:, 1] - oy) * iy
-        ty2 = (rects[:, 3] - oy) * iy
+        r = np.asarray(rects, dtype=f).T.reshape((4, -1) + (1,) * np.ndim(ix))
+        ix = ix.astype(f)
+        iy = iy.astype(f)
+        ox = np.asarray(ox, dtype=f)
+        oy = np.asarray(oy, dtype=f)
+        tx1 = (r[0] - ox) * ix
+        tx2 = (r[2] - ox) * ix
+        ty1 = (r[1] - oy) * iy
+        ty2 = (r[3] - oy) * iy
         t_in = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
         t_out = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
         t = np.where((t_out >= t_in) & (t_out > 0), np.maximum(t_in, 0.0), np.inf)
-        t = t.min(axis=-1).astype(float)
+        t = t.min(axis=0).astype(float)
         out = t if out is None else np.minimum(out, t)
     return out if out is not None else np.full(np.shape(ox), np.inf)
 
 
 def footprint_overlap(x, y, th, chair: Chair, rects: np.ndarray) -> np.ndarray:
-    """Boolean ``(n, m)``: does the footprint at axle pose ``(x, y, th)`` overlap rectangle j."""
-    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+    """Boolean ``(n, m)``: does the footprint at axle pose ``(x, y, th)`` overlap rectangle j.
+
+    A separating-axis test of two rectangles (the footprint and the obstacle): they overlap
+    unless one of the four axes (the obstacle's two, the footprint's two) separates them.
+    """
+    th = np.asarray(th, dtype=float)
+    return _overlap_t(np.asarray(x, dtype=float), np.asarray(y, dtype=float), th, chair,
+                      _rect_columns(rects)).T
+
+
+def _rect_columns(rects: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Half sizes and centres of ``rects`` as ``(m, 1)`` columns (for :func:`_overlap_t`)."""
+    rects = np.asarray(rects, dtype=float)
+    return (0.5 * (rects[:, 2] - rects[:, 0])[:, None], 0.5 * (rects[:, 3] - rects[:, 1])[:, None],
+            0.5 * (rects[:, 0] + rects[:, 2])[:, None], 0.5 * (rects[:, 1] + rects[:, 3])[:, None])
+
+
+def _overlap_t(x, y, th, chair: Chair, cols) -> np.ndarray:
+    """:func:`footprint_overlap` transposed, ``(m, n)``, the rectangles as :func:`_rect_columns`
+    (the same separating-axis test; rectangles first, so that reductions over them are fast)."""
+    c, s = np.cos(th), np.sin(th)
     hl = 0.5 * (chair.front + chair.rear)
     off = 0.5 * (chair.front - chair.rear)
-    cx = x[:, None] + off * c
-    cy = y[:, None] + off * s
     hw = chair.half_width
-    bx = 0.5 * (rects[:, 2] - rects[:, 0])
-    by = 0.5 * (rects[:, 3] - rects[:, 1])
-    dx = 0.5 * (rects[:, 0] + rects[:, 2]) - cx
-    dy = 0.5 * (rects[:, 1] + rects[:, 3]) - cy
+    bx, by, mx, my = cols
+    dx = mx - (x + off * c)
+    dy = my - (y + off * s)
     ac, as_ = np.abs(c), np.abs(s)
-    sep = (np.abs(dx) >= bx + hl * ac + hw * as_)
-    sep |= (np.abs(dy) >= by + hl * as_ + hw * ac)
+    sep = (np.abs(dx) >= bx + (hl * ac + hw * as_))
+    sep |= (np.abs(dy) >= by + (hl * as_ + hw * ac))
     sep |= (np.abs(dx * c + dy * s) >= hl + bx * ac + by * as_)
     sep |= (np.abs(-dx * s + dy * c) >= hw + bx * as_ + by * ac)
     return ~sep
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """How the runner evaluates the controllers each period (the same numbers, less work).
+
+    ``passthrough[j]``: controller ``j`` is NA (its command is the demand). ``shared``: every
+    other controller sees the same distance (all :class:`~assistme_study.control.twod.ASC2D`
+    with one layout, or all fed the nearest held reading), so it is computed once for all rows
+    by ``distance`` and each row's 1-D controller ``inner[j]`` runs on its share.
+    """
+
+    passthrough: tuple
+    shared: bool
+    inner: tuple
+    distance: object
+
+
+def _controller_plan(controllers, distance: str) -> _Plan:
+    from ..control.controllers import NA
+    from ..control.twod import ASC2D, distance_to_go
+
+    def is_na(c):
+        inner = c.controller if isinstance(c, ASC2D) else c
+        return type(inner) is NA
+
+    passthrough = tuple(is_na(c) for c in controllers)
+    rest = [c for c, p in zip(controllers, passthrough, strict=True) if not p]
+    if distance == "2d":
+        layouts = {c.layout for c in rest if isinstance(c, ASC2D)}
+        if all(isinstance(c, ASC2D) for c in rest) and len(layouts) <= 1:
+            lay = layouts.pop() if layouts else None
+            inner = tuple(c.controller if isinstance(c, ASC2D) else c for c in controllers)
+            return _Plan(passthrough, bool(rest),
+                         inner, lambda h, lay=lay: distance_to_go(h, lay))
+        return _Plan(passthrough, False, tuple(controllers), None)
+    return _Plan(passthrough, bool(rest), tuple(controllers), nearest_distance)
 
 
 @dataclass
@@ -229,10 +347,13 @@ class Trials:
     reduced_share: np.ndarray  # share of samples with v_r < v_d
     contacts: list             # (row, step, x, y, impact speed, rect index)
     log: list                  # per row: ndarray (n_samples, len(LOG_COLUMNS))
+    inputs: list | None = None  # per row, with record_inputs: (n_samples, n_sensors + 1),
+    #                             the raw range readings and the measured speed per sample
 
 
 def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controllers,
-               rows_of: list[np.ndarray], seeds: list, progress=None) -> Trials:
+               rows_of: list[np.ndarray], seeds: list, progress=None,
+               record_inputs: bool = False, keep_log: bool = True) -> Trials:
     """Run ``n`` trials together.
 
     Parameters
@@ -246,6 +367,12 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     seeds : list of numpy.random.SeedSequence, one per row
     progress : callable, optional
         Called as ``progress(rows_done, n)`` every :data:`CHUNK` steps.
+    record_inputs : bool
+        Also return what the controllers were given: per row and sample the raw range readings
+        (before the hold) and the measured speed (:attr:`Trials.inputs`).
+    keep_log : bool
+        Keep every sample (:attr:`Trials.log`); False: the outcomes only (``log`` empty), for
+        studies too large to hold their samples in memory. The outcomes are the same.
     """
     n = len(seeds)
     dt = spec.timing.dt
@@ -260,9 +387,12 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     half = math.radians(chair.layout.beam_deg) / 2
     ray_off = np.linspace(-half, half, RAYS_PER_CONE)
     ray_ang = (axis[:, None] + ray_off[None, :]).ravel()        # (n_s * K,)
-    ray_mx = np.repeat(mount[:, 0], RAYS_PER_CONE)
-    ray_my = np.repeat(mount[:, 1], RAYS_PER_CONE)
-    eye = np.abs(ray_ang) <= half + 1e-9                          # the driver's own view
+    # rays along the first axis (R = n_s * K rays, then the rows): per-ray columns
+    ray_mx = np.repeat(mount[:, 0], RAYS_PER_CONE)[:, None]
+    ray_my = np.repeat(mount[:, 1], RAYS_PER_CONE)[:, None]
+    ray_ca = np.cos(ray_ang)[:, None]
+    ray_sa = np.sin(ray_ang)[:, None]
+    eye = np.flatnonzero(np.abs(ray_ang) <= half + 1e-9)          # the driver's own view
     nz, nu = n_s + 3, n_s + 1
 
     tr = {k: np.asarray(v, dtype=float) for k, v in traits.items()}
@@ -289,7 +419,9 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     dwell = np.zeros(n)            # remaining dwell (s); > 0 while at a stop
     at_stop = np.zeros(n, dtype=bool)
     spinning = np.zeros(n, dtype=bool)
-    recover = np.zeros(n)
+    recover = np.zeros(n)          # remaining back-off time (s); > 0 while backing off
+    rec_x = np.zeros(n)            # where the back-off started
+    rec_y = np.zeros(n)
     careful = np.zeros(n)
     lapse = np.zeros(n)
     lapse_vd = np.zeros(n)
@@ -298,7 +430,7 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     ou_w = np.zeros(n)
     hist = np.zeros((n, hist_len, 2))
     cmdq = np.zeros((n, lat + 1, 2))
-    prev_contact = np.zeros(n, dtype=bool)
+    ep_rect = np.full(n, -1)            # the obstacle of the current contact episode
     done = np.zeros(n, dtype=bool)
     completed = np.zeros(n, dtype=bool)
     n_steps = np.zeros(n, dtype=int)
@@ -312,56 +444,82 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
     for ci, idx in enumerate(rows_of):
         cond_of[idx] = ci
     max_steps = int(math.ceil(spec.max_time_s / dt))
-    chunks: list[tuple[np.ndarray, np.ndarray]] = []
+    chunks: list[list] = []  # [row ids, log segment, steps it holds]
+    rec_in: list = []
     buf = None
+    seg0 = 0
     zbuf = ubuf = None
+    rect_cols = _rect_columns(rects)
+    grown = Chair(rear=chair.rear + CLEAR_M, front=chair.front + CLEAR_M,
+                  half_width=chair.half_width + CLEAR_M)
     inner, inner_r = _split_rects(rects, circuit.size)
+    inner = inner.astype(np.float32)  # ray_cast works in single precision: convert once
     arena = circuit.size
+    plan = _controller_plan(controllers, spec.distance)
+    # the route's segments, per waypoint index: from P (the previous waypoint, or the start)
+    # to Q = pts[wp], and on to R = pts[wp + 1] (the same arithmetic as per row, done once)
+    tab_P = np.vstack([np.array(circuit.start[:2])[None, :], pts[:-1]])
+    seg = pts - tab_P
+    tab_len = np.hypot(seg[:, 0], seg[:, 1])
+    tab_u = seg / np.maximum(tab_len, 1e-9)[:, None]
+    nseg = pts[np.minimum(np.arange(n_wp) + 1, n_wp - 1)] - pts
+    tab_nlen = np.hypot(nseg[:, 0], nseg[:, 1])
+    tab_nu = nseg / np.maximum(tab_nlen, 1e-9)[:, None]
 
     for k in range(max_steps + 1):
         j = k % CHUNK
+        if (j == 0 or k % DROP_EVERY == 0) and done.any():
+            # drop the finished rows: every array is per active row
+            keep = ~done
+            (x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, rec_x, rec_y,
+             careful, lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, ep_rect, done,
+             react, ou_a, ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids) = (
+                a[keep] for a in (
+                    x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, rec_x, rec_y,
+                    careful, lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, ep_rect,
+                    done, react, ou_a, ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids))
+            tr = {t: a[keep] for t, a in tr.items()}
+            gens = [g for g, kp in zip(gens, keep, strict=True) if kp]
+            n = int(keep.sum())
+            rows = np.arange(n)
+            rows_of = [np.flatnonzero(cond_of == ci) for ci in range(len(controllers))]
+            if j != 0:  # the rest of this block: the kept rows' numbers, a new log segment
+                zbuf, ubuf = zbuf[keep], ubuf[keep]
+                if keep_log:
+                    buf = np.full((n, CHUNK - j, len(LOG_COLUMNS)), np.nan)
+                    chunks[-1][2] = k - seg0  # the old segment holds steps seg0 .. k - 1
+                    seg0 = k
+                    chunks.append([ids, buf, CHUNK - j])
         if j == 0:
-            if done.any():  # drop the finished rows: every array is per active row
-                keep = ~done
-                (x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, careful, lapse,
-                 lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done, react, ou_a,
-                 ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids) = (
-                    a[keep] for a in (
-                        x, y, th, v, w, held, wp, dwell, at_stop, spinning, recover, careful,
-                        lapse, lapse_vd, lapse_wd, ou_v, ou_w, hist, cmdq, prev_contact, done,
-                        react, ou_a, ou_b, w_turn, spin_gain, p_lapse, coast_s, cond_of, ids))
-                tr = {t: a[keep] for t, a in tr.items()}
-                gens = [g for g, kp in zip(gens, keep, strict=True) if kp]
-                n = int(keep.sum())
-                rows = np.arange(n)
-                rows_of = [np.flatnonzero(cond_of == ci) for ci in range(len(controllers))]
             zbuf = np.stack([g.standard_normal((CHUNK, nz)) for g in gens])
             ubuf = np.stack([g.random((CHUNK, nu)) for g in gens])
-            buf = np.full((n, CHUNK, len(LOG_COLUMNS)), np.nan)
-            chunks.append((ids, buf))
+            if keep_log:
+                buf = np.full((n, CHUNK, len(LOG_COLUMNS)), np.nan)
+                seg0 = k
+                chunks.append([ids, buf, CHUNK])
         z = zbuf[:, j]
         u = ubuf[:, j]
         c, s = np.cos(th), np.sin(th)
         # 1. sensors ------------------------------------------------------------------
-        ga = th[:, None] + ray_ang[None, :]
-        ox = x[:, None] + ray_mx * c[:, None] - ray_my * s[:, None]
-        oy = y[:, None] + ray_mx * s[:, None] + ray_my * c[:, None]
-        dist = ray_cast(ox, oy, np.cos(ga), np.sin(ga), inner, arena=arena)  # (n, n_s*K)
-        true_r = dist.reshape(n, n_s, RAYS_PER_CONE).min(axis=2)
-        free_ahead = np.min(np.where(eye[None, :], dist, np.inf), axis=1)
+        ox = x + ray_mx * c - ray_my * s                              # (R, n)
+        oy = y + ray_mx * s + ray_my * c
+        # the rays' directions cos(th + a), sin(th + a) by the angle-sum formulas
+        dist = ray_cast(ox, oy, ray_ca * c - ray_sa * s, ray_sa * c + ray_ca * s, inner,
+                        arena=arena)                                  # (R, n)
+        true_r = dist.reshape(n_s, RAYS_PER_CONE, n).min(axis=1).T    # (n, n_s)
+        free_ahead = dist[eye].min(axis=0)
         r = spec.range_sensor.measure(true_r, _Draws(z[:, :n_s], u[:, :n_s]))
         ok = valid_ranges(r, r_min=spec.range_sensor.r_min, r_max=spec.range_sensor.r_max)
         held = np.where(ok, r, held)
         v_meas = spec.speed_sensor.measure(v, _Draws(z[:, n_s], u[:, 0]))
+        if record_inputs:
+            rec_in.append((ids, np.column_stack([r, v_meas])))
         # 2. driver -------------------------------------------------------------------
-        P = np.where(wp[:, None] == 0, np.array(circuit.start[:2])[None, :],
-                     pts[np.maximum(wp - 1, 0)])
+        P = tab_P[wp]
         Q = pts[wp]
-        seg = Q - P
-        seg_len = np.hypot(seg[:, 0], seg[:, 1])
-        useg = seg / np.maximum(seg_len, 1e-9)[:, None]
-        rel = np.column_stack([x, y]) - P
-        proj = np.clip(rel[:, 0] * useg[:, 0] + rel[:, 1] * useg[:, 1], 0.0, seg_len)
+        seg_len = tab_len[wp]
+        useg = tab_u[wp]
+        proj = _clip((x - P[:, 0]) * useg[:, 0] + (y - P[:, 1]) * useg[:, 1], 0.0, seg_len)
         d_q = np.hypot(Q[:, 0] - x, Q[:, 1] - y)
         is_stop = kind[wp] > 0
         # arrival at a stop: dwell
@@ -376,11 +534,9 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         # stop)
         ahead = proj + tr["lookahead_m"]
         beyond = ahead >= seg_len
-        R = pts[np.minimum(wp + 1, n_wp - 1)]
-        nseg = R - Q
-        nlen = np.hypot(nseg[:, 0], nseg[:, 1])
+        nlen = tab_nlen[wp]
         spill = np.where(is_stop, 0.0, np.minimum(ahead - seg_len, nlen))
-        nu_ = nseg / np.maximum(nlen, 1e-9)[:, None]
+        nu_ = tab_nu[wp]
         cx = np.where(beyond, Q[:, 0] + spill * nu_[:, 0], P[:, 0] + ahead * useg[:, 0])
         cy = np.where(beyond, Q[:, 1] + spill * nu_[:, 1], P[:, 1] + ahead * useg[:, 1])
         alpha = _wrap(np.arctan2(cy - y, cx - x) - th)
@@ -390,21 +546,21 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         # turn on the spot beyond _SPIN_ALPHA, until the heading error is below _SPIN_EXIT
         spinning = np.where(spinning, np.abs(alpha) > _SPIN_EXIT, np.abs(alpha) > _SPIN_ALPHA)
         spin = spinning
-        vd = tr["v_pref"] * np.clip(np.cos(alpha), 0.0, 1.0) ** 2
+        vd = tr["v_pref"] * _clip(np.cos(alpha), 0.0, 1.0) ** 2
         # own slowing; for CAREFUL_S after a contact everyone slows as a cautious driver
         gain = np.where(careful > 0, np.maximum(tr["caution"], CAREFUL_GAIN), tr["caution"])
         vd = np.minimum(vd, gain * np.maximum(free_ahead - 0.05, 0.0)
                         + np.where(gain > 0, 0.0, np.inf))
         vd = np.where(is_stop, np.minimum(vd, _STOP_V0 + _STOP_GAIN * d_q), vd)
-        wd = np.clip(2.0 * tr["v_pref"] * np.sin(alpha) / l_c, -w_turn, w_turn)
+        wd = _clip(2.0 * tr["v_pref"] * np.sin(alpha) / l_c, -w_turn, w_turn)
         vd = np.where(spin, 0.0, vd)
         # on the spot: proportional to the heading error, with a gain a driver with this
         # reaction time can hold without overshooting (1.5 / (1 + 2 * reaction) per second)
         wd = np.where(spin, np.sign(alpha) * np.minimum(w_turn, np.abs(alpha) * spin_gain), wd)
         ou_v = ou_a * ou_v + ou_b * tr["speed_noise"] * z[:, n_s + 1]
         ou_w = ou_a * ou_w + ou_b * tr["steer_noise"] * z[:, n_s + 2]
-        vd = np.clip(vd * (1.0 + ou_v), 0.0, spec.v_max)
-        wd = np.clip(wd + ou_w, -spec.omega_max, spec.omega_max)
+        vd = _clip(vd * (1.0 + ou_v), 0.0, spec.v_max)
+        wd = _clip(wd + ou_w, -spec.omega_max, spec.omega_max)
         vd = np.where(at_stop, 0.0, vd)
         wd = np.where(at_stop, 0.0, wd)
         # lapses: the demand of the lapse's first sample is held
@@ -422,22 +578,29 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         slot = (k - np.minimum(react, k)) % hist_len
         vd = hist[rows, slot, 0]
         wd = hist[rows, slot, 1]
-        # back-off after a contact (a reflex, not delayed)
+        # back-off after a contact (a reflex, not delayed): until RECOVER_M from the contact
         rec = recover > 0
+        if rec.any():
+            rec &= np.hypot(x - rec_x, y - rec_y) < RECOVER_M
         vd = np.where(rec, RECOVER_SPEED, vd)
         wd = np.where(rec, 0.0, wd)
-        recover = np.maximum(recover - dt, 0.0)
+        recover = np.where(rec, np.maximum(recover - dt, 0.0), 0.0)
         # 3. controller ---------------------------------------------------------------
         vr = np.empty(n)
         wr = np.empty(n)
-        for ctrl, idx in zip(controllers, rows_of, strict=True):
+        s_all = plan.distance(held) if plan.shared else None
+        for ci, (ctrl, idx) in enumerate(zip(controllers, rows_of, strict=True)):
             if idx.size == 0:
                 continue
-            if spec.distance == "2d":
+            if plan.passthrough[ci]:  # NA: the demand unchanged (what NA.command_many gives)
+                vr[idx] = vd[idx]
+                wr[idx] = wd[idx]
+                continue
+            if s_all is not None:
+                a, b = plan.inner[ci].command_many(s_all[idx], v_meas[idx], vd[idx], wd[idx])
+            elif spec.distance == "2d":
                 a, b = ctrl.command_many(held[idx], v_meas[idx], vd[idx], wd[idx])
             else:
-                from ..control.sensors import nearest_distance
-
                 a, b = ctrl.command_many(nearest_distance(held[idx]), v_meas[idx], vd[idx],
                                          wd[idx])
             vr[idx] = a
@@ -457,34 +620,48 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         nth = th + w * dt
         moving = live & ((v != 0) | (w != 0))
         if moving.any():
-            ov = np.zeros((n, rects.shape[0]), dtype=bool)
-            mi = np.flatnonzero(moving)
-            ov[mi] = footprint_overlap(nx[mi], ny[mi], nth[mi], chair, rects)
-            contact_now = ov.any(axis=1)
-        # one episode: from the first blocked move until the back-off is over
-        new_ep = contact_now & ~prev_contact & ~(recover > 0)
+            ov = _overlap_t(nx, ny, nth, chair, rect_cols) & moving   # (m, n)
+            contact_now = ov.any(axis=0)
+        # one episode: from the first blocked move until the chair has backed off and is
+        # CLEAR_M clear of that obstacle; touching it (or another) again before is the same
+        # collision, but every blocked move makes the driver back off again
+        in_ep = ep_rect >= 0
+        near = np.zeros(n, dtype=bool)
+        if in_ep.any():
+            ie = np.flatnonzero(in_ep)
+            cols = tuple(col[ep_rect[ie], 0][None, :] for col in rect_cols)
+            near[ie] = _overlap_t(x[ie], y[ie], th[ie], grown, cols)[0]
+        new_ep = contact_now & ~in_ep
         if new_ep.any():
-            hit_rect = np.argmax(ov, axis=1)
+            hit_rect = np.argmax(ov, axis=0)
             for i in np.flatnonzero(new_ep):
                 contacts.append((int(ids[i]), k, float(x[i]), float(y[i]), float(abs(v[i])),
                                  int(hit_rect[i])))
+            ep_rect = np.where(new_ep, hit_rect, ep_rect)
         collisions[ids] += new_ep
-        recover = np.where(new_ep, RECOVER_S, recover)
-        careful = np.where(new_ep, CAREFUL_S, np.maximum(careful - dt, 0.0))
-        lapse = np.where(new_ep, 0.0, lapse)  # a bump ends a lapse
-        episode = contact_now | (recover > 0)
-        buf[:, j] = np.column_stack([np.full(n, k * dt), episode, x, y, th, v, w, vd, wd,
-                                     vr, wr])
+        rearm = contact_now & ~(recover > 0)
+        recover = np.where(rearm, RECOVER_MAX_S, recover)
+        rec_x = np.where(rearm, x, rec_x)
+        rec_y = np.where(rearm, y, rec_y)
+        careful = np.where(contact_now, CAREFUL_S, np.maximum(careful - dt, 0.0))
+        lapse = np.where(contact_now, 0.0, lapse)  # a bump ends a lapse
+        episode = contact_now | (recover > 0) | near
+        ep_rect = np.where(live & ~episode, -1, ep_rect)
+        if keep_log:
+            bj = buf[:, k - seg0]
+            bj[:, 0] = k * dt
+            bj[:, 1] = episode
+            for col, val in enumerate((x, y, th, v, w, vd, wd, vr, wr), start=2):
+                bj[:, col] = val
         reduced[ids] += live & (vd > 0) & (vr < vd - 1e-9)
         step = live & ~contact_now
         x = np.where(step, nx, x)
         y = np.where(step, ny, y)
         th = np.where(step, nth, th)
-        v_next = spec.sigma1 * v + spec.sigma2 * np.clip(va, spec.v_min, spec.v_max)
-        w_next = turn_a * w + (1.0 - turn_a) * np.clip(wa, -spec.omega_max, spec.omega_max)
+        v_next = spec.sigma1 * v + spec.sigma2 * _clip(va, spec.v_min, spec.v_max)
+        w_next = turn_a * w + (1.0 - turn_a) * _clip(wa, -spec.omega_max, spec.omega_max)
         v = np.where(live, np.where(contact_now, 0.0, v_next), v)
         w = np.where(live, np.where(contact_now, 0.0, w_next), w)
-        prev_contact = np.where(live, episode, prev_contact)
         # dwell and the end of the task
         dwell = np.where(live & at_stop, dwell - dt, dwell)
         leave = live & at_stop & (dwell <= 1e-9)
@@ -500,13 +677,20 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         if done.all():
             break
     pieces: list[list[np.ndarray]] = [[] for _ in range(n_all)]
-    for cid, cbuf in chunks:
+    for cid, cbuf, used in chunks:
         for local, i in enumerate(cid):
-            pieces[i].append(cbuf[local])
+            pieces[i].append(cbuf[local, :used])
     log = []
-    for i in range(n_all):
+    for i in range(n_all if keep_log else 0):
         m = n_steps[i] + 1
         log.append(np.concatenate(pieces[i])[:m].copy())
+    inputs = None
+    if record_inputs:
+        per: list[list[np.ndarray]] = [[] for _ in range(n_all)]
+        for cid, arr in rec_in:
+            for local, i in enumerate(cid):
+                per[i].append(arr[local])
+        inputs = [np.array(per[i][: n_steps[i] + 1]) for i in range(n_all)]
     share = reduced / (n_steps + 1)
     return Trials(n_steps=n_steps, completed=completed, collisions=collisions,
-                  reduced_share=share, contacts=contacts, log=log)
+                  reduced_share=share, contacts=contacts, log=log, inputs=inputs)

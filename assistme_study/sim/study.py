@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from .circuit import Circuit, load_circuit
-from .engine import LOG_COLUMNS, Chair, DriveSpec, run_trials
+from .engine import LOG_COLUMNS, Chair, DriveSpec, run_trials, yaw_time_constant
 from .pool import TRAITS, Pool, draw_participant, load_pool
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -116,7 +116,7 @@ class SimulationResult:
                 "condition": cond,
                 "trials": len(s),
                 "collisions_per_trial": float(s["collisions"].mean()),
-                "trials_with_collision": float((s["collisions"] > 0).mean()),
+                "share_trials_with_collision": float((s["collisions"] > 0).mean()),
                 "impact_speed_median_mps": float(imp.median()) if len(imp) else math.nan,
                 "impact_speed_p90_mps": float(imp.quantile(0.9)) if len(imp) else math.nan,
                 "time_mean_s": float(s["time_s"].mean()),
@@ -175,6 +175,9 @@ class SimulationResult:
         ``out``, all or nothing (:func:`assistme_study._io.output_dir`)."""
         from .._io import output_dir
 
+        if not self.settings.get("logs", True):
+            raise ParameterError("this study was simulated with logs=False: it has no samples "
+                                 "to write")
         written = []
         sources = [s for s in (self.pool_spec.source, self.circuit.source) if os.path.isfile(s)]
         with output_dir(out, kind="simulate", inputs=sources) as stage:  # never over its inputs
@@ -196,6 +199,107 @@ class SimulationResult:
                 f"{self.seed}</p>" + self.controller_table().to_html(index=False))
 
 
+def _setup(*, pool, circuit, rate_hz, latency_s, controllers, controller_set, conditions,
+           range_sensor, speed_sensor, chair, params, distance, max_time_s):
+    """Validate and resolve everything a batch of trials shares (see :func:`simulate_study`).
+
+    Returns ``(spec, circuit, pool, conditions, run_controllers, controller_set_name)``.
+    """
+    from ..control import ASC2D, ControlTiming, RangeSensor, SpeedSensor
+    from ..solver.params import WheelchairParams
+
+    timing = ControlTiming(rate_hz=rate_hz, latency_s=latency_s)
+    circ = load_circuit(circuit)
+    pl = load_pool(pool)
+    set_name = None
+    omega_max = None
+    if controllers is not None:
+        if controller_set is not None:
+            raise ParameterError("give controllers or controller_set, not both")
+        ctrls = dict(controllers)
+        distance = distance or "2d"
+    else:
+        from .controllers import controller_set as _set
+
+        if distance is not None:
+            raise ParameterError("distance applies to explicit controllers only (a "
+                                 "controller set says what its controllers see)")
+        set_name = controller_set or default_controller_set(pl)
+        cs = _set(set_name)
+        ctrls = dict(cs.controllers)
+        distance = cs.distance
+        if chair is None:
+            chair = cs.chair
+        if params is None and cs.v_max is not None:
+            from ..solver.params import WheelchairParams as _WP
+
+            params = _WP(v_max=cs.v_max, v_min=cs.v_min)
+            omega_max = cs.omega_max
+        if range_sensor is None and cs.range_resolution is not None:
+            range_sensor = RangeSensor(resolution=cs.range_resolution)
+    plant = timing.plant(params or WheelchairParams())
+    conds = tuple(conditions) if conditions is not None else tuple(ctrls)
+    missing = [c for c in conds if c not in ctrls]
+    if missing or not conds or len(set(conds)) != len(conds):
+        raise ParameterError(f"conditions {list(conds)} must be distinct names of controllers "
+                             f"{list(ctrls)}")
+    chair = chair or Chair()
+    spec = DriveSpec(timing=timing, range_sensor=range_sensor or RangeSensor(),
+                     speed_sensor=speed_sensor or SpeedSensor(), chair=chair,
+                     sigma1=float(plant.sigma1), sigma2=float(plant.sigma2),
+                     v_min=float(plant.v_min), v_max=float(plant.v_max),
+                     omega_max=float(omega_max if omega_max is not None else plant.omega_max),
+                     max_time_s=float(max_time_s), distance=distance,
+                     turn_tau_s=yaw_time_constant(plant))
+    run_ctrls = [ASC2D(ctrls[c], chair.layout) if distance == "2d" else ctrls[c]
+                 for c in conds]
+    return spec, circ, pl, conds, run_ctrls, set_name
+
+
+def _draw_rows(pl: Pool, seed: int, indices, conds: Sequence[str], v_max: float):
+    """Participants ``indices`` (0-based) of a study seeded ``seed``: their draws and one row
+    per condition (traits adjusted for practice, the trial's seed, (label, condition, order)).
+    A participant's rows depend on ``seed``, its index and ``conds`` only."""
+    n_c = len(conds)
+    # draw participants: traits, kind, order of conditions
+    people = []
+    row_traits = {t: [] for t in TRAITS}
+    row_seeds = []
+    row_meta = []  # (participant, condition, order)
+    for i in indices:
+        label = f"P{i + 1:03d}"
+        ss = _participant_seed(seed, i).spawn(1 + n_c)
+        g = np.random.default_rng(ss[0])
+        drawn = draw_participant(pl, g)
+        order = g.permutation(n_c)  # order[k] = index of the condition driven k-th
+        position = np.empty(n_c, dtype=int)
+        position[order] = np.arange(n_c)
+        people.append({"participant": label, **drawn,
+                       "order": " ".join(conds[k] for k in order)})
+        for c in range(n_c):
+            f = (1.0 + pl.practice) ** position[c]
+            for t in TRAITS:
+                val = drawn[t]
+                if t == "v_pref":
+                    val = min(val * f, v_max)
+                elif t in ("steer_noise", "speed_noise"):
+                    val = val / f
+                row_traits[t].append(val)
+            row_seeds.append(ss[1 + c])
+            row_meta.append((label, conds[c], int(position[c]) + 1))
+    return people, row_traits, row_seeds, row_meta
+
+
+def default_controller_set(pool: Pool) -> str:
+    """The controller set a pool is simulated with by default: the one its calibration used,
+    else ``"paper"`` for the ``experienced`` pool (the study's participants drove the
+    authors' node) and ``"toolkit"`` otherwise."""
+    cal = getattr(pool, "calibration", None) or {}
+    if cal.get("controller_set"):
+        return str(cal["controller_set"])
+    return "paper" if pool.name == "experienced" else "toolkit"
+
+
 def _participant_seed(seed: int, i: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(seed, spawn_key=(i,))
 
@@ -207,8 +311,12 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
                    controllers: Mapping[str, Any] | None = None,
                    conditions: Sequence[str] | None = None,
                    range_sensor=None, speed_sensor=None, chair: Chair | None = None,
-                   params=None, distance: str = "2d", max_time_s: float = 900.0,
-                   vectorise: bool = True, progress=None) -> SimulationResult:
+                   params=None, distance: str | None = None, max_time_s: float = 900.0,
+                   vectorise: bool = True, progress=None, controller_set: str | None = None,
+                   record_inputs: bool = False, workers: int | None = None,
+                   scheduler: str | None = None, chunk_size: int = 250,
+                   timeout: float = 10.0, processes: bool = True,
+                   logs: bool = True) -> SimulationResult:
     """Simulate a within-subject study on a circuit.
 
     Parameters
@@ -225,8 +333,16 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         Control rate and command latency (:class:`~assistme_study.control.measurement.
         ControlTiming`); the simulation steps at the control rate.
     controllers : mapping name -> controller, optional
-        Default :func:`default_controllers` (NA, RB, ASC). Any object with the controllers'
-        ``command_many(distance, v, v_d, omega_d)``.
+        Explicit controllers (any object with the controllers' ``command_many(distance, v,
+        v_d, omega_d)``), driven with ``distance``, ``chair`` and ``params`` as given (default
+        "2d", :class:`Chair`, the model's profile). Without them ``controller_set`` applies.
+    controller_set : {"paper", "toolkit"}, optional
+        Used when ``controllers`` is not given (see :mod:`.controllers`): ``"paper"`` -- the
+        authors' deployed node + RB on the study's chair and profile; ``"toolkit"`` -- the
+        three :func:`default_controllers` through :class:`~assistme_study.control.ASC2D`.
+        Default: the pool's calibration set if it has one, else ``"paper"`` for the
+        ``experienced`` pool and ``"toolkit"`` otherwise. ``chair``, ``params`` and
+        ``range_sensor`` given explicitly replace the set's.
     conditions : sequence of str, optional
         Which of ``controllers`` to run, in analysis order (default: all, in their order).
     range_sensor, speed_sensor : optional
@@ -236,10 +352,11 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         Footprint and sensor mounting.
     params : WheelchairParams, optional
         The vehicle (default: the paper's); sigma1, sigma2 are re-derived for ``1/rate_hz``.
-    distance : {"2d", "nearest"}
-        What the controller sees: ``"2d"`` wraps it in :class:`~assistme_study.control.
-        ASC2D` (readings -> distance to go along a parabolic path, the paper's 2-D
-        extension); ``"nearest"``: the nearest held reading (the authors' node).
+    distance : {"2d", "nearest"}, optional
+        What explicit ``controllers`` see: ``"2d"`` (default) wraps them in
+        :class:`~assistme_study.control.ASC2D` (readings -> distance to go along a parabolic
+        path, the paper's 2-D extension); ``"nearest"``: the nearest held reading (the
+        authors' node). Only with ``controllers``.
     max_time_s : float
         A trial not finished by then stops there (``completed = 0``; noted).
     vectorise : bool
@@ -247,6 +364,19 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         baseline; same results).
     progress : callable, optional
         ``progress(done, total)`` in trials.
+    workers, scheduler : optional
+        Run on a local Dask cluster of ``workers`` processes, or on the existing cluster at
+        ``scheduler`` (``tcp://HOST:PORT``; needs the ``[dask]`` extra): participants in chunks
+        of ``chunk_size``, each participant with its own seeds, so the result is the same,
+        byte for byte, as in-process. ``timeout``: seconds to wait for the scheduler;
+        ``processes=False``: the local cluster's workers are threads of this process.
+    logs : bool
+        Keep every sample (default). False: the trials, contacts and summary only (``logs``
+        empty; :meth:`SimulationResult.write` refuses), for studies whose samples would not
+        fit in memory (10,000 participants hold about 3 GB of samples); the same outcomes.
+    record_inputs : bool
+        Keep what the controllers were given (raw readings, measured speed) per sample in
+        ``settings["_inputs"][(participant, condition)]`` (for checking a controller's law).
 
     Returns
     -------
@@ -263,112 +393,112 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
     """
     import pandas as pd
 
-    from ..control import ASC2D, ControlTiming, RangeSensor, SpeedSensor
     from ..ingest import trials_from_frame
-    from ..solver.params import WheelchairParams
 
     if isinstance(participants, bool) or not isinstance(participants, int | np.integer) \
             or participants < 1:
         raise ParameterError(f"participants must be an integer >= 1, got {participants!r}")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ParameterError(f"seed must be an integer >= 0, got {seed!r}")
-    if distance not in ("2d", "nearest"):
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or not 1 <= workers <= 256):
+        raise ParameterError(f"workers must be a whole number in [1, 256], got {workers!r}")
+    if workers is not None and scheduler is not None:
+        raise ParameterError("give workers (a local Dask cluster) or scheduler (an existing "
+                             "one), not both")
+    from .._dask import check_scheduler, cores
+
+    if scheduler is not None:
+        scheduler = check_scheduler(scheduler)
+    capped = []
+    if workers is not None and workers > cores():
+        capped.append(f"workers: {workers:,} asked for, capped at this machine's {cores()} "
+                      f"cores (more worker processes than cores only wait)")
+        workers = cores()
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ParameterError(f"chunk_size must be a whole number >= 1, got {chunk_size!r}")
+    if distance is not None and distance not in ("2d", "nearest"):
         raise ParameterError(f"distance must be '2d' or 'nearest', got {distance!r}")
     if not (isinstance(max_time_s, int | float) and math.isfinite(max_time_s)
             and max_time_s > 0):
         raise ParameterError(f"max_time_s must be a number > 0, got {max_time_s!r}")
-    timing = ControlTiming(rate_hz=rate_hz, latency_s=latency_s)
-    plant = timing.plant(params or WheelchairParams())
-    circ = load_circuit(circuit)
-    pl = load_pool(pool)
-    ctrls = dict(controllers) if controllers is not None else default_controllers()
-    conds = tuple(conditions) if conditions is not None else tuple(ctrls)
-    missing = [c for c in conds if c not in ctrls]
-    if missing or not conds or len(set(conds)) != len(conds):
-        raise ParameterError(f"conditions {list(conds)} must be distinct names of controllers "
-                             f"{list(ctrls)}")
-    chair = chair or Chair()
+    spec, circ, pl, conds, run_ctrls, set_name = _setup(
+        pool=pool, circuit=circuit, rate_hz=rate_hz, latency_s=latency_s,
+        controllers=controllers, controller_set=controller_set, conditions=conditions,
+        range_sensor=range_sensor, speed_sensor=speed_sensor, chair=chair, params=params,
+        distance=distance, max_time_s=max_time_s)
     from .._limits import check_simulation
     from .circuit import check_fits
 
-    check_simulation(int(participants), len(conds), timing.rate_hz, float(max_time_s))
-    check_fits(circ, rear=chair.rear, front=chair.front, half_width=chair.half_width)
-    spec = DriveSpec(timing=timing, range_sensor=range_sensor or RangeSensor(),
-                     speed_sensor=speed_sensor or SpeedSensor(), chair=chair,
-                     sigma1=float(plant.sigma1), sigma2=float(plant.sigma2),
-                     v_min=float(plant.v_min), v_max=float(plant.v_max),
-                     omega_max=float(plant.omega_max), max_time_s=float(max_time_s),
-                     distance=distance)
-    run_ctrls = [ASC2D(ctrls[c], chair.layout) if distance == "2d" else ctrls[c]
-                 for c in conds]
+    check_simulation(int(participants), len(conds), spec.timing.rate_hz, float(max_time_s))
+    check_fits(circ, rear=spec.chair.rear, front=spec.chair.front,
+               half_width=spec.chair.half_width)
     n_c = len(conds)
-    labels = [f"P{i + 1:03d}" for i in range(participants)]
-    # draw participants: traits, kind, order of conditions
-    people = []
-    row_traits = {t: [] for t in TRAITS}
-    row_seeds = []
-    row_meta = []  # (participant, condition, order)
-    for i, label in enumerate(labels):
-        ss = _participant_seed(seed, i).spawn(1 + n_c)
-        g = np.random.default_rng(ss[0])
-        drawn = draw_participant(pl, g)
-        order = g.permutation(n_c)  # order[k] = index of the condition driven k-th
-        position = np.empty(n_c, dtype=int)
-        position[order] = np.arange(n_c)
-        people.append({"participant": label, **drawn,
-                       "order": " ".join(conds[k] for k in order)})
-        for c in range(n_c):
-            f = (1.0 + pl.practice) ** position[c]
-            for t in TRAITS:
-                val = drawn[t]
-                if t == "v_pref":
-                    val = min(val * f, spec.v_max)
-                elif t in ("steer_noise", "speed_noise"):
-                    val = val / f
-                row_traits[t].append(val)
-            row_seeds.append(ss[1 + c])
-            row_meta.append((label, conds[c], int(position[c]) + 1))
+    people, row_traits, row_seeds, row_meta = _draw_rows(pl, seed, range(participants), conds,
+                                                         spec.v_max)
     n = len(row_seeds)
     cond_idx = np.array([conds.index(m[1]) for m in row_meta])
     traits = {t: np.array(v) for t, v in row_traits.items()}
 
-    if vectorise:
+    dask = workers is not None or scheduler is not None
+    if dask:  # participants in chunks (each keeps its own seeds: the same trials)
+        per = int(chunk_size)
+        batches = [np.arange(i * n_c, min(i + per, participants) * n_c)
+                   for i in range(0, participants, per)]
+    elif vectorise:
         batches = [np.arange(n)]
     else:
         batches = [np.arange(i * n_c, (i + 1) * n_c) for i in range(participants)]
-    results = {}
-    done_so_far = 0
+    jobs = []
     for rows in batches:
-        def prog(d, total, base=done_so_far):
-            if progress is not None:
-                progress(base + d, n)
-
         sub_tr = {t: v[rows] for t, v in traits.items()}
         rows_of = [np.flatnonzero(cond_idx[rows] == c) for c in range(n_c)]
-        out = run_trials(spec, circ, sub_tr, run_ctrls, rows_of, [row_seeds[r] for r in rows],
-                         progress=prog)
+        jobs.append((sub_tr, rows_of, [row_seeds[r] for r in rows]))
+    results = {}
+    if dask:
+        from ._dask import run_batches
+
+        outs = run_batches(spec, circ, run_ctrls, jobs, record_inputs=record_inputs,
+                           workers=workers, scheduler=scheduler, timeout=timeout,
+                           processes=processes, keep_log=logs,
+                           progress=(None if progress is None else
+                                     lambda d: progress(min(d * per * n_c, n), n)))
+    else:
+        outs = []
+        done_so_far = 0
+        for (sub_tr, rows_of, seeds_b), rows in zip(jobs, batches, strict=True):
+            def prog(d, total, base=done_so_far):
+                if progress is not None:
+                    progress(base + d, n)
+
+            outs.append(run_trials(spec, circ, sub_tr, run_ctrls, rows_of, seeds_b,
+                                   progress=prog, record_inputs=record_inputs,
+                                   keep_log=logs))
+            done_so_far += rows.size
+    for out, rows in zip(outs, batches, strict=True):
         for local, r in enumerate(rows):
             results[int(r)] = (out, local)
-        done_so_far += rows.size
     # assemble
     summary_rows, log_parts, contact_rows = [], [], []
     bounds = {}
     pos = 0
-    dt = timing.dt
+    dt = spec.timing.dt
     names = circ.rect_names
     for r in range(n):
         out, local = results[r]
         label, cond, order = row_meta[r]
-        lg = out.log[local]
-        # round time exactly as it is written, so files and tables agree
-        lg[:, 0] = np.round(np.arange(lg.shape[0]) * dt, 3)
-        bounds[(label, cond)] = (pos, pos + lg.shape[0])
-        pos += lg.shape[0]
-        log_parts.append(lg)
+        if logs:
+            lg = out.log[local]
+            # round time exactly as it is written, so files and tables agree
+            lg[:, 0] = np.round(np.arange(lg.shape[0]) * dt, 3)
+            bounds[(label, cond)] = (pos, pos + lg.shape[0])
+            pos += lg.shape[0]
+            log_parts.append(lg)
         imps = [cr[4] for cr in out.contacts if cr[0] == local]
         summary_rows.append({
             "participant": label, "condition": cond, "trial": 1, "order": order,
-            "time_s": float(lg[-1, 0]), "collisions": int(out.collisions[local]),
+            "time_s": float(np.round(int(out.n_steps[local]) * dt, 3)),
+            "collisions": int(out.collisions[local]),
             "completed": bool(out.completed[local]),
             "reduced_share": float(out.reduced_share[local]),
             "impact_speed_max_mps": float(max(imps)) if imps else math.nan,
@@ -379,19 +509,26 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
                 contact_rows.append({"participant": label, "condition": cond,
                                      "t_s": round(cr[1] * dt, 3), "x_m": cr[2], "y_m": cr[3],
                                      "impact_speed_mps": cr[4], "obstacle": names[cr[5]]})
-    logs = pd.DataFrame(np.concatenate(log_parts), columns=list(LOG_COLUMNS))
+    keep = logs
+    logs = pd.DataFrame(np.concatenate(log_parts) if keep else np.empty((0, len(LOG_COLUMNS))),
+                        columns=list(LOG_COLUMNS))
     logs["contact"] = logs["contact"].astype(int)
     reps = [b - a for a, b in bounds.values()]
     logs.insert(0, "trial", 1)
-    logs.insert(0, "condition", np.repeat([m[1] for m in row_meta], reps))
-    logs.insert(0, "participant", np.repeat([m[0] for m in row_meta], reps))
+    logs.insert(0, "condition", np.repeat([m[1] for m in row_meta], reps) if keep else [])
+    logs.insert(0, "participant", np.repeat([m[0] for m in row_meta], reps) if keep else [])
     summary = pd.DataFrame(summary_rows)
     contacts = pd.DataFrame(contact_rows, columns=["participant", "condition", "t_s", "x_m",
                                                    "y_m", "impact_speed_mps", "obstacle"])
     from .contacts import classify_contacts  # which part met what, sensed or not (issue 19)
 
-    contacts = classify_contacts(contacts, logs, circ, chair, dt)
-    notes = []
+    if keep:
+        contacts = classify_contacts(contacts, logs, circ, spec.chair, dt)
+    else:  # the poses are in the samples, which logs=False does not keep
+        contacts["kind"] = "not classified (logs=False)"
+    notes = list(capped)
+    if pl.calibration is None:
+        notes.append(f"pool {pl.name!r} is illustrative: it is not calibrated to any data")
     unfinished = summary.loc[~summary["completed"]]
     if len(unfinished):
         notes.append(f"{len(unfinished)} trial(s) did not finish within {max_time_s:g} s and "
@@ -403,7 +540,11 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
         table = replace(table, notes=tuple(table.notes) + tuple(notes))
     settings = {"participants": participants, "conditions": list(conds), "rate_hz": rate_hz,
                 "latency_s": latency_s, "distance": distance, "max_time_s": max_time_s,
-                "circuit": circ.name, "pool": pl.name, "_log_bounds": bounds}
+                "circuit": circ.name, "pool": pl.name, "controller_set": set_name,
+                "logs": bool(keep), "_log_bounds": bounds}
+    if record_inputs:
+        settings["_inputs"] = {(row_meta[r][0], row_meta[r][1]):
+                               results[r][0].inputs[results[r][1]] for r in range(n)}
     return SimulationResult(trials=table, logs=logs, pool=pd.DataFrame(people),
                             contacts=contacts, summary=summary, circuit=circ, pool_spec=pl,
                             seed=int(seed), settings=settings, notes=tuple(notes))
