@@ -487,7 +487,7 @@ def test_workers_above_the_cores_are_capped_with_a_note(monkeypatch):
     # the cluster is not started here (the CLI test starts a real one): the engine records
     # the workers it was given and runs the chunks in this process
     pytest.importorskip("distributed")
-    monkeypatch.setattr(pw, "_cores", lambda: 2)
+    monkeypatch.setattr(pw, "cores", lambda: 2)
     asked = []
 
     class Recorder(pw._Local):

@@ -231,7 +231,7 @@ def test_workers_above_the_cores_are_capped_not_a_hang(monkeypatch):
             asked.append(workers)
             self.label = f"dask LocalCluster ({workers} worker{'s' * (workers > 1)})"
 
-    monkeypatch.setattr(pw, "_cores", lambda: 1)
+    monkeypatch.setattr(pw, "cores", lambda: 1)
     monkeypatch.setattr(pw, "_Dask", Recorder)
     r = run("power", "--from", LONG, "--participants", "4", "--studies", "20",
             "--chunk-size", "10", *MC, "--metric", "collisions", "--test", "chi2",

@@ -283,7 +283,9 @@ def test_after_a_contact_the_driver_backs_off_clear_of_it(tmp_path):
 def test_without_logs_the_outcomes_are_the_same_and_nothing_is_written(result, tiny, tmp_path):
     lean = am.simulate_study(N, seed=7, circuit=tiny, logs=False)
     assert lean.summary.equals(result.summary)
-    assert lean.contacts.equals(result.contacts)
+    # the contacts' kinds need the poses before each contact, which logs=False does not keep
+    assert lean.contacts.drop(columns="kind").equals(result.contacts.drop(columns="kind"))
+    assert (lean.contacts["kind"] == "not classified (logs=False)").all()
     assert len(lean.logs) == 0 and list(lean.logs.columns) == list(result.logs.columns)
     with pytest.raises(am.ParameterError, match="logs=False"):
         lean.write(tmp_path / "out")
