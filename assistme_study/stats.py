@@ -1380,7 +1380,7 @@ def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
                 mc = mc or not exact
                 stat = float(sc * np.mean(d))
                 p = sign_flip_pvalue(d, n_resamples=None if exact else n_resamples, rng=rng)
-        minp.append(min(1.0, 2.0 / 2.0**n_nz) if n_nz else 1.0)
+        minp.append(min(1.0, math.ldexp(2.0, -n_nz)) if n_nz else 1.0)  # 2/2^n, no overflow
         rows.append({"a": a, "b": b, "statistic": float(stat), "df": math.nan,
                      "pvalue": float(p), "n": int(n_used), "z": z})
     p = np.array([r["pvalue"] for r in rows])

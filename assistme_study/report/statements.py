@@ -302,7 +302,7 @@ def _pairwise(res: StudyAnalysis, metric: str, sig: bool, p_omni: float, pname: 
             continue
         n_nz = (int(row["n"]) if method == "wilcoxon-exact"      # the test's own count
                 else _nonzero_pairs(res, metric, *pair))
-        floors[pair] = (n_nz, 2.0 / 2.0**n_nz if n_nz else 1.0, row[col])
+        floors[pair] = (n_nz, math.ldexp(2.0, -n_nz) if n_nz else 1.0, row[col])  # 2/2^n
     if method == "conover":
         small = [(f"{a}-{b}", n, fl) for (a, b), (n, fl, p) in floors.items()
                  if p < LEVEL and fl >= LEVEL]
