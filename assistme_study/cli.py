@@ -472,10 +472,10 @@ def _print_text(res, sens) -> None:
 @click.option("--penalty/--no-penalty", "penalty", default=None,
               help="Solve with (or without) the boundary penalty; default both.")
 @click.option("--both", is_flag=True, help="Solve with and without the penalty (default).")
-@click.option("--beta", type=_Number(0, 1e6, open_lo=True), default=10.0, show_default=True,
-              help="Penalty factor on the unsafe stage cost, in (0, 1e6].")
-@click.option("--refine", type=int, default=1, show_default=True,
-              help="Grid refinement factor r (divides the control step).")
+@click.option("--beta", type=_Number(1e-6, 1e6), default=10.0, show_default=True,
+              help="Penalty factor on the unsafe stage cost, in [1e-6, 1e6].")
+@click.option("--refine", type=_Number(1, 100, integer=True), default=1, show_default=True,
+              help="Grid refinement factor r (divides the control step), in [1, 100].")
 @click.option("--method", type=click.Choice(["policy", "value"]), default="policy",
               show_default=True)
 @click.option("--terminal", type=click.Choice(["cell", "physical"]), default="cell",
@@ -553,7 +553,7 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
 @click.option("--foot", type=click.Choice(["quadratic", "linear", "braking", "none"]),
               default=None, help="Cap of the map boundary near the obstacle "
                                  "(default: the evidence-based default, quadratic).")
-@click.option("--refine", type=_Number(1, integer=True), default=None,
+@click.option("--refine", type=_Number(1, 100, integer=True), default=None,
               help="Build the ASC from maps solved on a grid refined r times (default: "
                    "toolkit 8, the converged maps, cached; paper 1).")
 @click.option("--variant", type=click.Choice(["toolkit", "paper"]), default="toolkit",

@@ -7,15 +7,18 @@ disk, and that a decoy folder outside the target is untouched (the ``decoy`` fix
 
 from __future__ import annotations
 
+import math
 import os
 import random
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from clirun import run_cli
 
 import assistme_study as am
+from assistme_study.errors import ParameterError
 
 ROOT = Path(__file__).parents[1]
 LONG = str(ROOT / "data" / "paper_trials_long.csv")
@@ -103,3 +106,83 @@ def test_1_report_statements_at_1500_participants():
         res = am.analyse(t, metrics="time", posthoc=method, effects=False, order=False)
         text = " ".join(map(str, study_statements(res)))
         assert "2/2^" not in text  # no floor at n = 1500: 2/2^1500 is below every level
+
+
+# -- 8, 9: solver ranges ---------------------------------------------------------------------
+@pytest.mark.parametrize("cmd", ["solve", "controller"])
+def test_8_a_huge_refine_names_the_real_range(tmp_path, decoy, cmd):
+    out = tmp_path / "o"
+    msg = one_line(run_cli(cmd, "--refine", "99999999999999999999", "--out", out))
+    assert msg == (f"error: --refine must be a whole number in [1, 100], got "
+                   f"99999999999999999999 (see 'assistme-study {cmd} --help')")
+    assert sorted(os.listdir(tmp_path)) == ["victim"]
+
+
+def test_8_9_the_cli_ranges_are_the_librarys():
+    from assistme_study.solver.grid import MAX_REFINE
+    from assistme_study.solver.model import MAX_BETA, MIN_BETA
+
+    assert (MAX_REFINE, MIN_BETA, MAX_BETA) == (100, 1e-6, 1e6)  # the CLI's literals
+    with pytest.raises(ParameterError, match=r"refine must be a whole number in \[1, 100\], "
+                                             r"got 101"):
+        am.solve("expert", refine=101)
+    with pytest.raises(ParameterError, match=r"refine must be a whole number in \[1, 100\]"):
+        am.solve("expert", refine=10**20)
+
+
+def _independent_evaluation(m, beta: float) -> np.ndarray:
+    """J of the map's own policy, by one sparse direct solve of (I - P) J = g written here."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from assistme_study.solver import build_model, make_grid
+    from assistme_study.solver.drivers import driver_model
+
+    model = build_model(make_grid(), driver_model(m.driver.name), penalty=True, beta=beta)
+    act = np.isfinite(m.J).ravel() & ~model.terminal_mask.ravel()
+    u = np.nan_to_num(m.policy)  # the map's controls (m/s) -> indices of the grid's u
+    pol = np.abs(u[..., None] - np.asarray(m.u)[None, None, :]).argmin(axis=-1)
+    P = model.policy_matrix(pol).tocsr()[act][:, act]
+    A = sp.identity(int(act.sum()), format="csc") - P.tocsc()
+    J = np.full(model.n_states, np.nan)
+    J[act] = spla.spsolve(A, model.cost.ravel()[act])
+    J[model.terminal_mask.ravel()] = 0.0
+    return J.reshape(model.shape)
+
+
+@pytest.mark.parametrize("backend", ["c", "numpy"])
+def test_9_beta_across_its_documented_range_solves_on_both_backends(backend):
+    from assistme_study.solver import _fast
+
+    if backend == "c" and _fast.backend("auto") != "c":  # pragma: no cover
+        pytest.skip("compiled kernels not installed")
+    for driver in ("expert", "naughty", "blind"):
+        means = []
+        for beta in (1e-6, 10.0, 2000.0, 1e4, 1e6):
+            m = am.solve(driver, penalty=True, beta=beta, backend=backend)
+            ref = _independent_evaluation(m, beta)
+            ok = np.isfinite(m.J)
+            assert np.isfinite(ref[ok]).all()
+            assert np.max(np.abs(m.J[ok] - ref[ok])) <= 1e-9 * np.max(np.abs(ref[ok])), \
+                (driver, beta)
+            means.append(m.mean_J)
+        # property: a larger penalty on the same states never lowers the cost to go
+        assert means == sorted(means), (driver, means)
+
+
+@pytest.mark.parametrize("beta", ["1e-7", "1e-11", "0", "2e6"])
+def test_9_beta_outside_the_range_names_beta(tmp_path, decoy, beta):
+    msg = one_line(run_cli("solve", "--beta", beta, "--out", tmp_path / "o"))
+    assert msg == (f"error: --beta must be a number in [1e-06, 1e+06], got {beta} (see "
+                   f"'assistme-study solve --help')")
+    with pytest.raises(ParameterError, match=r"beta must be a number in \[1e-06, 1e\+06\]"):
+        am.solve("expert", beta=float(beta))
+    assert sorted(os.listdir(tmp_path)) == ["victim"]
+
+
+def test_9_controller_at_the_top_of_its_beta_range(tmp_path, decoy):
+    r = run_cli("controller", "--driver", "naughty", "--variant", "paper", "--beta", "1e6",
+                "--out", tmp_path / "c")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "c" / "controller.json").is_file()
+    assert math.isfinite(float(r.stdout.rsplit("x_A = ", 1)[1].split(",")[0]))

@@ -139,11 +139,11 @@ def test_load_trials_and_analyse_take_a_dataframe_with_the_csv_rules():
     ({"max_iter": True}, "max_iter must be a positive integer or None, got True"),
     ({"penalty": "no"}, "penalty must be True or False, got 'no'"),
     ({"penalty": 0}, "penalty must be True or False, got 0"),
-    ({"beta": "10"}, "beta must be a number in (0, 1e+06], got '10'"),
-    ({"beta": float("nan")}, "beta must be a number in (0, 1e+06], got nan"),
-    ({"beta": 0}, "beta must be a number in (0, 1e+06], got 0 (at 0 the penalised states cost "
+    ({"beta": "10"}, "beta must be a number in [1e-06, 1e+06], got '10'"),
+    ({"beta": float("nan")}, "beta must be a number in [1e-06, 1e+06], got nan"),
+    ({"beta": 0}, "beta must be a number in [1e-06, 1e+06], got 0 (at 0 the penalised states cost "
                   "nothing: no policy is proper)"),
-    ({"beta": 1e300}, "beta must be a number in (0, 1e+06], got 1e+300"),
+    ({"beta": 1e300}, "beta must be a number in [1e-06, 1e+06], got 1e+300"),
     ({"refine_support": "yes"}, "refine_support must be True or False, got 'yes'"),
     ({"method": "newton"}, "method must be 'policy' or 'value', got 'newton'"),
     ({"params": "x"}, "params must be a WheelchairParams or None, got 'x'"),
@@ -205,16 +205,22 @@ def test_labels_are_printed_literally_not_as_markup(tmp_path, capsys):
     assert "Sensitivity" in r.stdout or "sensitivity" in r.stdout  # printed to the end
 
 
-def test_refine_1000_is_refused_before_allocating(tmp_path):
+def test_refine_1000_is_refused_before_allocating(tmp_path, monkeypatch):
     # a child process: were the refusal missing, the allocation must not take this worker down
     out = tmp_path / "maps"
     t0 = time.perf_counter()
     msg = one_error_line(run("solve", "--driver", "expert", "--refine", "1000", "--out",
                              str(out)))
     assert time.perf_counter() - t0 < 60  # refused, not attempted
-    assert msg.startswith("error: refine=1000: ")
-    assert "GiB of memory" in msg and "available" in msg
+    assert msg.startswith("error: --refine must be a whole number in [1, 100], got 1000")
     assert not out.exists()
+    # inside the range, the memory estimate refuses what the machine cannot hold
+    from assistme_study.solver import costmap
+
+    monkeypatch.setattr(costmap, "_memory_limit", lambda: 8 * 2**30)
+    with pytest.raises(am.ParameterError, match=r"^refine=100: .* GiB of memory .* more "
+                                                r"than the 8 GiB available"):
+        am.solve("expert", refine=100)
 
 
 @pytest.mark.parametrize("refine", [1, 8, 30])
@@ -238,7 +244,7 @@ def test_memory_estimate_covers_the_arrays_that_must_exist(refine):
                                 "DataFrame, got 3 (int)"),
     (lambda: am.load_trials([LONG, None]), "paths: expected file paths, got None"),
     (lambda: am.trials_from_frame([1, 2]), "frame must be a pandas DataFrame, got [1, 2]"),
-    (lambda: am.solve(beta="10"), "beta must be a number in (0, 1e+06], got '10'"),
+    (lambda: am.solve(beta="10"), "beta must be a number in [1e-06, 1e+06], got '10'"),
 ])
 def test_wrong_types_are_parameter_errors_naming_the_argument(call, message):
     with pytest.raises(ParameterError) as exc:
@@ -347,7 +353,8 @@ def test_full_disk_names_the_real_target_and_writes_nothing(tmp_path, capsys, mo
     (["analyse", str(ROOT / "data")], "is a directory"),
     (["analyse", LONG, "--no-such-option"], "No such option '--no-such-option'"),
     (["analyse"], "Missing argument 'FILES...'"),
-    (["solve", "--refine", "x", "--out", "m"], "Invalid value for '--refine'"),
+    (["solve", "--refine", "x", "--out", "m"],
+     "--refine must be a whole number in [1, 100], got x"),
     (["solve"], "Missing option '--out'"),
     (["frobnicate"], "No such command 'frobnicate'"),
 ])

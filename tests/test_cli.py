@@ -212,8 +212,8 @@ def test_solve_writes_maps_and_summary(tmp_path):
 
 
 @pytest.mark.parametrize(("args", "what"), [
-    (["--refine", "0"], "refine must be a positive integer, got 0"),
-    (["--beta", "-1"], "beta must be a number in (0, 1e+06], got -1"),
+    (["--refine", "0"], "--refine must be a whole number in [1, 100], got 0"),
+    (["--beta", "-1"], "--beta must be a number in [1e-06, 1e+06], got -1"),
 ])
 def test_solve_bad_parameters(tmp_path, args, what):
     r = run("solve", *args, "--out", str(tmp_path / "m"))

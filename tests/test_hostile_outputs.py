@@ -624,7 +624,7 @@ def test_completed_must_be_a_flag(tmp_path, decoy):
     (["simulate", "--rate", "inf"], "error: --rate must be a number in [1, 1000] (Hz), got inf"),
     (["simulate", "--latency", "nan"], "error: --latency must be a number in [0, 10] (s), got "
                                        "nan"),
-    (["solve", "--beta", "0"], "error: --beta must be a number in (0, 1e+06], got 0"),
+    (["solve", "--beta", "0"], "error: --beta must be a number in [1e-06, 1e+06], got 0"),
 ])
 def test_numeric_options_name_their_real_range(tmp_path, decoy, args, line):
     out = tmp_path / "o"
@@ -648,7 +648,7 @@ def test_the_api_refuses_before_allocating(tmp_path, monkeypatch):
         am.simulate_study(2, rate_hz=0.5)
     with pytest.raises(ParameterError, match=r"evaluate must be in \[0, 1,000,000\]"):
         am.write_controller(tmp_path / "c", evaluate=10**9)
-    with pytest.raises(ParameterError, match=r"beta must be a number in \(0, 1e\+06\], got 0 "
+    with pytest.raises(ParameterError, match=r"beta must be a number in \[1e-06, 1e\+06\], got 0 "
                                              r"\(at 0 the penalised states cost nothing"):
         am.solve("expert", beta=0)
     assert not (tmp_path / "c").exists()

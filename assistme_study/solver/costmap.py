@@ -365,13 +365,13 @@ def _check_solve(*, penalty=True, beta=10.0, max_iter=None, refine_support=False
     """Types and ranges of the solver's scalar options (before any work)."""
     import numbers
 
-    from .model import MAX_BETA, beta_error
+    from .model import MAX_BETA, MIN_BETA, beta_error
 
     for name, value in (("penalty", penalty), ("refine_support", refine_support)):
         if not isinstance(value, bool | np.bool_):
             raise ParameterError(f"{name} must be True or False, got {value!r}")
     if (isinstance(beta, bool | np.bool_) or not isinstance(beta, numbers.Real)
-            or not (math.isfinite(beta) and 0 < beta <= MAX_BETA)):
+            or not (math.isfinite(beta) and MIN_BETA <= beta <= MAX_BETA)):
         raise beta_error(beta)
     if max_iter is not None and (isinstance(max_iter, bool | np.bool_)
                                  or not isinstance(max_iter, numbers.Integral)

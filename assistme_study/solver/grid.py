@@ -115,6 +115,12 @@ class Grid:
         )
 
 
+#: Largest grid refinement: r multiplies the states by r^2 and the controls by r (4,316 x 6
+#: at r = 1); at r = 100 one map needs about 57 GiB (``solver.costmap.memory_estimate``), and
+#: the memory check refuses a refinement the machine cannot hold long before this bound.
+MAX_REFINE = 100
+
+
 def make_grid(params: WheelchairParams | None = None, refine: int = 1) -> Grid:
     """Build the grids of the paper's setting, optionally refined.
 
@@ -150,8 +156,10 @@ def make_grid(params: WheelchairParams | None = None, refine: int = 1) -> Grid:
     params = WheelchairParams() if params is None else params
     if not isinstance(params, WheelchairParams):
         raise ParameterError(f"params must be a WheelchairParams or None, got {params!r}")
-    if isinstance(refine, bool) or not isinstance(refine, int | np.integer) or refine < 1:
-        raise ParameterError(f"refine must be a positive integer, got {refine!r}")
+    if isinstance(refine, bool) or not isinstance(refine, int | np.integer) or not (
+            1 <= refine <= MAX_REFINE):
+        raise ParameterError(f"refine must be a whole number in [1, {MAX_REFINE}], got "
+                             f"{refine!r}")
     refine = int(refine)
     s1, s2 = params.sigma1, params.sigma2
     if not (s2 > 0 and s1 > 0):

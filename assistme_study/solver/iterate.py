@@ -9,6 +9,7 @@ counts and traces, and values to rounding (``tests/test_solver_kernels.py``).
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -35,8 +36,25 @@ __all__ = [
 
 #: Q-values within this relative distance of the minimum are ties.
 TIE_RTOL = 1e-12
-#: Policy evaluation must leave a residual below this (seconds) on the non-terminal states.
+#: Policy evaluation must leave a residual below this (seconds) on the non-terminal states,
+#: scaled up with stage costs above the default's (:func:`eval_tolerance`).
 EVAL_TOL = 1e-12
+#: The penalty factor up to which :data:`EVAL_TOL` applies unscaled (the default beta).
+_TOL_BETA = 10.0
+
+
+def eval_tolerance(model) -> float:
+    """The residual tolerance of policy evaluation on ``model``: :data:`EVAL_TOL` times
+    beta / 10 on a penalised model whose beta exceeds the default 10, else :data:`EVAL_TOL`.
+
+    Rounding leaves a residual of a few ulps of the costs to go, which grow with the
+    penalised stage cost beta*dt: with beta = 1e6 an exact solve leaves about 1e-9 s where
+    beta = 10 leaves 1e-14 s. A tolerance fixed in seconds would call the first policy
+    improper; this one is the same 1e-12 s up to the default beta and relative to the costs
+    above it (1e-7 s at 1e6).
+    """
+    beta = float(model.beta) if model.penalty else 0.0
+    return EVAL_TOL * max(1.0, beta / _TOL_BETA) if math.isfinite(beta) else EVAL_TOL
 
 
 @dataclass(frozen=True, eq=False)
@@ -682,9 +700,10 @@ def policy_iteration(
     else:
         topo = _TopoSolver(model, act) if eval_method == "auto" else None
         improve = _Improver(model, reach)
+        tol = eval_tolerance(model)
         J = res = None
         for it in range(1, max_iter + 1):
-            J, res = _evaluate(model, policy, act, EVAL_TOL, J, eval_method, topo)
+            J, res = _evaluate(model, policy, act, tol, J, eval_method, topo)
             new, _ = improve(J)
             changed = int(np.count_nonzero((new != policy) & act))
             trace.append({"iteration": it, "mean_J": float(J[act].mean()),
@@ -729,6 +748,7 @@ def _pi_compiled(model: MDPModel, reach: Reachability, max_iter: int, eval_metho
     kern = _fast.Kernels(model)
     kern.bind(act, reach.safe)
     max_work = _GS_WORK_PER_STATE * model.n_states
+    tol = eval_tolerance(model)
     policy = np.ascontiguousarray(reach.policy.ravel(), dtype=np.int32)
     x = np.zeros(model.n_states)
     trace: list[dict] = []
@@ -736,8 +756,7 @@ def _pi_compiled(model: MDPModel, reach: Reachability, max_iter: int, eval_metho
     res = np.inf
     while True:
         left = max_iter - len(trace)
-        status, rows, res, _ = kern.policy_iteration(policy, x, EVAL_TOL, TIE_RTOL, max_work,
-                                                     left)
+        status, rows, res, _ = kern.policy_iteration(policy, x, tol, TIE_RTOL, max_work, left)
         trace += rows
         if status in (0, 4):
             break
@@ -746,7 +765,7 @@ def _pi_compiled(model: MDPModel, reach: Reachability, max_iter: int, eval_metho
         # status 3: this evaluation by the NumPy path, then one improvement here
         if topo is None:
             topo = _TopoSolver(model, act)
-        J, res = _evaluate(model, policy.reshape(model.shape).astype(np.intp), act, EVAL_TOL,
+        J, res = _evaluate(model, policy.reshape(model.shape).astype(np.intp), act, tol,
                            x.reshape(model.shape), eval_method, topo)
         x = np.ascontiguousarray(np.where(act, J, 0.0).ravel())
         changed = kern.improve(x, policy, np.empty(model.n_states), TIE_RTOL)

@@ -137,12 +137,24 @@ class MDPModel:
 #: Largest penalty factor beta: the penalised stage cost beta*dt and the costs to go stay far
 #: inside the float range (a factor of 1e300 makes policy evaluation meaningless).
 MAX_BETA = 1e6
+#: Smallest penalty factor beta the solver honours. Below it the penalised stage cost
+#: beta*dt comes near the tie tolerance of policy improvement (``TIE_RTOL`` = 1e-12 relative
+#: on costs to go of about 10 s): improvement can no longer tell a loop on the penalised
+#: states from progress, and the evaluation of the policy it picks is singular (seen from
+#: beta = 1e-11 on the expert and naughty maps; 1e-9 still solves, so the bound keeps a
+#: factor 1000 of margin).
+MIN_BETA = 1e-6
+
+
 def beta_error(beta) -> ParameterError:
-    """The error for a beta outside (0, MAX_BETA] (0 makes the unsafe boundary states free, so
-    staying there forever costs nothing and no policy is proper)."""
+    """The error for a beta outside [MIN_BETA, MAX_BETA] (0 makes the unsafe boundary states
+    free, so staying there forever costs nothing and no policy is proper)."""
     why = (" (at 0 the penalised states cost nothing: no policy is proper)"
-           if isinstance(beta, int | float) and beta == 0 else "")
-    return ParameterError(f"beta must be a number in (0, {MAX_BETA:g}], got {beta!r}{why}")
+           if isinstance(beta, int | float) and beta == 0 else
+           " (below it the penalised cost is within the solver's tie tolerance)"
+           if isinstance(beta, int | float) and 0 < beta < MIN_BETA else "")
+    return ParameterError(f"beta must be a number in [{MIN_BETA:g}, {MAX_BETA:g}], got "
+                          f"{beta!r}{why}")
 
 
 def build_model(
@@ -162,7 +174,7 @@ def build_model(
     penalty : bool, default False
         Use the penalised stage cost g = β·Δt on (x = x_hi, v > 0) and (x = x_lo, v < 0).
     beta : float, default 10
-        Penalty factor (>= 0, finite).
+        Penalty factor, in [:data:`MIN_BETA`, :data:`MAX_BETA`] = [1e-6, 1e6].
     terminal : TerminalSet, optional
         Default: the paper's single cell (x_hi, 0).
 
@@ -171,7 +183,7 @@ def build_model(
     MDPModel
     """
     terminal = TerminalSet() if terminal is None else terminal
-    if not (np.isfinite(beta) and 0 < beta <= MAX_BETA):
+    if not (np.isfinite(beta) and MIN_BETA <= beta <= MAX_BETA):
         raise beta_error(beta)
     p = grid.params
     n_v, n_x = grid.shape
