@@ -581,33 +581,74 @@ class _Lock:
             self.fd = -1
 
 
-@contextlib.contextmanager
-def _signals_deferred() -> Iterator[None]:
+class _HeldSignal(BaseException):
+    """A signal came while a commit was under way, before its commit point: the commit is
+    rolled back, then the signal acts (:class:`_signals_deferred`)."""
+
+
+#: Targets whose commit passed its commit point in this process, in order (the command line
+#: tells from it whether a signal that stopped a run came before or after DIR changed).
+_COMMITS: list[str] = []
+
+
+def commit_mark() -> int:
+    """A mark for :func:`committed_since` (the number of commits this process has made)."""
+    return len(_COMMITS)
+
+
+def committed_since(mark: int) -> list[str]:
+    """The targets (as the user named them) committed since :func:`commit_mark` gave
+    ``mark``."""
+    return list(_COMMITS[mark:])
+
+
+class _signals_deferred:
     """Hold SIGINT, SIGTERM and SIGHUP while the folder changes; each acts right after, as
     its handler would have (a signal of the default action is sent again then).
+
+    :meth:`check`, called just before the commit point, turns a signal held so far into a
+    rollback: the folder is left as it was, then the signal acts. One that comes after the
+    commit point acts once the commit is finished (the folder holds the new run; the command
+    line says so, from :func:`committed_since`). A signal whose handler is ``SIG_IGN`` (or not
+    set from Python) is left alone.
 
     Done with Python-level handlers, not a signal mask: in a process with threads a signal
     can be taken by another thread, and its Python handler still runs in the main thread at
     any point. (Outside the main thread Python cannot change handlers: nothing is held.)"""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    got: list[int] = []
-    saved = {}
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        with contextlib.suppress(ValueError, OSError):
-            saved[sig] = signal.signal(sig, lambda signum, frame: got.append(signum))
-    try:
-        yield
-    finally:
-        for sig, old in saved.items():
+
+    def __enter__(self):
+        self.got: list[int] = []
+        self.saved: dict = {}
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            with contextlib.suppress(ValueError, OSError):
+                old = signal.getsignal(sig)
+                if callable(old) or old == signal.SIG_DFL:
+                    self.saved[sig] = signal.signal(sig, self._hold)
+        return self
+
+    def _hold(self, signum, frame) -> None:
+        self.got.append(signum)
+
+    def check(self) -> None:
+        """Before the commit point: a signal held so far stops the commit (rolled back)."""
+        if self.got:
+            raise _HeldSignal(self.got[0])
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        for sig, old in self.saved.items():
             signal.signal(sig, old)
-        if got:
-            old = saved.get(got[0])
-            if callable(old):
-                old(got[0], None)  # raises KeyboardInterrupt, or the command line's error
-            elif old == signal.SIG_DFL:
-                os.kill(os.getpid(), got[0])
+        if not self.got:
+            return
+        old = self.saved.get(self.got[0])
+        if callable(old):
+            old(self.got[0], None)  # raises KeyboardInterrupt, or the command line's error
+        elif old == signal.SIG_DFL:
+            os.kill(os.getpid(), self.got[0])
+        if exc_type is _HeldSignal:  # a handler that returned: the run did not commit
+            raise OutputError(f"signal {self.got[0]} came while the output folder was being "
+                              f"written; it was left as it was") from None
 
 
 # -- recovery and leftovers --------------------------------------------------------------------
@@ -844,10 +885,13 @@ def _commit_new(place: _Place, pfd: int, stage: _Stage, kind: str,
     finally:
         os.close(sfd)
     os.chmod(stage.name, 0o777 & ~_UMASK, dir_fd=pfd)  # a folder of ours (0700 until now)
-    try:
-        _fs.rename(stage.name, place.name, pfd, pfd)
-    except OSError as exc:
-        raise OSError(exc.errno, exc.strerror, place.display) from None
+    with _signals_deferred() as held:
+        held.check()
+        try:
+            _fs.rename(stage.name, place.name, pfd, pfd)  # the commit point
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, place.display) from None
+        _COMMITS.append(place.display)
 
 
 def _commit_in_place(place: _Place, pfd: int, tfd: int, stage: _Stage, kind: str,
@@ -866,22 +910,24 @@ def _commit_in_place(place: _Place, pfd: int, tfd: int, stage: _Stage, kind: str
                    "dirs": make, "backup": f".assistme-study.bak-{_token()}",
                    "stage_in": stage.where, "stage": stage.name,
                    "old": None if old is None else old.raw}
-        with _signals_deferred():
+        with _signals_deferred() as held:
             # the journal: the earlier manifest's text (put back by a rollback) and the plan
             _write_manifest(tfd, _manifest_doc(old.kind if old else kind, {}, journal),
                             place.display)
             try:
-                _apply(place, tfd, dirs, stage, journal)
+                _apply(place, tfd, dirs, stage, journal, held)
             except BaseException:
                 with contextlib.suppress(Exception):
                     _rollback(place, pfd, tfd, journal)
                 raise
+            _COMMITS.append(place.display)
             _finish(tfd, dirs, journal)
     finally:
         dirs.close()
 
 
-def _apply(place: _Place, tfd: int, dirs: _Dirs, stage: _Stage, journal: dict) -> None:
+def _apply(place: _Place, tfd: int, dirs: _Dirs, stage: _Stage, journal: dict,
+           held: _signals_deferred) -> None:
     def fail(exc: OSError, rel: str):
         return OSError(exc.errno, exc.strerror, dirs.show(rel))
 
@@ -910,6 +956,8 @@ def _apply(place: _Place, tfd: int, dirs: _Dirs, stage: _Stage, journal: dict) -
     finally:
         sdirs.close()
         os.close(sdirs.root)
+    held.check()  # a signal so far: rolled back, the folder as it was
+    # the commit point: the journal replaced by the new run's manifest
     _write_manifest(tfd, _manifest_doc(journal["kind"], journal["files"]), place.display)
 
 

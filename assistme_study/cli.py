@@ -47,12 +47,33 @@ def _raise_signalled(signum, frame) -> None:
     raise _Signalled(signum)
 
 
+#: ``_io.commit_mark()`` when this command started (set by :func:`_main`).
+_MARK = [0]
+
+
 def _exit_interrupted(exc: BaseException) -> None:
-    if isinstance(exc, _Signalled):
-        click.echo(exc.line, err=True)
-        sys.exit(128 + exc.signum)
-    click.echo("error: interrupted", err=True)
-    sys.exit(130)
+    """Exit 128 + the signal's number when no output folder changed; exit 0 with one warning
+    line when the signal came once an output folder's commit had passed its commit point (the
+    folder holds the run's complete output: the exit code tells whether DIR changed)."""
+    from . import _io
+
+    line = exc.line if isinstance(exc, _Signalled) else "error: interrupted"
+    done = _io.committed_since(_MARK[0])
+    if done:
+        what = line.removeprefix("error: ")
+        click.echo(f"warning: {what} after {_visible_path(done[-1])} was written in full; it "
+                   f"holds this run's complete output (what was left to print was not)",
+                   err=True)
+        sys.exit(0)
+    click.echo(line, err=True)
+    sys.exit(128 + exc.signum if isinstance(exc, _Signalled) else 130)
+
+
+def _visible_path(path) -> str:
+    """A path as one line of text (a newline or a control character in it shown escaped)."""
+    from .report.tables import visible
+
+    return visible(str(path))
 
 
 def _handle_errors(fn):
@@ -911,6 +932,9 @@ def main(argv=None) -> None:
 
 
 def _main(argv) -> None:
+    from . import _io
+
+    _MARK[0] = _io.commit_mark()
     try:
         code = cli.main(args=argv, prog_name="assistme-study", standalone_mode=False)
     except click.UsageError as exc:

@@ -186,3 +186,119 @@ def test_9_controller_at_the_top_of_its_beta_range(tmp_path, decoy):
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "c" / "controller.json").is_file()
     assert math.isfinite(float(r.stdout.rsplit("x_A = ", 1)[1].split(",")[0]))
+
+
+# -- 5: a signal during the commit: the exit code tells whether DIR changed -------------------
+def _snapshot(folder: Path) -> dict:
+    return tree(folder)
+
+
+def _term_on_rename(monkeypatch, when):
+    """Send this process SIGTERM from inside the ``rename`` for which ``when(src, dst)`` is
+    true (after it is done: ``when`` returns "after"; before it: "before")."""
+    import signal
+    import threading
+
+    from assistme_study import _io
+
+    real = _io._FileSystem.rename
+    calls = []
+
+    def rename(self, src, dst, src_dir_fd, dst_dir_fd):
+        calls.append((src, dst))
+        at = when(src, dst, calls)
+        if at == "before":
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
+        real(self, src, dst, src_dir_fd, dst_dir_fd)
+        if at == "after":
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
+
+    monkeypatch.setattr(_io._FileSystem, "rename", rename)
+    return calls
+
+
+def test_5_sigterm_after_the_commit_point_reports_success(tmp_path, decoy, monkeypatch):
+    from assistme_study._io import MANIFEST
+
+    out = tmp_path / "o"
+    ref = tmp_path / "ref"
+    assert run_cli("analyse", LONG, "--metric", "time", "--out", out,
+                   "--format", "json").returncode == 0
+    assert run_cli("analyse", LONG, "--out", ref, "--format", "json").returncode == 0
+    # the second manifest rename of an in-place commit is its commit point
+    _term_on_rename(monkeypatch, lambda src, dst, calls: "after" if dst == MANIFEST and sum(
+        d == MANIFEST for _, d in calls) == 2 else None)
+    r = run_cli("analyse", LONG, "--out", out, "--format", "json")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.splitlines() == [
+        f"warning: terminated (SIGTERM) after {out} was written in full; it holds this "
+        f"run's complete output (what was left to print was not)"]
+    assert _snapshot(out) == _snapshot(ref)  # the new run, complete
+    assert sorted(os.listdir(tmp_path)) == ["o", "ref", "victim"]  # no stage, no lock
+
+
+def test_5_sigterm_before_the_commit_point_rolls_back(tmp_path, decoy, monkeypatch):
+    out = tmp_path / "o"
+    assert run_cli("analyse", LONG, "--metric", "time", "--out", out,
+                   "--format", "json").returncode == 0
+    before = _snapshot(out)
+    # held while the files move in; the commit is rolled back before its commit point
+    _term_on_rename(monkeypatch, lambda src, dst, calls: "after" if src == "friedman.csv"
+                    and len(calls) > 3 else None)
+    r = run_cli("analyse", LONG, "--out", out, "--format", "json")
+    assert r.returncode == 143, r.stderr
+    assert r.stderr.splitlines() == ["error: terminated (SIGTERM)"]
+    assert _snapshot(out) == before  # exactly the earlier run
+    assert sorted(os.listdir(tmp_path)) == ["o", "victim"]
+
+
+@pytest.mark.parametrize("at", ["before", "after"])
+def test_5_sigterm_at_the_rename_that_creates_dir(tmp_path, decoy, monkeypatch, at):
+    out = tmp_path / "o"
+    ref = tmp_path / "ref"
+    assert run_cli("analyse", LONG, "--out", ref, "--format", "json").returncode == 0
+    # the signal comes inside the commit's one rename, held until it is done: DIR exists
+    _term_on_rename(monkeypatch, lambda src, dst, calls: at if dst == "o" else None)
+    r = run_cli("analyse", LONG, "--out", out, "--format", "json")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.splitlines()[0].startswith(f"warning: terminated (SIGTERM) after {out} ")
+    assert _snapshot(out) == _snapshot(ref)
+    assert sorted(os.listdir(tmp_path)) == ["o", "ref", "victim"]
+
+
+def test_5_sigterm_before_the_commit_of_a_new_dir_leaves_nothing(tmp_path, decoy, monkeypatch):
+    import signal
+    import threading
+
+    from assistme_study import _io
+
+    real = _io._FileSystem.write
+
+    def write(self, name, data, dir_fd):  # the manifest into the staging folder: not held
+        real(self, name, data, dir_fd)
+        signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
+
+    monkeypatch.setattr(_io._FileSystem, "write", write)
+    r = run_cli("analyse", LONG, "--out", tmp_path / "o", "--format", "json")
+    assert (r.returncode, r.stderr) == (143, "error: terminated (SIGTERM)\n")
+    assert sorted(os.listdir(tmp_path)) == ["victim"]
+
+
+def test_5_sigterm_while_printing_after_the_commit(tmp_path, decoy, monkeypatch):
+    import signal
+    import threading
+
+    from assistme_study import cli
+
+    def term(*args, **kwargs):
+        signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
+
+    monkeypatch.setattr(cli, "_print_text", term)
+    r = run_cli("analyse", LONG, "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.startswith(f"warning: terminated (SIGTERM) after {tmp_path / 'o'} was "
+                               f"written in full")
+    assert (tmp_path / "o" / "friedman.csv").is_file()
+    # without an output folder the same signal is an interrupted run
+    r = run_cli("analyse", LONG)
+    assert (r.returncode, r.stderr) == (143, "error: terminated (SIGTERM)\n")
