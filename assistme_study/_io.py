@@ -31,9 +31,12 @@ Rules that hold in every state:
   entry is refused, never believed.
 * One run per folder: an advisory lock (``fcntl.flock``) on ``.NAME.lock`` beside the target is
   held from the start of :func:`output_dir` to the end of its commit; a second run is refused
-  naming the first one's pid. Staging folders (``.NAME.tmp-*`` beside the target or
-  ``.assistme-study.tmp-*`` inside it) and kept earlier bytes (``.assistme-study.bak-*``) left
-  by a killed run are removed by the next run that gets the lock.
+  naming the first one's pid. The lock file is made whole under a temporary name and
+  hard-linked into place; an existing ``.NAME.lock`` is taken over only when it is a stale
+  lock of ours (that text, one link, unlocked), never written to otherwise. Staging
+  folders (``.NAME.tmp-*`` beside the target or ``.assistme-study.tmp-*`` inside it) and
+  kept earlier bytes (``.assistme-study.bak-*``) left by a killed run are removed by the
+  next run that gets the lock.
 
 Not covered: another program that writes into the folder without taking the lock, at the same
 time as a run; a power failure (nothing is ``fsync``-ed: the guarantees are those of a crashed
@@ -493,6 +496,7 @@ class _Place:
             raise OutputError(f"{display}: choose a folder below the root folder")
         short = _short(self.name)
         self.lock_name = f".{short}.lock"
+        self.lock_tmp = re.compile(rf"^{re.escape(self.lock_name)}-tmp-[a-z0-9_]{{{_TOKEN}}}$")
         self.stage_prefix = f".{short}.tmp-"
         self.leftover = re.compile(rf"^{re.escape(self.stage_prefix)}[a-z0-9_]{{{_TOKEN}}}$")
 
@@ -516,41 +520,133 @@ def _lstat_path(path: str) -> os.stat_result | None:
         return None
 
 
+#: What a lock file of ours holds, and nothing else (a file of that name that does not is the
+#: user's, never truncated, overwritten nor removed).
+_LOCK_TEXT = re.compile(rb"^assistme-study lock: pid [0-9]{1,10}\n$")
+
+
 class _Lock:
     """``flock`` on ``.NAME.lock`` beside the target, removed on release (the inode is checked
-    after locking, so a lock file removed by its holder meanwhile is never shared)."""
+    after locking, so a lock file removed by its holder meanwhile is never shared).
+
+    A lock file is made whole before it has the lock's name: written (``assistme-study lock:
+    pid N``) and locked under a temporary name, then hard-linked to ``.NAME.lock``, which
+    fails when that name exists. An existing ``.NAME.lock`` is taken over only when it is a
+    stale lock of ours (unlocked, one link, that exact text), by removing it and making a new
+    one; any other file of that name (a file of the user's, a hard link to one) is refused,
+    never written to."""
 
     def __init__(self, place: _Place, pfd: int):
         self.pfd, self.fd, self.name, self.file = pfd, -1, place.lock_name, True
-        while True:
+        self.where = os.path.join(place.parent, self.name)
+        while not self._create(place):
+            self._take_over_stale(place)
+
+    def _create(self, place: _Place) -> bool:
+        """A new lock file under the lock's name; False when that name exists already."""
+        import fcntl
+
+        tmp = f"{self.name}-tmp-{_token()}"
+        try:
+            _fs.write(tmp, f"assistme-study lock: pid {os.getpid()}\n".encode(), self.pfd)
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                if _lstat(tmp, self.pfd) is not None:
+                    _fs.unlink(tmp, self.pfd)
+            if exc.errno in (errno.EACCES, errno.EROFS, errno.EPERM):
+                self._lock_the_target(place, self.pfd)  # a parent we may not write into
+                return True
+            raise OSError(exc.errno, exc.strerror, place.display) from None
+        try:
             try:
-                fd = os.open(self.name, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC,
-                             0o644, dir_fd=pfd)
-            except OSError as exc:
-                if exc.errno in (errno.EACCES, errno.EROFS, errno.EPERM):
-                    self._lock_the_target(place, pfd)  # a parent we may not write into
-                    return
-                if exc.errno == errno.ELOOP:
-                    raise OutputError(f"{os.path.join(place.parent, self.name)}: is a symbolic "
-                                      f"link; remove it") from None
+                fd = os.open(tmp, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=self.pfd)
+            except FileNotFoundError:  # pragma: no cover - removed as a leftover meanwhile
+                return False
+            try:  # a new inode: contended only by the lock holder's tidying, for a moment
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                return False  # the lock is held: refused by _take_over_stale
+            try:
+                os.link(tmp, self.name, src_dir_fd=self.pfd, dst_dir_fd=self.pfd,
+                        follow_symlinks=False)
+            except FileExistsError:
+                os.close(fd)
+                return False
+            except BaseException:
+                os.close(fd)
                 raise
-            if not self._flock(fd, place):
-                continue
             self.fd = fd
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-            return
+            return True
+        finally:
+            try:
+                with contextlib.suppress(OSError):
+                    _fs.unlink(tmp, self.pfd)
+            except BaseException:  # the caller gets no lock: none stays held
+                if self.fd >= 0:
+                    os.close(self.fd)
+                    self.fd = -1
+                raise
+
+    def _take_over_stale(self, place: _Place) -> None:
+        """The existing ``.NAME.lock``: refused while another run holds it, or when it is not
+        a lock file of ours; removed when it is a stale one (then a new one is made)."""
+        try:
+            fd = os.open(self.name, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=self.pfd)
+        except FileNotFoundError:
+            return  # its holder removed it meanwhile
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise OutputError(f"{self.where}: is a symbolic link; remove it") from None
+            raise OSError(exc.errno, exc.strerror, self.where) from None
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise self._not_ours()
+            try:
+                locked = self._flock(fd, place)  # refused while another run holds it
+            except OutputError:
+                fd = -1  # closed
+                raise
+            if not locked:  # replaced meanwhile (closed)
+                fd = -1
+                return
+            text = os.pread(fd, 64, 0)
+            if not _LOCK_TEXT.match(text):
+                raise self._not_ours()
+            if os.fstat(fd).st_nlink != 1:  # killed before it removed its temporary name?
+                here = os.fstat(fd)
+                for name in os.listdir(self.pfd):
+                    there = _lstat(name, self.pfd) if place.lock_tmp.match(name) else None
+                    if there is not None and (there.st_ino, there.st_dev) == (here.st_ino,
+                                                                              here.st_dev):
+                        _fs.unlink(name, self.pfd)
+                if os.fstat(fd).st_nlink != 1:  # a hard link elsewhere: a file of the user's
+                    raise self._not_ours()
+            _fs.unlink(self.name, self.pfd)  # a stale lock of a killed run (we hold it)
+        finally:
+            if fd >= 0:
+                os.close(fd)
+
+    def _not_ours(self) -> OutputError:
+        return OutputError(f"{self.where}: exists and is not a lock file of assistme-study "
+                           f"(which keeps its lock there); move it away or choose another "
+                           f"output folder")
 
     def _flock(self, fd: int, place: _Place) -> bool:
+        """True: locked (the caller owns ``fd``); False: ``fd`` closed, the name now names
+        another file; refused (``fd`` closed) while another run holds it."""
         import fcntl
 
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             try:
-                pid = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+                text = os.pread(fd, 64, 0)
             finally:
                 os.close(fd)
+            pid = text.split(b"pid ", 1)[1].strip().decode() if _LOCK_TEXT.match(text) \
+                else "unknown"
             raise OutputError(f"{place.display} is being written by another assistme-study "
                               f"run (pid {pid})") from None
         here = os.fstat(fd)
@@ -574,8 +670,10 @@ class _Lock:
             return
         try:
             if self.file:  # removed while still locked, so no one locks a file on its way out
-                with contextlib.suppress(OSError):
-                    _fs.unlink(self.name, self.pfd)
+                here, now = os.fstat(self.fd), _lstat(self.name, self.pfd)
+                if now is not None and (now.st_ino, now.st_dev) == (here.st_ino, here.st_dev):
+                    with contextlib.suppress(OSError):
+                        _fs.unlink(self.name, self.pfd)
         finally:
             os.close(self.fd)
             self.fd = -1
@@ -725,9 +823,35 @@ def _tidy(place: _Place, pfd: int, memo: dict | None = None) -> None:
                 st = _lstat(name, pfd)
                 if st is not None and stat.S_ISDIR(st.st_mode):
                     _remove_ours(pfd, name)
+            elif place.lock_tmp.match(name):
+                _remove_lock_leftover(pfd, name)
     finally:
         if tfd is not None:
             os.close(tfd)
+
+
+def _remove_lock_leftover(pfd: int, name: str) -> None:
+    """A lock file a killed run left under its temporary name: removed when it is one (that
+    text, one link, not locked by a run making it now)."""
+    import fcntl
+
+    try:
+        fd = os.open(name, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=pfd)
+    except OSError:
+        return
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1 or st.st_uid != os.geteuid():
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return  # a run is making its lock from it
+        if _LOCK_TEXT.match(os.pread(fd, 64, 0)):
+            with contextlib.suppress(OSError):
+                _fs.unlink(name, pfd)
+    finally:
+        os.close(fd)
 
 
 def tidy_output_dir(target: str | os.PathLike) -> None:
@@ -765,6 +889,8 @@ class _Stage:
                 break
             except FileExistsError:  # pragma: no cover - 37**8 names
                 continue
+            except OSError as exc:  # (a read-only target): named, not the staging folder
+                raise OSError(exc.errno, exc.strerror, place.display) from None
         self.path = os.path.join(base, self.name)
 
     def scan(self, display: str) -> dict[str, str]:

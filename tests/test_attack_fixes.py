@@ -276,7 +276,8 @@ def test_5_sigterm_before_the_commit_of_a_new_dir_leaves_nothing(tmp_path, decoy
 
     def write(self, name, data, dir_fd):  # the manifest into the staging folder: not held
         real(self, name, data, dir_fd)
-        signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
+        if name == _io.MANIFEST:
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
 
     monkeypatch.setattr(_io._FileSystem, "write", write)
     r = run_cli("analyse", LONG, "--out", tmp_path / "o", "--format", "json")
@@ -302,3 +303,90 @@ def test_5_sigterm_while_printing_after_the_commit(tmp_path, decoy, monkeypatch)
     # without an output folder the same signal is an interrupted run
     r = run_cli("analyse", LONG)
     assert (r.returncode, r.stderr) == (143, "error: terminated (SIGTERM)\n")
+
+
+# -- 6: the lock file never writes a file that is not a lock of ours -------------------------
+@pytest.mark.parametrize("content", [b"my notes on the study\n", b"", b"assistme-study lock: "
+                                     b"pid 12\nand more\n"])
+def test_6_a_file_of_the_users_named_like_the_lock_is_refused_untouched(tmp_path, decoy,
+                                                                        content):
+    lock = tmp_path / ".o.lock"
+    lock.write_bytes(content)
+    msg = one_line(run_cli("analyse", LONG, "--out", tmp_path / "o", "--format", "json"))
+    assert msg == (f"error: {lock}: exists and is not a lock file of assistme-study (which "
+                   f"keeps its lock there); move it away or choose another output folder")
+    assert lock.read_bytes() == content
+    assert sorted(os.listdir(tmp_path)) == [".o.lock", "victim"]
+
+
+def test_6_a_hard_link_named_like_the_lock_is_never_written_through(tmp_path, decoy):
+    thesis = decoy / "keep.txt"
+    before = thesis.read_bytes()
+    os.link(thesis, tmp_path / ".o.lock")
+    # even with a lock's text: a second link means it is not a lock file of ours
+    thesis2 = tmp_path / "thesis2.txt"
+    thesis2.write_bytes(b"assistme-study lock: pid 1\n")
+    os.link(thesis2, tmp_path / ".p.lock")
+    for name in ("o", "p"):
+        msg = one_line(run_cli("analyse", LONG, "--out", tmp_path / name, "--format", "json"))
+        assert "exists and is not a lock file of assistme-study" in msg
+    assert thesis.read_bytes() == before
+    assert thesis2.read_bytes() == b"assistme-study lock: pid 1\n"
+    assert sorted(os.listdir(tmp_path)) == [".o.lock", ".p.lock", "thesis2.txt", "victim"]
+
+
+def test_6_a_stale_lock_of_a_killed_run_is_taken_over(tmp_path, decoy):
+    (tmp_path / ".o.lock").write_bytes(b"assistme-study lock: pid 99999\n")  # nobody holds it
+    r = run_cli("analyse", LONG, "--out", tmp_path / "o", "--format", "json")
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["o", "victim"]
+
+
+def test_6_a_held_lock_names_its_holder(tmp_path, decoy):
+    import fcntl
+
+    (tmp_path / ".o.lock").write_bytes(b"assistme-study lock: pid 4242\n")
+    with open(tmp_path / ".o.lock", "rb") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        msg = one_line(run_cli("analyse", LONG, "--out", tmp_path / "o", "--format", "json"))
+    assert msg == f"error: {tmp_path / 'o'} is being written by another assistme-study run " \
+                  f"(pid 4242)"
+    assert (tmp_path / ".o.lock").read_bytes() == b"assistme-study lock: pid 4242\n"
+
+
+# -- 15: a full disk or a read-only target: nothing left, the real target named --------------
+def test_15_a_full_disk_at_the_lock_leaves_nothing(tmp_path, decoy, monkeypatch):
+    from assistme_study import _io
+
+    real = _io._FileSystem.write
+
+    def full(self, name, data, dir_fd):
+        real(self, name, b"", dir_fd)  # the file is made, its bytes do not fit
+        raise OSError(28, "No space left on device")
+
+    def pwrite(fd, data, offset):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(_io._FileSystem, "write", full)
+    monkeypatch.setattr(os, "pwrite", pwrite)  # (how an earlier version wrote the pid)
+    out = tmp_path / "m" / "a"
+    msg = one_line(run_cli("analyse", LONG, "--out", out, "--format", "json"))
+    assert msg == f"error: cannot write {out}: No space left on device"
+    assert sorted(os.listdir(tmp_path)) == ["victim"]  # no m/, no m/.a.lock
+
+
+def test_15_a_read_only_target_is_named_not_the_staging_folder(tmp_path, decoy, monkeypatch):
+    from assistme_study import _io
+
+    out = tmp_path / "o"
+    assert run_cli("analyse", LONG, "--out", out, "--format", "json").returncode == 0
+    before = tree(out)
+
+    def mkdir(self, name, dir_fd, mode=0o777):
+        raise OSError(30, "Read-only file system", name)
+
+    monkeypatch.setattr(_io._FileSystem, "mkdir", mkdir)
+    msg = one_line(run_cli("analyse", LONG, "--out", out, "--format", "json"))
+    assert msg == f"error: cannot write {out}: Read-only file system"
+    assert tree(out) == before
+    assert sorted(os.listdir(tmp_path)) == ["o", "victim"]

@@ -219,6 +219,8 @@ def test_a_full_disk_when_the_manifest_is_written_leaves_the_folder_as_it_was(
     writes = []
 
     def full(name, data, dir_fd):
+        if name.startswith(".t.lock"):  # the lock file, made under a temporary name
+            return real(name, data, dir_fd)
         writes.append(name)
         if len(writes) == 2:  # the journal went in, the tables moved; now the manifest
             raise OSError(errno.ENOSPC, "No space left on device")
