@@ -34,9 +34,10 @@ Rules that hold in every state:
   naming the first one's pid. The lock file is made whole under a temporary name and
   hard-linked into place; an existing ``.NAME.lock`` is taken over only when it is a stale
   lock of ours (that text, one link, unlocked), never written to otherwise. Staging
-  folders (``.NAME.tmp-*`` beside the target or ``.assistme-study.tmp-*`` inside it) and
-  kept earlier bytes (``.assistme-study.bak-*``) left by a killed run are removed by the
-  next run that gets the lock.
+  folders (``.NAME.tmp-*`` beside the target, marked ours by :data:`_STAGE_MARK` inside,
+  or ``.assistme-study.tmp-*`` inside it) and kept earlier bytes (``.assistme-study.bak-*``)
+  left by a killed run are removed by the next run that gets the lock; a folder named like
+  a staging folder beside the target without the mark is the user's, kept.
 
 Not covered: another program that writes into the folder without taking the lock, at the same
 time as a run; a power failure (nothing is ``fsync``-ed: the guarantees are those of a crashed
@@ -155,6 +156,11 @@ _TOKEN = 8
 #: Names of ours inside a target: staging folders, temporary manifests, kept earlier bytes.
 _INSIDE = re.compile(r"^\.assistme-study\.(tmp|bak)-[a-z0-9_]{8}$")
 _RESERVED = (MANIFEST, ".assistme-study.")
+#: The mark inside a staging folder beside the target (removed as it becomes the target): a
+#: folder named like a leftover stage without it (a folder of the user's, a run's output
+#: written there) is never removed.
+_STAGE_MARK = ".assistme-study.stage"
+_STAGE_TEXT = b"assistme-study staging folder; removed by the next run if left here\n"
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
 _KIND = re.compile(r"^[a-z][a-z0-9_-]{0,63}$")
 _DIR_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
@@ -790,9 +796,11 @@ def _rollback(place: _Place, pfd: int, tfd: int, journal: dict) -> None:
     finally:
         dirs.close()
     _remove_ours(tfd, journal["backup"])
-    beside = journal["stage_in"] == "parent"
-    if (place.leftover if beside else _INSIDE).match(journal["stage"]):  # only a stage of ours
-        _remove_ours(pfd if beside else tfd, journal["stage"])
+    if journal["stage_in"] == "parent":  # only a stage of ours, marked
+        if place.leftover.match(journal["stage"]) and _is_our_stage(pfd, journal["stage"]):
+            _remove_ours(pfd, journal["stage"])
+    elif _INSIDE.match(journal["stage"]):
+        _remove_ours(tfd, journal["stage"])
 
 
 def _remove_ours(dir_fd: int, name: str) -> None:
@@ -818,16 +826,65 @@ def _tidy(place: _Place, pfd: int, memo: dict | None = None) -> None:
             for name in os.listdir(tfd):
                 if _INSIDE.match(name):
                     _remove_ours(tfd, name)
+            if _is_our_stage(pfd, place.name):  # a run killed as its stage became the target
+                _remove_stage_mark(pfd, place.name)
         for name in os.listdir(pfd):
             if place.leftover.match(name):
-                st = _lstat(name, pfd)
-                if st is not None and stat.S_ISDIR(st.st_mode):
-                    _remove_ours(pfd, name)
+                _remove_stage_leftover(pfd, name)
             elif place.lock_tmp.match(name):
                 _remove_lock_leftover(pfd, name)
     finally:
         if tfd is not None:
             os.close(tfd)
+
+
+def _is_our_stage(pfd: int, name: str) -> bool:
+    """``name`` beside the target is a staging folder of ours: a folder (not a link), ours,
+    holding our mark (:data:`_STAGE_MARK`, exactly its text)."""
+    st = _lstat(name, pfd)
+    if st is None or not stat.S_ISDIR(st.st_mode) or st.st_uid != os.geteuid():
+        return False
+    try:
+        sfd = os.open(name, _DIR_FLAGS, dir_fd=pfd)
+    except OSError:
+        return False
+    try:
+        mst = _lstat(_STAGE_MARK, sfd)
+        if mst is None or not stat.S_ISREG(mst.st_mode) or mst.st_size != len(_STAGE_TEXT):
+            return False
+        fd = os.open(_STAGE_MARK, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=sfd)
+        try:
+            return os.pread(fd, len(_STAGE_TEXT) + 1, 0) == _STAGE_TEXT
+        finally:
+            os.close(fd)
+    except OSError:
+        return False
+    finally:
+        os.close(sfd)
+
+
+def _remove_stage_mark(pfd: int, name: str) -> None:
+    """The mark of the staging folder that became the target ``name``, removed."""
+    with contextlib.suppress(OSError):
+        tfd = os.open(name, _DIR_FLAGS, dir_fd=pfd)
+        try:
+            st = _lstat(_STAGE_MARK, tfd)
+            if st is not None and stat.S_ISREG(st.st_mode):
+                _fs.unlink(_STAGE_MARK, tfd)
+        finally:
+            os.close(tfd)
+
+
+def _remove_stage_leftover(pfd: int, name: str) -> None:
+    """A killed run's staging folder beside the target: removed when it is marked ours;
+    an empty folder of that name is removed too (nothing is lost), any other one kept."""
+    if _is_our_stage(pfd, name):
+        _remove_ours(pfd, name)
+        return
+    st = _lstat(name, pfd)
+    if st is not None and stat.S_ISDIR(st.st_mode) and st.st_uid == os.geteuid():
+        with contextlib.suppress(OSError):
+            _fs.rmdir(name, pfd)  # only if empty (a run killed before it marked it)
 
 
 def _remove_lock_leftover(pfd: int, name: str) -> None:
@@ -892,6 +949,20 @@ class _Stage:
             except OSError as exc:  # (a read-only target): named, not the staging folder
                 raise OSError(exc.errno, exc.strerror, place.display) from None
         self.path = os.path.join(base, self.name)
+        if self.where == "parent":  # marked ours, so only ours is ever removed as a leftover
+            try:
+                sfd = os.open(self.name, _DIR_FLAGS, dir_fd=self.dir_fd)
+                try:
+                    _fs.write(_STAGE_MARK, _STAGE_TEXT, sfd)
+                finally:
+                    os.close(sfd)
+            except BaseException as exc:
+                with contextlib.suppress(OSError):
+                    _fs.rmtree(self.name, self.dir_fd)
+                os.close(self.dir_fd)
+                if isinstance(exc, OSError):
+                    raise OSError(exc.errno, exc.strerror, place.display) from None
+                raise
 
     def scan(self, display: str) -> dict[str, str]:
         """Files (rel -> sha256) the run wrote; gives them the usual modes."""
@@ -903,6 +974,8 @@ class _Stage:
             for name in sorted(dirs + names):
                 full = os.path.join(root, name)
                 rel = f"{rel_root}/{name}" if rel_root else name
+                if rel == _STAGE_MARK and self.where == "parent":
+                    continue  # our mark, not an output
                 st = os.lstat(full)
                 if _reserved(rel) or not _safe_rel(rel):
                     raise OutputError(f"{os.path.join(display, *rel.split('/'))}: a reserved "
@@ -1018,6 +1091,7 @@ def _commit_new(place: _Place, pfd: int, stage: _Stage, kind: str,
         except OSError as exc:
             raise OSError(exc.errno, exc.strerror, place.display) from None
         _COMMITS.append(place.display)
+        _remove_stage_mark(pfd, place.name)  # (if killed first: by the next run's tidying)
 
 
 def _commit_in_place(place: _Place, pfd: int, tfd: int, stage: _Stage, kind: str,

@@ -390,3 +390,37 @@ def test_15_a_read_only_target_is_named_not_the_staging_folder(tmp_path, decoy, 
     assert msg == f"error: cannot write {out}: Read-only file system"
     assert tree(out) == before
     assert sorted(os.listdir(tmp_path)) == ["o", "victim"]
+
+
+# -- 7: only a staging folder of ours is removed as a leftover --------------------------------
+def test_7_a_folder_named_like_a_leftover_stage_is_kept(tmp_path, decoy):
+    mine = tmp_path / ".o2.tmp-abcdefgh"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("precious\n")
+    r = run_cli("analyse", LONG, "--out", tmp_path / "o2", "--format", "json")
+    assert r.returncode == 0, r.stderr
+    assert (mine / "notes.txt").read_text() == "precious\n"
+    assert sorted(os.listdir(tmp_path)) == [".o2.tmp-abcdefgh", "o2", "victim"]
+
+
+def test_7_an_output_written_under_a_stage_like_name_is_kept(tmp_path, decoy):
+    other = tmp_path / ".o.tmp-abcdefgh"
+    assert run_cli("analyse", LONG, "--out", other, "--format", "json").returncode == 0
+    before = tree(other)
+    assert "friedman.csv" in before and ".assistme-study.stage" not in before  # no mark left
+    r = run_cli("analyse", LONG, "--out", tmp_path / "o", "--format", "json")
+    assert r.returncode == 0, r.stderr
+    assert tree(other) == before
+
+
+def test_7_a_killed_runs_marked_stage_and_an_empty_one_are_removed(tmp_path, decoy):
+    from assistme_study import _io
+
+    stage = tmp_path / ".o.tmp-killed00"
+    stage.mkdir()
+    (stage / ".assistme-study.stage").write_bytes(_io._STAGE_TEXT)
+    (stage / "friedman.csv").write_text("half\n")
+    (tmp_path / ".o.tmp-empty000").mkdir()
+    r = run_cli("analyse", LONG, "--out", tmp_path / "o", "--format", "json")
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["o", "victim"]
