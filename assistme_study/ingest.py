@@ -63,6 +63,12 @@ AGGREGATIONS = ("mean", "median", "sum", "min", "max", "first", "last")
 #: (a longer one is refused at ingestion, naming the file, line and column).
 MAX_LABEL = 200
 
+#: Largest trial file (bytes) and most data rows in one: a file is read whole, and a row costs
+#: about 1 KB while it is read. The largest log ``simulate`` writes (3 conditions of 900 s at
+#: 1000 Hz, about 2.7 million rows of 85 bytes) fits both.
+MAX_FILE_BYTES = 512 * 2**20
+MAX_ROWS = 3_000_000
+
 _WIDE_CELL = re.compile(r"^(?P<t>[^()]*?)\s*\(\s*(?P<c>[^()]*?)\s*\)$")
 
 
@@ -160,11 +166,9 @@ def _read_rows(path: str) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
         raise DataError(f"{path}: no such file")
     if os.path.isdir(path):
         raise DataError(f"{path}: is a directory, not a data file")
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read: {exc.strerror}") from None
+    from ._io import read_input
+
+    raw = read_input(path, MAX_FILE_BYTES, "trial file")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -186,6 +190,9 @@ def _read_rows(path: str) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
         cells = [c.strip() for c in cells]
         if not any(cells):
             continue
+        if len(rows) >= MAX_ROWS:
+            raise DataError(f"{path}:{line}: more than {MAX_ROWS:,} data rows, the most a "
+                            f"trial file may have; split it into several files")
         if header is None:
             while cells and not cells[-1]:
                 cells.pop()

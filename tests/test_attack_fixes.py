@@ -424,3 +424,72 @@ def test_7_a_killed_runs_marked_stage_and_an_empty_one_are_removed(tmp_path, dec
     r = run_cli("analyse", LONG, "--out", tmp_path / "o", "--format", "json")
     assert r.returncode == 0, r.stderr
     assert sorted(os.listdir(tmp_path)) == ["o", "victim"]
+
+
+# -- 4: input files have a size limit, checked before reading -------------------------------
+@pytest.mark.parametrize(("args", "where"), [
+    (["analyse", "/dev/zero"], "/dev/zero: is a device, not a data file"),
+    (["simulate", "--circuit", "/dev/zero", "--participants", "2"],
+     "/dev/zero: is a device, not a data file"),
+    (["simulate", "--pool", "/dev/zero", "--participants", "2"],
+     "/dev/zero: is a device, not a data file"),
+])
+def test_4_a_device_is_refused_before_reading(tmp_path, decoy, args, where):
+    msg = one_line(run_cli(*args, "--out", tmp_path / "o") if args[0] == "simulate"
+                   else run_cli(*args))
+    assert msg == f"error: {where}"
+    assert sorted(os.listdir(tmp_path)) == ["victim"]
+
+
+def test_4_a_file_over_the_limit_is_refused_by_its_size(tmp_path, decoy):
+    from assistme_study import ingest
+    from assistme_study.sim import circuit
+
+    big = tmp_path / "big.csv"
+    with open(big, "wb") as fh:  # sparse: 513 MiB on paper, nothing on disk
+        fh.write(HEADER.encode())
+        fh.truncate(ingest.MAX_FILE_BYTES + 2**20)
+    msg = one_line(run_cli("analyse", big))
+    assert msg == (f"error: {big}: 513 MiB, more than the 512 MiB a trial file may have; "
+                   f"split it into several files")
+    toml = tmp_path / "c.toml"
+    toml.write_bytes(b"name = 'x'\n" + b"#" * circuit.MAX_DOC_BYTES)
+    msg = one_line(run_cli("simulate", "--circuit", toml, "--out", tmp_path / "o"))
+    assert msg == (f"error: {toml}: 1,048,587 bytes, more than the 1,048,576 bytes a circuit "
+                   f"or pool file may have; split it into several files")
+    assert sorted(os.listdir(tmp_path)) == ["big.csv", "c.toml", "victim"]
+
+
+def test_4_a_stream_is_cut_at_the_limit(tmp_path):
+    import contextlib
+    import threading
+
+    from assistme_study._io import read_input
+    from assistme_study.errors import DataError
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+
+    def feed():
+        with contextlib.suppress(BrokenPipeError), open(fifo, "wb") as fh:
+            for _ in range(64):
+                fh.write(b"x" * 4096)
+
+    t = threading.Thread(target=feed)
+    t.start()
+    with pytest.raises(DataError, match=r"fifo: more than the 65,536 bytes a trial file may "
+                                        r"have \(a device or a stream without an end\?\)"):
+        read_input(fifo, 64 * 1024, "trial file")
+    t.join(timeout=60)
+
+
+def test_4_a_row_cap(tmp_path, monkeypatch):
+    from assistme_study import ingest
+
+    monkeypatch.setattr(ingest, "MAX_ROWS", 12)
+    src = big_study(tmp_path / "s.csv", 4)  # 12 rows: at the cap
+    assert len(am.load_trials(src).data) == 12
+    src = big_study(tmp_path / "s.csv", 5)  # 15 rows
+    with pytest.raises(am.DataError, match=r"s\.csv:14: more than 12 data rows, the most a "
+                                           r"trial file may have; split it"):
+        am.load_trials(src)

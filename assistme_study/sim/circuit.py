@@ -63,6 +63,8 @@ MAX_HEADING_DEG = 360.0
 MAX_NAME = 200
 #: Deepest nesting of tables and arrays in a circuit or pool file (the documented keys need 3).
 MAX_DEPTH = 16
+#: Largest circuit or pool file (bytes); the shipped ones are a few KB.
+MAX_DOC_BYTES = 2**20
 _TOP_KEYS = {"name", "description", "round_trips", "arena", "start", "obstacle", "route",
              "goal", "home"}
 
@@ -214,10 +216,9 @@ def _read_doc(path: str) -> tuple[dict, str | None]:
 
 
 def _parse_doc(path: str) -> tuple[dict, str | None]:
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    from .._io import read_input
+
+    raw = read_input(path, MAX_DOC_BYTES, "circuit or pool file")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
