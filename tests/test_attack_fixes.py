@@ -493,3 +493,30 @@ def test_4_a_row_cap(tmp_path, monkeypatch):
     with pytest.raises(am.DataError, match=r"s\.csv:14: more than 12 data rows, the most a "
                                            r"trial file may have; split it"):
         am.load_trials(src)
+
+
+# -- 10: report.html shows labels as report.md does -----------------------------------------
+def test_10_html_shows_control_and_bidi_characters_in_labels(tmp_path, decoy):
+    import html as html_mod
+    import re
+
+    labels = ["N\u202eA", "R\nB", "A\tSC"]  # a right-to-left override, a newline, a tab
+    rnd = random.Random(5)
+    rows = [{"participant": f"P{p}", "condition": c, "time_s": 100 + 9 * j + rnd.random(),
+             "collisions": rnd.randint(0, 2)} for p in range(8) for j, c in enumerate(labels)]
+    src = tmp_path / "h.csv"
+    pd.DataFrame(rows).to_csv(src, index=False)
+    r = run_cli("report", src, "--out", tmp_path / "r", "-q")
+    assert r.returncode == 0, r.stderr
+    page = (tmp_path / "r" / "report.html").read_text()
+    body = re.sub(r'src="data:[^"]*"', "", page)
+    assert "\u202e" not in body  # nowhere raw, not even in the figures' alt text
+    text = html_mod.unescape(re.sub(r"<[^>]+>", "|", body))
+    from assistme_study.report.tables import md_inline
+
+    md = (tmp_path / "r" / "report.md").read_text()
+    for label, shown in zip(labels, ("N\\u202eA", "R\\nB", "A\\tSC"), strict=True):
+        assert shown in text  # as visible() writes them
+        assert md_inline(label) in md  # and as report.md shows them (Markdown-escaped)
+    for raw in labels[1:]:
+        assert raw not in text

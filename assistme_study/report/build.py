@@ -22,10 +22,24 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from .._io import write_csv, write_text
-from .tables import analysis_text_tables, fmt, html_table, markdown_table, md_inline
+from .tables import analysis_text_tables, fmt, html_table, markdown_table, md_inline, visible
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
+
+
+def _h(text: object) -> str:
+    """Text that may hold labels from the data, as HTML: its control and invisible characters
+    shown (:func:`~assistme_study.report.tables.visible`, as in the Markdown), then escaped."""
+    return html.escape(visible(text))
+
+
+def _html_table(frame) -> str:
+    """:func:`~assistme_study.report.tables.html_table` with labels (column names and text
+    cells) shown by :func:`~assistme_study.report.tables.visible`."""
+    shown = frame.rename(columns=lambda c: visible(c) if isinstance(c, str) else c)
+    shown = shown.map(lambda v: visible(v) if isinstance(v, str) else v)
+    return html_table(shown)
 
 __all__ = ["build_report", "paper_comparison", "paper_design", "main", "ReportContext",
            "SECTIONS",
@@ -336,39 +350,39 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
           "### What the data show", "", *[f"- {md_inline(s)}" for s in statements], "",
           *[f"![{md_inline(ctx.alt[f], brackets=True)}]({f})" for f in figs], ""]
     htm = ["<h2>Study analysis</h2>",
-           f"<p>Data: {html.escape(inputs)}; conditions {html.escape(', '.join(res.conditions))}"
-           f"; {len(res.participants)} complete blocks; alpha = {html.escape(fmt(res.alpha))} s "
+           f"<p>Data: {_h(inputs)}; conditions {_h(', '.join(res.conditions))}"
+           f"; {len(res.participants)} complete blocks; alpha = {_h(fmt(res.alpha))} s "
            f"per collision.</p>",
            "<h3>What the data show</h3><ul>",
-           *[f"<li>{html.escape(s)}</li>" for s in statements], "</ul>",
-           *[f'<figure><img src="{html.escape(f)}" alt="{html.escape(ctx.alt[f])}" '
-             f'style="width:100%;max-width:48em"><figcaption>{html.escape(ctx.alt[f])}'
+           *[f"<li>{_h(s)}</li>" for s in statements], "</ul>",
+           *[f'<figure><img src="{html.escape(f)}" alt="{_h(ctx.alt[f])}" '
+             f'style="width:100%;max-width:48em"><figcaption>{_h(ctx.alt[f])}'
              f'</figcaption></figure>' for f in figs]]
     from .apa import apa_lines
 
     for title, lines in apa_lines(res):
         head = f"Results in APA style, {title.replace(': APA', '')}"
         md += [f"### {md_inline(head)}", "", *[f"- {md_inline(x)}" for x in lines], ""]
-        htm += [f"<h3>{html.escape(head)}</h3><ul>",
-                *[f"<li>{html.escape(x)}</li>" for x in lines], "</ul>"]
+        htm += [f"<h3>{_h(head)}</h3><ul>",
+                *[f"<li>{_h(x)}</li>" for x in lines], "</ul>"]
     if comp is not None:
         md += [f"### {comp_title}", "", markdown_table(comp), ""]
-        htm += [f"<h3>{html.escape(comp_title)}</h3>", html_table(comp)]
+        htm += [f"<h3>{_h(comp_title)}</h3>", _html_table(comp)]
     md += ["### Sensitivity to the collision penalty alpha", "", markdown_table(sens), ""]
-    htm += ["<h3>Sensitivity to the collision penalty alpha</h3>", html_table(sens)]
+    htm += ["<h3>Sensitivity to the collision penalty alpha</h3>", _html_table(sens)]
     md.append(f"### Tests (alpha = {fmt(res.alpha)} s per collision)")
     md.append("")
-    htm.append(f"<h3>Tests (alpha = {html.escape(fmt(res.alpha))} s per collision)</h3>")
+    htm.append(f"<h3>Tests (alpha = {_h(fmt(res.alpha))} s per collision)</h3>")
     for title, table, notes in analysis_text_tables(res):
         md += [f"#### {title}", "", markdown_table(table), ""]
         md += [f"> {md_inline(n)}" for n in notes]
         if notes:
             md.append("")
-        htm += [f"<h4>{html.escape(title)}</h4>", html_table(table)]
-        htm += [f'<p class="note">Note: {html.escape(n)}</p>' for n in notes]
+        htm += [f"<h4>{_h(title)}</h4>", _html_table(table)]
+        htm += [f'<p class="note">Note: {_h(n)}</p>' for n in notes]
     for name, frame in _extra_tables(res):
         md += [f"#### {_humanise(name)}", "", markdown_table(frame), ""]
-        htm += [f"<h4>{html.escape(_humanise(name))}</h4>", html_table(frame)]
+        htm += [f"<h4>{_h(_humanise(name))}</h4>", _html_table(frame)]
     return "\n".join(md), "\n".join(htm)
 
 
@@ -434,7 +448,7 @@ def _about(ctx: ReportContext, sections: Sequence[str]) -> tuple[list[str], list
              + (f"; compared with: {', '.join(ctx.compare)}" if ctx.compare else "") + ".",
              f"Options: {opts}." if opts else "Options: defaults.",
              *[f"Input {i['file']} (sha256 {i['sha256'][:16]})" for i in inputs]]
-    return lines, [html.escape(x) for x in lines], record
+    return lines, [_h(x) for x in lines], record
 
 
 _STYLE = ("body{font-family:system-ui,sans-serif;max-width:64em;margin:auto;padding:0 1em;"
@@ -466,7 +480,7 @@ def _embed(htm: str, stage: str, alt: dict) -> str:
             new_src = html.escape(src)
         if "alt=" not in attrs:
             text = alt.get(src) or _humanise(os.path.splitext(os.path.basename(src))[0])
-            attrs += f' alt="{html.escape(text)}"'
+            attrs += f' alt="{_h(text)}"'
         attrs = re.sub(r'\swidth="\d+"', ' style="width:100%;max-width:48em"', attrs)
         return f'<img src="{new_src}"{attrs}>'
 
@@ -608,7 +622,7 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
                 "<h1>Study report</h1>",
                 "<p>Numbers are rounded here only; the CSV tables hold full precision.</p>"]
         if notes:
-            page += ["<h2>Notes</h2><ul>", *[f"<li>{html.escape(x)}</li>" for x in notes],
+            page += ["<h2>Notes</h2><ul>", *[f"<li>{_h(x)}</li>" for x in notes],
                      "</ul>"]
         page += [_embed(body, ctx.out, ctx.alt), "<h2>About this report</h2><ul>",
                  *[f"<li>{x}</li>" for x in about_html], "</ul></body></html>"]
