@@ -29,6 +29,85 @@ class _PipeClosed(Exception):
     """stdout's reader went away (``assistme-study analyse ... | head``): not an error."""
 
 
+class _StdoutFailed(Exception):
+    """Writing the standard output failed (a full disk behind ``> file``, a closed stdout):
+    not an OSError, so it is never taken for a failure to write the output folder."""
+
+    def __init__(self, exc: OSError):
+        super().__init__(exc.strerror or str(exc))
+        self.strerror = exc.strerror or str(exc)
+
+
+class _GuardedStdout:
+    """``sys.stdout`` as the command line sees it: a failure to write it (other than a closed
+    pipe, which ends the program quietly) is a :class:`_StdoutFailed`."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise _StdoutFailed(exc) from None
+
+    def flush(self):
+        try:
+            return self._stream.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise _StdoutFailed(exc) from None
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+class _ClosedStream:
+    """Stands in for a standard stream the program was started without (``>&-``): not a
+    terminal; writing to it fails as writing to a closed descriptor does."""
+
+    encoding = "utf-8"
+    errors = "strict"
+
+    def isatty(self) -> bool:
+        return False
+
+    def write(self, text):
+        if not isinstance(text, str):
+            raise TypeError("write() argument must be str")
+        if text:
+            import errno
+
+            raise OSError(errno.EBADF, "Bad file descriptor (it was closed)")
+        return 0
+
+    def flush(self) -> None:
+        pass
+
+    def fileno(self) -> int:
+        import io
+
+        raise io.UnsupportedOperation("fileno")
+
+
+class _DiscardStream(_ClosedStream):
+    """Stands in for a closed stderr: what is written there is lost (the exit code stays)."""
+
+    def write(self, text):
+        return len(text)
+
+
+def _one_line(text: str) -> str:
+    """A message as one line: a newline or a control character in it (a file name, a label)
+    written out as ``visible`` does."""
+    from .report.tables import visible
+
+    return visible(text)
+
+
 class _Signalled(KeyboardInterrupt):
     """SIGTERM or SIGHUP, raised where the program is, so that every clean-up that runs for
     Ctrl-C runs for them too (an output folder's staging is removed, the folder left as it
@@ -92,16 +171,38 @@ def _handle_errors(fn):
             except KeyboardInterrupt as exc:  # before Click's, which prints a blank line
                 _exit_interrupted(exc)
             except AssistmeError as exc:  # one line: the run's warnings are moot
-                click.echo(f"error: {exc}", err=True)
+                click.echo(_one_line(f"error: {exc}"), err=True)
                 sys.exit(2)
+            except _StdoutFailed as exc:
+                _exit_stdout_failed(exc)
             except OSError as exc:  # an output folder that cannot be written
                 where = exc.filename or kwargs.get("out") or "output"
-                click.echo(f"error: cannot write {where}: {exc.strerror or exc}", err=True)
+                click.echo(_one_line(f"error: cannot write {where}: {exc.strerror or exc}"),
+                           err=True)
                 sys.exit(2)
         _flush_warnings(caught)
+        try:
+            sys.stdout.flush()  # what is left in the buffer: a failure here is stdout's
+        except BrokenPipeError:
+            raise _PipeClosed from None
+        except _StdoutFailed as exc:
+            _exit_stdout_failed(exc)
         return result
 
     return wrapper
+
+
+def _exit_stdout_failed(exc: _StdoutFailed) -> None:
+    """Exit 1 with one line naming the standard output, and whether an output folder was
+    written all the same (it was complete before anything was printed)."""
+    from . import _io
+
+    done = _io.committed_since(_MARK[0])
+    also = f"; {done[-1]} was written in full" if done else ""
+    click.echo(_one_line(f"error: cannot write the standard output: {exc.strerror}{also}"),
+               err=True)
+    _quiet_stdout()
+    sys.exit(1)
 
 
 class _OutOfRange(click.BadParameter):
@@ -161,7 +262,7 @@ class _Number(click.ParamType):
 
 def _flush_warnings(caught) -> None:
     for w in caught:
-        click.echo(f"warning: {w.message}", err=True)
+        click.echo(_one_line(f"warning: {w.message}"), err=True)
 
 
 def _floats(text: str, name: str) -> list[float]:
@@ -924,11 +1025,42 @@ def main(argv=None) -> None:
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGHUP):  # handled like Ctrl-C (exit 143, 129)
             saved[sig] = signal.signal(sig, _raise_signalled)
+    streams = sys.stdout, sys.stderr
+    _hold_closed_descriptors()
+    sys.stdout = _GuardedStdout(_ClosedStream() if sys.stdout is None else sys.stdout)
+    if sys.stderr is None:  # started with 2>&-: errors cannot be shown, the exit code says
+        sys.stderr = _DiscardStream()
     try:
         _main(argv)
     finally:
         for sig, old in saved.items():
             signal.signal(sig, old)
+        if sys.stdout is not streams[0] and isinstance(sys.stdout, _GuardedStdout):
+            sys.stdout = streams[0]
+        if streams[1] is None:
+            sys.stderr = None
+
+
+def _hold_closed_descriptors() -> None:
+    """Put /dev/null on descriptors 1 and 2 when the program was started with them closed, so
+    that no file it opens later gets one of them (and C code printing there cannot write into
+    an output)."""
+    import errno
+    import os
+
+    for fd in (1, 2):
+        try:
+            os.fstat(fd)
+        except OSError as exc:
+            if exc.errno != errno.EBADF:
+                continue
+            try:
+                new = os.open(os.devnull, os.O_WRONLY)
+            except OSError:
+                continue
+            if new != fd:
+                os.dup2(new, fd)
+                os.close(new)
 
 
 def _main(argv) -> None:
@@ -939,11 +1071,13 @@ def _main(argv) -> None:
         code = cli.main(args=argv, prog_name="assistme-study", standalone_mode=False)
     except click.UsageError as exc:
         where = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
-        click.echo(f"error: {exc.format_message()}{where}", err=True)
+        click.echo(_one_line(f"error: {exc.format_message()}{where}"), err=True)
         sys.exit(2)
     except click.ClickException as exc:
-        click.echo(f"error: {exc.format_message()}", err=True)
+        click.echo(_one_line(f"error: {exc.format_message()}"), err=True)
         sys.exit(2)
+    except _StdoutFailed as exc:  # --help or --version into a full disk
+        _exit_stdout_failed(exc)
     except click.Abort as exc:
         _exit_interrupted(exc.__cause__ or exc.__context__ or exc)
     except KeyboardInterrupt as exc:  # a signal outside a command (while Click parses)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 import random
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -520,3 +521,76 @@ def test_10_html_shows_control_and_bidi_characters_in_labels(tmp_path, decoy):
         assert md_inline(label) in md  # and as report.md shows them (Markdown-escaped)
     for raw in labels[1:]:
         assert raw not in text
+
+
+# -- 14, 16: the standard output failing is named as such, never blamed on DIR ---------------
+EXE = Path(sys.executable).with_name("assistme-study")
+
+
+def _program(*args, shell_redirect: str, cwd: Path):
+    import shlex
+    import subprocess
+
+    cmd = [str(EXE)] if EXE.exists() else [sys.executable, "-m", "assistme_study"]
+    line = " ".join(shlex.quote(str(a)) for a in [*cmd, *args]) + " " + shell_redirect
+    return subprocess.run(["bash", "-c", line], capture_output=True, text=True, cwd=cwd,
+                          timeout=600)
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
+def test_14_a_full_stdout_is_not_blamed_on_the_folder(tmp_path, decoy):
+    ref = tmp_path / "ref"
+    assert run_cli("analyse", LONG, "--out", ref).returncode == 0
+    r = _program("analyse", LONG, "--out", tmp_path / "of", shell_redirect="> /dev/full",
+                 cwd=tmp_path)
+    assert r.returncode == 1, r.stderr
+    assert r.stderr.splitlines() == [f"error: cannot write the standard output: No space left "
+                                     f"on device; {tmp_path / 'of'} was written in full"]
+    assert tree(tmp_path / "of") == tree(ref)  # complete, as the line says
+    r = _program("analyse", LONG, "--format", "json", shell_redirect="> /dev/full",
+                 cwd=tmp_path)
+    assert (r.returncode, r.stderr) == (1, "error: cannot write the standard output: No space "
+                                           "left on device\n")
+
+
+def test_16_a_closed_stdout_is_one_error_line(tmp_path, decoy):
+    r = _program("analyse", LONG, shell_redirect=">&-", cwd=tmp_path)
+    assert (r.returncode, r.stderr) == (1, "error: cannot write the standard output: Bad file "
+                                           "descriptor (it was closed)\n")
+    r = _program("analyse", LONG, "--out", tmp_path / "o", shell_redirect=">&-", cwd=tmp_path)
+    assert r.returncode == 1
+    assert r.stderr.endswith(f"; {tmp_path / 'o'} was written in full\n")
+    assert (tmp_path / "o" / "friedman.csv").is_file()
+    # a closed stderr: the run goes on (its errors cannot be shown; the exit code says)
+    r = _program("analyse", LONG, "--format", "json", shell_redirect="2>&-", cwd=tmp_path)
+    assert r.returncode == 0 and r.stdout.startswith("{")
+    r = _program("analyse", "missing.csv", shell_redirect="2>&-", cwd=tmp_path)
+    assert r.returncode == 2
+
+
+# -- 17: a newline in a file name or an option's value does not split the error line ---------
+@pytest.mark.parametrize(("args", "line"), [
+    (["analyse", "bad\nname.csv"], "error: bad\\nname.csv: no such file"),
+    (["analyse", LONG, "--format", "x\ny"], "error: Invalid value for '--format': 'x\\ny' is "
+                                            "not one of 'text', 'markdown', 'json'. (see "
+                                            "'assistme-study analyse --help')"),
+    (["analyse", LONG, "--metric", "ti\tme"], None),
+])
+def test_17_error_lines_show_control_characters(tmp_path, args, line):
+    msg = one_line(run_cli(*args, cwd=tmp_path))
+    if line is not None:
+        assert msg == line
+    assert "\t" not in msg and ("\\t" in msg or "\\n" in msg)
+
+
+def test_17_an_output_folder_with_a_newline_in_its_name(tmp_path, decoy, monkeypatch):
+    from assistme_study import _io
+
+    out = tmp_path / "li\nnk"
+
+    def mkdir(self, name, dir_fd, mode=0o777):
+        raise OSError(30, "Read-only file system", name)
+
+    monkeypatch.setattr(_io._FileSystem, "mkdir", mkdir)
+    msg = one_line(run_cli("analyse", LONG, "--out", out))
+    assert msg == f"error: cannot write {tmp_path}/li\\nnk: Read-only file system"
