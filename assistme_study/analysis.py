@@ -289,6 +289,38 @@ def _check_posthoc(posthoc) -> str:
     return method
 
 
+#: Most alphas one sensitivity analysis takes (each is a whole analysis: 3,001 took over a
+#: minute); ``0,1,...,100`` fits.
+MAX_SENSITIVITY_ALPHAS = 101
+
+
+def _check_flag(value, name: str) -> None:
+    import numpy as np
+
+    if not isinstance(value, bool | np.bool_):
+        raise ParameterError(f"{name} must be True or False, got {value!r}")
+
+
+def _check_alphas(alphas, name: str) -> list[float]:
+    """The alphas of a sensitivity analysis (any iterable of finite numbers >= 0, not text),
+    at most :data:`MAX_SENSITIVITY_ALPHAS` of them."""
+    import itertools
+
+    try:
+        if isinstance(alphas, str | bytes | Mapping):
+            raise TypeError
+        values = list(itertools.islice(iter(alphas), MAX_SENSITIVITY_ALPHAS + 1))
+    except TypeError:
+        raise ParameterError(f"{name} must be a sequence of alphas (numbers >= 0), got "
+                             f"{alphas!r}" + (" (text: give a list, e.g. [0, 5, 10])"
+                                              if isinstance(alphas, str) else "")) from None
+    if len(values) > MAX_SENSITIVITY_ALPHAS:
+        more = f"{len(alphas):,}" if hasattr(alphas, "__len__") else "more"
+        raise ParameterError(f"{name}: at most {MAX_SENSITIVITY_ALPHAS} alphas (each is a "
+                             f"whole analysis), got {more}")
+    return [check_alpha(v) for v in values]
+
+
 def _check_finite_scores(scores, alpha: float) -> None:
     """A score that overflows the float range is an error naming the values."""
     import numpy as np
@@ -297,9 +329,10 @@ def _check_finite_scores(scores, alpha: float) -> None:
     bad = ~np.isfinite(s)
     if bad.any():
         row = scores.loc[bad].iloc[0]
-        raise DataError(f"score overflows the float range: time {row['time_s']!r} + alpha "
-                        f"{alpha!r} x collisions {row['collisions']!r} for participant "
-                        f"{row['participant']!r}, condition {row['condition']!r}")
+        raise DataError(f"score overflows the float range: time {float(row['time_s'])!r} + "
+                        f"alpha {float(alpha)!r} x collisions {float(row['collisions'])!r} "
+                        f"for participant {str(row['participant'])!r}, condition "
+                        f"{str(row['condition'])!r}")
 
 
 def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
@@ -374,6 +407,7 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
     """
     trials = _check_trials(trials)
     a = check_alpha(alpha)
+    _check_flag(strict, "strict")
     names = _check_metrics(metrics)
     method = _check_p_adjust(p_adjust)
     seed = check_seed(seed)
@@ -386,8 +420,7 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
         if isinstance(sensitivity, str) or not isinstance(sensitivity, Sequence):
             raise ParameterError(f"sensitivity must be 'auto', a sequence of alphas or None, "
                                  f"got {sensitivity!r}")
-        for v in sensitivity:
-            check_alpha(v)
+        _check_alphas(sensitivity, "sensitivity")
     complete, dropped = _complete(trials, strict)
     if complete.unfinished:
         from .errors import UnfinishedTrialsWarning
@@ -477,8 +510,9 @@ def alpha_sensitivity(trials: TrialTable, alphas: Sequence[float] = (0, 5, 10), 
     import pandas as pd
 
     trials = _check_trials(trials, "alpha_sensitivity")
-    if isinstance(alphas, int | float):
+    if isinstance(alphas, int | float) and not isinstance(alphas, bool):
         alphas = [alphas]
+    alphas = _check_alphas(alphas, "alphas")
     rows = []
     with warnings.catch_warnings():
         # the same incomplete-block warning would repeat once per alpha; warn once below

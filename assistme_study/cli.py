@@ -337,6 +337,8 @@ def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
         a = float(alpha)
     except ValueError:
         raise ParameterError(f"alpha must be a number >= 0, got {alpha!r}") from None
+    if not (math.isfinite(a) and a >= 0):  # the text as given: 1e400 is not "inf"
+        raise ParameterError(f"alpha must be a finite number >= 0, got {str(alpha).strip()}")
     agg = aggregate
     if aggregate and "=" in aggregate:
         agg = {}
@@ -347,6 +349,11 @@ def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
     conds = [c.strip() for c in conditions.split(",")] if conditions else None
     if sensitivity.strip().lower() == "auto":
         return a, agg, conds, "auto"
+    from .analysis import MAX_SENSITIVITY_ALPHAS
+
+    if sensitivity.count(",") >= MAX_SENSITIVITY_ALPHAS:
+        raise ParameterError(f"--sensitivity: at most {MAX_SENSITIVITY_ALPHAS} alphas (each "
+                             f"is a whole analysis), got {sensitivity.count(',') + 1:,}")
     alphas = _floats(sensitivity, "--sensitivity")
     if not alphas:
         raise ParameterError(f"--sensitivity needs at least one alpha, got {sensitivity!r}")

@@ -22,7 +22,13 @@ METRICS = {"score": None, "time": "time_s", "collisions": "collisions"}
 
 
 def check_alpha(alpha: float) -> float:
-    """Validate the collision penalty: a finite number >= 0 (seconds per collision)."""
+    """Validate the collision penalty: a finite number >= 0 (seconds per collision); text
+    and booleans are refused (``"5"``, ``True`` are not numbers of seconds)."""
+    import numbers
+
+    if isinstance(alpha, bool | str | bytes) or not isinstance(alpha, numbers.Real):
+        raise ParameterError(f"alpha must be a number >= 0, got {alpha!r} "
+                             f"({type(alpha).__name__})")
     try:
         value = float(alpha)
     except (TypeError, ValueError):

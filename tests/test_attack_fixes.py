@@ -594,3 +594,47 @@ def test_17_an_output_folder_with_a_newline_in_its_name(tmp_path, decoy, monkeyp
     monkeypatch.setattr(_io._FileSystem, "mkdir", mkdir)
     msg = one_line(run_cli("analyse", LONG, "--out", out))
     assert msg == f"error: cannot write {tmp_path}/li\\nnk: Read-only file system"
+
+
+# -- 18: a cap on the sensitivity analysis ---------------------------------------------------
+def test_18_too_many_sensitivity_alphas_are_refused_before_any_work(tmp_path):
+    from assistme_study.analysis import MAX_SENSITIVITY_ALPHAS
+
+    many = ",".join(str(i) for i in range(3001))
+    msg = one_line(run_cli("analyse", LONG, "--sensitivity", many))
+    assert msg == (f"error: --sensitivity: at most {MAX_SENSITIVITY_ALPHAS} alphas (each is a "
+                   f"whole analysis), got 3,001")
+    tr = am.load_trials(LONG)
+    with pytest.raises(ParameterError, match=r"alphas: at most 101 alphas .* got 3,001"):
+        am.alpha_sensitivity(tr, list(range(3001)))
+    with pytest.raises(ParameterError, match=r"sensitivity: at most 101 alphas"):
+        am.analyse(tr, sensitivity=list(range(102)))
+    # at the cap: one row per alpha
+    assert len(am.alpha_sensitivity(tr, range(MAX_SENSITIVITY_ALPHAS))) == 101
+
+
+# -- 19 (analysis part) and 13 (analyse half) -------------------------------------------------
+def test_19_library_arguments_of_the_wrong_type_are_refused():
+    tr = am.load_trials(LONG)
+    for bad in ("5", True):
+        with pytest.raises(ParameterError, match=r"alpha must be a number >= 0, got "):
+            am.analyse(tr, alpha=bad)
+    with pytest.raises(ParameterError, match=r"strict must be True or False, got 'no'"):
+        am.analyse(tr, strict="no")
+    with pytest.raises(ParameterError, match=r"alphas must be a sequence of alphas .* got "
+                                             r"'0,5' \(text: give a list"):
+        am.alpha_sensitivity(tr, "0,5")
+    assert am.alpha_sensitivity(tr, np.array([0.0, 5.0]))["alpha"].tolist() == [0.0, 5.0]
+
+
+def test_19_alpha_1e400_is_echoed_as_given():
+    msg = one_line(run_cli("analyse", LONG, "--alpha", "1e400"))
+    assert msg == "error: alpha must be a finite number >= 0, got 1e400"
+
+
+def test_13_the_overflow_refusal_shows_plain_numbers(tmp_path):
+    src = tmp_path / "s.csv"
+    src.write_text(HEADER + "P1,A,111,2\nP1,B,120,0\nP2,A,115,0\nP2,B,118,1\n")
+    msg = one_line(run_cli("analyse", src, "--alpha", "1e308"))
+    assert msg == ("error: score overflows the float range: time 111.0 + alpha 1e+308 x "
+                   "collisions 2.0 for participant 'P1', condition 'A'")
