@@ -165,6 +165,10 @@ def _handle_errors(fn):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", AssistmeWarning)
             try:
+                if kwargs.get("out") == "":  # '--out ""' would write nowhere, silently
+                    from .errors import ParameterError
+
+                    raise ParameterError("--out must name a folder, got ''")
                 result = fn(*args, **kwargs)
             except BrokenPipeError:  # the reader went away (``| head``): quiet, in main();
                 raise _PipeClosed from None  # not an OSError, which Click turns into exit 1
@@ -345,6 +349,9 @@ def _parse_study(alpha: str, aggregate: str | None, conditions: str | None,
         for part in aggregate.split(","):
             key, _, how = part.partition("=")
             key = {"time": "time_s"}.get(key.strip(), key.strip())
+            if key in agg:
+                raise ParameterError(f"--aggregate gives {key} twice ({aggregate!r}); give "
+                                     f"one rule per column")
             agg[key] = how.strip()
     conds = [c.strip() for c in conditions.split(",")] if conditions else None
     if sensitivity.strip().lower() == "auto":

@@ -66,6 +66,9 @@ MAX_LABEL = 200
 #: Largest trial file (bytes) and most data rows in one: a file is read whole, and a row costs
 #: about 1 KB while it is read. The largest log ``simulate`` writes (3 conditions of 900 s at
 #: 1000 Hz, about 2.7 million rows of 85 bytes) fits both.
+#: Longest trial a log may show (s): a day. Times in milliseconds or nanoseconds since an
+#: epoch, read as seconds, give far longer ones.
+MAX_LOG_TRIAL_S = 86_400.0
 MAX_FILE_BYTES = 512 * 2**20
 MAX_ROWS = 3_000_000
 
@@ -239,8 +242,8 @@ def _csv_rows(path: str, reader) -> Iterator[tuple[int, list[str]]]:
 
 
 def _number(path: str, line: int, col: str, text: str, *, what: str) -> float:
-    try:
-        value = float(text) if "_" not in text else math.nan
+    try:  # ASCII only: Python's float() also reads '１２５' (full-width digits)
+        value = float(text) if "_" not in text and text.isascii() else math.nan
     except ValueError:
         value = math.nan
     if not math.isfinite(value) or value < 0:
@@ -253,11 +256,18 @@ def _time(path: str, line: int, col: str, text: str) -> float:
     return _number(path, line, col, text, what="a non-negative number of seconds")
 
 
+#: A count as written: digits, optionally ``.0`` (as spreadsheets export whole numbers).
+_COUNT = re.compile(r"^[0-9]+(?:\.0*)?$")
+
+
 def _count(path: str, line: int, col: str, text: str) -> float:
     value = _number(path, line, col, text, what="a non-negative integer")
-    if value != int(value):
+    if not _COUNT.match(text.strip()) or value != int(value):
         raise DataError(f"{path}:{line}: column '{col}': expected a non-negative integer, "
                         f"got '{text}'")
+    if value > 2**53:  # beyond it a float holds the count only roughly
+        raise DataError(f"{path}:{line}: column '{col}': {text} is too large a count (at "
+                        f"most {2**53:,})")
     return value
 
 
@@ -310,7 +320,8 @@ def _flag(path: str, line: int, col: str, text: str) -> bool:
     if value is None:
         got = f"'{text}'" if text else "an empty cell"
         raise DataError(f"{path}:{line}: column '{col}': expected 1 (the trial reached the "
-                        f"goal) or 0 (it was stopped before), got {got}")
+                        f"goal) or 0 (it was stopped before), also written true/false or "
+                        f"yes/no, got {got}")
     return value
 
 
@@ -426,6 +437,11 @@ def _read_log(path, hloc, header, rows, cols) -> list[_Raw]:
             raise DataError(f"{path}:{rec['line']}: trial {tr!r} of participant {p!r}, "
                             f"condition {rec['cond']!r} has a single sample: its completion "
                             f"time (last t_s - first t_s) is undefined")
+        if rec["t1"] - rec["t0"] > MAX_LOG_TRIAL_S:
+            raise DataError(f"{path}:{rec['line']}: trial {tr!r} of participant {p!r}, "
+                            f"condition {rec['cond']!r} lasts {rec['t1'] - rec['t0']:,.0f} s "
+                            f"by column '{header[cols['t_s']]}', more than a day: are its "
+                            f"times in seconds (milliseconds or nanoseconds read like this)?")
     return [
         _Raw(participant=p, condition=rec["cond"], trial=tr,
              time_s=_log_duration(rec["t0_text"], rec["t1_text"]),
@@ -770,6 +786,13 @@ def load_trials(paths: str | os.PathLike | Iterable[str | os.PathLike] | pd.Data
     paths = [os.fspath(p) for p in paths]
     if not paths:
         raise ParameterError("paths: no file given")
+    seen: dict[str, str] = {}
+    for p in paths:  # one file twice would read as duplicate rows of itself
+        key = os.path.realpath(p)
+        if key in seen:
+            raise ParameterError(f"{p}: given twice" + (f" (also as {seen[key]})"
+                                                        if seen[key] != p else ""))
+        seen[key] = p
     raws: list[_Raw] = []
     formats = []
     order: list[str] = []

@@ -638,3 +638,100 @@ def test_13_the_overflow_refusal_shows_plain_numbers(tmp_path):
     msg = one_line(run_cli("analyse", src, "--alpha", "1e308"))
     assert msg == ("error: score overflows the float range: time 111.0 + alpha 1e+308 x "
                    "collisions 2.0 for participant 'P1', condition 'A'")
+
+
+# -- 19: smaller gaps (ingestion, options, circuits) -----------------------------------------
+@pytest.mark.parametrize(("body", "error"), [
+    ("P1,A,１２５,0\n", "t.csv:2: column 'time_s': expected a non-negative number of seconds, "
+                       "got '１２５'"),
+    ("P1,A,125,1e3\n", "t.csv:2: column 'collisions': expected a non-negative integer, got "
+                       "'1e3'"),
+    ("P1,A,125,99999999999999999999999\n", "t.csv:2: column 'collisions': "
+                                            "99999999999999999999999 is too large a count"),
+])
+def test_19_numbers_are_read_as_written(tmp_path, body, error):
+    src = tmp_path / "t.csv"
+    src.write_text(HEADER + body + "P1,B,120,0\n")
+    with pytest.raises(am.DataError) as exc:
+        am.load_trials(src)
+    assert str(exc.value).startswith(f"{tmp_path}/{error}")
+
+
+def test_19_wide_cells_take_digit_counts_only(tmp_path):
+    src = tmp_path / "w.csv"
+    src.write_text("participant,A,B\nP1,125 (1e3),120 (0)\n")
+    with pytest.raises(am.DataError, match=r"w\.csv:2: column 'A': expected a non-negative "
+                                           r"integer, got '1e3'"):
+        am.load_trials(src)
+    src.write_text("participant,A,B\nP1,125 (2.0),120 (0)\nP2,1e2 (1),99 (0)\n")
+    assert am.load_trials(src).data["collisions"].tolist() == [2, 0, 1, 0]
+
+
+def test_19_completed_message_names_every_accepted_spelling(tmp_path):
+    src = tmp_path / "c.csv"
+    src.write_text(HEADER.strip() + ",completed\nP1,A,125,0,maybe\nP1,B,120,0,1\n")
+    with pytest.raises(am.DataError, match=r"expected 1 \(the trial reached the goal\) or 0 "
+                                           r"\(it was stopped before\), also written "
+                                           r"true/false or yes/no, got 'maybe'"):
+        am.load_trials(src)
+
+
+def test_19_log_times_in_nanoseconds_are_refused(tmp_path):
+    src = tmp_path / "log.csv"
+    rows = "".join(f"P1,{c},1,{k * 100_000_000},0\n" for c in ("A", "B")
+                   for k in range(1300))  # 130 s of samples at 10 Hz, in nanoseconds
+    src.write_text("participant,condition,trial,t_s,contact\n" + rows)
+    with pytest.raises(am.DataError, match=r"log\.csv:2: trial '1' of participant 'P1', "
+                                           r"condition 'A' lasts 129,900,000,000 s by column "
+                                           r"'t_s', more than a day: are its times in seconds"):
+        am.load_trials(src)
+    ok = "".join(f"P1,{c},1,{k / 10:.1f},0\n" for c in ("A", "B") for k in range(1300))
+    src.write_text("participant,condition,trial,t_s,contact\n" + ok)
+    assert am.load_trials(src).data["time_s"].tolist() == [129.9, 129.9]
+
+
+def test_19_the_same_file_twice_is_named_once(tmp_path):
+    msg = one_line(run_cli("analyse", LONG, LONG))
+    assert msg == f"error: {LONG}: given twice"
+    link = tmp_path / "again.csv"
+    link.symlink_to(LONG)
+    with pytest.raises(ParameterError, match=rf"again\.csv: given twice \(also as {LONG}\)"):
+        am.load_trials([LONG, link])
+
+
+def test_19_empty_out_and_a_twice_given_aggregate_are_refused(tmp_path):
+    assert one_line(run_cli("analyse", LONG, "--out", "", cwd=tmp_path)) == \
+        "error: --out must name a folder, got ''"
+    assert os.listdir(tmp_path) == []
+    msg = one_line(run_cli("analyse", LONG, "--aggregate", "time=mean,time=sum"))
+    assert msg == ("error: --aggregate gives time_s twice ('time=mean,time=sum'); give one "
+                   "rule per column")
+
+
+@pytest.mark.parametrize(("zone", "radius", "reach"), [("goal", "100", "home"),
+                                                  ("goal", "4.8", "home"),
+                                                  ("home", "4.7", "the goal")])
+def test_19_a_stop_radius_that_reaches_the_other_stop_is_refused(tmp_path, zone, radius, reach):
+    import re
+    from importlib import resources
+
+    from assistme_study.sim.circuit import check_fits, load_circuit
+
+    text = resources.files("assistme_study.sim").joinpath("data/study.toml").read_text()
+    text, n = re.subn(rf"(\[{zone}\][^\[]*?radius\s*=\s*)[0-9.]+", rf"\g<1>{radius}", text,
+                      flags=re.S)
+    assert n == 1
+    src = tmp_path / "c.toml"
+    src.write_text(text)
+    c = load_circuit("study")  # the goal 4.7 m from home (an independent look at the file)
+    assert math.hypot(c.outbound[-1][0] - c.inbound[-1][0],
+                      c.outbound[-1][1] - c.inbound[-1][1]) == pytest.approx(4.7)
+    msg = one_line(run_cli("simulate", "--participants", "1", "--circuit", src, "--out",
+                           tmp_path / "o"))
+    assert re.search(rf"c\.toml:\d+: key '{zone}\.radius': {radius} m reaches {reach} \(4\.7 "
+                     rf"m from the {zone}\): the stop would be reached without driving to it$",
+                     msg), msg
+    text = re.sub(r"radius\s*=\s*4\.[78]|radius\s*=\s*100", "radius = 4.6", src.read_text())
+    src.write_text(text)
+    check_fits(load_circuit(str(src)), rear=0.3, front=0.75, half_width=0.325)  # accepted
+    assert not (tmp_path / "o").exists()

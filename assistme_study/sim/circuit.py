@@ -399,7 +399,9 @@ def _overlaps(corners: np.ndarray, rect) -> bool:
 def check_fits(circuit: Circuit, *, rear: float, front: float, half_width: float) -> None:
     """Refuse a circuit the chair does not fit: an arena smaller than the chair, or a start
     pose where the chair's footprint (``rear``/``front`` of the axle, ``half_width``) crosses
-    a wall or an obstacle. One :class:`~assistme_study.errors.DataError` naming the key.
+    a wall or an obstacle; or one with nothing to drive: a goal or home radius that reaches
+    the other stop (or the goal's that reaches the start). One
+    :class:`~assistme_study.errors.DataError` naming the key.
     """
     text = None
     src = circuit.source
@@ -422,6 +424,16 @@ def check_fits(circuit: Circuit, *, rear: float, front: float, half_width: float
         if _overlaps(corners, r):
             raise w.error("start.pose", f"the chair ({length:g} m x {width:g} m) at the start "
                                         f"pose overlaps obstacle '{name}'")
+    goal, home = circuit.outbound[-1], circuit.inbound[-1]
+    apart = math.hypot(goal[0] - home[0], goal[1] - home[1])
+    sx, sy = circuit.start[:2]
+    for zone, far, what in (("goal", apart, "home"), ("home", apart, "the goal"),
+                            ("goal", math.hypot(goal[0] - sx, goal[1] - sy), "the start")):
+        radius = getattr(circuit, f"{zone}_radius")
+        if radius >= far:  # a stop reached where the leg to it starts: nothing is driven
+            raise w.error(f"{zone}.radius", f"{radius:g} m reaches {what} ({far:.3g} m from "
+                                            f"the {zone}): the stop would be reached without "
+                                            f"driving to it")
 
 
 def _shipped(kind: str, name: str) -> str:
