@@ -307,7 +307,17 @@ def _label(path: str, line: int, col: str, text: str) -> str:
     if len(text) > MAX_LABEL:
         raise DataError(f"{path}:{line}: column '{col}': a label of {len(text):,} characters; "
                         f"labels are limited to {MAX_LABEL} characters")
+    if text[0] in _FORMULA_START and not _PLAIN_NUMBER.match(text):
+        raise DataError(f"{path}:{line}: column '{col}': the label {text[:40]!r} starts with "
+                        f"{text[0]!r}, which a spreadsheet opening the tables this program "
+                        f"writes would run as a formula; rename it")
     return text
+
+
+#: First characters that make a spreadsheet read a CSV cell as a formula (CSV injection);
+#: a label that is a plain number (``-1``, ``+2.5``) is harmless and kept.
+_FORMULA_START = frozenset("=+-@\t\r")
+_PLAIN_NUMBER = re.compile(r"^[+-]?[0-9]+(?:\.[0-9]+)?$")
 
 
 _FLAGS = {"1": True, "0": False, "1.0": True, "0.0": False, "true": True, "false": False,
@@ -355,6 +365,10 @@ def _read_wide(path, hloc, header, rows) -> list[_Raw]:
         if len(c) > MAX_LABEL:
             raise DataError(f"{hloc}: column {j + 2}: a condition name of {len(c):,} "
                             f"characters; labels are limited to {MAX_LABEL} characters")
+        if c[0] in _FORMULA_START and not _PLAIN_NUMBER.match(c):
+            raise DataError(f"{hloc}: column {j + 2}: the condition name {c[:40]!r} starts "
+                            f"with {c[0]!r}, which a spreadsheet opening the tables this "
+                            f"program writes would run as a formula; rename it")
         if c.casefold() in seen:
             raise DataError(f"{hloc}: conditions '{seen[c.casefold()]}' and '{c}' are the "
                             f"same (condition names are matched case-insensitively)")

@@ -735,3 +735,32 @@ def test_19_a_stop_radius_that_reaches_the_other_stop_is_refused(tmp_path, zone,
     src.write_text(text)
     check_fits(load_circuit(str(src)), rear=0.3, front=0.75, half_width=0.325)  # accepted
     assert not (tmp_path / "o").exists()
+
+
+# -- 19: CSV injection -------------------------------------------------------------------------
+@pytest.mark.parametrize("label", ["=HYPERLINK(\"http://x\")", "+cmd|' /C calc'!A0", "@SUM(1)",
+                                   "-2+3+cmd|' /C calc'!A0"])
+def test_19_a_label_a_spreadsheet_would_run_as_a_formula_is_refused(tmp_path, decoy, label):
+    import csv
+
+    src = tmp_path / "f.csv"
+    with open(src, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["participant", "condition", "time_s", "collisions"])
+        w.writerows([["P1", label, 120, 0], ["P1", "B", 125, 1]])
+    msg = one_line(run_cli("analyse", src, "--out", tmp_path / "o"))
+    assert msg == (f"error: {src}:2: column 'condition': the label {label[:40]!r} starts with "
+                   f"{label[0]!r}, which a spreadsheet opening the tables this program writes "
+                   f"would run as a formula; rename it")
+    assert sorted(os.listdir(tmp_path)) == ["f.csv", "victim"]
+    wide = tmp_path / "w.csv"
+    with open(wide, "w", newline="") as fh:
+        csv.writer(fh).writerows([["participant", label, "B"], ["P1", "120 (0)", "125 (1)"]])
+    with pytest.raises(am.DataError, match=r"w\.csv:1: column 2: the condition name"):
+        am.load_trials(wide)
+
+
+def test_19_labels_that_are_plain_numbers_stay(tmp_path):
+    src = tmp_path / "n.csv"
+    src.write_text(HEADER + "-1,A,120,0\n-1,B,125,1\n+2,A,110,0\n+2,B,111,0\n")
+    assert am.load_trials(src).participants == ("-1", "+2")
