@@ -764,3 +764,16 @@ def test_19_labels_that_are_plain_numbers_stay(tmp_path):
     src = tmp_path / "n.csv"
     src.write_text(HEADER + "-1,A,120,0\n-1,B,125,1\n+2,A,110,0\n+2,B,111,0\n")
     assert am.load_trials(src).participants == ("-1", "+2")
+
+
+@pytest.mark.parametrize("method", ["sign-flip", "wilcoxon-exact"])
+def test_1_the_floor_at_small_n_is_two_over_two_to_the_n(method):
+    # 4 participants, every paired difference non-zero: the exact two-sided p is >= 2/2^4
+    frame = pd.DataFrame([{"participant": f"P{p}", "condition": c,
+                           "time_s": 100 + 10 * j + p, "collisions": 0}
+                          for p in range(4) for j, c in enumerate(("NA", "RB", "ASC"))])
+    res = am.analyse(am.trials_from_frame(frame), metrics="time", posthoc=method,
+                     effects=False, order=False)
+    notes = " ".join(res["time"].posthoc.notes)
+    assert f"cannot be below 2/2^n = {2 / 2**4:.4g}" in notes
+    assert min(res["time"].posthoc.table["pvalue"]) == pytest.approx(2 / 2**4)
