@@ -1049,6 +1049,9 @@ def main(argv=None) -> None:
     finally:
         for sig, old in saved.items():
             signal.signal(sig, old)
+        if argv is None and saved:  # the program, on its way out: its exit code is settled
+            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # (a signal in the
+                signal.signal(sig, signal.SIG_IGN)  # interpreter's teardown would say 143)
         if sys.stdout is not streams[0] and isinstance(sys.stdout, _GuardedStdout):
             sys.stdout = streams[0]
         if streams[1] is None:

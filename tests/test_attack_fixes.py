@@ -777,3 +777,20 @@ def test_1_the_floor_at_small_n_is_two_over_two_to_the_n(method):
     notes = " ".join(res["time"].posthoc.notes)
     assert f"cannot be below 2/2^n = {2 / 2**4:.4g}" in notes
     assert min(res["time"].posthoc.table["pvalue"]) == pytest.approx(2 / 2**4)
+
+
+def test_5_a_signal_during_the_interpreters_teardown_keeps_the_exit_code(tmp_path):
+    # the run is over (DIR written, exit code settled); a SIGTERM while the interpreter shuts
+    # down (here: from an exit handler) must not turn it into "killed by SIGTERM"
+    import subprocess
+
+    code = ("import atexit, os, signal, sys, time\n"
+            "atexit.register(lambda: (os.kill(os.getpid(), signal.SIGTERM), time.sleep(0.3)))\n"
+            f"sys.argv = ['assistme-study', 'analyse', {LONG!r}, '--out', {str(tmp_path / 'o')!r},"
+            " '--format', 'json']\n"
+            "from assistme_study.cli import main\n"
+            "main()\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=600)
+    assert (r.returncode, r.stderr) == (0, "")
+    assert (tmp_path / "o" / "friedman.csv").is_file()
