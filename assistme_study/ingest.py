@@ -185,6 +185,7 @@ def _read_rows(path: str) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
         raise DataError(f"{path}:{line}: a NUL byte: not a text file (or a damaged one)")
     first = text.lstrip("\r\n").splitlines()[0]
     delim = max((",", ";", "\t"), key=first.count)
+    _check_memory(path, text.count("\n") + 1, first.count(delim) + 1, len(raw))
     reader = csv.reader(io.StringIO(text, newline=""), delimiter=delim, strict=True)
     header: list[str] | None = None
     header_line = 1
@@ -214,6 +215,24 @@ def _read_rows(path: str) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
     if not rows:
         raise DataError(f"{path}: file is empty (a header but no data rows)")
     return header, header_line, rows
+
+
+#: Peak memory of reading one row (bytes): measured about 1.0 kB for 4 columns and 1.4 kB for
+#: the 14 of a simulated log (300,000 rows each, peak resident memory less the imports);
+#: the estimate takes 800 bytes plus 60 per column, and 3 times the file for its text.
+_ROW_BYTES, _CELL_BYTES = 800, 60
+
+
+def _check_memory(path: str, lines: int, columns: int, size: int) -> None:
+    """Refuse, before parsing, a file whose reading would need more memory than available."""
+    from ._limits import memory_available
+
+    need = lines * (_ROW_BYTES + _CELL_BYTES * columns) + 3 * size
+    have = memory_available()
+    if have is not None and need > have:
+        raise DataError(f"{path}: reading its {lines:,} lines needs about {need / 2**30:.3g} "
+                        f"GiB of memory, more than the {have / 2**30:.3g} GiB available; "
+                        f"split it into several files")
 
 
 def _csv_rows(path: str, reader) -> Iterator[tuple[int, list[str]]]:

@@ -794,3 +794,16 @@ def test_5_a_signal_during_the_interpreters_teardown_keeps_the_exit_code(tmp_pat
                        timeout=600)
     assert (r.returncode, r.stderr) == (0, "")
     assert (tmp_path / "o" / "friedman.csv").is_file()
+
+
+def test_4_a_file_whose_reading_needs_more_memory_than_available(tmp_path, monkeypatch):
+    from assistme_study import _limits
+
+    src = big_study(tmp_path / "s.csv", 100)  # 301 lines and a final newline, 4 columns
+    need = 302 * (800 + 60 * 4) + 3 * src.stat().st_size  # 800 + 60 per column per line
+    monkeypatch.setattr(_limits, "memory_available", lambda: need)
+    assert len(am.load_trials(src).data) == 300
+    monkeypatch.setattr(_limits, "memory_available", lambda: need - 1)
+    with pytest.raises(am.DataError, match=r"s\.csv: reading its 302 lines needs about .* GiB "
+                                           r"of memory, more than the .* GiB available"):
+        am.load_trials(src)
