@@ -632,6 +632,11 @@ class _Lock:
             except FileExistsError:
                 os.close(fd)
                 return False
+            except OSError as exc:
+                os.close(fd)
+                if exc.errno in (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK):
+                    return self._create_in_place(place)  # a file system without hard links
+                raise OSError(exc.errno, exc.strerror, place.display) from None
             except BaseException:
                 os.close(fd)
                 raise
@@ -646,6 +651,32 @@ class _Lock:
                     os.close(self.fd)
                     self.fd = -1
                 raise
+
+    def _create_in_place(self, place: _Place) -> bool:
+        """Where hard links are not supported (FAT, some network file systems): the lock file
+        made under its own name, never over an existing one, then locked and written."""
+        import fcntl
+
+        try:
+            fd = os.open(self.name, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW
+                         | os.O_CLOEXEC, 0o644, dir_fd=self.pfd)
+        except FileExistsError:
+            return False
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, place.display) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            os.pwrite(fd, f"assistme-study lock: pid {os.getpid()}\n".encode(), 0)
+        except BlockingIOError:
+            os.close(fd)
+            return False
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                _fs.unlink(self.name, self.pfd)
+            os.close(fd)
+            raise OSError(exc.errno, exc.strerror, place.display) from None
+        self.fd = fd
+        return True
 
     def _take_over_stale(self, place: _Place) -> None:
         """The existing ``.NAME.lock``: refused while another run holds it, or when it is not

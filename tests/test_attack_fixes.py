@@ -807,3 +807,19 @@ def test_4_a_file_whose_reading_needs_more_memory_than_available(tmp_path, monke
     with pytest.raises(am.DataError, match=r"s\.csv: reading its 302 lines needs about .* GiB "
                                            r"of memory, more than the .* GiB available"):
         am.load_trials(src)
+
+
+def test_6_a_file_system_without_hard_links_still_locks(tmp_path, decoy, monkeypatch):
+    import errno
+
+    def no_links(*args, **kwargs):
+        raise OSError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(os, "link", no_links)
+    r = run_cli("analyse", LONG, "--out", tmp_path / "o", "--format", "json")
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["o", "victim"]
+    (tmp_path / ".o.lock").write_text("the user's\n")  # still never written over
+    msg = one_line(run_cli("analyse", LONG, "--out", tmp_path / "o", "--format", "json"))
+    assert "exists and is not a lock file of assistme-study" in msg
+    assert (tmp_path / ".o.lock").read_text() == "the user's\n"
