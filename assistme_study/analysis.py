@@ -196,7 +196,7 @@ class StudyAnalysis:
 
 def jsonable(obj: Any) -> Any:
     """Convert to strict-JSON values: numpy scalars to Python, NaN to ``null``, +-inf to
-    the strings ``"inf"`` / ``"-inf"`` (strict JSON has no infinity token)."""
+    the strings ``"inf"`` / ``"-inf"`` (strict JSON has no infinity token), -0.0 to 0.0."""
     import numpy as np
 
     if isinstance(obj, Mapping):
@@ -215,7 +215,7 @@ def jsonable(obj: Any) -> Any:
             return None
         if math.isinf(x):
             return "inf" if x > 0 else "-inf"
-        return x
+        return x + 0.0   # a negative zero is written as 0.0
     return obj
 
 
@@ -561,7 +561,9 @@ def alpha_breakpoints(trials: TrialTable, *, strict: bool = False, seed: int | N
         cand = np.where(ok, dt / np.where(ok, dc, 1.0), -1.0)
     pts = np.sort(cand[ok & np.isfinite(cand) & (cand >= 0)].ravel())
     if pts.size:
-        pts = np.unique(resolve_ties(pts))
+        # + 0.0 turns a negative zero (a tie in time with c_i > c_j: -0 / dc) into 0, so
+        # no table, sentence or JSON field ever shows "-0"
+        pts = np.unique(resolve_ties(pts)) + 0.0
     # representative alphas: each break point and a point inside each open interval
     rows_ab, alphas = [], []
     if pts.size == 0 or pts[0] > 0:
@@ -651,7 +653,7 @@ def sensitivity_notes(sensitivity: pd.DataFrame, *, level: float = 0.05) -> list
     """Sentences stating, from the break-point table, the alpha range over which Friedman's
     test of the score is significant at ``level`` (chi-square p and exact p)."""
     def show(x: float) -> str:
-        return "inf" if math.isinf(x) else f"{x:.6g}"
+        return "inf" if math.isinf(x) else f"{x + 0.0:.6g}"   # + 0.0: never "-0"
 
     out = []
     for column, label in (("pvalue", "chi-square p"), ("exact_pvalue", "exact p")):

@@ -1,0 +1,74 @@
+"""Findings of the new-user review of main (``reports/review_newuser.md``) that concern the
+analysis text and the report: each test builds its own data with a known answer, and the
+expected values come from outside the code (hand-written strings, SciPy, an independent
+computation in the test)."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+from clirun import run_cli
+
+import assistme_study as am
+from assistme_study.errors import IncompleteBlocksWarning, UnfinishedTrialsWarning
+
+CONDS = ("NA", "RB", "ASC")
+
+
+def _long(times, colls, conds=CONDS, **extra):
+    rows = []
+    for i, (t, c) in enumerate(zip(times, colls, strict=True)):
+        for j, cond in enumerate(conds):
+            row = {"participant": f"P{i + 1}", "condition": cond, "time_s": float(t[j]),
+                   "collisions": int(c[j])}
+            for key, values in extra.items():
+                row[key] = values[i][j]
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _write(tmp_path, frame, name="study.csv"):
+    path = tmp_path / name
+    frame.to_csv(path, index=False)
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# finding 4: a break point at alpha = 0 from a tie in time is 0, never -0
+# --------------------------------------------------------------------------------------------
+# P1: NA and RB take 100 s, RB with one more collision: t_RB - t_NA = 0 over c_NA - c_RB = -1
+# is -0.0 in IEEE arithmetic; RB and ASC cross at (110 - 100) / (1 - 0) = 10
+TIE_AT_ZERO = _long([[100, 100, 110]] + [[100, 120, 110]] * 4,
+                    [[0, 1, 0]] + [[0, 0, 0]] * 4)
+
+
+def test_break_point_at_zero_is_positive_zero_in_every_output(tmp_path):
+    bp = am.alpha_breakpoints(am.trials_from_frame(TIE_AT_ZERO))
+    # by hand: the point 0, the interval (0, 10), the point 10, the interval (10, inf)
+    assert bp[["alpha_from", "alpha_to"]].to_numpy().tolist() == [[0, 0], [0, 10], [10, 10],
+                                                                  [10, math.inf]]
+    for x in [*bp["alpha_from"], *bp["alpha_to"]]:
+        assert math.copysign(1.0, x) == 1.0, bp
+    path = _write(tmp_path, TIE_AT_ZERO)
+    text = run_cli("analyse", path, "--sensitivity", "auto", "--metric", "score")
+    assert text.returncode == 0, text.stderr
+    assert "-0" not in text.stdout.replace("-0.", "")
+    assert "for alpha in [0, " in text.stdout or "for every alpha" in text.stdout
+    js = run_cli("analyse", path, "--sensitivity", "auto", "--format", "json")
+    assert '"alpha_from": -0.0' not in js.stdout and '"alpha_to": -0.0' not in js.stdout
+    assert json.loads(js.stdout)["sensitivity"][0]["alpha_from"] == 0.0
+    out = tmp_path / "out"
+    r = run_cli("analyse", path, "--sensitivity", "auto", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert (out / "alpha_sensitivity.csv").read_text().splitlines()[1].startswith("0.0,0.0,")
+
+
+def test_jsonable_writes_negative_zero_as_zero():
+    from assistme_study.analysis import jsonable
+
+    assert json.dumps(jsonable({"x": -0.0, "y": np.float64(-0.0)})) == '{"x": 0.0, "y": 0.0}'
