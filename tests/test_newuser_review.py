@@ -72,3 +72,45 @@ def test_jsonable_writes_negative_zero_as_zero():
     from assistme_study.analysis import jsonable
 
     assert json.dumps(jsonable({"x": -0.0, "y": np.float64(-0.0)})) == '{"x": 0.0, "y": 0.0}'
+
+
+# --------------------------------------------------------------------------------------------
+# finding 11: halves rounded away from zero on the decimal value, in APA strings and tables
+# --------------------------------------------------------------------------------------------
+M = "\u2212"
+
+
+@pytest.mark.parametrize(("x", "places", "expected"), [
+    (-35.25, 1, f"{M}35.3"), (-22.75, 1, f"{M}22.8"), (35.25, 1, "35.3"),
+    (2.675, 2, "2.68"),      # the double is 2.67499999...: f"{2.675:.2f}" gives 2.67
+    (0.125, 2, "0.13"), (-0.004, 2, "0.00"), (1.00005, 4, "1.0001"),
+])
+def test_apa_numbers_round_halves_away_from_zero(x, places, expected):
+    from assistme_study.report.apa import number
+
+    assert number(x, places) == expected
+
+
+def test_apa_bounded_and_p_round_halves_away_from_zero():
+    from assistme_study.report.apa import bounded, p_apa
+    from assistme_study.report.tables import fmt
+
+    assert bounded(0.125) == ".13" and bounded(-0.125) == f"{M}.13"
+    assert p_apa(0.0185) == "p = .019" and p_apa(0.0125) == "p = .013"
+    assert fmt(1.00005) == "1.0001" and fmt(0.04625, "pvalue") == "0.0463"
+    assert fmt(-0.00004, digits=1) != "-0"
+
+
+def test_effect_strings_round_the_table_values_away_from_zero():
+    # NA - RB = -30, -35, -41: Walsh averages -41, -38, -35.5, -35, -32.5, -30, median
+    # -35.25; NA - ASC = -20, -22, -27: median of -27, -24.5, -23.5, -22, -21, -20 = -22.75
+    frame = _long([[100, 130, 120], [100, 135, 122], [100, 141, 127]], [[0, 0, 0]] * 3)
+    for d, hl in (([-30, -35, -41], -35.25), ([-20, -22, -27], -22.75)):
+        walsh = [(d[i] + d[j]) / 2 for i in range(3) for j in range(i, 3)]
+        assert float(np.median(walsh)) == hl
+    res = am.analyse(am.trials_from_frame(frame), metrics="time")
+    eff = res["time"].effects.table.set_index(["a", "b"])
+    assert eff.loc[("NA", "RB"), "hl_estimate"] == -35.25
+    assert eff.loc[("NA", "ASC"), "hl_estimate"] == -22.75
+    lines = dict(am.study_apa(res)["metrics"]["time"].items())["effects"]
+    assert lines[0].startswith(f"HL = {M}35.3 s,") and lines[1].startswith(f"HL = {M}22.8 s,")

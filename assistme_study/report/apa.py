@@ -31,16 +31,17 @@ def _sign(text: str) -> str:
 
 
 def number(x: float, places: int = 2) -> str:
-    """``x`` with ``places`` decimals (a minus sign for negatives, ``∞`` for infinity)."""
+    """``x`` with ``places`` decimals, halves rounded away from zero on the decimal value
+    (:func:`.tables.fixed`: ``−35.25`` gives ``−35.3``); a minus sign for negatives, ``∞``
+    for infinity."""
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "n/a"
     x = float(x)
     if math.isinf(x):
         return "\u221e" if x > 0 else _MINUS + "\u221e"
-    out = f"{x:.{places}f}"
-    if float(out) == 0:
-        out = out.lstrip("-")
-    return _sign(out)
+    from .tables import fixed
+
+    return _sign(fixed(x, places))      # halves away from zero, never "-0.00"
 
 
 def bounded(x: float, places: int = 2) -> str:
@@ -70,7 +71,9 @@ def p_apa(p: float, *, name: str = "p") -> str:
 
 def _df(x: float) -> str:
     """Degrees of freedom: whole numbers as such, fractional (corrected) with two decimals."""
-    return str(int(x)) if float(x) == int(x) else f"{x:.2f}"
+    from .tables import fixed
+
+    return str(int(x)) if float(x) == int(x) else fixed(x, 2)
 
 
 def friedman_apa(f, *, exact: bool = False) -> str:
@@ -102,7 +105,7 @@ def pair_apa(row: dict, method: str, p_adjust: str = "none") -> str:
         return f"t({_df(row['df'])}) = {number(t)}, {p}"
     if method == "wilcoxon-exact":
         v = float(row["statistic"])
-        vtext = str(int(v)) if v == int(v) else f"{v:.1f}"
+        vtext = str(int(v)) if v == int(v) else number(v, 1)
         r = row.get("r")
         rtext = ("" if r is None or (isinstance(r, float) and math.isnan(r))
                  else f", r = Z/\u221a{int(row['n'])} = {bounded(r)}")
@@ -115,7 +118,7 @@ def effect_apa(row: dict, unit: str = "", places: int = 2) -> str:
     lev = row.get("ci_level")
     ci = ""
     if lev is not None and not (isinstance(lev, float) and math.isnan(lev)):
-        pct = f"{100 * lev:.1f}".rstrip("0").rstrip(".")
+        pct = number(100 * lev, 1).rstrip("0").rstrip(".")
         ci = (f", {pct}% CI [{number(row['ci_low'], places)}, "
               f"{number(row['ci_high'], places)}]")
     rb = row.get("rank_biserial")

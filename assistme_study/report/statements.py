@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from .tables import fmt
+from .tables import fixed, fmt
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -122,7 +122,7 @@ def _mean_text(res: StudyAnalysis, metric: str, x: float) -> str:
     d = _decimal_places(res.scores[metric]) if res.scores is not None else None
     if d is None or not math.isfinite(x):
         return fmt(x)
-    out = f"{x:.{min(d + 2, 6)}f}"
+    out = fixed(x, min(d + 2, 6))
     return out.rstrip("0").rstrip(".") if "." in out else out
 
 
@@ -214,7 +214,8 @@ def _disagreement(res: StudyAnalysis, metric: str, means: dict[str, float],
                  f"For {metric} the means and the ranks disagree: {a} has the lowest mean "
                  f"({_mean_text(res, metric, means[a])}{unit} against {b}'s "
                  f"{_mean_text(res, metric, means[b])}{unit}) but {b} the lowest "
-                 f"mean rank ({ranks[b]:.2f} against {a}'s {ranks[a]:.2f}; {n_b} of {len(wide)} "
+                 f"mean rank ({fixed(ranks[b], 2)} against {a}'s {fixed(ranks[a], 2)}; "
+                 f"{n_b} of {len(wide)} "
                  f"participants had a lower {metric} under {b} than under {a}). The rank tests "
                  f"compare ranks, so their direction is the ranks', not the means'.")]
 
@@ -238,8 +239,8 @@ def _direction(res: StudyAnalysis, metric: str, method: str, row: dict,
         if ranks.get(a) == ranks.get(b):
             return "equal mean ranks"
         low = a if ranks[a] < ranks[b] else b
-        return (f"lower: {low}, mean rank {ranks[low]:.2f} against "
-                f"{ranks[b if low == a else a]:.2f}")
+        return (f"lower: {low}, mean rank {fixed(ranks[low], 2)} against "
+                f"{fixed(ranks[b if low == a else a], 2)}")
     if method == "wilcoxon-exact":   # T+ of a - b against T- = n(n+1)/2 - T+
         n = int(row["n"])
         tp = float(row["statistic"])

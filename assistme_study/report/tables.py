@@ -18,7 +18,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from ..analysis import StudyAnalysis
 
-__all__ = ["fmt", "md_inline", "visible", "markdown_table", "html_table", "analysis_markdown",
+__all__ = ["fmt", "fixed", "md_inline", "visible", "markdown_table", "html_table", "analysis_markdown",
            "analysis_text_tables"]
 
 _P_COLUMNS = {"pvalue", "p_adj", "f_pvalue", "exact_pvalue", "posthoc_min_p"}
@@ -27,6 +27,29 @@ _P_COLUMNS = {"pvalue", "p_adj", "f_pvalue", "exact_pvalue", "posthoc_min_p"}
 #: p-value column -> the statistic column whose infinity makes a p of 0 "degenerate"
 _P_STAT = {"pvalue": "statistic", "p_adj": "statistic", "f_pvalue": "f_statistic",
            "posthoc_min_p": "posthoc_degenerate"}
+
+
+def fixed(x: float, places: int) -> str:
+    """``x`` with ``places`` decimals, a half rounded away from zero on the decimal value
+    (the APA convention, and what a reader rounding the printed table by hand gets):
+    ``fixed(-35.25, 1) == '-35.3'``, ``fixed(2.675, 2) == '2.68'`` (``f"{2.675:.2f}"`` gives
+    ``'2.67'``: the binary double below 2.675 and round-half-even). The decimal value is the
+    shortest text that reads back as the same double (``repr``). Every fixed-point number of
+    the report, the text output and the APA strings goes through here; never ``-0``.
+
+    >>> fixed(-35.25, 1), fixed(-22.75, 1), fixed(0.125, 2), fixed(-0.04, 1)
+    ('-35.3', '-22.8', '0.13', '0.0')
+    """
+    from decimal import ROUND_HALF_UP, Context, Decimal
+
+    x = float(x)
+    if not math.isfinite(x):
+        return f"{x:.{places}f}"
+    q = Decimal(repr(x)).quantize(Decimal(1).scaleb(-places), rounding=ROUND_HALF_UP,
+                                  context=Context(prec=400))
+    if q == 0:
+        q = abs(q)
+    return f"{q:.{places}f}"
 
 
 def fmt(value: Any, column: str = "", digits: int = 4, row: dict | None = None) -> str:
@@ -57,11 +80,13 @@ def fmt(value: Any, column: str = "", digits: int = 4, row: dict | None = None) 
             degenerate = stat is True or (isinstance(stat, int | float)
                                           and not isinstance(stat, bool) and math.isinf(stat))
             return "0 (degenerate)" if degenerate else "< 1e-300"
-        return f"{x:.3g}" if x < 0.001 else f"{x:.4f}"
+        return f"{x:.3g}" if x < 0.001 else fixed(x, 4)
     if x == int(x) and abs(x) < 1e12:
         return str(int(x))
-    return f"{x:.{digits}g}" if abs(x) < 1e-3 or abs(x) >= 1e5 else f"{x:.{digits}f}".rstrip(
-        "0").rstrip(".")
+    if abs(x) < 1e-3 or abs(x) >= 1e5:
+        return f"{x:.{digits}g}"
+    out = fixed(x, digits).rstrip("0").rstrip(".")
+    return "0" if out == "-0" else out
 
 
 #: ``<`` that would open raw HTML in CommonMark (a tag, a closing tag, a comment, ``<?``)
