@@ -54,6 +54,7 @@ __all__ = [
     "resolve_ties",
     "check_seed",
     "kendall_w_interval",
+    "kendall_w_upper_bound",
     "hodges_lehmann",
     "signed_rank_null",
     "sign_flip_pvalue",
@@ -782,6 +783,13 @@ def kendall_w_interval(values: np.ndarray, *, level: float = 0.95, seed: int | N
     the ranks vary less than the noncentral approximation assumes. The percentile bootstrap
     it replaces cannot contain 0 and covered 0.003-0.94.
 
+    The approximation knows nothing of W's ceiling: it can give an upper limit of 1 where the
+    data exclude W = 1 (some block ranks the conditions differently from another). The
+    upper limit is then capped by :func:`kendall_w_upper_bound` (a bound valid for every
+    population at level :data:`W_CAP_LEVEL`, costing at most that much coverage), and a note
+    says so; whenever some block disagrees with the most common ranking, the upper limit is
+    below 1.
+
     Returns ``(low, high, level, method, note)``; NaN with fewer than 2 blocks. ``seed`` is
     accepted for compatibility and unused (the interval is deterministic).
     """
@@ -802,7 +810,60 @@ def kendall_w_interval(values: np.ndarray, *, level: float = 0.95, seed: int | N
     chi2 = (k - 1) * num / den
     step = 8.0 * (k - 1) / den
     lo, hi = _w_interval_from_statistic(chi2, b, k, step, level)
-    return lo, hi, level, method, ""
+    cap, d = kendall_w_upper_bound(values)
+    note = ""
+    if cap < hi:
+        note = (f"Kendall's W interval: upper limit {hi:.4g} of the test inversion capped at "
+                f"{cap:.4g}: {d} of {b} blocks rank the conditions differently from the most "
+                f"common ranking, which excludes W = 1 (every block ranking alike); a "
+                f"population W leaves at most a share k(k^2 - 1)/3 x (1 - W) of its blocks off "
+                f"its most common ranking, and above {cap:.4g} so many would have probability "
+                f"below {W_CAP_LEVEL:g}")
+        hi = cap
+        lo = min(lo, hi)
+    return lo, hi, level, method, note
+
+
+#: Level of the bound that caps Kendall's W interval below 1 (:func:`kendall_w_upper_bound`):
+#: it costs the interval at most this much coverage.
+W_CAP_LEVEL = 0.001
+
+
+def kendall_w_upper_bound(values: np.ndarray, *, level: float = W_CAP_LEVEL,
+                          ) -> tuple[float, int]:
+    r"""The largest population W consistent, at ``level``, with the blocks that disagree
+    with the most common ranking; ``(bound, d)`` with d the number of such blocks.
+
+    Let q be the probability that a block's (mid-)rank vector differs from the population's
+    most probable one. Two different mid-rank vectors are at squared distance at least 1/2
+    (their entries are multiples of 1/2 with equal sums), so the rank vectors' variance about
+    their mean :math:`\mu` is :math:`E|r - \mu|^2 = E|r - r'|^2/2 \ge P(r 
+e r')/4 \ge q/4`,
+    while :math:`E|r - m|^2 \le S = k(k^2 - 1)/12`. Hence for the population W (untied,
+    :math:`|\mu - m|^2/S`, or tie-corrected, :math:`|\mu - m|^2/E|r - m|^2`)
+
+    .. math:: 1 - W \ge rac{q}{4S} = rac{3q}{k(k^2 - 1)}.
+
+    The d observed blocks off the sample's most common ranking are at least as many as those
+    off the population's, a Binomial(b, q) count: W above the bound
+    :math:`1 - 3q^*/(k(k^2-1))`, with :math:`q^*` the one-sided Clopper-Pearson lower limit
+    of q (:math:`P(\mathrm{Bin}(b, q^*) \ge d) = 	ext{level}`), would make so many
+    disagreeing blocks less probable than ``level``. With d = 0 (every block ranks the
+    conditions identically) the bound is 1. The sample W never exceeds the bound.
+    """
+    from scipy import stats
+
+    values = np.asarray(values, dtype=float)
+    b, k = values.shape
+    if b < 1 or k < 2:
+        return 1.0, 0
+    r2 = _rank_rows(values)
+    counts = np.unique(r2, axis=0, return_counts=True)[1]
+    d = int(b - counts.max())
+    if d == 0:
+        return 1.0, 0
+    q = float(stats.beta.ppf(level, d, b - d + 1))
+    return 1.0 - 3.0 * q / (k * (k * k - 1)), d
 
 
 # --------------------------------------------------------------------------------------------

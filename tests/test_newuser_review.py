@@ -114,3 +114,73 @@ def test_effect_strings_round_the_table_values_away_from_zero():
     assert eff.loc[("NA", "ASC"), "hl_estimate"] == -22.75
     lines = dict(am.study_apa(res)["metrics"]["time"].items())["effects"]
     assert lines[0].startswith(f"HL = {M}35.3 s,") and lines[1].startswith(f"HL = {M}22.8 s,")
+
+
+# --------------------------------------------------------------------------------------------
+# finding 8: Kendall's W interval stays below 1 when some block disagrees
+# --------------------------------------------------------------------------------------------
+def _cap_by_hand(x, level=0.001):
+    """d blocks off the most common rank vector (SciPy's rankdata), q* solving
+    P(Bin(b, q*) >= d) = level with scipy.stats.binom, the bound 1 - 3 q*/(k(k^2 - 1))."""
+    from scipy import optimize, stats
+
+    b, k = x.shape
+    rows = [tuple(r) for r in stats.rankdata(x, axis=1)]
+    d = b - max(rows.count(r) for r in set(rows))
+    if d == 0:
+        return 1.0, 0
+    q = optimize.brentq(lambda p: stats.binom.sf(d - 1, b, p) - level, 1e-15, 1 - 1e-15,
+                        xtol=1e-15)
+    return 1.0 - 3.0 * q / (k * (k * k - 1)), d
+
+
+# the reviewer's two cases: time of a 4-condition study with W = .5147, and the bundled
+# study's collisions, W = .375 (two of its four blocks tied)
+REVIEW_TIME = np.array([[121, 150, 143, 161], [115, 131, 125, 119], [134, 156, 134, 146],
+                        [125, 126, 133, 126], [127, 135, 137, 135], [104, 105, 113, 100],
+                        [107, 134, 120, 113], [119, 122, 133, 124], [121, 133, 130, 143]],
+                       dtype=float)
+PAPER_COLLISIONS = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0], [1, 1, 0]], dtype=float)
+
+
+@pytest.mark.parametrize("x", [REVIEW_TIME, PAPER_COLLISIONS], ids=["time9x4", "collisions4x3"])
+def test_w_upper_limit_is_below_one_when_a_block_disagrees(x):
+    from frames import to_long
+    from scipy import stats
+
+    f = am.friedman(to_long(x), dv="y")
+    cap, d = _cap_by_hand(x)
+    assert d >= 1 and cap < 1
+    assert f.kendall_w_ci_high == pytest.approx(cap, rel=1e-9)
+    assert f.kendall_w_ci_high < 1.0
+    assert f.kendall_w_ci_low <= f.kendall_w <= f.kendall_w_ci_high
+    assert f.kendall_w == pytest.approx(stats.friedmanchisquare(*x.T).statistic
+                                        / (x.shape[0] * (x.shape[1] - 1)), rel=1e-12)
+    assert any(n.startswith("Kendall's W interval: upper limit") and f"{d} of {x.shape[0]} "
+               "blocks" in n for n in f.notes)
+
+
+def test_w_upper_limit_may_be_one_when_every_block_ranks_alike():
+    from frames import to_long
+
+    x = np.array([[1, 2, 3], [2, 5, 9], [0, 1, 4], [3, 4, 8]], dtype=float)   # W = 1
+    f = am.friedman(to_long(x), dv="y")
+    assert f.kendall_w == 1.0 and f.kendall_w_ci_high == 1.0
+    assert not any("capped" in n for n in f.notes)
+    assert am.stats.kendall_w_upper_bound(x) == (1.0, 0)
+
+
+@pytest.mark.parametrize("q", [0.02, 0.1, 0.3])
+def test_w_cap_holds_the_population_w_of_a_near_perfect_population(q):
+    # the least favourable case of the bound: every block ranks 1 < 2 < 3 except, with
+    # probability q, a block tying the first two (the rank vector nearest the identity);
+    # the population's tie-corrected W, |mu - m|^2 / E|r - m|^2, by hand
+    mu = np.array([1 + q / 2, 2 - q / 2, 3.0])
+    w_pop = float(((mu - 2) ** 2).sum() / ((1 - q) * 2 + q * 1.5))
+    rng = np.random.default_rng(11)
+    misses = 0
+    for _ in range(2000):
+        tie = rng.random(10) < q
+        x = np.where(tie[:, None], [0.0, 0.0, 2.0], [0.0, 1.0, 2.0])
+        misses += am.stats.kendall_w_upper_bound(x)[0] < w_pop
+    assert misses <= 2 + 0.001 * 2000     # the bound's level, with room for chance

@@ -32,8 +32,24 @@ def _limit(x: float, df: int, q: float) -> float:
                            xtol=1e-12)
 
 
+def reference_cap(values, level=0.001):
+    """The cap of the docstring (``stats.kendall_w_upper_bound``), from SciPy alone: d blocks
+    whose rank vector differs from the most common one; q* with P(Bin(b, q*) >= d) = level
+    (``scipy.stats.binom`` and brentq); the bound 1 - 3 q* / (k (k^2 - 1))."""
+    x = np.asarray(values, dtype=float)
+    b, k = x.shape
+    rows = [tuple(r) for r in ss.rankdata(x, axis=1)]
+    d = b - max(rows.count(r) for r in set(rows))
+    if d == 0:
+        return 1.0
+    q = optimize.brentq(lambda p: ss.binom.sf(d - 1, b, p) - level, 1e-15, 1 - 1e-15,
+                        xtol=1e-15)
+    return 1.0 - 3.0 * q / (k * (k * k - 1))
+
+
 def reference_interval(values, level):
-    """The interval of the docstring, from SciPy alone."""
+    """The interval of the docstring, from SciPy alone (the test inversion, its upper limit
+    capped by :func:`reference_cap`)."""
     x = np.asarray(values, dtype=float)
     b, k = x.shape
     chi2 = ss.friedmanchisquare(*x.T).statistic
@@ -43,8 +59,8 @@ def reference_interval(values, level):
     a = (1 - level) / 2
     s = (b - 1) * (k - 1)
     lo = _limit(chi2 - half, k - 1, a) / s
-    hi = _limit(chi2 + half, k - 1, 1 - a) / s
-    return min(lo, 1.0), min(hi, 1.0), chi2, half
+    hi = min(_limit(chi2 + half, k - 1, 1 - a) / s, 1.0, reference_cap(x))
+    return min(lo, hi), hi, chi2, half
 
 
 STUDIES = {
@@ -73,11 +89,15 @@ def test_limits_are_the_noncentral_chi_square_quantiles(name, level):
         assert ss.ncx2.sf(chi2 - half, k - 1, lo * s) == pytest.approx(a, abs=1e-7)
     else:
         assert ss.chi2.sf(chi2 - half, k - 1) >= a
-    if 0 < hi < 1:
+    capped = hi == pytest.approx(reference_cap(x), rel=1e-12)
+    if 0 < hi < 1 and not capped:
         assert ss.ncx2.sf(chi2 + half, k - 1, hi * s) == pytest.approx(1 - a, abs=1e-7)
+    elif capped:    # the cap is below the test inversion's limit, and a note says so
+        assert ss.ncx2.sf(chi2 + half, k - 1, hi * s) < 1 - a
     elif hi == 0:   # even W = 0 puts the statistic in the upper (1 - a) tail: [0, 0]
         assert ss.chi2.sf(chi2 + half, k - 1) >= 1 - a
-    assert "noncentral chi-square" in method and note == ""
+    assert "noncentral chi-square" in method
+    assert (note != "") == capped and (not capped or "capped at" in note)
 
 
 def test_higher_level_gives_a_wider_interval():
