@@ -1318,7 +1318,7 @@ def _cles(x: np.ndarray, y: np.ndarray) -> float:
 class EffectsResult:
     """Paired effect sizes per pair of conditions: a tidy ``table`` with ``a, b, n,
     median_difference, hl_estimate, ci_low, ci_high, ci_level, ci_method, rank_biserial,
-    cles``; differences are ``a - b``."""
+    n_nonzero, cles``; differences are ``a - b``."""
 
     table: pd.DataFrame
     ci_level: float
@@ -1340,7 +1340,8 @@ def paired_effects(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
     * ``hl_estimate``, ``ci_low``, ``ci_high``, ``ci_level``: :func:`hodges_lehmann`;
     * ``rank_biserial``: the matched-pairs rank-biserial correlation
       :math:`r = (T^+ - T^-)/(T^+ + T^-)` on the ranks of the non-zero |d| (King & Minium;
-      pingouin's ``RBC``); null when every difference is zero;
+      pingouin's ``RBC``); null when every difference is zero; ``n_nonzero``, the number
+      of non-zero differences it rests on (with few, ±1 only says they share a sign);
     * ``cles``: the common-language effect size P(a > b) + P(a = b)/2 over all combinations
       of an a-value and a b-value (McGraw & Wong 1992; pingouin's ``CLES``).
 
@@ -1370,7 +1371,7 @@ def paired_effects(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
                      "hl_estimate": sc * hl["hl_estimate"], "ci_low": sc * hl["ci_low"],
                      "ci_high": sc * hl["ci_high"], "ci_level": hl["ci_level"],
                      "ci_method": hl["ci_method"], "rank_biserial": rbc,
-                     "cles": _cles(x, y)})
+                     "n_nonzero": int(nz.size), "cles": _cles(x, y)})
     for n, lev in sorted(short, key=lambda t: t[0]):
         if math.isnan(lev):
             notes.append(f"n = {n} pair: no distribution-free interval of the shift exists "
@@ -1385,7 +1386,7 @@ def paired_effects(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
                       "correlation (0/0): reported as null")
     table = pd.DataFrame(rows, columns=["a", "b", "n", "median_difference", "hl_estimate",
                                         "ci_low", "ci_high", "ci_level", "ci_method",
-                                        "rank_biserial", "cles"])
+                                        "rank_biserial", "n_nonzero", "cles"])
     return EffectsResult(table=table, ci_level=float(ci_level), dv=dv, notes=tuple(notes))
 
 

@@ -184,3 +184,37 @@ def test_w_cap_holds_the_population_w_of_a_near_perfect_population(q):
         x = np.where(tie[:, None], [0.0, 0.0, 2.0], [0.0, 1.0, 2.0])
         misses += am.stats.kendall_w_upper_bound(x)[0] < w_pop
     assert misses <= 2 + 0.001 * 2000     # the bound's level, with room for chance
+
+
+# --------------------------------------------------------------------------------------------
+# finding 7: r_rb with the number of non-zero differences it rests on, and a caution
+# --------------------------------------------------------------------------------------------
+def test_rank_biserial_from_one_non_zero_difference_is_counted_and_cautioned():
+    import pingouin as pg
+
+    from assistme_study.report.statements import study_statements
+
+    # collisions: NA - RB is 1 for P1 and 0 for the other 8; ASC differs from both everywhere
+    coll = [[1, 0, 3]] + [[0, 0, 2]] * 8
+    times = [[100 + i, 100 + i, 130 + 2 * i] for i in range(9)]
+    res = am.analyse(am.trials_from_frame(_long(times, coll)), metrics="collisions")
+    eff = res["collisions"].effects.table.set_index(["a", "b"])
+    na, rb = np.array([c[0] for c in coll], float), np.array([c[1] for c in coll], float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")   # scipy: exact p with zeros
+        ref = pg.wilcoxon(na, rb)
+    assert eff.loc[("NA", "RB"), "rank_biserial"] == pytest.approx(float(ref["RBC"].iloc[0]))
+    assert eff.loc[("NA", "RB"), "rank_biserial"] == 1.0
+    assert eff.loc[("NA", "RB"), "n_nonzero"] == int(np.count_nonzero(na - rb)) == 1
+    assert eff.loc[("NA", "ASC"), "n_nonzero"] == 9
+    apa = am.study_apa(res)["metrics"]["collisions"]["effects"]
+    assert apa[0].endswith("r_rb = 1.00 (1 non-zero difference)")
+    assert apa[1].endswith("(9 non-zero differences)")
+    few = [s for s in study_statements(res) if s.rule == "effects-few-pairs"]
+    assert [str(s) for s in few] == [
+        "The rank-biserial r_rb of collisions rests on fewer than 5 non-zero paired differences "
+        f"for NA {M} RB (r_rb = 1.00 on 1 difference of 9): with so few, r_rb = \u00b11 needs "
+        "only that they share a sign, so its size does not measure how strong the effect is."]
+    # nine non-zero differences everywhere: no caution
+    res = am.analyse(am.trials_from_frame(_long(times, [[0, 0, 0]] * 9)), metrics="time")
+    assert not [s for s in study_statements(res) if s.rule == "effects-few-pairs"]

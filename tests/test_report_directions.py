@@ -197,7 +197,7 @@ def test_apa_strings_of_the_bundled_study():
     assert doc["collisions"]["friedman"]["apa"] == "χ²(2, N = 4) = 3.00, p = .223, W = .38, " \
                                                   "exact p = .667"
     assert doc["score"]["effects"][0]["apa"] == "HL = −36.5 s, 87.5% CI [−62.0, −12.0], " \
-                                                "r_rb = −1.00"
+                                                "r_rb = −1.00 (4 non-zero differences)"
     assert doc["score"]["parametric"]["rm_anova"]["apa"] == \
         "F(2, 6) = 11.86, p = .008, η²G = .65, ε = .57"
     assert doc["score"]["parametric"]["paired_t"][0]["apa"] == "t(3) = −3.53, p = .039"

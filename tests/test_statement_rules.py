@@ -369,6 +369,8 @@ CONDITIONS = {
     "exact-floor": lambda n, m: _metrics(n, lambda x: m != "conover" and _informative(x)
                                          and _exact_floor_all(x)),
     "effects": lambda n, m: _metrics(n, _informative),
+    "effects-few-pairs": lambda n, m: _metrics(n, lambda x: _informative(x) and any(
+        0 < _n_nonzero(x, *ij) < 5 for ij in _pairs())),
     "parametric": lambda n, m: _metrics(n, lambda x: _informative(x) and all(
         c is True for c in _parametric_checks(x))),
     "friedman-floor": lambda n, m: {"score"} & _metrics(
@@ -421,6 +423,7 @@ TABLE = {
     "conover-floor": ("small5", "strong8", ("conover",), ALL_METRICS),
     "exact-floor": ("small5", "mixed7", ("wilcoxon-exact", "sign-flip"), ALL_METRICS),
     "effects": ("strong8", "alltied6", METHODS, ALL_METRICS),
+    "effects-few-pairs": ("perfect4", "strong8", METHODS, ALL_METRICS),
     "parametric": ("param8", "strong8", METHODS, ALL_METRICS),
     "friedman-floor": ("perfect4", "strong8", METHODS, SCORE),
     "normality-rejected": ("meanrank6", "null7", METHODS, SCORE),

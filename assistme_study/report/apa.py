@@ -114,7 +114,8 @@ def pair_apa(row: dict, method: str, p_adjust: str = "none") -> str:
 
 
 def effect_apa(row: dict, unit: str = "", places: int = 2) -> str:
-    """``HL = −12.50 s, 95% CI [−25.00, −3.00], r_rb = −.60`` (differences a − b)."""
+    """``HL = −12.50 s, 95% CI [−25.00, −3.00], r_rb = −.60 (8 non-zero differences)``
+    (differences a − b; the count is the non-zero differences r_rb rests on)."""
     lev = row.get("ci_level")
     ci = ""
     if lev is not None and not (isinstance(lev, float) and math.isnan(lev)):
@@ -124,6 +125,9 @@ def effect_apa(row: dict, unit: str = "", places: int = 2) -> str:
     rb = row.get("rank_biserial")
     rbt = ("" if rb is None or (isinstance(rb, float) and math.isnan(rb))
            else f", r_rb = {bounded(rb)}")
+    m = row.get("n_nonzero")
+    if rbt and m is not None and not (isinstance(m, float) and math.isnan(m)):
+        rbt += f" ({int(m)} non-zero difference{'' if int(m) == 1 else 's'})"
     return f"HL = {number(row['hl_estimate'], places)}{unit}{ci}{rbt}"
 
 

@@ -17,11 +17,14 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from ..analysis import MetricAnalysis, StudyAnalysis
 
-__all__ = ["LEVEL", "RULES", "Sentence", "study_statements", "metric_statements",
+__all__ = ["LEVEL", "FEW_PAIRS", "RULES", "Sentence", "study_statements", "metric_statements",
            "sensitivity_statements", "order_statements", "significant"]
 
 #: Significance level of the statements (the tests themselves report exact p-values).
 LEVEL = 0.05
+
+#: Below this many non-zero paired differences a rank-biserial r_rb gets a caution.
+FEW_PAIRS = 5
 
 #: Every rule that can put a sentence in the report: its id and the condition under which
 #: the sentence appears (``tests/test_statement_rules.py`` holds, for each, data on which
@@ -50,6 +53,8 @@ RULES: dict[str, str] = {
     "exact-floor": "exact paired post-hoc tests (Wilcoxon, sign-flip) where no pair has enough "
                    "non-zero differences to reach LEVEL",
     "effects": "paired effect sizes were computed (not every block tied)",
+    "effects-few-pairs": "some pair's r_rb rests on 1 to FEW_PAIRS - 1 non-zero paired "
+                         "differences",
     "parametric": "the parametric alternative was computed (its Shapiro-Wilk checks pass)",
     "friedman-floor": "an exact p and a smallest attainable exact p (k!)^(1-n) of at least "
                       "0.001 (first metric)",
@@ -335,12 +340,27 @@ def _effects_sentence(res: StudyAnalysis, metric: str) -> list[str]:
         return []
     unit = _UNITS.get(metric, "")
     places = _places(res.scores[metric]) if res.scores is not None else 2
-    parts = [f"{r['a']} - {r['b']}: {effect_apa(r, unit, places)}"
+    parts = [f"{r['a']} \u2212 {r['b']}: {effect_apa(r, unit, places)}"
              for r in m.effects.table.to_dict(orient="records")]
-    return [_say("effects", metric,
-                 f"Effect sizes for {metric} (Hodges-Lehmann shift of the paired differences "
-                 f"a - b with its distribution-free interval, matched-pairs rank-biserial r_rb): "
-                 + "; ".join(parts) + ".")]
+    out = [_say("effects", metric,
+                f"Effect sizes for {metric} (Hodges-Lehmann shift of the paired differences "
+                f"a \u2212 b with its distribution-free interval, matched-pairs rank-biserial "
+                f"r_rb): " + "; ".join(parts) + ".")]
+    from .apa import bounded
+
+    few = [r for r in m.effects.table.to_dict(orient="records")
+           if 0 < int(r["n_nonzero"]) < FEW_PAIRS]
+    if few:
+        out.append(_say("effects-few-pairs", metric,
+                        f"The rank-biserial r_rb of {metric} rests on fewer than {FEW_PAIRS} "
+                        f"non-zero paired differences for "
+                        + _join([f"{r['a']} \u2212 {r['b']} (r_rb = "
+                                 f"{bounded(r['rank_biserial'])} on "
+                                 f"{_n(int(r['n_nonzero']), 'difference')} of {int(r['n'])})"
+                                 for r in few])
+                        + ": with so few, r_rb = \u00b11 needs only that they share a sign, so "
+                          "its size does not measure how strong the effect is."))
+    return out
 
 
 def _parametric_sentence(res: StudyAnalysis, metric: str) -> list[str]:
