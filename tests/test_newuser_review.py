@@ -218,3 +218,72 @@ def test_rank_biserial_from_one_non_zero_difference_is_counted_and_cautioned():
     # nine non-zero differences everywhere: no caution
     res = am.analyse(am.trials_from_frame(_long(times, [[0, 0, 0]] * 9)), metrics="time")
     assert not [s for s in study_statements(res) if s.rule == "effects-few-pairs"]
+
+
+# --------------------------------------------------------------------------------------------
+# finding 6: normality and outlier sentences for every metric, consistent with the table
+# --------------------------------------------------------------------------------------------
+CONDS4 = ("NA", "RB", "ASC", "ASC2")
+REVIEW_COLL = [[2, 0, 0, 0], [3, 1, 1, 1], [0, 0, 0, 0], [2, 0, 1, 1], [1, 0, 0, 0],
+               [0, 1, 0, 0], [3, 1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0]]
+
+
+def _review_study():
+    return am.trials_from_frame(_long(REVIEW_TIME, REVIEW_COLL, conds=CONDS4))
+
+
+def test_normality_sentences_for_every_metric_hand_written():
+    from assistme_study.report.statements import study_statements
+
+    said = {(s.rule, s.metric): str(s) for s in study_statements(am.analyse(_review_study()))}
+    # scipy: Shapiro-Wilk p of score 0.0575 (NA), .960, .226, .998; G1 -1.58 (NA), -1.12
+    # (ASC); Tukey's fences by hand: NA 104 and ASC 113 (score), RB 150, 156, 105 (time)
+    assert said[("normality-not-rejected", "score")] == (
+        "Shapiro-Wilk does not reject normality of score in any condition (smallest p = .057); "
+        "with 9 values per condition the test has little power, so this is no evidence that "
+        "the values are normal.")
+    assert said[("skewed", "score")] == (
+        "The skewness of score is beyond the normality table's limit |G1| \u2264 1 for NA "
+        f"(G1 = {M}1.58, SE 0.72) and ASC (G1 = {M}1.12, SE 0.72); the table does not count "
+        "these conditions as normal.")
+    assert said[("outliers", "score")] == (
+        "Outliers of score (Tukey's fences, 1.5 steps): NA: 104; ASC: 113; the normality table "
+        "does not count these conditions as normal.")
+    assert said[("outliers", "time")] == (
+        "Outliers of time (Tukey's fences, 1.5 steps): RB: 150, 156, 105; the normality table "
+        "does not count this condition as normal.")
+    assert ("normality-not-rejected", "time") in said and ("skewed", "time") not in said
+    assert said[("normality-rejected", "collisions")].startswith(
+        "Shapiro-Wilk rejects normality of collisions for RB (p < .001), ASC (p < .001) and "
+        "ASC2 (p < .001);")
+    assert not any("evidence of normality" in s or "weak evidence" in s for s in said.values())
+
+
+def _tukey(v):
+    v = np.sort(np.asarray(v, dtype=float))
+    half = (v.size + 1) // 2
+    lo, hi = np.median(v[:half]), np.median(v[v.size - half:])
+    return [x for x in v if x < lo - 1.5 * (hi - lo) or x > hi + 1.5 * (hi - lo)]
+
+
+@pytest.mark.parametrize("metric", ["score", "time", "collisions"])
+def test_every_not_normal_condition_is_named_with_its_reason(metric):
+    from scipy import stats
+
+    from assistme_study.report.statements import study_statements
+
+    res = am.analyse(_review_study())
+    text = {s.rule: str(s) for s in study_statements(res) if s.metric == metric}
+    t = np.asarray(REVIEW_TIME, dtype=float)
+    c = np.asarray(REVIEW_COLL, dtype=float)
+    x = {"time": t, "collisions": c, "score": t + 5 * c}[metric]
+    for j, cond in enumerate(CONDS4):
+        v = x[:, j]
+        p, g1, out = stats.shapiro(v).pvalue, stats.skew(v, bias=False), _tukey(v)
+        normal = p >= 0.05 and abs(g1) <= 1 and not out
+        row = res[metric].normality.table.iloc[j]
+        assert row["normal"] == normal, cond
+        named = {"normality-rejected": p < 0.05, "skewed": abs(g1) > 1, "outliers": bool(out)}
+        for rule, holds in named.items():
+            assert (f"{cond} (" in text.get(rule, "") or f"{cond}: " in text.get(rule, "")) \
+                == holds, (rule, cond)

@@ -375,16 +375,19 @@ CONDITIONS = {
         c is True for c in _parametric_checks(x))),
     "friedman-floor": lambda n, m: {"score"} & _metrics(
         n, lambda x: _informative(x) and math.factorial(3) ** (1 - x.shape[0]) >= 1e-3),
-    "normality-rejected": lambda n, m: SCORE & _metrics(
+    "normality-rejected": lambda n, m: _metrics(
         n, lambda x: any(_shapiro_ok(x[:, j]) is False for j in range(3))),
-    "normality-not-rejected": lambda n, m: SCORE & _metrics(
+    "normality-not-rejected": lambda n, m: _metrics(
         n, lambda x: any(_shapiro_ok(x[:, j]) is not None for j in range(3))
         and not any(_shapiro_ok(x[:, j]) is False for j in range(3))),
-    "parametric-not-reported": lambda n, m: SCORE & _metrics(
+    "skewed": lambda n, m: _metrics(
+        n, lambda x: any(_shapiro_ok(x[:, j]) is not None
+                         and abs(stats.skew(x[:, j], bias=False)) > 1 for j in range(3))),
+    "parametric-not-reported": lambda n, m: _metrics(
         n, lambda x: any(c is not True for c in _parametric_checks(x))),
-    "parametric-reported": lambda n, m: SCORE & _metrics(
+    "parametric-reported": lambda n, m: _metrics(
         n, lambda x: all(c is True for c in _parametric_checks(x))),
-    "outliers": lambda n, m: SCORE & _metrics(
+    "outliers": lambda n, m: _metrics(
         n, lambda x: any(_tukey_outliers(x[:, j]) for j in range(3))),
     "alpha-same": lambda n, m: SCORE if len(set(_sens_sig(n))) == 1 else set(),
     "alpha-depends": lambda n, m: SCORE if len(set(_sens_sig(n))) == 2 else set(),
@@ -426,11 +429,12 @@ TABLE = {
     "effects-few-pairs": ("perfect4", "strong8", METHODS, ALL_METRICS),
     "parametric": ("param8", "strong8", METHODS, ALL_METRICS),
     "friedman-floor": ("perfect4", "strong8", METHODS, SCORE),
-    "normality-rejected": ("meanrank6", "null7", METHODS, SCORE),
-    "normality-not-rejected": ("null7", "meanrank6", METHODS, SCORE),
-    "parametric-not-reported": ("meanrank6", "param8", METHODS, SCORE),
-    "parametric-reported": ("param8", "meanrank6", METHODS, SCORE),
-    "outliers": ("meanrank6", "strong8", METHODS, SCORE),
+    "normality-rejected": ("meanrank6", "null7", METHODS, ALL_METRICS),
+    "normality-not-rejected": ("null7", "meanrank6", METHODS, ALL_METRICS),
+    "skewed": ("meanrank6", "null7", METHODS, ALL_METRICS),
+    "parametric-not-reported": ("meanrank6", "param8", METHODS, ALL_METRICS),
+    "parametric-reported": ("param8", "meanrank6", METHODS, ALL_METRICS),
+    "outliers": ("meanrank6", "strong8", METHODS, ALL_METRICS),
     "alpha-same": ("strong8", "alpha7", METHODS, SCORE),
     "alpha-depends": ("alpha7", "strong8", METHODS, SCORE),
     "alpha-best-changes": ("alpha7", "strong8", METHODS, SCORE),

@@ -58,13 +58,13 @@ RULES: dict[str, str] = {
     "parametric": "the parametric alternative was computed (its Shapiro-Wilk checks pass)",
     "friedman-floor": "an exact p and a smallest attainable exact p (k!)^(1-n) of at least "
                       "0.001 (first metric)",
-    "normality-rejected": "Shapiro-Wilk rejects normality in some condition (first metric)",
-    "normality-not-rejected": "Shapiro-Wilk computable in some condition and rejecting in none "
-                              "(first metric)",
+    "normality-rejected": "Shapiro-Wilk rejects normality in some condition",
+    "normality-not-rejected": "Shapiro-Wilk computable in some condition and rejecting in none",
+    "skewed": "some condition's skewness G1 is beyond the normality table's limit (|G1| > 1)",
     "parametric-not-reported": "a check of the parametric alternative fails or is not "
-                               "computable (first metric)",
-    "parametric-reported": "every check of the parametric alternative passes (first metric)",
-    "outliers": "some condition has values outside its outlier fences (first metric)",
+                               "computable",
+    "parametric-reported": "every check of the parametric alternative passes",
+    "outliers": "some condition has values outside its outlier fences",
     "alpha-same": "the score's Friedman result is on the same side of LEVEL for every alpha",
     "alpha-depends": "the score's Friedman result is below LEVEL for some alphas, not others",
     "alpha-best-changes": "the condition with the lowest mean score changes with alpha",
@@ -466,10 +466,20 @@ def _exact_floor(res: StudyAnalysis, metric: str) -> list[str]:
 
 
 def _normality(res: StudyAnalysis, metric: str) -> list[str]:
-    t = res[metric].normality.table
-    level = res[metric].normality.alpha
-    rows = [r for r in t.to_dict(orient="records")
-            if isinstance(r["pvalue"], float) and math.isfinite(r["pvalue"])]
+    """Normality and outliers of one metric, from its normality table: what Shapiro-Wilk
+    says (never evidence *for* normality from a test that does not reject), which conditions
+    are skewed beyond the table's limit and which have outliers: together exactly the
+    reasons the table's verdict is "no"; then the checks of the parametric alternative."""
+    from .apa import number
+
+    nres = res[metric].normality
+    t = nres.table
+    level = nres.alpha
+    records = t.to_dict(orient="records")
+    rows = [r for r in records if isinstance(r["pvalue"], float) and math.isfinite(r["pvalue"])]
+    off = [str(r["condition"]) for r in records if r["normal"] == "not computable"]
+    off_text = (f" (not computable for {_join(off)}: fewer than 3 values or no spread)"
+                if off else "")
     out = []
     bad = [r for r in rows if r["pvalue"] < level]
     if bad:
@@ -477,13 +487,35 @@ def _normality(res: StudyAnalysis, metric: str) -> list[str]:
                         f"Shapiro-Wilk rejects normality of {metric} for "
                         + _join([f"{r['condition']} ({_p(r['pvalue'])})" for r in bad])
                         + "; these are the raw values of a condition, which also carry the "
-                          "differences between participants."))
+                          f"differences between participants{off_text}."))
     elif rows:
         out.append(_say("normality-not-rejected", metric,
-                        f"Shapiro-Wilk does not reject normality of {metric} in any condition "
-                        f"(smallest {_p(min(r['pvalue'] for r in rows))}); with "
-                        f"{min(int(r['n']) for r in rows)} values per condition that is weak "
-                        f"evidence of normality."))
+                        f"Shapiro-Wilk does not reject normality of {metric} in any condition"
+                        f"{' where it is computable' if off else ''} (smallest "
+                        f"{_p(min(r['pvalue'] for r in rows))}){off_text}; with "
+                        f"{min(int(r['n']) for r in rows)} values per condition the test has "
+                        f"little power, so this is no evidence that the values are normal."))
+    limit = nres.skew_limit
+    skewed = [r for r in rows if math.isfinite(r["skewness"]) and abs(r["skewness"]) > limit]
+    if skewed:
+        out.append(_say("skewed", metric,
+                        f"The skewness of {metric} is beyond the normality table's limit "
+                        f"|G1| \u2264 {fmt(limit)} for "
+                        + _join([f"{r['condition']} (G1 = {number(r['skewness'])}, "
+                                 f"SE {number(r['skewness_se'])})" for r in skewed])
+                        + "; the table does not count "
+                        + ("this condition" if len(skewed) == 1 else "these conditions")
+                        + " as normal."))
+    outl = [(r["condition"], r["outliers"]) for r in records if len(r["outliers"])]
+    if outl:
+        rule = {"tukey": "Tukey's", "quantile": "type-7 quartile"}.get(nres.outlier_rule,
+                                                                    nres.outlier_rule)
+        out.append(_say("outliers", metric,
+                        f"Outliers of {metric} ({rule} fences, {fmt(nres.whisker)} steps): "
+                        + "; ".join(f"{c}: {', '.join(fmt(v) for v in vals)}" for c, vals in outl)
+                        + ("; the normality table does not count "
+                           + ("this condition" if len(outl) == 1 else "these conditions")
+                           + " as normal.")))
     chk = res[metric].parametric_checks
     if chk is not None and len(chk):
         fail = [r for r in chk.to_dict(orient="records") if r["normal"] is not True]
@@ -501,17 +533,9 @@ def _normality(res: StudyAnalysis, metric: str) -> list[str]:
             out.append(_say("parametric-reported", metric,
                             f"Shapiro-Wilk does not reject normality of the rm-ANOVA residuals or "
                             f"of any pair's differences of {metric} (smallest "
-                            f"{_p(float(chk['pvalue'].min()))}; {n} differences per pair, weak "
-                            f"evidence at this size): the parametric alternative is reported "
-                            f"beside the rank tests."))
-    outl = [(r["condition"], r["outliers"]) for r in t.to_dict(orient="records")
-            if len(r["outliers"])]
-    if outl:
-        rule = res[metric].normality.outlier_rule
-        out.append(_say("outliers", metric,
-                        f"Outliers of {metric} ({rule} fences): "
-                        + "; ".join(f"{c}: {', '.join(fmt(v) for v in vals)}" for c, vals in outl)
-                        + "."))
+                            f"{_p(float(chk['pvalue'].min()))}); with {n} differences per pair "
+                            f"the check has little power: the parametric alternative is reported "
+                            f"beside the rank tests, not instead of them."))
     return out
 
 
@@ -646,7 +670,7 @@ def study_statements(res: StudyAnalysis, sens: pd.DataFrame | None = None) -> li
         out += metric_statements(res, metric)
         if metric == first:
             out += _exact_floor(res, metric)
-            out += _normality(res, metric)
+        out += _normality(res, metric)
     out += order_statements(res)
     if "score" in res.metrics:
         out += sensitivity_statements(sens)
