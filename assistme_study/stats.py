@@ -837,19 +837,21 @@ def kendall_w_upper_bound(values: np.ndarray, *, level: float = W_CAP_LEVEL,
     Let q be the probability that a block's (mid-)rank vector differs from the population's
     most probable one. Two different mid-rank vectors are at squared distance at least 1/2
     (their entries are multiples of 1/2 with equal sums), so the rank vectors' variance about
-    their mean :math:`\mu` is :math:`E|r - \mu|^2 = E|r - r'|^2/2 \ge P(r 
-e r')/4 \ge q/4`,
+    their mean :math:`\mu` is :math:`E|r - \mu|^2 = E|r - r'|^2/2 \ge P(r \ne r')/4 \ge q/4`,
     while :math:`E|r - m|^2 \le S = k(k^2 - 1)/12`. Hence for the population W (untied,
     :math:`|\mu - m|^2/S`, or tie-corrected, :math:`|\mu - m|^2/E|r - m|^2`)
 
-    .. math:: 1 - W \ge rac{q}{4S} = rac{3q}{k(k^2 - 1)}.
+    .. math:: 1 - W \ge \frac{q}{4S} = \frac{3q}{k(k^2 - 1)}.
 
-    The d observed blocks off the sample's most common ranking are at least as many as those
-    off the population's, a Binomial(b, q) count: W above the bound
+    (:math:`P(r \ne r') = 1 - \sum_v p_v^2 \ge 1 - \max_v p_v = q`, r and r' independent
+    blocks). The d observed blocks off the sample's most common ranking are at most as many
+    as those off the population's most probable one, a Binomial(b, q) count, so
+    :math:`P(D \ge d) \le P(\mathrm{Bin}(b, q) \ge d)`: a population W above the bound
     :math:`1 - 3q^*/(k(k^2-1))`, with :math:`q^*` the one-sided Clopper-Pearson lower limit
-    of q (:math:`P(\mathrm{Bin}(b, q^*) \ge d) = 	ext{level}`), would make so many
-    disagreeing blocks less probable than ``level``. With d = 0 (every block ranks the
-    conditions identically) the bound is 1. The sample W never exceeds the bound.
+    of q (:math:`P(\mathrm{Bin}(b, q^*) \ge d) = \text{level}`), makes d or more disagreeing
+    blocks less probable than ``level``. With d = 0 (every block ranks the conditions
+    identically) the bound is 1; with d >= 1 it is below 1, and never below the sample W
+    (the same inequality holds for the blocks in hand, with q = d/b > q*).
     """
     from scipy import stats
 

@@ -15,7 +15,6 @@ import pytest
 from clirun import run_cli
 
 import assistme_study as am
-from assistme_study.errors import IncompleteBlocksWarning, UnfinishedTrialsWarning
 
 CONDS = ("NA", "RB", "ASC")
 

@@ -18,8 +18,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from ..analysis import StudyAnalysis
 
-__all__ = ["fmt", "fixed", "md_inline", "visible", "markdown_table", "html_table", "analysis_markdown",
-           "analysis_text_tables"]
+__all__ = ["fmt", "fixed", "md_inline", "visible", "markdown_table", "html_table",
+           "analysis_markdown", "analysis_text_tables"]
 
 _P_COLUMNS = {"pvalue", "p_adj", "f_pvalue", "exact_pvalue", "posthoc_min_p"}
 
