@@ -1446,7 +1446,7 @@ def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
                 p = sign_flip_pvalue(d, n_resamples=None if exact else n_resamples, rng=rng)
         minp.append(min(1.0, 2.0 / 2.0**n_nz) if n_nz else 1.0)
         rows.append({"a": a, "b": b, "statistic": float(stat), "df": math.nan,
-                     "pvalue": float(p), "n": int(n_used), "z": z})
+                     "pvalue": float(p), "n": int(n_used), "z": z, "n_nz": n_nz})
     p = np.array([r["pvalue"] for r in rows])
     p_adj = adjust_pvalues(p, padj)
     table = pd.DataFrame({
@@ -1465,11 +1465,11 @@ def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
         notes.append("every paired difference is zero (tied within every block): p = 1 for "
                      "every pair")
     elif floor >= level:
-        ns = sorted({int(round(-math.log2(v / 2))) for v in minp if v < 1})
-        nz = ", ".join(map(str, ns)) if ns else "0"
-        notes.append(f"with n = {nz} non-zero paired differences the exact two-sided "
-                     f"{name} p-value cannot be below 2/2^n = {floor:.4g}: no pair can reach "
-                     f"p < {level:g}, whatever the data")
+        per = "; ".join(f"{r['a']}-{r['b']} {r['n_nz']}" for r in rows)
+        nmax = max(r["n_nz"] for r in rows)
+        notes.append(f"non-zero paired differences per pair: {per}; with n of them the exact "
+                     f"two-sided {name} p-value cannot be below 2/2^n (here at least "
+                     f"2/2^{nmax} = {floor:.4g}): at this n no pair can reach p < {level:g}")
     elif padj in ("bonferroni", "holm") and m > 1 and min(1.0, m * floor) >= level:
         notes.append(f"after {padj} over {m} pairs the smallest attainable adjusted p is "
                      f"{m} x {floor:.4g} = {min(1.0, m * floor):.4g}: no pair can reach "

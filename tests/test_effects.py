@@ -369,7 +369,9 @@ def test_exact_tests_say_when_the_level_is_unreachable():
         res = am.analyse(t, posthoc=method, metrics="score")
         assert res["score"].posthoc.method == method
         assert (res["score"].posthoc.table["pvalue"] == 0.125).all()
-        assert any("2/2^n = 0.125" in n and "n = 4" in n for n in res["score"].notes)
+        assert any("2/2^4 = 0.125" in n and "per pair: NA-RB 4; NA-ASC 4; RB-ASC 4;" in n
+                   and "at this n no pair can reach p < 0.05" in n and "whatever" not in n
+                   for n in res["score"].notes)
     with pytest.raises(ParameterError, match="single-step"):
         am.analyse(t, posthoc="sign-flip", p_adjust="single-step")
 
@@ -470,6 +472,6 @@ def test_cli_text_labels_the_exact_test_the_effects_and_the_alpha_range():
     out = r.stdout
     assert "exact Wilcoxon signed-rank pairwise" in out
     assert "paired effect sizes" in out
-    assert "2/2^n = 0.125" in out
+    assert "2/2^4 = 0.125" in out
     assert "for alpha in [0, 17) only" in out
     assert r.stderr == ""

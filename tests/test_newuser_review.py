@@ -286,3 +286,66 @@ def test_every_not_normal_condition_is_named_with_its_reason(metric):
         for rule, holds in named.items():
             assert (f"{cond} (" in text.get(rule, "") or f"{cond}: " in text.get(rule, "")) \
                 == holds, (rule, cond)
+
+
+# --------------------------------------------------------------------------------------------
+# finding 14: wording
+# --------------------------------------------------------------------------------------------
+# the reviewer's 5-participant file: collisions NA = RB for everyone, ASC differs for two
+S3_TIME = [[100, 110, 120], [110, 100, 125], [105, 105, 130], [120, 120, 119], [90, 90, 140]]
+S3_COLL = [[0, 0, 1], [1, 1, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]]
+
+
+def test_exact_floor_counts_non_zero_differences_pair_by_pair():
+    from assistme_study.report.statements import study_statements
+
+    res = am.analyse(am.trials_from_frame(_long(S3_TIME, S3_COLL)), posthoc="sign-flip",
+                     metrics="collisions")
+    x = np.asarray(S3_COLL)
+    assert [int(np.count_nonzero(x[:, i] - x[:, j])) for i, j in ((0, 1), (0, 2), (1, 2))] \
+        == [0, 2, 2]
+    floor = [str(s) for s in study_statements(res) if s.rule == "exact-floor"]
+    assert floor == [
+        "With n non-zero paired differences the exact sign-flip permutation test cannot give p "
+        f"below 2/2^n; for collisions, NA {M} ASC has 2 (p \u2265 2/2^2 = 0.5), RB {M} ASC has "
+        f"2 (p \u2265 2/2^2 = 0.5) and NA {M} RB none (equal in every block): at this n no "
+        "pair of collisions can reach p < 0.05."]
+    note = [n for n in res["collisions"].notes if "per pair" in n]
+    assert note == ["non-zero paired differences per pair: NA-RB 0; NA-ASC 2; RB-ASC 2; with n "
+                    "of them the exact two-sided sign-flip permutation p-value cannot be below "
+                    "2/2^n (here at least 2/2^2 = 0.5): at this n no pair can reach p < 0.05"]
+    assert not any("whatever the data" in s for s in [*study_statements(res), *res.notes,
+                                                        *res["collisions"].notes])
+
+
+def test_sign_flip_mean_difference_carries_the_unit_and_t_minus_its_sign():
+    # NA - RB = 10, 12, 9, 11, 13, 10, 12, 11 s: the mean 11 s, every sign positive
+    d = [10, 12, 9, 11, 13, 10, 12, 11]
+    times = [[120 + x, 120, 150 + 3 * i] for i, x in enumerate(d)]
+    res = am.analyse(am.trials_from_frame(_long(times, [[0, 0, 0]] * 8)), metrics="time",
+                     posthoc="sign-flip")
+    apa = am.study_apa(res)["metrics"]["time"]["posthoc"][0]
+    assert apa == "mean difference = 11.00 s, p = .008"    # 2/2^8 = .0078: all signs alike
+    res = am.analyse(am.trials_from_frame(_long(times, [[0, 0, 0]] * 8)), metrics="time",
+                     posthoc="wilcoxon-exact")
+    from assistme_study.report.statements import study_statements
+
+    text = " ".join(study_statements(res))
+    assert f"lower: RB, T+ = 36 against T{M} = 0 for NA {M} RB" in text and "T- " not in text
+
+
+def test_paper_comparison_marks_the_degenerate_conover_p(tmp_path):
+    from scipy import stats
+
+    t = am.load_trials("data/paper_trials_long.csv")
+    s = (t.wide("time_s") + 5 * t.wide("collisions")).to_numpy()
+    r = stats.rankdata(s, axis=1)
+    assert (r == r[0]).all()       # every participant ranks the score alike: t is infinite
+    out = tmp_path / "rep"
+    done = run_cli("report", "data/paper_trials_long.csv", "--compare", "paper", "--out", out,
+                   "-q")
+    assert done.returncode == 0, done.stderr
+    md = (out / "report.md").read_text()
+    for pair in ("NA-RB", "NA-ASC", "RB-ASC"):
+        assert f"| Durbin-Conover p, {pair} | < .001 | 0 (degenerate) | yes | yes |" in md
+    assert "| outliers (Tukey hinges, 1.5 steps) | none | 0 | yes | no |" in md

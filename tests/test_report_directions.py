@@ -79,15 +79,16 @@ def test_wilcoxon_direction_is_t_plus_against_t_minus():
     r = ss.rankdata(np.abs(d[d != 0]))
     tp, tm = r[d[d != 0] > 0].sum(), r[d[d != 0] < 0].sum()
     assert tp > tm                                       # NA - RB mostly positive: RB lower
-    assert f"lower: RB, T+ = {tp:g} against T- = {tm:g} for NA - RB" in md
+    assert f"lower: RB, T+ = {tp:g} against T\u2212 = {tm:g} for NA \u2212 RB" in md
+    assert "T- " not in md
     assert "lower: NA, T+" not in md
 
 
 def test_sign_flip_direction_is_the_mean_difference():
     md = _says(_stuck(), posthoc="sign-flip")
     assert np.mean(np.array(NA) - np.array(RB)) > 0
-    assert "NA vs RB (mean difference = 2.60, p = .049; lower: RB (mean difference NA - RB > 0))" \
-        in md
+    assert ("NA vs RB (mean difference = 2.60 s, p = .049; lower: RB (mean difference "
+            "NA \u2212 RB > 0))") in md
 
 
 # --------------------------------------------------------------------------- gating, floors

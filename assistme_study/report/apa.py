@@ -91,11 +91,11 @@ def _p_pair(row: dict, p_adjust: str) -> str:
     return p_apa(row["p_adj"], name=f"{ADJUST_NAMES.get(p_adjust, p_adjust)} p")
 
 
-def pair_apa(row: dict, method: str, p_adjust: str = "none") -> str:
+def pair_apa(row: dict, method: str, p_adjust: str = "none", unit: str = "") -> str:
     """One pairwise test: Conover ``t(6) = 2.45, p = .050``; Wilcoxon ``V = 45, p = .004,
     r = Z/√10 = .89`` (V = T+, r = Z/√N over the N non-zero pairs); sign-flip ``mean
-    difference = 4.20, p = .031``. An infinite Conover t (zero rank variance) is said to be
-    degenerate."""
+    difference = 4.20 s, p = .031`` (``unit``: the metric's, ``" s"`` for times). An infinite
+    Conover t (zero rank variance) is said to be degenerate."""
     p = _p_pair(row, p_adjust)
     if method == "conover":
         t = float(row["statistic"])
@@ -110,7 +110,7 @@ def pair_apa(row: dict, method: str, p_adjust: str = "none") -> str:
         rtext = ("" if r is None or (isinstance(r, float) and math.isnan(r))
                  else f", r = Z/\u221a{int(row['n'])} = {bounded(r)}")
         return f"V = {vtext}, {p}{rtext}"
-    return f"mean difference = {number(row['statistic'])}, {p}"
+    return f"mean difference = {number(row['statistic'])}{unit}, {p}"
 
 
 def effect_apa(row: dict, unit: str = "", places: int = 2) -> str:
@@ -179,7 +179,7 @@ def study_apa(res: StudyAnalysis) -> dict[str, Any]:
         places = _places(res.scores[name]) if res.scores is not None else 2
         d: dict[str, Any] = {"friedman": friedman_apa(m.friedman, exact=True)}
         if m.posthoc is not None:
-            d["posthoc"] = [pair_apa(r, m.posthoc.method, m.posthoc.p_adjust)
+            d["posthoc"] = [pair_apa(r, m.posthoc.method, m.posthoc.p_adjust, unit)
                             for r in m.posthoc.table.to_dict(orient="records")]
         if m.effects is not None:
             d["effects"] = [effect_apa(r, unit, places)

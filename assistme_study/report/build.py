@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import hashlib
 import html
+import math
 import os
 import re
 import sys
@@ -222,7 +223,9 @@ def paper_comparison(res, trials=None) -> pd.DataFrame:
 
     The paper's pairwise p-values are Durbin-Conover's: when the analysis ran another
     post-hoc test, Conover's test is computed here from ``trials`` for the comparison (and
-    the rows are left out when no trials are given).
+    the rows are left out when no trials are given). ``degenerate`` marks a p of a
+    degenerate test (Conover's t infinite: every participant ranks the conditions alike),
+    shown as ``0 (degenerate)``.
     """
     import pandas as pd
 
@@ -238,7 +241,8 @@ def paper_comparison(res, trials=None) -> pd.DataFrame:
             sel = table.loc[table["condition"] == cond, col]
             ours = float(sel.iloc[0]) if len(sel) else None
         rows.append({"quantity": label, "paper": printed, "toolkit": ours,
-                     "agrees": ours is not None and abs(ours - printed) <= tol})
+                     "agrees": ours is not None and abs(ours - printed) <= tol,
+                     "degenerate": False})
     if "score" in res.metrics and res["score"].posthoc is not None:
         ph = res["score"].posthoc
         if getattr(ph, "method", "conover") != "conover":
@@ -251,13 +255,15 @@ def paper_comparison(res, trials=None) -> pd.DataFrame:
                 complete = complete[complete["participant"].isin(res.participants)]
                 ph = durbin_conover(complete, dv="score")
         pairs = ([] if ph is None else
-                 zip(ph.table["a"], ph.table["b"], ph.table["pvalue"], strict=True))
-        for a, b, p in pairs:
+                 zip(ph.table["a"], ph.table["b"], ph.table["pvalue"], ph.table["statistic"],
+                     strict=True))
+        for a, b, p, t in pairs:   # an infinite t: every participant ranks alike (W = 1)
             rows.append({"quantity": f"Durbin-Conover p, {a}-{b}", "paper": "< .001",
-                         "toolkit": p, "agrees": bool(p < 0.001)})
+                         "toolkit": p, "agrees": bool(p < 0.001),
+                         "degenerate": bool(math.isinf(t))})
         outl = sum(len(v) for v in res["score"].normality.table["outliers"])
         rows.append({"quantity": "outliers (Tukey hinges, 1.5 steps)", "paper": "none",
-                     "toolkit": outl, "agrees": outl == 0})
+                     "toolkit": outl, "agrees": outl == 0, "degenerate": False})
     return pd.DataFrame(rows)
 
 

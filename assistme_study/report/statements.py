@@ -251,13 +251,14 @@ def _direction(res: StudyAnalysis, metric: str, method: str, row: dict,
         tp = float(row["statistic"])
         tm = n * (n + 1) / 2.0 - tp
         if tp == tm:
-            return f"T+ = T- = {fmt(tp)}"
+            return f"T+ = T\u2212 = {fmt(tp)}"
         low = b if tp > tm else a
-        return f"lower: {low}, T+ = {fmt(tp)} against T- = {fmt(tm)} for {a} - {b}"
+        return f"lower: {low}, T+ = {fmt(tp)} against T\u2212 = {fmt(tm)} for {a} \u2212 {b}"
     diff = float(row["statistic"])   # sign-flip: the mean difference a - b
     if diff == 0:
         return "mean difference 0"
-    return f"lower: {b if diff > 0 else a} (mean difference {a} - {b} {'>' if diff > 0 else '<'} 0)"
+    return (f"lower: {b if diff > 0 else a} (mean difference {a} \u2212 {b} "
+            f"{'>' if diff > 0 else '<'} 0)")
 
 
 _TESTS = {"conover": "Durbin-Conover", "wilcoxon-exact": "exact Wilcoxon signed-rank",
@@ -289,7 +290,8 @@ def _pairwise(res: StudyAnalysis, metric: str, sig: bool, p_omni: float, pname: 
         hits = []
         for row in rows:
             if row[col] < LEVEL and (row["a"], row["b"]) not in tied:
-                hits.append(f"{row['a']} vs {row['b']} ({pair_apa(row, method, ph.p_adjust)}; "
+                apa = pair_apa(row, method, ph.p_adjust, unit=_UNITS.get(metric, ""))
+                hits.append(f"{row['a']} vs {row['b']} ({apa}; "
                             f"{_direction(res, metric, method, row, ranks, effects)})")
         if hits:
             out.append(_say("pairs-significant", metric,
@@ -323,12 +325,13 @@ def _pairwise(res: StudyAnalysis, metric: str, sig: bool, p_omni: float, pname: 
                             f"below " + _join([f"2/2^{n} = {2 / 2**n:.4g}" for n in ns])
                             + f", so they are not established at {LEVEL:g} by an exact test."))
     elif floors and all(fl >= LEVEL for _, fl, _ in floors.values()):
-        ns = sorted({n for n, _, _ in floors.values()})
+        per = [f"{a} \u2212 {b} has {n} (p \u2265 2/2^{n} = {fl:.4g})"
+               for (a, b), (n, fl, _) in floors.items()]
+        per += [f"{a} \u2212 {b} none (equal in every block)" for a, b in tied]
         out.append(_say("exact-floor", metric,
-                        f"With {_join([str(n) for n in ns])} non-zero paired differences per pair "
-                        f"the {test} test cannot give p below "
-                        + _join([f"2/2^{n} = {2 / 2**n:.4g}" for n in ns])
-                        + f": no pair of {metric} can reach p < {LEVEL:g}, whatever the data."))
+                        f"With n non-zero paired differences the {test} test cannot give p "
+                        f"below 2/2^n; for {metric}, " + _join(per)
+                        + f": at this n no pair of {metric} can reach p < {LEVEL:g}."))
     return out
 
 

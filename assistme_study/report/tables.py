@@ -74,6 +74,8 @@ def fmt(value: Any, column: str = "", digits: int = 4, row: dict | None = None) 
         return "—"
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
+    if column == "toolkit" and x == 0 and (row or {}).get("degenerate") in (True,):
+        return "0 (degenerate)"   # the paper comparison's p of a degenerate Conover test
     if column in _P_COLUMNS:
         if x == 0:
             stat = (row or {}).get(_P_STAT.get(column, ""))
