@@ -333,18 +333,20 @@ def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outli
                 write_csv(stage / f"{name}.csv", frame)
     if fmt == "json":
         from .report.apa import add_apa
+        from .report.tables import add_notes
 
-        click.echo(json.dumps(add_apa(res.to_dict(), res), indent=2, allow_nan=False))
+        click.echo(json.dumps(add_notes(add_apa(res.to_dict(), res), res), indent=2,
+                              allow_nan=False))
     elif fmt == "markdown":
         from .report.apa import apa_lines
-        from .report.tables import analysis_markdown, markdown_table, md_inline
+        from .report.tables import analysis_markdown, markdown_table, md_inline, md_notes
 
         click.echo(analysis_markdown(res))
-        click.echo("\n## Sensitivity to alpha\n\n" + markdown_table(sens)
-                   + "".join(f"\n\n> {n}" for n in _sensitivity_notes(sens)))
+        click.echo("\n".join(["", "## Sensitivity to alpha", "", markdown_table(sens), "",
+                              *md_notes(_sensitivity_notes(sens))]).rstrip("\n"))
         for title, table, notes in _order_tables(res):
-            click.echo(f"\n## {md_inline(title)}\n\n" + markdown_table(table)
-                       + "".join(f"\n\n> {md_inline(n)}" for n in notes))
+            click.echo("\n".join(["", f"## {md_inline(title)}", "", markdown_table(table), "",
+                                  *md_notes(notes)]).rstrip("\n"))
         for title, lines in apa_lines(res):
             click.echo(f"\n## {md_inline(title)}\n\n"
                        + "\n".join(f"- {md_inline(x)}" for x in lines))
@@ -368,7 +370,7 @@ def _parse_seed(text) -> int:
 def _sensitivity_notes(sens) -> list[str]:
     if sens is None or "alpha_from" not in sens.columns:
         return []
-    from .analysis import sensitivity_notes
+    from .analysis import sensitivity_notes  # what analysis_notes says, JSON's too
 
     return sensitivity_notes(sens)
 
@@ -378,13 +380,13 @@ def _order_tables(res) -> list:
     o = getattr(res, "order", None)
     if o is None:
         return []
-    from .report.statements import order_statements
+    from .report.tables import analysis_notes
 
+    notes = analysis_notes(res)["order"]
     if not o.friedman:
-        return [("presentation order", o.counts, list(o.notes) or order_statements(res))]
-    return [(f"presentation order ({o.design}): condition x position counts", o.counts, []),
-            ("presentation order: Friedman's test of position", o.to_frame(),
-             order_statements(res))]
+        return [("Presentation order", o.counts, notes)]
+    return [(f"Presentation order ({o.design}): condition x position counts", o.counts, []),
+            ("Presentation order: Friedman's test of position", o.to_frame(), notes)]
 
 
 def _text_width() -> int:
@@ -407,7 +409,7 @@ def _print_text(res, sens) -> None:
     from rich.table import Table
 
     from .report.apa import apa_lines
-    from .report.tables import analysis_text_tables, fmt, visible
+    from .report.tables import analysis_notes, analysis_text_tables, fmt, visible
 
     class _Console(Console):
         def on_broken_pipe(self) -> None:  # rich exits with 1; a closed pipe is no error
@@ -427,8 +429,11 @@ def _print_text(res, sens) -> None:
     if res.dropped_participants:  # a line break or tab in a label is shown as \n, \t
         console.print(Text(f"dropped (incomplete blocks): "
                            f"{visible(', '.join(res.dropped_participants))}"))
+    notes = analysis_notes(res, sens)   # the notes JSON and Markdown carry too
+    for n in notes["study"]:            # the study's (unfinished trials, dropped blocks)
+        console.print(Text(f"note: {visible(n)}"))
     sections = [*analysis_text_tables(res),
-                ("score: sensitivity to alpha", sens, _sensitivity_notes(sens)),
+                ("score: sensitivity to alpha", sens, notes["sensitivity"]),
                 *_order_tables(res)]
     left = ("condition", "a", "b", "exact_method", "ci_method", "check", "metric")
     for title, frame, notes in sections:

@@ -349,3 +349,96 @@ def test_paper_comparison_marks_the_degenerate_conover_p(tmp_path):
     for pair in ("NA-RB", "NA-ASC", "RB-ASC"):
         assert f"| Durbin-Conover p, {pair} | < .001 | 0 (degenerate) | yes | yes |" in md
     assert "| outliers (Tukey hinges, 1.5 steps) | none | 0 | yes | no |" in md
+
+
+# --------------------------------------------------------------------------------------------
+# finding 5: the same notes in the text, the Markdown and the JSON
+# --------------------------------------------------------------------------------------------
+ORDER6 = [[1, 2, 3], [2, 3, 1], [3, 1, 2], [1, 3, 2], [1, 2, 3], [2, 1, 3]]
+TIMES6 = [[120, 110, 100], [125, 118, 101], [130, 111, 109], [128, 117, 104],
+          [121, 119, 103], [126, 112, 108]]
+COLLS6 = [[1, 0, 0], [2, 1, 0], [0, 1, 1], [1, 0, 0], [3, 0, 1], [0, 0, 0]]
+
+
+def _flat(text):
+    return " ".join(text.split())
+
+
+def _three_formats(tmp_path, frame, *extra):
+    path = _write(tmp_path, frame)
+    out = {}
+    for fmt in ("text", "markdown", "json"):
+        done = run_cli("analyse", path.name, "--format", fmt, *extra, cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        out[fmt] = done.stdout
+    return out["text"], out["markdown"], json.loads(out["json"])
+
+
+def test_unfinished_trial_reason_is_in_every_format(tmp_path):
+    completed = [[1, 1, 1]] * 5 + [[1, 0, 1]]        # P6's RB stopped before the goal
+    frame = _long(TIMES6, COLLS6, completed=completed)
+    text, md, js = _three_formats(tmp_path, frame)
+    # by hand: header line 1, P6's RB is the 17th row (5 x 3 + 2), so line 18
+    where = "study.csv:18 (participant P6, condition RB)"
+    for shown in (_flat(text), md, " ".join(js["notes"])):
+        assert "completed = 0" in shown and where in shown, shown[:400]
+        assert "dropped listwise: P6 (no RB)" in shown
+    # the rule's condition false: every trial finished, no such note anywhere
+    text, md, js = _three_formats(tmp_path, _long(TIMES6, COLLS6, completed=[[1, 1, 1]] * 6))
+    for shown in (text, md, json.dumps(js)):
+        assert "completed = 0" not in shown and "dropped listwise" not in shown
+
+
+def test_order_sentences_are_in_the_json_too(tmp_path):
+    text, md, js = _three_formats(tmp_path, _long(TIMES6, COLLS6, order=ORDER6))
+    # by hand from ORDER6: NA at positions 1,2,3,1,1,2; RB 2,3,1,3,2,1; ASC 3,1,2,2,3,3
+    design = ("The presentation order was not counterbalanced (from the order column): times "
+              "each condition was driven first/second/third: NA 3/2/1; RB 2/2/2; ASC 1/2/3; "
+              "condition and position are partly confounded.")
+    notes = js["order"]["notes"]
+    assert notes[0] == design, notes
+    # one sentence on Friedman's test of position per metric, in every format alike
+    assert len(notes) == 4 and all("Friedman's test of position" in n for n in notes[1:])
+    for n in notes:
+        assert n in _flat(text) and n.replace("_", "\\_") in md, n
+    # the rule's condition false: no order column, no order sentences
+    text, md, js = _three_formats(tmp_path, _long(TIMES6, COLLS6))
+    assert js["order"] is None
+    assert "presentation order" not in text.lower() and "presentation order" not in md.lower()
+
+
+def test_order_note_for_some_participants_reaches_every_format(tmp_path):
+    order = [*ORDER6[:4], [1, 1, 3], ORDER6[5]]       # P5: NA and RB share position 1
+    text, md, js = _three_formats(tmp_path, _long(TIMES6, COLLS6, order=order))
+    note = "participant P5: two conditions share a position; left out of the order analysis"
+    assert note in js["order"]["notes"] and note in _flat(text) and note in md
+    from assistme_study.report.statements import order_statements
+
+    res = am.analyse(am.trials_from_frame(_long(TIMES6, COLLS6, order=order)))
+    said = [s for s in order_statements(res) if s.rule == "order-note"]
+    assert [str(s) for s in said] == [f"Presentation order: {note}"]
+    # the 5 others, by hand: NA at 1,2,3,1,2; RB 2,3,1,3,1; ASC 3,1,2,2,3
+    assert "NA 2/2/1; RB 2/1/2; ASC 1/2/2" in js["order"]["notes"][1]
+    # every participant's positions distinct: no such note
+    res = am.analyse(am.trials_from_frame(_long(TIMES6, COLLS6, order=ORDER6)))
+    assert not [s for s in order_statements(res) if s.rule == "order-note"]
+
+
+def test_sensitivity_notes_in_the_json_with_the_text_ones():
+    # the paper's times and collisions: the score's chi-square p crosses 0.05 at alpha = 17
+    # (scipy on alpha 16 and 17 below), and the JSON says the range the text says
+    from scipy import stats
+
+    t = am.load_trials("data/paper_trials_long.csv")
+    p = {a: stats.friedmanchisquare(*(t.wide("time_s") + a * t.wide("collisions")).to_numpy()
+                                    .T).pvalue for a in (16, 17)}
+    assert p[16] < 0.05 <= p[17]
+    js = run_cli("analyse", "data/paper_trials_long.csv", "--sensitivity", "auto",
+                 "--format", "json")
+    text = run_cli("analyse", "data/paper_trials_long.csv", "--sensitivity", "auto")
+    notes = json.loads(js.stdout)["sensitivity_notes"]
+    assert "chi-square p < 0.05 for alpha in [0, 17) only" in notes[0]
+    assert all(n in _flat(text.stdout) for n in notes)
+    # without --sensitivity auto the JSON has neither the table nor its notes
+    js = json.loads(run_cli("analyse", "data/paper_trials_long.csv", "--format", "json").stdout)
+    assert "sensitivity" not in js and "sensitivity_notes" not in js

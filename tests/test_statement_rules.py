@@ -268,6 +268,14 @@ def _order(name):
     return seqs
 
 
+def _shared_position(name):
+    """Some participant's positions are numbers but two of them are equal."""
+    f = DATA[name]
+    if "order" not in f.columns or _order(name) == "unusable":
+        return False
+    return any(g["order"].astype(float).nunique() < len(g) for _, g in f.groupby("participant"))
+
+
 def _design(name):
     seqs = _order(name)
     if seqs is None or seqs == "unusable":
@@ -392,7 +400,8 @@ CONDITIONS = {
     "alpha-same": lambda n, m: SCORE if len(set(_sens_sig(n))) == 1 else set(),
     "alpha-depends": lambda n, m: SCORE if len(set(_sens_sig(n))) == 2 else set(),
     "alpha-best-changes": lambda n, m: SCORE if len(set(_best_by_alpha(n))) > 1 else set(),
-    "order-note": lambda n, m: STUDY if _order(n) == "unusable" else set(),
+    "order-note": lambda n, m: STUDY if _order(n) == "unusable" or _shared_position(n)
+    else set(),
     "order-confounded": lambda n, m: STUDY if _design(n) == "confounded" else set(),
     "order-complete": lambda n, m: STUDY if _design(n) == "complete" else set(),
     "order-balanced": lambda n, m: STUDY if _design(n) == "balanced" else set(),

@@ -68,7 +68,8 @@ RULES: dict[str, str] = {
     "alpha-same": "the score's Friedman result is on the same side of LEVEL for every alpha",
     "alpha-depends": "the score's Friedman result is below LEVEL for some alphas, not others",
     "alpha-best-changes": "the condition with the lowest mean score changes with alpha",
-    "order-note": "the presentation order is present but unusable (a note says why)",
+    "order-note": "the presentation order is present but unusable, for some participants "
+                  "or all (a note says why)",
     "order-confounded": "every participant drove the conditions in the same order",
     "order-complete": "every one of the k! orders was used equally often",
     "order-balanced": "each condition equally often at each position, not every order used",
@@ -589,9 +590,7 @@ def order_statements(res: StudyAnalysis) -> list[str]:
     o = getattr(res, "order", None)
     if o is None:
         return []
-    out = [_say("order-note", None,
-                f"Presentation order: {n}") for n in o.notes if "not used" in n or "no participant"
-           in n]
+    out = [_say("order-note", None, f"Presentation order: {n}") for n in o.notes]
     if not o.sequences:
         return out
     k = len(res.conditions)

@@ -19,7 +19,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..analysis import StudyAnalysis
 
 __all__ = ["fmt", "fixed", "md_inline", "visible", "markdown_table", "html_table",
-           "analysis_markdown", "analysis_text_tables"]
+           "analysis_markdown", "analysis_text_tables", "analysis_notes", "add_notes",
+           "md_notes"]
 
 _P_COLUMNS = {"pvalue", "p_adj", "f_pvalue", "exact_pvalue", "posthoc_min_p"}
 
@@ -221,6 +222,49 @@ def analysis_text_tables(res: StudyAnalysis) -> list[tuple[str, pd.DataFrame, li
     return out
 
 
+def analysis_notes(res: StudyAnalysis, sens: pd.DataFrame | None = None) -> dict[str, Any]:
+    """Every note of an analysis, from one place, so that the text, Markdown and JSON
+    outputs carry the same facts: ``study`` (the study's notes: unfinished trials, dropped
+    blocks), ``metrics`` (metric -> its notes), ``order`` (the presentation order's notes and
+    the computed sentences on its design and Friedman's test of position) and ``sensitivity``
+    (the alpha ranges of :func:`~assistme_study.analysis.sensitivity_notes`, when ``sens``,
+    or the analysis' own sensitivity, is the break-point table)."""
+    from ..analysis import sensitivity_notes
+    from .statements import order_statements
+
+    if sens is None:
+        sens = getattr(res, "sensitivity", None)
+    order: list[str] = []
+    if getattr(res, "order", None) is not None:
+        order = [*res.order.notes,
+                 *[str(x) for x in order_statements(res) if x.rule != "order-note"]]
+    return {"study": list(res.notes),
+            "metrics": {name: list(m.notes) for name, m in res.metrics.items()},
+            "order": order,
+            "sensitivity": (sensitivity_notes(sens) if sens is not None
+                            and "alpha_from" in sens.columns else [])}
+
+
+def add_notes(doc: dict, res: StudyAnalysis) -> dict:
+    """Put :func:`analysis_notes` into ``res.to_dict()``'s ``doc``: ``order.notes`` with the
+    order's sentences, ``sensitivity_notes`` beside a break-point ``sensitivity``."""
+    notes = analysis_notes(res)
+    if doc.get("order"):
+        doc["order"]["notes"] = notes["order"]
+    if "sensitivity" in doc:
+        doc["sensitivity_notes"] = notes["sensitivity"]
+    return doc
+
+
+def md_notes(notes) -> list[str]:
+    """Notes as Markdown lines: each its own quoted paragraph (a blank line between, so that
+    a renderer does not join them), labels escaped."""
+    out: list[str] = []
+    for n in notes:
+        out += [f"> {md_inline(n)}", ""]
+    return out
+
+
 def analysis_markdown(res: StudyAnalysis, *, heading: str = "##") -> str:
     """The whole analysis as Markdown sections."""
     parts = [f"{heading} Study analysis (alpha = {fmt(res.alpha)} s per collision)", "",
@@ -230,9 +274,8 @@ def analysis_markdown(res: StudyAnalysis, *, heading: str = "##") -> str:
         parts.append(md_inline("Dropped (incomplete blocks): "
                                f"{', '.join(res.dropped_participants)}."))
     parts.append("")
+    parts += md_notes(res.notes)
     for title, table, notes in analysis_text_tables(res):
-        parts += [f"{heading}# {title}", "", markdown_table(table), ""]
-        parts += [f"> {md_inline(n)}" for n in notes]
-        if notes:
-            parts.append("")
+        parts += [f"{heading}# {md_inline(title)}", "", markdown_table(table), ""]
+        parts += md_notes(notes)
     return "\n".join(parts)
