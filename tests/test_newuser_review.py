@@ -347,8 +347,8 @@ def test_paper_comparison_marks_the_degenerate_conover_p(tmp_path):
     assert done.returncode == 0, done.stderr
     md = (out / "report.md").read_text()
     for pair in ("NA-RB", "NA-ASC", "RB-ASC"):
-        assert f"| Durbin-Conover p, {pair} | < .001 | 0 (degenerate) | yes | yes |" in md
-    assert "| outliers (Tukey hinges, 1.5 steps) | none | 0 | yes | no |" in md
+        assert f"| Durbin-Conover p, {pair} | < .001 | 0 (degenerate) | yes | yes | 5 |" in md
+    assert "| outliers (Tukey hinges, 1.5 steps) | none | 0 | yes | no | 5 |" in md
 
 
 # --------------------------------------------------------------------------------------------
@@ -442,3 +442,48 @@ def test_sensitivity_notes_in_the_json_with_the_text_ones():
     # without --sensitivity auto the JSON has neither the table nor its notes
     js = json.loads(run_cli("analyse", "data/paper_trials_long.csv", "--format", "json").stdout)
     assert "sensitivity" not in js and "sensitivity_notes" not in js
+
+
+# --------------------------------------------------------------------------------------------
+# adversarial finding 12: --compare paper at another alpha than the paper's 5 s
+# --------------------------------------------------------------------------------------------
+def test_compare_paper_at_alpha_10_compares_the_score_at_the_papers_alpha(tmp_path):
+    # the paper's table by hand: NA times 111, 125, 102, 110 s with 0, 1, 0, 1 collisions
+    mean_na = {5: (111 + 125 + 102 + 110) / 4 + 5 * 0.5, 10: 112 + 10 * 0.5}
+    assert mean_na == {5: 114.5, 10: 117.0}        # the paper prints 115 (alpha = 5)
+    out = tmp_path / "rep"
+    done = run_cli("report", "data/paper_trials_long.csv", "--compare", "paper", "--alpha",
+                   "10", "--out", out, "-q")
+    assert done.returncode == 0, done.stderr
+    md = (out / "report.md").read_text()
+    comp = pd.read_csv(out / "tables" / "paper_comparison.csv", keep_default_na=False)
+    row = comp.set_index("quantity").loc["mean score, NA"]
+    assert float(row["toolkit"]) == mean_na[5] and float(row["alpha"]) == 5
+    assert comp.set_index("quantity").loc["Friedman p, time", "alpha"] == ""
+    desc = pd.read_csv(out / "tables" / "score_descriptives.csv",
+                       keep_default_na=False).set_index("condition")
+    assert desc.loc["NA", "mean"] == mean_na[10]     # the report's own score: alpha = 10
+    assert ("The paper's score is t + 5 c (alpha = 5 s per collision); this report's analysis "
+            "uses alpha = 10, so the comparison's 18 score numbers are computed at the "
+            "paper's alpha = 5") in md
+    assert "All 22 numbers the paper prints for its study are reproduced" in md
+    # the rule's condition false: at the paper's alpha no such sentence
+    done = run_cli("report", "data/paper_trials_long.csv", "--compare", "paper", "--alpha",
+                   "5", "--out", tmp_path / "rep5", "-q")
+    assert done.returncode == 0, done.stderr
+    assert "The paper's score is t + 5 c" not in (tmp_path / "rep5" / "report.md").read_text()
+
+
+def test_paper_comparison_without_trials_labels_score_rows_at_another_alpha():
+    from assistme_study.report.build import _alpha_statement, paper_comparison
+
+    t = am.load_trials("data/paper_trials_long.csv")
+    res = am.analyse(t, alpha=10, metrics="score", effects=False, order=False)
+    comp = paper_comparison(res).set_index("quantity")
+    # by hand at alpha = 10: NA's mean score 117 is not the paper's 115 (alpha = 5)
+    assert comp.loc["mean score, NA", "toolkit"] == 117 and not comp.loc["mean score, NA",
+                                                                          "agrees"]
+    assert set(comp["alpha"]) == {10}
+    said = " ".join(_alpha_statement(comp.reset_index(), 10))
+    assert "score numbers are at alpha = 10" in said and "a difference in them is expected" in said
+    assert _alpha_statement(paper_comparison(am.analyse(t, metrics="score")), 5) == []

@@ -72,6 +72,10 @@ PAPER_STUDY = [
 PAPER_TRIALS = {"1": ((111, 0), (143, 0), (132, 0)), "2": ((125, 1), (142, 0), (136, 0)),
                 "3": ((102, 0), (142, 0), (133, 0)), "4": ((110, 1), (172, 1), (148, 0))}
 PAPER_CONDITIONS = ("NA", "RB", "ASC")
+#: The collision penalty of the paper's score s = t + alpha c (its section "Study": 5 s, from
+#: circuit racing); its score numbers (Shapiro-Wilk, skewness, means, sd, Friedman, Conover,
+#: outliers) are of that score.
+PAPER_ALPHA = 5.0
 
 
 def _table_checksum(rows) -> str:
@@ -221,6 +225,11 @@ def _humanise(key: str) -> str:
 def paper_comparison(res, trials=None) -> pd.DataFrame:
     """Each number the paper prints next to ours, and whether they agree at its precision.
 
+    The paper's score numbers are of its score at alpha = :data:`PAPER_ALPHA`: when the
+    analysis used another alpha and ``trials`` are given, the score rows are computed from
+    ``trials`` at the paper's alpha (like is compared with like); without ``trials`` they
+    are the analysis' own. Column ``alpha`` says at which alpha each score row's toolkit
+    value was computed (empty for time and collisions, which do not depend on it).
     The paper's pairwise p-values are Durbin-Conover's: when the analysis ran another
     post-hoc test, Conover's test is computed here from ``trials`` for the comparison (and
     the rows are left out when no trials are given). ``degenerate`` marks a p of a
@@ -229,11 +238,22 @@ def paper_comparison(res, trials=None) -> pd.DataFrame:
     """
     import pandas as pd
 
+    score_res, score_alpha = res, res.alpha
+    if "score" in res.metrics and res.alpha != PAPER_ALPHA and trials is not None:
+        from ..analysis import analyse
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")   # the analysis itself has said them
+            score_res = analyse(trials, alpha=PAPER_ALPHA, metrics="score",
+                                p_adjust=res.p_adjust,
+                                outlier_rule=res["score"].normality.outlier_rule,
+                                effects=False, order=False)
+        score_alpha = PAPER_ALPHA
     rows = []
     for label, printed, (metric, part, cond, col), tol in PAPER_STUDY:
         if metric not in res.metrics:
             continue
-        m = res[metric]
+        m = score_res[metric] if metric == "score" else res[metric]
         if part == "friedman":
             ours = getattr(m.friedman, col)
         else:
@@ -242,16 +262,17 @@ def paper_comparison(res, trials=None) -> pd.DataFrame:
             ours = float(sel.iloc[0]) if len(sel) else None
         rows.append({"quantity": label, "paper": printed, "toolkit": ours,
                      "agrees": ours is not None and abs(ours - printed) <= tol,
-                     "degenerate": False})
+                     "degenerate": False,
+                     "alpha": score_alpha if metric == "score" else None})
     if "score" in res.metrics and res["score"].posthoc is not None:
-        ph = res["score"].posthoc
+        ph = score_res["score"].posthoc
         if getattr(ph, "method", "conover") != "conover":
             ph = None
             if trials is not None:
                 from ..scoring import score_table
                 from ..stats import durbin_conover
 
-                complete = score_table(trials, alpha=res.alpha)
+                complete = score_table(trials, alpha=score_alpha)
                 complete = complete[complete["participant"].isin(res.participants)]
                 ph = durbin_conover(complete, dv="score")
         pairs = ([] if ph is None else
@@ -260,11 +281,33 @@ def paper_comparison(res, trials=None) -> pd.DataFrame:
         for a, b, p, t in pairs:   # an infinite t: every participant ranks alike (W = 1)
             rows.append({"quantity": f"Durbin-Conover p, {a}-{b}", "paper": "< .001",
                          "toolkit": p, "agrees": bool(p < 0.001),
-                         "degenerate": bool(math.isinf(t))})
-        outl = sum(len(v) for v in res["score"].normality.table["outliers"])
+                         "degenerate": bool(math.isinf(t)), "alpha": score_alpha})
+        outl = sum(len(v) for v in score_res["score"].normality.table["outliers"])
         rows.append({"quantity": "outliers (Tukey hinges, 1.5 steps)", "paper": "none",
-                     "toolkit": outl, "agrees": outl == 0, "degenerate": False})
+                     "toolkit": outl, "agrees": outl == 0, "degenerate": False,
+                     "alpha": score_alpha})
     return pd.DataFrame(rows)
+
+
+def _alpha_statement(comp, alpha: float) -> list[str]:
+    """What the comparison's score rows are of, when the analysis' alpha is not the paper's:
+    computed at the paper's alpha (said), or at another one (expected to differ, said)."""
+    if alpha == PAPER_ALPHA or "alpha" not in comp.columns:
+        return []
+    at = comp["alpha"].dropna()
+    if not len(at):
+        return []
+    head = (f"The paper's score is t + {fmt(PAPER_ALPHA)} c (alpha = {fmt(PAPER_ALPHA)} s per "
+            f"collision); this report's analysis uses alpha = {fmt(alpha)}")
+    if bool((at == PAPER_ALPHA).all()):
+        return [f"{head}, so the comparison's {len(at)} score numbers are computed at the "
+                f"paper's alpha = {fmt(PAPER_ALPHA)} from the same trials (column alpha of "
+                f"table paper_comparison); at alpha = {fmt(alpha)} the score is another "
+                f"quantity than the paper's and is not compared."]
+    return [f"{head}, and the comparison's {len(at)} score numbers are at alpha = "
+            f"{fmt(alpha)} (column alpha of table paper_comparison): they are of another "
+            f"quantity than the paper's, so a difference in them is expected and says nothing "
+            f"about the reproduction."]
 
 
 def _paper_statements(comp, design: dict | None = None) -> list[str]:
@@ -319,6 +362,7 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
         comp = paper_comparison(res, ctx.trials)
         ctx.table("paper_comparison", comp)
         design = paper_design(ctx.trials) if ctx.trials is not None else None
+        statements += _alpha_statement(comp, res.alpha)
         statements += _paper_statements(comp, design)
         if design is not None and not design["same_data"]:
             comp_title = "The paper's numbers beside this study's (same design, other data)"
