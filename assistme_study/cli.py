@@ -433,7 +433,7 @@ def _print_text(res, sens) -> None:
     for n in notes["study"]:            # the study's (unfinished trials, dropped blocks)
         console.print(Text(f"note: {visible(n)}"))
     sections = [*analysis_text_tables(res),
-                ("score: sensitivity to alpha", sens, notes["sensitivity"]),
+                ("Score: sensitivity to alpha", sens, notes["sensitivity"]),
                 *_order_tables(res)]
     left = ("condition", "a", "b", "exact_method", "ci_method", "check", "metric")
     for title, frame, notes in sections:

@@ -169,13 +169,13 @@ AGGREGATE_ROWS = {
     ("study_apa", "order"): (lambda s: "order" in apa.study_apa(s["normal"]),
                              lambda s: "order" not in apa.study_apa(s["skewed"])),
     ("apa_lines", "order block"): (
-        lambda s: "presentation order: APA" in dict(apa.apa_lines(s["normal"])),
-        lambda s: "presentation order: APA" not in dict(apa.apa_lines(s["skewed"]))),
+        lambda s: "Presentation order: APA" in dict(apa.apa_lines(s["normal"])),
+        lambda s: "Presentation order: APA" not in dict(apa.apa_lines(s["skewed"]))),
     ("apa_lines", "rm-ANOVA line"): (
         lambda s: any(x.startswith("rm-ANOVA") for x in dict(apa.apa_lines(s["normal"]))[
-            "score: APA"]),
+            "Score: APA"]),
         lambda s: not any(x.startswith("rm-ANOVA") for x in dict(apa.apa_lines(s["skewed"]))[
-            "score: APA"])),
+            "Score: APA"])),
 }
 
 

@@ -487,3 +487,52 @@ def test_paper_comparison_without_trials_labels_score_rows_at_another_alpha():
     said = " ".join(_alpha_statement(comp.reset_index(), 10))
     assert "score numbers are at alpha = 10" in said and "a difference in them is expected" in said
     assert _alpha_statement(paper_comparison(am.analyse(t, metrics="score")), 5) == []
+
+
+# --------------------------------------------------------------------------------------------
+# finding 13: each note its own paragraph when rendered; headings in sentence case
+# --------------------------------------------------------------------------------------------
+def _rendered(md):
+    """(headings, paragraphs inside block quotes) as a CommonMark renderer sees them."""
+    from markdown_it import MarkdownIt
+
+    tokens = MarkdownIt("commonmark").enable("table").parse(md)
+    heads, quoted, depth = [], [], 0
+    for i, tok in enumerate(tokens):
+        if tok.type == "blockquote_open":
+            depth += 1
+        elif tok.type == "blockquote_close":
+            depth -= 1
+        elif tok.type == "heading_open":
+            heads.append(tokens[i + 1].content)
+        elif tok.type == "inline" and depth and tokens[i - 1].type == "paragraph_open":
+            quoted.append(tok.content)
+    return heads, quoted
+
+
+def _sentence_case(heading):
+    first = heading.lstrip("\\")[:1]
+    return first.isupper() or not first.isalpha()
+
+
+def test_markdown_notes_render_one_paragraph_each_and_headings_in_sentence_case(tmp_path):
+    completed = [[1, 1, 1]] * 5 + [[1, 0, 1]]
+    frame = _long(TIMES6, COLLS6, completed=completed, order=ORDER6)
+    path = _write(tmp_path, frame)
+    md = run_cli("analyse", path.name, "--format", "markdown", cwd=tmp_path).stdout
+    js = json.loads(run_cli("analyse", path.name, "--format", "json", cwd=tmp_path).stdout)
+    heads, quoted = _rendered(md)
+    # every note of the JSON is one rendered paragraph, none merged with another
+    notes = [*js["notes"], *(n for m in js["metrics"].values() for n in m["notes"]),
+             *js["order"]["notes"]]
+    assert sorted(" ".join(q.replace("\\", "").split()) for q in quoted) == sorted(notes)
+    assert [h for h in heads if not _sentence_case(h)] == []
+    assert "Score: descriptives" in heads and "Presentation order: APA" in heads
+    # the report: notes of its tables separate too, headings in sentence case
+    out = tmp_path / "rep"
+    assert run_cli("report", path, "--out", out, "-q").returncode == 0
+    heads, quoted = _rendered((out / "report.md").read_text())
+    want = [n for m in js["metrics"].values() for n in m["notes"]]
+    assert sorted(" ".join(q.replace("\\", "").split()) for q in quoted) == sorted(want)
+    assert [h for h in heads if not _sentence_case(h)] == []
+    assert "Results in APA style, score" in heads

@@ -217,7 +217,8 @@ def add_apa(doc: dict, res: StudyAnalysis) -> dict:
 
 def apa_lines(res: StudyAnalysis) -> list[tuple[str, list[str]]]:
     """(title, lines) per metric, in reading order: the omnibus test, the pairs (with
-    their adjustment), the effect sizes and the parametric alternative."""
+    their adjustment), the effect sizes and the parametric alternative. Titles are in
+    sentence case, like every heading (``"Score: APA"``, ``"Presentation order: APA"``)."""
     apa = study_apa(res)
     titles = {"conover": "Conover", "wilcoxon-exact": "Wilcoxon signed-rank",
               "sign-flip": "sign-flip"}
@@ -240,9 +241,9 @@ def apa_lines(res: StudyAnalysis) -> list[tuple[str, list[str]]]:
             for r, text in zip(m.parametric.pairwise.table.to_dict(orient="records"),
                                d["paired_t"], strict=True):
                 lines.append(f"{r['a']} vs {r['b']} (paired t): {text}")
-        out.append((f"{name}: APA", lines))
+        out.append((f"{name.capitalize()}: APA", lines))
     if "order" in apa:
-        out.append(("presentation order: APA", [
+        out.append(("Presentation order: APA", [
             f"position ({metric}): {text}" for metric, text in
             zip(res.order.friedman, apa["order"]["friedman"], strict=True)]))
     return out

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from .._io import write_csv, write_text
-from .tables import analysis_text_tables, fmt, html_table, markdown_table, md_inline
+from .tables import analysis_text_tables, fmt, html_table, markdown_table, md_inline, md_notes
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -397,7 +397,8 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
     from .apa import apa_lines
 
     for title, lines in apa_lines(res):
-        head = f"Results in APA style, {title.replace(': APA', '')}"
+        what = title.replace(": APA", "")
+        head = f"Results in APA style, {what[:1].lower()}{what[1:]}"
         md += [f"### {md_inline(head)}", "", *[f"- {md_inline(x)}" for x in lines], ""]
         htm += [f"<h3>{html.escape(head)}</h3><ul>",
                 *[f"<li>{html.escape(x)}</li>" for x in lines], "</ul>"]
@@ -410,10 +411,8 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
     md.append("")
     htm.append(f"<h3>Tests (alpha = {html.escape(fmt(res.alpha))} s per collision)</h3>")
     for title, table, notes in analysis_text_tables(res):
-        md += [f"#### {title}", "", markdown_table(table), ""]
-        md += [f"> {md_inline(n)}" for n in notes]
-        if notes:
-            md.append("")
+        md += [f"#### {md_inline(title)}", "", markdown_table(table), ""]
+        md += md_notes(notes)   # each note its own paragraph: a renderer would join them
         htm += [f"<h4>{html.escape(title)}</h4>", html_table(table)]
         htm += [f'<p class="note">Note: {html.escape(n)}</p>' for n in notes]
     for name, frame in _extra_tables(res):

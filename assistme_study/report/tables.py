@@ -195,7 +195,8 @@ def analysis_text_tables(res: StudyAnalysis) -> list[tuple[str, pd.DataFrame, li
               "wilcoxon-exact": "exact Wilcoxon signed-rank pairwise",
               "sign-flip": "exact paired sign-flip pairwise"}
     out = []
-    for name, m in res.metrics.items():
+    for key, m in res.metrics.items():
+        name = key.capitalize()    # headings in sentence case: "Score: descriptives"
         out.append((f"{name}: descriptives", m.descriptives, []))
         out.append((f"{name}: normality", m.normality.table, []))
         out.append((f"{name}: Friedman", m.to_frame().drop(columns="metric"), []))
