@@ -176,7 +176,9 @@ _STUDY_OPTIONS = [
                  default="all", show_default=True),
     click.option("--p-adjust", "p_adjust", type=click.Choice(_P_ADJUST), default="none",
                  show_default=True, help="Multiple-comparison adjustment of the pairwise tests."),
-    click.option("--strict", is_flag=True, help="Make incomplete blocks an error."),
+    click.option("--strict", is_flag=True,
+                 help="Make incomplete blocks and unfinished trials (completed = 0) an "
+                      "error instead of dropping them with a note."),
     click.option("--aggregate", default=None,
                  help="Combine several trials per participant x condition: mean, median, sum, "
                       "min, max, first, last; or time=mean,collisions=sum."),

@@ -536,3 +536,46 @@ def test_markdown_notes_render_one_paragraph_each_and_headings_in_sentence_case(
     assert sorted(" ".join(q.replace("\\", "").split()) for q in quoted) == sorted(want)
     assert [h for h in heads if not _sentence_case(h)] == []
     assert "Results in APA style, score" in heads
+
+
+# --------------------------------------------------------------------------------------------
+# finding 9: what the README and --help say is what the program does
+# --------------------------------------------------------------------------------------------
+def test_strict_help_names_unfinished_trials_and_strict_refuses_them(tmp_path):
+    import re
+
+    helped = " ".join(run_cli("analyse", "--help").stdout.split())
+    assert re.search(r"--strict Make incomplete blocks and unfinished trials \(completed = 0\) "
+                     r"an error", helped), helped
+    path = _write(tmp_path, _long(TIMES6, COLLS6, completed=[[1, 1, 1]] * 5 + [[1, 0, 1]]))
+    done = run_cli("analyse", path.name, "--strict", cwd=tmp_path)
+    assert done.returncode == 2 and "study.csv:18" in done.stderr and "unfinished" in done.stderr
+    # the condition false: every trial finished, --strict runs
+    path = _write(tmp_path, _long(TIMES6, COLLS6, completed=[[1, 1, 1]] * 6))
+    assert run_cli("analyse", path.name, "--strict", cwd=tmp_path).returncode == 0
+
+
+def test_readme_lists_every_report_option_once():
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    helped = run_cli("report", "--help").stdout
+    options = set(re.findall(r"^\s+(?:-\w, )?(--[a-z-]+)", helped, flags=re.M)) - {"--help"}
+    assert {"--posthoc", "--sections", "--compare", "--quiet"} <= options
+    paras = [p for p in readme.split("\n\n") if p.startswith("`report FILES... --out DIR`")]
+    assert len(paras) == 1, "report described in one paragraph"
+    missing = [o for o in options if o not in paras[0] and o != "--out"]
+    assert missing == [], missing
+
+
+def test_readme_says_where_the_alpha_range_is_stated():
+    text = run_cli("analyse", "data/paper_trials_long.csv").stdout
+    auto = run_cli("analyse", "data/paper_trials_long.csv", "--sensitivity", "auto").stdout
+    rng = "for alpha in [0, 17) only"
+    assert rng not in text and rng in _flat(auto)     # as the README now says
+    from pathlib import Path
+
+    readme = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
+    assert "With `--sensitivity auto` the text and Markdown output" in readme
+    assert "The text output states the α range" not in readme
