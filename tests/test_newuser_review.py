@@ -579,3 +579,25 @@ def test_readme_says_where_the_alpha_range_is_stated():
     readme = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
     assert "With `--sensitivity auto` the text and Markdown output" in readme
     assert "The text output states the α range" not in readme
+
+
+# --------------------------------------------------------------------------------------------
+# finding 14 (rest): the power section names a simulated source in words
+# --------------------------------------------------------------------------------------------
+def test_power_section_names_the_simulated_pool_not_its_placeholder():
+    from types import SimpleNamespace
+
+    from assistme_study.power import _trials_source
+    from assistme_study.report.power_section import _source_text
+    from assistme_study.report.simulation_section import SEED
+
+    # a simulated study's trial table is named "<simulation>" (sim/study.py), 5 participants
+    sim = am.trials_from_frame(_long(TIMES6[:5], COLLS6[:5]), name="<simulation>")
+    res = SimpleNamespace(source=_trials_source(sim).label)
+    assert "<simulation>" in res.source                 # what power() itself says
+    said = _source_text(res, "impaired")
+    assert said == ("resampled from the simulation section's impaired pool (5 simulated "
+                    f"participants, seed {SEED})")
+    # a real study's source (condition false): left as power() says it
+    real = SimpleNamespace(source="resampled from data/paper_trials_long.csv (4 participants)")
+    assert _source_text(real, "resampled") == real.source

@@ -29,6 +29,7 @@ def test_section_builds_tables_figures_and_text(tmp_path, small_figures):
 class _F:
     def __init__(self, p):
         self.df, self.statistic, self.pvalue, self.n = 2, 6.0, p, 4
+        self.kendall_w = 0.75
 
 
 class _Res:
@@ -41,10 +42,12 @@ class _Res:
 
 @pytest.mark.parametrize(("times", "coll", "expect", "absent"), [
     ({"NA": 110, "RB": 150, "ASC": 130}, {"NA": 0.5, "RB": 0.25, "ASC": 0.0},
-     ["ASC is faster than RB by 20 s", "ASC: 0 collisions per trial against NA's 0.5 (100 %"],
+     ["ASC is faster than RB by 20.0 s",
+      "ASC: 0.00 collisions per trial against NA's 0.50 (100 %"],
      ["not faster", "paper"]),
     ({"NA": 110, "RB": 130, "ASC": 250}, {"NA": 0.0, "RB": 0.0, "ASC": 0.0},
-     ["ASC is not faster than RB here: 250 s against 130 s.", "No condition had a collision"],
+     ["ASC is not faster than RB here: 250.0 s against 130.0 s.",
+      "No condition had a collision"],
      ["as the paper found", "paper"]),
 ])
 def test_sentences_follow_the_numbers(times, coll, expect, absent):
@@ -121,3 +124,28 @@ def test_validation_sentences_follow_the_pool_table():
                             "-3, inside") for s in out)
     assert not any(s.startswith("NA ") for s in out)  # fitted, not predicted
     assert _validation_sentences(SimpleNamespace(calibration=None)) == []
+
+
+def test_sentences_round_times_shares_and_write_friedman_in_apa_style():
+    import pandas as pd
+
+    tab = pd.DataFrame({"condition": ["NA", "RB", "ASC"],
+                        "time_mean_s": [137.225, 150.04, 137.26],
+                        "collisions_per_trial": [0.55, 0.337, 0.0],
+                        "reduced_share": [0.0, 0.38727, 0.04512]})
+    f = _F(0.0183)
+    f.statistic, f.n, f.kendall_w = 8.0, 20, 0.2
+    text = " ".join(_sentences("x", _Res(), {"score": type("M", (), {"friedman": f})}, tab))
+    # by hand: 137.225 -> 137.2 (half away from zero on the decimal), 137.26 -> 137.3
+    assert "mean completion time NA 137.2 s, ASC 137.3 s, RB 150.0 s" in text
+    assert "ASC is faster than RB by 12.8 s on average" in text       # 150.04 - 137.26
+    # (0.55 - 0.337) / 0.55 = 0.3873 -> 39 %
+    assert "RB: 0.34 collisions per trial against NA's 0.55 (39 % fewer)" in text
+    assert "Share of samples with the demand reduced: RB 39 %, ASC 4.5 %." in text
+    assert ("Friedman's test on the score (alpha = 5 s): \u03c7\u00b2(2, N = 20) = 8.00, "
+            "p = .018, W = .20: the conditions differ at the 5 % level.") in text
+    assert "chi2(" not in text and "0.0183" not in text and "137.225" not in text
+    # a gap that rounds to 0.0 s is said as less than 0.1 s, not "by 0.0 s"
+    tab["time_mean_s"] = [110.0, 130.02, 130.0]
+    text = " ".join(_sentences("x", _Res(), {"score": type("M", (), {"friedman": f})}, tab))
+    assert "ASC is faster than RB by less than 0.1 s on average" in text

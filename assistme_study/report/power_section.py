@@ -46,6 +46,20 @@ def _sources(ctx):
     return out
 
 
+def _source_text(res, slug: str) -> str:
+    """``res.source`` in words: a simulated study's trial table is named ``<simulation>``;
+    for the impaired pool it is the simulation section's pool, said as such."""
+    import re
+
+    if slug != "impaired":
+        return res.source
+    from .simulation_section import SEED
+
+    return re.sub(r"<simulation> \((\d+) participants\)",
+                  rf"the simulation section's impaired pool (\1 simulated participants, "
+                  rf"seed {SEED})", res.source)
+
+
 def _above_level(rows, level: float):
     """Rows whose size is surely above the level: the exact value, or the Wilson interval's
     lower end."""
@@ -182,14 +196,15 @@ def power_section(ctx) -> tuple[str, str]:
         table = _min_n_table(res, size)
         ctx.table(f"power_min_n_{slug}", table)
         fig = ctx.figure(f"power_{slug}.png")
-        _plot(res, fig, f"Power, {res.source}")
+        source = _source_text(res, slug)
+        _plot(res, fig, f"Power, {source}")
         rel = os.path.relpath(fig, ctx.out)
         text = _sentences(res, table)
-        md += [f"### {label[0].upper()}{label[1:]}", "", md_inline(f"Source: {res.source}."),
+        md += [f"### {label[0].upper()}{label[1:]}", "", md_inline(f"Source: {source}."),
                "", *[f"- {md_inline(t)}" for t in text], "",
                f"![power curves, {md_inline(label, brackets=True)}]({rel})", "",
                markdown_table(table), ""]
-        htm += [f"<h3>{html.escape(label)}</h3>", f"<p>Source: {html.escape(res.source)}.</p>",
+        htm += [f"<h3>{html.escape(label)}</h3>", f"<p>Source: {html.escape(source)}.</p>",
                 "<ul>", *[f"<li>{html.escape(t)}</li>" for t in text], "</ul>",
                 f'<img src="{html.escape(rel)}" width="720">', html_table(table)]
     return "\n".join(md), "\n".join(htm)

@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from .tables import fmt, html_table, markdown_table
+from .tables import fixed, fmt, html_table, markdown_table
 
 __all__ = ["simulation_section", "EXPERIENCED_N", "IMPAIRED_N", "SEED"]
 
@@ -108,39 +108,58 @@ def _paper_beside(res) -> pd.DataFrame:  # noqa: F821
     return pd.DataFrame(rows)
 
 
+def _s(x: float) -> str:
+    """A mean time in the sentences: to 0.1 s (``137.2 s``, not ``137.225 s``)."""
+    return fixed(x, 1)
+
+
+def _pct(share: float) -> str:
+    """A share as a percentage: whole percent from 10 % up, one decimal below it, and
+    ``< 0.1`` for a share that is positive but rounds to 0.0 (``39``, ``4.5``)."""
+    x = float(share) * 100
+    if 0 < abs(x) < 0.05:
+        return "< 0.1"
+    return fixed(x, 0 if abs(x) >= 9.5 else 1)
+
+
 def _sentences(name: str, res, an, tab, paper: bool = False) -> list[str]:
-    """Statements about one simulated study, each only where its condition holds."""
+    """Statements about one simulated study, each only where its condition holds. Times
+    are to 0.1 s, collisions per trial to 0.01, shares in whole percent (one decimal below
+    10 %), Friedman's test in APA style."""
+    from .apa import friedman_apa
+
     out = []
     t = dict(zip(tab["condition"], tab["time_mean_s"], strict=True))
     c = dict(zip(tab["condition"], tab["collisions_per_trial"], strict=True))
     order = sorted(t, key=t.get)
     out.append(f"{name}: mean completion time " + ", ".join(
-        f"{k} {fmt(t[k])} s" for k in order) + f"; {order[0]} is the fastest condition and "
+        f"{k} {_s(t[k])} s" for k in order) + f"; {order[0]} is the fastest condition and "
         f"{order[-1]} the slowest.")
     if "ASC" in t and "RB" in t:
         if t["ASC"] < t["RB"]:
-            out.append(f"ASC is faster than RB by {fmt(t['RB'] - t['ASC'])} s on average"
+            gap = _s(t["RB"] - t["ASC"])
+            out.append(f"ASC is faster than RB by {'less than 0.1' if gap == '0.0' else gap} s "
+                       f"on average"
                        + (", as the paper found." if paper else "."))
         else:
-            out.append(f"ASC is not faster than RB here: {fmt(t['ASC'])} s against "
-                       f"{fmt(t['RB'])} s" + (" (the paper found ASC faster)." if paper
+            out.append(f"ASC is not faster than RB here: {_s(t['ASC'])} s against "
+                       f"{_s(t['RB'])} s" + (" (the paper found ASC faster)." if paper
                                                else "."))
     if "NA" in c:
         for k in [k for k in c if k != "NA"]:
             if c["NA"] > 0:
                 change = (c[k] - c["NA"]) / c["NA"]
                 word = "fewer" if change < 0 else "more"
-                out.append(f"{k}: {fmt(c[k])} collisions per trial against NA's {fmt(c['NA'])} "
-                           f"({fmt(abs(change) * 100, digits=3)} % {word}).")
+                out.append(f"{k}: {fixed(c[k], 2)} collisions per trial against NA's "
+                           f"{fixed(c['NA'], 2)} ({_pct(abs(change))} % {word}).")
             elif c[k] > 0:
-                out.append(f"{k}: {fmt(c[k])} collisions per trial where NA had none.")
+                out.append(f"{k}: {fixed(c[k], 2)} collisions per trial where NA had none.")
         if c["NA"] == 0 and all(v == 0 for v in c.values()):
             out.append("No condition had a collision.")
     f = an["score"].friedman
     verdict = "differ" if f.pvalue < 0.05 else "do not differ detectably"
-    out.append(f"Friedman's test on the score (alpha = 5 s): chi2({f.df}) = "
-               f"{fmt(f.statistic)}, p = {fmt(f.pvalue)}, n = {f.n}: the conditions "
-               f"{verdict} at the 5 % level.")
+    out.append(f"Friedman's test on the score (alpha = 5 s): {friedman_apa(f)}: the "
+               f"conditions {verdict} at the 5 % level.")
     unf = res.summary.loc[~res.summary["completed"].astype(bool)]
     if len(unf):
         by_p = {}
@@ -154,7 +173,7 @@ def _sentences(name: str, res, an, tab, paper: bool = False) -> list[str]:
     lim = [k for k in red if red[k] > 0]
     if lim:
         out.append("Share of samples with the demand reduced: " + ", ".join(
-            f"{k} {fmt(red[k] * 100, digits=3)} %" for k in lim) + ".")
+            f"{k} {_pct(red[k])} %" for k in lim) + ".")
     return out
 
 
