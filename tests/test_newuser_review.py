@@ -601,3 +601,64 @@ def test_power_section_names_the_simulated_pool_not_its_placeholder():
     # a real study's source (condition false): left as power() says it
     real = SimpleNamespace(source="resampled from data/paper_trials_long.csv (4 participants)")
     assert _source_text(real, "resampled") == real.source
+
+
+# --------------------------------------------------------------------------------------------
+# finding 12: the text fits COLUMNS, with hanging indents and whole APA expressions
+# --------------------------------------------------------------------------------------------
+def _blocks(text, first, rest):
+    """Each item printed as a line starting ``first`` plus its continuation lines starting
+    ``rest``, joined back into one string (a continuation at another indent fails)."""
+    lines, out, i = text.splitlines(), [], 0
+    while i < len(lines):
+        if lines[i].startswith(first) and not lines[i].startswith(rest):
+            item = [lines[i][len(first):]]
+            while (i + 1 < len(lines) and lines[i + 1].startswith(rest)
+                   and lines[i + 1][len(rest):][:1] not in ("", " ")):
+                i += 1
+                item.append(lines[i][len(rest):])
+            out.append(item)
+        i += 1
+    return out
+
+
+@pytest.mark.parametrize("columns", [40, 60, 100])
+def test_text_layout_fits_columns_with_hanging_indents(tmp_path, columns):
+    from rich.cells import cell_len
+
+    completed = [[1, 1, 1]] * 5 + [[1, 0, 1]]
+    path = _write(tmp_path, _long(TIMES6, COLLS6, completed=completed, order=ORDER6))
+    env = {"COLUMNS": str(columns)}
+    text = run_cli("analyse", path.name, cwd=tmp_path, env=env).stdout
+    js = json.loads(run_cli("analyse", path.name, "--format", "json", cwd=tmp_path).stdout)
+    assert max(cell_len(x) for x in text.splitlines()) <= columns
+    # every note of the JSON: "note: " then continuation lines under its text
+    notes = [" ".join(" ".join(b).split()) for b in
+             [*_blocks(text, "note: ", "      "), *_blocks(text, "  note: ", "        ")]]
+    want = [*js["notes"], *(n for m in js["metrics"].values() for n in m["notes"]),
+            *js["order"]["notes"]]
+    assert sorted(notes) == sorted(want)
+    # every APA string: its lines under a 6-space hanging indent, never split inside
+    # "p = .018", "t(8) = -2.41", "chi2(2, N = 5)" or "CI [a, b]"
+    apa = [" ".join(b) for b in _blocks(text, "  ", "      ")]
+    for m in js["metrics"].values():
+        assert "Friedman: " + m["friedman"]["apa"] in apa
+        for r in m["posthoc"]:
+            assert any(x.endswith(": " + r["apa"]) for x in apa), r["apa"]
+        for r in m["effects"]:
+            assert any(x.endswith(": " + r["apa"]) for x in apa), r["apa"]
+    for block in _blocks(text, "  ", "      "):
+        for line in block:
+            # a line ends between expressions (after a comma), never inside one
+            assert not line.rstrip().endswith(("=", " p", "<", ">", "(", "[")), block
+            assert not line.startswith(("= ", "< ", "> ", "N = ", ".")), block
+    # a title on one line when the console is wide enough (it was wrapped at the table's
+    # width before); wrapped under a 4-space indent when it is not
+    title = "Score: paired effect sizes (a - b; Hodges-Lehmann with distribution-free interval)"
+    lines = text.splitlines()
+    if columns >= len(title):
+        assert title in lines
+    else:
+        i = next(i for i, x in enumerate(lines) if x.startswith("Score: paired effect"))
+        more = [x for x in lines[i + 1:i + 4] if x.startswith("    ")]
+        assert more and " ".join([lines[i], *(x.strip() for x in more)]).startswith(title)
