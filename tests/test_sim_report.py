@@ -22,8 +22,12 @@ def test_section_builds_tables_figures_and_text(tmp_path, small_figures):
     assert "is the fastest condition" in md
     # the experienced pool drives the deployed set; the impaired pool is labelled
     assert "Controllers: the deployed set" in md
-    assert "### impaired pool (illustrative)" in md and "is illustrative" in md
-    assert "### experienced pool\n" in md
+    assert "### Impaired pool (illustrative)" in md and "is illustrative" in md
+    assert "### Experienced pool\n" in md
+    # one parenthesis, the participant count in the singular for one (finding 14 wording)
+    assert "- impaired pool (illustrative; 1 participant, seed " in md
+    assert "- experienced pool (1 participant, seed " in md
+    assert ") (" not in md
 
 
 class _F:

@@ -262,8 +262,12 @@ def simulation_section(ctx, *, experienced_n: int = EXPERIENCED_N,
         fig = _plot_trajectories(res, ctx.figure(f"sim_{name}_trajectories.png"))
         rel = os.path.relpath(fig, ctx.out)
         label = _pool_label(res)
-        text = _sentences(f"{label} ({len(res.trials.participants)} participants, "
-                          f"seed {res.seed})", res, an, tab, paper="paper" in ctx.compare)
+        n_p = len(res.trials.participants)
+        about = f"{n_p} participant{'' if n_p == 1 else 's'}, seed {res.seed}"
+        text = _sentences(f"{label[:-1]}; {about})" if label.endswith(")")   # one parenthesis
+                          else f"{label} ({about})", res, an, tab,
+                          paper="paper" in ctx.compare)
+        head = f"{label[:1].upper()}{label[1:]}"     # headings in sentence case
         cs = res.settings.get("controller_set")
         if cs:
             text.insert(0, "Controllers: " + (
@@ -279,10 +283,10 @@ def simulation_section(ctx, *, experienced_n: int = EXPERIENCED_N,
                         f"controller reduced a turning demand (it scales the turn with the "
                         f"speed).")
         text += _validation_sentences(res.pool_spec)
-        md += [f"### {label}", "", *[f"- {s}" for s in text], "",
+        md += [f"### {head}", "", *[f"- {s}" for s in text], "",
                f"![{os.path.basename(rel)}]({rel})", "",
                "Per controller:", "", markdown_table(tab), ""]
-        htm += [f"<h3>{html.escape(label)}</h3><ul>",
+        htm += [f"<h3>{html.escape(head)}</h3><ul>",
                 *[f"<li>{html.escape(s)}</li>" for s in text], "</ul>",
                 f'<img src="{html.escape(rel)}" width="520">', html_table(tab)]
         from ..sim.contacts import contact_kind_table  # issue 19: what each contact was
