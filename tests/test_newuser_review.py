@@ -662,3 +662,21 @@ def test_text_layout_fits_columns_with_hanging_indents(tmp_path, columns):
         i = next(i for i, x in enumerate(lines) if x.startswith("Score: paired effect"))
         more = [x for x in lines[i + 1:i + 4] if x.startswith("    ")]
         assert more and " ".join([lines[i], *(x.strip() for x in more)]).startswith(title)
+
+
+def test_paper_comparison_names_the_outlier_rule_that_counted():
+    """The outlier row names the fences the analysis used (it said 'Tukey hinges' under
+    --outliers quantile too); its count is recomputed here from the type-7 quartiles."""
+    from assistme_study.report.build import paper_comparison
+
+    t = am.load_trials("data/paper_trials_long.csv")
+    res = am.analyse(t, outlier_rule="quantile", effects=False, order=False)
+    comp = paper_comparison(res, t)
+    row = comp.loc[comp["quantity"].str.startswith("outliers")].iloc[0]
+    assert row["quantity"] == "outliers (type-7 quartiles, 1.5 steps)"
+    s = t.wide("time_s") + 5 * t.wide("collisions")
+    q1, q3 = s.quantile(0.25), s.quantile(0.75)      # pandas' default: type 7
+    n_out = int(((s < q1 - 1.5 * (q3 - q1)) | (s > q3 + 1.5 * (q3 - q1))).sum().sum())
+    assert row["toolkit"] == n_out
+    tukey = paper_comparison(am.analyse(t, effects=False, order=False), t)
+    assert "outliers (Tukey hinges, 1.5 steps)" in set(tukey["quantity"])

@@ -282,8 +282,11 @@ def paper_comparison(res, trials=None) -> pd.DataFrame:
             rows.append({"quantity": f"Durbin-Conover p, {a}-{b}", "paper": "< .001",
                          "toolkit": p, "agrees": bool(p < 0.001),
                          "degenerate": bool(math.isinf(t)), "alpha": score_alpha})
-        outl = sum(len(v) for v in score_res["score"].normality.table["outliers"])
-        rows.append({"quantity": "outliers (Tukey hinges, 1.5 steps)", "paper": "none",
+        norm = score_res["score"].normality
+        outl = sum(len(v) for v in norm.table["outliers"])
+        fences = {"tukey": "Tukey hinges", "quantile": "type-7 quartiles"}[norm.outlier_rule]
+        rows.append({"quantity": f"outliers ({fences}, {fmt(norm.whisker)} steps)",
+                     "paper": "none",
                      "toolkit": outl, "agrees": outl == 0, "degenerate": False,
                      "alpha": score_alpha})
     return pd.DataFrame(rows)
