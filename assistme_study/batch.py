@@ -154,10 +154,8 @@ def exact_pvalues(values: np.ndarray, *, r2: np.ndarray | None = None,
         return np.zeros(lead), "exact"
     T = ((r2.sum(axis=1) - b * (k + 1)) ** 2).sum(axis=-1)   # chi2 increases with T
     types, tinv, reps = _block_types(r2.reshape(-1, k))
-    base = 2 * k - 1
-    weights = base ** np.arange(k, dtype=np.int64)
     cent = np.sort(reps, axis=-1) - (k + 1)                   # sorted centred doubled ranks
-    tcode = (cent + (k - 1)) @ weights
+    tcode = _type_codes(cent, k)
     live = np.flatnonzero(np.any(cent != 0, axis=-1))         # all-tied blocks drop out
     counts = np.bincount(np.repeat(np.arange(S), b) * len(types) + tinv,
                          minlength=S * len(types)).reshape(S, len(types))[:, live]
@@ -194,6 +192,18 @@ def exact_pvalues(values: np.ndarray, *, r2: np.ndarray | None = None,
     return p.reshape(lead), method
 
 
+def _type_codes(cent: np.ndarray, k: int) -> list[int]:
+    """Codes of block types (rows of sorted centred doubled ranks, entries in [1-k, k-1]):
+    the digits ``cent + k - 1`` in base ``2k - 1``, as exact Python integers (from k = 14 the
+    codes pass 2**63: in int64 they would wrap to negative or colliding numbers)."""
+    base = 2 * k - 1
+    if base**k < 2**62:
+        return [int(c) for c in (cent + (k - 1)) @ (base ** np.arange(k, dtype=np.int64))]
+    weights = [base**j for j in range(k)]
+    return [sum(int(d) * w for d, w in zip(row, weights, strict=True))
+            for row in (cent + (k - 1)).tolist()]
+
+
 def _block_types(flat: np.ndarray):
     """Distinct rank multisets of the blocks ``flat`` (m, k): (keys, inverse, representatives).
 
@@ -201,6 +211,10 @@ def _block_types(flat: np.ndarray):
     they fit in 64 bits, else by the sorted ranks."""
     m, k = flat.shape
     span = [k * (2 * k) ** q + 1 for q in range(2, k + 1)]
+    if (2 * k + 1) ** k >= 2**62:   # no 64-bit key: the sorted rows themselves (k >= 13)
+        _, first, inv = np.unique(np.sort(flat, axis=-1), axis=0, return_index=True,
+                                  return_inverse=True)
+        return first, inv.ravel(), flat[first]
     if k <= 2 or math.prod(span) >= 2**62:
         key = np.sort(flat, axis=-1) @ ((2 * k + 1) ** np.arange(k, dtype=np.int64))
     else:
