@@ -39,17 +39,23 @@ the other sizes' numbers unchanged. (The interval is checked after each round, a
 ``log2(max_studies / studies) + 1`` times: a 95% interval per look, not for the sequence.)
 Under ``null=True`` sizes are estimated from ``studies`` studies, without rounds.
 ``min_n`` then says how the answer is bounded: ``exact`` (the smallest size tried that surely
-reaches the target, every smaller one surely not), ``at_most`` (the smallest size tried already
-does: "<= 4"), ``not_reached`` (no size tried does) or ``undecided`` (the cap left an interval
+reaches the target, the size just below it tried and surely not), ``between`` (sizes between
+the last one surely below and the first one surely above were not tried: "between 17 and
+24"; power is taken to grow with n), ``at_most`` (the smallest size tried already does:
+"<= 4"), ``not_reached`` (no size tried does) or ``undecided`` (the cap left an interval
 around the target).
 
 Degenerate studies
 ------------------
-A study in which every participant ranks the conditions alike has zero rank variance:
-Conover's t and the Iman-Davenport F are infinite and p = 0, from the zero variance rather
-than from evidence. Their rows count those studies (``degenerate``) and give
-``power_excluding_degenerate`` (such a study counted as no rejection); ``min_n`` and the
-rounds use the latter.
+A study in which every participant ranks the conditions alike (Kendall's W = 1) has zero rank
+variance: Conover's t and the Iman-Davenport F are infinite and p = 0, from the zero variance
+rather than from evidence. Iman-Davenport decides such a study by its exact permutation p,
+``A^(1-n)`` for ``A`` arrangements of the common rank vector (W = 1 is the most extreme
+study the ranks allow). Conover's rows count those studies (``degenerate``) and give
+``power_excluding_degenerate`` (such a study counted as no rejection); its ``min_n`` and the
+rounds use the latter (and ``min_n`` states the answer counting them as rejections where it
+differs). ``degenerate*`` is null for chi2 and exact, ``*_excluding_degenerate`` for every
+test but Conover.
 
 Caches
 ------
@@ -104,7 +110,7 @@ MAX_COMPOSITIONS = 1_000_000       # compositions of method="exact"
 #: z of a two-sided 95% interval, scipy.stats.norm.ppf(0.975)
 Z95 = 1.959963984540054
 #: Version of the chunk computation; part of every chunk's parameter hash.
-_CACHE_VERSION = 2
+_CACHE_VERSION = 3
 _CHUNK_FORMAT = "assistme-study power chunk"
 _CHUNK_MAX_BYTES = 1_000_000
 #: Bytes per participant x condition of a chunk's working arrays (peak measured with
@@ -126,7 +132,9 @@ class PowerResult:
     only), ``degenerate_rate``, ``power_excluding_degenerate`` with its interval
     ``ci_low_excluding_degenerate, ci_high_excluding_degenerate``; ``pair`` is ``"A-B"`` for
     Conover rows, empty otherwise. ``min_n``: ``metric, test, pair, target, n, bound,
-    n_high, text`` (see :func:`format_min_n`), from ``power_excluding_degenerate``. Under
+    n_low, n_high, text`` (see :func:`format_min_n`; Conover's from
+    ``power_excluding_degenerate``, with ``n, bound, text_including_degenerate``) and
+    ``n_including_degenerate, bound_including_degenerate, text_including_degenerate``. Under
     ``null=True`` ``power`` is the rejection rate under H0 (the size).
     """
 
@@ -167,7 +175,8 @@ class PowerResult:
                 return float(v)
             return v
 
-        ints = ("n", "studies", "rejections", "degenerate", "n_high")
+        ints = ("n", "studies", "rejections", "degenerate", "n_low", "n_high",
+                "n_including_degenerate")
         rows = []
         for r in self.rows.to_dict(orient="records"):
             d = {key: clean(v) for key, v in r.items()}
@@ -534,39 +543,71 @@ def _metric_values(blocks: np.ndarray, metric: str, alpha: float) -> np.ndarray:
     return blocks[..., 0] + alpha * blocks[..., 1]
 
 
+def _perfect_pvalue(r2: np.ndarray) -> np.ndarray:
+    """Exact permutation p of studies ``r2`` (S, n, k) in which every block has the same
+    ranks (Kendall's W = 1): ``A^(1-n)``, ``A`` the distinct arrangements of that rank
+    vector (``k!/prod m!`` over its ties; ``6^(1-n)`` for three untied conditions).
+
+    Such a study is the most extreme one its blocks allow: the sum of ``n`` vectors of one
+    norm is longest exactly when they are all the same arrangement, which happens with
+    probability ``A * A^-n`` under H0."""
+    from scipy.special import gammaln
+
+    first = np.sort(r2[:, 0, :], axis=-1)
+    n, k = r2.shape[1], r2.shape[2]
+    new_run = np.ones(first.shape, dtype=bool)
+    new_run[:, 1:] = first[:, 1:] != first[:, :-1]
+    # multiplicities of each value: run lengths of the sorted row
+    run_id = np.cumsum(new_run, axis=1) - 1
+    mult = np.zeros(first.shape)
+    np.add.at(mult, (np.repeat(np.arange(first.shape[0]), k), run_id.ravel()), 1.0)
+    log_a = gammaln(k + 1.0) - gammaln(mult + 1.0).sum(axis=1)
+    return np.exp((1.0 - n) * log_a)
+
+
 def _decide(spec: dict, v: np.ndarray, r2: np.ndarray):
     """Per study of ``v`` (S, n, k) with doubled ranks ``r2``: ``(reject, degenerate,
-    exact_method)`` — boolean (S, columns) arrays (a degenerate study: infinite statistic
-    from zero rank variance, for the Iman-Davenport and Conover columns)."""
+    excluded, exact_method)`` — boolean (S, columns) arrays ``reject`` and ``degenerate``
+    (every block ranks the conditions alike: zero rank variance, for the Iman-Davenport and
+    Conover columns) and a boolean per column ``excluded``: whether the planning power leaves
+    the degenerate studies out (Conover: its t is infinite from the zero variance, p = 0 not
+    from evidence). Iman-Davenport's F is infinite there too, but W = 1 is the largest
+    statistic the ranks allow: such a study is decided by its exact permutation p
+    (:func:`_perfect_pvalue`), the top of the ordering F approximates, not by F's p = 0."""
     from . import batch
 
     tests, level = spec["tests"], spec["level"]
     pair_i = np.array([i for i, _, _ in spec["pairs"]], dtype=np.int64)
     S = v.shape[0]
-    rej, deg = [], []
+    rej, deg, excl = [], [], []
     method = ""
-    f = None
-    if any(t != "conover" for t in tests) or "conover" in tests:
-        f = batch.friedman_batch(v, r2=r2, exact="exact" in tests, seed=spec["seed"])
+    f = batch.friedman_batch(v, r2=r2, exact="exact" in tests, seed=spec["seed"])
     perfect = f["perfect"].reshape(S)
     none = np.zeros(S, dtype=bool)
     for t in tests:
         if t == "chi2":
             rej.append(_reject(f["pvalue"], level))
             deg.append(none)
+            excl.append(False)
         elif t == "exact":
             rej.append(_reject(f["exact_pvalue"], level))
             deg.append(none)
+            excl.append(False)
             method = f["exact_method"]
         elif t == "iman-davenport":
-            rej.append(_reject(f["f_pvalue"], level))
+            p = np.array(f["f_pvalue"], dtype=float).reshape(S)
+            if perfect.any():
+                p[perfect] = _perfect_pvalue(r2[perfect])
+            rej.append(_reject(p, level))
             deg.append(perfect)
+            excl.append(False)
         else:
             cv = batch.conover_batch(v, r2=r2, p_adjust=spec["p_adjust"])
             hit = _reject(cv["p_adj"], level)[:, pair_i]
             rej += [hit[:, j] for j in range(hit.shape[1])]
             deg += [perfect] * hit.shape[1]
-    return np.stack(rej, axis=1), np.stack(deg, axis=1), method
+            excl += [True] * hit.shape[1]
+    return np.stack(rej, axis=1), np.stack(deg, axis=1), np.array(excl), method
 
 
 # --------------------------------------------------------------------------------------------
@@ -637,10 +678,11 @@ def run_chunk(spec: dict, data, n: int, chunk: int, m: int) -> dict:
         if order is not None:
             v = np.take_along_axis(v, order, axis=-1)
             r2 = np.take_along_axis(r2, order, axis=-1)
-        rej, deg, method = _decide(spec, v, r2)
+        rej, deg, excl, method = _decide(spec, v, r2)
         if method:
             methods.append(method)
-        counts.append([[int(rej[:, j].sum()), int((rej[:, j] & ~deg[:, j]).sum()),
+        plan = rej & ~(deg & excl)
+        counts.append([[int(rej[:, j].sum()), int(plan[:, j].sum()),
                         int(deg[:, j].sum())] for j in range(rej.shape[1])])
     method = next((m_ for m_ in methods if m_ != "exact"), "exact" if methods else "")
     return {"counts": counts, "exact_method": method}
@@ -748,11 +790,11 @@ def _exact_counts(spec: dict, blocks: np.ndarray, n: int, metric: str) -> dict:
         d = d_all[lo:lo + step]
         idx = np.repeat(np.tile(np.arange(V), d.shape[0]), d.ravel()).reshape(d.shape[0], n)
         x = cells[idx]                                               # (S, n, k) ranks
-        rej, deg, method = _decide(spec, x.astype(float), x)
+        rej, deg, excl, method = _decide(spec, x.astype(float), x)
         if method:
             methods.append(method)
         w = prob[lo:lo + step, None]
-        part = np.stack([(w * rej).sum(axis=0), (w * (rej & ~deg)).sum(axis=0),
+        part = np.stack([(w * rej).sum(axis=0), (w * (rej & ~(deg & excl))).sum(axis=0),
                          (w * deg).sum(axis=0)], axis=1)
         acc = part if acc is None else acc + part
     method = next((m_ for m_ in methods if m_ != "exact"), "exact" if methods else "")
@@ -1359,11 +1401,17 @@ class _Sweep:
                 for ci, (test, pair) in enumerate(cols):
                     base = {"n": n, "metric": metric, "test": test, "pair": pair,
                             "method": kind}
+                    # degenerate studies: counted for Iman-Davenport (decided by their exact
+                    # p) and Conover (left out of the planning power); neither elsewhere
+                    has_deg = test in ("iman-davenport", "conover")
+                    has_excl = test == "conover"
                     if kind == "exact":
                         p, pe, dr = (float(x) for x in self.exact[(n, metric)]["probs"][ci])
+                        pe = pe if has_excl else None
                         rows.append({**base, "studies": None, "rejections": None, "power": p,
                                      "ci_low": p, "ci_high": p, "degenerate": None,
-                                     "degenerate_rate": dr, "power_excluding_degenerate": pe,
+                                     "degenerate_rate": dr if has_deg else None,
+                                     "power_excluding_degenerate": pe,
                                      "ci_low_excluding_degenerate": pe,
                                      "ci_high_excluding_degenerate": pe,
                                      "compositions": comps})
@@ -1373,15 +1421,20 @@ class _Sweep:
                     lo, hi = wilson_interval(rej, N)
                     lo2, hi2 = wilson_interval(rej_nd, N)
                     rows.append({**base, "studies": N, "rejections": rej, "power": rej / N,
-                                 "ci_low": float(lo), "ci_high": float(hi), "degenerate": deg,
-                                 "degenerate_rate": deg / N,
-                                 "power_excluding_degenerate": rej_nd / N,
-                                 "ci_low_excluding_degenerate": float(lo2),
-                                 "ci_high_excluding_degenerate": float(hi2),
+                                 "ci_low": float(lo), "ci_high": float(hi),
+                                 "degenerate": deg if has_deg else None,
+                                 "degenerate_rate": deg / N if has_deg else None,
+                                 "power_excluding_degenerate": rej_nd / N if has_excl else None,
+                                 "ci_low_excluding_degenerate": float(lo2) if has_excl else None,
+                                 "ci_high_excluding_degenerate": (float(hi2) if has_excl
+                                                                  else None),
                                  "compositions": None})
         frame = pd.DataFrame(rows)
         for col in ("studies", "rejections", "degenerate", "compositions"):
             frame[col] = frame[col].astype("Int64")
+        for col in ("degenerate_rate", "power_excluding_degenerate",
+                    "ci_low_excluding_degenerate", "ci_high_excluding_degenerate"):
+            frame[col] = frame[col].astype(float)
         return frame
 
     def cache_notes(self) -> list[str]:
@@ -1410,16 +1463,69 @@ def _merge_method(store: dict, n: int, method: str) -> None:
 # --------------------------------------------------------------------------------------------
 # the smallest n, and how sure it is
 # --------------------------------------------------------------------------------------------
-def _state(row, target: float) -> str:
-    """``above`` / ``below`` / ``undecided``: where the power (excluding degenerate studies)
-    lies relative to ``target``."""
+def _planning_columns(test: str, including: bool = False) -> tuple[str, str, str]:
+    """The power a row's smallest n is read from, with its interval: Conover's without the
+    degenerate studies (``including``: with them, as rejections); every other test's own
+    (Iman-Davenport decides its W = 1 studies by their exact p)."""
+    if test == "conover" and not including:
+        return ("power_excluding_degenerate", "ci_low_excluding_degenerate",
+                "ci_high_excluding_degenerate")
+    return ("power", "ci_low", "ci_high")
+
+
+def _planning_power(rows: pd.DataFrame) -> pd.DataFrame:
+    """``power, ci_low, ci_high`` of each row as the smallest n reads them (Conover without
+    its degenerate studies, every other test as it is)."""
+    import pandas as pd
+
+    con = (rows["test"] == "conover").to_numpy()
+    out = pd.DataFrame(index=rows.index)
+    for name, col in zip(("power", "ci_low", "ci_high"), _planning_columns("conover"),
+                         strict=True):
+        out[name] = np.where(con, rows[col].astype(float), rows[name].astype(float))
+    return out
+
+
+def _state(row, target: float, cols=("power", "ci_low", "ci_high")) -> str:
+    """``above`` / ``below`` / ``undecided``: where the power (columns ``cols``) lies
+    relative to ``target``."""
+    p, lo, hi = (row[c] for c in cols)
     if row["method"] == "exact":
-        return "above" if row["power_excluding_degenerate"] >= target - 1e-12 else "below"
-    if row["ci_low_excluding_degenerate"] >= target:
+        return "above" if p >= target - 1e-12 else "below"
+    if lo >= target:
         return "above"
-    if row["ci_high_excluding_degenerate"] < target:
+    if hi < target:
         return "below"
     return "undecided"
+
+
+def _bound(recs: list[dict], target: float, cols) -> dict:
+    """How the smallest n reaching ``target`` is bounded by the sizes tried (``recs``, sorted
+    by n). Sizes not tried between two tried ones are assumed not to reach the target before
+    the last tried size below it does not (power grows with n, up to the exact test's small
+    steps): the answer lies after the last size surely below the target."""
+    states = [_state(r, target, cols) for r in recs]
+    i = next((j for j, s_ in enumerate(states) if s_ != "below"), None)
+    if i is None:
+        return {"n": None, "bound": "not_reached", "n_low": None, "n_high": None,
+                "studies": None}
+    n = int(recs[i]["n"])
+    # the smallest the answer can be: one above the last size surely below (2 is the least
+    # design; nothing tried below: unknown)
+    low = int(recs[i - 1]["n"]) + 1 if i > 0 else (2 if n == 2 else None)
+    if states[i] == "above":
+        bound = "exact" if low == n else ("at_most" if low is None else "between")
+        return {"n": n, "bound": bound, "n_low": low, "n_high": None, "studies": None}
+    j = next((j for j in range(i + 1, len(states)) if states[j] == "above"), None)
+    return {"n": n, "bound": "undecided", "n_low": low,
+            "n_high": int(recs[j]["n"]) if j is not None else None,
+            "studies": int(recs[i]["studies"])}
+
+
+def _share_text(rates) -> str:
+    rates = [float(r) for r in rates if r is not None and not math.isnan(r)]
+    lo, hi = min(rates), max(rates)
+    return _pct(lo) if _pct(lo) == _pct(hi) else f"{_pct(lo)}–{_pct(hi)}"
 
 
 def _min_n_frame(frame, sizes) -> pd.DataFrame:
@@ -1427,30 +1533,32 @@ def _min_n_frame(frame, sizes) -> pd.DataFrame:
 
     mins = []
     for (metric, test, pair), g in frame.groupby(["metric", "test", "pair"], sort=False):
-        g = g.sort_values("n")
-        recs = g.to_dict(orient="records")
+        recs = g.sort_values("n").to_dict(orient="records")
         for target in TARGETS:
-            states = [_state(r, target) for r in recs]
-            i = next((j for j, s_ in enumerate(states) if s_ != "below"), None)
-            n = n_high = studies = None
-            if i is None:
-                bound = "not_reached"
-            elif states[i] == "above":
-                bound = "at_most" if i == 0 else "exact"
-                n = int(recs[i]["n"])
-            else:
-                bound = "undecided"
-                n = int(recs[i]["n"])
-                studies = int(recs[i]["studies"])
-                j = next((j for j in range(i + 1, len(states)) if states[j] == "above"), None)
-                n_high = int(recs[j]["n"]) if j is not None else None
+            b = _bound(recs, target, _planning_columns(test))
             entry = {"metric": metric, "test": test, "pair": pair, "target": target,
-                     "n": n, "bound": bound, "n_high": n_high}
-            entry["text"] = format_min_n(entry, sizes, studies)
+                     "n": b["n"], "bound": b["bound"], "n_low": b["n_low"],
+                     "n_high": b["n_high"]}
+            text = format_min_n(b, sizes, b["studies"])
+            entry.update({"n_including_degenerate": None, "bound_including_degenerate": None,
+                          "text_including_degenerate": None})
+            if test == "conover":
+                inc = _bound(recs, target, _planning_columns(test, including=True))
+                inc_text = format_min_n(inc, sizes, inc["studies"])
+                entry.update({"n_including_degenerate": inc["n"],
+                              "bound_including_degenerate": inc["bound"],
+                              "text_including_degenerate": inc_text})
+                if inc_text != text:
+                    share = _share_text(g["degenerate_rate"])
+                    text = (f"{text} with the degenerate studies as no rejection; {inc_text} "
+                            f"counting them as rejections (degenerate: {share} of studies)")
+            entry["text"] = text
             mins.append(entry)
     out = pd.DataFrame(mins, columns=["metric", "test", "pair", "target", "n", "bound",
-                                      "n_high", "text"])
-    for col in ("n", "n_high"):
+                                      "n_low", "n_high", "text", "n_including_degenerate",
+                                      "bound_including_degenerate",
+                                      "text_including_degenerate"])
+    for col in ("n", "n_low", "n_high", "n_including_degenerate"):
         out[col] = out[col].astype("Int64")
     return out
 
@@ -1466,35 +1574,58 @@ def _studies_text(n: int) -> str:
     return f"{n:,}"
 
 
+def _int_or_none(v):
+    if v is None or v is getattr(__import__("pandas"), "NA", None):
+        return None
+    if isinstance(v, float) and math.isnan(v):
+        return None
+    return int(v)
+
+
 def format_min_n(entry: dict, sizes: Sequence[int], studies: int | None = None) -> str:
     """The smallest n of one ``min_n`` entry in words.
 
-    ``exact``: ``"12"``; ``at_most``: ``"≤ 4"`` (reached at the smallest size tried);
-    ``not_reached``: ``"not reached within 4–32"``; ``undecided``: ``"between 12 and 16
-    (undecided at 10⁵ studies)"``, or ``"12 or more (undecided at 10⁵ studies; not surely
-    reached within 4–32)"`` when no larger size surely reaches it.
+    ``exact``: ``"12"`` (the size below it was tried and does not reach the target);
+    ``at_most``: ``"≤ 4"`` (reached at the smallest size tried); ``between``: ``"between 17
+    and 24"`` (24 reaches it, 16 does not, 17-23 were not tried); ``not_reached``: ``"not
+    reached within 4–32"``; ``undecided``: ``"between 12 and 16 (undecided at 10⁵
+    studies)"``, with ``"at n = 12"`` when the lower end was not tried, or ``"12 or more
+    (undecided at 10⁵ studies; not surely reached within 4–32)"`` when no larger size surely
+    reaches it.
 
     Examples
     --------
     >>> format_min_n({"bound": "at_most", "n": 4}, [4, 8])
     '≤ 4'
-    >>> format_min_n({"bound": "undecided", "n": 12, "n_high": 16}, [4, 12, 16], 100000)
+    >>> format_min_n({"bound": "between", "n": 24, "n_low": 17}, [4, 16, 24])
+    'between 17 and 24'
+    >>> format_min_n({"bound": "undecided", "n": 12, "n_low": 12, "n_high": 16},
+    ...              [4, 11, 12, 16], 100000)
     'between 12 and 16 (undecided at 10⁵ studies)'
+    >>> format_min_n({"bound": "undecided", "n": 12, "n_low": 9, "n_high": 16},
+    ...              [4, 8, 12, 16], 100000)
+    'between 9 and 16 (undecided at 10⁵ studies at n = 12)'
     """
     span = f"within {min(sizes)}–{max(sizes)}" if len(sizes) > 1 else f"at n = {sizes[0]}"
     bound = entry["bound"]
+    n = _int_or_none(entry.get("n"))
     if bound == "exact":
-        return str(int(entry["n"]))
+        return str(n)
     if bound == "at_most":
-        return f"≤ {int(entry['n'])}"
+        return f"≤ {n}"
+    if bound == "between":
+        return f"between {_int_or_none(entry.get('n_low'))} and {n}"
     if bound == "not_reached":
         return f"not reached {span}"
+    low, high = _int_or_none(entry.get("n_low")), _int_or_none(entry.get("n_high"))
     at = f"undecided at {_studies_text(studies)} studies" if studies else "undecided"
-    high = entry.get("n_high")
-    if high is not None and not (isinstance(high, float) and math.isnan(high)) \
-            and high is not getattr(__import__("pandas"), "NA", None):
-        return f"between {int(entry['n'])} and {int(high)} ({at})"
-    return f"{int(entry['n'])} or more ({at}; not surely reached {span})"
+    if low != n:
+        at += f" at n = {n}"
+    if high is not None:
+        return f"between {low} and {high} ({at})" if low is not None else f"≤ {high} ({at})"
+    if low is not None:
+        return f"{low} or more ({at}; not surely reached {span})"
+    return f"not surely reached {span} ({at})"
 
 
 # --------------------------------------------------------------------------------------------
@@ -1549,11 +1680,21 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
             where = f"{_pct(by_n.iloc[0])} at every n"
         else:
             where = ", ".join(f"{_pct(r)} at n = {n}" for n, r in by_n.items() if r > 0)
+        said = []
+        if (g["test"] == "iman-davenport").any():
+            said.append("the Iman-Davenport F is infinite there, but W = 1 is the largest "
+                        "statistic the ranks allow: such a study is decided by its exact "
+                        "permutation p, A^(1-n) for A arrangements of its ranks (6^(1-n) "
+                        "for three untied conditions)")
+        if (g["test"] == "conover").any():
+            said.append("Conover's t is infinite there (p = 0 from the zero variance, not "
+                        "from evidence): power_excluding_degenerate counts them as no "
+                        "rejection" + ("" if null else " and is what the smallest n uses; "
+                                       "where counting them as rejections gives another "
+                                       "answer, both are stated"))
         out.append(f"{metric}: the share of studies in which every participant ranks the "
-                   f"conditions alike (zero rank variance) is {where}: the Iman-Davenport F and "
-                   f"Conover's t are infinite there (p = 0 from the zero variance, not from "
-                   f"evidence); power_excluding_degenerate counts them as no rejection"
-                   + ("" if null else " and is what the smallest n uses"))
+                   f"conditions alike (Kendall's W = 1, zero rank variance) is {where}; "
+                   + "; ".join(said))
     mc = sorted({n for (n, m_), (kind, _) in plan.items() if kind == "monte-carlo"})
     ex = {metric: [n for (n, m_), (kind, _) in sorted(plan.items())
                    if m_ == metric and kind == "exact"] for metric in metrics}
@@ -1701,13 +1842,12 @@ def format_text(res: PowerResult) -> str:
         studies = "-" if exact else f"{int(r.studies):,}"
         ci = "(exact)" if exact else f"[{r.ci_low:.3f}, {r.ci_high:.3f}]"
         deg = f"{r.degenerate_rate:.1%}" if r.test in ("iman-davenport", "conover") else "-"
-        excl = (f"{r.power_excluding_degenerate:.3f}"
-                if r.test in ("iman-davenport", "conover") else "-")
+        excl = f"{r.power_excluding_degenerate:.3f}" if r.test == "conover" else "-"
         lines.append(f"{r.metric:<11} {r.test:<15} {r.pair:<10} {r.n:>4} {r.method:<11} "
                      f"{studies:>8} {r.power:>6.3f}  {ci:<16} {deg:>10} {excl:>10}")
     if not res.null:
-        lines += ["", "Smallest n reaching the target power (degenerate studies counted as "
-                      "no rejection):"]
+        lines += ["", "Smallest n reaching the target power (Conover: degenerate studies "
+                      "counted as no rejection):"]
         for (metric, test, pair), g in res.min_n.groupby(["metric", "test", "pair"],
                                                          sort=False):
             parts = [f"{t:.0%}: {text}" for t, text in zip(g["target"], g["text"],

@@ -91,22 +91,30 @@ def test_counts_equal_study_by_study_recomputation(null, uncertainty):
                 f = friedman(long_of(v, conds), dv="y", exact=False)
                 ex = exact_friedman_pvalue(v)[0]
                 ph = durbin_conover(long_of(v, conds), dv="y", p_adjust="holm").table
-                hits = {("chi2", ""): f.pvalue, ("exact", ""): ex,
-                        ("iman-davenport", ""): f.f_pvalue}
-                for a, bb, p in zip(ph["a"], ph["b"], ph["p_adj"], strict=True):
-                    hits[("conover", f"{a}-{bb}")] = p
                 # degenerate: every block ranks the conditions alike, not all tied
                 r = rankdata(v, axis=1)
                 same = bool((r == r[0]).all()) and not bool((v == v[:, :1]).all())
+                # Iman-Davenport's F is infinite there; such a study is decided by its exact
+                # permutation p (the largest statistic the ranks allow)
+                hits = {("chi2", ""): f.pvalue, ("exact", ""): ex,
+                        ("iman-davenport", ""): ex if same else f.f_pvalue}
+                for a, bb, p in zip(ph["a"], ph["b"], ph["p_adj"], strict=True):
+                    hits[("conover", f"{a}-{bb}")] = p
                 for key, p in hits.items():
-                    cell = expect.setdefault((metric, *key), [0, 0, 0])
-                    infinite = same and key[0] in ("iman-davenport", "conover")
+                    con = key[0] == "conover"
+                    cell = expect.setdefault((metric, *key), [0, 0 if con else None,
+                                                              None if key[0] in ("chi2", "exact")
+                                                              else 0])
                     cell[0] += p <= level
-                    cell[1] += (p <= level) and not infinite
-                    cell[2] += infinite
-    got = {(r.metric, r.test, r.pair): [r.rejections,
-                                        round(r.power_excluding_degenerate * r.studies),
-                                        r.degenerate] for r in res.rows.itertuples()}
+                    if con:
+                        cell[1] += (p <= level) and not same
+                    if cell[2] is not None:
+                        cell[2] += same
+    got = {(r.metric, r.test, r.pair): [
+        r.rejections,
+        None if np.isnan(r.power_excluding_degenerate)
+        else round(r.power_excluding_degenerate * r.studies),
+        None if pd.isna(r.degenerate) else r.degenerate] for r in res.rows.itertuples()}
     assert got == expect
 
 
@@ -176,7 +184,13 @@ def test_json_keys_and_am_power_callable_after_module_import():
     assert set(d["min_n"][0]) >= {"metric", "test", "target", "n", "bound"}
     assert {r["method"] for r in d["rows"]} == {"exact", "monte-carlo"}
     for r in d["rows"]:                       # an exact row has no Monte Carlo counts
-        assert (r["studies"] is None) == (r["method"] == "exact") == (r["degenerate"] is None)
+        assert (r["studies"] is None) == (r["method"] == "exact")
+        # degenerate studies (zero rank variance) matter to Iman-Davenport and Conover only;
+        # the share excluding them to Conover only (new-user review 10: null, not 0.0)
+        has_deg = r["test"] in ("iman-davenport", "conover")
+        assert (r["degenerate"] is None) == (r["method"] == "exact" or not has_deg)
+        assert (r["degenerate_rate"] is None) == (not has_deg)
+        assert (r["power_excluding_degenerate"] is None) == (r["test"] != "conover")
     json.dumps(d, allow_nan=False)
     assert d["tests"] == list(pw.TESTS) and d["metrics"] == list(pw.METRIC_NAMES)
 
@@ -349,14 +363,21 @@ def test_rounds_stop_at_the_cap_and_min_n_says_undecided():
         assert r.studies in (500, 1000, 2000)
         assert not straddles or r.studies == 2000
     m90 = res.min_n[res.min_n.target == 0.9].iloc[0]
-    below = rows.index[rows.ci_high_excluding_degenerate < 0.9]
+    below = rows.index[rows.ci_high < 0.9]
     first_open = next(n for n in rows.index if n not in below)
     assert m90.bound == "undecided" and m90.n == first_open
     assert rows.loc[first_open, "studies"] == 2000
+    # the answer lies above the last size surely below (sizes between were not tried)
+    tried_below = [n for n in below if n < first_open]
+    low = tried_below[-1] + 1 if tried_below else None
+    at = "" if low == first_open else f" at n = {first_open}"
     above = [n for n in rows.index if n > first_open and rows.loc[n, "ci_low"] >= 0.9]
-    assert m90.text == (f"between {first_open} and {above[0]} (undecided at 2,000 studies)"
-                        if above else f"{first_open} or more (undecided at 2,000 studies; "
-                        f"not surely reached within 8–16)")
+    if above:
+        span = f"between {low} and {above[0]}" if low else f"≤ {above[0]}"
+        assert m90.text == f"{span} (undecided at 2,000 studies{at})"
+    else:
+        assert m90.text == (f"{low} or more (undecided at 2,000 studies{at}; not surely "
+                            f"reached within 8–16)")
     assert any("undecided" in note for note in res.notes)
 
 
@@ -368,13 +389,14 @@ def test_bounds_at_most_and_not_reached_on_the_papers_study():
     for (metric, test), g in res.min_n.groupby(["metric", "test"]):
         p = res.rows[(res.rows.metric == metric) & (res.rows.test == test)].sort_values("n")
         for r in g.itertuples():
-            reach = p.loc[p.power_excluding_degenerate >= r.target, "n"]
+            reach = p.loc[p.power >= r.target, "n"]
             if reach.empty:
                 assert (r.bound, r.text) == ("not_reached", "not reached within 4–8")
             elif reach.min() == 4:
                 assert (r.bound, r.n, r.text) == ("at_most", 4, "≤ 4")
-            else:
-                assert (r.bound, r.n, r.text) == ("exact", reach.min(), str(reach.min()))
+            else:   # 5 (7) was not tried: the answer lies between 5 and 6 (7 and 8)
+                n = reach.min()
+                assert (r.bound, r.n, r.text) == ("between", n, f"between {n - 1} and {n}")
     score = res.min_n[(res.min_n.metric == "score") & (res.min_n.test == "chi2")]
     assert score.text.tolist() == ["≤ 4", "≤ 4"]            # issue 21: not "4"
 

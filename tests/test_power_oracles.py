@@ -267,13 +267,19 @@ def test_conover_degenerate_studies_against_scikit_posthocs(n):
         assert raw["NA-ASC"] >= 0.8 > excl["NA-ASC"]
     else:
         assert excl["NA-ASC"] >= 0.8
-        assert (m80.n, m80.bound, m80.text) == (6, "exact", "6")
+        # 5 was not tried: between 5 and 6; counting the degenerate studies as rejections
+        # (scikit-posthocs' raw rate) it would be <= 4, and both are said
+        assert (m80.n, m80.bound) == (6, "between")
+        assert m80.text.startswith("between 5 and 6 with the degenerate studies as no "
+                                   "rejection; ≤ 4 counting them as rejections (degenerate: ")
+        assert (m80.n_including_degenerate, m80.bound_including_degenerate) == (4, "at_most")
 
 
 def test_the_smallest_n_no_longer_depends_on_the_seed():
     # issue 21: min n for 80% exact power on collisions was 12 with seeds 0, 2, 3 and "not
     # reached" with seed 1 (true power at 12: 0.8213, by the enumeration above)
-    for uncertainty, expect in (("none", "12"), ("bayesian-bootstrap", None)):
+    # (11 is not tried by the default sizes: "between 9 and 12")
+    for uncertainty, expect in (("none", "between 9 and 12"), ("bayesian-bootstrap", None)):
         texts = set()
         for seed in range(4):
             res = pw.power(PAPER, metrics="collisions", tests="exact", seed=seed,

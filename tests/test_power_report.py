@@ -55,13 +55,13 @@ def test_sentences_follow_the_results(section):
     rows = ctx.tables["power_resampled"]
     for r in table[table.test == "exact"].itertuples():
         g = rows[(rows.metric == r.metric) & (rows.test == "exact")].sort_values("n")
-        hit = g[g.power_excluding_degenerate >= 0.8]
+        hit = g[g.power >= 0.8]
         if hit.empty:
             assert r.n_80 == "not reached within 4–12"
         elif hit.n.min() == 4:
             assert (r.n_80, r.bound_80) == ("≤ 4", "at_most")       # not "4": a bound
-        else:
-            assert r.n_80 == str(hit.n.min())
+        else:   # 5-11 were not tried
+            assert (r.n_80, r.bound_80) == ("between 5 and 12", "between")
         assert f"{r.metric}: smallest n for 80% power: chi2 " in md
     # the reference study's participants all rank score identically: that caveat is printed
     assert "every participant of the source ranks the conditions identically" in md
@@ -69,8 +69,9 @@ def test_sentences_follow_the_results(section):
     # the source's uncertainty is stated in plain words (Bayesian bootstrap by default)
     assert "treats the 4 observed participants as a sample of the population" in md
     # degenerate studies (zero rank variance): said, and the Conover power without them
-    deg = rows[(rows.test == "conover") & (rows.degenerate_rate > 0)]
-    assert ("ranks the conditions alike (zero rank variance)" in md) == (not deg.empty)
+    deg = rows[rows.test.isin(["iman-davenport", "conover"]) & (rows.degenerate_rate > 0)]
+    assert ("ranks the conditions alike (Kendall's W = 1, zero rank variance)" in md) == (
+        not deg.empty)
 
 
 def test_undecided_sentence_only_when_a_bound_is_undecided(section):

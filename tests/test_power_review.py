@@ -7,17 +7,13 @@ enumerations written here, scipy, and properties."""
 
 from __future__ import annotations
 
-import io
 import math
 
 import numpy as np
-import pandas as pd
 import pytest
 from clirun import run_cli
 
 from assistme_study import batch
-from assistme_study import power as pw
-from assistme_study.errors import ParameterError
 
 
 def _permutation_p(x: np.ndarray, rng, n_perm: int) -> float:

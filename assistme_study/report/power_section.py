@@ -79,6 +79,7 @@ def _min_n_table(res, size):
 
 
 def _plot(res, path, title):
+    from ..power import _planning_power
     from .figures import new_figure, save_figure
 
     metrics = list(res.metrics)
@@ -89,11 +90,12 @@ def _plot(res, path, title):
         for (test, pair), g in sub.groupby(["test", "pair"], sort=False):
             g = g.sort_values("n")
             label = test + (f" {pair}" if pair else "")
-            # the power the text uses: degenerate studies counted as no rejection; exact
-            # sizes have no interval
-            p = g["power_excluding_degenerate"]
-            err = [(p - g["ci_low_excluding_degenerate"]).clip(lower=0),
-                   (g["ci_high_excluding_degenerate"] - p).clip(lower=0)]  # rounding at 0, 1
+            # the power the text uses (Conover: degenerate studies counted as no
+            # rejection); exact sizes have no interval
+            pp = _planning_power(g)
+            p = pp["power"]
+            err = [(p - pp["ci_low"]).clip(lower=0),
+                   (pp["ci_high"] - p).clip(lower=0)]  # rounding at 0, 1
             ax.errorbar(g["n"], p, yerr=err,
                         marker="o", ms=3, lw=1, capsize=2, label=label,
                         ls="-" if not pair else "--")

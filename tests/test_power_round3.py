@@ -1,0 +1,118 @@
+"""Power, round 3 of the reviews: the smallest n between untried sizes, Iman-Davenport on
+studies in which everybody ranks alike, what does not apply is null, and more."""
+
+import itertools
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import assistme_study as am
+from assistme_study import power as pw
+
+PAPER = "data/paper_trials_long.csv"
+
+
+# --------------------------------------------------------------------------------------------
+# new-user review 1: "exact" only where the size below was tried
+# --------------------------------------------------------------------------------------------
+def first_reaching(rows, test, target):
+    g = rows[rows.test == test].sort_values("n")
+    return int(g.loc[g.power >= target, "n"].min())
+
+
+def test_smallest_n_between_untried_sizes_contains_the_gap_filled_answer():
+    kw = dict(metrics="collisions", tests="chi2,exact", seed=1)
+    sparse = pw.power(PAPER, participants=[4, 6, 8, 12, 16, 24, 32], **kw)
+    # every size in between, tried: the answer the sparse sweep must bracket
+    dense = pw.power(PAPER, participants=list(range(8, 33)), **kw)
+    assert (dense.rows.method == "exact").all()
+    m = sparse.min_n.set_index(["test", "target"])
+    for test, target, low, high in (("chi2", 0.8, 9, 12), ("chi2", 0.9, 17, 24),
+                                    ("exact", 0.8, 13, 16), ("exact", 0.9, 25, 32)):
+        truth = first_reaching(dense.rows, test, target)
+        r = m.loc[(test, target)]
+        assert (r.bound, r.n_low, r.n, r.text) == ("between", low, high,
+                                                   f"between {low} and {high}")
+        assert low <= truth <= high
+    # the reviewer's numbers: chi2 0.8962 at 18, 0.9052 at 19; exact 0.8998 at 24, 0.9066 at 25
+    d = dense.rows.set_index(["test", "n"])["power"]
+    assert (round(d[("chi2", 18)], 4), round(d[("chi2", 19)], 4)) == (0.8962, 0.9052)
+    assert (round(d[("exact", 24)], 4), round(d[("exact", 25)], 4)) == (0.8998, 0.9066)
+    md = dense.min_n.set_index(["test", "target"])
+    assert (md.loc[("chi2", 0.9)].bound, md.loc[("chi2", 0.9)].text) == ("exact", "19")
+    assert (md.loc[("exact", 0.9)].bound, md.loc[("exact", 0.9)].text) == ("exact", "25")
+
+
+def test_smallest_n_from_two_is_exact():
+    # n = 2 is the least design: reached at 2 is exactly 2, not "<= 2"
+    src = am.trials_from_frame(pd.DataFrame(
+        [{"participant": f"p{i}", "condition": c, "time_s": 100.0 + 10 * j + i,
+          "collisions": 0} for i in range(3) for j, c in enumerate(["a", "b", "c"])]))
+    res = pw.power(src, participants=[2, 3], metrics="time", tests="chi2",
+                   source_uncertainty="none", level=0.2)
+    # every block ranks a < b < c: chi2 = 2n, p = exp(-n) = 0.135 <= 0.2 at n = 2
+    assert res.rows.power.tolist() == [1.0, 1.0]
+    assert res.min_n.text.tolist() == ["2", "2"]
+
+
+# --------------------------------------------------------------------------------------------
+# new-user review 2: Iman-Davenport where everybody ranks alike
+# --------------------------------------------------------------------------------------------
+def brute_exact_p_all_alike(ranks, n):
+    """Exact permutation p of n blocks with the same rank vector: each block permuted
+    independently, every arrangement equally likely; p = P(sum of R_j^2 >= observed)."""
+    arr = sorted(set(itertools.permutations(ranks)))
+    obs = sum((n * r) ** 2 for r in ranks)
+    hit = total = 0
+    for combo in itertools.product(arr, repeat=n):
+        R = np.sum(combo, axis=0)
+        hit += (R**2).sum() >= obs - 1e-9
+        total += 1
+    return hit / total
+
+
+@pytest.mark.parametrize(("ranks", "n"), [((1, 2, 3), 2), ((1, 2, 3), 3), ((1, 2.5, 2.5), 3),
+                                          ((1.5, 1.5, 3.5, 3.5), 3), ((1, 2, 3, 4), 2)])
+def test_perfect_pvalue_is_the_exact_permutation_p(ranks, n):
+    r2 = (2 * np.array([[ranks] * n], dtype=float)).astype(np.int64)
+    got = float(pw._perfect_pvalue(r2)[0])
+    assert got == pytest.approx(brute_exact_p_all_alike(ranks, n), rel=1e-12)
+
+
+def test_iman_davenport_agrees_with_chi2_where_everybody_ranks_alike():
+    # the paper's score: all four participants rank NA < ASC < RB, so does every resampled
+    # study (W = 1). chi2 = 2n, p = exp(-n); the exact p is 6^(1 - n): 1/6 at n = 2,
+    # 1/36 at n = 3 (chi2's exp(-3) = 0.0498 rejects too). Iman-Davenport is a monotone
+    # function of chi2 and W = 1 its largest value: decided by the exact p it is 0 at n = 2
+    # and 1 from n = 3, never "not reached"
+    res = pw.power(PAPER, participants=[2, 3, 4, 8], metrics="score",
+                   tests="chi2,exact,iman-davenport")
+    p = res.rows.set_index(["test", "n"])["power"]
+    expect_chi2 = [float(math.exp(-n) <= 0.05) for n in (2, 3, 4, 8)]
+    expect_exact = [float(6.0 ** (1 - n) <= 0.05) for n in (2, 3, 4, 8)]
+    assert [p[("chi2", n)] for n in (2, 3, 4, 8)] == expect_chi2 == [0, 1, 1, 1]
+    assert [p[("exact", n)] for n in (2, 3, 4, 8)] == expect_exact == [0, 1, 1, 1]
+    assert [p[("iman-davenport", n)] for n in (2, 3, 4, 8)] == expect_exact
+    m = res.min_n[res.min_n.test == "iman-davenport"]
+    assert m.text.tolist() == ["3", "3"]
+    deg = res.rows[res.rows.test == "iman-davenport"].degenerate_rate
+    assert (deg == 1.0).all()
+    assert any("decided by its exact permutation p" in n for n in res.notes)
+
+
+# --------------------------------------------------------------------------------------------
+# new-user review 10: what does not apply is null
+# --------------------------------------------------------------------------------------------
+def test_degenerate_columns_are_null_where_they_do_not_apply():
+    d = pw.power(PAPER, participants=[4, 16], metrics="collisions", studies=200,
+                 max_studies=200).to_dict()
+    for r in d["rows"]:
+        if r["test"] in ("chi2", "exact"):
+            assert r["degenerate_rate"] is None and r["degenerate"] is None
+        else:
+            assert r["degenerate_rate"] is not None
+        assert (r["power_excluding_degenerate"] is None) == (r["test"] != "conover")
+    text = pw.format_text(pw.power(PAPER, participants=[4], metrics="collisions"))
+    assert "nan" not in text
