@@ -741,6 +741,15 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
                    "the labels of an --effect.")
 @click.option("--pool-size", type=int, default=200, show_default=True,
               help="Participants simulated once for --pool; studies resample them.")
+@click.option("--pool-uncertainty", "pool_uncertainty",
+              type=click.Choice(["calibration", "none"]), default=None,
+              help="calibration (default for a calibrated --pool): draw the pool's "
+                   "calibrated parameters --pool-draws times from the calibration's "
+                   "uncertainty, one sweep per draw, power averaged over the draws; none: "
+                   "keep them at their estimates.")
+@click.option("--pool-draws", "pool_draws", type=int, default=10, show_default=True,
+              help="Parameter draws of a calibrated --pool (each simulates --pool-size "
+                   "participants).")
 @click.option("--from", "from_", multiple=True, type=click.Path(dir_okay=False),
               help="Real study to resample (long, wide or log CSV); more files may follow "
                    "as arguments (--from data/*.csv).")
@@ -777,9 +786,9 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
 @click.option("--quiet", "-q", is_flag=True, help="No progress on stderr.")
 @_handle_errors
 def power(files, participants, studies, max_studies, alpha, metric, test, level, seed, pool,
-          effect, aggregate, conditions, pool_size, from_, source_uncertainty, method, null,
-          p_adjust, pairs, fmt, out, workers, scheduler, cache, chunk_size, timeout,
-          quiet) -> None:
+          effect, aggregate, conditions, pool_size, pool_uncertainty, pool_draws, from_,
+          source_uncertainty, method, null, p_adjust, pairs, fmt, out, workers, scheduler,
+          cache, chunk_size, timeout, quiet) -> None:
     """Power (or size, with --null): how many participants the next study needs."""
     from .errors import ParameterError
     from .power import power as run
@@ -832,7 +841,8 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
                   tests=test, level=level, seed=seed, null=null, p_adjust=p_adjust,
                   pairs=pair_list, source_uncertainty=source_uncertainty, method=method,
                   workers=workers, scheduler=scheduler, cache=cache, chunk_size=chunk_size,
-                  timeout=timeout, progress=bar, log=log)
+                  timeout=timeout, progress=bar, log=log, pool_uncertainty=pool_uncertainty,
+                  pool_draws=pool_draws)
     finally:
         if bar is not None:
             bar.close()

@@ -90,7 +90,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["power", "PowerResult", "Effect", "wilson_interval", "TESTS", "METRIC_NAMES",
            "DEFAULT_PARTICIPANTS", "TARGETS", "SOURCE_UNCERTAINTY", "METHODS",
            "MAX_PARTICIPANTS", "MAX_STUDIES", "MAX_WORK", "CHUNK_MEMORY", "MAX_POOL_SIZE",
-           "MAX_COMPOSITIONS", "format_min_n"]
+           "MAX_COMPOSITIONS", "format_min_n", "POOL_UNCERTAINTY", "MAX_POOL_DRAWS"]
 
 DEFAULT_PARTICIPANTS = (4, 6, 8, 12, 16, 24, 32)
 TESTS = ("chi2", "exact", "iman-davenport", "conover")
@@ -98,6 +98,12 @@ METRIC_NAMES = ("score", "time", "collisions")
 TARGETS = (0.8, 0.9)
 SOURCE_UNCERTAINTY = ("none", "bayesian-bootstrap")
 METHODS = ("auto", "exact", "monte-carlo")
+#: How a simulated pool's calibrated parameters enter: drawn from the calibration's
+#: uncertainty (one sweep per draw) or fixed at their estimates.
+POOL_UNCERTAINTY = ("calibration", "none")
+#: Default and largest number of parameter draws of a calibrated pool.
+DEFAULT_POOL_DRAWS = 10
+MAX_POOL_DRAWS = 200
 #: Default cap of Monte Carlo studies per size (the rounds stop there).
 DEFAULT_MAX_STUDIES = 100_000
 #: Documented caps, checked before anything is allocated or simulated.
@@ -131,8 +137,12 @@ class PowerResult:
     (studies with an infinite statistic from zero rank variance; Iman-Davenport and Conover
     only), ``degenerate_rate``, ``power_excluding_degenerate`` with its interval
     ``ci_low_excluding_degenerate, ci_high_excluding_degenerate``; ``pair`` is ``"A-B"`` for
-    Conover rows, empty otherwise. ``min_n``: ``metric, test, pair, target, n, bound,
-    n_low, n_high, text`` (see :func:`format_min_n`; Conover's from
+    Conover rows, empty otherwise. With ``pool_uncertainty="calibration"`` the rows are the
+    means over the pool's parameter draws (``ci_low, ci_high``: the means of the draws'
+    intervals; ``studies, rejections, degenerate``: summed over the draws) with
+    ``power_draws_sd, power_draws_min, power_draws_max`` (their spread); ``pool_draws``
+    lists each draw's parameters and ``draw_rows`` each draw's power. ``min_n``: ``metric,
+    test, pair, target, n, bound, n_low, n_high, text`` (see :func:`format_min_n`; Conover's from
     ``power_excluding_degenerate``, with ``n, bound, text_including_degenerate``) and
     ``n_including_degenerate, bound_including_degenerate, text_including_degenerate``. Under
     ``null=True`` ``power`` is the rejection rate under H0 (the size).
@@ -157,6 +167,9 @@ class PowerResult:
     source_uncertainty: str = "none"
     max_studies: int = DEFAULT_MAX_STUDIES
     effect: dict | None = None
+    pool_uncertainty: str = "none"
+    pool_draws: tuple[dict, ...] = ()
+    draw_rows: pd.DataFrame | None = None
 
     def to_frame(self) -> pd.DataFrame:
         return self.rows.copy()
@@ -201,6 +214,8 @@ class PowerResult:
                 "source_uncertainty": self.source_uncertainty,
                 "conditions": list(self.conditions), "effect": self.effect,
                 "exact_method": {str(k): v for k, v in self.exact_method.items()},
+                "pool_uncertainty": self.pool_uncertainty,
+                "pool_draws": [dict(d) for d in self.pool_draws],
                 "notes": list(self.notes)}
 
     def _repr_html_(self) -> str:  # pragma: no cover
@@ -493,9 +508,16 @@ def _pool_source(pool, *, pool_size: int, seed: int) -> _Source:
         raise
     study = simulate_study(participants=pool_size, seed=seed, pool=pool)
     frame = study.trials.to_frame()
-    blocks, conds = _blocks_from_frame(frame, f"pool {pool}")
-    return _Source(blocks, conds, f"simulated pool {pool!s} ({blocks.shape[0]} participants, "
+    name = _pool_name(pool)
+    blocks, conds = _blocks_from_frame(frame, f"pool {name}")
+    return _Source(blocks, conds, f"simulated pool {name} ({blocks.shape[0]} participants, "
                                   f"seed {seed}), resampled", real=False)
+
+
+def _pool_name(pool) -> str:
+    """A pool's name for messages: the name given, or a Pool's own name."""
+    return str(pool) if isinstance(pool, str | os.PathLike) else str(getattr(pool, "name",
+                                                                             pool))
 
 
 def _effect_source(effect) -> _Source:
@@ -1029,7 +1051,8 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
           processes: bool = True, cache: str | os.PathLike | None = None,
           chunk_size: int = 250, pool_size: int = 200, timeout: float = 10.0,
           progress: Callable[[int, int], None] | None = None,
-          log: Callable[[str], None] | None = None) -> PowerResult:
+          log: Callable[[str], None] | None = None, pool_uncertainty: str | None = None,
+          pool_draws: int = DEFAULT_POOL_DRAWS) -> PowerResult:
     """Power (or, with ``null=True``, size) of Friedman's and Conover's tests.
 
     Parameters
@@ -1037,9 +1060,10 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     trials : TrialTable, path or list of paths, optional
         A real study to resample: each simulated study of ``n`` participants draws ``n``
         whole blocks (participants, all conditions) with replacement.
-    pool : str or path, optional
-        Simulated participant pool (``experienced``, ``impaired`` or a pool file): one pool
-        of ``pool_size`` participants is simulated once and resampled.
+    pool : str, path or Pool, optional
+        Simulated participant pool (``experienced``, ``impaired``, a pool file or a
+        :class:`~assistme_study.sim.Pool`): a pool of ``pool_size`` participants is
+        simulated and resampled (once per parameter draw, see ``pool_uncertainty``).
     effect : Effect, dict or str, optional
         An assumed effect instead of data (see :class:`Effect`).
     participants : sequence of int
@@ -1086,7 +1110,22 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
         Studies per chunk. Part of the random streams: the same seed and chunk size give the
         same numbers.
     pool_size : int
-        Participants simulated once for ``pool`` (at most :data:`MAX_POOL_SIZE`).
+        Participants simulated for ``pool`` (per parameter draw; at most
+        :data:`MAX_POOL_SIZE`).
+    pool_uncertainty : 'calibration' or 'none', optional
+        For a calibrated pool (one whose ``[calibration]`` table has a covariance):
+        ``calibration`` (the default for ``pool``) draws the calibrated parameters
+        ``pool_draws`` times from the calibration's uncertainty
+        (:func:`assistme_study.sim.calibrate.draw_pool`: normal on the fitting scale with
+        the fit's estimate and covariance, within its bounds), simulates ``pool_size``
+        participants under each draw with the same seed (common random numbers: the draws
+        differ by their parameters only) and runs one sweep per draw; the power is the mean
+        over the draws, so it integrates over what the calibration did not pin down.
+        ``none`` keeps the parameters at their estimates (one pool). A pool without
+        calibration uncertainty is used as it is (said in the notes). Only for ``pool``.
+    pool_draws : int
+        Parameter draws for ``pool_uncertainty="calibration"`` (1 to
+        :data:`MAX_POOL_DRAWS`); each simulates its own pool, so the time grows with it.
     timeout : float
         Seconds to wait for the Dask scheduler.
     progress : callable(done, total), optional
@@ -1127,6 +1166,7 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     >>> r.rows[["n", "method", "power"]].round(4).to_numpy().tolist()
     [[4, 'exact', 0.0078], [8, 'exact', 0.3975]]
     """
+    args = dict(locals())
     sizes = _check_sizes(participants)
     studies = _check_studies(studies, "studies", sizes)
     if max_studies is None:
@@ -1178,6 +1218,15 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
                              "assumed effect, --effect), got "
                              + (", ".join(given) if given else "none"))
     pool_size = _check_count(pool_size, "pool_size", 2, MAX_POOL_SIZE)
+    if pool_uncertainty is None:
+        pool_uncertainty = "calibration" if pool is not None else "none"
+    if pool_uncertainty not in POOL_UNCERTAINTY:
+        raise ParameterError(f"pool_uncertainty must be one of {', '.join(POOL_UNCERTAINTY)}, "
+                             f"got {pool_uncertainty!r}")
+    if pool is None and pool_uncertainty != "none":
+        raise ParameterError("pool_uncertainty: calibration draws a simulated pool's "
+                             "parameters; it applies to pool= (--pool) only")
+    pool_draws = _check_count(pool_draws, "pool_draws", 1, MAX_POOL_DRAWS)
     kind = "effect" if effect is not None else "resample"
     if source_uncertainty is None:
         source_uncertainty = "bayesian-bootstrap" if trials is not None else "none"
@@ -1194,6 +1243,14 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     adaptive = not null and max_studies > studies
     if pool is not None:  # the caps at the least k and B, before a pool is simulated
         _check_budget(sizes, 2, studies, max_studies, chunk_size, len(mets), 2, least=True)
+    if pool is not None and pool_uncertainty == "calibration":
+        pobj = _load_pool(pool)
+        if _has_uncertainty(pobj):
+            return _power_over_draws(args, pobj, pool_draws)
+        notes.append(f"pool uncertainty: the pool {_pool_name(pool)} carries no calibration "
+                     f"uncertainty (no [calibration] covariance, or a zero one); its "
+                     f"parameters are used as they are")
+        pool, pool_uncertainty = pobj, "none"
 
     if kind == "effect":
         src = _effect_source(effect)
@@ -1240,7 +1297,153 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
                        conditions=src.conditions, exact_method=sweep.exact_method,
                        notes=tuple(notes), source_uncertainty=source_uncertainty,
                        max_studies=max_studies,
-                       effect=_effect_doc(src.effect) if src.effect is not None else None)
+                       effect=_effect_doc(src.effect) if src.effect is not None else None,
+                       pool_uncertainty=pool_uncertainty)
+
+
+# --------------------------------------------------------------------------------------------
+# a calibrated pool: power integrated over its parameters' uncertainty
+# --------------------------------------------------------------------------------------------
+def _load_pool(pool):
+    try:
+        from .sim import load_pool
+    except ImportError as exc:
+        if getattr(exc, "name", None) is None or str(exc.name).startswith(
+                "assistme_study.sim"):
+            raise ParameterError(
+                "pool: the simulated participant pool (assistme_study.sim) is not part of "
+                "this installation; resample a real study instead (--from FILES / trials=)"
+            ) from None
+        raise
+    return load_pool(pool)
+
+
+def _has_uncertainty(pool) -> bool:
+    cal = getattr(pool, "calibration", None) or {}
+    cov = cal.get("covariance")
+    return bool(cal.get("parameters")) and cov is not None and bool(
+        np.any(np.asarray(cov, dtype=float) != 0))
+
+
+def _drawn_parameters(pool) -> dict:
+    """The calibrated parameters' values in ``pool`` (its first kind: a calibration sets
+    every kind alike)."""
+    traits = pool.kinds[0][2]
+    return {name: float(traits[p["trait"]][p["field"]])
+            for name, p in pool.calibration["parameters"].items()}
+
+
+def _power_over_draws(args: dict, pool, draws: int) -> PowerResult:
+    """:func:`power` once per parameter draw of a calibrated ``pool`` (stream ``d``:
+    ``SeedSequence(seed, spawn_key=(0, d))``; every draw simulates its pool and resamples
+    its studies with ``seed``), combined: the mean over the draws."""
+    import pandas as pd
+
+    from .sim.calibrate import draw_pool
+
+    seed, log, progress = int(args["seed"]), args["log"], args["progress"]
+    results, params = [], []
+    for d in range(draws):
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0, d)))
+        q = draw_pool(pool, rng)
+        params.append({"draw": d, "parameters": _drawn_parameters(q)})
+        if log is not None:
+            log(f"power: pool draw {d + 1} of {draws}: " + ", ".join(
+                f"{k} {v:.4g}" for k, v in params[-1]["parameters"].items()))
+        sub_log = None if log is None else (lambda m, d=d: log(f"draw {d + 1}/{draws}: {m}"))
+        results.append(power(**{**args, "pool": q, "pool_uncertainty": "none",
+                                "log": sub_log, "progress": progress}))
+    r0 = results[0]
+    frames = [r.rows for r in results]
+    key = ["n", "metric", "test", "pair"]
+    for f in frames[1:]:  # pragma: no cover - one sweep layout for every draw
+        if not f[key].equals(frames[0][key]):
+            raise RuntimeError("pool draws gave different sweep layouts")
+    p = np.stack([f["power"].to_numpy(float) for f in frames])          # (D, rows)
+    out = frames[0][key].copy()
+    all_exact = np.all(np.stack([f["method"].to_numpy() == "exact" for f in frames]), axis=0)
+    all_mc = np.all(np.stack([f["method"].to_numpy() != "exact" for f in frames]), axis=0)
+    out["method"] = np.where(all_exact, "exact", "monte-carlo")
+
+    def total(col, where):
+        x = np.stack([f[col].astype("Float64").fillna(0).to_numpy(float) for f in frames])
+        return pd.array([int(v) if ok else None for v, ok in zip(x.sum(axis=0), where,
+                                                                  strict=True)],
+                        dtype="Int64")
+
+    out["studies"] = total("studies", ~all_exact)
+    out["rejections"] = total("rejections", all_mc)
+    out["power"] = p.mean(axis=0)
+    out["ci_low"] = np.mean([f["ci_low"].to_numpy(float) for f in frames], axis=0)
+    out["ci_high"] = np.mean([f["ci_high"].to_numpy(float) for f in frames], axis=0)
+    out["degenerate"] = total("degenerate", all_mc & frames[0]["degenerate"].notna()
+                              .to_numpy())
+    for col in ("degenerate_rate", "power_excluding_degenerate",
+                "ci_low_excluding_degenerate", "ci_high_excluding_degenerate"):
+        out[col] = np.mean([f[col].to_numpy(float) for f in frames], axis=0)
+    comps = np.stack([f["compositions"].astype("Float64").fillna(0).to_numpy(float)
+                      for f in frames]).max(axis=0)
+    out["compositions"] = pd.array([int(c) if ok else None for c, ok in
+                                    zip(comps, all_exact, strict=True)], dtype="Int64")
+    out["power_draws_sd"] = p.std(axis=0, ddof=1) if draws > 1 else np.zeros(p.shape[1])
+    out["power_draws_min"] = p.min(axis=0)
+    out["power_draws_max"] = p.max(axis=0)
+    out = out.reset_index(drop=True)
+    draw_rows = pd.concat([f[key].assign(draw=d, power=f["power"].to_numpy(float),
+                                          method=f["method"].to_numpy())
+                           for d, f in enumerate(frames)], ignore_index=True)
+    exact_method: dict = {}
+    for r in results:
+        for n, m_ in r.exact_method.items():
+            _merge_method(exact_method, n, m_)
+    notes = _draw_notes(results, params, pool, args, out)
+    name = _pool_name(args["pool"])
+    source = (f"simulated pool {name} ({int(args['pool_size'])} participants per draw, seed "
+              f"{seed}), its calibrated parameters drawn {draws} times from the "
+              f"calibration's uncertainty, resampled")
+    return PowerResult(rows=out, min_n=_min_n_frame(out, r0.participants), level=r0.level,
+                       alpha=r0.alpha, tests=r0.tests, metrics=r0.metrics,
+                       participants=r0.participants, studies=r0.studies, seed=r0.seed,
+                       engine=r0.engine, null=r0.null, p_adjust=r0.p_adjust, source=source,
+                       conditions=r0.conditions, exact_method=exact_method,
+                       notes=tuple(notes), source_uncertainty=r0.source_uncertainty,
+                       max_studies=r0.max_studies, pool_uncertainty="calibration",
+                       pool_draws=tuple(params), draw_rows=draw_rows)
+
+
+def _draw_notes(results, params, pool, args, rows) -> list[str]:
+    draws = len(results)
+    names = list(params[0]["parameters"])
+    spans = []
+    for k in names:
+        vals = [pp["parameters"][k] for pp in params]
+        spans.append(f"{k} {min(vals):.4g}–{max(vals):.4g}")
+    i = int(np.argmax(rows["power_draws_sd"].to_numpy(float)))
+    r = rows.iloc[i]
+    what = "size" if args["null"] else "power"
+    out = [f"pool uncertainty (calibration): the pool's calibrated parameters were drawn "
+           f"{draws} times from the calibration's normal approximation (estimate and "
+           f"covariance on the fitting scale, within the fit's bounds): "
+           + "; ".join(spans) + f". Each draw simulates {int(args['pool_size'])} participants "
+           f"with the same seed and runs its own sweep; the {what} is the mean over the "
+           f"draws and power_draws_sd/min/max its spread (largest sd "
+           f"{float(r['power_draws_sd']):.3f}: {r['metric']} {r['test']}"
+           + (f" {r['pair']}" if r["pair"] else "") + f" at n = {int(r['n'])}); the interval "
+           f"is the mean of the draws' intervals (Monte Carlo error only). It covers the "
+           f"calibrated parameters' uncertainty, not the traits the calibration held fixed"]
+    common = [n for n in results[0].notes if all(n in r.notes for r in results)]
+    out += [n for n in common if not n.startswith("source uncertainty: none")]
+    seen = set(common)
+    for res in results:
+        for n in res.notes:
+            if n not in seen:
+                seen.add(n)
+                m = sum(n in r.notes for r in results)
+                out.append(f"in {m} of the {draws} draws: {n}")
+    if any(n.startswith("source uncertainty: none") for n in common):
+        out.append("source uncertainty: none within a draw; studies resample each draw's "
+                   f"{int(args['pool_size'])} simulated participants with equal weights")
+    return out
 
 
 def _plan(spec, src, sizes, mets, studies: int, method: str) -> dict:
@@ -1832,10 +2035,14 @@ def format_text(res: PowerResult) -> str:
              f"{', '.join(res.conditions)}",
              f"{res.studies:,} Monte Carlo studies per n{cap}; level {res.level:g}; alpha "
              f"{res.alpha:g} s per collision; p_adjust {res.p_adjust}; source uncertainty "
-             f"{res.source_uncertainty}; seed {res.seed}; engine {res.engine}", ""]
+             f"{res.source_uncertainty}"
+             + (f"; pool uncertainty calibration ({len(res.pool_draws)} draws)"
+                if res.pool_draws else "")
+             + f"; seed {res.seed}; engine {res.engine}", ""]
+    spread = bool(res.pool_draws)
     head = (f"{'metric':<11} {'test':<15} {'pair':<10} {'n':>4} {'method':<11} "
             f"{'studies':>8} {what.split()[0]:>6}  {'95% CI (Wilson)':<16} "
-            f"{'degenerate':>10} {'excl. deg.':>10}")
+            f"{'degenerate':>10} {'excl. deg.':>10}" + (f" {'sd(draws)':>9}" if spread else ""))
     lines += [head, "-" * len(head)]
     for r in res.rows.itertuples(index=False):
         exact = r.method == "exact"
@@ -1844,7 +2051,8 @@ def format_text(res: PowerResult) -> str:
         deg = f"{r.degenerate_rate:.1%}" if r.test in ("iman-davenport", "conover") else "-"
         excl = f"{r.power_excluding_degenerate:.3f}" if r.test == "conover" else "-"
         lines.append(f"{r.metric:<11} {r.test:<15} {r.pair:<10} {r.n:>4} {r.method:<11} "
-                     f"{studies:>8} {r.power:>6.3f}  {ci:<16} {deg:>10} {excl:>10}")
+                     f"{studies:>8} {r.power:>6.3f}  {ci:<16} {deg:>10} {excl:>10}"
+                     + (f" {r.power_draws_sd:>9.3f}" if spread else ""))
     if not res.null:
         lines += ["", "Smallest n reaching the target power (Conover: degenerate studies "
                       "counted as no rejection):"]

@@ -326,7 +326,7 @@ def test_pool_adapter_simulates_once_and_resamples(monkeypatch):
     fake.simulate_study = simulate_study
     monkeypatch.setitem(sys.modules, "assistme_study.sim", fake)
     res = pw.power(pool="impaired", participants=[4, 8], studies=100, pool_size=300, seed=9,
-                   metrics="time", tests="chi2")
+                   metrics="time", tests="chi2", pool_uncertainty="none")
     assert calls == [(300, 9, "impaired")]
     assert res.source.startswith("simulated pool impaired (300 participants, seed 9)")
     assert res.rows["power"].iloc[-1] > res.rows["power"].iloc[0]

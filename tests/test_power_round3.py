@@ -116,3 +116,107 @@ def test_degenerate_columns_are_null_where_they_do_not_apply():
         assert (r["power_excluding_degenerate"] is None) == (r["test"] != "conover")
     text = pw.format_text(pw.power(PAPER, participants=[4], metrics="collisions"))
     assert "nan" not in text
+
+
+# --------------------------------------------------------------------------------------------
+# issue 20 point 4: a calibrated pool's parameters drawn from the calibration's uncertainty
+# --------------------------------------------------------------------------------------------
+POOL_KW = dict(pool_size=8, participants=[4, 8], metrics="time", tests="chi2,exact",
+               studies=100, max_studies=100, seed=3)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return pytest.importorskip("assistme_study.sim")
+
+
+@pytest.fixture(scope="module")
+def drawn(sim):
+    return pw.power(pool="experienced", pool_draws=2, **POOL_KW)
+
+
+def with_covariance(sim, scale):
+    from dataclasses import replace
+
+    pool = sim.load_pool("experienced")
+    cal = dict(pool.calibration)
+    cal["covariance"] = (np.asarray(cal["covariance"], float) * scale).tolist()
+    return replace(pool, calibration=cal)
+
+
+def test_pool_power_is_the_mean_over_the_documented_draws(sim, drawn):
+    # recomputed draw by draw through the documented streams: SeedSequence(seed,
+    # spawn_key=(0, d)) -> draw_pool -> the fixed-parameter power of that pool (a fresh run:
+    # the same numbers, deterministic by seed)
+    from assistme_study.sim.calibrate import draw_pool
+
+    pool = sim.load_pool("experienced")
+    per = []
+    for d in range(2):
+        q = draw_pool(pool, np.random.default_rng(np.random.SeedSequence(3, spawn_key=(0, d))))
+        per.append(pw.power(pool=q, pool_uncertainty="none", **POOL_KW).rows["power"]
+                   .to_numpy())
+        assert drawn.pool_draws[d]["parameters"]["v_pref_mean"] == pytest.approx(
+            q.kinds[0][2]["v_pref"]["mean"], rel=0, abs=0)
+    per = np.array(per)
+    np.testing.assert_allclose(drawn.rows["power"].to_numpy(), per.mean(axis=0), atol=1e-15)
+    np.testing.assert_allclose(drawn.rows["power_draws_sd"].to_numpy(),
+                               per.std(axis=0, ddof=1), atol=1e-12)
+    # the draws differ: the calibration leaves the pool's parameters uncertain
+    assert drawn.rows["power_draws_sd"].max() > 0
+    assert len({p["parameters"]["v_pref_mean"] for p in drawn.pool_draws}) == 2
+    # another seed, other draws
+    other = draw_pool(pool, np.random.default_rng(np.random.SeedSequence(4, spawn_key=(0, 0))))
+    assert other.kinds[0][2]["v_pref"]["mean"] != drawn.pool_draws[0]["parameters"][
+        "v_pref_mean"]
+    assert drawn.to_dict()["pool_uncertainty"] == "calibration"
+    assert any(n.startswith("pool uncertainty (calibration): ") for n in drawn.notes)
+    assert "sd(draws)" in pw.format_text(drawn)
+
+
+def test_pool_without_uncertainty_gives_the_fixed_pools_answer(sim):
+    fixed = pw.power(pool="experienced", pool_uncertainty="none", **POOL_KW)
+    # a zero covariance: nothing to draw, said, and the fixed pool's numbers
+    zero = pw.power(pool=with_covariance(sim, 0.0), **POOL_KW)
+    pd.testing.assert_frame_equal(zero.rows, fixed.rows)
+    assert any("carries no calibration uncertainty" in n for n in zero.notes)
+    # a vanishing one (1e-30 of the fit's): every draw at the estimate, the same answer
+    tiny = pw.power(pool=with_covariance(sim, 1e-30), pool_draws=2, **POOL_KW)
+    np.testing.assert_allclose(tiny.rows["power"].to_numpy(), fixed.rows["power"].to_numpy(),
+                               atol=1e-12)
+    assert (tiny.rows["power_draws_sd"] == 0).all()
+    # an uncalibrated pool is used as it is (the same test as a zero covariance)
+    from dataclasses import replace
+
+    assert not pw._has_uncertainty(replace(sim.load_pool("experienced"), calibration=None))
+    assert not pw._has_uncertainty(sim.load_pool("impaired"))
+    assert pw._has_uncertainty(sim.load_pool("experienced"))
+
+
+def test_pool_uncertainty_refusals():
+    with pytest.raises(am.ParameterError, match="pool_uncertainty: calibration draws"):
+        pw.power(PAPER, pool_uncertainty="calibration", participants=[4])
+    with pytest.raises(am.ParameterError, match="pool_uncertainty must be one of"):
+        pw.power(pool="experienced", pool_uncertainty="bootstrap", participants=[4])
+    with pytest.raises(am.ParameterError, match="pool_draws: 201 is above the cap of 200"):
+        pw.power(pool="experienced", pool_draws=201, participants=[4])
+    with pytest.raises(am.ParameterError, match="pool_draws must be a whole number >= 1"):
+        pw.power(pool="experienced", pool_draws=0, participants=[4])
+
+
+def test_cli_pool_uncertainty(sim):
+    from clirun import run_cli
+
+    r = run_cli("power", "--pool", "experienced", "--pool-draws", "2", "--pool-size", "4",
+                "--participants", "4", "--studies", "20", "--metric", "time", "--test", "chi2",
+                "-q", "--format", "json")
+    assert r.returncode == 0, r.stderr
+    import json
+
+    doc = json.loads(r.stdout)
+    assert doc["pool_uncertainty"] == "calibration" and len(doc["pool_draws"]) == 2
+    assert {"power_draws_sd", "power_draws_min", "power_draws_max"} <= set(doc["rows"][0])
+    r = run_cli("power", "--from", PAPER, "--pool-uncertainty", "calibration", "-q")
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        "error: pool_uncertainty: calibration draws a simulated pool's parameters; it applies "
+        "to pool= (--pool) only"]

@@ -80,7 +80,7 @@ def test_sensitivity_with_an_empty_item_is_an_error():
 def test_power_from_the_simulated_pool():
     res = am.power(pool="experienced", pool_size=3, participants=[4], studies=40,
                    max_studies=40, method="monte-carlo", metrics="time", tests="chi2",
-                   seed=2)
+                   seed=2, pool_uncertainty="none")
     row = res.rows.iloc[0]
     assert row["studies"] == 40 and 0 <= row["power"] <= 1
     assert row["ci_low"] <= row["power"] <= row["ci_high"]
