@@ -739,17 +739,18 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
 @click.option("--conditions", default=None,
               help="Comma-separated condition order, e.g. NA,RB,ASC (default: order seen); "
                    "the labels of an --effect.")
-@click.option("--pool-size", type=int, default=200, show_default=True,
-              help="Participants simulated once for --pool; studies resample them.")
+@click.option("--pool-size", type=int, default=None,
+              help="Participants simulated for --pool (per parameter draw; default 200); "
+                   "studies resample them.")
 @click.option("--pool-uncertainty", "pool_uncertainty",
               type=click.Choice(["calibration", "none"]), default=None,
               help="calibration (default for a calibrated --pool): draw the pool's "
                    "calibrated parameters --pool-draws times from the calibration's "
                    "uncertainty, one sweep per draw, power averaged over the draws; none: "
                    "keep them at their estimates.")
-@click.option("--pool-draws", "pool_draws", type=int, default=10, show_default=True,
-              help="Parameter draws of a calibrated --pool (each simulates --pool-size "
-                   "participants).")
+@click.option("--pool-draws", "pool_draws", type=int, default=None,
+              help="Parameter draws of a calibrated --pool (default 10; each simulates "
+                   "--pool-size participants).")
 @click.option("--from", "from_", multiple=True, type=click.Path(dir_okay=False),
               help="Real study to resample (long, wide or log CSV); more files may follow "
                    "as arguments (--from data/*.csv).")
@@ -799,7 +800,8 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
         try:
             sizes.append(int(part))
         except ValueError:
-            raise ParameterError(f"participants must be comma-separated whole numbers >= 2, "
+            raise ParameterError(f"participants must be comma-separated whole numbers from 2 "
+                                 f"to 10,000, "
                                  f"got {participants!r}") from None
     a, agg, conds, _ = _parse_study(alpha, aggregate, conditions, "0")
     paths = [*from_, *files]
@@ -814,6 +816,20 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
         raise ParameterError("give --from FILES (resample a real study), --pool NAME|FILE "
                              "(simulated participants) or --effect 'KEY=VALUE ...' (an "
                              "assumed effect)")
+    # options of one source given with another are refused, not ignored
+    if aggregate is not None and not paths:
+        raise ParameterError(f"--aggregate combines the trials of --from FILES; "
+                             f"{given[0].split()[0]} has none")
+    if conditions is not None and pool:
+        raise ParameterError("--conditions orders the conditions of --from FILES or names "
+                             "those of --effect; a --pool's conditions are its controllers'")
+    for opt, v in (("--pool-size", pool_size), ("--pool-draws", pool_draws),
+                   ("--pool-uncertainty", pool_uncertainty)):
+        if v is not None and not pool:
+            raise ParameterError(f"{opt} applies to --pool (simulated participants); "
+                                 f"{given[0].split()[0]} simulates none")
+    pool_size = 200 if pool_size is None else pool_size
+    pool_draws = 10 if pool_draws is None else pool_draws
     if workers is not None or scheduler:
         from ._dask import dask_available
 
@@ -852,7 +868,7 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
     else:
         from .power import format_text
 
-        text = format_text(res)
+        text = format_text(res, width=_text_width())
     if out:
         import os
 

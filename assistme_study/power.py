@@ -369,8 +369,8 @@ class Effect:
             raise ParameterError(f"effect: need at least 2 conditions, got {k}")
         if k > 12:
             raise ParameterError(f"effect: at most 12 conditions, got {k}")
-        conds = (tuple(str(c) for c in self.conditions) if self.conditions is not None
-                 else tuple(f"c{j + 1}" for j in range(k)))
+        conds = (tuple(_check_label(str(c), "effect: conditions") for c in self.conditions)
+                 if self.conditions is not None else tuple(f"c{j + 1}" for j in range(k)))
         if len(set(conds)) != k or any(not c for c in conds):
             raise ParameterError(f"effect: conditions must be {k} distinct labels, got "
                                  f"{', '.join(conds)}")
@@ -484,10 +484,23 @@ def _blocks_from_frame(frame, where: str) -> tuple[np.ndarray, tuple[str, ...]]:
 
 
 def _trials_source(trials) -> _Source:
+    import pandas as pd
+
     from .ingest import TrialTable, load_trials
 
-    if not isinstance(trials, TrialTable):
-        paths = [trials] if isinstance(trials, str | os.PathLike) else list(trials)
+    if isinstance(trials, pd.DataFrame):   # a long table in memory, validated as a file
+        from .ingest import trials_from_frame
+
+        trials = trials_from_frame(trials)
+    elif not isinstance(trials, TrialTable):
+        if isinstance(trials, str | os.PathLike):
+            paths = [trials]
+        elif isinstance(trials, list | tuple) and trials and all(
+                isinstance(t, str | os.PathLike) for t in trials):
+            paths = list(trials)
+        else:
+            raise ParameterError(f"trials must be a TrialTable, a long DataFrame, a trial "
+                                 f"file or a list of them, got {type(trials).__name__}")
         trials = load_trials(paths)
     where = ", ".join(trials.sources) or "trials"
     blocks, conds = _blocks_from_frame(trials.to_frame(), where)
@@ -518,6 +531,46 @@ def _pool_name(pool) -> str:
     """A pool's name for messages: the name given, or a Pool's own name."""
     return str(pool) if isinstance(pool, str | os.PathLike) else str(getattr(pool, "name",
                                                                              pool))
+
+
+def _check_score_range(src: _Source, alpha: float) -> None:
+    """Refuse a score ``t + alpha c`` that overflows the float range (as analyse does),
+    before anything is computed: for a source, at its largest values; for an effect, at 40
+    SDs above its largest mean and 40 Poisson SDs above its largest rate."""
+    if src.blocks is not None:
+        t = src.blocks[..., 0].ravel()
+        c = src.blocks[..., 1].ravel()
+        with np.errstate(over="ignore", invalid="ignore"):
+            bad = ~np.isfinite(t + alpha * c)
+        if not bad.any():
+            return
+        i = int(np.flatnonzero(bad)[0])
+        raise ParameterError(f"alpha: the score t + alpha x c overflows the float range: time "
+                             f"{float(t[i]):g} + alpha {alpha:g} x collisions {float(c[i]):g} "
+                             f"(lower alpha, or use the metrics time and collisions)")
+    e = src.effect
+    rate = float(np.max(e["collisions"]))
+    t = float(np.max(np.abs(e["means"]))) + 40.0 * e["sd"]
+    c = rate + 40.0 * math.sqrt(rate) + 40.0 if rate > 0 else 0.0
+    if not math.isfinite(t + alpha * c) or t + alpha * c > 1e300:
+        raise ParameterError(f"alpha: the score t + alpha x c of this effect can overflow "
+                             f"the float range (alpha {alpha:g} x up to {c:g} collisions); "
+                             f"lower alpha, or use the metrics time and collisions")
+
+
+def _check_label(label: str, where: str) -> str:
+    """A condition label given on the command line or in code: at most 200 characters
+    (as in a data file), without control characters (a line break, a tab)."""
+    from .ingest import MAX_LABEL
+    from .report.tables import visible
+
+    if len(label) > MAX_LABEL:
+        raise ParameterError(f"{where}: a label of {len(label):,} characters; labels are "
+                             f"limited to {MAX_LABEL} characters")
+    if any(not ch.isprintable() for ch in label):
+        raise ParameterError(f"{where}: the label '{visible(label)}' holds a control or "
+                             f"invisible character")
+    return label
 
 
 def _effect_source(effect) -> _Source:
@@ -928,6 +981,10 @@ def _decided(counts: np.ndarray, studies: int, targets=TARGETS) -> bool:
 # checks and refusals
 # --------------------------------------------------------------------------------------------
 def _parse_list(value, allowed: Sequence[str], name: str) -> tuple[str, ...]:
+    if not isinstance(value, str) and not (hasattr(value, "__iter__")
+                                           and not isinstance(value, bytes | dict)):
+        raise ParameterError(f"{name} must be 'all' or some of {', '.join(allowed)} (a "
+                             f"comma-separated text or a list), got {value!r}")
     if isinstance(value, str):
         items = [v.strip().lower() for v in value.split(",") if v.strip()]
     else:
@@ -945,17 +1002,26 @@ def _parse_list(value, allowed: Sequence[str], name: str) -> tuple[str, ...]:
 
 def _check_sizes(participants) -> tuple[int, ...]:
     if isinstance(participants, str | bytes) or not hasattr(participants, "__iter__"):
-        raise ParameterError(f"participants must be a list of whole numbers >= 2, got "
+        raise ParameterError(f"participants must be a list of whole numbers from 2 to "
+                             f"{MAX_PARTICIPANTS:,}, got "
                              f"{participants!r}")
     sizes = []
     for p in participants:
-        try:
-            v = int(p)
-            ok = not isinstance(p, bool) and v == float(p)
-        except (TypeError, ValueError, OverflowError):
+        v, ok = None, False
+        if isinstance(p, bool):
             ok = False
+        elif isinstance(p, int | np.integer):
+            v, ok = int(p), True
+        else:
+            try:
+                f = float(p)
+                ok = math.isfinite(f) and f.is_integer()
+                v = int(p) if isinstance(p, str) else int(f)
+            except (TypeError, ValueError, OverflowError):
+                ok = False
         if not ok or v < 2:
-            raise ParameterError(f"participants must be whole numbers >= 2, got {p!r}")
+            raise ParameterError(f"participants must be whole numbers from 2 to "
+                                 f"{MAX_PARTICIPANTS:,}, got {p!r}")
         if v > MAX_PARTICIPANTS:
             need = 250 * v * 2 * _BYTES_PER_CELL
             raise ParameterError(f"participants: {v:,} per study is above the cap of "
@@ -1057,8 +1123,9 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
 
     Parameters
     ----------
-    trials : TrialTable, path or list of paths, optional
-        A real study to resample: each simulated study of ``n`` participants draws ``n``
+    trials : TrialTable, long DataFrame, path or list of paths, optional
+        A real study to resample (a DataFrame is read by :func:`~assistme_study.ingest.
+        trials_from_frame`): each simulated study of ``n`` participants draws ``n``
         whole blocks (participants, all conditions) with replacement.
     pool : str, path or Pool, optional
         Simulated participant pool (``experienced``, ``impaired``, a pool file or a
@@ -1261,6 +1328,11 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     k = len(src.conditions)
     B = src.blocks.shape[0] if src.blocks is not None else 0
     _check_budget(sizes, k, studies, max_studies, chunk_size, len(mets), B)
+    if "score" in mets:
+        _check_score_range(src, a)
+    if padj != "none" and "conover" not in tsts:
+        notes.append(f"p_adjust {padj} adjusts Conover's pairwise p-values; the tests run "
+                     f"({', '.join(tsts)}) have none, so it changes nothing")
     pr = _check_pairs(pairs, src.conditions)
     spec = {"seed": seed, "null": bool(null), "level": lvl, "alpha": a, "metrics": list(mets),
             "tests": list(tsts), "p_adjust": padj, "pairs": [tuple(p) for p in pr],
@@ -1269,6 +1341,8 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     plan = _plan(spec, src, sizes, mets, studies, method)
     cache_dir, base_key = None, None
     if cache is not None:
+        if not isinstance(cache, str | os.PathLike) or not os.fspath(cache):
+            raise ParameterError(f"cache must be a folder path, got {cache!r}")
         cache_dir = os.fspath(cache)
         if os.path.lexists(cache_dir) and not os.path.isdir(cache_dir):
             raise ParameterError(f"cache: {cache_dir} exists and is not a folder")
@@ -2026,45 +2100,93 @@ def _cache_write(cache, key, n, c, m, metrics, res) -> bool:
 # --------------------------------------------------------------------------------------------
 # text output
 # --------------------------------------------------------------------------------------------
-def format_text(res: PowerResult) -> str:
-    """Plain-text tables of a :class:`PowerResult` (the CLI's ``--format text``)."""
-    what = "size (rejection rate under H0)" if res.null else "power"
-    cap = (f"; rounds up to {res.max_studies:,} studies" if res.max_studies > res.studies
+def _what_ran(res: PowerResult) -> str:
+    """How the rows were computed, as they were: exact enumeration, Monte Carlo, or both."""
+    exact = res.rows["method"] == "exact"
+    cap = (f", rounds up to {res.max_studies:,} studies" if res.max_studies > res.studies
            and not res.null else "")
-    lines = [f"Estimated {what}: {res.source}; conditions "
-             f"{', '.join(res.conditions)}",
-             f"{res.studies:,} Monte Carlo studies per n{cap}; level {res.level:g}; alpha "
-             f"{res.alpha:g} s per collision; p_adjust {res.p_adjust}; source uncertainty "
-             f"{res.source_uncertainty}"
-             + (f"; pool uncertainty calibration ({len(res.pool_draws)} draws)"
-                if res.pool_draws else "")
-             + f"; seed {res.seed}; engine {res.engine}", ""]
+    mc = f"{res.studies:,} Monte Carlo studies per n{cap}, engine {res.engine}"
+    if exact.all():
+        return "exact enumeration of every composition at every n (no Monte Carlo)"
+    if not exact.any():
+        return mc
+    where = ", ".join(str(n) for n in sorted(set(res.rows.loc[exact, "n"])))
+    return f"exact enumeration at n = {where} (method exact); elsewhere {mc}"
+
+
+def _wrap(line: str, width: int | None, indent: str = "  ") -> list[str]:
+    """``line`` wrapped to ``width`` with a hanging indent (unwrapped without a width)."""
+    if width is None or len(line) <= width:
+        return [line]
+    import textwrap
+
+    return textwrap.wrap(line, width=width, subsequent_indent=indent,
+                         break_long_words=True, break_on_hyphens=False) or [line]
+
+
+def format_text(res: PowerResult, width: int | None = None) -> str:
+    """Plain-text tables of a :class:`PowerResult` (the CLI's ``--format text``).
+
+    ``width``: the line width to wrap the sentences to (the CLI gives ``COLUMNS`` or the
+    terminal's); a table wider than it is printed one row per block instead. Labels from
+    the data are shown with their control characters written out (``\\n``, ``\\t``).
+    """
+    from .report.tables import visible
+
+    what = "size (rejection rate under H0)" if res.null else "power"
+    out: list[str] = []
+    out += _wrap(visible(f"Estimated {what}: {res.source}; conditions "
+                         f"{', '.join(res.conditions)}"), width)
+    out += _wrap(f"{_what_ran(res)}; level {res.level:g}; alpha {res.alpha:g} s per "
+                 f"collision; p_adjust {res.p_adjust}; source uncertainty "
+                 f"{res.source_uncertainty}"
+                 + (f"; pool uncertainty calibration ({len(res.pool_draws)} draws)"
+                    if res.pool_draws else "") + f"; seed {res.seed}", width)
+    out.append("")
     spread = bool(res.pool_draws)
-    head = (f"{'metric':<11} {'test':<15} {'pair':<10} {'n':>4} {'method':<11} "
-            f"{'studies':>8} {what.split()[0]:>6}  {'95% CI (Wilson)':<16} "
-            f"{'degenerate':>10} {'excl. deg.':>10}" + (f" {'sd(draws)':>9}" if spread else ""))
-    lines += [head, "-" * len(head)]
+    word = what.split()[0]
+    cells = []
     for r in res.rows.itertuples(index=False):
         exact = r.method == "exact"
-        studies = "-" if exact else f"{int(r.studies):,}"
-        ci = "(exact)" if exact else f"[{r.ci_low:.3f}, {r.ci_high:.3f}]"
-        deg = f"{r.degenerate_rate:.1%}" if r.test in ("iman-davenport", "conover") else "-"
-        excl = f"{r.power_excluding_degenerate:.3f}" if r.test == "conover" else "-"
-        lines.append(f"{r.metric:<11} {r.test:<15} {r.pair:<10} {r.n:>4} {r.method:<11} "
-                     f"{studies:>8} {r.power:>6.3f}  {ci:<16} {deg:>10} {excl:>10}"
-                     + (f" {r.power_draws_sd:>9.3f}" if spread else ""))
+        cells.append({
+            "metric": r.metric, "test": r.test, "pair": visible(r.pair), "n": str(r.n),
+            "method": r.method, "studies": "-" if exact else f"{int(r.studies):,}",
+            word: f"{r.power:.3f}",
+            "95% CI (Wilson)": "(exact)" if exact else f"[{r.ci_low:.3f}, {r.ci_high:.3f}]",
+            "degenerate": (f"{r.degenerate_rate:.1%}" if r.test in ("iman-davenport",
+                                                                    "conover") else "-"),
+            "excl. deg.": (f"{r.power_excluding_degenerate:.3f}" if r.test == "conover"
+                           else "-"),
+            **({"sd(draws)": f"{r.power_draws_sd:.3f}"} if spread else {})})
+    cols = list(cells[0]) if cells else []
+    left = {"metric", "test", "pair", "method", "95% CI (Wilson)"}
+    wid = {c: max(len(c), *(len(x[c]) for x in cells)) for c in cols}
+
+    def fmt_row(d):
+        return " ".join(d[c].ljust(wid[c]) if c in left else d[c].rjust(wid[c])
+                        for c in cols).rstrip()
+
+    head = fmt_row({c: c for c in cols})
+    if width is None or len(head) <= width:
+        out += [head, "-" * len(head), *(fmt_row(d) for d in cells)]
+    else:  # too wide for the line: one block per row, never cut
+        for d in cells:
+            label = f"{d['metric']} {d['test']}" + (f" {d['pair']}" if d["pair"] else "")
+            out += _wrap(f"{label}, n = {d['n']}: " + "; ".join(
+                f"{c} {d[c]}" for c in cols if c not in ("metric", "test", "pair", "n")),
+                width)
     if not res.null:
-        lines += ["", "Smallest n reaching the target power (Conover: degenerate studies "
-                      "counted as no rejection):"]
+        out += [""] + _wrap("Smallest n reaching the target power (Conover: degenerate "
+                            "studies counted as no rejection):", width)
         for (metric, test, pair), g in res.min_n.groupby(["metric", "test", "pair"],
                                                          sort=False):
             parts = [f"{t:.0%}: {text}" for t, text in zip(g["target"], g["text"],
                                                            strict=True)]
-            label = f"{metric} {test}" + (f" {pair}" if pair else "")
-            lines.append(f"  {label}: " + "; ".join(parts))
+            label = f"{metric} {test}" + (f" {visible(pair)}" if pair else "")
+            out += _wrap(f"  {label}: " + "; ".join(parts), width, indent="    ")
     for note in res.notes:
-        lines.append(f"note: {note}")
-    return "\n".join(lines)
+        out += _wrap(f"note: {visible(note)}", width)
+    return "\n".join(out)
 
 
 # ``assistme_study.power`` is both this module and the function :func:`power` (``am.power(...)``).

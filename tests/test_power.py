@@ -249,7 +249,7 @@ def test_dask_local_cluster_gives_the_same_bytes():
 
 
 @pytest.mark.parametrize(("kwargs", "exc", "match"), [
-    ({"participants": [1]}, ParameterError, "participants must be whole numbers >= 2"),
+    ({"participants": [1]}, ParameterError, "participants must be whole numbers from 2 to 10,000"),
     ({"studies": 0}, ParameterError, "studies must be"),
     ({"metrics": "speed"}, ParameterError, "metrics must be among"),
     ({"tests": "anova"}, ParameterError, "tests must be among"),

@@ -63,7 +63,7 @@ def test_null_reports_size():
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--participants", "1"], "participants must be whole numbers >= 2"),
+    (["--participants", "1"], "participants must be whole numbers from 2 to 10,000"),
     (["--participants", "4,x"], "participants must be comma-separated"),
     (["--studies", "0"], "studies must be a whole number >= 1"),
     (["--metric", "speed"], "metrics must be among"),

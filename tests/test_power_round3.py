@@ -218,5 +218,194 @@ def test_cli_pool_uncertainty(sim):
     assert {"power_draws_sd", "power_draws_min", "power_draws_max"} <= set(doc["rows"][0])
     r = run_cli("power", "--from", PAPER, "--pool-uncertainty", "calibration", "-q")
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [
-        "error: pool_uncertainty: calibration draws a simulated pool's parameters; it applies "
-        "to pool= (--pool) only"]
+        "error: --pool-uncertainty applies to --pool (simulated participants); --from "
+        "simulates none"]
+
+
+# --------------------------------------------------------------------------------------------
+# new-user review 3 and 12: the header says what ran; the text follows COLUMNS
+# --------------------------------------------------------------------------------------------
+def test_header_describes_what_ran():
+    ex = pw.power(PAPER, participants=[4, 6], metrics="collisions")
+    assert (ex.rows.method == "exact").all()
+    second = pw.format_text(ex).splitlines()[1]
+    assert second.startswith("exact enumeration of every composition at every n (no Monte "
+                             "Carlo); level 0.05")
+    assert "Monte Carlo studies per n" not in second and "engine" not in second
+    mc = pw.power(PAPER, participants=[4], metrics="collisions", method="monte-carlo",
+                  studies=50, max_studies=50)
+    assert pw.format_text(mc).splitlines()[1].startswith(
+        "50 Monte Carlo studies per n, engine local (in-process); level")
+    mixed = pw.power(PAPER, participants=[4, 32], metrics="collisions", tests="chi2",
+                     studies=200, max_studies=400)
+    assert set(mixed.rows.method) == {"exact", "monte-carlo"}
+    assert pw.format_text(mixed).splitlines()[1].startswith(
+        "exact enumeration at n = 4 (method exact); elsewhere 200 Monte Carlo studies per n, "
+        "rounds up to 400 studies, engine local (in-process)")
+
+
+def test_power_text_follows_columns(monkeypatch):
+    from clirun import run_cli
+
+    args = ("power", "--from", PAPER, "--participants", "4,6", "--metric", "collisions", "-q")
+    monkeypatch.setenv("COLUMNS", "60")
+    r = run_cli(*args)
+    assert r.returncode == 0
+    lines = r.stdout.splitlines()
+    assert max(len(x) for x in lines) <= 60
+    # the table, too wide for 60 columns, is one block per row; nothing is cut
+    assert "collisions conover NA-ASC, n = 4: method exact; studies -; power 0.371;" in \
+        r.stdout.replace("\n  ", " ")
+    monkeypatch.setenv("COLUMNS", "200")
+    wide = run_cli(*args).stdout.splitlines()
+    assert any(x.startswith("metric") and "95% CI (Wilson)" in x for x in wide)
+    assert max(len(x) for x in wide) > 100          # a note on one line
+
+
+# --------------------------------------------------------------------------------------------
+# adversarial review 11, 13, 19: labels, overflow, options that do nothing, API types
+# --------------------------------------------------------------------------------------------
+def odd_labels_frame(conds):
+    rng = np.random.default_rng(0)
+    return pd.DataFrame([{"participant": f"p{i}", "condition": c,
+                          "time_s": 100.0 + 10 * j + rng.normal(), "collisions": 0}
+                         for i in range(5) for j, c in enumerate(conds)])
+
+
+def test_labels_with_control_characters_stay_on_one_line():
+    conds = ["a\nb\tc", "RB", "ASC"]
+    res = pw.power(am.trials_from_frame(odd_labels_frame(conds)), participants=[4],
+                   metrics="time", tests="chi2,conover")
+    text = pw.format_text(res)
+    head = [x for x in text.splitlines() if x.startswith("metric")][0]
+    rows = [x for x in text.splitlines() if x.startswith("time ")]
+    assert len(rows) == 4                                # chi2 + 3 pairs, one line each
+    assert "\t" not in text and any("a\\nb\\tc-RB" in x for x in rows)
+    assert "conditions a\\nb\\tc, RB, ASC" in text.splitlines()[0]
+    assert all(len(x) == len(head) or x.endswith(" -") or len(x) <= len(head) for x in rows)
+
+
+@pytest.mark.parametrize(("conds", "match"), [
+    ("NA,R\nB,ASC", r"effect: conditions: the label 'R\\nB' holds a control or invisible"),
+    ("NA,RB," + "x" * 201, "effect: conditions: a label of 201 characters; labels are "
+                           "limited to 200 characters"),
+])
+def test_effect_labels_are_checked_like_a_files(conds, match):
+    with pytest.raises(am.ParameterError, match=match):
+        pw.power(effect=pw.Effect.parse("kendall_w=0.3", conditions=conds.split(",")),
+                 participants=[4], studies=10)
+
+
+def test_alpha_that_overflows_the_score_is_refused(recwarn, tmp_path):
+    from clirun import run_cli
+
+    # 1e308 x 2 collisions overflows (the largest float is 1.8e308); x 1 does not
+    study = tmp_path / "two.csv"
+    study.write_text("participant,condition,time_s,collisions\n" + "".join(
+        f"p{i},{c},{100 + 10 * j + i},{2 if (i, c) == (1, 'RB') else 0}\n"
+        for i in range(4) for j, c in enumerate(["NA", "RB", "ASC"])))
+    r = run_cli("power", "--from", str(study), "--alpha", "1e308", "--participants", "4", "-q")
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip().splitlines() == [
+        "error: alpha: the score t + alpha x c overflows the float range: time 111 + alpha "
+        "1e+308 x collisions 2 (lower alpha, or use the metrics time and collisions)"]
+    ok = run_cli("power", "--from", PAPER, "--alpha", "1e308", "--participants", "4", "-q")
+    assert ok.returncode == 0 and "warning" not in ok.stderr
+    with pytest.raises(am.ParameterError, match="of this effect can overflow"):
+        pw.power(effect="kendall_w=0.3 collisions=1,1,1", alpha=1e308, participants=[4],
+                 studies=10)
+    # collisions only, or no collisions at all: nothing overflows
+    pw.power(PAPER, alpha=1e308, metrics="time,collisions", participants=[4])
+    pw.power(effect="kendall_w=0.3 k=3", alpha=1e308, participants=[4], studies=10,
+             max_studies=10, metrics="score", tests="chi2")
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
+def test_participants_message_gives_the_range():
+    from clirun import run_cli
+
+    r = run_cli("power", "--from", PAPER, "--participants", "99999999999999999999999", "-q")
+    assert r.returncode == 2
+    assert r.stderr.strip() == ("error: participants: 99,999,999,999,999,999,999,999 per study "
+                                "is above the cap of 10,000 (one chunk of 250 such studies "
+                                "would need at least "
+                                + pw._bytes_text(250 * 99999999999999999999999 * 2 * 100)
+                                + " of memory)")
+    for bad in ([1], [2.5], ["x"], [True]):
+        with pytest.raises(am.ParameterError, match="participants must be whole numbers from "
+                                                    "2 to 10,000"):
+            pw.power(PAPER, participants=bad)
+    assert pw._check_sizes([4.0, "6", np.int64(8)]) == (4, 6, 8)
+
+
+@pytest.mark.parametrize(("args", "msg"), [
+    (["--effect", "kendall_w=0.3", "--aggregate", "mean"],
+     "--aggregate combines the trials of --from FILES; --effect has none"),
+    (["--effect", "kendall_w=0.3", "--pool-size", "50"],
+     "--pool-size applies to --pool (simulated participants); --effect simulates none"),
+    (["--from", PAPER, "--pool-size", "50"],
+     "--pool-size applies to --pool (simulated participants); --from simulates none"),
+    (["--from", PAPER, "--pool-draws", "3"],
+     "--pool-draws applies to --pool (simulated participants); --from simulates none"),
+    (["--pool", "experienced", "--conditions", "NA,RB,ASC"],
+     "--conditions orders the conditions of --from FILES or names those of --effect; a "
+     "--pool's conditions are its controllers'"),
+])
+def test_options_of_another_source_are_refused(args, msg):
+    from clirun import run_cli
+
+    r = run_cli("power", *args, "--participants", "4", "-q")
+    assert r.returncode == 2 and r.stderr.strip() == f"error: {msg}"
+
+
+def test_p_adjust_without_conover_is_said():
+    res = pw.power(PAPER, participants=[4], metrics="collisions", tests="chi2",
+                   p_adjust="single-step")
+    assert ("p_adjust single-step adjusts Conover's pairwise p-values; the tests run (chi2) "
+            "have none, so it changes nothing") in res.notes
+    res = pw.power(PAPER, participants=[4], metrics="collisions", tests="chi2,conover",
+                   p_adjust="holm")
+    assert not any(n.startswith("p_adjust") for n in res.notes)
+
+
+def test_api_types():
+    frame = pd.read_csv(PAPER, keep_default_na=False)      # 'NA' is a condition here
+    a = pw.power(frame, participants=[4], metrics="collisions")
+    b = pw.power(PAPER, participants=[4], metrics="collisions")
+    pd.testing.assert_frame_equal(a.rows, b.rows)
+    with pytest.raises(am.ParameterError, match="tests must be 'all' or some of chi2"):
+        pw.power(PAPER, tests=None)
+    with pytest.raises(am.ParameterError, match="metrics must be 'all' or some of score"):
+        pw.power(PAPER, metrics=5)
+    with pytest.raises(am.ParameterError, match="cache must be a folder path, got 5"):
+        pw.power(PAPER, participants=[4], cache=5)
+    with pytest.raises(am.ParameterError, match="trials must be a TrialTable, a long "
+                                                "DataFrame, a trial file or a list of them, "
+                                                "got int"):
+        pw.power(7, participants=[4])
+
+
+# --------------------------------------------------------------------------------------------
+# adversarial review 2: labels in the power figure are drawn literally
+# --------------------------------------------------------------------------------------------
+def test_power_figure_draws_labels_literally(tmp_path, monkeypatch):
+    from assistme_study.report import power_section as ps
+
+    conds = ["$x^2$", "a$b", "t\tab"]
+    res = pw.power(am.trials_from_frame(odd_labels_frame(conds)), participants=[4],
+                   metrics="time", tests="chi2,conover")
+    drawn = {}
+    import assistme_study.report.figures as figs
+
+    real = figs.save_figure
+
+    def keep(fig, path, **kw):
+        fig.canvas.draw()                      # mathtext would be parsed here
+        drawn["legend"] = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+        return real(fig, path, **kw)
+
+    monkeypatch.setattr(figs, "save_figure", keep)
+    ps._plot(res, tmp_path / "p.png", f"Power, {res.source}")
+    assert "conover $x^2$-a$b" in drawn["legend"]
+    assert "conover a$b-t\\tab" in drawn["legend"]
+    assert (tmp_path / "p.png").exists()

@@ -79,8 +79,16 @@ def _min_n_table(res, size):
 
 
 def _plot(res, path, title):
+    from .._plotstyle import theme
+
+    with theme():  # labels from the data drawn literally ('$x^2$' is no mathtext)
+        _draw_plot(res, path, title)
+
+
+def _draw_plot(res, path, title):
     from ..power import _planning_power
     from .figures import new_figure, save_figure
+    from .tables import visible
 
     metrics = list(res.metrics)
     fig = new_figure(figsize=(4.0 * len(metrics), 3.6))
@@ -89,7 +97,7 @@ def _plot(res, path, title):
         sub = res.rows[res.rows.metric == metric]
         for (test, pair), g in sub.groupby(["test", "pair"], sort=False):
             g = g.sort_values("n")
-            label = test + (f" {pair}" if pair else "")
+            label = test + (f" {visible(pair)}" if pair else "")   # a tab shown as \t
             # the power the text uses (Conover: degenerate studies counted as no
             # rejection); exact sizes have no interval
             pp = _planning_power(g)
@@ -110,7 +118,7 @@ def _plot(res, path, title):
             ax.set_ylabel(f"power at level {res.level:g} (Wilson 95%; exact: none)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6, frameon=False, loc="lower right")
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(visible(title), fontsize=10)
     fig.tight_layout()
     save_figure(fig, path)
 
