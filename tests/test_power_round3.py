@@ -391,7 +391,7 @@ def test_api_types():
 def test_power_figure_draws_labels_literally(tmp_path, monkeypatch):
     from assistme_study.report import power_section as ps
 
-    conds = ["$x^2$", "a$b", "t\tab"]
+    conds = ["$x^2$", "a$b", "t\tab", "c"]
     res = pw.power(am.trials_from_frame(odd_labels_frame(conds)), participants=[4],
                    metrics="time", tests="chi2,conover")
     drawn = {}
@@ -401,11 +401,15 @@ def test_power_figure_draws_labels_literally(tmp_path, monkeypatch):
 
     def keep(fig, path, **kw):
         fig.canvas.draw()                      # mathtext would be parsed here
-        drawn["legend"] = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+        texts = fig.axes[0].get_legend().get_texts()
+        drawn["legend"] = [t.get_text() for t in texts]
+        # drawn as written: none is read as mathtext ('$x^2$-c' would be, by default)
+        drawn["math"] = [t._preprocess_math(t.get_text())[1] for t in texts]
         return real(fig, path, **kw)
 
     monkeypatch.setattr(figs, "save_figure", keep)
     ps._plot(res, tmp_path / "p.png", f"Power, {res.source}")
     assert "conover $x^2$-a$b" in drawn["legend"]
-    assert "conover a$b-t\\tab" in drawn["legend"]
+    assert "conover a$b-t\\tab" in drawn["legend"] and "conover $x^2$-c" in drawn["legend"]
+    assert not any(drawn["math"])
     assert (tmp_path / "p.png").exists()
