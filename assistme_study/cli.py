@@ -771,7 +771,8 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
 @click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text",
               show_default=True)
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None,
-              help="Also write power.csv, min_n.csv and power.json into this folder.")
+              help="Also write power.csv, min_n.csv and power.json into this folder "
+                   "(and power_draws.csv for a calibrated --pool).")
 @click.option("--workers", type=int, default=None,
               help="Run on a local Dask cluster of N worker processes (needs [dask]; at "
                    "most the machine's cores).")
@@ -879,6 +880,8 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
         with output_dir(out, kind="power", inputs=inputs) as stage:
             write_csv(stage / "power.csv", res.rows)
             write_csv(stage / "min_n.csv", res.min_n)
+            if res.draw_rows is not None:   # a calibrated pool: each draw's power
+                write_csv(stage / "power_draws.csv", res.draw_rows)
             write_text(stage / "power.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
     click.echo(text)
 

@@ -204,13 +204,15 @@ def test_pool_uncertainty_refusals():
         pw.power(pool="experienced", pool_draws=0, participants=[4])
 
 
-def test_cli_pool_uncertainty(sim):
+def test_cli_pool_uncertainty(sim, tmp_path):
     from clirun import run_cli
 
     r = run_cli("power", "--pool", "experienced", "--pool-draws", "2", "--pool-size", "4",
                 "--participants", "4", "--studies", "20", "--metric", "time", "--test", "chi2",
-                "-q", "--format", "json")
+                "-q", "--format", "json", "--out", str(tmp_path / "o"))
     assert r.returncode == 0, r.stderr
+    draws = pd.read_csv(tmp_path / "o" / "power_draws.csv")
+    assert sorted(set(draws["draw"])) == [0, 1]
     import json
 
     doc = json.loads(r.stdout)
@@ -413,3 +415,16 @@ def test_power_figure_draws_labels_literally(tmp_path, monkeypatch):
     assert "conover a$b-t\\tab" in drawn["legend"] and "conover $x^2$-c" in drawn["legend"]
     assert not any(drawn["math"])
     assert (tmp_path / "p.png").exists()
+
+
+def test_figure_plots_the_power_the_smallest_n_uses():
+    # new-user review 2: Iman-Davenport was drawn flat at 0 (its studies with W = 1 left out)
+    # while chi2 and exact were at 1; the figure draws each test's planning power
+    res = pw.power(PAPER, participants=[4, 8], metrics="score")
+    pp = pw._planning_power(res.rows)
+    idv = res.rows.test == "iman-davenport"
+    con = res.rows.test == "conover"
+    assert (pp.loc[idv, "power"] == 1.0).all()
+    np.testing.assert_array_equal(pp.loc[con, "power"],
+                                  res.rows.loc[con, "power_excluding_degenerate"])
+    np.testing.assert_array_equal(pp.loc[~con, "power"], res.rows.loc[~con, "power"])
