@@ -1508,13 +1508,21 @@ def _draw_notes(results, params, pool, args, rows) -> list[str]:
            f"calibrated parameters' uncertainty, not the traits the calibration held fixed"]
     common = [n for n in results[0].notes if all(n in r.notes for r in results)]
     out += [n for n in common if not n.startswith("source uncertainty: none")]
-    seen = set(common)
-    for res in results:
+    # the others, grouped by their opening (the same sentence with other numbers): the first
+    # draw's wording, with how many draws said something of the kind
+    groups: dict[str, list[tuple[int, str]]] = {}
+    for d, res in enumerate(results):
         for n in res.notes:
-            if n not in seen:
-                seen.add(n)
-                m = sum(n in r.notes for r in results)
-                out.append(f"in {m} of the {draws} draws: {n}")
+            if n not in common:
+                groups.setdefault(n[:40], []).append((d, n))
+    for items in groups.values():
+        m = len({d for d, _ in items})
+        d0, n0 = items[0]
+        if len({n for _, n in items}) == 1:
+            out.append(f"in {m} of the {draws} draws: {n0}")
+        else:
+            out.append(f"in {m} of the {draws} draws (with other numbers; draw {d0 + 1}'s "
+                       f"shown): {n0}")
     if any(n.startswith("source uncertainty: none") for n in common):
         out.append("source uncertainty: none within a draw; studies resample each draw's "
                    f"{int(args['pool_size'])} simulated participants with equal weights")
