@@ -1478,7 +1478,9 @@ def _power_over_draws(args: dict, pool, draws: int) -> PowerResult:
     return PowerResult(rows=out, min_n=_min_n_frame(out, r0.participants), level=r0.level,
                        alpha=r0.alpha, tests=r0.tests, metrics=r0.metrics,
                        participants=r0.participants, studies=r0.studies, seed=r0.seed,
-                       engine=r0.engine, null=r0.null, p_adjust=r0.p_adjust, source=source,
+                       engine=next((r.engine for r in results if r.engine.startswith(
+                           ("local", "dask"))), r0.engine),
+                       null=r0.null, p_adjust=r0.p_adjust, source=source,
                        conditions=r0.conditions, exact_method=exact_method,
                        notes=tuple(notes), source_uncertainty=r0.source_uncertainty,
                        max_studies=r0.max_studies, pool_uncertainty="calibration",
@@ -2114,7 +2116,8 @@ def _what_ran(res: PowerResult) -> str:
     exact = res.rows["method"] == "exact"
     cap = (f", rounds up to {res.max_studies:,} studies" if res.max_studies > res.studies
            and not res.null else "")
-    mc = f"{res.studies:,} Monte Carlo studies per n{cap}, engine {res.engine}"
+    per = " and parameter draw" if res.pool_draws else ""
+    mc = f"{res.studies:,} Monte Carlo studies per n{per}{cap}, engine {res.engine}"
     if exact.all():
         return "exact enumeration of every composition at every n (no Monte Carlo)"
     if not exact.any():
