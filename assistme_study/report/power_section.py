@@ -115,10 +115,10 @@ def _draw_plot(res, path, title):
         ax.set_xlabel("participants n")
         ax.set_title(metric, fontsize=10)
         if i == 0:
-            ax.set_ylabel(f"power at level {res.level:g} (Wilson 95%; exact: none)")
+            ax.set_ylabel(f"power at level {res.level:g}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6, frameon=False, loc="lower right")
-    fig.suptitle(visible(title), fontsize=10)
+    fig.suptitle(visible(title) + " (bars: Wilson 95%; exact sizes: none)", fontsize=10)
     fig.tight_layout()
     save_figure(fig, path)
 
