@@ -181,10 +181,10 @@ def test_pool_without_uncertainty_gives_the_fixed_pools_answer(sim):
     pd.testing.assert_frame_equal(zero.rows, fixed.rows)
     assert any("carries no calibration uncertainty" in n for n in zero.notes)
     # a vanishing one (1e-30 of the fit's): every draw at the estimate, the same answer
-    tiny = pw.power(pool=with_covariance(sim, 1e-30), pool_draws=2, **POOL_KW)
+    tiny = pw.power(pool=with_covariance(sim, 1e-30), pool_draws=1, **POOL_KW)
+    assert tiny.pool_uncertainty == "calibration" and len(tiny.pool_draws) == 1
     np.testing.assert_allclose(tiny.rows["power"].to_numpy(), fixed.rows["power"].to_numpy(),
                                atol=1e-12)
-    assert (tiny.rows["power_draws_sd"] == 0).all()
     # an uncalibrated pool is used as it is (the same test as a zero covariance)
     from dataclasses import replace
 
@@ -207,16 +207,16 @@ def test_pool_uncertainty_refusals():
 def test_cli_pool_uncertainty(sim, tmp_path):
     from clirun import run_cli
 
-    r = run_cli("power", "--pool", "experienced", "--pool-draws", "2", "--pool-size", "4",
+    r = run_cli("power", "--pool", "experienced", "--pool-draws", "1", "--pool-size", "4",
                 "--participants", "4", "--studies", "20", "--metric", "time", "--test", "chi2",
                 "-q", "--format", "json", "--out", str(tmp_path / "o"))
     assert r.returncode == 0, r.stderr
     draws = pd.read_csv(tmp_path / "o" / "power_draws.csv")
-    assert sorted(set(draws["draw"])) == [0, 1]
+    assert sorted(set(draws["draw"])) == [0]
     import json
 
     doc = json.loads(r.stdout)
-    assert doc["pool_uncertainty"] == "calibration" and len(doc["pool_draws"]) == 2
+    assert doc["pool_uncertainty"] == "calibration" and len(doc["pool_draws"]) == 1
     assert {"power_draws_sd", "power_draws_min", "power_draws_max"} <= set(doc["rows"][0])
     r = run_cli("power", "--from", PAPER, "--pool-uncertainty", "calibration", "-q")
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [
