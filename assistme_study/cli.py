@@ -795,8 +795,18 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
 @click.option("--conditions", default=None,
               help="Comma-separated condition order, e.g. NA,RB,ASC (default: order seen); "
                    "the labels of an --effect.")
-@click.option("--pool-size", type=int, default=200, show_default=True,
-              help="Participants simulated once for --pool; studies resample them.")
+@click.option("--pool-size", type=int, default=None,
+              help="Participants simulated for --pool (per parameter draw; default 200); "
+                   "studies resample them.")
+@click.option("--pool-uncertainty", "pool_uncertainty",
+              type=click.Choice(["calibration", "none"]), default=None,
+              help="calibration (default for a calibrated --pool): draw the pool's "
+                   "calibrated parameters --pool-draws times from the calibration's "
+                   "uncertainty, one sweep per draw, power averaged over the draws; none: "
+                   "keep them at their estimates.")
+@click.option("--pool-draws", "pool_draws", type=int, default=None,
+              help="Parameter draws of a calibrated --pool (default 10; each simulates "
+                   "--pool-size participants).")
 @click.option("--from", "from_", multiple=True, type=click.Path(dir_okay=False),
               help="Real study to resample (long, wide or log CSV); more files may follow "
                    "as arguments (--from data/*.csv).")
@@ -817,7 +827,8 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
 @click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text",
               show_default=True)
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None,
-              help="Also write power.csv, min_n.csv and power.json into this folder.")
+              help="Also write power.csv, min_n.csv and power.json into this folder "
+                   "(and power_draws.csv for a calibrated --pool).")
 @click.option("--workers", type=int, default=None,
               help="Run on a local Dask cluster of N worker processes (needs [dask]; at "
                    "most the machine's cores).")
@@ -833,9 +844,9 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
 @click.option("--quiet", "-q", is_flag=True, help="No progress on stderr.")
 @_handle_errors
 def power(files, participants, studies, max_studies, alpha, metric, test, level, seed, pool,
-          effect, aggregate, conditions, pool_size, from_, source_uncertainty, method, null,
-          p_adjust, pairs, fmt, out, workers, scheduler, cache, chunk_size, timeout,
-          quiet) -> None:
+          effect, aggregate, conditions, pool_size, pool_uncertainty, pool_draws, from_,
+          source_uncertainty, method, null, p_adjust, pairs, fmt, out, workers, scheduler,
+          cache, chunk_size, timeout, quiet) -> None:
     """Power (or size, with --null): how many participants the next study needs."""
     from .errors import ParameterError
     from .power import power as run
@@ -846,7 +857,8 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
         try:
             sizes.append(int(part))
         except ValueError:
-            raise ParameterError(f"participants must be comma-separated whole numbers >= 2, "
+            raise ParameterError(f"participants must be comma-separated whole numbers from 2 "
+                                 f"to 10,000, "
                                  f"got {participants!r}") from None
     a, agg, conds, _ = _parse_study(alpha, aggregate, conditions, "0")
     paths = [*from_, *files]
@@ -861,6 +873,20 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
         raise ParameterError("give --from FILES (resample a real study), --pool NAME|FILE "
                              "(simulated participants) or --effect 'KEY=VALUE ...' (an "
                              "assumed effect)")
+    # options of one source given with another are refused, not ignored
+    if aggregate is not None and not paths:
+        raise ParameterError(f"--aggregate combines the trials of --from FILES; "
+                             f"{given[0].split()[0]} has none")
+    if conditions is not None and pool:
+        raise ParameterError("--conditions orders the conditions of --from FILES or names "
+                             "those of --effect; a --pool's conditions are its controllers'")
+    for opt, v in (("--pool-size", pool_size), ("--pool-draws", pool_draws),
+                   ("--pool-uncertainty", pool_uncertainty)):
+        if v is not None and not pool:
+            raise ParameterError(f"{opt} applies to --pool (simulated participants); "
+                                 f"{given[0].split()[0]} simulates none")
+    pool_size = 200 if pool_size is None else pool_size
+    pool_draws = 10 if pool_draws is None else pool_draws
     if workers is not None or scheduler:
         from ._dask import dask_available
 
@@ -888,7 +914,8 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
                   tests=test, level=level, seed=seed, null=null, p_adjust=p_adjust,
                   pairs=pair_list, source_uncertainty=source_uncertainty, method=method,
                   workers=workers, scheduler=scheduler, cache=cache, chunk_size=chunk_size,
-                  timeout=timeout, progress=bar, log=log)
+                  timeout=timeout, progress=bar, log=log, pool_uncertainty=pool_uncertainty,
+                  pool_draws=pool_draws)
     finally:
         if bar is not None:
             bar.close()
@@ -898,7 +925,7 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
     else:
         from .power import format_text
 
-        text = format_text(res)
+        text = format_text(res, width=_text_width())
     if out:
         import os
 
@@ -909,6 +936,8 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
         with output_dir(out, kind="power", inputs=inputs) as stage:
             write_csv(stage / "power.csv", res.rows)
             write_csv(stage / "min_n.csv", res.min_n)
+            if res.draw_rows is not None:   # a calibrated pool: each draw's power
+                write_csv(stage / "power_draws.csv", res.draw_rows)
             write_text(stage / "power.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
     click.echo(text)
 

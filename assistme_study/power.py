@@ -39,17 +39,23 @@ the other sizes' numbers unchanged. (The interval is checked after each round, a
 ``log2(max_studies / studies) + 1`` times: a 95% interval per look, not for the sequence.)
 Under ``null=True`` sizes are estimated from ``studies`` studies, without rounds.
 ``min_n`` then says how the answer is bounded: ``exact`` (the smallest size tried that surely
-reaches the target, every smaller one surely not), ``at_most`` (the smallest size tried already
-does: "<= 4"), ``not_reached`` (no size tried does) or ``undecided`` (the cap left an interval
+reaches the target, the size just below it tried and surely not), ``between`` (sizes between
+the last one surely below and the first one surely above were not tried: "between 17 and
+24"; power is taken to grow with n), ``at_most`` (the smallest size tried already does:
+"<= 4"), ``not_reached`` (no size tried does) or ``undecided`` (the cap left an interval
 around the target).
 
 Degenerate studies
 ------------------
-A study in which every participant ranks the conditions alike has zero rank variance:
-Conover's t and the Iman-Davenport F are infinite and p = 0, from the zero variance rather
-than from evidence. Their rows count those studies (``degenerate``) and give
-``power_excluding_degenerate`` (such a study counted as no rejection); ``min_n`` and the
-rounds use the latter.
+A study in which every participant ranks the conditions alike (Kendall's W = 1) has zero rank
+variance: Conover's t and the Iman-Davenport F are infinite and p = 0, from the zero variance
+rather than from evidence. Iman-Davenport decides such a study by its exact permutation p,
+``A^(1-n)`` for ``A`` arrangements of the common rank vector (W = 1 is the most extreme
+study the ranks allow). Conover's rows count those studies (``degenerate``) and give
+``power_excluding_degenerate`` (such a study counted as no rejection); its ``min_n`` and the
+rounds use the latter (and ``min_n`` states the answer counting them as rejections where it
+differs). ``degenerate*`` is null for chi2 and exact, ``*_excluding_degenerate`` for every
+test but Conover.
 
 Caches
 ------
@@ -84,7 +90,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["power", "PowerResult", "Effect", "wilson_interval", "TESTS", "METRIC_NAMES",
            "DEFAULT_PARTICIPANTS", "TARGETS", "SOURCE_UNCERTAINTY", "METHODS",
            "MAX_PARTICIPANTS", "MAX_STUDIES", "MAX_WORK", "CHUNK_MEMORY", "MAX_POOL_SIZE",
-           "MAX_COMPOSITIONS", "format_min_n"]
+           "MAX_COMPOSITIONS", "format_min_n", "POOL_UNCERTAINTY", "MAX_POOL_DRAWS"]
 
 DEFAULT_PARTICIPANTS = (4, 6, 8, 12, 16, 24, 32)
 TESTS = ("chi2", "exact", "iman-davenport", "conover")
@@ -92,6 +98,12 @@ METRIC_NAMES = ("score", "time", "collisions")
 TARGETS = (0.8, 0.9)
 SOURCE_UNCERTAINTY = ("none", "bayesian-bootstrap")
 METHODS = ("auto", "exact", "monte-carlo")
+#: How a simulated pool's calibrated parameters enter: drawn from the calibration's
+#: uncertainty (one sweep per draw) or fixed at their estimates.
+POOL_UNCERTAINTY = ("calibration", "none")
+#: Default and largest number of parameter draws of a calibrated pool.
+DEFAULT_POOL_DRAWS = 10
+MAX_POOL_DRAWS = 200
 #: Default cap of Monte Carlo studies per size (the rounds stop there).
 DEFAULT_MAX_STUDIES = 100_000
 #: Documented caps, checked before anything is allocated or simulated.
@@ -104,7 +116,7 @@ MAX_COMPOSITIONS = 1_000_000       # compositions of method="exact"
 #: z of a two-sided 95% interval, scipy.stats.norm.ppf(0.975)
 Z95 = 1.959963984540054
 #: Version of the chunk computation; part of every chunk's parameter hash.
-_CACHE_VERSION = 2
+_CACHE_VERSION = 3
 _CHUNK_FORMAT = "assistme-study power chunk"
 _CHUNK_MAX_BYTES = 1_000_000
 #: Bytes per participant x condition of a chunk's working arrays (peak measured with
@@ -125,8 +137,14 @@ class PowerResult:
     (studies with an infinite statistic from zero rank variance; Iman-Davenport and Conover
     only), ``degenerate_rate``, ``power_excluding_degenerate`` with its interval
     ``ci_low_excluding_degenerate, ci_high_excluding_degenerate``; ``pair`` is ``"A-B"`` for
-    Conover rows, empty otherwise. ``min_n``: ``metric, test, pair, target, n, bound,
-    n_high, text`` (see :func:`format_min_n`), from ``power_excluding_degenerate``. Under
+    Conover rows, empty otherwise. With ``pool_uncertainty="calibration"`` the rows are the
+    means over the pool's parameter draws (``ci_low, ci_high``: the means of the draws'
+    intervals; ``studies, rejections, degenerate``: summed over the draws) with
+    ``power_draws_sd, power_draws_min, power_draws_max`` (their spread); ``pool_draws``
+    lists each draw's parameters and ``draw_rows`` each draw's power. ``min_n``: ``metric,
+    test, pair, target, n, bound, n_low, n_high, text`` (see :func:`format_min_n`; Conover's from
+    ``power_excluding_degenerate``, with ``n, bound, text_including_degenerate``) and
+    ``n_including_degenerate, bound_including_degenerate, text_including_degenerate``. Under
     ``null=True`` ``power`` is the rejection rate under H0 (the size).
     """
 
@@ -149,6 +167,9 @@ class PowerResult:
     source_uncertainty: str = "none"
     max_studies: int = DEFAULT_MAX_STUDIES
     effect: dict | None = None
+    pool_uncertainty: str = "none"
+    pool_draws: tuple[dict, ...] = ()
+    draw_rows: pd.DataFrame | None = None
 
     def to_frame(self) -> pd.DataFrame:
         return self.rows.copy()
@@ -167,7 +188,8 @@ class PowerResult:
                 return float(v)
             return v
 
-        ints = ("n", "studies", "rejections", "degenerate", "n_high")
+        ints = ("n", "studies", "rejections", "degenerate", "n_low", "n_high",
+                "n_including_degenerate")
         rows = []
         for r in self.rows.to_dict(orient="records"):
             d = {key: clean(v) for key, v in r.items()}
@@ -192,6 +214,8 @@ class PowerResult:
                 "source_uncertainty": self.source_uncertainty,
                 "conditions": list(self.conditions), "effect": self.effect,
                 "exact_method": {str(k): v for k, v in self.exact_method.items()},
+                "pool_uncertainty": self.pool_uncertainty,
+                "pool_draws": [dict(d) for d in self.pool_draws],
                 "notes": list(self.notes)}
 
     def _repr_html_(self) -> str:  # pragma: no cover
@@ -345,8 +369,8 @@ class Effect:
             raise ParameterError(f"effect: need at least 2 conditions, got {k}")
         if k > 12:
             raise ParameterError(f"effect: at most 12 conditions, got {k}")
-        conds = (tuple(str(c) for c in self.conditions) if self.conditions is not None
-                 else tuple(f"c{j + 1}" for j in range(k)))
+        conds = (tuple(_check_label(str(c), "effect: conditions") for c in self.conditions)
+                 if self.conditions is not None else tuple(f"c{j + 1}" for j in range(k)))
         if len(set(conds)) != k or any(not c for c in conds):
             raise ParameterError(f"effect: conditions must be {k} distinct labels, got "
                                  f"{', '.join(conds)}")
@@ -460,10 +484,23 @@ def _blocks_from_frame(frame, where: str) -> tuple[np.ndarray, tuple[str, ...]]:
 
 
 def _trials_source(trials) -> _Source:
+    import pandas as pd
+
     from .ingest import TrialTable, load_trials
 
-    if not isinstance(trials, TrialTable):
-        paths = [trials] if isinstance(trials, str | os.PathLike) else list(trials)
+    if isinstance(trials, pd.DataFrame):   # a long table in memory, validated as a file
+        from .ingest import trials_from_frame
+
+        trials = trials_from_frame(trials)
+    elif not isinstance(trials, TrialTable):
+        if isinstance(trials, str | os.PathLike):
+            paths = [trials]
+        elif isinstance(trials, list | tuple) and trials and all(
+                isinstance(t, str | os.PathLike) for t in trials):
+            paths = list(trials)
+        else:
+            raise ParameterError(f"trials must be a TrialTable, a long DataFrame, a trial "
+                                 f"file or a list of them, got {type(trials).__name__}")
         trials = load_trials(paths)
     where = ", ".join(trials.sources) or "trials"
     blocks, conds = _blocks_from_frame(trials.to_frame(), where)
@@ -484,9 +521,56 @@ def _pool_source(pool, *, pool_size: int, seed: int) -> _Source:
         raise
     study = simulate_study(participants=pool_size, seed=seed, pool=pool)
     frame = study.trials.to_frame()
-    blocks, conds = _blocks_from_frame(frame, f"pool {pool}")
-    return _Source(blocks, conds, f"simulated pool {pool!s} ({blocks.shape[0]} participants, "
+    name = _pool_name(pool)
+    blocks, conds = _blocks_from_frame(frame, f"pool {name}")
+    return _Source(blocks, conds, f"simulated pool {name} ({blocks.shape[0]} participants, "
                                   f"seed {seed}), resampled", real=False)
+
+
+def _pool_name(pool) -> str:
+    """A pool's name for messages: the name given, or a Pool's own name."""
+    return str(pool) if isinstance(pool, str | os.PathLike) else str(getattr(pool, "name",
+                                                                             pool))
+
+
+def _check_score_range(src: _Source, alpha: float) -> None:
+    """Refuse a score ``t + alpha c`` that overflows the float range (as analyse does),
+    before anything is computed: for a source, at its largest values; for an effect, at 40
+    SDs above its largest mean and 40 Poisson SDs above its largest rate."""
+    if src.blocks is not None:
+        t = src.blocks[..., 0].ravel()
+        c = src.blocks[..., 1].ravel()
+        with np.errstate(over="ignore", invalid="ignore"):
+            bad = ~np.isfinite(t + alpha * c)
+        if not bad.any():
+            return
+        i = int(np.flatnonzero(bad)[0])
+        raise ParameterError(f"alpha: the score t + alpha x c overflows the float range: time "
+                             f"{float(t[i]):g} + alpha {alpha:g} x collisions {float(c[i]):g} "
+                             f"(lower alpha, or use the metrics time and collisions)")
+    e = src.effect
+    rate = float(np.max(e["collisions"]))
+    t = float(np.max(np.abs(e["means"]))) + 40.0 * e["sd"]
+    c = rate + 40.0 * math.sqrt(rate) + 40.0 if rate > 0 else 0.0
+    if not math.isfinite(t + alpha * c) or t + alpha * c > 1e300:
+        raise ParameterError(f"alpha: the score t + alpha x c of this effect can overflow "
+                             f"the float range (alpha {alpha:g} x up to {c:g} collisions); "
+                             f"lower alpha, or use the metrics time and collisions")
+
+
+def _check_label(label: str, where: str) -> str:
+    """A condition label given on the command line or in code: at most 200 characters
+    (as in a data file), without control characters (a line break, a tab)."""
+    from .ingest import MAX_LABEL
+    from .report.tables import visible
+
+    if len(label) > MAX_LABEL:
+        raise ParameterError(f"{where}: a label of {len(label):,} characters; labels are "
+                             f"limited to {MAX_LABEL} characters")
+    if any(not ch.isprintable() for ch in label):
+        raise ParameterError(f"{where}: the label '{visible(label)}' holds a control or "
+                             f"invisible character")
+    return label
 
 
 def _effect_source(effect) -> _Source:
@@ -534,39 +618,71 @@ def _metric_values(blocks: np.ndarray, metric: str, alpha: float) -> np.ndarray:
     return blocks[..., 0] + alpha * blocks[..., 1]
 
 
+def _perfect_pvalue(r2: np.ndarray) -> np.ndarray:
+    """Exact permutation p of studies ``r2`` (S, n, k) in which every block has the same
+    ranks (Kendall's W = 1): ``A^(1-n)``, ``A`` the distinct arrangements of that rank
+    vector (``k!/prod m!`` over its ties; ``6^(1-n)`` for three untied conditions).
+
+    Such a study is the most extreme one its blocks allow: the sum of ``n`` vectors of one
+    norm is longest exactly when they are all the same arrangement, which happens with
+    probability ``A * A^-n`` under H0."""
+    from scipy.special import gammaln
+
+    first = np.sort(r2[:, 0, :], axis=-1)
+    n, k = r2.shape[1], r2.shape[2]
+    new_run = np.ones(first.shape, dtype=bool)
+    new_run[:, 1:] = first[:, 1:] != first[:, :-1]
+    # multiplicities of each value: run lengths of the sorted row
+    run_id = np.cumsum(new_run, axis=1) - 1
+    mult = np.zeros(first.shape)
+    np.add.at(mult, (np.repeat(np.arange(first.shape[0]), k), run_id.ravel()), 1.0)
+    log_a = gammaln(k + 1.0) - gammaln(mult + 1.0).sum(axis=1)
+    return np.exp((1.0 - n) * log_a)
+
+
 def _decide(spec: dict, v: np.ndarray, r2: np.ndarray):
     """Per study of ``v`` (S, n, k) with doubled ranks ``r2``: ``(reject, degenerate,
-    exact_method)`` — boolean (S, columns) arrays (a degenerate study: infinite statistic
-    from zero rank variance, for the Iman-Davenport and Conover columns)."""
+    excluded, exact_method)`` — boolean (S, columns) arrays ``reject`` and ``degenerate``
+    (every block ranks the conditions alike: zero rank variance, for the Iman-Davenport and
+    Conover columns) and a boolean per column ``excluded``: whether the planning power leaves
+    the degenerate studies out (Conover: its t is infinite from the zero variance, p = 0 not
+    from evidence). Iman-Davenport's F is infinite there too, but W = 1 is the largest
+    statistic the ranks allow: such a study is decided by its exact permutation p
+    (:func:`_perfect_pvalue`), the top of the ordering F approximates, not by F's p = 0."""
     from . import batch
 
     tests, level = spec["tests"], spec["level"]
     pair_i = np.array([i for i, _, _ in spec["pairs"]], dtype=np.int64)
     S = v.shape[0]
-    rej, deg = [], []
+    rej, deg, excl = [], [], []
     method = ""
-    f = None
-    if any(t != "conover" for t in tests) or "conover" in tests:
-        f = batch.friedman_batch(v, r2=r2, exact="exact" in tests, seed=spec["seed"])
+    f = batch.friedman_batch(v, r2=r2, exact="exact" in tests, seed=spec["seed"])
     perfect = f["perfect"].reshape(S)
     none = np.zeros(S, dtype=bool)
     for t in tests:
         if t == "chi2":
             rej.append(_reject(f["pvalue"], level))
             deg.append(none)
+            excl.append(False)
         elif t == "exact":
             rej.append(_reject(f["exact_pvalue"], level))
             deg.append(none)
+            excl.append(False)
             method = f["exact_method"]
         elif t == "iman-davenport":
-            rej.append(_reject(f["f_pvalue"], level))
+            p = np.array(f["f_pvalue"], dtype=float).reshape(S)
+            if perfect.any():
+                p[perfect] = _perfect_pvalue(r2[perfect])
+            rej.append(_reject(p, level))
             deg.append(perfect)
+            excl.append(False)
         else:
             cv = batch.conover_batch(v, r2=r2, p_adjust=spec["p_adjust"])
             hit = _reject(cv["p_adj"], level)[:, pair_i]
             rej += [hit[:, j] for j in range(hit.shape[1])]
             deg += [perfect] * hit.shape[1]
-    return np.stack(rej, axis=1), np.stack(deg, axis=1), method
+            excl += [True] * hit.shape[1]
+    return np.stack(rej, axis=1), np.stack(deg, axis=1), np.array(excl), method
 
 
 # --------------------------------------------------------------------------------------------
@@ -637,10 +753,11 @@ def run_chunk(spec: dict, data, n: int, chunk: int, m: int) -> dict:
         if order is not None:
             v = np.take_along_axis(v, order, axis=-1)
             r2 = np.take_along_axis(r2, order, axis=-1)
-        rej, deg, method = _decide(spec, v, r2)
+        rej, deg, excl, method = _decide(spec, v, r2)
         if method:
             methods.append(method)
-        counts.append([[int(rej[:, j].sum()), int((rej[:, j] & ~deg[:, j]).sum()),
+        plan = rej & ~(deg & excl)
+        counts.append([[int(rej[:, j].sum()), int(plan[:, j].sum()),
                         int(deg[:, j].sum())] for j in range(rej.shape[1])])
     method = next((m_ for m_ in methods if m_ != "exact"), "exact" if methods else "")
     return {"counts": counts, "exact_method": method}
@@ -748,11 +865,11 @@ def _exact_counts(spec: dict, blocks: np.ndarray, n: int, metric: str) -> dict:
         d = d_all[lo:lo + step]
         idx = np.repeat(np.tile(np.arange(V), d.shape[0]), d.ravel()).reshape(d.shape[0], n)
         x = cells[idx]                                               # (S, n, k) ranks
-        rej, deg, method = _decide(spec, x.astype(float), x)
+        rej, deg, excl, method = _decide(spec, x.astype(float), x)
         if method:
             methods.append(method)
         w = prob[lo:lo + step, None]
-        part = np.stack([(w * rej).sum(axis=0), (w * (rej & ~deg)).sum(axis=0),
+        part = np.stack([(w * rej).sum(axis=0), (w * (rej & ~(deg & excl))).sum(axis=0),
                          (w * deg).sum(axis=0)], axis=1)
         acc = part if acc is None else acc + part
     method = next((m_ for m_ in methods if m_ != "exact"), "exact" if methods else "")
@@ -864,6 +981,10 @@ def _decided(counts: np.ndarray, studies: int, targets=TARGETS) -> bool:
 # checks and refusals
 # --------------------------------------------------------------------------------------------
 def _parse_list(value, allowed: Sequence[str], name: str) -> tuple[str, ...]:
+    if not isinstance(value, str) and not (hasattr(value, "__iter__")
+                                           and not isinstance(value, bytes | dict)):
+        raise ParameterError(f"{name} must be 'all' or some of {', '.join(allowed)} (a "
+                             f"comma-separated text or a list), got {value!r}")
     if isinstance(value, str):
         items = [v.strip().lower() for v in value.split(",") if v.strip()]
     else:
@@ -881,17 +1002,26 @@ def _parse_list(value, allowed: Sequence[str], name: str) -> tuple[str, ...]:
 
 def _check_sizes(participants) -> tuple[int, ...]:
     if isinstance(participants, str | bytes) or not hasattr(participants, "__iter__"):
-        raise ParameterError(f"participants must be a list of whole numbers >= 2, got "
+        raise ParameterError(f"participants must be a list of whole numbers from 2 to "
+                             f"{MAX_PARTICIPANTS:,}, got "
                              f"{participants!r}")
     sizes = []
     for p in participants:
-        try:
-            v = int(p)
-            ok = not isinstance(p, bool) and v == float(p)
-        except (TypeError, ValueError, OverflowError):
+        v, ok = None, False
+        if isinstance(p, bool):
             ok = False
+        elif isinstance(p, int | np.integer):
+            v, ok = int(p), True
+        else:
+            try:
+                f = float(p)
+                ok = math.isfinite(f) and f.is_integer()
+                v = int(p) if isinstance(p, str) else int(f)
+            except (TypeError, ValueError, OverflowError):
+                ok = False
         if not ok or v < 2:
-            raise ParameterError(f"participants must be whole numbers >= 2, got {p!r}")
+            raise ParameterError(f"participants must be whole numbers from 2 to "
+                                 f"{MAX_PARTICIPANTS:,}, got {p!r}")
         if v > MAX_PARTICIPANTS:
             need = 250 * v * 2 * _BYTES_PER_CELL
             raise ParameterError(f"participants: {v:,} per study is above the cap of "
@@ -987,17 +1117,20 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
           processes: bool = True, cache: str | os.PathLike | None = None,
           chunk_size: int = 250, pool_size: int = 200, timeout: float = 10.0,
           progress: Callable[[int, int], None] | None = None,
-          log: Callable[[str], None] | None = None) -> PowerResult:
+          log: Callable[[str], None] | None = None, pool_uncertainty: str | None = None,
+          pool_draws: int = DEFAULT_POOL_DRAWS) -> PowerResult:
     """Power (or, with ``null=True``, size) of Friedman's and Conover's tests.
 
     Parameters
     ----------
-    trials : TrialTable, path or list of paths, optional
-        A real study to resample: each simulated study of ``n`` participants draws ``n``
+    trials : TrialTable, long DataFrame, path or list of paths, optional
+        A real study to resample (a DataFrame is read by :func:`~assistme_study.ingest.
+        trials_from_frame`): each simulated study of ``n`` participants draws ``n``
         whole blocks (participants, all conditions) with replacement.
-    pool : str or path, optional
-        Simulated participant pool (``experienced``, ``impaired`` or a pool file): one pool
-        of ``pool_size`` participants is simulated once and resampled.
+    pool : str, path or Pool, optional
+        Simulated participant pool (``experienced``, ``impaired``, a pool file or a
+        :class:`~assistme_study.sim.Pool`): a pool of ``pool_size`` participants is
+        simulated and resampled (once per parameter draw, see ``pool_uncertainty``).
     effect : Effect, dict or str, optional
         An assumed effect instead of data (see :class:`Effect`).
     participants : sequence of int
@@ -1044,7 +1177,22 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
         Studies per chunk. Part of the random streams: the same seed and chunk size give the
         same numbers.
     pool_size : int
-        Participants simulated once for ``pool`` (at most :data:`MAX_POOL_SIZE`).
+        Participants simulated for ``pool`` (per parameter draw; at most
+        :data:`MAX_POOL_SIZE`).
+    pool_uncertainty : 'calibration' or 'none', optional
+        For a calibrated pool (one whose ``[calibration]`` table has a covariance):
+        ``calibration`` (the default for ``pool``) draws the calibrated parameters
+        ``pool_draws`` times from the calibration's uncertainty
+        (:func:`assistme_study.sim.calibrate.draw_pool`: normal on the fitting scale with
+        the fit's estimate and covariance, within its bounds), simulates ``pool_size``
+        participants under each draw with the same seed (common random numbers: the draws
+        differ by their parameters only) and runs one sweep per draw; the power is the mean
+        over the draws, so it integrates over what the calibration did not pin down.
+        ``none`` keeps the parameters at their estimates (one pool). A pool without
+        calibration uncertainty is used as it is (said in the notes). Only for ``pool``.
+    pool_draws : int
+        Parameter draws for ``pool_uncertainty="calibration"`` (1 to
+        :data:`MAX_POOL_DRAWS`); each simulates its own pool, so the time grows with it.
     timeout : float
         Seconds to wait for the Dask scheduler.
     progress : callable(done, total), optional
@@ -1085,6 +1233,7 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     >>> r.rows[["n", "method", "power"]].round(4).to_numpy().tolist()
     [[4, 'exact', 0.0078], [8, 'exact', 0.3975]]
     """
+    args = dict(locals())
     sizes = _check_sizes(participants)
     studies = _check_studies(studies, "studies", sizes)
     if max_studies is None:
@@ -1136,6 +1285,15 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
                              "assumed effect, --effect), got "
                              + (", ".join(given) if given else "none"))
     pool_size = _check_count(pool_size, "pool_size", 2, MAX_POOL_SIZE)
+    if pool_uncertainty is None:
+        pool_uncertainty = "calibration" if pool is not None else "none"
+    if pool_uncertainty not in POOL_UNCERTAINTY:
+        raise ParameterError(f"pool_uncertainty must be one of {', '.join(POOL_UNCERTAINTY)}, "
+                             f"got {pool_uncertainty!r}")
+    if pool is None and pool_uncertainty != "none":
+        raise ParameterError("pool_uncertainty: calibration draws a simulated pool's "
+                             "parameters; it applies to pool= (--pool) only")
+    pool_draws = _check_count(pool_draws, "pool_draws", 1, MAX_POOL_DRAWS)
     kind = "effect" if effect is not None else "resample"
     if source_uncertainty is None:
         source_uncertainty = "bayesian-bootstrap" if trials is not None else "none"
@@ -1152,6 +1310,14 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     adaptive = not null and max_studies > studies
     if pool is not None:  # the caps at the least k and B, before a pool is simulated
         _check_budget(sizes, 2, studies, max_studies, chunk_size, len(mets), 2, least=True)
+    if pool is not None and pool_uncertainty == "calibration":
+        pobj = _load_pool(pool)
+        if _has_uncertainty(pobj):
+            return _power_over_draws(args, pobj, pool_draws)
+        notes.append(f"pool uncertainty: the pool {_pool_name(pool)} carries no calibration "
+                     f"uncertainty (no [calibration] covariance, or a zero one); its "
+                     f"parameters are used as they are")
+        pool, pool_uncertainty = pobj, "none"
 
     if kind == "effect":
         src = _effect_source(effect)
@@ -1162,6 +1328,11 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     k = len(src.conditions)
     B = src.blocks.shape[0] if src.blocks is not None else 0
     _check_budget(sizes, k, studies, max_studies, chunk_size, len(mets), B)
+    if "score" in mets:
+        _check_score_range(src, a)
+    if padj != "none" and "conover" not in tsts:
+        notes.append(f"p_adjust {padj} adjusts Conover's pairwise p-values; the tests run "
+                     f"({', '.join(tsts)}) have none, so it changes nothing")
     pr = _check_pairs(pairs, src.conditions)
     spec = {"seed": seed, "null": bool(null), "level": lvl, "alpha": a, "metrics": list(mets),
             "tests": list(tsts), "p_adjust": padj, "pairs": [tuple(p) for p in pr],
@@ -1170,6 +1341,8 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     plan = _plan(spec, src, sizes, mets, studies, method)
     cache_dir, base_key = None, None
     if cache is not None:
+        if not isinstance(cache, str | os.PathLike) or not os.fspath(cache):
+            raise ParameterError(f"cache must be a folder path, got {cache!r}")
         cache_dir = os.fspath(cache)
         if os.path.lexists(cache_dir) and not os.path.isdir(cache_dir):
             raise ParameterError(f"cache: {cache_dir} exists and is not a folder")
@@ -1198,7 +1371,164 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
                        conditions=src.conditions, exact_method=sweep.exact_method,
                        notes=tuple(notes), source_uncertainty=source_uncertainty,
                        max_studies=max_studies,
-                       effect=_effect_doc(src.effect) if src.effect is not None else None)
+                       effect=_effect_doc(src.effect) if src.effect is not None else None,
+                       pool_uncertainty=pool_uncertainty)
+
+
+# --------------------------------------------------------------------------------------------
+# a calibrated pool: power integrated over its parameters' uncertainty
+# --------------------------------------------------------------------------------------------
+def _load_pool(pool):
+    try:
+        from .sim import load_pool
+    except ImportError as exc:
+        if getattr(exc, "name", None) is None or str(exc.name).startswith(
+                "assistme_study.sim"):
+            raise ParameterError(
+                "pool: the simulated participant pool (assistme_study.sim) is not part of "
+                "this installation; resample a real study instead (--from FILES / trials=)"
+            ) from None
+        raise
+    return load_pool(pool)
+
+
+def _has_uncertainty(pool) -> bool:
+    cal = getattr(pool, "calibration", None) or {}
+    cov = cal.get("covariance")
+    return bool(cal.get("parameters")) and cov is not None and bool(
+        np.any(np.asarray(cov, dtype=float) != 0))
+
+
+def _drawn_parameters(pool) -> dict:
+    """The calibrated parameters' values in ``pool`` (its first kind: a calibration sets
+    every kind alike)."""
+    traits = pool.kinds[0][2]
+    return {name: float(traits[p["trait"]][p["field"]])
+            for name, p in pool.calibration["parameters"].items()}
+
+
+def _power_over_draws(args: dict, pool, draws: int) -> PowerResult:
+    """:func:`power` once per parameter draw of a calibrated ``pool`` (stream ``d``:
+    ``SeedSequence(seed, spawn_key=(0, d))``; every draw simulates its pool and resamples
+    its studies with ``seed``), combined: the mean over the draws."""
+    import pandas as pd
+
+    from .sim.calibrate import draw_pool
+
+    seed, log, progress = int(args["seed"]), args["log"], args["progress"]
+    results, params = [], []
+    for d in range(draws):
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0, d)))
+        q = draw_pool(pool, rng)
+        params.append({"draw": d, "parameters": _drawn_parameters(q)})
+        if log is not None:
+            log(f"power: pool draw {d + 1} of {draws}: " + ", ".join(
+                f"{k} {v:.4g}" for k, v in params[-1]["parameters"].items()))
+        sub_log = None if log is None else (lambda m, d=d: log(f"draw {d + 1}/{draws}: {m}"))
+        results.append(power(**{**args, "pool": q, "pool_uncertainty": "none",
+                                "log": sub_log, "progress": progress}))
+    r0 = results[0]
+    frames = [r.rows for r in results]
+    key = ["n", "metric", "test", "pair"]
+    for f in frames[1:]:  # pragma: no cover - one sweep layout for every draw
+        if not f[key].equals(frames[0][key]):
+            raise RuntimeError("pool draws gave different sweep layouts")
+    p = np.stack([f["power"].to_numpy(float) for f in frames])          # (D, rows)
+    out = frames[0][key].copy()
+    all_exact = np.all(np.stack([f["method"].to_numpy() == "exact" for f in frames]), axis=0)
+    all_mc = np.all(np.stack([f["method"].to_numpy() != "exact" for f in frames]), axis=0)
+    out["method"] = np.where(all_exact, "exact", "monte-carlo")
+
+    def total(col, where):
+        x = np.stack([f[col].astype("Float64").fillna(0).to_numpy(float) for f in frames])
+        return pd.array([int(v) if ok else None for v, ok in zip(x.sum(axis=0), where,
+                                                                  strict=True)],
+                        dtype="Int64")
+
+    out["studies"] = total("studies", ~all_exact)
+    out["rejections"] = total("rejections", all_mc)
+    out["power"] = p.mean(axis=0)
+    out["ci_low"] = np.mean([f["ci_low"].to_numpy(float) for f in frames], axis=0)
+    out["ci_high"] = np.mean([f["ci_high"].to_numpy(float) for f in frames], axis=0)
+    out["degenerate"] = total("degenerate", all_mc & frames[0]["degenerate"].notna()
+                              .to_numpy())
+    for col in ("degenerate_rate", "power_excluding_degenerate",
+                "ci_low_excluding_degenerate", "ci_high_excluding_degenerate"):
+        out[col] = np.mean([f[col].to_numpy(float) for f in frames], axis=0)
+    comps = np.stack([f["compositions"].astype("Float64").fillna(0).to_numpy(float)
+                      for f in frames]).max(axis=0)
+    out["compositions"] = pd.array([int(c) if ok else None for c, ok in
+                                    zip(comps, all_exact, strict=True)], dtype="Int64")
+    out["power_draws_sd"] = p.std(axis=0, ddof=1) if draws > 1 else np.zeros(p.shape[1])
+    out["power_draws_min"] = p.min(axis=0)
+    out["power_draws_max"] = p.max(axis=0)
+    out = out.reset_index(drop=True)
+    draw_rows = pd.concat([f[key].assign(draw=d, power=f["power"].to_numpy(float),
+                                          method=f["method"].to_numpy())
+                           for d, f in enumerate(frames)], ignore_index=True)
+    exact_method: dict = {}
+    for r in results:
+        for n, m_ in r.exact_method.items():
+            _merge_method(exact_method, n, m_)
+    notes = _draw_notes(results, params, pool, args, out)
+    name = _pool_name(args["pool"])
+    source = (f"simulated pool {name} ({int(args['pool_size'])} participants per draw, seed "
+              f"{seed}), its calibrated parameters drawn {draws} times from the "
+              f"calibration's uncertainty, resampled")
+    return PowerResult(rows=out, min_n=_min_n_frame(out, r0.participants), level=r0.level,
+                       alpha=r0.alpha, tests=r0.tests, metrics=r0.metrics,
+                       participants=r0.participants, studies=r0.studies, seed=r0.seed,
+                       engine=next((r.engine for r in results if r.engine.startswith(
+                           ("local", "dask"))), r0.engine),
+                       null=r0.null, p_adjust=r0.p_adjust, source=source,
+                       conditions=r0.conditions, exact_method=exact_method,
+                       notes=tuple(notes), source_uncertainty=r0.source_uncertainty,
+                       max_studies=r0.max_studies, pool_uncertainty="calibration",
+                       pool_draws=tuple(params), draw_rows=draw_rows)
+
+
+def _draw_notes(results, params, pool, args, rows) -> list[str]:
+    draws = len(results)
+    names = list(params[0]["parameters"])
+    spans = []
+    for k in names:
+        vals = [pp["parameters"][k] for pp in params]
+        spans.append(f"{k} {min(vals):.4g}–{max(vals):.4g}")
+    i = int(np.argmax(rows["power_draws_sd"].to_numpy(float)))
+    r = rows.iloc[i]
+    what = "size" if args["null"] else "power"
+    out = [f"pool uncertainty (calibration): the pool's calibrated parameters were drawn "
+           f"{draws} times from the calibration's normal approximation (estimate and "
+           f"covariance on the fitting scale, within the fit's bounds): "
+           + "; ".join(spans) + f". Each draw simulates {int(args['pool_size'])} participants "
+           f"with the same seed and runs its own sweep; the {what} is the mean over the "
+           f"draws and power_draws_sd/min/max its spread, which includes each draw's Monte "
+           f"Carlo error (largest sd "
+           f"{float(r['power_draws_sd']):.3f}: {r['metric']} {r['test']}"
+           + (f" {r['pair']}" if r["pair"] else "") + f" at n = {int(r['n'])}); the interval "
+           f"is the mean of the draws' intervals (Monte Carlo error only). It covers the "
+           f"calibrated parameters' uncertainty, not the traits the calibration held fixed"]
+    common = [n for n in results[0].notes if all(n in r.notes for r in results)]
+    out += [n for n in common if not n.startswith("source uncertainty: none")]
+    # the others, grouped by their opening (the same sentence with other numbers): the first
+    # draw's wording, with how many draws said something of the kind
+    groups: dict[str, list[tuple[int, str]]] = {}
+    for d, res in enumerate(results):
+        for n in res.notes:
+            if n not in common:
+                groups.setdefault(n[:40], []).append((d, n))
+    for items in groups.values():
+        m = len({d for d, _ in items})
+        d0, n0 = items[0]
+        if len({n for _, n in items}) == 1:
+            out.append(f"in {m} of the {draws} draws: {n0}")
+        else:
+            out.append(f"in {m} of the {draws} draws (with other numbers; draw {d0 + 1}'s "
+                       f"shown): {n0}")
+    if any(n.startswith("source uncertainty: none") for n in common):
+        out.append("source uncertainty: none within a draw; studies resample each draw's "
+                   f"{int(args['pool_size'])} simulated participants with equal weights")
+    return out
 
 
 def _plan(spec, src, sizes, mets, studies: int, method: str) -> dict:
@@ -1359,11 +1689,17 @@ class _Sweep:
                 for ci, (test, pair) in enumerate(cols):
                     base = {"n": n, "metric": metric, "test": test, "pair": pair,
                             "method": kind}
+                    # degenerate studies: counted for Iman-Davenport (decided by their exact
+                    # p) and Conover (left out of the planning power); neither elsewhere
+                    has_deg = test in ("iman-davenport", "conover")
+                    has_excl = test == "conover"
                     if kind == "exact":
                         p, pe, dr = (float(x) for x in self.exact[(n, metric)]["probs"][ci])
+                        pe = pe if has_excl else None
                         rows.append({**base, "studies": None, "rejections": None, "power": p,
                                      "ci_low": p, "ci_high": p, "degenerate": None,
-                                     "degenerate_rate": dr, "power_excluding_degenerate": pe,
+                                     "degenerate_rate": dr if has_deg else None,
+                                     "power_excluding_degenerate": pe,
                                      "ci_low_excluding_degenerate": pe,
                                      "ci_high_excluding_degenerate": pe,
                                      "compositions": comps})
@@ -1373,15 +1709,20 @@ class _Sweep:
                     lo, hi = wilson_interval(rej, N)
                     lo2, hi2 = wilson_interval(rej_nd, N)
                     rows.append({**base, "studies": N, "rejections": rej, "power": rej / N,
-                                 "ci_low": float(lo), "ci_high": float(hi), "degenerate": deg,
-                                 "degenerate_rate": deg / N,
-                                 "power_excluding_degenerate": rej_nd / N,
-                                 "ci_low_excluding_degenerate": float(lo2),
-                                 "ci_high_excluding_degenerate": float(hi2),
+                                 "ci_low": float(lo), "ci_high": float(hi),
+                                 "degenerate": deg if has_deg else None,
+                                 "degenerate_rate": deg / N if has_deg else None,
+                                 "power_excluding_degenerate": rej_nd / N if has_excl else None,
+                                 "ci_low_excluding_degenerate": float(lo2) if has_excl else None,
+                                 "ci_high_excluding_degenerate": (float(hi2) if has_excl
+                                                                  else None),
                                  "compositions": None})
         frame = pd.DataFrame(rows)
         for col in ("studies", "rejections", "degenerate", "compositions"):
             frame[col] = frame[col].astype("Int64")
+        for col in ("degenerate_rate", "power_excluding_degenerate",
+                    "ci_low_excluding_degenerate", "ci_high_excluding_degenerate"):
+            frame[col] = frame[col].astype(float)
         return frame
 
     def cache_notes(self) -> list[str]:
@@ -1410,16 +1751,69 @@ def _merge_method(store: dict, n: int, method: str) -> None:
 # --------------------------------------------------------------------------------------------
 # the smallest n, and how sure it is
 # --------------------------------------------------------------------------------------------
-def _state(row, target: float) -> str:
-    """``above`` / ``below`` / ``undecided``: where the power (excluding degenerate studies)
-    lies relative to ``target``."""
+def _planning_columns(test: str, including: bool = False) -> tuple[str, str, str]:
+    """The power a row's smallest n is read from, with its interval: Conover's without the
+    degenerate studies (``including``: with them, as rejections); every other test's own
+    (Iman-Davenport decides its W = 1 studies by their exact p)."""
+    if test == "conover" and not including:
+        return ("power_excluding_degenerate", "ci_low_excluding_degenerate",
+                "ci_high_excluding_degenerate")
+    return ("power", "ci_low", "ci_high")
+
+
+def _planning_power(rows: pd.DataFrame) -> pd.DataFrame:
+    """``power, ci_low, ci_high`` of each row as the smallest n reads them (Conover without
+    its degenerate studies, every other test as it is)."""
+    import pandas as pd
+
+    con = (rows["test"] == "conover").to_numpy()
+    out = pd.DataFrame(index=rows.index)
+    for name, col in zip(("power", "ci_low", "ci_high"), _planning_columns("conover"),
+                         strict=True):
+        out[name] = np.where(con, rows[col].astype(float), rows[name].astype(float))
+    return out
+
+
+def _state(row, target: float, cols=("power", "ci_low", "ci_high")) -> str:
+    """``above`` / ``below`` / ``undecided``: where the power (columns ``cols``) lies
+    relative to ``target``."""
+    p, lo, hi = (row[c] for c in cols)
     if row["method"] == "exact":
-        return "above" if row["power_excluding_degenerate"] >= target - 1e-12 else "below"
-    if row["ci_low_excluding_degenerate"] >= target:
+        return "above" if p >= target - 1e-12 else "below"
+    if lo >= target:
         return "above"
-    if row["ci_high_excluding_degenerate"] < target:
+    if hi < target:
         return "below"
     return "undecided"
+
+
+def _bound(recs: list[dict], target: float, cols) -> dict:
+    """How the smallest n reaching ``target`` is bounded by the sizes tried (``recs``, sorted
+    by n). Sizes not tried between two tried ones are assumed not to reach the target before
+    the last tried size below it does not (power grows with n, up to the exact test's small
+    steps): the answer lies after the last size surely below the target."""
+    states = [_state(r, target, cols) for r in recs]
+    i = next((j for j, s_ in enumerate(states) if s_ != "below"), None)
+    if i is None:
+        return {"n": None, "bound": "not_reached", "n_low": None, "n_high": None,
+                "studies": None}
+    n = int(recs[i]["n"])
+    # the smallest the answer can be: one above the last size surely below (2 is the least
+    # design; nothing tried below: unknown)
+    low = int(recs[i - 1]["n"]) + 1 if i > 0 else (2 if n == 2 else None)
+    if states[i] == "above":
+        bound = "exact" if low == n else ("at_most" if low is None else "between")
+        return {"n": n, "bound": bound, "n_low": low, "n_high": None, "studies": None}
+    j = next((j for j in range(i + 1, len(states)) if states[j] == "above"), None)
+    return {"n": n, "bound": "undecided", "n_low": low,
+            "n_high": int(recs[j]["n"]) if j is not None else None,
+            "studies": int(recs[i]["studies"])}
+
+
+def _share_text(rates) -> str:
+    rates = [float(r) for r in rates if r is not None and not math.isnan(r)]
+    lo, hi = min(rates), max(rates)
+    return _pct(lo) if _pct(lo) == _pct(hi) else f"{_pct(lo)}–{_pct(hi)}"
 
 
 def _min_n_frame(frame, sizes) -> pd.DataFrame:
@@ -1427,30 +1821,32 @@ def _min_n_frame(frame, sizes) -> pd.DataFrame:
 
     mins = []
     for (metric, test, pair), g in frame.groupby(["metric", "test", "pair"], sort=False):
-        g = g.sort_values("n")
-        recs = g.to_dict(orient="records")
+        recs = g.sort_values("n").to_dict(orient="records")
         for target in TARGETS:
-            states = [_state(r, target) for r in recs]
-            i = next((j for j, s_ in enumerate(states) if s_ != "below"), None)
-            n = n_high = studies = None
-            if i is None:
-                bound = "not_reached"
-            elif states[i] == "above":
-                bound = "at_most" if i == 0 else "exact"
-                n = int(recs[i]["n"])
-            else:
-                bound = "undecided"
-                n = int(recs[i]["n"])
-                studies = int(recs[i]["studies"])
-                j = next((j for j in range(i + 1, len(states)) if states[j] == "above"), None)
-                n_high = int(recs[j]["n"]) if j is not None else None
+            b = _bound(recs, target, _planning_columns(test))
             entry = {"metric": metric, "test": test, "pair": pair, "target": target,
-                     "n": n, "bound": bound, "n_high": n_high}
-            entry["text"] = format_min_n(entry, sizes, studies)
+                     "n": b["n"], "bound": b["bound"], "n_low": b["n_low"],
+                     "n_high": b["n_high"]}
+            text = format_min_n(b, sizes, b["studies"])
+            entry.update({"n_including_degenerate": None, "bound_including_degenerate": None,
+                          "text_including_degenerate": None})
+            if test == "conover":
+                inc = _bound(recs, target, _planning_columns(test, including=True))
+                inc_text = format_min_n(inc, sizes, inc["studies"])
+                entry.update({"n_including_degenerate": inc["n"],
+                              "bound_including_degenerate": inc["bound"],
+                              "text_including_degenerate": inc_text})
+                if inc_text != text:
+                    share = _share_text(g["degenerate_rate"])
+                    text = (f"{text} with the degenerate studies as no rejection; {inc_text} "
+                            f"counting them as rejections (degenerate: {share} of studies)")
+            entry["text"] = text
             mins.append(entry)
     out = pd.DataFrame(mins, columns=["metric", "test", "pair", "target", "n", "bound",
-                                      "n_high", "text"])
-    for col in ("n", "n_high"):
+                                      "n_low", "n_high", "text", "n_including_degenerate",
+                                      "bound_including_degenerate",
+                                      "text_including_degenerate"])
+    for col in ("n", "n_low", "n_high", "n_including_degenerate"):
         out[col] = out[col].astype("Int64")
     return out
 
@@ -1466,35 +1862,58 @@ def _studies_text(n: int) -> str:
     return f"{n:,}"
 
 
+def _int_or_none(v):
+    if v is None or v is getattr(__import__("pandas"), "NA", None):
+        return None
+    if isinstance(v, float) and math.isnan(v):
+        return None
+    return int(v)
+
+
 def format_min_n(entry: dict, sizes: Sequence[int], studies: int | None = None) -> str:
     """The smallest n of one ``min_n`` entry in words.
 
-    ``exact``: ``"12"``; ``at_most``: ``"≤ 4"`` (reached at the smallest size tried);
-    ``not_reached``: ``"not reached within 4–32"``; ``undecided``: ``"between 12 and 16
-    (undecided at 10⁵ studies)"``, or ``"12 or more (undecided at 10⁵ studies; not surely
-    reached within 4–32)"`` when no larger size surely reaches it.
+    ``exact``: ``"12"`` (the size below it was tried and does not reach the target);
+    ``at_most``: ``"≤ 4"`` (reached at the smallest size tried); ``between``: ``"between 17
+    and 24"`` (24 reaches it, 16 does not, 17-23 were not tried); ``not_reached``: ``"not
+    reached within 4–32"``; ``undecided``: ``"between 12 and 16 (undecided at 10⁵
+    studies)"``, with ``"at n = 12"`` when the lower end was not tried, or ``"12 or more
+    (undecided at 10⁵ studies; not surely reached within 4–32)"`` when no larger size surely
+    reaches it.
 
     Examples
     --------
     >>> format_min_n({"bound": "at_most", "n": 4}, [4, 8])
     '≤ 4'
-    >>> format_min_n({"bound": "undecided", "n": 12, "n_high": 16}, [4, 12, 16], 100000)
+    >>> format_min_n({"bound": "between", "n": 24, "n_low": 17}, [4, 16, 24])
+    'between 17 and 24'
+    >>> format_min_n({"bound": "undecided", "n": 12, "n_low": 12, "n_high": 16},
+    ...              [4, 11, 12, 16], 100000)
     'between 12 and 16 (undecided at 10⁵ studies)'
+    >>> format_min_n({"bound": "undecided", "n": 12, "n_low": 9, "n_high": 16},
+    ...              [4, 8, 12, 16], 100000)
+    'between 9 and 16 (undecided at 10⁵ studies at n = 12)'
     """
     span = f"within {min(sizes)}–{max(sizes)}" if len(sizes) > 1 else f"at n = {sizes[0]}"
     bound = entry["bound"]
+    n = _int_or_none(entry.get("n"))
     if bound == "exact":
-        return str(int(entry["n"]))
+        return str(n)
     if bound == "at_most":
-        return f"≤ {int(entry['n'])}"
+        return f"≤ {n}"
+    if bound == "between":
+        return f"between {_int_or_none(entry.get('n_low'))} and {n}"
     if bound == "not_reached":
         return f"not reached {span}"
+    low, high = _int_or_none(entry.get("n_low")), _int_or_none(entry.get("n_high"))
     at = f"undecided at {_studies_text(studies)} studies" if studies else "undecided"
-    high = entry.get("n_high")
-    if high is not None and not (isinstance(high, float) and math.isnan(high)) \
-            and high is not getattr(__import__("pandas"), "NA", None):
-        return f"between {int(entry['n'])} and {int(high)} ({at})"
-    return f"{int(entry['n'])} or more ({at}; not surely reached {span})"
+    if low != n:
+        at += f" at n = {n}"
+    if high is not None:
+        return f"between {low} and {high} ({at})" if low is not None else f"≤ {high} ({at})"
+    if low is not None:
+        return f"{low} or more ({at}; not surely reached {span})"
+    return f"not surely reached {span} ({at})"
 
 
 # --------------------------------------------------------------------------------------------
@@ -1549,11 +1968,21 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
             where = f"{_pct(by_n.iloc[0])} at every n"
         else:
             where = ", ".join(f"{_pct(r)} at n = {n}" for n, r in by_n.items() if r > 0)
+        said = []
+        if (g["test"] == "iman-davenport").any():
+            said.append("the Iman-Davenport F is infinite there, but W = 1 is the largest "
+                        "statistic the ranks allow: such a study is decided by its exact "
+                        "permutation p, A^(1-n) for A arrangements of its ranks (6^(1-n) "
+                        "for three untied conditions)")
+        if (g["test"] == "conover").any():
+            said.append("Conover's t is infinite there (p = 0 from the zero variance, not "
+                        "from evidence): power_excluding_degenerate counts them as no "
+                        "rejection" + ("" if null else " and is what the smallest n uses; "
+                                       "where counting them as rejections gives another "
+                                       "answer, both are stated"))
         out.append(f"{metric}: the share of studies in which every participant ranks the "
-                   f"conditions alike (zero rank variance) is {where}: the Iman-Davenport F and "
-                   f"Conover's t are infinite there (p = 0 from the zero variance, not from "
-                   f"evidence); power_excluding_degenerate counts them as no rejection"
-                   + ("" if null else " and is what the smallest n uses"))
+                   f"conditions alike (Kendall's W = 1, zero rank variance) is {where}; "
+                   + "; ".join(said))
     mc = sorted({n for (n, m_), (kind, _) in plan.items() if kind == "monte-carlo"})
     ex = {metric: [n for (n, m_), (kind, _) in sorted(plan.items())
                    if m_ == metric and kind == "exact"] for metric in metrics}
@@ -1682,41 +2111,94 @@ def _cache_write(cache, key, n, c, m, metrics, res) -> bool:
 # --------------------------------------------------------------------------------------------
 # text output
 # --------------------------------------------------------------------------------------------
-def format_text(res: PowerResult) -> str:
-    """Plain-text tables of a :class:`PowerResult` (the CLI's ``--format text``)."""
-    what = "size (rejection rate under H0)" if res.null else "power"
-    cap = (f"; rounds up to {res.max_studies:,} studies" if res.max_studies > res.studies
+def _what_ran(res: PowerResult) -> str:
+    """How the rows were computed, as they were: exact enumeration, Monte Carlo, or both."""
+    exact = res.rows["method"] == "exact"
+    cap = (f", rounds up to {res.max_studies:,} studies" if res.max_studies > res.studies
            and not res.null else "")
-    lines = [f"Estimated {what}: {res.source}; conditions "
-             f"{', '.join(res.conditions)}",
-             f"{res.studies:,} Monte Carlo studies per n{cap}; level {res.level:g}; alpha "
-             f"{res.alpha:g} s per collision; p_adjust {res.p_adjust}; source uncertainty "
-             f"{res.source_uncertainty}; seed {res.seed}; engine {res.engine}", ""]
-    head = (f"{'metric':<11} {'test':<15} {'pair':<10} {'n':>4} {'method':<11} "
-            f"{'studies':>8} {what.split()[0]:>6}  {'95% CI (Wilson)':<16} "
-            f"{'degenerate':>10} {'excl. deg.':>10}")
-    lines += [head, "-" * len(head)]
+    per = " and parameter draw" if res.pool_draws else ""
+    mc = f"{res.studies:,} Monte Carlo studies per n{per}{cap}, engine {res.engine}"
+    if exact.all():
+        return "exact enumeration of every composition at every n (no Monte Carlo)"
+    if not exact.any():
+        return mc
+    where = ", ".join(str(n) for n in sorted(set(res.rows.loc[exact, "n"])))
+    return f"exact enumeration at n = {where} (method exact); elsewhere {mc}"
+
+
+def _wrap(line: str, width: int | None, indent: str = "  ") -> list[str]:
+    """``line`` wrapped to ``width`` with a hanging indent (unwrapped without a width)."""
+    if width is None or len(line) <= width:
+        return [line]
+    import textwrap
+
+    return textwrap.wrap(line, width=width, subsequent_indent=indent,
+                         break_long_words=True, break_on_hyphens=False) or [line]
+
+
+def format_text(res: PowerResult, width: int | None = None) -> str:
+    """Plain-text tables of a :class:`PowerResult` (the CLI's ``--format text``).
+
+    ``width``: the line width to wrap the sentences to (the CLI gives ``COLUMNS`` or the
+    terminal's); a table wider than it is printed one row per block instead. Labels from
+    the data are shown with their control characters written out (``\\n``, ``\\t``).
+    """
+    from .report.tables import visible
+
+    what = "size (rejection rate under H0)" if res.null else "power"
+    out: list[str] = []
+    out += _wrap(visible(f"Estimated {what}: {res.source}; conditions "
+                         f"{', '.join(res.conditions)}"), width)
+    out += _wrap(f"{_what_ran(res)}; level {res.level:g}; alpha {res.alpha:g} s per "
+                 f"collision; p_adjust {res.p_adjust}; source uncertainty "
+                 f"{res.source_uncertainty}"
+                 + (f"; pool uncertainty calibration ({len(res.pool_draws)} draws)"
+                    if res.pool_draws else "") + f"; seed {res.seed}", width)
+    out.append("")
+    spread = bool(res.pool_draws)
+    word = what.split()[0]
+    cells = []
     for r in res.rows.itertuples(index=False):
         exact = r.method == "exact"
-        studies = "-" if exact else f"{int(r.studies):,}"
-        ci = "(exact)" if exact else f"[{r.ci_low:.3f}, {r.ci_high:.3f}]"
-        deg = f"{r.degenerate_rate:.1%}" if r.test in ("iman-davenport", "conover") else "-"
-        excl = (f"{r.power_excluding_degenerate:.3f}"
-                if r.test in ("iman-davenport", "conover") else "-")
-        lines.append(f"{r.metric:<11} {r.test:<15} {r.pair:<10} {r.n:>4} {r.method:<11} "
-                     f"{studies:>8} {r.power:>6.3f}  {ci:<16} {deg:>10} {excl:>10}")
+        cells.append({
+            "metric": r.metric, "test": r.test, "pair": visible(r.pair), "n": str(r.n),
+            "method": r.method, "studies": "-" if exact else f"{int(r.studies):,}",
+            word: f"{r.power:.3f}",
+            "95% CI (Wilson)": "(exact)" if exact else f"[{r.ci_low:.3f}, {r.ci_high:.3f}]",
+            "degenerate": (f"{r.degenerate_rate:.1%}" if r.test in ("iman-davenport",
+                                                                    "conover") else "-"),
+            "excl. deg.": (f"{r.power_excluding_degenerate:.3f}" if r.test == "conover"
+                           else "-"),
+            **({"sd(draws)": f"{r.power_draws_sd:.3f}"} if spread else {})})
+    cols = list(cells[0]) if cells else []
+    left = {"metric", "test", "pair", "method", "95% CI (Wilson)"}
+    wid = {c: max(len(c), *(len(x[c]) for x in cells)) for c in cols}
+
+    def fmt_row(d):
+        return " ".join(d[c].ljust(wid[c]) if c in left else d[c].rjust(wid[c])
+                        for c in cols).rstrip()
+
+    head = fmt_row({c: c for c in cols})
+    if width is None or len(head) <= width:
+        out += [head, "-" * len(head), *(fmt_row(d) for d in cells)]
+    else:  # too wide for the line: one block per row, never cut
+        for d in cells:
+            label = f"{d['metric']} {d['test']}" + (f" {d['pair']}" if d["pair"] else "")
+            out += _wrap(f"{label}, n = {d['n']}: " + "; ".join(
+                f"{c} {d[c]}" for c in cols if c not in ("metric", "test", "pair", "n")),
+                width)
     if not res.null:
-        lines += ["", "Smallest n reaching the target power (degenerate studies counted as "
-                      "no rejection):"]
+        out += [""] + _wrap("Smallest n reaching the target power (Conover: degenerate "
+                            "studies counted as no rejection):", width)
         for (metric, test, pair), g in res.min_n.groupby(["metric", "test", "pair"],
                                                          sort=False):
             parts = [f"{t:.0%}: {text}" for t, text in zip(g["target"], g["text"],
                                                            strict=True)]
-            label = f"{metric} {test}" + (f" {pair}" if pair else "")
-            lines.append(f"  {label}: " + "; ".join(parts))
+            label = f"{metric} {test}" + (f" {visible(pair)}" if pair else "")
+            out += _wrap(f"  {label}: " + "; ".join(parts), width, indent="    ")
     for note in res.notes:
-        lines.append(f"note: {note}")
-    return "\n".join(lines)
+        out += _wrap(f"note: {visible(note)}", width)
+    return "\n".join(out)
 
 
 # ``assistme_study.power`` is both this module and the function :func:`power` (``am.power(...)``).

@@ -93,7 +93,16 @@ def _min_n_table(res, size):
 
 
 def _plot(res, path, title):
+    from .._plotstyle import theme
+
+    with theme():  # labels from the data drawn literally ('$x^2$' is no mathtext)
+        _draw_plot(res, path, title)
+
+
+def _draw_plot(res, path, title):
+    from ..power import _planning_power
     from .figures import new_figure, save_figure
+    from .tables import visible
 
     metrics = list(res.metrics)
     fig = new_figure(figsize=(4.0 * len(metrics), 3.6))
@@ -102,12 +111,13 @@ def _plot(res, path, title):
         sub = res.rows[res.rows.metric == metric]
         for (test, pair), g in sub.groupby(["test", "pair"], sort=False):
             g = g.sort_values("n")
-            label = test + (f" {pair}" if pair else "")
-            # the power the text uses: degenerate studies counted as no rejection; exact
-            # sizes have no interval
-            p = g["power_excluding_degenerate"]
-            err = [(p - g["ci_low_excluding_degenerate"]).clip(lower=0),
-                   (g["ci_high_excluding_degenerate"] - p).clip(lower=0)]  # rounding at 0, 1
+            label = test + (f" {visible(pair)}" if pair else "")   # a tab shown as \t
+            # the power the text uses (Conover: degenerate studies counted as no
+            # rejection); exact sizes have no interval
+            pp = _planning_power(g)
+            p = pp["power"]
+            err = [(p - pp["ci_low"]).clip(lower=0),
+                   (pp["ci_high"] - p).clip(lower=0)]  # rounding at 0, 1
             ax.errorbar(g["n"], p, yerr=err,
                         marker="o", ms=3, lw=1, capsize=2, label=label,
                         ls="-" if not pair else "--")
@@ -119,10 +129,10 @@ def _plot(res, path, title):
         ax.set_xlabel("participants n")
         ax.set_title(metric, fontsize=10)
         if i == 0:
-            ax.set_ylabel(f"power at level {res.level:g} (Wilson 95%; exact: none)")
+            ax.set_ylabel(f"power at level {res.level:g}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6, frameon=False, loc="lower right")
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(visible(title) + " (bars: Wilson 95%; exact sizes: none)", fontsize=10)
     fig.tight_layout()
     save_figure(fig, path)
 
