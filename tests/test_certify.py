@@ -117,23 +117,28 @@ def test_certified_table_is_admissible_on_its_grid_and_a_finer_one(cb, refine):
     assert cb.admissibility_violation(refine) <= 0
 
 
-def _one_step_excess(cb, s, v, q, s_m, v_m, v_d):
+def _one_step_excess(cb, s, v, q, s_m, v_m, v_d, known=False):
     """v' - B(s') of the predicted state one period after the command takes effect (written
-    here from the plant's equations, independently of the law's own derivation)."""
+    here from the plant's equations, independently of the law's own derivation); ``known``:
+    the law is given the pending command ``q`` (the commands it sent), else it is called
+    without it."""
     p = cb  # same constants as the chair loop (chair_plant at the control period)
     sP = np.maximum(0.0, s - v * p.dt) if p.latency_steps else s
     vP = np.clip(p.sigma1 * v + p.sigma2 * np.clip(q, p.v_lo, p.v_hi), p.v_lo, p.v_hi) \
         if p.latency_steps else v
     under = vP <= cb.speed(sP)
-    u, _ = ASC(cb).command_many(s_m, v_m, v_d, 0.0)
+    pend = np.broadcast_to(np.asarray(q, dtype=float), np.broadcast_shapes(
+        np.shape(s_m), np.shape(v_m)))[..., None] if known else None
+    u, _ = ASC(cb).command_many(s_m, v_m, v_d, 0.0, pending=pend)
     s2 = np.maximum(0.0, sP - vP * p.dt)
     v2 = np.clip(p.sigma1 * vP + p.sigma2 * np.clip(u, p.v_lo, p.v_hi), p.v_lo, p.v_hi)
     return np.where(under, v2 - cb.speed(s2), -np.inf)
 
 
+@pytest.mark.parametrize("known", [True, False], ids=["pending-known", "pending-top-speed"])
 @pytest.mark.parametrize("finer", [1, 4])
 @pytest.mark.parametrize("latency", [0.0, 0.1])
-def test_exhaustive_one_step_admissibility(finer, latency):
+def test_exhaustive_one_step_admissibility(finer, latency, known):
     # every state on or under B on a grid (and a 4x finer one), every pending command, every
     # demand, every measurement the sensor bounds allow (their corners; the law is monotone in
     # each), including a reading held L periods at up to B and the blind zone's stale readings
@@ -167,8 +172,81 @@ def test_exhaustive_one_step_admissibility(finer, latency):
             for v_m in (v - b.speed_error, v + b.speed_error):
                 for v_d in (V_TOP, -0.2):  # the law is monotone in the demand
                     worst = max(worst, float(np.max(_one_step_excess(cb, s, v, q, s_m, v_m,
-                                                                     v_d))))
+                                                                     v_d, known))))
     assert worst <= 1e-12
+
+
+def test_pending_law_predicts_with_the_commands_it_sent(cb):
+    # the law with the pending command q, written out from the plant's equations: the
+    # predicted bounds one period ahead, then the largest command that keeps them under B
+    rng = np.random.default_rng(7)
+    n = 5000
+    s_m = rng.uniform(0.0, 1.5, n)
+    v_m = rng.uniform(cb.v_lo, cb.v_hi, n)
+    v_d = rng.uniform(0.01, V_TOP, n)
+    q = rng.uniform(-0.5, 0.7, n)
+    got, _ = ASC(cb).command_many(s_m, v_m, v_d, 0.0, pending=q[:, None])
+    s_hat = cb.distance_bound(s_m)  # checked by the one-step admissibility test
+    v_hat = v_m + cb.bounds.speed_error
+    s_p = np.maximum(s_hat - v_hat * cb.dt, 0.0)
+    v_p = np.clip(cb.sigma1 * v_hat + cb.sigma2 * np.clip(q, cb.v_lo, cb.v_hi), cb.v_lo,
+                  cb.v_hi)
+    u = (cb.speed(np.maximum(s_p - v_p * cb.dt, 0.0)) - cb.sigma1 * v_p) / cb.sigma2
+    np.testing.assert_allclose(got, np.minimum(v_d, np.maximum(u, 0.0)), rtol=0, atol=1e-12)
+    # without them (None, or unknown NaN) every pending command is taken at the top speed;
+    # a known command never gives less
+    top, _ = ASC(cb).command_many(s_m, v_m, v_d, 0.0)
+    nan, _ = ASC(cb).command_many(s_m, v_m, v_d, 0.0, pending=np.full((n, 1), np.nan))
+    at_top, _ = ASC(cb).command_many(s_m, v_m, v_d, 0.0, pending=np.full((n, 1), cb.v_hi))
+    np.testing.assert_array_equal(top, nan)
+    np.testing.assert_array_equal(top, at_top)
+    assert np.all(got >= top - 1e-15)
+    assert ASC(cb).pending_steps == 1 and RB().pending_steps == 0
+
+
+def test_pending_law_drives_off_from_rest_at_a_short_reading(cb):
+    # the round-1 deadlock in 1-D: at rest, a 0.19 m reading (above the stale threshold);
+    # taking the pending command at top speed caps the command at 0 however long the chair
+    # waits, the command it really sent (0: it was stopped) lets it drive on
+    assert cb.s_stale < 0.19
+    top, _ = ASC(cb).command_many(0.19, 0.0, 0.4, 0.0)
+    known, _ = ASC(cb).command_many(0.19, 0.0, 0.4, 0.0, pending=[0.0])
+    assert float(top) == 0.0 and float(known) > 0.05
+
+
+def test_certificate_of_the_pending_law_is_safe_and_says_which_law(cb):
+    known = certify(ASC(cb), margins=False, price=False)
+    unknown = certify(ASC(cb), margins=False, price=False, pending="unknown")
+    assert known.safe and unknown.safe
+    assert "pending" in known.law and "top speed" in unknown.law
+    assert known.to_dict()["law"] == known.law
+    # the pending law comes closer (it knows the chair is not pushed at top speed)
+    with_pending, without = price_of(ASC(cb)), price_of(_Stateless(ASC(cb)))
+    assert with_pending["rest_gap_m"] < without["rest_gap_m"] - 0.03
+    assert with_pending["extra_time_s"] < without["extra_time_s"]
+
+
+class _Stateless:
+    """A controller that hides the pending commands from the law inside."""
+
+    def __init__(self, inner):
+        self.inner, self.name, self.boundary = inner, inner.name, inner.boundary
+
+    def command_many(self, distance, v, v_d, omega_d=0.0):
+        return self.inner.command_many(distance, v, v_d, omega_d)
+
+
+def test_pending_law_at_a_longer_latency_is_bounded_soundly(cb):
+    # built for 1 period, run 2 periods late: the certificate bounds the law's pending input
+    # by the least command; the chair loop with the worst-case drivers stays within it
+    late = ControlTiming(latency_s=0.2)
+    c = certify(ASC(cb), timing=late, margins=False, price=False)
+    assert any("periods late" in n or "period(s) late" in n for n in c.notes)
+    df = evaluate_on_chair({"c": ASC(cb)}, drivers=("full-stick", "re-press"), timing=late,
+                           n_episodes=2, horizon_s=15.0, seed=3,
+                           speed_sensor=SpeedSensor(truncate=True),
+                           range_sensor=RangeSensor(truncate=True, max_loss_run=3))
+    assert df["impact_max_mps"].max() <= c.worst_contact + 1e-12
 
 
 def test_certified_law_never_reverses_or_exceeds_the_demand(cb):
@@ -259,7 +337,8 @@ def test_certify_refuses_a_controller_that_is_not_a_monotone_limiter():
 # ---------------------------------------------------------------- certificate vs simulation
 
 
-def _sim_max_impact(ctrl, profile, timing, speed_sensor, range_sensor, seed, n_random=40):
+def _sim_max_impact(ctrl, profile, timing, speed_sensor, range_sensor, seed, n_random=40,
+                    pending=True):
     """Largest contact speed the chair loop reaches with worst-case and random demands."""
     prof = chair_profile(profile)
     plant = chair_plant(prof.params, timing)
@@ -280,31 +359,35 @@ def _sim_max_impact(ctrl, profile, timing, speed_sensor, range_sensor, seed, n_r
         dem.append(np.repeat(levels, np.diff(np.r_[0, cuts, n])))
     eps = simulate_chair_many([ctrl], np.array(dem), plant, hold_steps=1,
                               latency_steps=timing.latency_steps, speed_sensor=speed_sensor,
-                              range_sensor=range_sensor, rng=rng)
+                              range_sensor=range_sensor, rng=rng, pending=pending)
     return float(eps[0].impact_speed.max())
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(v_max=st.sampled_from([0.4, V_TOP, 0.715]), rate=st.sampled_from([5.0, 10.0, 20.0]),
        lat=st.integers(0, 2), noise=st.floats(0.0, 0.01), loss=st.integers(0, 3),
-       seed=st.integers(0, 2**16), which=st.sampled_from(["certified", "RB"]))
+       seed=st.integers(0, 2**16),
+       which=st.sampled_from(["certified", "certified, pending unknown", "RB"]))
 def test_property_simulation_never_exceeds_the_certificate(v_max, rate, lat, noise, loss, seed,
                                                            which):
+    # the certified law with the pending commands it sent (as the node runs it: the chair
+    # loop hands them over, the certificate's default), or called without them
     prof = chair_profile(am.WheelchairParams(v_max=v_max))
     timing = ControlTiming(rate_hz=rate, latency_s=lat / rate)
     ss = SpeedSensor(noise_sd=noise / 2, truncate=True)
     rs = RangeSensor(noise_sd=noise, dropout=0.2 if loss else 0.0, invalid=0.05 if loss else 0.0,
                      truncate=True, max_loss_run=loss)
-    if which == "certified":
+    known = which == "certified"
+    if which.startswith("certified"):
         ctrl = ASC(certify_boundary(profile=prof, timing=timing, speed_sensor=ss,
                                     range_sensor=rs))
     else:
         ctrl = RB(v_top=v_max)
     c = certify(ctrl, profile=prof, timing=timing, speed_sensor=ss, range_sensor=rs,
-                margins=False, price=False)
-    sim = _sim_max_impact(ctrl, prof, timing, ss, rs, seed)
+                margins=False, price=False, pending="known" if known else "unknown")
+    sim = _sim_max_impact(ctrl, prof, timing, ss, rs, seed, pending=known)
     assert sim <= c.worst_contact + 1e-12
-    if which == "certified":
+    if which.startswith("certified"):
         assert c.safe
 
 
@@ -390,8 +473,9 @@ def test_controller_certify_writes_certificate_margins_and_a_header_with_the_law
     plant = chair_plant()
     kw = {"v_max": V_TOP, "v_min": -0.357632}
     limit = cert["contact_limit_mps"]
+    assert "pending" in cert["law"]  # the law certified: with the commands it sent
     for e, ok in ((m["speed_error_mps"], True), (m["speed_error_mps_lost_at"], False)):
-        w = worst_case_contact(ctrl, plant, latency_steps=1, **kw,
+        w = worst_case_contact(ctrl, plant, latency_steps=1, **kw, pending="known",
                                bounds=replace(bounds, speed_error=e)).worst_contact
         assert (w <= limit) is ok
     header = (tmp_path / "ctl" / "asc_boundary.h").read_text()
@@ -399,23 +483,27 @@ def test_controller_certify_writes_certificate_margins_and_a_header_with_the_law
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         pytest.skip("no C compiler on this machine")
-    # the C law gives the Python law's commands
+    # the C law gives the Python law's commands, with the pending command and without (NULL)
     rng = np.random.default_rng(0)
     s = rng.uniform(0.0, 1.2, 400)
     v = rng.uniform(-0.3, 0.55, 400)
     vd = rng.uniform(-0.2, 0.6, 400)
+    q = rng.uniform(-0.4, 0.6, 400)
     src = tmp_path / "t.c"
-    data = ",".join(f"{float(a)!r},{float(b)!r},{float(c)!r}"
-                    for a, b, c in zip(s, v, vd, strict=True))
+    data = ",".join(f"{float(a)!r},{float(b)!r},{float(c)!r},{float(e)!r}"
+                    for a, b, c, e in zip(s, v, vd, q, strict=True))
     src.write_text('#include <stdio.h>\n#include "asc_boundary.h"\n'
                    f"static const double D[] = {{{data}}};\n"
                    "int main(void) { int i; for (i = 0; i < 400; ++i) "
-                   'printf("%.17g\\n", ASC_command(D[3*i], 1, D[3*i+1], D[3*i+2])); '
+                   'printf("%.17g %.17g\\n", ASC_command(D[4*i], 1, D[4*i+1], D[4*i+2], '
+                   "&D[4*i+3]), ASC_command(D[4*i], 1, D[4*i+1], D[4*i+2], 0)); "
                    "return 0; }\n")
     exe = tmp_path / "t"
     r = subprocess.run([cc, "-std=c99", "-Wall", "-Werror", "-pedantic", str(src), "-I",
                         str(tmp_path / "ctl"), "-o", str(exe)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     got = np.array([float(x) for x in subprocess.run([str(exe)], capture_output=True,
-                                                     text=True).stdout.split()])
-    np.testing.assert_allclose(got, ctrl.command_many(s, v, vd)[0], rtol=0, atol=1e-12)
+                                                     text=True).stdout.split()]).reshape(-1, 2)
+    np.testing.assert_allclose(got[:, 0], ctrl.command_many(s, v, vd, pending=q[:, None])[0],
+                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got[:, 1], ctrl.command_many(s, v, vd)[0], rtol=0, atol=1e-12)

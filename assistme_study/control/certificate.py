@@ -107,7 +107,7 @@ def _edges(top: float, first: float, ratio: float, cap: float) -> np.ndarray:
 def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorBounds,
                        v_max: float, v_min: float, rel: float = REL, s_far: float | None = None,
                        max_rounds: int = 12, check_monotone: bool = True,
-                       stop_above: float | None = None) -> Reach:
+                       stop_above: float | None = None, pending: str = "unknown") -> Reach:
     """The reachability computation of the module docstring (see :func:`certify`).
 
     Parameters
@@ -131,8 +131,40 @@ def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorB
     stop_above : float, optional
         Stop as soon as the bound is known to exceed this contact speed (``complete`` False;
         ``worst_contact`` is then a speed the bound exceeds, not the bound).
+    pending : {"unknown", "known"}
+        What the controller is told of the commands pending in the latency. ``"unknown"``: it
+        is called without them (the certified law then takes them at the top speed).
+        ``"known"``: a controller that predicts with its own pending commands
+        (``pending_steps > 0``, the certified law) gets them, as the chair's node does: at
+        the law's own latency the abstraction runs on the predicted state (module
+        docstring); at another latency the law's pending inputs are taken at their least,
+        ``v_lo`` (a released or reversed stick), which bounds its command from above.
     """
+    if pending not in ("unknown", "known"):
+        raise ParameterError(f"pending must be 'unknown' or 'known', got {pending!r}")
     d = int(latency_steps)
+    law_d = int(getattr(controller, "pending_steps", 0) or 0) if pending == "known" else 0
+    cb = None
+    if law_d > 0:
+        b_ = getattr(controller, "boundary", None)
+        cb = getattr(b_, "certified_boundary", None) or b_
+        if not getattr(cb, "certified", False) or int(cb.latency_steps) != law_d:
+            raise ParameterError("pending='known' needs a controller whose pending commands "
+                                 "feed the certified law (an ASC with a certified boundary)")
+    predictive = law_d > 0 and law_d == d
+    if law_d > 0 and not predictive:  # the law's pending inputs at their least (sound)
+        base = controller
+
+        class _Least:
+            name = getattr(base, "name", "controller")
+            boundary = getattr(base, "boundary", None)
+
+            def command_many(self, distance, v, v_d, omega_d=0.0):
+                shape = np.broadcast_shapes(np.shape(distance), np.shape(v), np.shape(v_d))
+                q = np.full(shape + (law_d,), float(plant.v_lo))
+                return base.command_many(distance, v, v_d, omega_d, pending=q)
+
+        controller = _Least()
     s1, s2, dt = float(plant.sigma1), float(plant.sigma2), float(plant.dt)
     v_lo, v_hi = float(plant.v_lo), float(plant.v_hi)
     e_v, e_r, L = bounds.speed_error, bounds.range_error, bounds.loss_run
@@ -152,7 +184,8 @@ def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorB
     ve = np.r_[vneg[:-1], vpos]                            # speed cell edges, v_lo .. v_hi
     n_v = ve.size - 1
     c_rest = int(np.searchsorted(ve, 0.0, side="right") - 1)
-    dq = max(d, 1)
+    d_run = 0 if predictive else d     # predicted coordinates: nothing pending
+    dq = max(d_run, 1)
     v_cell_lo, v_cell_hi = ve[:-1], ve[1:]
 
     def col_of(s):  # column containing distance s (>= 0); J = beyond s_far
@@ -215,6 +248,45 @@ def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorB
             U = np.where(nan_cols[:, None], np.maximum(U, un[None, :]), U)
         return U, S, Vm
 
+    def readings(vh, right, left):
+        """The largest reading consistent with a current distance in ``(left, right]``."""
+        sm = np.minimum(bounds.r_max, hold_reach(vh, right, L) + e_r)
+        s_z = float(hold_reach(vh, np.array([bounds.r_min + e_r]), L + 1)[0]) + e_r
+        sm = np.where(left < zone, np.maximum(sm, min(s_z, bounds.r_max)), sm)
+        return np.maximum.accumulate(np.maximum(sm, bounds.r_min))
+
+    if predictive:
+        # the law's bounds are cb.bounds; the certificate's may be wider (margins)
+        dv = max(0.0, e_v - cb.bounds.speed_error)
+        geo = sum(s1 ** i for i in range(d))
+        # current distances beyond s_far as well: the chair is up to d periods behind P
+        x_top = s_far + (d + L + 2) * v_hi * dt + 0.05
+        x_hi = _edges(x_top, 5e-4, 1.0 + rel, 0.01)
+        x_lo = np.r_[0.0, x_hi[:-1]]
+        fb_cap = _controller_cap(controller, np.full(n_v, np.nan), v_cell_lo - e_v, v_max)
+
+    def caps_predicted(top_speed):
+        """U[j, c] in predicted coordinates: the law's command at the largest distance bound
+        and the smallest speed bound it can form for a predicted state in cell (j, c)."""
+        vh = envelope(top_speed)
+        sm = readings(vh, x_hi, x_lo)
+        gap = cb.distance_bound(sm) - x_lo        # largest s_hat - x over each x column
+        # the current distance of a predicted state in column j: at most d periods of the
+        # fastest approach before, at least d periods of reversing
+        reach_hi = hold_reach(vh, s_hi, d) if d else s_hi
+        ka = np.searchsorted(x_hi, np.maximum(s_lo - d * abs(v_lo) * dt, 0.0) - 1e-12)
+        kb = np.minimum(np.searchsorted(x_hi, reach_hi - 1e-12), x_hi.size - 1)
+        run_max = np.array([gap[a:b + 1].max() for a, b in zip(ka, kb, strict=True)])
+        s_bound = s_hi + np.maximum(run_max, 0.0) + dv * dt * geo
+        v_bound = v_cell_lo - s1 ** d * dv
+        S = np.broadcast_to(s_bound[:, None], (J, n_v))
+        Vb = np.broadcast_to(v_bound[None, :], (J, n_v))
+        U = np.minimum(cb.cap_predicted(S, Vb), v_max)
+        nan_cols = reach_hi > bounds.r_max - e_r - (L + 1) * dt * v_hi
+        if np.any(nan_cols):
+            U = np.where(nan_cols[:, None], np.maximum(U, fb_cap[None, :]), U)
+        return U, S, Vb
+
     # successor columns of every cell, once: s' in [max(0, s_lo - v_hi dt), s_hi - v_lo dt]
     col_a = col_of(np.maximum(0.0, s_lo[:, None] - v_cell_hi[None, :] * dt))
     col_b = np.minimum(col_of(np.minimum(np.maximum(0.0, s_hi[:, None]
@@ -263,7 +335,7 @@ def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorB
         def successors(j, top):
             cells = np.arange(top + 1)
             q = Q[j, cells]
-            if d == 0:
+            if d_run == 0:
                 hi = s1v[cells] + s2 * U[j, cells]
                 qn = zeros1[cells]
             else:
@@ -357,10 +429,16 @@ def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorB
 
     def round_(top_speed):
         nonlocal check_cols
-        U, S, Vm = caps(top_speed)
-        if check_cols:
-            _check_monotone(controller, U, S, Vm, v_max)
-            check_cols = False
+        if predictive:
+            U, S, Vm = caps_predicted(top_speed)
+            if check_cols:
+                _check_predictive(controller, cb, s_hi, v_cell_lo, v_max, v_lo, v_hi)
+                check_cols = False
+        else:
+            U, S, Vm = caps(top_speed)
+            if check_cols:
+                _check_monotone(controller, U, S, Vm, v_max)
+                check_cols = False
         return run(quantise_up(np.clip(U, v_lo, v_hi)), stop_above)
 
     def speeds(reach_top):
@@ -398,7 +476,8 @@ def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorB
             top_speed = np.maximum(top_speed, new_speed)
             if rounds >= max_rounds:
                 # not converged: one last round with the largest travel (sound)
-                U = quantise_up(np.clip(caps(np.full(J, v_hi))[0], v_lo, v_hi))
+                U = quantise_up(np.clip((caps_predicted if predictive else caps)(
+                    np.full(J, v_hi))[0], v_lo, v_hi))
                 reach_top, Q, sw, aborted = run(U, stop_above)
                 total_sweeps += sw[0]
                 complete = not aborted
@@ -407,6 +486,31 @@ def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorB
     top = np.where(reach_top >= 0, v_cell_hi[np.maximum(reach_top, 0)], -np.inf)
     return Reach(worst_contact=max(worst, 0.0), top_speed=top, s_edges=s_hi, rounds=rounds,
                  sweeps=total_sweeps, n_cells=int(J * n_v), complete=complete)
+
+
+def _check_predictive(controller, cb, s_grid, v_grid, v_max, v_lo, v_hi) -> None:
+    """Refuse a pending-aware controller whose command is not the certified law's
+    ``min(v_d, cap_predicted(predict(...)))`` (on random inputs), or whose cap is not
+    monotone in the predicted bounds on the grid (the abstraction bounds a cell by the
+    cap at its corner)."""
+    tol = 1e-9
+    name = getattr(controller, "name", controller)
+    U = cb.cap_predicted(np.asarray(s_grid)[:, None], np.asarray(v_grid)[None, :])
+    if np.any(np.diff(U, axis=0) < -tol) or np.any(np.diff(U, axis=1) > tol):
+        raise ParameterError(f"certify needs a monotone limiter: {name!r}'s cap is not "
+                             f"monotone in the predicted state")
+    rng = np.random.default_rng(0)
+    n, d = 512, int(cb.latency_steps)
+    s = rng.uniform(0.0, cb.delta_s + 1.0, n)
+    v = rng.uniform(v_lo, v_hi, n)
+    vd = rng.uniform(0.01, v_max, n)
+    q = rng.uniform(v_lo, v_hi, (n, d))
+    got = np.asarray(controller.command_many(s, v, vd, 0.0, pending=q)[0], dtype=float)
+    sp, vp = cb.predict(cb.distance_bound(s), v + cb.bounds.speed_error, q)
+    want = np.minimum(vd, cb.cap_predicted(sp, vp))
+    if not np.allclose(got, want, rtol=0, atol=1e-12):
+        raise ParameterError(f"certify with pending='known' needs the certified law: "
+                             f"{name!r} commands something else")
 
 
 def _check_monotone(controller, U, S, Vm, v_max) -> None:
@@ -480,6 +584,7 @@ class Certificate:
     price: dict = field(default_factory=dict)
     grid: dict = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    law: str = ""
 
     @property
     def covers(self) -> str:
@@ -503,7 +608,7 @@ class Certificate:
             "demands": {"v_min_mps": self.demand_range[0], "v_max_mps": self.demand_range[1],
                         "covers": self.covers},
             "margins": _finite(self.margins), "price": _finite(self.price),
-            "grid": dict(self.grid), "notes": list(self.notes),
+            "grid": dict(self.grid), "notes": list(self.notes), "law": self.law,
         }
 
     def lines(self) -> list[str]:
@@ -519,6 +624,8 @@ class Certificate:
             f"worst-case contact speed: {self.worst_contact:.4g} m/s, {verdict} the limit "
             f"{self.contact_limit:g} m/s, over {self.covers}",
         ]
+        if self.law:
+            out.append(f"law certified: {self.law}")
         m = self.margins
         if m:
             out.append("margins (others at the certified values): " + "; ".join(
@@ -567,7 +674,7 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
             range_sensor="default", bounds: SensorBounds | None = None,
             contact_limit: float = DEFAULT_CONTACT_LIMIT, margins: bool = True,
             price: bool = True, rel: float = REL,
-            name: str | None = None) -> Certificate:
+            name: str | None = None, pending: str | None = None) -> Certificate:
     """Certify ``controller``: worst-case contact speed over every demand sequence, margins,
     price (see the module docstring for what is computed and why it is a bound).
 
@@ -590,6 +697,12 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
         Relative cell size of the reachability grid (see :func:`worst_case_contact`).
     name : str, optional
         Label of the controller (default its ``name``).
+    pending : {"known", "unknown"}, optional
+        Whether the controller is given the commands it sent that are still pending in the
+        latency (:func:`worst_case_contact`). Default: ``"known"`` for a controller that
+        predicts with them (``pending_steps > 0``: the certified law, as the chair's node and
+        the simulators run it), ``"unknown"`` otherwise (NA, RB, the paper variant: they do
+        not use them).
 
     Returns
     -------
@@ -625,7 +738,12 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
     plant = chair_plant(prof.params, timing)
     v_max, v_min = float(prof.params.v_max), float(prof.params.v_min)
     d = timing.latency_steps
-    kw = {"v_max": v_max, "v_min": v_min, "rel": rel}
+    law_d = int(getattr(controller, "pending_steps", 0) or 0)
+    if pending is None:
+        pending = "known" if law_d > 0 else "unknown"
+    if pending not in ("known", "unknown"):
+        raise ParameterError(f"pending must be 'known' or 'unknown', got {pending!r}")
+    kw = {"v_max": v_max, "v_min": v_min, "rel": rel, "pending": pending}
     kw_used = rel
     res = worst_case_contact(controller, plant, latency_steps=d, bounds=bounds, **kw)
     # a bound just above the limit is retried on finer grids (every grid gives a sound bound,
@@ -653,6 +771,18 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
     if bounds.speed_error > 0 or bounds.range_error > 0:
         notes.append("Gaussian sensor noise is covered up to the bound (4 sd by default); a "
                      "larger error is outside the certificate")
+    if law_d == 0:
+        law = "the controller's command from the readings and the measured speed alone"
+    elif pending == "known":
+        law = (f"the certified law predicting with the {law_d} command(s) it sent that are "
+               f"still pending in the latency (known to the node)")
+        if law_d != d:
+            notes.append(f"the law predicts {law_d} period(s) ahead, the chair applies its "
+                         f"commands {d} period(s) late: its pending inputs are bounded by "
+                         f"the least command (a loose bound)")
+    else:
+        law = ("the certified law called without its pending commands (each taken at the "
+               "top speed)")
     mg: dict = {}
     if margins:
         mg = _margins(controller, prof, timing, bounds, limit, kw, safe)
@@ -666,7 +796,7 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
         profile=prof.to_dict(), rate_hz=timing.rate_hz, latency_s=timing.latency_s,
         latency_steps=d, bounds=bounds, contact_limit=limit, worst_contact=float(worst),
         safe=bool(safe), demand_range=(v_min, v_max), margins=mg, price=pr, grid=grid,
-        notes=tuple(notes))
+        notes=tuple(notes), law=law)
 
 
 def _margins(controller, prof, timing, bounds, limit, kw, safe_now) -> dict:
@@ -775,8 +905,13 @@ def _trajectory(controller, demands, plant, latency_steps: int) -> np.ndarray:
     x, v = plant.x_lo, 0.0
     queue = [0.0] * latency_steps
     xs = [x]
+    wants = getattr(controller, "pending_steps", 0) > 0
     for vd in demands:
-        u = float(controller.command_many(plant.x_hi - x, v, vd, 0.0)[0])
+        if wants:  # the commands it sent, not yet applied (oldest first)
+            u = float(controller.command_many(plant.x_hi - x, v, vd, 0.0,
+                                              pending=np.array(queue))[0])
+        else:
+            u = float(controller.command_many(plant.x_hi - x, v, vd, 0.0)[0])
         if latency_steps:
             queue.append(u)
             u = queue.pop(0)

@@ -481,16 +481,60 @@ class CertifiedBoundary:
         ``f^L(r)`` itself, period by period."""
         return bool(TRAVEL_SLACK * self.max_slope * self.dt * self.bounds.loss_run >= 1.0)
 
-    def command_cap(self, s_m, v_m):
-        """The largest command ``max(u*, 0)`` of the law for measurements ``(s_m, v_m)``."""
-        s_hat = self.distance_bound(s_m)
-        v_hat = np.asarray(v_m, dtype=float) + self.bounds.speed_error
-        for _ in range(self.latency_steps):
+    def pending_columns(self, pending):
+        """The ``d`` pending forward commands the law predicts with, oldest first, as a list
+        of arrays (None: not known, taken at the top speed ``v_hi``).
+
+        ``pending`` has the commands along its last axis, oldest first (the commands sent in
+        the last periods, not yet applied). More than ``d`` columns: the last ``d`` are used
+        (the law's own latency); fewer: the missing older ones are taken at ``v_hi``; NaN
+        entries (unknown) at ``v_hi`` as well. Taking a command at ``v_hi`` can only lower
+        the law's command (the prediction is monotone), so it is always safe."""
+        d = self.latency_steps
+        if d == 0 or pending is None:
+            return None
+        q = np.asarray(pending, dtype=float)
+        if q.ndim == 0:
+            raise ParameterError("pending must have the commands along its last axis")
+        m = q.shape[-1]
+        if m > d:
+            q = q[..., m - d:]
+        elif m < d:
+            pad = np.full(q.shape[:-1] + (d - m,), self.v_hi)
+            q = np.concatenate([pad, q], axis=-1)
+        q = np.where(np.isnan(q), self.v_hi, q)
+        return [q[..., i] for i in range(d)]
+
+    def predict(self, s_hat, v_hat, pending=None):
+        """The bounds ``(s_P, v_P)`` of the state the next command takes effect in: ``d``
+        periods of the chair's model from the bounds ``(s_hat, v_hat)`` with the pending
+        commands (:meth:`pending_columns`; None: each at the top speed ``v_hi``)."""
+        s_hat = np.asarray(s_hat, dtype=float)
+        v_hat = np.asarray(v_hat, dtype=float)
+        cols = self.pending_columns(pending)
+        for i in range(self.latency_steps):
+            q = self.v_hi if cols is None else np.clip(cols[i], self.v_lo, self.v_hi)
             s_hat = np.maximum(s_hat - v_hat * self.dt, 0.0)
-            v_hat = np.clip(self.sigma1 * v_hat + self.sigma2 * self.v_hi, self.v_lo, self.v_hi)
+            v_hat = np.clip(self.sigma1 * v_hat + self.sigma2 * q, self.v_lo, self.v_hi)
+        return s_hat, v_hat
+
+    def cap_predicted(self, s_hat, v_hat):
+        """``max(u*, 0)`` at predicted bounds: the largest command that keeps a chair at
+        distance at least ``s_hat`` and speed at most ``v_hat`` on or under ``B`` one period
+        after it takes effect (non-decreasing in ``s_hat``, non-increasing in ``v_hat``)."""
+        s_hat = np.asarray(s_hat, dtype=float)
+        v_hat = np.asarray(v_hat, dtype=float)
         target = np.maximum(s_hat - v_hat * self.dt, 0.0)
         u = (self.speed(target) - self.sigma1 * v_hat) / self.sigma2
         return np.maximum(u, 0.0)
+
+    def command_cap(self, s_m, v_m, pending=None):
+        """The largest command ``max(u*, 0)`` of the law for measurements ``(s_m, v_m)`` and
+        the pending commands (None: taken at the top speed)."""
+        s_hat, v_hat = self.predict(self.distance_bound(s_m),
+                                    np.asarray(v_m, dtype=float) + self.bounds.speed_error,
+                                    pending)
+        return self.cap_predicted(s_hat, v_hat)
 
     def to_dict(self) -> dict:
         return {
@@ -727,19 +771,33 @@ def _check_limit(value) -> float:
     return v
 
 
-def certified_command(distance, v, v_d, omega_d, boundary: CertifiedBoundary, params):
+def certified_command(distance, v, v_d, omega_d, boundary: CertifiedBoundary, params,
+                      pending=None):
     """The law of the module docstring, vectorised (``params``: a ``LimiterParams``, for the
     fallback without any valid reading).
+
+    ``pending``: the forward commands this law sent in the last periods and the chair has not
+    yet applied, oldest first, along the last axis (shape ``(..., d)``, broadcastable with
+    the samples); None: each taken at the top speed (a caller that does not keep them). See
+    :meth:`CertifiedBoundary.pending_columns`.
 
     Only forward demands that the law can reduce are evaluated: a reading at or beyond
     :attr:`CertifiedBoundary.s_free` with a speed bound ``v_m + e_v`` of at most ``v_hi`` puts
     the target past the boundary's depth (``B = v_top``), where the cap is at least
-    ``v_hi (1 - sigma1) / sigma2`` and a demand below that passes unchanged."""
+    ``v_hi (1 - sigma1) / sigma2`` (for any pending commands: the predicted speed stays at or
+    below ``v_hi``) and a demand below that passes unchanged."""
     s, vm, vd, wd = (np.asarray(a, dtype=float) for a in (distance, v, v_d, omega_d))
     shape = np.broadcast_shapes(s.shape, vm.shape, vd.shape, wd.shape)
 
     def flat(a):
         return (a if a.shape == shape else np.broadcast_to(a, shape)).reshape(-1)
+
+    q = None
+    if pending is not None and boundary.latency_steps > 0:
+        q = np.asarray(pending, dtype=float)
+        if q.ndim == 0:
+            raise ParameterError("pending must have the commands along its last axis")
+        q = np.broadcast_to(q, shape + q.shape[-1:]).reshape(-1, q.shape[-1])
 
     v_r = np.array(flat(vd), dtype=float)
     w_r = np.array(flat(wd), dtype=float)
@@ -753,7 +811,7 @@ def certified_command(distance, v, v_d, omega_d, boundary: CertifiedBoundary, pa
         return v_r.reshape(shape), w_r.reshape(shape)
     sc, vc = fs[idx], fv[idx]
     unknown = np.isnan(sc)
-    cap = b.command_cap(np.where(unknown, b.s_free, sc), vc)
+    cap = b.command_cap(np.where(unknown, b.s_free, sc), vc, None if q is None else q[idx])
     if unknown.any():
         cap[unknown] = params.creep_speed if params.fallback == "creep" else np.inf
     vdc = v_r[idx]

@@ -337,10 +337,16 @@ def simulate_chair_many(
     stop_tol: float = 0.02,
     stop_distance: float = 0.3,
     front_sensors: int = 1,
+    pending: bool = True,
 ) -> list[ChairEpisodes]:
     """:func:`simulate_chair` for several controllers at once, on the same demands and the same
     sensor noise (common random numbers); one :class:`ChairEpisodes` per controller, equal to
     what :func:`simulate_chair` gives each with a generator in the same state.
+
+    ``pending`` (default True): a controller that predicts with its own pending commands
+    (``pending_steps > 0``, the certified law) gets the commands it sent in the last
+    ``latency_steps`` periods, oldest first, as the chair's node does; False: it is called
+    without them (it then takes them at the top speed).
 
     ``front_sensors`` range sensors read the distance independently (their own noise and
     losses); the controller gets the nearest of their held readings, as the authors' node did
@@ -380,6 +386,7 @@ def simulate_chair_many(
     red_steps = np.zeros(shape)
     first_red = np.full(shape, np.nan)
     v_r = np.empty(shape)
+    wants = [bool(pending) and getattr(c, "pending_steps", 0) > 0 for c in controllers]
     for k in range(k_max):
         vd = d[:, k // hold]
         s_true = plant.x_hi - x
@@ -397,7 +404,11 @@ def simulate_chair_many(
             s_meas = s_true
         v_meas = v if speed_sensor is None else speed_sensor.measure(v, shared)
         for c, ctrl in enumerate(controllers):
-            v_r[c] = ctrl.command_many(s_meas[c], v_meas[c], vd, 0.0)[0]
+            if wants[c]:
+                q = np.stack([p[c] for p in queue], axis=-1) if lat else np.zeros((n, 0))
+                v_r[c] = ctrl.command_many(s_meas[c], v_meas[c], vd, 0.0, pending=q)[0]
+            else:
+                v_r[c] = ctrl.command_many(s_meas[c], v_meas[c], vd, 0.0)[0]
         reduced = (vd > 0) & (v_r < vd - 1e-12)
         red_steps += reduced & np.isnan(t_stop)
         first = reduced & np.isnan(first_red)

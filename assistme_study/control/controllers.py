@@ -147,7 +147,7 @@ class LimiterParams:
         object.__setattr__(self, "speed_tol", float(self.speed_tol))
 
 
-def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams):
+def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams, pending=None):
     """The vectorised control law of the module docstring.
 
     Parameters
@@ -158,6 +158,10 @@ def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams):
         :class:`~assistme_study.control.boundary.TableBoundary`, ``PowerBoundary`` or
         ``AscBoundary``.
     params : LimiterParams
+    pending : array_like, optional
+        The forward commands sent and not yet applied (oldest first, last axis), for a
+        certified boundary's law (:func:`~assistme_study.control.certified.
+        certified_command`); the other laws do not use them.
 
     Returns
     -------
@@ -167,7 +171,7 @@ def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams):
         from .certified import certified_command
 
         cb = getattr(boundary, "certified_boundary", None) or boundary
-        return certified_command(distance, v, v_d, omega_d, cb, params)
+        return certified_command(distance, v, v_d, omega_d, cb, params, pending)
     if hasattr(boundary, "delta_s") and hasattr(boundary, "speed"):
         return _limit_fast(distance, v, v_d, omega_d, boundary, params)
     return _limit_general(distance, v, v_d, omega_d, boundary, params)
@@ -332,8 +336,21 @@ class _Limiter:
         )
         return float(v_r), float(w_r)
 
-    def command_many(self, distance, v, v_d, omega_d=0.0):
-        return limit_command(distance, v, v_d, omega_d, self.boundary, self.params)
+    def command_many(self, distance, v, v_d, omega_d=0.0, pending=None):
+        """Vectorised command. ``pending``: the forward commands this controller sent in the
+        last :attr:`pending_steps` periods, not yet applied (oldest first, last axis); only
+        the certified law uses them (None: it takes them at the top speed)."""
+        return limit_command(distance, v, v_d, omega_d, self.boundary, self.params, pending)
+
+    @property
+    def pending_steps(self) -> int:
+        """How many pending commands the law predicts with (the certified law: its latency in
+        periods; the others: 0, they do not use them)."""
+        b = self.boundary
+        if not getattr(b, "certified", False):
+            return 0
+        cb = getattr(b, "certified_boundary", None) or b
+        return int(cb.latency_steps)
 
     def to_dict(self) -> dict:
         return {
