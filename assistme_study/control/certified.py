@@ -10,9 +10,11 @@ module replaces the steady-state assumption by the model itself.
 distance that is certainly not larger than the true one, ``s_lo``, and a speed that is certainly
 not smaller, ``v_up`` (the sensors' error bounds, the last-valid hold of the range reading and
 the sensors' blind zone, see :class:`SensorBounds`), predicts both over the ``d`` periods of
-latency with every pending command at the chair's top speed ``v_hi`` (the controller does not
-remember its own commands), and commands the largest speed that keeps the chair on or under the
-boundary ``B`` one period after the command takes effect:
+latency with the commands it sent in those periods, which the chair has not applied yet (the
+node issued them, so it knows them: ``pending``; a caller that does not pass them gets each
+taken at the chair's top speed ``v_hi``, which is safe and slower), and commands the largest
+speed that keeps the chair on or under the boundary ``B`` one period after the command takes
+effect:
 
 .. math::
 
@@ -47,8 +49,10 @@ chair will be in when the command computed at ``k`` takes effect (the state afte
 commands, the *predicted* state; with no latency the state itself). If ``P_k`` is on or under
 ``B`` then so is ``P_{k+1}``, for every demand in ``[v_min, v_max]`` and every sensor error within
 the bounds: the command is at most ``max(u^*, 0)`` with ``u^*`` computed at bounds
-``s_hat <= s_P`` and ``v_hat >= v_P`` (the plant is monotone: a larger speed or a shorter distance
-is never better, and ``B`` is non-decreasing), so for ``u^* >= 0``
+``s_hat <= s_P`` and ``v_hat >= v_P`` (the plant is monotone: a larger speed, a larger pending
+command or a shorter distance is never better, and ``B`` is non-decreasing; the prediction uses
+each pending command as sent, or ``v_hi`` which is at least it, so its bounds hold either way:
+the theorem covers both laws, over the same demands), so for ``u^* >= 0``
 ``v' = sigma1 v_P + sigma2 u <= B(s_hat - v_hat dt) <= B(s_P - v_P dt)``, and for a zero or
 backward command ``v' <= sigma1 v_P <= B(s')`` by (BE). The chair starts beyond the boundary's
 depth (or at rest with nothing pending), so every state it is in is on or under ``B`` and it
