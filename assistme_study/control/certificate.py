@@ -45,7 +45,23 @@ is recomputed on grids 2 and 4 times finer (each is a bound; the smallest is rep
 chair enters from beyond ``s_far`` (where any speed up to ``v_hi`` and any pending command may
 be), or starts at rest anywhere.
 The worst contact speed is the largest speed of a reached cell at ``s = 0`` or of one that can
-reach ``s = 0`` within one period. The result is an upper bound (the abstraction only adds
+reach ``s = 0`` within one period.
+
+**A law that knows its pending commands** (the certified law as the node runs it,
+``pending="known"``). Its command is a function of its own prediction of the state the command
+takes effect in, and that prediction uses the very commands the chair will apply; so the
+abstraction runs on the *predicted* state ``P_k = X_{k+d}`` (``X`` the true state), whose loop
+has nothing pending: ``P_{k+1} = (max(0, s_P - v_P dt), sigma1 v_P + sigma2 u_k)``. The reached
+predicted states are the reached true states, ``d`` periods on. The command of a predicted
+cell is bounded by the law's cap (``cap_predicted``, monotone) at the largest distance bound and
+the smallest speed bound the law can form there: with the certificate's bounds ``e_v``, and the
+law's own ``e_v'``, the speed bound is at least ``v_P - sigma1^d max(0, e_v - e_v')``; the
+distance bound at most ``s_P + max(0, max_x (s_hat(x) - x)) + dt max(0, e_v - e_v')
+sum_{i<d} sigma1^i``, over the current distances ``x`` a chair ``d`` periods before ``P`` can
+have (from ``d`` periods of reversing to ``g^d(s_P)``), ``s_hat(x)`` the law's distance bound at
+the largest reading consistent with ``x`` (as above). At another latency than the law's own,
+the law is run with its pending inputs at their least (``v_lo``: its command only grows as they
+fall), which is sound and loose. The result is an upper bound (the abstraction only adds
 behaviour); how tight it is shows in the agreement with the worst-case drivers of
 :func:`~assistme_study.control.closedloop.evaluate_on_chair` (tested: the simulated contact
 never exceeds it).
