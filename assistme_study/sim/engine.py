@@ -118,11 +118,9 @@ def yaw_time_constant(params=None) -> float:
     >>> round(yaw_time_constant(), 4)
     0.3652
     """
-    from ..solver.params import WheelchairParams
+    from ..control.twod import yaw_time_constant as _yaw  # the certified 2-D law's as well
 
-    p = params or WheelchairParams()
-    xi1, xi2, xi4, xi5 = p._xi()
-    return float(1.0 / (-(xi1 - xi2) + p.k_p * (xi4 - xi5)))
+    return _yaw(params)
 
 
 #: The paper's chair's turn-rate time constant (:func:`yaw_time_constant`), s.
@@ -162,6 +160,16 @@ class Chair:
                                      f"{self.half_width} m per sensor "
                                      f"({self.layout.n_sensors}), got {self.sensor_y!r}")
             object.__setattr__(self, "sensor_y", y)
+
+    def footprint(self):
+        """The footprint and sensor mounting as the certified 2-D law takes them
+        (:class:`~assistme_study.control.twod.Footprint`)."""
+        from ..control.twod import Footprint
+
+        pos, _ = self.sensor_mounts()
+        return Footprint(front=self.front, rear=self.rear, half_width=self.half_width,
+                         sensor_y=tuple(float(y) for y in pos[:, 1]),
+                         sensor_x=float(pos[0, 0]))
 
     def sensor_mounts(self) -> tuple[np.ndarray, np.ndarray]:
         """Sensor positions ``(n, 2)`` in the chair frame and their axis angles (rad)."""
@@ -314,6 +322,8 @@ class _Plan:
     shared: bool
     inner: tuple
     distance: object
+    pending: tuple = ()   # per controller: does it predict with its pending commands
+    omega: tuple = ()     # per controller: does it take the measured turn rate
 
 
 def _controller_plan(controllers, distance: str) -> _Plan:
@@ -325,16 +335,19 @@ def _controller_plan(controllers, distance: str) -> _Plan:
         return type(inner) is NA
 
     passthrough = tuple(is_na(c) for c in controllers)
+    pending = tuple(getattr(c, "pending_steps", 0) > 0 for c in controllers)
+    omega = tuple(bool(getattr(c, "wants_omega", False)) for c in controllers)
     rest = [c for c, p in zip(controllers, passthrough, strict=True) if not p]
     if distance == "2d":
         layouts = {c.layout for c in rest if isinstance(c, ASC2D)}
-        if all(isinstance(c, ASC2D) for c in rest) and len(layouts) <= 1:
+        if (all(isinstance(c, ASC2D) and c.distance == "parabola" for c in rest)
+                and len(layouts) <= 1):
             lay = layouts.pop() if layouts else None
             inner = tuple(c.controller if isinstance(c, ASC2D) else c for c in controllers)
             return _Plan(passthrough, bool(rest),
-                         inner, lambda h, lay=lay: distance_to_go(h, lay))
-        return _Plan(passthrough, False, tuple(controllers), None)
-    return _Plan(passthrough, bool(rest), tuple(controllers), nearest_distance)
+                         inner, lambda h, lay=lay: distance_to_go(h, lay), pending, omega)
+        return _Plan(passthrough, False, tuple(controllers), None, pending, omega)
+    return _Plan(passthrough, bool(rest), tuple(controllers), nearest_distance, pending, omega)
 
 
 @dataclass
@@ -589,6 +602,9 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
         vr = np.empty(n)
         wr = np.empty(n)
         s_all = plan.distance(held) if plan.shared else None
+        # the commands sent in the last `lat` periods, not yet applied, oldest first
+        # (n, lat, 2): for a law that predicts with them, as the chair's node can
+        pend_slots = [(k - lat + i) % (lat + 1) for i in range(lat)]
         for ci, (ctrl, idx) in enumerate(zip(controllers, rows_of, strict=True)):
             if idx.size == 0:
                 continue
@@ -596,13 +612,20 @@ def run_trials(spec: DriveSpec, circuit, traits: dict[str, np.ndarray], controll
                 vr[idx] = vd[idx]
                 wr[idx] = wd[idx]
                 continue
+            kw = {}
+            if plan.pending[ci]:  # ASC2D takes (speed, turn) pairs, a 1-D law the speeds
+                q = cmdq[idx][:, pend_slots, :]
+                kw = {"pending": q if spec.distance == "2d" and s_all is None else q[..., 0]}
+            if plan.omega[ci]:  # the chair's turn rate (odometry; exact here, the law allows
+                kw["omega"] = w[idx]  # for the wheels' speed error itself)
             if s_all is not None:
-                a, b = plan.inner[ci].command_many(s_all[idx], v_meas[idx], vd[idx], wd[idx])
+                a, b = plan.inner[ci].command_many(s_all[idx], v_meas[idx], vd[idx], wd[idx],
+                                                   **kw)
             elif spec.distance == "2d":
-                a, b = ctrl.command_many(held[idx], v_meas[idx], vd[idx], wd[idx])
+                a, b = ctrl.command_many(held[idx], v_meas[idx], vd[idx], wd[idx], **kw)
             else:
                 a, b = ctrl.command_many(nearest_distance(held[idx]), v_meas[idx], vd[idx],
-                                         wd[idx])
+                                         wd[idx], **kw)
             vr[idx] = a
             wr[idx] = b
         # 4. latency ------------------------------------------------------------------

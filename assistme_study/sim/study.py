@@ -44,18 +44,18 @@ CONDITIONS = ("NA", "RB", "ASC")
 def default_controllers() -> dict[str, Any]:
     """The three controllers of the study, built through the public API as on the chair.
 
-    NA: ``am.NA()``; RB: ``am.RB()`` (linear limiter, 0.85 m); ASC: ``am.ASC`` with the default
-    map-derived boundary of :func:`~assistme_study.control.boundary.asc_boundary` on the
-    naughty child's maps (the toolkit's default controller, as ``assistme-study controller``
-    builds it).
+    NA: ``am.NA()``; RB: ``am.RB()`` (linear limiter, 0.85 m); ASC: ``am.ASC`` with the
+    toolkit's certified boundary of :func:`~assistme_study.control.boundary.asc_boundary` on
+    the naughty child's grid-converged maps (:func:`~assistme_study.control.converged.
+    converged_maps`, solved once and cached: the toolkit's default controller, as
+    ``assistme-study controller`` builds it). On the simulated chair (``distance="2d"``) the
+    certified ASC runs the certified 2-D law of :class:`~assistme_study.control.ASC2D`
+    (corridor distance, the pending commands it sent, the turn left to the driver except where
+    it could sweep the footprint into an echo); RB the paper's parabolic distance to go.
     """
-    from ..control import ASC, NA, RB, MapPair, asc_boundary
+    from ..control import ASC, NA, RB, asc_boundary, converged_maps
 
-    # the paper variant (issue 19 made the certified boundary asc_boundary's default; in the
-    # 2-D circuit its stateless law stops the chair beside boxes, so the study keeps the
-    # construction it was calibrated with until the controller set is chosen explicitly)
-    return {"NA": NA(), "RB": RB(),
-            "ASC": ASC(asc_boundary(MapPair.from_solver("naughty"), variant="paper"))}
+    return {"NA": NA(), "RB": RB(), "ASC": ASC(asc_boundary(converged_maps("naughty")))}
 
 
 @dataclass(frozen=True)
@@ -251,7 +251,10 @@ def _setup(*, pool, circuit, rate_hz, latency_s, controllers, controller_set, co
                      omega_max=float(omega_max if omega_max is not None else plant.omega_max),
                      max_time_s=float(max_time_s), distance=distance,
                      turn_tau_s=yaw_time_constant(plant))
-    run_ctrls = [ASC2D(ctrls[c], chair.layout) if distance == "2d" else ctrls[c]
+    # "2d": each controller on the chair's sensors; a certified law gets the footprint too
+    # (its corridor distance and turn rule, ASC2D), the others the paper's parabolic paths
+    fp = chair.footprint() if distance == "2d" else None
+    run_ctrls = [ASC2D(ctrls[c], chair.layout, footprint=fp) if distance == "2d" else ctrls[c]
                  for c in conds]
     return spec, circ, pl, conds, run_ctrls, set_name
 
