@@ -397,16 +397,21 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         f"the top speed row is at x = {fmt(edge_top_x)} m.")
     text.extend(cert_text)
     text.append(
-        "ASC2D (the 2-D chair) keeps the 1-D certificate for a frontal obstacle when: the "
-        "obstacle's face is perpendicular to the heading across the footprint's front edge "
-        "(the front edge meets it everywhere at once, so the path's distance to go is the 1-D "
-        "s); it lies in a sensor's cone within its valid range from before the assist region "
-        "on (sensed), with the reading's errors within the certified bounds; the chair drives "
-        "straight at it (|omega| small, so the distance travelled along the path is the 1-D "
-        "travel); and the 2-D distance to go (the nearest parabolic path over the sensors) is "
-        "never larger than that reading, which holds because the axis sensor's point lies on "
-        "the heading. Contacts outside these conditions (lateral, outside every sensor cone, "
-        "at a corner) are classified in the simulated studies' contacts.csv.")
+        "ASC2D (the 2-D chair) keeps the 1-D certificate for a frontal obstacle when: it lies "
+        "in a sensor's cone within its valid range from before the assist region on (sensed), "
+        "and is the object that sensor's echo comes from, with the reading's errors within the "
+        "certified bounds; the chair drives straight at it (omega = 0 over the approach, so the "
+        "distance it travels is the 1-D travel); and the footprint's front edge is where it "
+        "meets it. The certified ASC (the toolkit controller set's) is given the corridor "
+        "distance: how far the footprint can drive along its heading, and along the headings "
+        "its yaw turns through before it can stop, before it can touch any place the echoes can "
+        "come from, which is never more than the front edge's true distance; its turn is "
+        "limited only where the turned footprint would lack room to stop before an echo, never "
+        "below a creep at which the front corners move at the contact limit. The paper's "
+        "parabolic distance to go (RB, the paper variant) holds the first condition for a face "
+        "perpendicular to the heading across the front edge, because the axis sensor's point "
+        "lies on the heading. Contacts outside these conditions (lateral, outside every sensor "
+        "cone, at a corner) are classified in the simulated studies' contacts.csv.")
     vt = variants.set_index("foot")
     lin = vt.loc["linear"]
     text.append(

@@ -24,13 +24,17 @@ r"""Controller sets for the simulator: the study's controllers as deployed, or t
   mounting: our choice).
 
 ``"toolkit"`` -- today's default set (:func:`~assistme_study.sim.study.default_controllers`):
-NA, RB, ASC with the map-derived boundary, each wrapped in
-:class:`~assistme_study.control.twod.ASC2D` over the three front sensors (-45, 0, 45 degrees),
-on the model's profile (0.536 m/s).
+NA, RB, and ASC with the certified boundary on the naughty child's converged maps, each
+wrapped in :class:`~assistme_study.control.twod.ASC2D` over the three front sensors (-45, 0, 45
+degrees), on the model's profile (0.536 m/s). RB sees the paper's parabolic distance to go;
+the certified ASC runs the certified 2-D law (the footprint's corridor distance, the commands
+it sent that are still pending, the chair's turn rate; the turn limited only where the turned
+footprint would lack room to stop), which keeps its 1-D certificate for frontal obstacles.
 
 Why the difference matters: with the toolkit's three sensors the side sensors cause almost all
-the demand reductions (the chair slows for what is beside it), while the deployed node sees
-only what is ahead.
+of RB's demand reductions (the chair slows for what is beside it; the certified ASC's corridor
+ignores an echo that cannot lie in the footprint's path), while the deployed node sees only
+what is ahead.
 """
 
 from __future__ import annotations
