@@ -433,12 +433,7 @@ class ASC2D:
             c = np.fmin(c, np.where(reach, fan, np.inf).min(axis=-1))
         if cb is None:
             return c
-        c = c + e_r  # the law takes the range error off itself
-        ok = valid_ranges(r, r_min=self.layout.r_min, r_max=self.layout.r_max)
-        # possibly stale (the object may be in the blind zone, which holds the sensor's own
-        # place on the front edge): hand the nearest such reading over, the law takes 0
-        stale = np.where(ok & (r < cb.s_stale), r, np.inf).min(axis=-1)
-        return np.where(np.isfinite(stale), np.fmin(stale, c), c)
+        return self._law_distance(r, c, cb)
 
     def _fan(self, r, turn, e_r) -> np.ndarray:
         """Nearest corridor distance (over the sensors) at each heading of :data:`FAN` in the
@@ -482,7 +477,8 @@ class ASC2D:
         # room to stop before its corridor's echo, were it facing it now
         # (plus the front corners' travel between two headings of the fan)
         stop = self.stopping_distance(cb, vm, pv)
-        fan = self._fan(r, wd, e_r)
+        base, fan_l, fan_r = self._corridors(r, e_r)
+        fan = np.where((wd >= 0)[..., None], fan_l, fan_r)
         room = fan >= stop[..., None] + fp.sweep_radius * FAN_STEP
         free = np.cumprod(room, axis=-1).sum(axis=-1) * FAN_STEP
         # never below w_c (the front corners then move at the contact limit): the driver can
@@ -493,9 +489,34 @@ class ASC2D:
         # forward: the corridor ahead and those of the headings the chair turns through before
         # its yaw can stop (the turn under way, the pending turn commands, the yaw's lag)
         left, right = self.turn_reach(cb, omega, pw, shape)
-        s = np.fmin(self.distance_to_go(r, turn=left), self.distance_to_go(r, turn=-right))
+        tol = 1e-12
+        c = np.fmin(base, np.where(FAN <= left[..., None] + tol, fan_l, np.inf).min(axis=-1))
+        c = np.fmin(c, np.where(FAN <= right[..., None] + tol, fan_r, np.inf).min(axis=-1))
+        s = self._law_distance(r, c, cb)
         v_r, _ = self.controller.command_many(s, vm, vd, 0.0, **kw)
         return np.asarray(v_r, dtype=float), w_r
+
+    def _corridors(self, r, e_r):
+        """The nearest corridor distance (over the sensors) at the current heading and at
+        each heading of :data:`FAN` to the left and to the right, in one evaluation:
+        ``(base (...,), left (..., len(FAN)), right (..., len(FAN)))``, inf where no echo
+        can lie in it, NaN (base only) without a valid reading."""
+        k = len(FAN)
+        heads = np.concatenate([[0.0], FAN, -FAN])
+        c = corridor_distances(r, self.layout, self.footprint, e_r, heading=heads)
+        base = nearest_distance(c[..., 0, :])
+        c = np.where(np.isnan(c[..., 1:, :]), np.inf, c[..., 1:, :]).min(axis=-1)
+        return base, c[..., :k], c[..., k:]
+
+    def _law_distance(self, r, c, cb):
+        """The corridor distance ``c`` as the certified 1-D law takes it: plus the range error
+        (the law takes it off itself); the nearest reading below the law's stale threshold
+        handed over as it is (the object may be in that sensor's blind zone, which holds the
+        sensor's own place on the front edge: the law takes 0)."""
+        c = c + cb.bounds.range_error
+        ok = valid_ranges(r, r_min=self.layout.r_min, r_max=self.layout.r_max)
+        stale = np.where(ok & (r < cb.s_stale), r, np.inf).min(axis=-1)
+        return np.where(np.isfinite(stale), np.fmin(stale, c), c)
 
     def turn_reach(self, cb, omega, pending_turn, shape):
         """The headings (rad, to the left and to the right, both >= 0) the chair turns through
