@@ -120,7 +120,7 @@ def test_the_turn_at_rest_never_sweeps_the_footprint_into_an_echo_region(sign):
     reads[20:30, 0] = rng.uniform(0.05, 0.3, size=10)
     reads[30:40, 2] = rng.uniform(0.05, 0.3, size=10)
     n = len(reads)
-    w_demand = sign * 1.0
+    w_demand = sign * 1.3
     _, w_r = ctrl.command_many(reads, np.zeros(n), np.full(n, 0.3), np.full(n, w_demand),
                                pending=np.zeros((n, cb.latency_steps, 2)), omega=np.zeros(n))
     w_c = cb.contact_limit / FP.sweep_radius
@@ -129,7 +129,9 @@ def test_the_turn_at_rest_never_sweeps_the_footprint_into_an_echo_region(sign):
     allowed_some = 0
     for k in range(n):
         assert np.sign(w_r[k]) == sign and abs(w_r[k]) >= w_c - 1e-12
-        gap = abs(w_r[k]) * t_turn if abs(w_r[k]) > w_c + 1e-12 else 0.0
+        # the angle the law found free: rate * turn_time, all 90 degrees of the fan where it
+        # passes the demand (1.3 rad/s, more than the fan's rule gives: 90 deg / turn_time)
+        gap = min(abs(w_r[k]) * t_turn, math.pi / 2) if abs(w_r[k]) > w_c + 1e-12 else 0.0
         if gap == 0.0:
             continue
         allowed_some += 1
@@ -144,6 +146,7 @@ def test_the_turn_at_rest_never_sweeps_the_footprint_into_an_echo_region(sign):
         hit = _inside_turned_footprint(x[None, :], y[None, :], sign * theta).any(axis=1)
         assert not hit.any(), (k, theta[hit.argmax(), 0])
     assert allowed_some >= 20  # the rule lets the chair turn near things (no deadlock)
+    assert np.sum(np.abs(w_r) == 1.3) >= 10  # and in the open as the driver asks
 
 
 def test_corridor_law_keeps_the_certificate_for_a_frontal_wall():

@@ -369,7 +369,9 @@ class ASC2D:
     region the turned footprint would overlap first shows in the corridor of the fan heading
     before it (tested by sampling the regions and the turned footprints). The turn command is
     never limited below ``contact_limit / sweep_radius`` (0.024 rad/s: the front corners then
-    move no faster than the contact limit), so the driver can always turn, however slowly. The
+    move no faster than the contact limit), so the driver can always turn, however slowly, and
+    not at all where the whole fan leaves room (the yaw's reach from the top turn rate,
+    :meth:`turn_reach`, is about 40 degrees, well within the fan's 90). The
     limit acts on the command; the yaw follows with its lag. Contacts while turning are at a
     corner or lateral, outside the 1-D guarantee, and are counted as such. Backward demands
     pass unchanged.
@@ -485,6 +487,8 @@ class ASC2D:
         # always turn, however slowly
         w_c = cb.contact_limit / fp.sweep_radius
         w_r = np.sign(wd) * np.minimum(np.abs(wd), np.maximum(free / t_turn, w_c))
+        # the whole fan free: the demand as it is (the yaw stops well within 90 degrees)
+        w_r = np.where(free >= FAN[-1] - 1e-12, wd, w_r)
         w_r = np.where(vd >= 0, w_r, wd)  # backward demands pass unchanged
         # forward: the corridor ahead and those of the headings the chair turns through before
         # its yaw can stop (the turn under way, the pending turn commands, the yaw's lag)
