@@ -151,7 +151,10 @@ def test_a_p_value_equal_to_the_level_rejects():
     coll = np.tile([2, 0, 1], (6, 1))
     p = friedman_exact_p(time[:5])
     assert p == pytest.approx(1 / 1296, rel=1e-12)
-    for level, expect in ((p, 20), (p * 0.999, 0)):
+    # a level equal to the exact p up to the rounding of either (here 1e-12 relative below
+    # it; the computed p is a few ulp off 1/1296) decides as equal: it rejects ('p <=
+    # level' with the documented rounding tolerance; 'p < level' would not)
+    for level, expect in ((p, 20), (p * (1 - 1e-12), 20), (p * 0.999, 0)):
         res = am.power(_trials(time, coll), participants=[5], studies=20, seed=1,
                        metrics="time", tests="exact", level=level, max_studies=20,
                        **MONTE_CARLO)

@@ -195,3 +195,18 @@ def test_warning_free_on_clean_data():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _statements(_assistant_best())
+
+
+def test_significance_is_p_strictly_below_the_level():
+    """The report's rule is 'p < 0.05' (the sentences say so): an exact p of exactly 0.05
+    (e.g. a Monte Carlo p (1 + 0)/(1 + 19)) is not significant, one just below is."""
+    from types import SimpleNamespace
+
+    from assistme_study.report.statements import LEVEL, significant
+
+    assert LEVEL == 0.05
+    assert (1 + 0) / (1 + 19) == LEVEL
+    assert significant(SimpleNamespace(exact_pvalue=(1 + 0) / (1 + 19), pvalue=0.01)) == (
+        False, 0.05, "exact p")
+    assert significant(SimpleNamespace(exact_pvalue=0.0499, pvalue=0.2))[0] is True
+    assert significant(SimpleNamespace(exact_pvalue=None, pvalue=0.05)) == (False, 0.05, "p")

@@ -176,3 +176,16 @@ def test_effect_sizes_at_mixed_magnitudes_use_the_same_differences():
     row = paired_effects(to_long(PAIR_RAW), dv="y").table.iloc[0]
     assert row["rank_biserial"] == pytest.approx(rbc, abs=1e-12)
     assert row["median_difference"] == pytest.approx(np.median(PAIR_EXACT_D), abs=1e-9)
+
+
+def test_differences_of_large_values_tie_by_the_values_scale_not_their_own():
+    """|d| = 0.5 and 0.5001 computed from values near 1e6 are tied by the documented rule
+    (gap 1e-4 <= TIE_RTOL x 1e6 = 1e-3), not by one relative to |d| itself (5e-10): with
+    opposite signs the tie changes T+ (8.5 with the mid-ranks of the tie, 8 without).
+    Expected from the brute-force signed-rank enumeration of the exactly tied differences."""
+    x = np.column_stack([[1e6 + 0.5, 1e6, 3.0, 5.0, 1.0], [1e6, 1e6 + 0.5001, 1.0, 2.0, 5.0]])
+    t_plus, p, n = _signed_rank_brute(np.array([0.5, -0.5, 2.0, 3.0, -4.0]))
+    assert t_plus == 8.5
+    row = paired_posthoc(to_long(x), dv="y", method="wilcoxon-exact").table.iloc[0]
+    assert (row["statistic"], int(row["n"])) == (t_plus, n)
+    assert row["pvalue"] == pytest.approx(p, abs=1e-12)
