@@ -302,7 +302,9 @@ _STUDY_OPTIONS = [
                  default="all", show_default=True),
     click.option("--p-adjust", "p_adjust", type=click.Choice(_P_ADJUST), default="none",
                  show_default=True, help="Multiple-comparison adjustment of the pairwise tests."),
-    click.option("--strict", is_flag=True, help="Make incomplete blocks an error."),
+    click.option("--strict", is_flag=True,
+                 help="Make incomplete blocks and unfinished trials (completed = 0) an "
+                      "error instead of dropping them with a note."),
     click.option("--aggregate", default=None,
                  help="Combine several trials per participant x condition: mean, median, sum, "
                       "min, max, first, last; or time=mean,collisions=sum."),
@@ -469,18 +471,20 @@ def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outli
                 write_csv(stage / f"{name}.csv", frame)
     if fmt == "json":
         from .report.apa import add_apa
+        from .report.tables import add_notes
 
-        click.echo(json.dumps(add_apa(res.to_dict(), res), indent=2, allow_nan=False))
+        click.echo(json.dumps(add_notes(add_apa(res.to_dict(), res), res), indent=2,
+                              allow_nan=False))
     elif fmt == "markdown":
         from .report.apa import apa_lines
-        from .report.tables import analysis_markdown, markdown_table, md_inline
+        from .report.tables import analysis_markdown, markdown_table, md_inline, md_notes
 
         click.echo(analysis_markdown(res))
-        click.echo("\n## Sensitivity to alpha\n\n" + markdown_table(sens)
-                   + "".join(f"\n\n> {n}" for n in _sensitivity_notes(sens)))
+        click.echo("\n".join(["", "## Sensitivity to alpha", "", markdown_table(sens), "",
+                              *md_notes(_sensitivity_notes(sens))]).rstrip("\n"))
         for title, table, notes in _order_tables(res):
-            click.echo(f"\n## {md_inline(title)}\n\n" + markdown_table(table)
-                       + "".join(f"\n\n> {md_inline(n)}" for n in notes))
+            click.echo("\n".join(["", f"## {md_inline(title)}", "", markdown_table(table), "",
+                                  *md_notes(notes)]).rstrip("\n"))
         for title, lines in apa_lines(res):
             click.echo(f"\n## {md_inline(title)}\n\n"
                        + "\n".join(f"- {md_inline(x)}" for x in lines))
@@ -504,7 +508,7 @@ def _parse_seed(text) -> int:
 def _sensitivity_notes(sens) -> list[str]:
     if sens is None or "alpha_from" not in sens.columns:
         return []
-    from .analysis import sensitivity_notes
+    from .analysis import sensitivity_notes  # what analysis_notes says, JSON's too
 
     return sensitivity_notes(sens)
 
@@ -514,13 +518,13 @@ def _order_tables(res) -> list:
     o = getattr(res, "order", None)
     if o is None:
         return []
-    from .report.statements import order_statements
+    from .report.tables import analysis_notes
 
+    notes = analysis_notes(res)["order"]
     if not o.friedman:
-        return [("presentation order", o.counts, list(o.notes) or order_statements(res))]
-    return [(f"presentation order ({o.design}): condition x position counts", o.counts, []),
-            ("presentation order: Friedman's test of position", o.to_frame(),
-             order_statements(res))]
+        return [("Presentation order", o.counts, notes)]
+    return [(f"Presentation order ({o.design}): condition x position counts", o.counts, []),
+            ("Presentation order: Friedman's test of position", o.to_frame(), notes)]
 
 
 def _text_width() -> int:
@@ -538,12 +542,61 @@ def _text_width() -> int:
     return 100
 
 
+#: a space that does not break a line while wrapping (a private-use character, one cell
+#: wide, put back as a space when printed)
+_GLUE = "\ue000"
+#: the longest bracketed group kept on one line (a longer one is prose: it may break)
+_GROUP = 30
+
+
+def _glued(text: str, brackets: bool) -> str:
+    """``text`` with the spaces that must not break a line glued: around a relation
+    (``p = .018``, ``p < .001``, ``t(24) = 2.78``), between a number and its unit
+    (``131.3 s``, ``95 %``), inside a short argument list (``χ²(3, N = 9)``) and, with
+    ``brackets``, inside any short parentheses or brackets (``CI [−0.5, 0.5]``): an APA
+    expression is not split; a longer bracketed phrase breaks between its words."""
+    import re
+
+    text = re.sub(r" ?(?:>=|<=|[=<>\u2264\u2265]) ?",
+                  lambda m: m.group(0).replace(" ", _GLUE), text)
+    text = re.sub(r"(?<=\d) (?=(?:s|%)(?:\W|$))", _GLUE, text)   # a number and its unit
+    text = text.replace("exact p" + _GLUE, "exact" + _GLUE + "p" + _GLUE)
+    out, stack = list(text), []     # the open brackets' positions
+    for i, ch in enumerate(text):
+        if ch in "([":
+            stack.append(i)
+        elif ch in ")]" and stack:
+            j = stack.pop()     # an argument list (χ²(3, N = 9)) or, with brackets, any
+            call = j > 0 and not text[j - 1].isspace()   # short group (CI [−0.5, 0.5])
+            if (call or brackets) and i - j <= _GROUP:
+                out[j:i] = [_GLUE if c == " " else c for c in out[j:i]]
+    return "".join(out)
+
+
+def _hanging(console, text, first: str, rest: str, *, apa: bool = False) -> None:
+    """Print ``text`` wrapped to the console's width with a hanging indent: the first line
+    after ``first``, the others after ``rest`` (so a note's or an APA string's continuation
+    lines stand under its text, never at column 0). Lines break between expressions, not
+    inside one (:func:`_glued`; ``apa``: nor inside parentheses); a word wider than the line
+    is folded onto the next, nothing is cut."""
+    from rich.cells import cell_len
+    from rich.text import Text
+
+    body = Text(_glued(text, apa)) if isinstance(text, str) else text
+    room = max(10, console.width - max(cell_len(first), cell_len(rest)))
+    for i, line in enumerate(body.wrap(console, room, overflow="fold")):
+        line.rstrip()
+        out = Text(first if i == 0 else rest) + line
+        out.plain = out.plain.replace(_GLUE, " ")
+        console.print(out, soft_wrap=True)
+
+
 def _print_text(res, sens) -> None:
     from rich.console import Console
     from rich.table import Table
 
     from .report.apa import apa_lines
-    from .report.tables import analysis_text_tables, fmt, visible
+    from .report.tables import analysis_notes, analysis_text_tables, fmt, visible
 
     class _Console(Console):
         def on_broken_pipe(self) -> None:  # rich exits with 1; a closed pipe is no error
@@ -559,17 +612,20 @@ def _print_text(res, sens) -> None:
     head = Text("Study analysis", style="bold")
     head.append(f": alpha = {fmt(res.alpha)} s per collision; conditions "
                 f"{visible(', '.join(res.conditions))}; {len(res.participants)} participants")
-    console.print(head)
+    _hanging(console, head, "", "  ")
     if res.dropped_participants:  # a line break or tab in a label is shown as \n, \t
-        console.print(Text(f"dropped (incomplete blocks): "
-                           f"{visible(', '.join(res.dropped_participants))}"))
+        _hanging(console, f"dropped (incomplete blocks): "
+                          f"{visible(', '.join(res.dropped_participants))}", "", "  ")
+    notes = analysis_notes(res, sens)   # the notes JSON and Markdown carry too
+    for n in notes["study"]:            # the study's (unfinished trials, dropped blocks)
+        _hanging(console, visible(n), "note: ", "      ")
     sections = [*analysis_text_tables(res),
-                ("score: sensitivity to alpha", sens, _sensitivity_notes(sens)),
+                ("Score: sensitivity to alpha", sens, notes["sensitivity"]),
                 *_order_tables(res)]
     left = ("condition", "a", "b", "exact_method", "ci_method", "check", "metric")
     for title, frame, notes in sections:
-        table = Table(title=Text(title), title_justify="left", show_edge=False,
-                      pad_edge=False)
+        # the title is printed on its own, wrapped to the console (not to the table's width)
+        table = Table(show_edge=False, pad_edge=False)
         for col in frame.columns:
             table.add_column(Text(visible(col)), justify="left" if col in left else "right",
                              no_wrap=True)
@@ -577,29 +633,29 @@ def _print_text(res, sens) -> None:
         for row in rows:
             table.add_row(*[Text(visible(fmt(row[c], c, row=row))) for c in frame.columns])
         console.print()
+        _hanging(console, title, "", "    ")
         natural = console.measure(table, options=console.options.update(max_width=10**6))
         if natural.maximum <= width:
             console.print(table)
         else:   # too wide: one small table per row, full column names, nothing cut
-            console.print(Text(title))
             for i, row in enumerate(rows, start=1):
                 key = visible(" vs ".join(str(row[c]) for c in ("a", "b") if c in row) or str(
                     row.get("condition", row.get("metric", f"row {i}"))))
-                sub = Table(title=Text(f"  {key}") if len(rows) > 1 else None,
-                            title_justify="left", show_edge=False,
-                            pad_edge=False, show_header=False)
+                if len(rows) > 1:
+                    _hanging(console, key, "  ", "    ")
+                sub = Table(show_edge=False, pad_edge=False, show_header=False)
                 sub.add_column(no_wrap=True)
                 sub.add_column(justify="left", overflow="fold")
                 for c in frame.columns:
                     sub.add_row(Text(f"  {visible(c)}"), Text(visible(fmt(row[c], c, row=row))))
                 console.print(sub)
         for n in notes:
-            console.print(Text(f"  note: {visible(n)}"))
+            _hanging(console, visible(n), "  note: ", "        ")
     for title, lines in apa_lines(res):
         console.print()
-        console.print(Text(title))
+        _hanging(console, title, "", "  ")
         for line in lines:
-            console.print(Text(f"  {visible(line)}"))
+            _hanging(console, visible(line), "  ", "      ", apa=True)
 
 
 @cli.command()
@@ -875,8 +931,18 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
 @click.option("--conditions", default=None,
               help="Comma-separated condition order, e.g. NA,RB,ASC (default: order seen); "
                    "the labels of an --effect.")
-@click.option("--pool-size", type=int, default=200, show_default=True,
-              help="Participants simulated once for --pool; studies resample them.")
+@click.option("--pool-size", type=int, default=None,
+              help="Participants simulated for --pool (per parameter draw; default 200); "
+                   "studies resample them.")
+@click.option("--pool-uncertainty", "pool_uncertainty",
+              type=click.Choice(["calibration", "none"]), default=None,
+              help="calibration (default for a calibrated --pool): draw the pool's "
+                   "calibrated parameters --pool-draws times from the calibration's "
+                   "uncertainty, one sweep per draw, power averaged over the draws; none: "
+                   "keep them at their estimates.")
+@click.option("--pool-draws", "pool_draws", type=int, default=None,
+              help="Parameter draws of a calibrated --pool (default 10; each simulates "
+                   "--pool-size participants).")
 @click.option("--from", "from_", multiple=True, type=click.Path(dir_okay=False),
               help="Real study to resample (long, wide or log CSV); more files may follow "
                    "as arguments (--from data/*.csv).")
@@ -897,7 +963,8 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
 @click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text",
               show_default=True)
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None,
-              help="Also write power.csv, min_n.csv and power.json into this folder.")
+              help="Also write power.csv, min_n.csv and power.json into this folder "
+                   "(and power_draws.csv for a calibrated --pool).")
 @click.option("--workers", type=int, default=None,
               help="Run on a local Dask cluster of N worker processes (needs [dask]; at "
                    "most the machine's cores).")
@@ -913,9 +980,9 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
 @click.option("--quiet", "-q", is_flag=True, help="No progress on stderr.")
 @_handle_errors
 def power(files, participants, studies, max_studies, alpha, metric, test, level, seed, pool,
-          effect, aggregate, conditions, pool_size, from_, source_uncertainty, method, null,
-          p_adjust, pairs, fmt, out, workers, scheduler, cache, chunk_size, timeout,
-          quiet) -> None:
+          effect, aggregate, conditions, pool_size, pool_uncertainty, pool_draws, from_,
+          source_uncertainty, method, null, p_adjust, pairs, fmt, out, workers, scheduler,
+          cache, chunk_size, timeout, quiet) -> None:
     """Power (or size, with --null): how many participants the next study needs."""
     from .errors import ParameterError
     from .power import power as run
@@ -926,7 +993,8 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
         try:
             sizes.append(int(part))
         except ValueError:
-            raise ParameterError(f"participants must be comma-separated whole numbers >= 2, "
+            raise ParameterError(f"participants must be comma-separated whole numbers from 2 "
+                                 f"to 10,000, "
                                  f"got {participants!r}") from None
     a, agg, conds, _ = _parse_study(alpha, aggregate, conditions, "0")
     paths = [*from_, *files]
@@ -941,6 +1009,20 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
         raise ParameterError("give --from FILES (resample a real study), --pool NAME|FILE "
                              "(simulated participants) or --effect 'KEY=VALUE ...' (an "
                              "assumed effect)")
+    # options of one source given with another are refused, not ignored
+    if aggregate is not None and not paths:
+        raise ParameterError(f"--aggregate combines the trials of --from FILES; "
+                             f"{given[0].split()[0]} has none")
+    if conditions is not None and pool:
+        raise ParameterError("--conditions orders the conditions of --from FILES or names "
+                             "those of --effect; a --pool's conditions are its controllers'")
+    for opt, v in (("--pool-size", pool_size), ("--pool-draws", pool_draws),
+                   ("--pool-uncertainty", pool_uncertainty)):
+        if v is not None and not pool:
+            raise ParameterError(f"{opt} applies to --pool (simulated participants); "
+                                 f"{given[0].split()[0]} simulates none")
+    pool_size = 200 if pool_size is None else pool_size
+    pool_draws = 10 if pool_draws is None else pool_draws
     if workers is not None or scheduler:
         from ._dask import dask_available
 
@@ -968,7 +1050,8 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
                   tests=test, level=level, seed=seed, null=null, p_adjust=p_adjust,
                   pairs=pair_list, source_uncertainty=source_uncertainty, method=method,
                   workers=workers, scheduler=scheduler, cache=cache, chunk_size=chunk_size,
-                  timeout=timeout, progress=bar, log=log)
+                  timeout=timeout, progress=bar, log=log, pool_uncertainty=pool_uncertainty,
+                  pool_draws=pool_draws)
     finally:
         if bar is not None:
             bar.close()
@@ -978,7 +1061,7 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
     else:
         from .power import format_text
 
-        text = format_text(res)
+        text = format_text(res, width=_text_width())
     if out:
         import os
 
@@ -989,6 +1072,8 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
         with output_dir(out, kind="power", inputs=inputs) as stage:
             write_csv(stage / "power.csv", res.rows)
             write_csv(stage / "min_n.csv", res.min_n)
+            if res.draw_rows is not None:   # a calibrated pool: each draw's power
+                write_csv(stage / "power_draws.csv", res.draw_rows)
             write_text(stage / "power.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
     click.echo(text)
 

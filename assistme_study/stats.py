@@ -54,6 +54,7 @@ __all__ = [
     "resolve_ties",
     "check_seed",
     "kendall_w_interval",
+    "kendall_w_upper_bound",
     "hodges_lehmann",
     "signed_rank_null",
     "sign_flip_pvalue",
@@ -782,6 +783,13 @@ def kendall_w_interval(values: np.ndarray, *, level: float = 0.95, seed: int | N
     the ranks vary less than the noncentral approximation assumes. The percentile bootstrap
     it replaces cannot contain 0 and covered 0.003-0.94.
 
+    The approximation knows nothing of W's ceiling: it can give an upper limit of 1 where the
+    data exclude W = 1 (some block ranks the conditions differently from another). The
+    upper limit is then capped by :func:`kendall_w_upper_bound` (a bound valid for every
+    population at level :data:`W_CAP_LEVEL`, costing at most that much coverage), and a note
+    says so; whenever some block disagrees with the most common ranking, the upper limit is
+    below 1.
+
     Returns ``(low, high, level, method, note)``; NaN with fewer than 2 blocks. ``seed`` is
     accepted for compatibility and unused (the interval is deterministic).
     """
@@ -802,7 +810,62 @@ def kendall_w_interval(values: np.ndarray, *, level: float = 0.95, seed: int | N
     chi2 = (k - 1) * num / den
     step = 8.0 * (k - 1) / den
     lo, hi = _w_interval_from_statistic(chi2, b, k, step, level)
-    return lo, hi, level, method, ""
+    cap, d = kendall_w_upper_bound(values)
+    note = ""
+    if cap < hi:
+        note = (f"Kendall's W interval: upper limit {hi:.4g} of the test inversion capped at "
+                f"{cap:.4g}: {d} of {b} blocks rank the conditions differently from the most "
+                f"common ranking, which excludes W = 1 (every block ranking alike); a "
+                f"population W leaves at most a share k(k^2 - 1)/3 x (1 - W) of its blocks off "
+                f"its most common ranking, and above {cap:.4g} so many would have probability "
+                f"below {W_CAP_LEVEL:g}")
+        hi = cap
+        lo = min(lo, hi)
+    return lo, hi, level, method, note
+
+
+#: Level of the bound that caps Kendall's W interval below 1 (:func:`kendall_w_upper_bound`):
+#: it costs the interval at most this much coverage.
+W_CAP_LEVEL = 0.001
+
+
+def kendall_w_upper_bound(values: np.ndarray, *, level: float = W_CAP_LEVEL,
+                          ) -> tuple[float, int]:
+    r"""The largest population W consistent, at ``level``, with the blocks that disagree
+    with the most common ranking; ``(bound, d)`` with d the number of such blocks.
+
+    Let q be the probability that a block's (mid-)rank vector differs from the population's
+    most probable one. Two different mid-rank vectors are at squared distance at least 1/2
+    (their entries are multiples of 1/2 with equal sums), so the rank vectors' variance about
+    their mean :math:`\mu` is :math:`E|r - \mu|^2 = E|r - r'|^2/2 \ge P(r \ne r')/4 \ge q/4`,
+    while :math:`E|r - m|^2 \le S = k(k^2 - 1)/12`. Hence for the population W (untied,
+    :math:`|\mu - m|^2/S`, or tie-corrected, :math:`|\mu - m|^2/E|r - m|^2`)
+
+    .. math:: 1 - W \ge \frac{q}{4S} = \frac{3q}{k(k^2 - 1)}.
+
+    (:math:`P(r \ne r') = 1 - \sum_v p_v^2 \ge 1 - \max_v p_v = q`, r and r' independent
+    blocks). The d observed blocks off the sample's most common ranking are at most as many
+    as those off the population's most probable one, a Binomial(b, q) count, so
+    :math:`P(D \ge d) \le P(\mathrm{Bin}(b, q) \ge d)`: a population W above the bound
+    :math:`1 - 3q^*/(k(k^2-1))`, with :math:`q^*` the one-sided Clopper-Pearson lower limit
+    of q (:math:`P(\mathrm{Bin}(b, q^*) \ge d) = \text{level}`), makes d or more disagreeing
+    blocks less probable than ``level``. With d = 0 (every block ranks the conditions
+    identically) the bound is 1; with d >= 1 it is below 1, and never below the sample W
+    (the same inequality holds for the blocks in hand, with q = d/b > q*).
+    """
+    from scipy import stats
+
+    values = np.asarray(values, dtype=float)
+    b, k = values.shape
+    if b < 1 or k < 2:
+        return 1.0, 0
+    r2 = _rank_rows(values)
+    counts = np.unique(r2, axis=0, return_counts=True)[1]
+    d = int(b - counts.max())
+    if d == 0:
+        return 1.0, 0
+    q = float(stats.beta.ppf(level, d, b - d + 1))
+    return 1.0 - 3.0 * q / (k * (k * k - 1)), d
 
 
 # --------------------------------------------------------------------------------------------
@@ -1257,7 +1320,7 @@ def _cles(x: np.ndarray, y: np.ndarray) -> float:
 class EffectsResult:
     """Paired effect sizes per pair of conditions: a tidy ``table`` with ``a, b, n,
     median_difference, hl_estimate, ci_low, ci_high, ci_level, ci_method, rank_biserial,
-    cles``; differences are ``a - b``."""
+    n_nonzero, cles``; differences are ``a - b``."""
 
     table: pd.DataFrame
     ci_level: float
@@ -1279,7 +1342,8 @@ def paired_effects(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
     * ``hl_estimate``, ``ci_low``, ``ci_high``, ``ci_level``: :func:`hodges_lehmann`;
     * ``rank_biserial``: the matched-pairs rank-biserial correlation
       :math:`r = (T^+ - T^-)/(T^+ + T^-)` on the ranks of the non-zero |d| (King & Minium;
-      pingouin's ``RBC``); null when every difference is zero;
+      pingouin's ``RBC``); null when every difference is zero; ``n_nonzero``, the number
+      of non-zero differences it rests on (with few, ±1 only says they share a sign);
     * ``cles``: the common-language effect size P(a > b) + P(a = b)/2 over all combinations
       of an a-value and a b-value (McGraw & Wong 1992; pingouin's ``CLES``).
 
@@ -1309,7 +1373,7 @@ def paired_effects(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
                      "hl_estimate": sc * hl["hl_estimate"], "ci_low": sc * hl["ci_low"],
                      "ci_high": sc * hl["ci_high"], "ci_level": hl["ci_level"],
                      "ci_method": hl["ci_method"], "rank_biserial": rbc,
-                     "cles": _cles(x, y)})
+                     "n_nonzero": int(nz.size), "cles": _cles(x, y)})
     for n, lev in sorted(short, key=lambda t: t[0]):
         if math.isnan(lev):
             notes.append(f"n = {n} pair: no distribution-free interval of the shift exists "
@@ -1324,7 +1388,7 @@ def paired_effects(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
                       "correlation (0/0): reported as null")
     table = pd.DataFrame(rows, columns=["a", "b", "n", "median_difference", "hl_estimate",
                                         "ci_low", "ci_high", "ci_level", "ci_method",
-                                        "rank_biserial", "cles"])
+                                        "rank_biserial", "n_nonzero", "cles"])
     return EffectsResult(table=table, ci_level=float(ci_level), dv=dv, notes=tuple(notes))
 
 
@@ -1382,7 +1446,7 @@ def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
                 p = sign_flip_pvalue(d, n_resamples=None if exact else n_resamples, rng=rng)
         minp.append(min(1.0, math.ldexp(2.0, -n_nz)) if n_nz else 1.0)  # 2/2^n, no overflow
         rows.append({"a": a, "b": b, "statistic": float(stat), "df": math.nan,
-                     "pvalue": float(p), "n": int(n_used), "z": z})
+                     "pvalue": float(p), "n": int(n_used), "z": z, "n_nz": n_nz})
     p = np.array([r["pvalue"] for r in rows])
     p_adj = adjust_pvalues(p, padj)
     table = pd.DataFrame({
@@ -1401,11 +1465,11 @@ def paired_posthoc(data: pd.DataFrame, *, dv: str = "score", within: str = "cond
         notes.append("every paired difference is zero (tied within every block): p = 1 for "
                      "every pair")
     elif floor >= level:
-        ns = sorted({int(round(-math.log2(v / 2))) for v in minp if v < 1})
-        nz = ", ".join(map(str, ns)) if ns else "0"
-        notes.append(f"with n = {nz} non-zero paired differences the exact two-sided "
-                     f"{name} p-value cannot be below 2/2^n = {floor:.4g}: no pair can reach "
-                     f"p < {level:g}, whatever the data")
+        per = "; ".join(f"{r['a']}-{r['b']} {r['n_nz']}" for r in rows)
+        nmax = max(r["n_nz"] for r in rows)
+        notes.append(f"non-zero paired differences per pair: {per}; with n of them the exact "
+                     f"two-sided {name} p-value cannot be below 2/2^n (here at least "
+                     f"2/2^{nmax} = {floor:.4g}): at this n no pair can reach p < {level:g}")
     elif padj in ("bonferroni", "holm") and m > 1 and min(1.0, m * floor) >= level:
         notes.append(f"after {padj} over {m} pairs the smallest attainable adjusted p is "
                      f"{m} x {floor:.4g} = {min(1.0, m * floor):.4g}: no pair can reach "

@@ -775,7 +775,7 @@ def test_1_the_floor_at_small_n_is_two_over_two_to_the_n(method):
     res = am.analyse(am.trials_from_frame(frame), metrics="time", posthoc=method,
                      effects=False, order=False)
     notes = " ".join(res["time"].posthoc.notes)
-    assert f"cannot be below 2/2^n = {2 / 2**4:.4g}" in notes
+    assert "cannot be below 2/2^n" in notes and f"2/2^4 = {2 / 2**4:.4g}" in notes
     assert min(res["time"].posthoc.table["pvalue"]) == pytest.approx(2 / 2**4)
 
 

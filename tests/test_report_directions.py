@@ -79,15 +79,16 @@ def test_wilcoxon_direction_is_t_plus_against_t_minus():
     r = ss.rankdata(np.abs(d[d != 0]))
     tp, tm = r[d[d != 0] > 0].sum(), r[d[d != 0] < 0].sum()
     assert tp > tm                                       # NA - RB mostly positive: RB lower
-    assert f"lower: RB, T+ = {tp:g} against T- = {tm:g} for NA - RB" in md
+    assert f"lower: RB, T+ = {tp:g} against T\u2212 = {tm:g} for NA \u2212 RB" in md
+    assert "T- " not in md
     assert "lower: NA, T+" not in md
 
 
 def test_sign_flip_direction_is_the_mean_difference():
     md = _says(_stuck(), posthoc="sign-flip")
     assert np.mean(np.array(NA) - np.array(RB)) > 0
-    assert "NA vs RB (mean difference = 2.60, p = .049; lower: RB (mean difference NA - RB > 0))" \
-        in md
+    assert ("NA vs RB (mean difference = 2.60 s, p = .049; lower: RB (mean difference "
+            "NA \u2212 RB > 0))") in md
 
 
 # --------------------------------------------------------------------------- gating, floors
@@ -197,7 +198,7 @@ def test_apa_strings_of_the_bundled_study():
     assert doc["collisions"]["friedman"]["apa"] == "χ²(2, N = 4) = 3.00, p = .223, W = .38, " \
                                                   "exact p = .667"
     assert doc["score"]["effects"][0]["apa"] == "HL = −36.5 s, 87.5% CI [−62.0, −12.0], " \
-                                                "r_rb = −1.00"
+                                                "r_rb = −1.00 (4 non-zero differences)"
     assert doc["score"]["parametric"]["rm_anova"]["apa"] == \
         "F(2, 6) = 11.86, p = .008, η²G = .65, ε = .57"
     assert doc["score"]["parametric"]["paired_t"][0]["apa"] == "t(3) = −3.53, p = .039"

@@ -31,16 +31,17 @@ def _sign(text: str) -> str:
 
 
 def number(x: float, places: int = 2) -> str:
-    """``x`` with ``places`` decimals (a minus sign for negatives, ``∞`` for infinity)."""
+    """``x`` with ``places`` decimals, halves rounded away from zero on the decimal value
+    (:func:`.tables.fixed`: ``−35.25`` gives ``−35.3``); a minus sign for negatives, ``∞``
+    for infinity."""
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "n/a"
     x = float(x)
     if math.isinf(x):
         return "\u221e" if x > 0 else _MINUS + "\u221e"
-    out = f"{x:.{places}f}"
-    if float(out) == 0:
-        out = out.lstrip("-")
-    return _sign(out)
+    from .tables import fixed
+
+    return _sign(fixed(x, places))      # halves away from zero, never "-0.00"
 
 
 def bounded(x: float, places: int = 2) -> str:
@@ -70,7 +71,9 @@ def p_apa(p: float, *, name: str = "p") -> str:
 
 def _df(x: float) -> str:
     """Degrees of freedom: whole numbers as such, fractional (corrected) with two decimals."""
-    return str(int(x)) if float(x) == int(x) else f"{x:.2f}"
+    from .tables import fixed
+
+    return str(int(x)) if float(x) == int(x) else fixed(x, 2)
 
 
 def friedman_apa(f, *, exact: bool = False) -> str:
@@ -88,11 +91,11 @@ def _p_pair(row: dict, p_adjust: str) -> str:
     return p_apa(row["p_adj"], name=f"{ADJUST_NAMES.get(p_adjust, p_adjust)} p")
 
 
-def pair_apa(row: dict, method: str, p_adjust: str = "none") -> str:
+def pair_apa(row: dict, method: str, p_adjust: str = "none", unit: str = "") -> str:
     """One pairwise test: Conover ``t(6) = 2.45, p = .050``; Wilcoxon ``V = 45, p = .004,
     r = Z/√10 = .89`` (V = T+, r = Z/√N over the N non-zero pairs); sign-flip ``mean
-    difference = 4.20, p = .031``. An infinite Conover t (zero rank variance) is said to be
-    degenerate."""
+    difference = 4.20 s, p = .031`` (``unit``: the metric's, ``" s"`` for times). An infinite
+    Conover t (zero rank variance) is said to be degenerate."""
     p = _p_pair(row, p_adjust)
     if method == "conover":
         t = float(row["statistic"])
@@ -102,25 +105,29 @@ def pair_apa(row: dict, method: str, p_adjust: str = "none") -> str:
         return f"t({_df(row['df'])}) = {number(t)}, {p}"
     if method == "wilcoxon-exact":
         v = float(row["statistic"])
-        vtext = str(int(v)) if v == int(v) else f"{v:.1f}"
+        vtext = str(int(v)) if v == int(v) else number(v, 1)
         r = row.get("r")
         rtext = ("" if r is None or (isinstance(r, float) and math.isnan(r))
                  else f", r = Z/\u221a{int(row['n'])} = {bounded(r)}")
         return f"V = {vtext}, {p}{rtext}"
-    return f"mean difference = {number(row['statistic'])}, {p}"
+    return f"mean difference = {number(row['statistic'])}{unit}, {p}"
 
 
 def effect_apa(row: dict, unit: str = "", places: int = 2) -> str:
-    """``HL = −12.50 s, 95% CI [−25.00, −3.00], r_rb = −.60`` (differences a − b)."""
+    """``HL = −12.50 s, 95% CI [−25.00, −3.00], r_rb = −.60 (8 non-zero differences)``
+    (differences a − b; the count is the non-zero differences r_rb rests on)."""
     lev = row.get("ci_level")
     ci = ""
     if lev is not None and not (isinstance(lev, float) and math.isnan(lev)):
-        pct = f"{100 * lev:.1f}".rstrip("0").rstrip(".")
+        pct = number(100 * lev, 1).rstrip("0").rstrip(".")
         ci = (f", {pct}% CI [{number(row['ci_low'], places)}, "
               f"{number(row['ci_high'], places)}]")
     rb = row.get("rank_biserial")
     rbt = ("" if rb is None or (isinstance(rb, float) and math.isnan(rb))
            else f", r_rb = {bounded(rb)}")
+    m = row.get("n_nonzero")
+    if rbt and m is not None and not (isinstance(m, float) and math.isnan(m)):
+        rbt += f" ({int(m)} non-zero difference{'' if int(m) == 1 else 's'})"
     return f"HL = {number(row['hl_estimate'], places)}{unit}{ci}{rbt}"
 
 
@@ -172,7 +179,7 @@ def study_apa(res: StudyAnalysis) -> dict[str, Any]:
         places = _places(res.scores[name]) if res.scores is not None else 2
         d: dict[str, Any] = {"friedman": friedman_apa(m.friedman, exact=True)}
         if m.posthoc is not None:
-            d["posthoc"] = [pair_apa(r, m.posthoc.method, m.posthoc.p_adjust)
+            d["posthoc"] = [pair_apa(r, m.posthoc.method, m.posthoc.p_adjust, unit)
                             for r in m.posthoc.table.to_dict(orient="records")]
         if m.effects is not None:
             d["effects"] = [effect_apa(r, unit, places)
@@ -210,7 +217,8 @@ def add_apa(doc: dict, res: StudyAnalysis) -> dict:
 
 def apa_lines(res: StudyAnalysis) -> list[tuple[str, list[str]]]:
     """(title, lines) per metric, in reading order: the omnibus test, the pairs (with
-    their adjustment), the effect sizes and the parametric alternative."""
+    their adjustment), the effect sizes and the parametric alternative. Titles are in
+    sentence case, like every heading (``"Score: APA"``, ``"Presentation order: APA"``)."""
     apa = study_apa(res)
     titles = {"conover": "Conover", "wilcoxon-exact": "Wilcoxon signed-rank",
               "sign-flip": "sign-flip"}
@@ -233,9 +241,9 @@ def apa_lines(res: StudyAnalysis) -> list[tuple[str, list[str]]]:
             for r, text in zip(m.parametric.pairwise.table.to_dict(orient="records"),
                                d["paired_t"], strict=True):
                 lines.append(f"{r['a']} vs {r['b']} (paired t): {text}")
-        out.append((f"{name}: APA", lines))
+        out.append((f"{name.capitalize()}: APA", lines))
     if "order" in apa:
-        out.append(("presentation order: APA", [
+        out.append(("Presentation order: APA", [
             f"position ({metric}): {text}" for metric, text in
             zip(res.order.friedman, apa["order"]["friedman"], strict=True)]))
     return out

@@ -10,18 +10,21 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from .tables import fmt
+from .tables import fixed, fmt
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
     from ..analysis import MetricAnalysis, StudyAnalysis
 
-__all__ = ["LEVEL", "RULES", "Sentence", "study_statements", "metric_statements",
+__all__ = ["LEVEL", "FEW_PAIRS", "RULES", "Sentence", "study_statements", "metric_statements",
            "sensitivity_statements", "order_statements", "significant"]
 
 #: Significance level of the statements (the tests themselves report exact p-values).
 LEVEL = 0.05
+
+#: Below this many non-zero paired differences a rank-biserial r_rb gets a caution.
+FEW_PAIRS = 5
 
 #: Every rule that can put a sentence in the report: its id and the condition under which
 #: the sentence appears (``tests/test_statement_rules.py`` holds, for each, data on which
@@ -50,20 +53,23 @@ RULES: dict[str, str] = {
     "exact-floor": "exact paired post-hoc tests (Wilcoxon, sign-flip) where no pair has enough "
                    "non-zero differences to reach LEVEL",
     "effects": "paired effect sizes were computed (not every block tied)",
+    "effects-few-pairs": "some pair's r_rb rests on 1 to FEW_PAIRS - 1 non-zero paired "
+                         "differences",
     "parametric": "the parametric alternative was computed (its Shapiro-Wilk checks pass)",
     "friedman-floor": "an exact p and a smallest attainable exact p (k!)^(1-n) of at least "
                       "0.001 (first metric)",
-    "normality-rejected": "Shapiro-Wilk rejects normality in some condition (first metric)",
-    "normality-not-rejected": "Shapiro-Wilk computable in some condition and rejecting in none "
-                              "(first metric)",
+    "normality-rejected": "Shapiro-Wilk rejects normality in some condition",
+    "normality-not-rejected": "Shapiro-Wilk computable in some condition and rejecting in none",
+    "skewed": "some condition's skewness G1 is beyond the normality table's limit (|G1| > 1)",
     "parametric-not-reported": "a check of the parametric alternative fails or is not "
-                               "computable (first metric)",
-    "parametric-reported": "every check of the parametric alternative passes (first metric)",
-    "outliers": "some condition has values outside its outlier fences (first metric)",
+                               "computable",
+    "parametric-reported": "every check of the parametric alternative passes",
+    "outliers": "some condition has values outside its outlier fences",
     "alpha-same": "the score's Friedman result is on the same side of LEVEL for every alpha",
     "alpha-depends": "the score's Friedman result is below LEVEL for some alphas, not others",
     "alpha-best-changes": "the condition with the lowest mean score changes with alpha",
-    "order-note": "the presentation order is present but unusable (a note says why)",
+    "order-note": "the presentation order is present but unusable, for some participants "
+                  "or all (a note says why)",
     "order-confounded": "every participant drove the conditions in the same order",
     "order-complete": "every one of the k! orders was used equally often",
     "order-balanced": "each condition equally often at each position, not every order used",
@@ -122,7 +128,7 @@ def _mean_text(res: StudyAnalysis, metric: str, x: float) -> str:
     d = _decimal_places(res.scores[metric]) if res.scores is not None else None
     if d is None or not math.isfinite(x):
         return fmt(x)
-    out = f"{x:.{min(d + 2, 6)}f}"
+    out = fixed(x, min(d + 2, 6))
     return out.rstrip("0").rstrip(".") if "." in out else out
 
 
@@ -214,7 +220,8 @@ def _disagreement(res: StudyAnalysis, metric: str, means: dict[str, float],
                  f"For {metric} the means and the ranks disagree: {a} has the lowest mean "
                  f"({_mean_text(res, metric, means[a])}{unit} against {b}'s "
                  f"{_mean_text(res, metric, means[b])}{unit}) but {b} the lowest "
-                 f"mean rank ({ranks[b]:.2f} against {a}'s {ranks[a]:.2f}; {n_b} of {len(wide)} "
+                 f"mean rank ({fixed(ranks[b], 2)} against {a}'s {fixed(ranks[a], 2)}; "
+                 f"{n_b} of {len(wide)} "
                  f"participants had a lower {metric} under {b} than under {a}). The rank tests "
                  f"compare ranks, so their direction is the ranks', not the means'.")]
 
@@ -238,20 +245,21 @@ def _direction(res: StudyAnalysis, metric: str, method: str, row: dict,
         if ranks.get(a) == ranks.get(b):
             return "equal mean ranks"
         low = a if ranks[a] < ranks[b] else b
-        return (f"lower: {low}, mean rank {ranks[low]:.2f} against "
-                f"{ranks[b if low == a else a]:.2f}")
+        return (f"lower: {low}, mean rank {fixed(ranks[low], 2)} against "
+                f"{fixed(ranks[b if low == a else a], 2)}")
     if method == "wilcoxon-exact":   # T+ of a - b against T- = n(n+1)/2 - T+
         n = int(row["n"])
         tp = float(row["statistic"])
         tm = n * (n + 1) / 2.0 - tp
         if tp == tm:
-            return f"T+ = T- = {fmt(tp)}"
+            return f"T+ = T\u2212 = {fmt(tp)}"
         low = b if tp > tm else a
-        return f"lower: {low}, T+ = {fmt(tp)} against T- = {fmt(tm)} for {a} - {b}"
+        return f"lower: {low}, T+ = {fmt(tp)} against T\u2212 = {fmt(tm)} for {a} \u2212 {b}"
     diff = float(row["statistic"])   # sign-flip: the mean difference a - b
     if diff == 0:
         return "mean difference 0"
-    return f"lower: {b if diff > 0 else a} (mean difference {a} - {b} {'>' if diff > 0 else '<'} 0)"
+    return (f"lower: {b if diff > 0 else a} (mean difference {a} \u2212 {b} "
+            f"{'>' if diff > 0 else '<'} 0)")
 
 
 _TESTS = {"conover": "Durbin-Conover", "wilcoxon-exact": "exact Wilcoxon signed-rank",
@@ -283,7 +291,8 @@ def _pairwise(res: StudyAnalysis, metric: str, sig: bool, p_omni: float, pname: 
         hits = []
         for row in rows:
             if row[col] < LEVEL and (row["a"], row["b"]) not in tied:
-                hits.append(f"{row['a']} vs {row['b']} ({pair_apa(row, method, ph.p_adjust)}; "
+                apa = pair_apa(row, method, ph.p_adjust, unit=_UNITS.get(metric, ""))
+                hits.append(f"{row['a']} vs {row['b']} ({apa}; "
                             f"{_direction(res, metric, method, row, ranks, effects)})")
         if hits:
             out.append(_say("pairs-significant", metric,
@@ -317,12 +326,13 @@ def _pairwise(res: StudyAnalysis, metric: str, sig: bool, p_omni: float, pname: 
                             f"below " + _join([f"2/2^{n} = {2 / 2**n:.4g}" for n in ns])
                             + f", so they are not established at {LEVEL:g} by an exact test."))
     elif floors and all(fl >= LEVEL for _, fl, _ in floors.values()):
-        ns = sorted({n for n, _, _ in floors.values()})
+        per = [f"{a} \u2212 {b} has {n} (p \u2265 2/2^{n} = {fl:.4g})"
+               for (a, b), (n, fl, _) in floors.items()]
+        per += [f"{a} \u2212 {b} none (equal in every block)" for a, b in tied]
         out.append(_say("exact-floor", metric,
-                        f"With {_join([str(n) for n in ns])} non-zero paired differences per pair "
-                        f"the {test} test cannot give p below "
-                        + _join([f"2/2^{n} = {2 / 2**n:.4g}" for n in ns])
-                        + f": no pair of {metric} can reach p < {LEVEL:g}, whatever the data."))
+                        f"With n non-zero paired differences the {test} test cannot give p "
+                        f"below 2/2^n; for {metric}, " + _join(per)
+                        + f": at this n no pair of {metric} can reach p < {LEVEL:g}."))
     return out
 
 
@@ -334,12 +344,27 @@ def _effects_sentence(res: StudyAnalysis, metric: str) -> list[str]:
         return []
     unit = _UNITS.get(metric, "")
     places = _places(res.scores[metric]) if res.scores is not None else 2
-    parts = [f"{r['a']} - {r['b']}: {effect_apa(r, unit, places)}"
+    parts = [f"{r['a']} \u2212 {r['b']}: {effect_apa(r, unit, places)}"
              for r in m.effects.table.to_dict(orient="records")]
-    return [_say("effects", metric,
-                 f"Effect sizes for {metric} (Hodges-Lehmann shift of the paired differences "
-                 f"a - b with its distribution-free interval, matched-pairs rank-biserial r_rb): "
-                 + "; ".join(parts) + ".")]
+    out = [_say("effects", metric,
+                f"Effect sizes for {metric} (Hodges-Lehmann shift of the paired differences "
+                f"a \u2212 b with its distribution-free interval, matched-pairs rank-biserial "
+                f"r_rb): " + "; ".join(parts) + ".")]
+    from .apa import bounded
+
+    few = [r for r in m.effects.table.to_dict(orient="records")
+           if 0 < int(r["n_nonzero"]) < FEW_PAIRS]
+    if few:
+        out.append(_say("effects-few-pairs", metric,
+                        f"The rank-biserial r_rb of {metric} rests on fewer than {FEW_PAIRS} "
+                        f"non-zero paired differences for "
+                        + _join([f"{r['a']} \u2212 {r['b']} (r_rb = "
+                                 f"{bounded(r['rank_biserial'])} on "
+                                 f"{_n(int(r['n_nonzero']), 'difference')} of {int(r['n'])})"
+                                 for r in few])
+                        + ": with so few, r_rb = \u00b11 needs only that they share a sign, so "
+                          "its size does not measure how strong the effect is."))
+    return out
 
 
 def _parametric_sentence(res: StudyAnalysis, metric: str) -> list[str]:
@@ -445,10 +470,20 @@ def _exact_floor(res: StudyAnalysis, metric: str) -> list[str]:
 
 
 def _normality(res: StudyAnalysis, metric: str) -> list[str]:
-    t = res[metric].normality.table
-    level = res[metric].normality.alpha
-    rows = [r for r in t.to_dict(orient="records")
-            if isinstance(r["pvalue"], float) and math.isfinite(r["pvalue"])]
+    """Normality and outliers of one metric, from its normality table: what Shapiro-Wilk
+    says (never evidence *for* normality from a test that does not reject), which conditions
+    are skewed beyond the table's limit and which have outliers: together exactly the
+    reasons the table's verdict is "no"; then the checks of the parametric alternative."""
+    from .apa import number
+
+    nres = res[metric].normality
+    t = nres.table
+    level = nres.alpha
+    records = t.to_dict(orient="records")
+    rows = [r for r in records if isinstance(r["pvalue"], float) and math.isfinite(r["pvalue"])]
+    off = [str(r["condition"]) for r in records if r["normal"] == "not computable"]
+    off_text = (f" (not computable for {_join(off)}: fewer than 3 values or no spread)"
+                if off else "")
     out = []
     bad = [r for r in rows if r["pvalue"] < level]
     if bad:
@@ -456,13 +491,35 @@ def _normality(res: StudyAnalysis, metric: str) -> list[str]:
                         f"Shapiro-Wilk rejects normality of {metric} for "
                         + _join([f"{r['condition']} ({_p(r['pvalue'])})" for r in bad])
                         + "; these are the raw values of a condition, which also carry the "
-                          "differences between participants."))
+                          f"differences between participants{off_text}."))
     elif rows:
         out.append(_say("normality-not-rejected", metric,
-                        f"Shapiro-Wilk does not reject normality of {metric} in any condition "
-                        f"(smallest {_p(min(r['pvalue'] for r in rows))}); with "
-                        f"{min(int(r['n']) for r in rows)} values per condition that is weak "
-                        f"evidence of normality."))
+                        f"Shapiro-Wilk does not reject normality of {metric} in any condition"
+                        f"{' where it is computable' if off else ''} (smallest "
+                        f"{_p(min(r['pvalue'] for r in rows))}){off_text}; with "
+                        f"{min(int(r['n']) for r in rows)} values per condition the test has "
+                        f"little power, so this is no evidence that the values are normal."))
+    limit = nres.skew_limit
+    skewed = [r for r in rows if math.isfinite(r["skewness"]) and abs(r["skewness"]) > limit]
+    if skewed:
+        out.append(_say("skewed", metric,
+                        f"The skewness of {metric} is beyond the normality table's limit "
+                        f"|G1| \u2264 {fmt(limit)} for "
+                        + _join([f"{r['condition']} (G1 = {number(r['skewness'])}, "
+                                 f"SE {number(r['skewness_se'])})" for r in skewed])
+                        + "; the table does not count "
+                        + ("this condition" if len(skewed) == 1 else "these conditions")
+                        + " as normal."))
+    outl = [(r["condition"], r["outliers"]) for r in records if len(r["outliers"])]
+    if outl:
+        rule = {"tukey": "Tukey's", "quantile": "type-7 quartile"}.get(nres.outlier_rule,
+                                                                    nres.outlier_rule)
+        out.append(_say("outliers", metric,
+                        f"Outliers of {metric} ({rule} fences, {fmt(nres.whisker)} steps): "
+                        + "; ".join(f"{c}: {', '.join(fmt(v) for v in vals)}" for c, vals in outl)
+                        + ("; the normality table does not count "
+                           + ("this condition" if len(outl) == 1 else "these conditions")
+                           + " as normal.")))
     chk = res[metric].parametric_checks
     if chk is not None and len(chk):
         fail = [r for r in chk.to_dict(orient="records") if r["normal"] is not True]
@@ -480,17 +537,9 @@ def _normality(res: StudyAnalysis, metric: str) -> list[str]:
             out.append(_say("parametric-reported", metric,
                             f"Shapiro-Wilk does not reject normality of the rm-ANOVA residuals or "
                             f"of any pair's differences of {metric} (smallest "
-                            f"{_p(float(chk['pvalue'].min()))}; {n} differences per pair, weak "
-                            f"evidence at this size): the parametric alternative is reported "
-                            f"beside the rank tests."))
-    outl = [(r["condition"], r["outliers"]) for r in t.to_dict(orient="records")
-            if len(r["outliers"])]
-    if outl:
-        rule = res[metric].normality.outlier_rule
-        out.append(_say("outliers", metric,
-                        f"Outliers of {metric} ({rule} fences): "
-                        + "; ".join(f"{c}: {', '.join(fmt(v) for v in vals)}" for c, vals in outl)
-                        + "."))
+                            f"{_p(float(chk['pvalue'].min()))}); with {n} differences per pair "
+                            f"the check has little power: the parametric alternative is reported "
+                            f"beside the rank tests, not instead of them."))
     return out
 
 
@@ -541,9 +590,7 @@ def order_statements(res: StudyAnalysis) -> list[str]:
     o = getattr(res, "order", None)
     if o is None:
         return []
-    out = [_say("order-note", None,
-                f"Presentation order: {n}") for n in o.notes if "not used" in n or "no participant"
-           in n]
+    out = [_say("order-note", None, f"Presentation order: {n}") for n in o.notes]
     if not o.sequences:
         return out
     k = len(res.conditions)
@@ -625,7 +672,7 @@ def study_statements(res: StudyAnalysis, sens: pd.DataFrame | None = None) -> li
         out += metric_statements(res, metric)
         if metric == first:
             out += _exact_floor(res, metric)
-            out += _normality(res, metric)
+        out += _normality(res, metric)
     out += order_statements(res)
     if "score" in res.metrics:
         out += sensitivity_statements(sens)

@@ -18,8 +18,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from ..analysis import StudyAnalysis
 
-__all__ = ["fmt", "md_inline", "visible", "markdown_table", "html_table", "analysis_markdown",
-           "analysis_text_tables"]
+__all__ = ["fmt", "fixed", "md_inline", "visible", "markdown_table", "html_table",
+           "analysis_markdown", "analysis_text_tables", "analysis_notes", "add_notes",
+           "md_notes"]
 
 _P_COLUMNS = {"pvalue", "p_adj", "f_pvalue", "exact_pvalue", "posthoc_min_p"}
 
@@ -27,6 +28,29 @@ _P_COLUMNS = {"pvalue", "p_adj", "f_pvalue", "exact_pvalue", "posthoc_min_p"}
 #: p-value column -> the statistic column whose infinity makes a p of 0 "degenerate"
 _P_STAT = {"pvalue": "statistic", "p_adj": "statistic", "f_pvalue": "f_statistic",
            "posthoc_min_p": "posthoc_degenerate"}
+
+
+def fixed(x: float, places: int) -> str:
+    """``x`` with ``places`` decimals, a half rounded away from zero on the decimal value
+    (the APA convention, and what a reader rounding the printed table by hand gets):
+    ``fixed(-35.25, 1) == '-35.3'``, ``fixed(2.675, 2) == '2.68'`` (``f"{2.675:.2f}"`` gives
+    ``'2.67'``: the binary double below 2.675 and round-half-even). The decimal value is the
+    shortest text that reads back as the same double (``repr``). Every fixed-point number of
+    the report, the text output and the APA strings goes through here; never ``-0``.
+
+    >>> fixed(-35.25, 1), fixed(-22.75, 1), fixed(0.125, 2), fixed(-0.04, 1)
+    ('-35.3', '-22.8', '0.13', '0.0')
+    """
+    from decimal import ROUND_HALF_UP, Context, Decimal
+
+    x = float(x)
+    if not math.isfinite(x):
+        return f"{x:.{places}f}"
+    q = Decimal(repr(x)).quantize(Decimal(1).scaleb(-places), rounding=ROUND_HALF_UP,
+                                  context=Context(prec=400))
+    if q == 0:
+        q = abs(q)
+    return f"{q:.{places}f}"
 
 
 def fmt(value: Any, column: str = "", digits: int = 4, row: dict | None = None) -> str:
@@ -51,17 +75,21 @@ def fmt(value: Any, column: str = "", digits: int = 4, row: dict | None = None) 
         return "—"
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
+    if column == "toolkit" and x == 0 and (row or {}).get("degenerate") in (True,):
+        return "0 (degenerate)"   # the paper comparison's p of a degenerate Conover test
     if column in _P_COLUMNS:
         if x == 0:
             stat = (row or {}).get(_P_STAT.get(column, ""))
             degenerate = stat is True or (isinstance(stat, int | float)
                                           and not isinstance(stat, bool) and math.isinf(stat))
             return "0 (degenerate)" if degenerate else "< 1e-300"
-        return f"{x:.3g}" if x < 0.001 else f"{x:.4f}"
+        return f"{x:.3g}" if x < 0.001 else fixed(x, 4)
     if x == int(x) and abs(x) < 1e12:
         return str(int(x))
-    return f"{x:.{digits}g}" if abs(x) < 1e-3 or abs(x) >= 1e5 else f"{x:.{digits}f}".rstrip(
-        "0").rstrip(".")
+    if abs(x) < 1e-3 or abs(x) >= 1e5:
+        return f"{x:.{digits}g}"
+    out = fixed(x, digits).rstrip("0").rstrip(".")
+    return "0" if out == "-0" else out
 
 
 #: ``<`` that would open raw HTML in CommonMark (a tag, a closing tag, a comment, ``<?``)
@@ -167,7 +195,8 @@ def analysis_text_tables(res: StudyAnalysis) -> list[tuple[str, pd.DataFrame, li
               "wilcoxon-exact": "exact Wilcoxon signed-rank pairwise",
               "sign-flip": "exact paired sign-flip pairwise"}
     out = []
-    for name, m in res.metrics.items():
+    for key, m in res.metrics.items():
+        name = key.capitalize()    # headings in sentence case: "Score: descriptives"
         out.append((f"{name}: descriptives", m.descriptives, []))
         out.append((f"{name}: normality", m.normality.table, []))
         out.append((f"{name}: Friedman", m.to_frame().drop(columns="metric"), []))
@@ -194,6 +223,49 @@ def analysis_text_tables(res: StudyAnalysis) -> list[tuple[str, pd.DataFrame, li
     return out
 
 
+def analysis_notes(res: StudyAnalysis, sens: pd.DataFrame | None = None) -> dict[str, Any]:
+    """Every note of an analysis, from one place, so that the text, Markdown and JSON
+    outputs carry the same facts: ``study`` (the study's notes: unfinished trials, dropped
+    blocks), ``metrics`` (metric -> its notes), ``order`` (the presentation order's notes and
+    the computed sentences on its design and Friedman's test of position) and ``sensitivity``
+    (the alpha ranges of :func:`~assistme_study.analysis.sensitivity_notes`, when ``sens``,
+    or the analysis' own sensitivity, is the break-point table)."""
+    from ..analysis import sensitivity_notes
+    from .statements import order_statements
+
+    if sens is None:
+        sens = getattr(res, "sensitivity", None)
+    order: list[str] = []
+    if getattr(res, "order", None) is not None:
+        order = [*res.order.notes,
+                 *[str(x) for x in order_statements(res) if x.rule != "order-note"]]
+    return {"study": list(res.notes),
+            "metrics": {name: list(m.notes) for name, m in res.metrics.items()},
+            "order": order,
+            "sensitivity": (sensitivity_notes(sens) if sens is not None
+                            and "alpha_from" in sens.columns else [])}
+
+
+def add_notes(doc: dict, res: StudyAnalysis) -> dict:
+    """Put :func:`analysis_notes` into ``res.to_dict()``'s ``doc``: ``order.notes`` with the
+    order's sentences, ``sensitivity_notes`` beside a break-point ``sensitivity``."""
+    notes = analysis_notes(res)
+    if doc.get("order"):
+        doc["order"]["notes"] = notes["order"]
+    if "sensitivity" in doc:
+        doc["sensitivity_notes"] = notes["sensitivity"]
+    return doc
+
+
+def md_notes(notes) -> list[str]:
+    """Notes as Markdown lines: each its own quoted paragraph (a blank line between, so that
+    a renderer does not join them), labels escaped."""
+    out: list[str] = []
+    for n in notes:
+        out += [f"> {md_inline(n)}", ""]
+    return out
+
+
 def analysis_markdown(res: StudyAnalysis, *, heading: str = "##") -> str:
     """The whole analysis as Markdown sections."""
     parts = [f"{heading} Study analysis (alpha = {fmt(res.alpha)} s per collision)", "",
@@ -203,9 +275,8 @@ def analysis_markdown(res: StudyAnalysis, *, heading: str = "##") -> str:
         parts.append(md_inline("Dropped (incomplete blocks): "
                                f"{', '.join(res.dropped_participants)}."))
     parts.append("")
+    parts += md_notes(res.notes)
     for title, table, notes in analysis_text_tables(res):
-        parts += [f"{heading}# {title}", "", markdown_table(table), ""]
-        parts += [f"> {md_inline(n)}" for n in notes]
-        if notes:
-            parts.append("")
+        parts += [f"{heading}# {md_inline(title)}", "", markdown_table(table), ""]
+        parts += md_notes(notes)
     return "\n".join(parts)
