@@ -267,7 +267,9 @@ def test_readme_answers_the_w_question_with_what_the_program_prints():
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     line = next(x for x in readme.splitlines() if 'power --effect "kendall_w=0.3"' in x)
     args = shlex.split(line)[1:]
-    r = run(*args)
+    # the README quotes a line of the wide layout: a width at which nothing wraps (the
+    # default width comes from the terminal, which differs between a shell and xdist)
+    r = run_cli(*args, env={"COLUMNS": "200"})
     assert r.returncode == 0, r.stderr
     flat = " ".join(readme.split())
     quoted = re.search(r"prints \(among the rows\) `([^`]+)`", flat).group(1)
