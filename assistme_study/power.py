@@ -2188,8 +2188,10 @@ def format_text(res: PowerResult, width: int | None = None) -> str:
                 f"{c} {d[c]}" for c in cols if c not in ("metric", "test", "pair", "n")),
                 width)
     if not res.null:
-        out += [""] + _wrap("Smallest n reaching the target power (Conover: degenerate "
-                            "studies counted as no rejection):", width)
+        conover = bool((res.min_n["test"] == "conover").any())
+        out += [""] + _wrap("Smallest n reaching the target power" + (
+            " (Conover: degenerate studies counted as no rejection):" if conover else ":"),
+            width)
         for (metric, test, pair), g in res.min_n.groupby(["metric", "test", "pair"],
                                                          sort=False):
             parts = [f"{t:.0%}: {text}" for t, text in zip(g["target"], g["text"],

@@ -280,3 +280,16 @@ def test_readme_answers_the_w_question_with_what_the_program_prints():
     for value, n in quotes:
         row = next(x for x in r.stdout.splitlines() if re.match(rf"time\s+exact\s+{n}\b", x))
         assert f" {value} " in row
+
+
+def test_the_min_n_heading_mentions_conover_only_when_conover_ran():
+    base = ["power", "--from", LONG, "--participants", "4,6", "--metric", "collisions",
+            "--source-uncertainty", "none", "-q"]
+    without = run_cli(*base, "--test", "chi2,exact", env={"COLUMNS": "200"})
+    assert without.returncode == 0, without.stderr
+    assert "Smallest n reaching the target power:" in without.stdout
+    assert "Conover" not in without.stdout
+    with_c = run_cli(*base, "--test", "conover", env={"COLUMNS": "200"})
+    assert with_c.returncode == 0, with_c.stderr
+    assert ("Smallest n reaching the target power (Conover: degenerate studies counted as "
+            "no rejection):") in with_c.stdout
