@@ -150,7 +150,7 @@ def _size(n: int) -> str:
 
 
 def read_input(path: str | os.PathLike, limit: int, what: str) -> bytes:
-    """The bytes of the input file ``path``, or a :class:`~assistme_study.errors.DataError`
+    r"""The bytes of the input file ``path``, or a :class:`~assistme_study.errors.DataError`
     when it holds more than ``limit`` bytes: before reading a regular file (by its size), as
     soon as reading passes the limit otherwise (a pipe); a device (``/dev/zero``) is
     refused before reading.
@@ -158,7 +158,8 @@ def read_input(path: str | os.PathLike, limit: int, what: str) -> bytes:
 
     >>> import tempfile, os
     >>> p = os.path.join(tempfile.mkdtemp(), "t.csv")
-    >>> _ = open(p, "w").write("participant,condition\n")
+    >>> with open(p, "w") as fh:
+    ...     _ = fh.write("participant,condition\n")
     >>> read_input(p, 1024, "trial file")
     b'participant,condition\n'
     """

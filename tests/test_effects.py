@@ -197,9 +197,10 @@ def test_values_near_the_float_range_analyse_without_overflow():
 
 
 def test_score_overflow_is_one_error_naming_the_values():
-    t = am.trials_from_frame(frame([[100.0, 120.0], [110.0, 130.0]], [[1e300, 0], [0, 0]],
+    # counts are whole numbers up to 2**53 at ingestion: 10**15 collisions x alpha 1e308
+    t = am.trials_from_frame(frame([[100.0, 120.0], [110.0, 130.0]], [[10**15, 0], [0, 0]],
                                    conds=("NA", "RB")))
-    with pytest.raises(DataError, match=r"overflows.*1e\+300"):
+    with pytest.raises(DataError, match=r"overflows.*1e\+308 x collisions 1000000000000000"):
         am.analyse(t, alpha=1e308)
 
 
