@@ -418,6 +418,80 @@ def test_constant_demand_sweep_on_the_chair_loop_has_no_contact_above_the_limit(
     assert (df.loc[df["driver"] != "constant 0.05 m/s", "stop_rate"] == 1.0).all()
 
 
+def _adversarial_worst_contact(ctrl, profile, timing, n_steps=300):
+    """Largest contact speed of the 1-D chair loop (written out here, independent of
+    simulate_chair) at full stick, released at every period for 1..13 periods and re-pressed,
+    and at constant demands in 0.05 m/s steps, with sensors at their certified bounds pushed
+    the unsafe way: the speed read ``e_v`` low, the range ``e_r`` long and held for ``L``
+    periods in every phase of the losses (invalid below r_min and above r_max)."""
+    prof = chair_profile(profile)
+    plant = chair_plant(prof.params, timing)
+    cb = getattr(ctrl.boundary, "certified_boundary", None) or ctrl.boundary
+    b = cb.bounds
+    e_v, e_r, L = b.speed_error, b.range_error, b.loss_run
+    v_max, lat = prof.v_max, timing.latency_steps
+    rows = [np.full(n_steps, v_max)]
+    for t0 in range(n_steps - 20):
+        for off in (1, 2, 3, 5, 8, 13):
+            d = np.full(n_steps, v_max)
+            d[t0:t0 + off] = 0.0
+            rows.append(d)
+    rows += [np.full(n_steps, c) for c in np.arange(0.05, v_max, 0.05)]
+    dem = np.array(rows)
+    n = dem.shape[0]
+    worst = 0.0
+    for phase in range(L + 1):
+        x, v = np.full(n, plant.x_lo), np.zeros(n)
+        held = np.full(n, np.nan)
+        queue = [np.zeros(n) for _ in range(lat)]
+        for k in range(n_steps):
+            r = plant.x_hi - x + e_r
+            fresh = ((k + phase) % (L + 1) == 0) & (r >= b.r_min) & (r <= b.r_max)
+            held = np.where(fresh, r, held)
+            q = np.stack(queue, axis=-1) if lat else np.zeros((n, 0))
+            u = np.asarray(ctrl.command_many(held, v - e_v, dem[:, k], 0.0, pending=q)[0])
+            if lat:
+                queue.append(u.copy())
+                u = queue.pop(0)
+            x = np.clip(x + v * plant.dt, plant.x_lo, plant.x_hi)
+            v = np.clip(plant.sigma1 * v + plant.sigma2 * np.clip(u, plant.v_lo, plant.v_hi),
+                        plant.v_lo, plant.v_hi)
+            at = x >= plant.x_hi
+            if at.any():
+                worst = max(worst, float(v[at].max()))
+    return worst
+
+
+@pytest.fixture(scope="module")
+def default_ascs():
+    """The toolkit's default ASC (converged maps, certified boundary) for each profile."""
+    return {p: ASC(asc_boundary(converged_maps("naughty", params=chair_profile(p).params),
+                                profile=p)) for p in ("paper", "deployed")}
+
+
+@pytest.mark.parametrize("profile", ["paper", "deployed"])
+def test_default_toolkit_asc_is_certified_on_both_profiles(default_ascs, profile):
+    # the regression: on the deployed profile the certificate of the pending law gave
+    # 0.0635 m/s on its base grid and was not retried on a finer one (only bounds within 3x
+    # the limit were); the law keeps the boundary (the theorem), so the bound must be within
+    # the limit the boundary was built for
+    c = certify(default_ascs[profile], profile=profile, margins=False, price=False)
+    assert c.profile["name"] == profile and "pending" in c.law
+    assert c.safe and c.worst_contact <= c.contact_limit == 0.02
+
+
+def test_sampled_worst_case_on_the_deployed_profile_agrees_with_the_certificate(default_ascs):
+    ctrl = default_ascs["deployed"]
+    timing = ControlTiming()
+    c = certify(ctrl, profile="deployed", timing=timing, margins=False, price=False)
+    sampled = _adversarial_worst_contact(ctrl, "deployed", timing)
+    # the adversary does touch the obstacle (no faster than B(0) = limit / 2 ...)
+    assert 0 < sampled <= ctrl.boundary.certified_boundary.b0 + 1e-12
+    # ... and never faster than the certified bound, which is not far above what it reaches
+    assert sampled <= c.worst_contact + 1e-12 <= c.contact_limit + 1e-12
+    assert c.worst_contact - sampled <= 0.5 * c.contact_limit
+
+
 # ---------------------------------------------------------------- converged maps, cache
 
 

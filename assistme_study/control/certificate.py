@@ -40,10 +40,12 @@ one older than that (the blind zone) at most ``g^(L+1)(r_min + e_r)``. ``V`` com
 computed set itself: the computation is iterated until the speeds it reaches are within the
 ones assumed (a post-fixed point; from below, or from a certified boundary's guess), at which
 every trajectory of the real loop stays inside the computed set (induction over time: its
-history is inside, so its readings are within the bounds used). A bound just above the limit
-is recomputed on grids 2 and 4 times finer (each is a bound; the smallest is reported). The
-chair enters from beyond ``s_far`` (where any speed up to ``v_hi`` and any pending command may
-be), or starts at rest anywhere.
+history is inside, so its readings are within the bounds used). A bound above the limit is
+recomputed on grids 2 and 4 times finer (each is a bound; the smallest is reported, and the
+margins are computed on the grid that gave it): on a coarse grid the over-approximation can
+feed on itself (wider speeds, older readings held from farther, larger commands) to a bound
+far above what a finer grid gives. The chair enters from beyond ``s_far`` (where any speed up
+to ``v_hi`` and any pending command may be), or starts at rest anywhere.
 The worst contact speed is the largest speed of a reached cell at ``s = 0`` or of one that can
 reach ``s = 0`` within one period.
 
@@ -762,16 +764,23 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
     kw = {"v_max": v_max, "v_min": v_min, "rel": rel, "pending": pending}
     kw_used = rel
     res = worst_case_contact(controller, plant, latency_steps=d, bounds=bounds, **kw)
-    # a bound just above the limit is retried on finer grids (every grid gives a sound bound,
-    # so the smallest is one too); the margins stay at the base resolution
+    # a bound above the limit is retried on finer grids (every grid gives a sound bound, so
+    # the smallest is one too). A coarse grid's over-approximation can feed on itself (the
+    # travel during a hold widens the readings, which widen the commands, which widen the
+    # speeds) to a bound far above the limit that a finer grid does not reach: so every bound
+    # above the limit is retried; one far above it (3 times) only until the finer grid is
+    # known to exceed the limit too (cheap for a controller that is truly unsafe)
     for finer in (2, 4):
-        if not limit < res.worst_contact <= 3 * limit:  # far above: a finer grid won't do
+        if res.worst_contact <= limit:
             break
+        far = res.worst_contact > 3 * limit
         again = worst_case_contact(controller, plant, latency_steps=d, bounds=bounds,
-                                   check_monotone=False, **{**kw, "rel": rel / finer})
-        if again.worst_contact < res.worst_contact:
+                                   check_monotone=False, stop_above=limit if far else None,
+                                   **{**kw, "rel": rel / finer})
+        if again.complete and again.worst_contact < res.worst_contact:
             res = again
             kw_used = rel / finer
+    kw = {**kw, "rel": kw_used}   # the margins on the grid that gave the bound
     worst = res.worst_contact
     safe = worst <= limit
     notes = []
