@@ -303,6 +303,26 @@ def test_certified_controller_is_certified(cb):
     assert d["price"]["extra_time_s"] > 0
 
 
+def test_margins_of_an_uncertified_controller_name_the_certified_values():
+    c = certify(NA(), price=False)
+    assert not c.safe and all(v is None for v in c.margins.values())
+    e_v = SpeedSensor().error_bound  # 0.5 resolution + 4 sd
+    text = str(c)
+    assert (f"margins: none (the bound exceeds the limit already at the certified latency "
+            f"0.1 s, speed error {e_v:.4g} m/s and 3 lost readings in a row)") in text
+    assert "certified s latency" not in text and "unsafe" not in text
+    assert "law analysed: " in text and "law certified" not in text
+
+
+def test_write_controller_summary_takes_the_verdict_from_the_certificate(tmp_path,
+                                                                         paper_maps):
+    out = am.write_controller(tmp_path / "p", maps=paper_maps, variant="paper", certify=True)
+    s = out["summary"]
+    assert "certified" not in s and s["boundary"] == "map-derived (not certified)"
+    assert s["within_limit"] is False and s["within_limit"] == out["certified"].safe
+    assert s["worst_contact_mps"] == out["certified"].worst_contact > 0.02
+
+
 def test_paper_variant_is_not_certified(paper_maps):
     c = certify(ASC(asc_boundary(paper_maps, variant="paper")), margins=False, price=False)
     assert not c.safe and c.worst_contact > 0.134  # at least what full stick reaches
@@ -536,6 +556,10 @@ def test_controller_certify_writes_certificate_margins_and_a_header_with_the_law
     r = run_cli("controller", "--certify", "--out", str(tmp_path / "ctl"))
     assert r.returncode == 0, r.stderr
     assert "worst-case contact speed" in r.stdout and "margins" in r.stdout
+    # the summary line says what the boundary's construction is and takes the verdict from
+    # the certificate (it said "certified = True" beside a bound above the limit)
+    assert "boundary = certified construction" in r.stdout and "certified = " not in r.stdout
+    assert "within_limit = True" in r.stdout and "within the limit 0.02 m/s" in r.stdout
     cert = json.loads((tmp_path / "ctl" / "certificate.json").read_text())
     assert cert["safe"] is True and cert["profile"]["name"] == "paper"
     m = cert["margins"]

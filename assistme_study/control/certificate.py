@@ -577,7 +577,8 @@ class Certificate:
         ``latency_s``, ``speed_error_mps``, ``loss_run``: the largest value (others kept at the
         certified ones) for which the bound stays within the limit, and ``*_lost_at`` the
         smallest value tried at which it does not (None: not lost within the searched range,
-        whose end is ``*_searched_to``). Empty when not computed.
+        whose end is ``*_searched_to``). All None when the bound exceeds the limit already at
+        the certified values. Empty when not computed.
     price : dict
         ``extra_time_s``: time to come from ``PRICE_DISTANCE`` to ``PRICE_REACH`` metres of the
         obstacle at full stick from rest, minus that time without assistance (nominal loop:
@@ -643,13 +644,21 @@ class Certificate:
             f"{self.contact_limit:g} m/s, over {self.covers}",
         ]
         if self.law:
-            out.append(f"law certified: {self.law}")
+            out.append(f"law analysed: {self.law}")
         m = self.margins
         if m:
-            out.append("margins (others at the certified values): " + "; ".join(
-                _margin_text(m, key, unit) for key, unit in (
-                    ("latency_s", "s latency"), ("speed_error_mps", "m/s speed error"),
-                    ("loss_run", "lost readings in a row"))))
+            items = (("latency_s", "s latency", f"latency {self.latency_s:g} s"),
+                     ("speed_error_mps", "m/s speed error",
+                      f"speed error {self.bounds.speed_error:.4g} m/s"),
+                     ("loss_run", "lost readings in a row",
+                      f"{self.bounds.loss_run} lost readings in a row"))
+            if all(m.get(key) is None for key, _, _ in items):
+                out.append("margins: none (the bound exceeds the limit already at the "
+                           "certified " + ", ".join(c for _, _, c in items[:-1])
+                           + f" and {items[-1][2]})")
+            else:
+                out.append("margins (others at the certified values): " + "; ".join(
+                    _margin_text(m, key, unit, certified) for key, unit, certified in items))
         p = self.price
         if p and math.isfinite(p["time_s"]):
             out.append(
@@ -679,10 +688,10 @@ def _finite(d: dict) -> dict:
     return out
 
 
-def _margin_text(m: dict, key: str, unit: str) -> str:
+def _margin_text(m: dict, key: str, unit: str, certified: str) -> str:
     ok, lost, to = m.get(key), m.get(f"{key}_lost_at"), m.get(f"{key}_searched_to")
-    if ok is None:
-        return f"unsafe already at the certified {unit}"
+    if ok is None:  # the bound exceeds the limit at the certified value (not proof of a contact)
+        return f"none: the bound exceeds the limit already at the certified {certified}"
     text = f"safe up to {ok:.4g} {unit}"
     text += f" (lost at {lost:.4g})" if lost is not None else f" (not lost up to {to:.4g})"
     return text

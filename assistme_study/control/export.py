@@ -398,7 +398,10 @@ def write_controller(
     summary = {
         "driver": maps.driver,
         "variant": b.variant,
-        "certified": b.certified,
+        # what the boundary's construction is (whether it is certified for a chair loop is the
+        # certificate's to say: "within_limit" below, with --certify)
+        "boundary": ("certified construction" if b.certified
+                     else "map-derived (not certified)"),
         "refine": int(round((maps.x.size - 1) / 165)) if maps.x.size > 1 else 1,
         "threshold": b.threshold,
         "foot": b.foot,
@@ -423,6 +426,9 @@ def write_controller(
                         timing=timing, name=f"ASC ({b.variant})",
                         contact_limit=(b.certified_boundary.contact_limit if b.certified
                                        else (contact_limit or 0.02)))
+    if cert is not None:
+        summary["worst_contact_mps"] = float(cert.worst_contact)
+        summary["within_limit"] = bool(cert.safe)
     csv_text = boundary_csv(b)
     header = (certified_c_header(b, cert, params=params) if b.certified
               else boundary_c_header(b, fit, certificate=cert))
