@@ -323,6 +323,20 @@ def test_write_controller_summary_takes_the_verdict_from_the_certificate(tmp_pat
     assert s["worst_contact_mps"] == out["certified"].worst_contact > 0.02
 
 
+def test_one_full_stick_run_is_a_lower_bound_of_the_certificate(paper_maps):
+    # certify skips the finer grids for a controller one run shows unsafe; that run must be
+    # one the certificate covers (never above the bound), and for NA it reaches the top speed
+    from assistme_study.control.certificate import _full_stick_contact
+
+    plant = chair_plant()
+    bounds = certify_boundary().bounds
+    for ctrl, at_least in ((NA(), 0.5), (RB(), 0.02),
+                           (ASC(asc_boundary(paper_maps, variant="paper")), 0.02)):
+        c = certify(ctrl, margins=False, price=False)
+        run = _full_stick_contact(ctrl, plant, 1, bounds, V_TOP, "unknown")
+        assert at_least < run <= c.worst_contact + 1e-12
+
+
 def test_paper_variant_is_not_certified(paper_maps):
     c = certify(ASC(asc_boundary(paper_maps, variant="paper")), margins=False, price=False)
     assert not c.safe and c.worst_contact > 0.134  # at least what full stick reaches

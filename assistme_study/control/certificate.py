@@ -777,10 +777,13 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
     # the smallest is one too). A coarse grid's over-approximation can feed on itself (the
     # travel during a hold widens the readings, which widen the commands, which widen the
     # speeds) to a bound far above the limit that a finer grid does not reach: so every bound
-    # above the limit is retried; one far above it (3 times) only until the finer grid is
-    # known to exceed the limit too (cheap for a controller that is truly unsafe)
+    # above the limit is retried, unless one run of the loop (full stick, exact readings)
+    # already meets the obstacle faster than the limit (then no bound is within it); one far
+    # above the limit (3 times) only until the finer grid is known to exceed it too
+    sampled = (_full_stick_contact(controller, plant, d, bounds, v_max, pending)
+               if res.worst_contact > limit else 0.0)
     for finer in (2, 4):
-        if res.worst_contact <= limit:
+        if res.worst_contact <= limit or sampled > limit:
             break
         far = res.worst_contact > 3 * limit
         again = worst_case_contact(controller, plant, latency_steps=d, bounds=bounds,
@@ -831,6 +834,34 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
         latency_steps=d, bounds=bounds, contact_limit=limit, worst_contact=float(worst),
         safe=bool(safe), demand_range=(v_min, v_max), margins=mg, price=pr, grid=grid,
         notes=tuple(notes), law=law)
+
+
+def _full_stick_contact(controller, plant, latency_steps: int, bounds: SensorBounds,
+                        v_max: float, pending: str, horizon_s: float = 60.0) -> float:
+    """Contact speed of one run of the loop the certificate covers: at rest where the range
+    sensor first reads, full stick, exact readings held below ``r_min`` (a lower bound of the
+    worst case: this run is one of those it covers)."""
+    d = int(latency_steps)
+    s = min(float(plant.x_hi - plant.x_lo), bounds.r_max)
+    v, held, worst = 0.0, math.nan, 0.0
+    queue = [0.0] * d
+    wants = pending == "known" and getattr(controller, "pending_steps", 0) > 0
+    for _ in range(int(round(horizon_s / plant.dt))):
+        if bounds.r_min <= s <= bounds.r_max:
+            held = s
+        if wants:
+            u = float(controller.command_many(held, v, v_max, 0.0, pending=np.array(queue))[0])
+        else:
+            u = float(controller.command_many(held, v, v_max, 0.0)[0])
+        if d:
+            queue.append(u)
+            u = queue.pop(0)
+        s = max(s - v * plant.dt, 0.0)
+        v = min(max(plant.sigma1 * v + plant.sigma2 * min(max(u, plant.v_lo), plant.v_hi),
+                    plant.v_lo), plant.v_hi)
+        if s <= 0.0:
+            worst = max(worst, v)
+    return worst
 
 
 def _margins(controller, prof, timing, bounds, limit, kw, safe_now) -> dict:
