@@ -303,6 +303,40 @@ def test_certified_controller_is_certified(cb):
     assert d["price"]["extra_time_s"] > 0
 
 
+def test_margins_of_an_uncertified_controller_name_the_certified_values():
+    c = certify(NA(), price=False)
+    assert not c.safe and all(v is None for v in c.margins.values())
+    e_v = SpeedSensor().error_bound  # 0.5 resolution + 4 sd
+    text = str(c)
+    assert (f"margins: none (the bound exceeds the limit already at the certified latency "
+            f"0.1 s, speed error {e_v:.4g} m/s and 3 lost readings in a row)") in text
+    assert "certified s latency" not in text and "unsafe" not in text
+    assert "law analysed: " in text and "law certified" not in text
+
+
+def test_write_controller_summary_takes_the_verdict_from_the_certificate(tmp_path,
+                                                                         paper_maps):
+    out = am.write_controller(tmp_path / "p", maps=paper_maps, variant="paper", certify=True)
+    s = out["summary"]
+    assert "certified" not in s and s["boundary"] == "map-derived (not certified)"
+    assert s["within_limit"] is False and s["within_limit"] == out["certified"].safe
+    assert s["worst_contact_mps"] == out["certified"].worst_contact > 0.02
+
+
+def test_one_full_stick_run_is_a_lower_bound_of_the_certificate(paper_maps):
+    # certify skips the finer grids for a controller one run shows unsafe; that run must be
+    # one the certificate covers (never above the bound), and for NA it reaches the top speed
+    from assistme_study.control.certificate import _full_stick_contact
+
+    plant = chair_plant()
+    bounds = certify_boundary().bounds
+    for ctrl, at_least in ((NA(), 0.5), (RB(), 0.02),
+                           (ASC(asc_boundary(paper_maps, variant="paper")), 0.02)):
+        c = certify(ctrl, margins=False, price=False)
+        run = _full_stick_contact(ctrl, plant, 1, bounds, V_TOP, "unknown")
+        assert at_least < run <= c.worst_contact + 1e-12
+
+
 def test_paper_variant_is_not_certified(paper_maps):
     c = certify(ASC(asc_boundary(paper_maps, variant="paper")), margins=False, price=False)
     assert not c.safe and c.worst_contact > 0.134  # at least what full stick reaches
@@ -418,6 +452,80 @@ def test_constant_demand_sweep_on_the_chair_loop_has_no_contact_above_the_limit(
     assert (df.loc[df["driver"] != "constant 0.05 m/s", "stop_rate"] == 1.0).all()
 
 
+def _adversarial_worst_contact(ctrl, profile, timing, n_steps=300):
+    """Largest contact speed of the 1-D chair loop (written out here, independent of
+    simulate_chair) at full stick, released at every period for 1..13 periods and re-pressed,
+    and at constant demands in 0.05 m/s steps, with sensors at their certified bounds pushed
+    the unsafe way: the speed read ``e_v`` low, the range ``e_r`` long and held for ``L``
+    periods in every phase of the losses (invalid below r_min and above r_max)."""
+    prof = chair_profile(profile)
+    plant = chair_plant(prof.params, timing)
+    cb = getattr(ctrl.boundary, "certified_boundary", None) or ctrl.boundary
+    b = cb.bounds
+    e_v, e_r, L = b.speed_error, b.range_error, b.loss_run
+    v_max, lat = prof.v_max, timing.latency_steps
+    rows = [np.full(n_steps, v_max)]
+    for t0 in range(n_steps - 20):
+        for off in (1, 2, 3, 5, 8, 13):
+            d = np.full(n_steps, v_max)
+            d[t0:t0 + off] = 0.0
+            rows.append(d)
+    rows += [np.full(n_steps, c) for c in np.arange(0.05, v_max, 0.05)]
+    dem = np.array(rows)
+    n = dem.shape[0]
+    worst = 0.0
+    for phase in range(L + 1):
+        x, v = np.full(n, plant.x_lo), np.zeros(n)
+        held = np.full(n, np.nan)
+        queue = [np.zeros(n) for _ in range(lat)]
+        for k in range(n_steps):
+            r = plant.x_hi - x + e_r
+            fresh = ((k + phase) % (L + 1) == 0) & (r >= b.r_min) & (r <= b.r_max)
+            held = np.where(fresh, r, held)
+            q = np.stack(queue, axis=-1) if lat else np.zeros((n, 0))
+            u = np.asarray(ctrl.command_many(held, v - e_v, dem[:, k], 0.0, pending=q)[0])
+            if lat:
+                queue.append(u.copy())
+                u = queue.pop(0)
+            x = np.clip(x + v * plant.dt, plant.x_lo, plant.x_hi)
+            v = np.clip(plant.sigma1 * v + plant.sigma2 * np.clip(u, plant.v_lo, plant.v_hi),
+                        plant.v_lo, plant.v_hi)
+            at = x >= plant.x_hi
+            if at.any():
+                worst = max(worst, float(v[at].max()))
+    return worst
+
+
+@pytest.fixture(scope="module")
+def default_ascs():
+    """The toolkit's default ASC (converged maps, certified boundary) for each profile."""
+    return {p: ASC(asc_boundary(converged_maps("naughty", params=chair_profile(p).params),
+                                profile=p)) for p in ("paper", "deployed")}
+
+
+@pytest.mark.parametrize("profile", ["paper", "deployed"])
+def test_default_toolkit_asc_is_certified_on_both_profiles(default_ascs, profile):
+    # the regression: on the deployed profile the certificate of the pending law gave
+    # 0.0635 m/s on its base grid and was not retried on a finer one (only bounds within 3x
+    # the limit were); the law keeps the boundary (the theorem), so the bound must be within
+    # the limit the boundary was built for
+    c = certify(default_ascs[profile], profile=profile, margins=False, price=False)
+    assert c.profile["name"] == profile and "pending" in c.law
+    assert c.safe and c.worst_contact <= c.contact_limit == 0.02
+
+
+def test_sampled_worst_case_on_the_deployed_profile_agrees_with_the_certificate(default_ascs):
+    ctrl = default_ascs["deployed"]
+    timing = ControlTiming()
+    c = certify(ctrl, profile="deployed", timing=timing, margins=False, price=False)
+    sampled = _adversarial_worst_contact(ctrl, "deployed", timing)
+    # the adversary does touch the obstacle (no faster than B(0) = limit / 2 ...)
+    assert 0 < sampled <= ctrl.boundary.certified_boundary.b0 + 1e-12
+    # ... and never faster than the certified bound, which is not far above what it reaches
+    assert sampled <= c.worst_contact + 1e-12 <= c.contact_limit + 1e-12
+    assert c.worst_contact - sampled <= 0.5 * c.contact_limit
+
+
 # ---------------------------------------------------------------- converged maps, cache
 
 
@@ -462,6 +570,10 @@ def test_controller_certify_writes_certificate_margins_and_a_header_with_the_law
     r = run_cli("controller", "--certify", "--out", str(tmp_path / "ctl"))
     assert r.returncode == 0, r.stderr
     assert "worst-case contact speed" in r.stdout and "margins" in r.stdout
+    # the summary line says what the boundary's construction is and takes the verdict from
+    # the certificate (it said "certified = True" beside a bound above the limit)
+    assert "boundary = certified construction" in r.stdout and "certified = " not in r.stdout
+    assert "within_limit = True" in r.stdout and "within the limit 0.02 m/s" in r.stdout
     cert = json.loads((tmp_path / "ctl" / "certificate.json").read_text())
     assert cert["safe"] is True and cert["profile"]["name"] == "paper"
     m = cert["margins"]

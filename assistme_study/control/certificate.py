@@ -40,10 +40,12 @@ one older than that (the blind zone) at most ``g^(L+1)(r_min + e_r)``. ``V`` com
 computed set itself: the computation is iterated until the speeds it reaches are within the
 ones assumed (a post-fixed point; from below, or from a certified boundary's guess), at which
 every trajectory of the real loop stays inside the computed set (induction over time: its
-history is inside, so its readings are within the bounds used). A bound just above the limit
-is recomputed on grids 2 and 4 times finer (each is a bound; the smallest is reported). The
-chair enters from beyond ``s_far`` (where any speed up to ``v_hi`` and any pending command may
-be), or starts at rest anywhere.
+history is inside, so its readings are within the bounds used). A bound above the limit is
+recomputed on grids 2 and 4 times finer (each is a bound; the smallest is reported, and the
+margins are computed on the grid that gave it): on a coarse grid the over-approximation can
+feed on itself (wider speeds, older readings held from farther, larger commands) to a bound
+far above what a finer grid gives. The chair enters from beyond ``s_far`` (where any speed up
+to ``v_hi`` and any pending command may be), or starts at rest anywhere.
 The worst contact speed is the largest speed of a reached cell at ``s = 0`` or of one that can
 reach ``s = 0`` within one period.
 
@@ -575,7 +577,8 @@ class Certificate:
         ``latency_s``, ``speed_error_mps``, ``loss_run``: the largest value (others kept at the
         certified ones) for which the bound stays within the limit, and ``*_lost_at`` the
         smallest value tried at which it does not (None: not lost within the searched range,
-        whose end is ``*_searched_to``). Empty when not computed.
+        whose end is ``*_searched_to``). All None when the bound exceeds the limit already at
+        the certified values. Empty when not computed.
     price : dict
         ``extra_time_s``: time to come from ``PRICE_DISTANCE`` to ``PRICE_REACH`` metres of the
         obstacle at full stick from rest, minus that time without assistance (nominal loop:
@@ -641,13 +644,21 @@ class Certificate:
             f"{self.contact_limit:g} m/s, over {self.covers}",
         ]
         if self.law:
-            out.append(f"law certified: {self.law}")
+            out.append(f"law analysed: {self.law}")
         m = self.margins
         if m:
-            out.append("margins (others at the certified values): " + "; ".join(
-                _margin_text(m, key, unit) for key, unit in (
-                    ("latency_s", "s latency"), ("speed_error_mps", "m/s speed error"),
-                    ("loss_run", "lost readings in a row"))))
+            items = (("latency_s", "s latency", f"latency {self.latency_s:g} s"),
+                     ("speed_error_mps", "m/s speed error",
+                      f"speed error {self.bounds.speed_error:.4g} m/s"),
+                     ("loss_run", "lost readings in a row",
+                      f"{self.bounds.loss_run} lost readings in a row"))
+            if all(m.get(key) is None for key, _, _ in items):
+                out.append("margins: none (the bound exceeds the limit already at the "
+                           "certified " + ", ".join(c for _, _, c in items[:-1])
+                           + f" and {items[-1][2]})")
+            else:
+                out.append("margins (others at the certified values): " + "; ".join(
+                    _margin_text(m, key, unit, certified) for key, unit, certified in items))
         p = self.price
         if p and math.isfinite(p["time_s"]):
             out.append(
@@ -677,10 +688,10 @@ def _finite(d: dict) -> dict:
     return out
 
 
-def _margin_text(m: dict, key: str, unit: str) -> str:
+def _margin_text(m: dict, key: str, unit: str, certified: str) -> str:
     ok, lost, to = m.get(key), m.get(f"{key}_lost_at"), m.get(f"{key}_searched_to")
-    if ok is None:
-        return f"unsafe already at the certified {unit}"
+    if ok is None:  # the bound exceeds the limit at the certified value (not proof of a contact)
+        return f"none: the bound exceeds the limit already at the certified {certified}"
     text = f"safe up to {ok:.4g} {unit}"
     text += f" (lost at {lost:.4g})" if lost is not None else f" (not lost up to {to:.4g})"
     return text
@@ -762,16 +773,26 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
     kw = {"v_max": v_max, "v_min": v_min, "rel": rel, "pending": pending}
     kw_used = rel
     res = worst_case_contact(controller, plant, latency_steps=d, bounds=bounds, **kw)
-    # a bound just above the limit is retried on finer grids (every grid gives a sound bound,
-    # so the smallest is one too); the margins stay at the base resolution
+    # a bound above the limit is retried on finer grids (every grid gives a sound bound, so
+    # the smallest is one too). A coarse grid's over-approximation can feed on itself (the
+    # travel during a hold widens the readings, which widen the commands, which widen the
+    # speeds) to a bound far above the limit that a finer grid does not reach: so every bound
+    # above the limit is retried, unless one run of the loop (full stick, exact readings)
+    # already meets the obstacle faster than the limit (then no bound is within it); one far
+    # above the limit (3 times) only until the finer grid is known to exceed it too
+    sampled = (_full_stick_contact(controller, plant, d, bounds, v_max, pending)
+               if res.worst_contact > limit else 0.0)
     for finer in (2, 4):
-        if not limit < res.worst_contact <= 3 * limit:  # far above: a finer grid won't do
+        if res.worst_contact <= limit or sampled > limit:
             break
+        far = res.worst_contact > 3 * limit
         again = worst_case_contact(controller, plant, latency_steps=d, bounds=bounds,
-                                   check_monotone=False, **{**kw, "rel": rel / finer})
-        if again.worst_contact < res.worst_contact:
+                                   check_monotone=False, stop_above=limit if far else None,
+                                   **{**kw, "rel": rel / finer})
+        if again.complete and again.worst_contact < res.worst_contact:
             res = again
             kw_used = rel / finer
+    kw = {**kw, "rel": kw_used}   # the margins on the grid that gave the bound
     worst = res.worst_contact
     safe = worst <= limit
     notes = []
@@ -813,6 +834,34 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
         latency_steps=d, bounds=bounds, contact_limit=limit, worst_contact=float(worst),
         safe=bool(safe), demand_range=(v_min, v_max), margins=mg, price=pr, grid=grid,
         notes=tuple(notes), law=law)
+
+
+def _full_stick_contact(controller, plant, latency_steps: int, bounds: SensorBounds,
+                        v_max: float, pending: str, horizon_s: float = 60.0) -> float:
+    """Contact speed of one run of the loop the certificate covers: at rest where the range
+    sensor first reads, full stick, exact readings held below ``r_min`` (a lower bound of the
+    worst case: this run is one of those it covers)."""
+    d = int(latency_steps)
+    s = min(float(plant.x_hi - plant.x_lo), bounds.r_max)
+    v, held, worst = 0.0, math.nan, 0.0
+    queue = [0.0] * d
+    wants = pending == "known" and getattr(controller, "pending_steps", 0) > 0
+    for _ in range(int(round(horizon_s / plant.dt))):
+        if bounds.r_min <= s <= bounds.r_max:
+            held = s
+        if wants:
+            u = float(controller.command_many(held, v, v_max, 0.0, pending=np.array(queue))[0])
+        else:
+            u = float(controller.command_many(held, v, v_max, 0.0)[0])
+        if d:
+            queue.append(u)
+            u = queue.pop(0)
+        s = max(s - v * plant.dt, 0.0)
+        v = min(max(plant.sigma1 * v + plant.sigma2 * min(max(u, plant.v_lo), plant.v_hi),
+                    plant.v_lo), plant.v_hi)
+        if s <= 0.0:
+            worst = max(worst, v)
+    return worst
 
 
 def _margins(controller, prof, timing, bounds, limit, kw, safe_now) -> dict:
