@@ -619,3 +619,21 @@ def test_controller_certify_writes_certificate_margins_and_a_header_with_the_law
     np.testing.assert_allclose(got[:, 0], ctrl.command_many(s, v, vd, pending=q[:, None])[0],
                                rtol=0, atol=1e-12)
     np.testing.assert_allclose(got[:, 1], ctrl.command_many(s, v, vd)[0], rtol=0, atol=1e-12)
+
+
+def test_price_line_says_where_the_full_stick_run_ends(paper_maps):
+    """The paper variant's full-stick run ends against the obstacle (gap 0): the price line
+    says so instead of 'at rest 0 m from it'; a controller that stops short says at rest
+    where."""
+    from assistme_study.control.certificate import price_of
+
+    paper = am.ASC(asc_boundary(paper_maps, variant="paper"))
+    p = price_of(paper)
+    assert p["rest_gap_m"] == 0.0
+    line = next(x for x in am.certify(paper).lines() if x.startswith("price"))
+    assert line.endswith("at full stick it reaches the obstacle") and "at rest" not in line
+    cert = am.certify(am.ASC(asc_boundary(am.converged_maps("naughty"))))
+    gap = cert.price["rest_gap_m"]
+    assert gap > 0.05
+    line = next(x for x in cert.lines() if x.startswith("price"))
+    assert line.endswith(f"at rest {gap:.3g} m from it")

@@ -118,6 +118,10 @@ def test_controller_safety_sentences_come_from_certificates(report):
     tk = certs.set_index("controller").loc["ASC: toolkit default (certified, converged maps)"]
     assert bool(tk["certified"]) and tk["worst_contact_mps"] <= tk["contact_limit_mps"]
     assert "is certified: over those demands" in md
+    # the profile after the label without a second parenthesis ('(certified) (paper ...')
+    assert re.search(r"ASC: toolkit default \(certified, converged maps\), on the paper "
+                     r"profile \(v_max [0-9.]+ m/s\), is certified: over those demands",
+                     " ".join(md.split()))
     assert "every sequence of joystick demands" in md
     # the sampled worst case never exceeds the bound, for every controller
     assert (certs["sampled_worst_mps"] <= certs["worst_contact_mps"] + 1e-12).all()

@@ -664,11 +664,11 @@ class Certificate:
             out.append(
                 f"price: {p['extra_time_s']:.3g} s more than no assistance to come from "
                 f"{p['from_m']:g} m to {p['to_m']:g} m of the obstacle at full stick "
-                f"({p['time_s']:.3g} s against {p['na_time_s']:.3g} s); at rest "
-                f"{p['rest_gap_m']:.3g} m from it")
+                f"({p['time_s']:.3g} s against {p['na_time_s']:.3g} s); "
+                + _rest_text(p["rest_gap_m"]))
         elif p:
             out.append(f"price: at full stick the chair never comes within {p['to_m']:g} m of "
-                       f"the obstacle (at rest {p['rest_gap_m']:.3g} m from it)")
+                       f"the obstacle ({_rest_text(p['rest_gap_m'])})")
         out.extend(f"note: {n}" for n in self.notes)
         return out
 
@@ -934,6 +934,14 @@ def _int_search(safe, start: int, cap: int):
         else:
             hi = mid
     return lo, hi
+
+
+def _rest_text(gap: float) -> str:
+    """Where the full-stick run of the price ends: at rest short of the obstacle, or at it
+    (a gap of 0 is a chair pressed against the obstacle, not one at rest before it)."""
+    if gap <= 1e-9:
+        return "at full stick it reaches the obstacle"
+    return f"at rest {gap:.3g} m from it"
 
 
 def price_of(controller, profile=None, timing=None, *, distance: float = PRICE_DISTANCE,

@@ -83,7 +83,8 @@ def certificate_sentences(certs: dict, cert_tab, worst) -> list[str]:
     for (prof, label), c in certs.items():
         if not c.safe:
             continue
-        s = (f"{label} ({prof} profile, v_max {fmt(c.profile['v_max'])} m/s) is certified: "
+        s = (f"{label}, on the {prof} profile (v_max {fmt(c.profile['v_max'])} m/s), is "
+             f"certified: "
              f"over those demands it meets the obstacle no faster than "
              f"{fmt(c.worst_contact)} m/s (limit {fmt(c.contact_limit)} m/s)")
         m = c.margins
@@ -95,7 +96,8 @@ def certificate_sentences(certs: dict, cert_tab, worst) -> list[str]:
         if p and math.isfinite(p["time_s"]):
             s += (f"; its price: {fmt(p['extra_time_s'])} s more than no assistance to come "
                   f"from {fmt(p['from_m'])} m to {fmt(p['to_m'])} m of the obstacle at full "
-                  f"stick, at rest {fmt(p['rest_gap_m'])} m from it")
+                  f"stick, " + ("reaching the obstacle" if p["rest_gap_m"] <= 1e-9 else
+                                f"at rest {fmt(p['rest_gap_m'])} m from it"))
         elif p:
             s += (f"; at full stick it never comes within {fmt(p['to_m'])} m of the obstacle "
                   f"(at rest {fmt(p['rest_gap_m'])} m from it)")
@@ -104,8 +106,9 @@ def certificate_sentences(certs: dict, cert_tab, worst) -> list[str]:
     if len(unsafe):
         text.append(
             "Not certified (their worst case over the same demands exceeds the limit): "
-            + "; ".join(f"{r['controller']} ({r['profile']}): bound {fmt(r['worst_contact_mps'])}"
-                        f" m/s, worst-case drivers reach {fmt(r['sampled_worst_mps'])} m/s"
+            + "; ".join(f"{r['controller']}, {r['profile']} profile: bound "
+                        f"{fmt(r['worst_contact_mps'])} m/s, worst-case drivers reach "
+                        f"{fmt(r['sampled_worst_mps'])} m/s"
                         for _, r in unsafe.iterrows()) + ".")
     over = cert_tab["sampled_worst_mps"] > cert_tab["worst_contact_mps"] + 1e-12
     rep = worst.loc[worst["driver"].str.startswith("release"), "driver"]
