@@ -11,7 +11,8 @@ two sizes, the difference per unit, rounded up):
 ``simulate``
     every sample of every trial is kept (the per-sample logs), about 450 bytes per sample at
     the peak (state, log arrays, the CSV text); the estimate takes 600 bytes per sample and
-    the worst case that every trial runs to ``max_time_s``, plus 40 kB per trial in flight.
+    the worst case that every trial runs to ``max_time_s``, plus 40 kB per trial in flight;
+    with ``logs=False`` no sample is kept and the estimate is the 40 kB per trial.
 ``controller --evaluate``
     about 2 kB per episode and controller (state arrays, sensor draws) plus the demands;
     the estimate takes 3 kB per episode and controller plus 1 kB per episode.
@@ -69,15 +70,16 @@ def _size(n: float) -> str:
 
 
 def simulation_memory(participants: int, n_conditions: int, rate_hz: float,
-                      max_time_s: float) -> int:
-    """Upper estimate (bytes) of a simulated study's peak memory (see the module notes)."""
+                      max_time_s: float, logs: bool = True) -> int:
+    """Upper estimate (bytes) of a simulated study's peak memory (see the module notes);
+    ``logs=False`` keeps no samples (the trials' state and results only)."""
     trials = participants * n_conditions
-    samples = trials * (math.ceil(max_time_s * rate_hz) + 1)
+    samples = trials * (math.ceil(max_time_s * rate_hz) + 1) if logs else 0
     return int(samples * _SIM_BYTES_PER_SAMPLE + trials * _SIM_BYTES_PER_TRIAL)
 
 
 def check_simulation(participants: int, n_conditions: int, rate_hz: float,
-                     max_time_s: float) -> None:
+                     max_time_s: float, logs: bool = True) -> None:
     """Refuse a simulated study beyond :data:`MAX_SIM_PARTICIPANTS`, below
     :data:`MIN_SIM_RATE_HZ`, or whose worst-case memory exceeds what is available."""
     if participants > MAX_SIM_PARTICIPANTS:
@@ -87,8 +89,13 @@ def check_simulation(participants: int, n_conditions: int, rate_hz: float,
         raise ParameterError(f"rate_hz must be in [{MIN_SIM_RATE_HZ:g}, 1000] Hz for a "
                              f"simulation (a slower step moves the chair farther than a wall "
                              f"is thick), got {rate_hz!r}")
-    need = simulation_memory(participants, n_conditions, rate_hz, max_time_s)
+    need = simulation_memory(participants, n_conditions, rate_hz, max_time_s, logs)
     limit = memory_available()
+    if limit is not None and need > limit and not logs:
+        raise ParameterError(
+            f"participants={participants:,}: {participants * n_conditions:,} trials need an "
+            f"estimated {_size(need)} of memory, more than the {_size(limit)} available; "
+            f"simulate fewer participants")
     if limit is not None and need > limit:
         raise ParameterError(
             f"participants={participants:,}: {participants * n_conditions:,} trials of up to "

@@ -433,7 +433,8 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
     from .._limits import check_simulation
     from .circuit import check_fits
 
-    check_simulation(int(participants), len(conds), spec.timing.rate_hz, float(max_time_s))
+    check_simulation(int(participants), len(conds), spec.timing.rate_hz, float(max_time_s),
+                     logs=bool(logs))
     check_fits(circ, rear=spec.chair.rear, front=spec.chair.front,
                half_width=spec.chair.half_width)
     n_c = len(conds)
