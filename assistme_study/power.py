@@ -560,13 +560,18 @@ def _check_score_range(src: _Source, alpha: float) -> None:
 
 def _check_label(label: str, where: str) -> str:
     """A condition label given on the command line or in code: at most 200 characters
-    (as in a data file), without control characters (a line break, a tab)."""
-    from .ingest import MAX_LABEL
+    (as in a data file), without control characters (a line break, a tab), and not starting
+    like a spreadsheet formula (``= + - @``, unless a plain number: ingestion's rule)."""
+    from .ingest import _FORMULA_START, _PLAIN_NUMBER, MAX_LABEL
     from .report.tables import visible
 
     if len(label) > MAX_LABEL:
         raise ParameterError(f"{where}: a label of {len(label):,} characters; labels are "
                              f"limited to {MAX_LABEL} characters")
+    if label and label[0] in _FORMULA_START and not _PLAIN_NUMBER.match(label):
+        raise ParameterError(f"{where}: the label '{visible(label[:40])}' starts with "
+                             f"'{visible(label[0])}', which a spreadsheet opening the tables "
+                             f"this program writes would run as a formula; rename it")
     if any(not ch.isprintable() for ch in label):
         raise ParameterError(f"{where}: the label '{visible(label)}' holds a control or "
                              f"invisible character")
