@@ -1996,8 +1996,15 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
         where = ("every size and metric" if every else
                  "; ".join(f"{metric} at n = {', '.join(map(str, v))}"
                            for metric, v in ex.items() if v))
-        out.append(f"exact enumeration of every composition of the study (no Monte Carlo "
-                   f"error): {where}" + ("; Monte Carlo studies elsewhere" if mc else ""))
+        mcp = _mc_pvalue_sizes(frame, exact_method)
+        if mcp:
+            out.append(f"exact enumeration of every composition of the study: {where}"
+                       + ("; Monte Carlo studies elsewhere" if mc else "")
+                       + f"; the compositions carry no Monte Carlo error, but "
+                       + _mc_p_text(mcp))
+        else:
+            out.append(f"exact enumeration of every composition of the study (no Monte Carlo "
+                       f"error): {where}" + ("; Monte Carlo studies elsewhere" if mc else ""))
     if adaptive and mc:
         grown = sorted(n for n in mc if frame.loc[(frame.n == n) & (frame.method ==
                                                   "monte-carlo"), "studies"].max() > studies)
@@ -2116,19 +2123,39 @@ def _cache_write(cache, key, n, c, m, metrics, res) -> bool:
 # --------------------------------------------------------------------------------------------
 # text output
 # --------------------------------------------------------------------------------------------
+def _mc_pvalue_sizes(rows, exact_method) -> list[int]:
+    """The sizes at which an enumerated exact-test row's p-values came from Monte Carlo
+    permutations (``exact_method`` not ``exact``): its power is not free of Monte Carlo
+    error."""
+    mc = {int(n) for n, m_ in exact_method.items() if m_ != "exact"}
+    sel = (rows["method"] == "exact") & (rows["test"] == "exact")
+    return sorted(n for n in {int(x) for x in rows.loc[sel, "n"]} if n in mc)
+
+
+def _mc_p_text(sizes) -> str:
+    return (f"the exact test's p-values are Monte Carlo permutation estimates at n = "
+            f"{', '.join(map(str, sizes))}, so its power there carries their Monte Carlo "
+            f"error")
+
+
 def _what_ran(res: PowerResult) -> str:
-    """How the rows were computed, as they were: exact enumeration, Monte Carlo, or both."""
+    """How the rows were computed, as they were: exact enumeration, Monte Carlo, or both;
+    enumerated exact-test rows whose p-values were Monte Carlo estimates are said."""
     exact = res.rows["method"] == "exact"
+    mcp = _mc_pvalue_sizes(res.rows, res.exact_method)
     cap = (f", rounds up to {res.max_studies:,} studies" if res.max_studies > res.studies
            and not res.null else "")
     per = " and parameter draw" if res.pool_draws else ""
     mc = f"{res.studies:,} Monte Carlo studies per n{per}{cap}, engine {res.engine}"
     if exact.all():
+        if mcp:
+            return f"exact enumeration of every composition at every n; {_mc_p_text(mcp)}"
         return "exact enumeration of every composition at every n (no Monte Carlo)"
     if not exact.any():
         return mc
     where = ", ".join(str(n) for n in sorted(set(res.rows.loc[exact, "n"])))
-    return f"exact enumeration at n = {where} (method exact); elsewhere {mc}"
+    extra = f"; {_mc_p_text(mcp)}" if mcp else ""
+    return f"exact enumeration at n = {where} (method exact){extra}; elsewhere {mc}"
 
 
 def _wrap(line: str, width: int | None, indent: str = "  ") -> list[str]:
@@ -2163,13 +2190,16 @@ def format_text(res: PowerResult, width: int | None = None) -> str:
     spread = bool(res.pool_draws)
     word = what.split()[0]
     cells = []
+    mcp = set(_mc_pvalue_sizes(res.rows, res.exact_method))
     for r in res.rows.itertuples(index=False):
         exact = r.method == "exact"
+        enumerated = ("(enumerated; p by Monte Carlo)" if r.test == "exact" and r.n in mcp
+                      else "(exact)")
         cells.append({
             "metric": r.metric, "test": r.test, "pair": visible(r.pair), "n": str(r.n),
             "method": r.method, "studies": "-" if exact else f"{int(r.studies):,}",
             word: f"{r.power:.3f}",
-            "95% CI (Wilson)": "(exact)" if exact else f"[{r.ci_low:.3f}, {r.ci_high:.3f}]",
+            "95% CI (Wilson)": enumerated if exact else f"[{r.ci_low:.3f}, {r.ci_high:.3f}]",
             "degenerate": (f"{r.degenerate_rate:.1%}" if r.test in ("iman-davenport",
                                                                     "conover") else "-"),
             "excl. deg.": (f"{r.power_excluding_degenerate:.3f}" if r.test == "conover"

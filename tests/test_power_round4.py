@@ -36,3 +36,61 @@ def test_effect_label_that_is_a_number_or_starts_plainly_is_kept(good):
                    participants=[4], studies=20, max_studies=20, metrics="time",
                    tests="chi2")
     assert res.conditions[0] == good
+
+
+# --------------------------------------------------------------------------------------------
+# 1: the compositions enumerated, the exact test's p-values by Monte Carlo: said as such
+# --------------------------------------------------------------------------------------------
+def many_conditions(k):
+    import random
+
+    import pandas as pd
+
+    rnd = random.Random(1)
+    return am.trials_from_frame(pd.DataFrame(
+        [{"participant": f"P{p}", "condition": f"C{c}", "time_s": float(rnd.randint(90, 200)),
+          "collisions": rnd.randint(0, 2)} for p in range(5) for c in range(k)]))
+
+
+def test_monte_carlo_pvalues_inside_an_enumeration_are_said():
+    from assistme_study import batch
+
+    res = pw.power(many_conditions(14), participants=[4], tests="exact", metrics="time")
+    assert (res.rows.method == "exact").all()
+    # the condition: the batch computes 14-condition p-values by Monte Carlo (k! = 8.7e10
+    # arrangements per block is past any exact table)
+    assert res.exact_method[4].startswith("monte carlo (n_resamples=")
+    import numpy as np
+
+    assert batch.exact_pvalues(np.random.default_rng(0).random((1, 4, 14)))[1].startswith(
+        "monte carlo")
+    assert batch.exact_pvalues(np.random.default_rng(0).random((1, 4, 3)))[1] == "exact"
+    text = pw.format_text(res)
+    assert "(no Monte Carlo)" not in text and "(no Monte Carlo error)" not in text
+    assert ("exact enumeration of every composition at every n; the exact test's p-values "
+            "are Monte Carlo permutation estimates at n = 4, so its power there carries "
+            "their Monte Carlo error") in " ".join(text.split())
+    row = [x for x in text.splitlines() if x.startswith("time ")][0]
+    assert "(enumerated; p by Monte Carlo)" in row and "(exact)" not in row
+    assert ("the compositions carry no Monte Carlo error, but the exact test's p-values are "
+            "Monte Carlo permutation estimates at n = 4") in " ".join(res.notes)
+
+
+def test_exact_pvalues_inside_an_enumeration_keep_no_monte_carlo():
+    # the condition false: three conditions, every p exact
+    res = pw.power(many_conditions(3), participants=[4], tests="exact,chi2", metrics="time")
+    assert (res.rows.method == "exact").all() and res.exact_method[4] == "exact"
+    text = pw.format_text(res)
+    assert text.splitlines()[1].startswith(
+        "exact enumeration of every composition at every n (no Monte Carlo)")
+    assert "Monte Carlo permutation estimates" not in text
+    assert all("(exact)" in x for x in text.splitlines() if x.startswith("time "))
+
+
+def test_monte_carlo_pvalues_name_only_the_exact_test_rows():
+    # chi2 is enumerated with its asymptotic p: its row stays "(exact)"
+    res = pw.power(many_conditions(14), participants=[4], tests="exact,chi2", metrics="time")
+    rows = {x.split()[1]: x for x in pw.format_text(res).splitlines()
+            if x.startswith("time ")}
+    assert "(enumerated; p by Monte Carlo)" in rows["exact"]
+    assert "(exact)" in rows["chi2"]
