@@ -142,7 +142,10 @@ class PowerResult:
     intervals; ``studies, rejections, degenerate``: summed over the draws) with
     ``power_draws_sd, power_draws_min, power_draws_max`` (their spread); ``pool_draws``
     lists each draw's parameters and ``draw_rows`` each draw's power. ``min_n``: ``metric,
-    test, pair, target, n, bound, n_low, n_high, text`` (see :func:`format_min_n`; Conover's from
+    test, pair, target, n, bound, n_low, n_high, text`` (``n_low``–``n_high`` bracket the
+    smallest n: ``n_high`` is the first size tried that surely reaches the target, for every
+    bound but ``not_reached`` and an ``undecided`` one no larger size decides; see
+    :func:`format_min_n`; Conover's from
     ``power_excluding_degenerate``, with ``n, bound, text_including_degenerate``) and
     ``n_including_degenerate, bound_including_degenerate, text_including_degenerate``. Under
     ``null=True`` ``power`` is the rejection rate under H0 (the size).
@@ -1808,7 +1811,8 @@ def _bound(recs: list[dict], target: float, cols) -> dict:
     low = int(recs[i - 1]["n"]) + 1 if i > 0 else (2 if n == 2 else None)
     if states[i] == "above":
         bound = "exact" if low == n else ("at_most" if low is None else "between")
-        return {"n": n, "bound": bound, "n_low": low, "n_high": None, "studies": None}
+        # the answer is bracketed by [low, n]: n reaches the target
+        return {"n": n, "bound": bound, "n_low": low, "n_high": n, "studies": None}
     j = next((j for j in range(i + 1, len(states)) if states[j] == "above"), None)
     return {"n": n, "bound": "undecided", "n_low": low,
             "n_high": int(recs[j]["n"]) if j is not None else None,
@@ -2000,7 +2004,7 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
         if mcp:
             out.append(f"exact enumeration of every composition of the study: {where}"
                        + ("; Monte Carlo studies elsewhere" if mc else "")
-                       + f"; the compositions carry no Monte Carlo error, but "
+                       + "; the compositions carry no Monte Carlo error, but "
                        + _mc_p_text(mcp))
         else:
             out.append(f"exact enumeration of every composition of the study (no Monte Carlo "

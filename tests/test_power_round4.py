@@ -94,3 +94,50 @@ def test_monte_carlo_pvalues_name_only_the_exact_test_rows():
             if x.startswith("time ")}
     assert "(enumerated; p by Monte Carlo)" in rows["exact"]
     assert "(exact)" in rows["chi2"]
+
+
+# --------------------------------------------------------------------------------------------
+# 6: n_high is set for every bracketed answer, null where nothing brackets it
+# --------------------------------------------------------------------------------------------
+def test_n_high_brackets_every_answer():
+    sizes = [4, 6, 8, 12, 16, 24, 32]
+    res = pw.power(PAPER, participants=sizes, metrics="collisions", tests="chi2,exact",
+                   seed=1)
+    assert (res.rows.method == "exact").all()
+    seen = set()
+    for r in res.min_n.itertuples():
+        p = res.rows[res.rows.test == r.test].set_index("n")["power"]
+        reach = [n for n in sizes if p[n] >= r.target]
+        below = [n for n in sizes if reach and n < reach[0]]
+        seen.add(r.bound)
+        # independent: the first tried size reaching the target, one above the last below
+        assert r.n_high == reach[0] and r.n == reach[0]
+        if below:
+            assert r.n_low == below[-1] + 1
+        else:
+            assert pd_na(r.n_low)
+    assert "between" in seen
+    d = res.to_dict()["min_n"]
+    ex90 = next(m for m in d if m["test"] == "exact" and m["target"] == 0.9)
+    # the reviewer's numbers: 0.8998 at 24 (below 90%), reached at 32 among the sizes tried
+    assert (ex90["bound"], ex90["n_low"], ex90["n_high"]) == ("between", 25, 32)
+    assert all(isinstance(m["n_high"], int) for m in d)
+
+
+def pd_na(v):
+    import pandas as pd
+
+    return v is None or v is pd.NA
+
+
+def test_n_high_is_null_when_not_reached_and_n_at_most():
+    res = pw.power(PAPER, participants=[4, 6], metrics="collisions", tests="exact", seed=1)
+    m = res.min_n.set_index("target")
+    # exact-test power of the paper's collisions at n = 4, 6 is far below 80% (0.8213 first
+    # at n = 12, README): nothing brackets the answer
+    assert (res.rows.power < 0.8).all()
+    assert pd_na(m.loc[0.8, "n_high"]) and m.loc[0.8, "bound"] == "not_reached"
+    big = pw.power(PAPER, participants=[32, 40], metrics="collisions", tests="exact", seed=1)
+    b = big.min_n.set_index("target")
+    assert (b.loc[0.8, "bound"], b.loc[0.8, "n_high"]) == ("at_most", 32)
+    assert pd_na(b.loc[0.8, "n_low"])
