@@ -90,7 +90,8 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["power", "PowerResult", "Effect", "wilson_interval", "TESTS", "METRIC_NAMES",
            "DEFAULT_PARTICIPANTS", "TARGETS", "SOURCE_UNCERTAINTY", "METHODS",
            "MAX_PARTICIPANTS", "MAX_STUDIES", "MAX_WORK", "CHUNK_MEMORY", "MAX_POOL_SIZE",
-           "MAX_COMPOSITIONS", "format_min_n", "POOL_UNCERTAINTY", "MAX_POOL_DRAWS"]
+           "MAX_COMPOSITIONS", "format_min_n", "POOL_UNCERTAINTY", "MAX_POOL_DRAWS",
+           "format_power"]
 
 DEFAULT_PARTICIPANTS = (4, 6, 8, 12, 16, 24, 32)
 TESTS = ("chi2", "exact", "iman-davenport", "conover")
@@ -2162,6 +2163,40 @@ def _what_ran(res: PowerResult) -> str:
     return f"exact enumeration at n = {where} (method exact){extra}; elsewhere {mc}"
 
 
+def _side(x: float, t: float) -> int:
+    """-1 / 0 / 1: ``x`` below, at (within 1e-12, the tolerance the smallest n uses) or
+    above ``t``."""
+    return 0 if abs(x - t) <= 1e-12 else (1 if x > t else -1)
+
+
+def format_power(p: float, thresholds: Sequence[float] = TARGETS, digits: int = 3,
+                 strip: bool = False) -> str:
+    """A power (or size, interval end) printed so that it lies on the same side of every
+    threshold as the value itself: ``digits`` decimals, more where rounding would reach or
+    cross a threshold (0.8998 is ``0.8998``, never ``0.900`` beside a 90% target).
+
+    ``strip``: trailing zeros dropped (``0.05``, ``1``). Within 1e-12 of a threshold a value
+    counts as at it (as the smallest-n decision does).
+
+    Examples
+    --------
+    >>> format_power(0.8998), format_power(0.61437), format_power(0.79951)
+    ('0.8998', '0.614', '0.7995')
+    >>> format_power(0.05004, thresholds=[0.05], digits=4, strip=True)
+    '0.05004'
+    """
+    p = float(p)
+    if not math.isfinite(p):
+        return str(p)
+    for d in range(digits, 13):
+        text = f"{p:.{d}f}"
+        if all(_side(float(text), t) == _side(p, t) for t in thresholds):
+            break
+    if strip and "." in text:
+        text = text.rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
+
+
 def _wrap(line: str, width: int | None, indent: str = "  ") -> list[str]:
     """``line`` wrapped to ``width`` with a hanging indent (unwrapped without a width)."""
     if width is None or len(line) <= width:
@@ -2195,6 +2230,11 @@ def format_text(res: PowerResult, width: int | None = None) -> str:
     word = what.split()[0]
     cells = []
     mcp = set(_mc_pvalue_sizes(res.rows, res.exact_method))
+    marks = (res.level,) if res.null else TARGETS
+
+    def pw_(x):
+        return format_power(x, marks)
+
     for r in res.rows.itertuples(index=False):
         exact = r.method == "exact"
         enumerated = ("(enumerated; p by Monte Carlo)" if r.test == "exact" and r.n in mcp
@@ -2202,11 +2242,11 @@ def format_text(res: PowerResult, width: int | None = None) -> str:
         cells.append({
             "metric": r.metric, "test": r.test, "pair": visible(r.pair), "n": str(r.n),
             "method": r.method, "studies": "-" if exact else f"{int(r.studies):,}",
-            word: f"{r.power:.3f}",
-            "95% CI (Wilson)": enumerated if exact else f"[{r.ci_low:.3f}, {r.ci_high:.3f}]",
+            word: pw_(r.power),
+            "95% CI (Wilson)": enumerated if exact else f"[{pw_(r.ci_low)}, {pw_(r.ci_high)}]",
             "degenerate": (f"{r.degenerate_rate:.1%}" if r.test in ("iman-davenport",
                                                                     "conover") else "-"),
-            "excl. deg.": (f"{r.power_excluding_degenerate:.3f}" if r.test == "conover"
+            "excl. deg.": (pw_(r.power_excluding_degenerate) if r.test == "conover"
                            else "-"),
             **({"sd(draws)": f"{r.power_draws_sd:.3f}"} if spread else {})})
     cols = list(cells[0]) if cells else []

@@ -141,3 +141,57 @@ def test_n_high_is_null_when_not_reached_and_n_at_most():
     b = big.min_n.set_index("target")
     assert (b.loc[0.8, "bound"], b.loc[0.8, "n_high"]) == ("at_most", 32)
     assert pd_na(b.loc[0.8, "n_low"])
+
+
+# --------------------------------------------------------------------------------------------
+# 5: a power below a target never prints as the target (text, report table, sentences)
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(("p", "text"), [
+    (0.8998, "0.8998"), (0.89996, "0.89996"), (0.79951, "0.7995"), (0.8, "0.800"),
+    (0.9004, "0.9004"), (0.95, "0.950"), (0.614, "0.614"), (0.0, "0.000"), (1.0, "1.000"), (0.5, "0.500")])
+def test_format_power_never_crosses_a_target(p, text):
+    got = pw.format_power(p)
+    assert got == text
+    for t in (0.8, 0.9):      # the printed number lies on the value's side of every target
+        assert (float(got) < t) == (p < t) and (float(got) > t) == (p > t)
+
+
+def test_format_power_sizes_beside_the_level():
+    assert pw.format_power(0.05004, thresholds=[0.05], digits=4, strip=True) == "0.05004"
+    assert pw.format_power(0.04996, thresholds=[0.05], digits=4, strip=True) == "0.04996"
+    assert pw.format_power(0.042, thresholds=[0.05], digits=4, strip=True) == "0.042"
+    assert pw.format_power(0.05, thresholds=[0.05], digits=4, strip=True) == "0.05"
+    assert pw.format_power(0.0, thresholds=[0.05], digits=4, strip=True) == "0"
+
+
+def test_exact_power_below_ninety_percent_is_printed_below_it():
+    sizes = [4, 8, 12, 16, 24, 32]
+    res = pw.power(PAPER, participants=sizes, metrics="collisions", tests="exact")
+    p24 = float(res.rows.set_index("n").loc[24, "power"])
+    assert 0.8995 <= p24 < 0.9                       # the reviewer's 0.8998
+    lines = {int(x.split()[2]): x for x in pw.format_text(res).splitlines()
+             if x.startswith("collisions exact")}
+    shown = {n: x.split()[5] for n, x in lines.items()}
+    assert shown[24] == "0.8998" and float(shown[24]) < 0.9
+    # the condition false: far from a target, three decimals as before
+    p8 = float(res.rows.set_index("n").loc[8, "power"])
+    assert shown[8] == f"{p8:.3f}"
+    m = res.min_n.set_index("target")
+    assert m.loc[0.9, "text"] == "between 25 and 32"
+
+
+def test_report_sizes_keep_their_side_of_the_level():
+    import pandas as pd
+
+    from assistme_study.report import power_section as ps
+    from assistme_study.report.tables import markdown_table
+
+    table = pd.DataFrame([{"metric": "time", "test": "chi2", "pair": "", "n_80": "4",
+                           "bound_80": "exact", "n_90": "4", "bound_90": "exact",
+                           "size_at_smallest_n": 0.05004, "size_max": 0.0420,
+                           "n_size_above_level": "4"}])
+    md = markdown_table(ps._display(table, 0.05))
+    assert "| 0.05004 | 0.042 |" in md
+    # without the display copy the tables' 4 digits would read 0.05004 as the level
+    assert "| 0.05 | 0.042 |" in markdown_table(table)
+    assert table.size_at_smallest_n.iloc[0] == 0.05004          # the CSV keeps the number

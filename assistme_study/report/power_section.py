@@ -137,6 +137,32 @@ def _draw_plot(res, path, title):
     save_figure(fig, path)
 
 
+class _Shown(str):
+    """A cell already formatted: the tables' ``fmt`` keeps it as written (it reads any text
+    that parses as a number as that number, and would round 0.05004 to 0.05 again)."""
+
+    def __float__(self):
+        raise TypeError("a formatted cell")
+
+
+def _size_text(x, level) -> str:
+    """A size beside the level: 4 significant decimals like the other tables, more where
+    rounding would read a size above (or below) the level as the level itself."""
+    from ..power import format_power
+
+    return format_power(x, thresholds=(level,), digits=4, strip=True)
+
+
+def _display(table, level):
+    """The minimum-n table as shown (Markdown, HTML): the sizes as :func:`_size_text`; the
+    CSV keeps the numbers."""
+    out = table.copy()
+    for col in ("size_at_smallest_n", "size_max"):
+        if col in out:
+            out[col] = [_Shown(_size_text(x, level)) for x in out[col]]
+    return out
+
+
 def _sentences(res, table):
     out = []
     for metric in res.metrics:
@@ -162,11 +188,11 @@ def _sentences(res, table):
         where = "; ".join(f"{r.metric} at n = {r.n_size_above_level}" for r in g.itertuples())
         out.append(f"{test}{' ' + pair if pair else ''} rejects a true H0 more often than "
                    f"the level {res.level:g} (exactly, or with the Wilson interval above it): "
-                   f"{where}; largest size {fmt(g.size_max.max())}.")
+                   f"{where}; largest size {_size_text(g.size_max.max(), res.level)}.")
     exact = table[table.test == "exact"]
     if not exact.empty and (exact.n_size_above_level == "").all():
         out.append(f"The exact test's size is never significantly above the level at the "
-                   f"sizes tried (largest {fmt(exact.size_max.max())}).")
+                   f"sizes tried (largest {_size_text(exact.size_max.max(), res.level)}).")
     out += [f"{n[0].upper()}{n[1:]}." for n in res.notes]
     return out
 
@@ -213,8 +239,9 @@ def power_section(ctx) -> tuple[str, str]:
         md += [f"### {label[0].upper()}{label[1:]}", "", md_inline(f"Source: {source}."),
                "", *[f"- {md_inline(t)}" for t in text], "",
                f"![power curves, {md_inline(label, brackets=True)}]({rel})", "",
-               markdown_table(table), ""]
+               markdown_table(_display(table, size.level)), ""]
         htm += [f"<h3>{html.escape(label)}</h3>", f"<p>Source: {html.escape(source)}.</p>",
                 "<ul>", *[f"<li>{html.escape(t)}</li>" for t in text], "</ul>",
-                f'<img src="{html.escape(rel)}" width="720">', html_table(table)]
+                f'<img src="{html.escape(rel)}" width="720">',
+                html_table(_display(table, size.level))]
     return "\n".join(md), "\n".join(htm)
