@@ -508,7 +508,10 @@ def _trials_source(trials) -> _Source:
         trials = load_trials(paths)
     where = ", ".join(trials.sources) or "trials"
     blocks, conds = _blocks_from_frame(trials.to_frame(), where)
-    return _Source(blocks, conds, f"resampled from {where} ({blocks.shape[0]} participants)")
+    # a simulated study's trial table (sim/study.py names it "<simulation>") is no observation
+    real = not trials.sources or any(s_ != "<simulation>" for s_ in trials.sources)
+    return _Source(blocks, conds, f"resampled from {where} ({blocks.shape[0]} participants)",
+                   real=real)
 
 
 def _pool_source(pool, *, pool_size: int, seed: int) -> _Source:
@@ -1962,7 +1965,8 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
         out.append(f"source uncertainty (Bayesian bootstrap): every simulated study first "
                    f"draws random Dirichlet(1, ..., 1) weights over the source's {B} "
                    f"participants, so the power averages over populations these {B} could "
-                   f"have come from; this treats the {B} observed participants as a sample "
+                   f"have come from; this treats the {B} "
+                   f"{'observed' if src.real else 'simulated'} participants as a sample "
                    f"of the population and does not cover participants unlike them")
     else:
         B = src.blocks.shape[0]

@@ -595,9 +595,12 @@ def test_power_section_names_the_simulated_pool_not_its_placeholder():
     sim = am.trials_from_frame(_long(TIMES6[:5], COLLS6[:5]), name="<simulation>")
     res = SimpleNamespace(source=_trials_source(sim).label)
     assert "<simulation>" in res.source                 # what power() itself says
-    said = _source_text(res, "impaired")
+    said = _source_text(res, "impaired", ("study", "simulation", "power"))
     assert said == ("resampled from the simulation section's impaired pool (5 simulated "
                     f"participants, seed {SEED})")
+    # no simulation section in the report: the pool is not named after it
+    assert _source_text(res, "impaired", ("power",)) == (
+        f"resampled from a simulated impaired pool (5 simulated participants, seed {SEED})")
     # a real study's source (condition false): left as power() says it
     real = SimpleNamespace(source="resampled from data/paper_trials_long.csv (4 participants)")
     assert _source_text(real, "resampled") == real.source

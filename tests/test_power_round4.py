@@ -196,3 +196,62 @@ def test_report_sizes_keep_their_side_of_the_level():
     # without the display copy the tables' 4 digits would read 0.05004 as the level
     assert "| 0.05 | 0.042 |" in markdown_table(table)
     assert table.size_at_smallest_n.iloc[0] == 0.05004          # the CSV keeps the number
+
+
+# --------------------------------------------------------------------------------------------
+# 3: the report's power source names the simulation section only when it is there; simulated
+#    participants are not "observed"
+# --------------------------------------------------------------------------------------------
+def test_report_context_knows_its_sections(monkeypatch, tmp_path):
+    from assistme_study.report import build
+
+    seen = {}
+
+    def fake(ctx):
+        seen["sections"] = ctx.sections
+        return "## x", "<h2>x</h2>"
+
+    monkeypatch.setattr(build, "_section_functions",
+                        lambda names: [(n, fake) for n in names])
+    build.build_report(PAPER, str(tmp_path / "r1"), sections=["power"])
+    assert seen["sections"] == ("power",)
+    build.build_report(PAPER, str(tmp_path / "r2"), sections=["simulation", "power"])
+    assert seen["sections"] == ("simulation", "power")
+
+
+def test_power_pool_is_the_simulation_sections_pool():
+    # the power section asks for the pool with the simulation section's arguments, so the
+    # report's cache gives both the same simulated participants
+    from types import SimpleNamespace
+
+    from assistme_study.report import power_section as ps
+    from assistme_study.report import simulation_section as ss
+    from assistme_study.sim.pool import load_pool
+    from assistme_study.sim.study import default_controller_set
+
+    calls = []
+    ctx = SimpleNamespace(trials=None, data=[PAPER],
+                          simulated=lambda *a, **k: calls.append((a, k)) or
+                          SimpleNamespace(trials=None))
+    ps._sources(ctx)
+    assert calls == [(("impaired", ss.IMPAIRED_N),
+                      {"seed": ss.SEED, "controller_set":
+                       default_controller_set(load_pool("impaired"))})]
+
+
+def test_simulated_participants_are_not_called_observed():
+    import pandas as pd
+
+    frame = pd.DataFrame([{"participant": f"p{i}", "condition": c,
+                           "time_s": 100.0 + 7 * j + 3 * i, "collisions": 0}
+                          for i in range(5) for j, c in enumerate(["NA", "RB", "ASC"])])
+    kw = dict(participants=[4], metrics="time", tests="chi2",
+              source_uncertainty="bayesian-bootstrap")
+    sim = pw.power(am.trials_from_frame(frame, name="<simulation>"), **kw)
+    real = pw.power(am.trials_from_frame(frame, name="pilot.csv"), **kw)
+    assert "treats the 5 simulated participants as a sample" in " ".join(sim.notes)
+    assert "observed" not in " ".join(sim.notes)
+    assert "treats the 5 observed participants as a sample" in " ".join(real.notes)
+    none = pw.power(am.trials_from_frame(frame, name="<simulation>"),
+                    **{**kw, "source_uncertainty": "none"})
+    assert "resample the 5 simulated participants" in " ".join(none.notes)

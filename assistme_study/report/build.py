@@ -180,6 +180,8 @@ class ReportContext:
     figures: list = field(default_factory=list)
     alt: dict = field(default_factory=dict)
     cache: dict = field(default_factory=dict)
+    #: The sections of this report, in order (a section names another only when it is here).
+    sections: tuple = ()
 
     @property
     def tables_dir(self) -> str:
@@ -657,7 +659,8 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
                         alphas=("auto",) if auto else tuple(alphas),
                         seed=seed, trials=trials, analysis=res, sensitivity=sens,
                         options=options, compare=compare, progress=progress,
-                        notes=list(res.notes), breakpoints=breakpoints)
+                        notes=list(res.notes), breakpoints=breakpoints,
+                        sections=tuple(name for name, _ in chosen))
     with output_dir(target, kind="report", inputs=files) as stage:
         ctx.out = str(stage)
         md_parts, html_parts = [], []

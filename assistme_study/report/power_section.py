@@ -38,26 +38,32 @@ def _sources(ctx):
     import importlib.util
 
     if POOL_N and importlib.util.find_spec("assistme_study.sim") is not None:
+        from ..sim.pool import load_pool
+        from ..sim.study import default_controller_set
         from .simulation_section import SEED
 
-        pool = ctx.simulated("impaired", POOL_N, seed=SEED)
+        # the simulation section's own call: the same pool (one simulation per report)
+        pool = ctx.simulated("impaired", POOL_N, seed=SEED,
+                             controller_set=default_controller_set(load_pool("impaired")))
         out.append((f"simulated impaired pool ({POOL_N} participants, resampled)", "impaired",
                     {"trials": pool.trials}))
     return out
 
 
-def _source_text(res, slug: str) -> str:
+def _source_text(res, slug: str, sections=()) -> str:
     """``res.source`` in words: a simulated study's trial table is named ``<simulation>``;
-    for the impaired pool it is the simulation section's pool, said as such."""
+    for the impaired pool it is the simulation section's pool, named so only when that
+    section is in the report (``sections``), else a simulated impaired pool."""
     import re
 
     if slug != "impaired":
         return res.source
     from .simulation_section import SEED
 
+    whose = ("the simulation section's impaired pool" if "simulation" in sections
+             else "a simulated impaired pool")
     return re.sub(r"<simulation> \((\d+) participants\)",
-                  rf"the simulation section's impaired pool (\1 simulated participants, "
-                  rf"seed {SEED})", res.source)
+                  rf"{whose} (\1 simulated participants, seed {SEED})", res.source)
 
 
 def _above_level(rows, level: float):
@@ -232,7 +238,7 @@ def power_section(ctx) -> tuple[str, str]:
         table = _min_n_table(res, size)
         ctx.table(f"power_min_n_{slug}", table)
         fig = ctx.figure(f"power_{slug}.png")
-        source = _source_text(res, slug)
+        source = _source_text(res, slug, getattr(ctx, "sections", ()))
         _plot(res, fig, f"Power, {source}")
         rel = os.path.relpath(fig, ctx.out)
         text = _sentences(res, table)
