@@ -255,3 +255,43 @@ def test_simulated_participants_are_not_called_observed():
     none = pw.power(am.trials_from_frame(frame, name="<simulation>"),
                     **{**kw, "source_uncertainty": "none"})
     assert "resample the 5 simulated participants" in " ".join(none.notes)
+
+
+# --------------------------------------------------------------------------------------------
+# 4: the figure's title says what its bars are, by what ran
+# --------------------------------------------------------------------------------------------
+def test_figure_title_says_what_the_bars_are():
+    from assistme_study.report import power_section as ps
+
+    every = pw.power(PAPER, participants=[4, 6], metrics="collisions", tests="chi2")
+    assert (every.rows.method == "exact").all()
+    assert ps._bars_text(every) == "every size enumerated exactly: no interval bars"
+    mc = pw.power(PAPER, participants=[4], metrics="collisions", tests="chi2",
+                  method="monte-carlo", studies=50, max_studies=50)
+    assert ps._bars_text(mc) == "bars: Wilson 95%"
+    mixed = pw.power(PAPER, participants=[4, 32], metrics="collisions", tests="chi2",
+                     studies=200, max_studies=400)
+    assert set(mixed.rows.method) == {"exact", "monte-carlo"}
+    assert ps._bars_text(mixed) == "bars: Wilson 95%; n = 4 enumerated exactly, no bar"
+    for r in (every, mc, mixed):
+        assert "exact sizes: none" not in ps._bars_text(r)
+    k14 = pw.power(many_conditions(14), participants=[4], tests="exact", metrics="time")
+    assert ps._bars_text(k14) == ("every size enumerated exactly: no interval bars; the "
+                                  "exact test's p by Monte Carlo at n = 4")
+
+
+def test_figure_title_is_drawn(tmp_path, monkeypatch):
+    from assistme_study.report import figures as figs
+    from assistme_study.report import power_section as ps
+
+    res = pw.power(PAPER, participants=[4, 6], metrics="collisions", tests="chi2")
+    got = {}
+    real = figs.save_figure
+
+    def keep(fig, path, **kw):
+        got["title"] = fig._suptitle.get_text()
+        return real(fig, path, **kw)
+
+    monkeypatch.setattr(figs, "save_figure", keep)
+    ps._plot(res, tmp_path / "p.png", "Power, x")
+    assert got["title"] == "Power, x (every size enumerated exactly: no interval bars)"

@@ -98,6 +98,28 @@ def _min_n_table(res, size):
     return pd.DataFrame(rows)
 
 
+def _bars_text(res) -> str:
+    """What the figure's error bars are, by what ran: Wilson 95% intervals of the Monte
+    Carlo sizes; enumerated sizes are exact and drawn without a bar."""
+    from ..power import _mc_pvalue_sizes
+
+    rows = res.rows
+    exact = rows["method"] == "exact"
+    mcp = _mc_pvalue_sizes(rows, res.exact_method)
+    extra = (f"; the exact test's p by Monte Carlo at n = {', '.join(map(str, mcp))}"
+             if mcp else "")
+    if exact.all():
+        return "every size enumerated exactly: no interval bars" + extra
+    if not exact.any():
+        return "bars: Wilson 95%"
+    per = {m: tuple(sorted({int(n) for n in rows.loc[exact & (rows.metric == m), "n"]}))
+           for m in rows["metric"].unique()}
+    sizes = set(per.values())
+    where = (f"n = {', '.join(map(str, sizes.pop()))}" if len(sizes) == 1
+             else "the sizes")
+    return f"bars: Wilson 95%; {where} enumerated exactly, no bar" + extra
+
+
 def _plot(res, path, title):
     from .._plotstyle import theme
 
@@ -138,7 +160,7 @@ def _draw_plot(res, path, title):
             ax.set_ylabel(f"power at level {res.level:g}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6, frameon=False, loc="lower right")
-    fig.suptitle(visible(title) + " (bars: Wilson 95%; exact sizes: none)", fontsize=10)
+    fig.suptitle(visible(title) + f" ({_bars_text(res)})", fontsize=10)
     fig.tight_layout()
     save_figure(fig, path)
 
