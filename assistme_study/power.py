@@ -90,7 +90,8 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["power", "PowerResult", "Effect", "wilson_interval", "TESTS", "METRIC_NAMES",
            "DEFAULT_PARTICIPANTS", "TARGETS", "SOURCE_UNCERTAINTY", "METHODS",
            "MAX_PARTICIPANTS", "MAX_STUDIES", "MAX_WORK", "CHUNK_MEMORY", "MAX_POOL_SIZE",
-           "MAX_COMPOSITIONS", "format_min_n", "POOL_UNCERTAINTY", "MAX_POOL_DRAWS"]
+           "MAX_COMPOSITIONS", "format_min_n", "POOL_UNCERTAINTY", "MAX_POOL_DRAWS",
+           "format_power"]
 
 DEFAULT_PARTICIPANTS = (4, 6, 8, 12, 16, 24, 32)
 TESTS = ("chi2", "exact", "iman-davenport", "conover")
@@ -142,7 +143,10 @@ class PowerResult:
     intervals; ``studies, rejections, degenerate``: summed over the draws) with
     ``power_draws_sd, power_draws_min, power_draws_max`` (their spread); ``pool_draws``
     lists each draw's parameters and ``draw_rows`` each draw's power. ``min_n``: ``metric,
-    test, pair, target, n, bound, n_low, n_high, text`` (see :func:`format_min_n`; Conover's from
+    test, pair, target, n, bound, n_low, n_high, text`` (``n_low``–``n_high`` bracket the
+    smallest n: ``n_high`` is the first size tried that surely reaches the target, for every
+    bound but ``not_reached`` and an ``undecided`` one no larger size decides; see
+    :func:`format_min_n`; Conover's from
     ``power_excluding_degenerate``, with ``n, bound, text_including_degenerate``) and
     ``n_including_degenerate, bound_including_degenerate, text_including_degenerate``. Under
     ``null=True`` ``power`` is the rejection rate under H0 (the size).
@@ -504,7 +508,10 @@ def _trials_source(trials) -> _Source:
         trials = load_trials(paths)
     where = ", ".join(trials.sources) or "trials"
     blocks, conds = _blocks_from_frame(trials.to_frame(), where)
-    return _Source(blocks, conds, f"resampled from {where} ({blocks.shape[0]} participants)")
+    # a simulated study's trial table (sim/study.py names it "<simulation>") is no observation
+    real = not trials.sources or any(s_ != "<simulation>" for s_ in trials.sources)
+    return _Source(blocks, conds, f"resampled from {where} ({blocks.shape[0]} participants)",
+                   real=real)
 
 
 def _pool_source(pool, *, pool_size: int, seed: int) -> _Source:
@@ -560,13 +567,18 @@ def _check_score_range(src: _Source, alpha: float) -> None:
 
 def _check_label(label: str, where: str) -> str:
     """A condition label given on the command line or in code: at most 200 characters
-    (as in a data file), without control characters (a line break, a tab)."""
-    from .ingest import MAX_LABEL
+    (as in a data file), without control characters (a line break, a tab), and not starting
+    like a spreadsheet formula (``= + - @``, unless a plain number: ingestion's rule)."""
+    from .ingest import _FORMULA_START, _PLAIN_NUMBER, MAX_LABEL
     from .report.tables import visible
 
     if len(label) > MAX_LABEL:
         raise ParameterError(f"{where}: a label of {len(label):,} characters; labels are "
                              f"limited to {MAX_LABEL} characters")
+    if label and label[0] in _FORMULA_START and not _PLAIN_NUMBER.match(label):
+        raise ParameterError(f"{where}: the label '{visible(label[:40])}' starts with "
+                             f"'{visible(label[0])}', which a spreadsheet opening the tables "
+                             f"this program writes would run as a formula; rename it")
     if any(not ch.isprintable() for ch in label):
         raise ParameterError(f"{where}: the label '{visible(label)}' holds a control or "
                              f"invisible character")
@@ -1803,7 +1815,8 @@ def _bound(recs: list[dict], target: float, cols) -> dict:
     low = int(recs[i - 1]["n"]) + 1 if i > 0 else (2 if n == 2 else None)
     if states[i] == "above":
         bound = "exact" if low == n else ("at_most" if low is None else "between")
-        return {"n": n, "bound": bound, "n_low": low, "n_high": None, "studies": None}
+        # the answer is bracketed by [low, n]: n reaches the target
+        return {"n": n, "bound": bound, "n_low": low, "n_high": n, "studies": None}
     j = next((j for j in range(i + 1, len(states)) if states[j] == "above"), None)
     return {"n": n, "bound": "undecided", "n_low": low,
             "n_high": int(recs[j]["n"]) if j is not None else None,
@@ -1952,7 +1965,8 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
         out.append(f"source uncertainty (Bayesian bootstrap): every simulated study first "
                    f"draws random Dirichlet(1, ..., 1) weights over the source's {B} "
                    f"participants, so the power averages over populations these {B} could "
-                   f"have come from; this treats the {B} observed participants as a sample "
+                   f"have come from; this treats the {B} "
+                   f"{'observed' if src.real else 'simulated'} participants as a sample "
                    f"of the population and does not cover participants unlike them")
     else:
         B = src.blocks.shape[0]
@@ -1991,8 +2005,15 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
         where = ("every size and metric" if every else
                  "; ".join(f"{metric} at n = {', '.join(map(str, v))}"
                            for metric, v in ex.items() if v))
-        out.append(f"exact enumeration of every composition of the study (no Monte Carlo "
-                   f"error): {where}" + ("; Monte Carlo studies elsewhere" if mc else ""))
+        mcp = _mc_pvalue_sizes(frame, exact_method)
+        if mcp:
+            out.append(f"exact enumeration of every composition of the study: {where}"
+                       + ("; Monte Carlo studies elsewhere" if mc else "")
+                       + "; the compositions carry no Monte Carlo error, but "
+                       + _mc_p_text(mcp))
+        else:
+            out.append(f"exact enumeration of every composition of the study (no Monte Carlo "
+                       f"error): {where}" + ("; Monte Carlo studies elsewhere" if mc else ""))
     if adaptive and mc:
         grown = sorted(n for n in mc if frame.loc[(frame.n == n) & (frame.method ==
                                                   "monte-carlo"), "studies"].max() > studies)
@@ -2111,19 +2132,73 @@ def _cache_write(cache, key, n, c, m, metrics, res) -> bool:
 # --------------------------------------------------------------------------------------------
 # text output
 # --------------------------------------------------------------------------------------------
+def _mc_pvalue_sizes(rows, exact_method) -> list[int]:
+    """The sizes at which an enumerated exact-test row's p-values came from Monte Carlo
+    permutations (``exact_method`` not ``exact``): its power is not free of Monte Carlo
+    error."""
+    mc = {int(n) for n, m_ in exact_method.items() if m_ != "exact"}
+    sel = (rows["method"] == "exact") & (rows["test"] == "exact")
+    return sorted(n for n in {int(x) for x in rows.loc[sel, "n"]} if n in mc)
+
+
+def _mc_p_text(sizes) -> str:
+    return (f"the exact test's p-values are Monte Carlo permutation estimates at n = "
+            f"{', '.join(map(str, sizes))}, so its power there carries their Monte Carlo "
+            f"error")
+
+
 def _what_ran(res: PowerResult) -> str:
-    """How the rows were computed, as they were: exact enumeration, Monte Carlo, or both."""
+    """How the rows were computed, as they were: exact enumeration, Monte Carlo, or both;
+    enumerated exact-test rows whose p-values were Monte Carlo estimates are said."""
     exact = res.rows["method"] == "exact"
+    mcp = _mc_pvalue_sizes(res.rows, res.exact_method)
     cap = (f", rounds up to {res.max_studies:,} studies" if res.max_studies > res.studies
            and not res.null else "")
     per = " and parameter draw" if res.pool_draws else ""
     mc = f"{res.studies:,} Monte Carlo studies per n{per}{cap}, engine {res.engine}"
     if exact.all():
+        if mcp:
+            return f"exact enumeration of every composition at every n; {_mc_p_text(mcp)}"
         return "exact enumeration of every composition at every n (no Monte Carlo)"
     if not exact.any():
         return mc
     where = ", ".join(str(n) for n in sorted(set(res.rows.loc[exact, "n"])))
-    return f"exact enumeration at n = {where} (method exact); elsewhere {mc}"
+    extra = f"; {_mc_p_text(mcp)}" if mcp else ""
+    return f"exact enumeration at n = {where} (method exact){extra}; elsewhere {mc}"
+
+
+def _side(x: float, t: float) -> int:
+    """-1 / 0 / 1: ``x`` below, at (within 1e-12, the tolerance the smallest n uses) or
+    above ``t``."""
+    return 0 if abs(x - t) <= 1e-12 else (1 if x > t else -1)
+
+
+def format_power(p: float, thresholds: Sequence[float] = TARGETS, digits: int = 3,
+                 strip: bool = False) -> str:
+    """A power (or size, interval end) printed so that it lies on the same side of every
+    threshold as the value itself: ``digits`` decimals, more where rounding would reach or
+    cross a threshold (0.8998 is ``0.8998``, never ``0.900`` beside a 90% target).
+
+    ``strip``: trailing zeros dropped (``0.05``, ``1``). Within 1e-12 of a threshold a value
+    counts as at it (as the smallest-n decision does).
+
+    Examples
+    --------
+    >>> format_power(0.8998), format_power(0.61437), format_power(0.79951)
+    ('0.8998', '0.614', '0.7995')
+    >>> format_power(0.05004, thresholds=[0.05], digits=4, strip=True)
+    '0.05004'
+    """
+    p = float(p)
+    if not math.isfinite(p):
+        return str(p)
+    for d in range(digits, 13):
+        text = f"{p:.{d}f}"
+        if all(_side(float(text), t) == _side(p, t) for t in thresholds):
+            break
+    if strip and "." in text:
+        text = text.rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
 
 
 def _wrap(line: str, width: int | None, indent: str = "  ") -> list[str]:
@@ -2158,16 +2233,24 @@ def format_text(res: PowerResult, width: int | None = None) -> str:
     spread = bool(res.pool_draws)
     word = what.split()[0]
     cells = []
+    mcp = set(_mc_pvalue_sizes(res.rows, res.exact_method))
+    marks = (res.level,) if res.null else TARGETS
+
+    def pw_(x):
+        return format_power(x, marks)
+
     for r in res.rows.itertuples(index=False):
         exact = r.method == "exact"
+        enumerated = ("(enumerated; p by Monte Carlo)" if r.test == "exact" and r.n in mcp
+                      else "(exact)")
         cells.append({
             "metric": r.metric, "test": r.test, "pair": visible(r.pair), "n": str(r.n),
             "method": r.method, "studies": "-" if exact else f"{int(r.studies):,}",
-            word: f"{r.power:.3f}",
-            "95% CI (Wilson)": "(exact)" if exact else f"[{r.ci_low:.3f}, {r.ci_high:.3f}]",
+            word: pw_(r.power),
+            "95% CI (Wilson)": enumerated if exact else f"[{pw_(r.ci_low)}, {pw_(r.ci_high)}]",
             "degenerate": (f"{r.degenerate_rate:.1%}" if r.test in ("iman-davenport",
                                                                     "conover") else "-"),
-            "excl. deg.": (f"{r.power_excluding_degenerate:.3f}" if r.test == "conover"
+            "excl. deg.": (pw_(r.power_excluding_degenerate) if r.test == "conover"
                            else "-"),
             **({"sd(draws)": f"{r.power_draws_sd:.3f}"} if spread else {})})
     cols = list(cells[0]) if cells else []

@@ -38,26 +38,32 @@ def _sources(ctx):
     import importlib.util
 
     if POOL_N and importlib.util.find_spec("assistme_study.sim") is not None:
+        from ..sim.pool import load_pool
+        from ..sim.study import default_controller_set
         from .simulation_section import SEED
 
-        pool = ctx.simulated("impaired", POOL_N, seed=SEED)
+        # the simulation section's own call: the same pool (one simulation per report)
+        pool = ctx.simulated("impaired", POOL_N, seed=SEED,
+                             controller_set=default_controller_set(load_pool("impaired")))
         out.append((f"simulated impaired pool ({POOL_N} participants, resampled)", "impaired",
                     {"trials": pool.trials}))
     return out
 
 
-def _source_text(res, slug: str) -> str:
+def _source_text(res, slug: str, sections=()) -> str:
     """``res.source`` in words: a simulated study's trial table is named ``<simulation>``;
-    for the impaired pool it is the simulation section's pool, said as such."""
+    for the impaired pool it is the simulation section's pool, named so only when that
+    section is in the report (``sections``), else a simulated impaired pool."""
     import re
 
     if slug != "impaired":
         return res.source
     from .simulation_section import SEED
 
+    whose = ("the simulation section's impaired pool" if "simulation" in sections
+             else "a simulated impaired pool")
     return re.sub(r"<simulation> \((\d+) participants\)",
-                  rf"the simulation section's impaired pool (\1 simulated participants, "
-                  rf"seed {SEED})", res.source)
+                  rf"{whose} (\1 simulated participants, seed {SEED})", res.source)
 
 
 def _above_level(rows, level: float):
@@ -90,6 +96,28 @@ def _min_n_table(res, size):
                 str(n) for n in s.loc[_above_level(s, size.level), "n"]),
         })
     return pd.DataFrame(rows)
+
+
+def _bars_text(res) -> str:
+    """What the figure's error bars are, by what ran: Wilson 95% intervals of the Monte
+    Carlo sizes; enumerated sizes are exact and drawn without a bar."""
+    from ..power import _mc_pvalue_sizes
+
+    rows = res.rows
+    exact = rows["method"] == "exact"
+    mcp = _mc_pvalue_sizes(rows, res.exact_method)
+    extra = (f"; the exact test's p by Monte Carlo at n = {', '.join(map(str, mcp))}"
+             if mcp else "")
+    if exact.all():
+        return "every size enumerated exactly: no interval bars" + extra
+    if not exact.any():
+        return "bars: Wilson 95%"
+    per = {m: tuple(sorted({int(n) for n in rows.loc[exact & (rows.metric == m), "n"]}))
+           for m in rows["metric"].unique()}
+    sizes = set(per.values())
+    where = (f"n = {', '.join(map(str, sizes.pop()))}" if len(sizes) == 1
+             else "the sizes")
+    return f"bars: Wilson 95%; {where} enumerated exactly, no bar" + extra
 
 
 def _plot(res, path, title):
@@ -132,9 +160,35 @@ def _draw_plot(res, path, title):
             ax.set_ylabel(f"power at level {res.level:g}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6, frameon=False, loc="lower right")
-    fig.suptitle(visible(title) + " (bars: Wilson 95%; exact sizes: none)", fontsize=10)
+    fig.suptitle(visible(title) + f" ({_bars_text(res)})", fontsize=10)
     fig.tight_layout()
     save_figure(fig, path)
+
+
+class _Shown(str):
+    """A cell already formatted: the tables' ``fmt`` keeps it as written (it reads any text
+    that parses as a number as that number, and would round 0.05004 to 0.05 again)."""
+
+    def __float__(self):
+        raise TypeError("a formatted cell")
+
+
+def _size_text(x, level) -> str:
+    """A size beside the level: 4 significant decimals like the other tables, more where
+    rounding would read a size above (or below) the level as the level itself."""
+    from ..power import format_power
+
+    return format_power(x, thresholds=(level,), digits=4, strip=True)
+
+
+def _display(table, level):
+    """The minimum-n table as shown (Markdown, HTML): the sizes as :func:`_size_text`; the
+    CSV keeps the numbers."""
+    out = table.copy()
+    for col in ("size_at_smallest_n", "size_max"):
+        if col in out:
+            out[col] = [_Shown(_size_text(x, level)) for x in out[col]]
+    return out
 
 
 def _sentences(res, table):
@@ -162,11 +216,11 @@ def _sentences(res, table):
         where = "; ".join(f"{r.metric} at n = {r.n_size_above_level}" for r in g.itertuples())
         out.append(f"{test}{' ' + pair if pair else ''} rejects a true H0 more often than "
                    f"the level {res.level:g} (exactly, or with the Wilson interval above it): "
-                   f"{where}; largest size {fmt(g.size_max.max())}.")
+                   f"{where}; largest size {_size_text(g.size_max.max(), res.level)}.")
     exact = table[table.test == "exact"]
     if not exact.empty and (exact.n_size_above_level == "").all():
         out.append(f"The exact test's size is never significantly above the level at the "
-                   f"sizes tried (largest {fmt(exact.size_max.max())}).")
+                   f"sizes tried (largest {_size_text(exact.size_max.max(), res.level)}).")
     out += [f"{n[0].upper()}{n[1:]}." for n in res.notes]
     return out
 
@@ -206,15 +260,16 @@ def power_section(ctx) -> tuple[str, str]:
         table = _min_n_table(res, size)
         ctx.table(f"power_min_n_{slug}", table)
         fig = ctx.figure(f"power_{slug}.png")
-        source = _source_text(res, slug)
+        source = _source_text(res, slug, getattr(ctx, "sections", ()))
         _plot(res, fig, f"Power, {source}")
         rel = os.path.relpath(fig, ctx.out)
         text = _sentences(res, table)
         md += [f"### {label[0].upper()}{label[1:]}", "", md_inline(f"Source: {source}."),
                "", *[f"- {md_inline(t)}" for t in text], "",
                f"![power curves, {md_inline(label, brackets=True)}]({rel})", "",
-               markdown_table(table), ""]
+               markdown_table(_display(table, size.level)), ""]
         htm += [f"<h3>{html.escape(label)}</h3>", f"<p>Source: {html.escape(source)}.</p>",
                 "<ul>", *[f"<li>{html.escape(t)}</li>" for t in text], "</ul>",
-                f'<img src="{html.escape(rel)}" width="720">', html_table(table)]
+                f'<img src="{html.escape(rel)}" width="720">',
+                html_table(_display(table, size.level))]
     return "\n".join(md), "\n".join(htm)
