@@ -111,6 +111,12 @@ DATA = {
     # times without an effect (NA fastest), collisions with a strong one (NA most): the
     # score's result and its best condition change with alpha
     "alpha7": _frame(time=100 + 2 * np.array(NULL), coll=np.array(STRONG[:7])),
+    # every participant's values are their own level plus the same condition effects: the
+    # residuals are 0 and every pair's differences constant (Shapiro-Wilk of the conditions
+    # computable and not rejecting, the parametric checks not computable)
+    "additive8": _frame([[b, b + 5, b + 10] for b in (0, 2, 5, 8, 10, 15, 16, 20)]),
+    # every participant has the same values: Shapiro-Wilk computable nowhere
+    "same6": _frame([[4, 2, 0]] * 6),
     # strong8 with one participant's RB trial missing
     "incomplete8": _frame(STRONG, drop={(7, 1)}),
     # the drive's position, not the condition, decides: first 4, second 2, third 0
@@ -230,10 +236,12 @@ def _n_nonzero(x, i, j):
     return int(np.count_nonzero(x[:, i] != x[:, j]))
 
 
-def _shapiro_ok(v):
-    """True / False for Shapiro-Wilk at .05, None when not computable."""
+def _shapiro_ok(v, scale=None):
+    """True / False for Shapiro-Wilk at .05, None when not computable (fewer than 3 values,
+    or a spread below 1e-12 of ``scale``: the values' own magnitude unless given)."""
     v = np.asarray(v, dtype=float)
-    if v.size < 3 or np.ptp(v) <= 1e-12 * max(np.abs(v).max(), 1e-300):
+    scale = np.abs(v).max() if scale is None else scale
+    if v.size < 3 or np.ptp(v) <= 1e-12 * max(scale, 1e-300):
         return None
     return bool(stats.shapiro(v).pvalue >= LEVEL)
 
@@ -241,7 +249,10 @@ def _shapiro_ok(v):
 def _parametric_checks(x):
     u = x / np.abs(x).max()
     resid = u - u.mean(axis=1, keepdims=True) - u.mean(axis=0, keepdims=True) + u.mean()
-    return [_shapiro_ok(resid.ravel())] + [_shapiro_ok(u[:, i] - u[:, j]) for i, j in _pairs()]
+    # residuals and differences are "no spread" relative to the data (1.0 after scaling):
+    # the rounding noise of exactly additive data is not a spread
+    return [_shapiro_ok(resid.ravel(), 1.0)] + [_shapiro_ok(u[:, i] - u[:, j], 1.0)
+                                                for i, j in _pairs()]
 
 
 def _tukey_outliers(v):
@@ -391,8 +402,12 @@ CONDITIONS = {
     "skewed": lambda n, m: _metrics(
         n, lambda x: any(_shapiro_ok(x[:, j]) is not None
                          and abs(stats.skew(x[:, j], bias=False)) > 1 for j in range(3))),
+    "normality-not-computable": lambda n, m: _metrics(
+        n, lambda x: all(_shapiro_ok(x[:, j]) is None for j in range(3))),
     "parametric-not-reported": lambda n, m: _metrics(
-        n, lambda x: any(c is not True for c in _parametric_checks(x))),
+        n, lambda x: any(c is False for c in _parametric_checks(x))),
+    "parametric-not-computable": lambda n, m: _metrics(
+        n, lambda x: any(c is None for c in _parametric_checks(x))),
     "parametric-reported": lambda n, m: _metrics(
         n, lambda x: all(c is True for c in _parametric_checks(x))),
     "outliers": lambda n, m: _metrics(
@@ -441,7 +456,9 @@ TABLE = {
     "normality-rejected": ("meanrank6", "null7", METHODS, ALL_METRICS),
     "normality-not-rejected": ("null7", "meanrank6", METHODS, ALL_METRICS),
     "skewed": ("meanrank6", "null7", METHODS, ALL_METRICS),
+    "normality-not-computable": ("same6", "meanrank6", METHODS, ALL_METRICS),
     "parametric-not-reported": ("meanrank6", "param8", METHODS, ALL_METRICS),
+    "parametric-not-computable": ("additive8", "meanrank6", METHODS, ALL_METRICS),
     "parametric-reported": ("param8", "meanrank6", METHODS, ALL_METRICS),
     "outliers": ("meanrank6", "strong8", METHODS, ALL_METRICS),
     "alpha-same": ("strong8", "alpha7", METHODS, SCORE),
@@ -542,3 +559,42 @@ def test_rule_appears_exactly_where_its_condition_holds(rule, method):
     assert _shown(absent, method, rule) == set()
     for name in DATA:
         assert _shown(name, method, rule) == CONDITIONS[rule](name, method), name
+
+
+def _rule_text(name, rule, metric="time"):
+    return [str(x) for x in _sentences(name, "conover") if x.rule == rule and x.metric == metric]
+
+
+def test_checks_not_computable_are_not_said_to_fail():
+    # additive8: each participant's times are the participant's level + 0, 10, 20 s (time =
+    # 100 + 2 V): Shapiro-Wilk of each condition is computable and does not reject, the
+    # residuals are all 0 and every pair's difference is the same for everyone
+    (said,) = _rule_text("additive8", "parametric-not-computable")
+    assert "cannot be computed" in said
+    assert "all residuals are 0" in said
+    for pair, d in (("NA \u2212 RB", "\u221210 s"), ("NA \u2212 ASC", "\u221220 s"),
+                    ("RB \u2212 ASC", "\u221210 s")):
+        assert f"the {pair} differences (all 8 differences are {d}: no spread)" in said
+    for word in ("fail", "reject"):
+        assert word not in said
+    assert _rule_text("additive8", "parametric-not-reported") == []
+    (first,) = _rule_text("additive8", "normality-not-rejected")
+    assert "does not reject" in first
+    # a check that is computed and rejects is said to reject, and nothing is said about a
+    # check that cannot be computed where every one was computed
+    (rej,) = _rule_text("meanrank6", "parametric-not-reported")
+    assert "rejects normality of" in rej and "cannot be computed" not in rej
+    assert _rule_text("meanrank6", "parametric-not-computable") == []
+
+
+def test_conditions_not_computable_say_why():
+    # same6: every participant drove NA 108 s, RB 104 s, ASC 100 s
+    (said,) = _rule_text("same6", "normality-not-computable")
+    assert said.startswith("Shapiro-Wilk cannot be computed for time in any condition: ")
+    for c, v in (("NA", 108), ("RB", 104), ("ASC", 100)):
+        assert f"{c} (all 6 values are {v} s: no spread)" in said
+    assert _rule_text("same6", "normality-not-rejected") == []
+    assert _rule_text("same6", "normality-rejected") == []
+    assert _rule_text("null7", "normality-not-computable") == []
+    (pc,) = _rule_text("same6", "parametric-not-computable")
+    assert "values above" not in pc      # no condition's Shapiro-Wilk to set it apart from

@@ -60,9 +60,12 @@ RULES: dict[str, str] = {
                       "0.001 (first metric)",
     "normality-rejected": "Shapiro-Wilk rejects normality in some condition",
     "normality-not-rejected": "Shapiro-Wilk computable in some condition and rejecting in none",
+    "normality-not-computable": "Shapiro-Wilk computable in no condition (fewer than 3 "
+                                "values or no spread in each)",
     "skewed": "some condition's skewness G1 is beyond the normality table's limit (|G1| > 1)",
-    "parametric-not-reported": "a check of the parametric alternative fails or is not "
-                               "computable",
+    "parametric-not-reported": "a check of the parametric alternative rejects normality",
+    "parametric-not-computable": "a check of the parametric alternative is not computable "
+                                 "(fewer than 3 values or no spread)",
     "parametric-reported": "every check of the parametric alternative passes",
     "outliers": "some condition has values outside its outlier fences",
     "alpha-same": "the score's Friedman result is on the same side of LEVEL for every alpha",
@@ -469,6 +472,41 @@ def _exact_floor(res: StudyAnalysis, metric: str) -> list[str]:
                  f"approximation at this size.")]
 
 
+def _check_name(check: str) -> str:
+    """``the rm-ANOVA residuals``, ``the NA − RB differences`` (a parametric check's row)."""
+    if check == "rm-ANOVA residuals":
+        return "the rm-ANOVA residuals"
+    pair = check.replace(" - ", " \u2212 ")
+    return f"the {pair} differences"
+
+
+def _values_why(x, unit: str, what: str = "value") -> str:
+    """Why Shapiro-Wilk cannot be computed on the values ``x``: too few, or all equal."""
+    import numpy as np
+
+    from .apa import _sign
+
+    x = np.asarray(x, dtype=float)
+    if x.size < 3:
+        return f"only {_n(int(x.size), what)}; Shapiro-Wilk needs 3"
+    return f"all {x.size} {what}s are {_sign(fmt(float(np.median(x))))}{unit}: no spread"
+
+
+def _not_computable_why(res: StudyAnalysis, metric: str, row: dict) -> str:
+    """Why a parametric check (one row of ``parametric_checks``) cannot be computed,
+    from the complete blocks of the metric."""
+    unit = _UNITS.get(metric, "")
+    n = int(row["n"])
+    if n < 3:
+        return f"only {_n(n, 'value')}; Shapiro-Wilk needs 3"
+    w = _wide(res, metric).dropna()
+    if row["check"] == "rm-ANOVA residuals":
+        return ("all residuals are 0: every participant's values are the condition means "
+                "shifted by an amount of the participant's own")
+    a, b = str(row["check"]).split(" - ", 1)
+    return _values_why((w[a] - w[b]).to_numpy(), unit, "difference")
+
+
 def _normality(res: StudyAnalysis, metric: str) -> list[str]:
     """Normality and outliers of one metric, from its normality table: what Shapiro-Wilk
     says (never evidence *for* normality from a test that does not reject), which conditions
@@ -482,8 +520,10 @@ def _normality(res: StudyAnalysis, metric: str) -> list[str]:
     records = t.to_dict(orient="records")
     rows = [r for r in records if isinstance(r["pvalue"], float) and math.isfinite(r["pvalue"])]
     off = [str(r["condition"]) for r in records if r["normal"] == "not computable"]
-    off_text = (f" (not computable for {_join(off)}: fewer than 3 values or no spread)"
-                if off else "")
+    w = _wide(res, metric)
+    unit = _UNITS.get(metric, "")
+    off_why = _join([f"{c} ({_values_why(w[c].dropna().to_numpy(), unit)})" for c in off])
+    off_text = f" (not computable for {off_why})" if off else ""
     out = []
     bad = [r for r in rows if r["pvalue"] < level]
     if bad:
@@ -499,6 +539,10 @@ def _normality(res: StudyAnalysis, metric: str) -> list[str]:
                         f"{_p(min(r['pvalue'] for r in rows))}){off_text}; with "
                         f"{min(int(r['n']) for r in rows)} values per condition the test has "
                         f"little power, so this is no evidence that the values are normal."))
+    elif off:
+        out.append(_say("normality-not-computable", metric,
+                        f"Shapiro-Wilk cannot be computed for {metric} in any condition: "
+                        f"{off_why}."))
     limit = nres.skew_limit
     skewed = [r for r in rows if math.isfinite(r["skewness"]) and abs(r["skewness"]) > limit]
     if skewed:
@@ -522,17 +566,31 @@ def _normality(res: StudyAnalysis, metric: str) -> list[str]:
                            + " as normal.")))
     chk = res[metric].parametric_checks
     if chk is not None and len(chk):
-        fail = [r for r in chk.to_dict(orient="records") if r["normal"] is not True]
-        if fail:
+        recs = chk.to_dict(orient="records")
+        rejected = [r for r in recs if r["normal"] is False]
+        blank = [r for r in recs if r["normal"] is not True and r["normal"] is not False]
+        if rejected:
             out.append(_say("parametric-not-reported", metric,
                             "The parametric alternative is not reported for "
-                            f"{metric}: " + _join([
-                                f"{r['check']} ({_p(r['pvalue'])})" if r["normal"] is False
-                                else f"{r['check']} (not computable)" for r in fail])
-                            + (" fail" if len(fail) > 1 else " fails")
-                            + " Shapiro-Wilk's check of what the repeated-measures ANOVA and the "
-                              "paired t tests assume normal; read the rank tests."))
-        else:
+                            f"{metric}: Shapiro-Wilk's check of what the repeated-measures "
+                            "ANOVA and the paired t tests assume normal rejects normality of "
+                            + _join([f"{_check_name(r['check'])} ({_p(r['pvalue'])})"
+                                     for r in rejected])
+                            + "; read the rank tests."))
+        if blank:
+            why = _join([f"{_check_name(r['check'])} ({_not_computable_why(res, metric, r)})"
+                         for r in blank])
+            out.append(_say("parametric-not-computable", metric,
+                            (f"Shapiro-Wilk's check cannot be computed for {why}."
+                             if rejected else
+                             "The parametric alternative is not reported for "
+                             f"{metric}: Shapiro-Wilk's check of what the repeated-measures "
+                             "ANOVA and the paired t tests assume normal cannot be computed "
+                             f"for {why}; read the rank tests.")
+                            + (" This is a check of the paired differences and residuals, "
+                               "not of each condition's values above."
+                               if rows else "")))
+        if not rejected and not blank:
             n = int(chk["n"].iloc[1]) if len(chk) > 1 else int(chk["n"].iloc[0])
             out.append(_say("parametric-reported", metric,
                             f"Shapiro-Wilk does not reject normality of the rm-ANOVA residuals or "
