@@ -483,7 +483,7 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
                 sens = alpha_breakpoints(trials, strict=strict, seed=seed)
             else:
                 sens = alpha_sensitivity(trials, list(sensitivity), p_adjust=method,
-                                         strict=strict, seed=seed)
+                                         strict=strict, seed=seed, posthoc=posthoc)
     order_res = (order_effects(complete, scores=scores, metrics=names, alpha=a, seed=seed)
                  if order else None)
     return StudyAnalysis(alpha=a, conditions=complete.conditions,
@@ -494,11 +494,14 @@ def analyse(trials: TrialTable, *, alpha: float = DEFAULT_ALPHA,
 
 def alpha_sensitivity(trials: TrialTable, alphas: Sequence[float] = (0, 5, 10), *,
                       p_adjust: str | None = "none", strict: bool = False,
-                      seed: int | None = 0) -> pd.DataFrame:
+                      seed: int | None = 0, posthoc: str = "conover") -> pd.DataFrame:
     """Re-run the score analysis for each alpha; one tidy row per alpha.
 
     Columns: ``alpha, statistic, df, pvalue, kendall_w, f_statistic, f_pvalue, exact_pvalue``,
-    ``mean_<condition>`` for each condition, and ``posthoc_min_p`` (smallest pairwise p).
+    ``mean_<condition>`` for each condition, ``posthoc`` (the pairwise test that ran, as
+    :func:`analyse`'s ``posthoc``), ``posthoc_min_p`` (its smallest pairwise p, adjusted as
+    ``p_adjust``) and ``posthoc_degenerate`` (that test's statistic is degenerate: Conover's
+    with every participant ranking alike).
 
     Examples
     --------
@@ -519,7 +522,8 @@ def alpha_sensitivity(trials: TrialTable, alphas: Sequence[float] = (0, 5, 10), 
         warnings.simplefilter("ignore", IncompleteBlocksWarning)
         for a in alphas:
             res = analyse(trials, alpha=a, metrics=("score",), p_adjust=p_adjust,
-                          strict=strict, seed=seed, effects=False, order=False)
+                          strict=strict, seed=seed, effects=False, order=False,
+                          posthoc=posthoc)
             f = res["score"].friedman
             row = {"alpha": res.alpha, "statistic": f.statistic, "df": f.df,
                    "pvalue": f.pvalue, "kendall_w": f.kendall_w,
@@ -529,6 +533,7 @@ def alpha_sensitivity(trials: TrialTable, alphas: Sequence[float] = (0, 5, 10), 
                             res["score"].descriptives["mean"], strict=True):
                 row[f"mean_{c}"] = m
             ph = res["score"].posthoc
+            row["posthoc"] = res.posthoc_method
             row["posthoc_min_p"] = float(ph.table["p_adj"].min()) if ph is not None else None
             row["posthoc_degenerate"] = bool(ph is not None and any(
                 "degenerate" in n for n in ph.notes))

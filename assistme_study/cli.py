@@ -461,7 +461,7 @@ def analyse(files, alpha, metric, p_adjust, strict, aggregate, conditions, outli
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # already reported once by the main analysis
             sens = alpha_sensitivity(trials, alphas, p_adjust=p_adjust, strict=strict,
-                                     seed=seed)
+                                     seed=seed, posthoc=posthoc)
     # everything is computed: only now write
     if out:
         from ._io import output_dir, write_csv

@@ -133,3 +133,52 @@ def test_metric_selection():
 def test_result_is_frozen(res):
     with pytest.raises(AttributeError):
         res.alpha = 3
+
+
+def _c5_frame():
+    """5 participants who all rank NA > RB > ASC in collisions (and in time)."""
+    import pandas as pd
+
+    rows = [{"participant": f"P{i + 1}", "condition": c, "time_s": 120.0 + 5 * v + i,
+             "collisions": v + i % 2}
+            for i in range(5) for c, v in (("NA", 3), ("RB", 1), ("ASC", 0))]
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize("posthoc", ["wilcoxon-exact", "sign-flip"])
+def test_sensitivity_posthoc_column_is_the_test_that_ran(tmp_path, posthoc):
+    # every participant ranks alike: Conover's statistic is degenerate (p 0), but the exact
+    # paired tests on 5 differences of one sign give 2 / 2**5 = 0.0625 for every pair
+    import pandas as pd
+    from clirun import run_cli
+    from scipy import stats
+
+    frame = _c5_frame()
+    t = am.trials_from_frame(frame)
+    w = frame.pivot(index="participant", columns="condition", values="time_s")
+    expected = min(float(stats.wilcoxon(w[a] - w[b], method="exact").pvalue)
+                   for a, b in (("NA", "RB"), ("NA", "ASC"), ("RB", "ASC")))
+    assert expected == 2 / 2 ** 5
+    sens = am.alpha_sensitivity(t, [0, 5, 10], posthoc=posthoc)
+    assert list(sens["posthoc"]) == [posthoc] * 3
+    assert sens["posthoc_min_p"].tolist() == pytest.approx([expected] * 3, abs=1e-12)
+    assert not sens["posthoc_degenerate"].any()
+    conover = am.alpha_sensitivity(t, [0, 5, 10])
+    assert list(conover["posthoc"]) == ["conover"] * 3
+    assert conover["posthoc_min_p"].tolist() == [0.0] * 3 and conover["posthoc_degenerate"].all()
+    # the command line's table is the same one
+    frame.to_csv(tmp_path / "c5.csv", index=False)
+    r = run_cli("analyse", str(tmp_path / "c5.csv"), "--metric", "collisions", "--posthoc",
+                posthoc, "--out", str(tmp_path / "out"))
+    assert r.returncode == 0, r.stderr
+    assert "0 (degenerate)" not in r.stdout.split("posthoc_min_p", 1)[1].split("\n")[0]
+    csv = pd.read_csv(tmp_path / "out" / "alpha_sensitivity.csv")
+    assert list(csv["posthoc"]) == [posthoc] * 3
+    assert csv["posthoc_min_p"].tolist() == pytest.approx([expected] * 3, abs=1e-12)
+    if posthoc == "wilcoxon-exact":     # and the report's (one run: a report costs seconds)
+        r = run_cli("report", str(tmp_path / "c5.csv"), "--metric", "score", "--posthoc",
+                    posthoc, "--out", str(tmp_path / "rep"))
+        assert r.returncode == 0, r.stderr
+        csv = pd.read_csv(tmp_path / "rep" / "tables" / "alpha_sensitivity.csv")
+        assert list(csv["posthoc"]) == [posthoc] * 3
+        assert csv["posthoc_min_p"].tolist() == pytest.approx([expected] * 3, abs=1e-12)

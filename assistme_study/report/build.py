@@ -645,7 +645,8 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
                        alpha_breakpoints(trials, strict=strict, seed=seed)
                        if "score" in res.metrics else None)
         sens = breakpoints if auto else alpha_sensitivity(trials, alphas, p_adjust=p_adjust,
-                                                          strict=strict, seed=seed)
+                                                          strict=strict, seed=seed,
+                                                          posthoc=posthoc)
     options = {"alpha": res.alpha, "metrics": ",".join(res.metrics), "p_adjust": res.p_adjust,
                "posthoc": posthoc, "conditions": ",".join(res.conditions),
                "aggregate": aggregate, "strict": strict, "outliers": outlier_rule,
