@@ -518,13 +518,14 @@ def _order_tables(res) -> list:
     o = getattr(res, "order", None)
     if o is None:
         return []
-    from .report.tables import analysis_notes
+    from .report.tables import analysis_notes, order_titles
 
     notes = analysis_notes(res)["order"]
     if not o.friedman:
         return [("Presentation order", o.counts, notes)]
-    return [(f"Presentation order ({o.design}): condition x position counts", o.counts, []),
-            ("Presentation order: Friedman's test of position", o.to_frame(), notes)]
+    titles = order_titles(o)
+    return [(titles["order_position_counts"], o.counts, []),
+            (titles["order_friedman"], o.to_frame(), notes)]
 
 
 def _text_width() -> int:

@@ -65,3 +65,35 @@ def test_strict_makes_the_incomplete_block_an_error(tmp_path):
     r = run("report", str(src), "--out", str(tmp_path / "r"), "--strict")
     _one_error_line(r, "--strict")
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("p_adjust", ["fdr_bh", "none"])
+def test_report_headings_are_sentence_case_without_raw_names(tmp_path, p_adjust):
+    # a completely counterbalanced study with an order column: the report has the
+    # presentation-order tables beside every metric's tables; every heading reads as text
+    import itertools
+    import re
+
+    orders = list(itertools.permutations(["NA", "RB", "ASC"]))
+    rows = ["participant,condition,time_s,collisions,order"]
+    for i, seq in enumerate(orders):
+        for pos, c in enumerate(seq):
+            t = 100 + 3 * i + {"NA": 0, "RB": 9, "ASC": 4}[c] + 2 * pos + (i * pos) % 3
+            rows.append(f"P{i + 1},{c},{t},{(i + pos) % 3},{pos + 1}")
+    src = tmp_path / "ordered.csv"
+    src.write_text("\n".join(rows) + "\n")
+    r = run("report", str(src), "--out", str(tmp_path / "r"), "--p-adjust", p_adjust)
+    assert r.returncode == 0, r.stderr
+    md = (tmp_path / "r" / "report.md").read_text()
+    heads = [re.sub(r"^#+\s*", "", x) for x in md.splitlines() if x.startswith("#")]
+    assert len(heads) > 20
+    for h in heads:
+        assert h[:1].isupper(), h
+        assert "_" not in h, h
+    assert "Presentation order (complete): condition x position counts" in heads
+    assert "Presentation order: Friedman's test of position" in heads
+    adjusted = {"fdr_bh": "Benjamini-Hochberg-adjusted", "none": "unadjusted"}[p_adjust]
+    assert f"Score: Durbin-Conover pairwise (p-values {adjusted})" in heads
+    html = (tmp_path / "r" / "report.html").read_text()
+    assert "<h4>Presentation order: Friedman&#x27;s test of position</h4>" in html \
+        or "<h4>Presentation order: Friedman's test of position</h4>" in html

@@ -420,6 +420,7 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
              f'style="width:100%;max-width:48em"><figcaption>{_h(ctx.alt[f])}'
              f'</figcaption></figure>' for f in figs]]
     from .apa import apa_lines
+    from .tables import order_titles
 
     for title, lines in apa_lines(res):
         what = title.replace(": APA", "")
@@ -440,9 +441,11 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
         md += md_notes(notes)   # each note its own paragraph: a renderer would join them
         htm += [f"<h4>{_h(title)}</h4>", _html_table(table)]
         htm += [f'<p class="note">Note: {_h(n)}</p>' for n in notes]
+    titles = order_titles(res.order) if res.order is not None else {}
     for name, frame in _extra_tables(res):
-        md += [f"#### {_humanise(name)}", "", markdown_table(frame), ""]
-        htm += [f"<h4>{_h(_humanise(name))}</h4>", _html_table(frame)]
+        title = titles.get(name) or _humanise(name)
+        md += [f"#### {md_inline(title)}", "", markdown_table(frame), ""]
+        htm += [f"<h4>{_h(title)}</h4>", _html_table(frame)]
     return "\n".join(md), "\n".join(htm)
 
 

@@ -189,6 +189,22 @@ def html_table(df: pd.DataFrame) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def _adjusted(p_adjust: str | None) -> str:
+    """``p-values unadjusted``, ``p-values Holm-adjusted`` (a table title's words)."""
+    from .apa import ADJUST_NAMES
+
+    key = "none" if p_adjust is None else p_adjust
+    return f"p-values {ADJUST_NAMES.get(key, key)}"
+
+
+def order_titles(order) -> dict[str, str]:
+    """Titles of the presentation-order tables (keys of ``StudyAnalysis.tables()``), one
+    wording for the text output and the report."""
+    return {"order_position_counts": f"Presentation order ({order.design}): condition x "
+                                     f"position counts",
+            "order_friedman": "Presentation order: Friedman's test of position"}
+
+
 def analysis_text_tables(res: StudyAnalysis) -> list[tuple[str, pd.DataFrame, list[str]]]:
     """(title, table, notes) triples in reading order, shared by text, Markdown and HTML."""
     titles = {"conover": "Durbin-Conover pairwise",
@@ -205,8 +221,8 @@ def analysis_text_tables(res: StudyAnalysis) -> list[tuple[str, pd.DataFrame, li
             table = m.posthoc.table.drop(columns="p_adjust")
             if method != "conover":
                 table = table.drop(columns="df")
-            out.append((f"{name}: {titles.get(method, method)} (p_adjust={m.posthoc.p_adjust})",
-                        table, []))
+            out.append((f"{name}: {titles.get(method, method)} "
+                        f"({_adjusted(m.posthoc.p_adjust)})", table, []))
         effects = getattr(m, "effects", None)
         if effects is not None:
             out.append((f"{name}: paired effect sizes (a - b; Hodges-Lehmann with "
@@ -215,9 +231,9 @@ def analysis_text_tables(res: StudyAnalysis) -> list[tuple[str, pd.DataFrame, li
         if par is not None:
             out.append((f"{name}: parametric alternative, repeated-measures ANOVA (beside the "
                         f"rank tests, not instead)", par.anova, []))
-            out.append((f"{name}: parametric alternative, paired t (p_adjust="
-                        f"{par.pairwise.p_adjust})", par.pairwise.table.drop(columns="p_adjust"),
-                        []))
+            out.append((f"{name}: parametric alternative, paired t "
+                        f"({_adjusted(par.pairwise.p_adjust)})",
+                        par.pairwise.table.drop(columns="p_adjust"), []))
         if m.notes:
             out[-1] = (out[-1][0], out[-1][1], list(m.notes))
     return out
