@@ -151,7 +151,7 @@ def _sentences(name: str, res, an, tab, paper: bool = False) -> list[str]:
                 change = (c[k] - c["NA"]) / c["NA"]
                 word = "fewer" if change < 0 else "more"
                 out.append(f"{k}: {fixed(c[k], 2)} collisions per trial against NA's "
-                           f"{fixed(c['NA'], 2)} ({_pct(abs(change))} % {word}).")
+                           f"{fixed(c['NA'], 2)} ({_pct(abs(change))}% {word}).")
             elif c[k] > 0:
                 out.append(f"{k}: {fixed(c[k], 2)} collisions per trial where NA had none.")
         if c["NA"] == 0 and all(v == 0 for v in c.values()):
@@ -159,7 +159,7 @@ def _sentences(name: str, res, an, tab, paper: bool = False) -> list[str]:
     f = an["score"].friedman
     verdict = "differ" if f.pvalue < 0.05 else "do not differ detectably"
     out.append(f"Friedman's test on the score (alpha = 5 s): {friedman_apa(f)}: the "
-               f"conditions {verdict} at the 5 % level.")
+               f"conditions {verdict} at the 5% level.")
     unf = res.summary.loc[~res.summary["completed"].astype(bool)]
     if len(unf):
         by_p = {}
@@ -173,7 +173,7 @@ def _sentences(name: str, res, an, tab, paper: bool = False) -> list[str]:
     lim = [k for k in red if red[k] > 0]
     if lim:
         out.append("Share of samples with the demand reduced: " + ", ".join(
-            f"{k} {_pct(red[k])} %" for k in lim) + ".")
+            f"{k} {_pct(red[k])}%" for k in lim) + ".")
     return out
 
 
@@ -206,7 +206,7 @@ def _turn_cuts(res, window_s: float = 2.0) -> dict:
 def _validation_sentences(pool) -> list[str]:
     """For a calibrated pool: each predicted moment of its calibration against the
     calibration study's own 95 % interval (from the pool file's validation table)."""
-    from ..sim.calibrate import _MOMENT_WORDS
+    from ..sim.calibrate import _MOMENT_WORDS, moment_texts
 
     cal = pool.calibration or {}
     val = cal.get("validation") or {}
@@ -217,15 +217,16 @@ def _validation_sentences(pool) -> list[str]:
         if cond in fitted:
             continue
         inside = r["study_lo"] <= r["simulated"] <= r["study_hi"]
+        sim, lo, hi = moment_texts(moment, r["simulated"], r["study_lo"], r["study_hi"])
+        obs = fixed(r["observed"], len(sim.partition(".")[2]))
         out.append(f"{cond} {_MOMENT_WORDS.get(moment, moment)}: predicted "
-                   f"{fmt(r['simulated'])}, {'inside' if inside else 'outside'} the "
-                   f"calibration study's 95 % interval [{fmt(r['study_lo'])}, "
-                   f"{fmt(r['study_hi'])}] (observed {fmt(r['observed'])}).")
+                   f"{sim}, {'inside' if inside else 'outside'} the "
+                   f"calibration study's 95% interval [{lo}, {hi}] (observed {obs}).")
     if out:
         n_in = sum("inside the" in s for s in out)
         out.insert(0, f"Calibrated on {cal.get('source', 'a study')} "
                       f"({', '.join(sorted(fitted))}); {n_in} of {len(out)} predictions of the "
-                      f"other conditions fall inside that study's 95 % intervals:")
+                      f"other conditions fall inside that study's 95% intervals:")
     return out
 
 

@@ -97,6 +97,27 @@ _MOMENT_WORDS = {"time_mean_s": "mean time (s)", "time_sd_s": "SD of time betwee
                  "collision_rate": "collisions per trial",
                  "time_mean_diff_s": "mean within-participant time difference (s)"}
 
+#: Decimals a moment is printed with in sentences: times to 0.1 s, collisions per trial to
+#: 0.01 (a moment not listed: 2).
+_MOMENT_PLACES = {"time_mean_s": 1, "time_sd_s": 1, "time_mean_diff_s": 1,
+                  "collision_rate": 2}
+
+
+def moment_texts(moment: str, value: float, lo: float, hi: float) -> tuple[str, str, str]:
+    """``value`` and the interval ``[lo, hi]`` as printed in a sentence: at the moment's
+    decimals (:data:`_MOMENT_PLACES`), more where fewer would make a value outside the
+    interval print equal to its end (so the printed numbers never contradict the verdict)."""
+    from ..report.tables import fixed
+
+    places = _MOMENT_PLACES.get(moment, 2)
+    inside = lo <= value <= hi
+    while not inside and places < 6:
+        v, a, b = (float(fixed(x, places)) for x in (value, lo, hi))
+        if not (a <= v <= b):
+            break
+        places += 1
+    return fixed(value, places), fixed(lo, places), fixed(hi, places)
+
 
 @dataclass(frozen=True)
 class _Param:
@@ -481,12 +502,16 @@ class CalibrationResult:
         for r in m[m["role"] == "prediction"].itertuples(index=False):
             if r.simulated_in_study_interval is None:
                 continue
+            from ..report.tables import fixed
+
             what = _MOMENT_WORDS.get(r.moment, r.moment)
             verdict = "inside" if r.simulated_in_study_interval else "outside"
-            out.append(f"{r.condition} {what}: the simulator predicts {r.simulated:.4g}, "
-                       f"{verdict} the study's 95 % interval [{r.study_lo:.4g}, "
-                       f"{r.study_hi:.4g}] (observed {r.observed:.4g}; simulated studies of "
-                       f"{r.participants}: {r.lo:.4g} to {r.hi:.4g}).")
+            sim, lo, hi = moment_texts(r.moment, r.simulated, r.study_lo, r.study_hi)
+            places = len(sim.partition(".")[2])
+            out.append(f"{r.condition} {what}: the simulator predicts {sim}, "
+                       f"{verdict} the study's 95% interval [{lo}, {hi}] (observed "
+                       f"{fixed(r.observed, places)}; simulated studies of "
+                       f"{r.participants}: {fixed(r.lo, places)} to {fixed(r.hi, places)}).")
         return out
 
     def calibration_csv(self) -> str:
@@ -521,7 +546,7 @@ class CalibrationResult:
                           [f"{c}\n({'fit' if c in fitted else 'predicted'})" for c in conds])
             ax.set_ylabel(label)
         axes[0].set_title("study (dots: participants, red: mean) vs\nsimulated studies of "
-                          f"{self.settings['participants']} (bars: 95 % of study means)",
+                          f"{self.settings['participants']} (bars: 95% of study means)",
                           fontsize=9)
         fig.tight_layout()
         return fig
