@@ -64,7 +64,19 @@ def test_readme_shell_example_runs(fresh, cmd):
 def test_readme_notebook_block_runs(monkeypatch):
     monkeypatch.chdir(ROOT)
     (code,) = [b for b in _blocks("python") if "import assistme_study as am" in b][:1]
-    exec(compile(code, "README.md", "exec"), {})
+    ns = {}
+    exec(compile(code, "README.md", "exec"), ns)
+    # the caveat beside the power call says what the call gives: '≤ 4', bound at_most, for
+    # both targets, 4 being the smallest size it tries
+    need = ns["need"]
+    assert list(need["target"]) == [0.8, 0.9]
+    assert list(need["bound"]) == ["at_most", "at_most"] and list(need["text"]) == ["≤ 4"] * 2
+    call = code[code.index("need = am.power("):]
+    caveat = call[:call.index("```") if "```" in call else len(call)]
+    assert "participants=[4, 8, 12]" in caveat
+    for words in ("'≤ 4' with bound 'at_most', for 80% and 90%", "already reached at n = 4, "
+                  "the smallest size tried", "fewer may do"):
+        assert words in " ".join(x.lstrip("# ").strip() for x in caveat.splitlines()), words
 
 
 def test_readme_error_example_is_what_the_cli_prints(tmp_path):
