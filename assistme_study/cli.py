@@ -711,11 +711,15 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
                 bar.render_progress()
             else:
                 bar.update(1)
+    from .solver.costmap import UnconvergedMapsError
+
     try:
         summary = write_maps(out, drivers=drivers, penalties=penalties, beta=beta,
                              refine=refine, method=method, progress=progress,
                              terminal=terminal, refine_support=refine_support,
                              backend=backend, csv=csv)
+    except UnconvergedMapsError as exc:     # worded with the command's options
+        raise UnconvergedMapsError(exc.maps, cli=True) from None
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, SolverError
 from . import _fast
 from .drivers import DriverModel, driver_model
 from .grid import TerminalSet, make_grid
@@ -30,6 +30,7 @@ __all__ = [
     "solve_model",
     "solve_all",
     "write_maps",
+    "UnconvergedMapsError",
     "refinement_study",
     "map_key",
     "PAPER_DRIVERS",
@@ -672,6 +673,9 @@ def write_maps(
     if len(set(labels)) != len(labels):
         dup = sorted({x for x in labels if labels.count(x) > 1})
         raise ParameterError(f"drivers: two maps would be written as {', '.join(dup)}")
+    unconverged = [m for m in maps if not m.converged]
+    if unconverged:     # an iterate stopped at max_iter is no cost map: never written as one
+        raise UnconvergedMapsError(unconverged)
     with output_dir(out_dir, kind="solve") as stage:
         for m in maps:
             m.save(stage / f"{m.label}.npz")
@@ -681,6 +685,37 @@ def write_maps(
                                                                  lineterminator="\n")
         (stage / "summary.csv").write_text(text, encoding="utf-8")
     return summary
+
+
+class UnconvergedMapsError(SolverError):
+    """:func:`write_maps` refuses maps whose iteration stopped at ``max_iter`` before
+    converging: their J is an iterate, not the cost map, and a file of it would read as one
+    (value iteration from J = 0 approaches J from below: at beta = 1e6 the naughty child's
+    J(0, 0) is 5.0e4 s after 100 000 iterations, 4.5e6 s by policy iteration).
+    ``maps`` are the unconverged :class:`CostMap` objects; :meth:`message` words the refusal
+    for a notebook (``method='value'``) or the command line (``--method value``)."""
+
+    def __init__(self, maps: list[CostMap], *, cli: bool = False):
+        self.maps = list(maps)
+        self.cli = cli
+        super().__init__(self.message(cli=cli))
+
+    def message(self, *, cli: bool = False) -> str:
+        m = self.maps[0]
+        labels = ", ".join(x.label for x in self.maps)
+        opt = (lambda v: f"--method {v}") if cli else (lambda v: f"method={v!r}")
+        if m.method == "value":
+            kind, still = "value iteration", f"J still changes by {m.residual:.3g} s per step"
+        else:
+            changed = m.trace[-1]["changed"] if m.trace else "some"
+            kind, still = "policy iteration", f"{changed} controls changed in the last step"
+        why = (f"{opt(m.method)}: {kind} stopped at max_iter={m.iterations} before converging "
+               f"on {labels} (beta={m.beta:g}; {still}): an unconverged J is not a cost map, "
+               f"so nothing was written; ")
+        if m.method == "value":
+            return why + (f"use policy iteration ({opt('policy')}, the default), which "
+                          f"evaluates each policy exactly and stops when the policy is stable")
+        return why + "raise max_iter"
 
 
 def refinement_study(
