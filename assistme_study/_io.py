@@ -149,12 +149,14 @@ def _size(n: int) -> str:
     return f"{n / 2**20:,.0f} MiB" if n >= 10 * 2**20 else f"{n:,} bytes"
 
 
-def read_input(path: str | os.PathLike, limit: int, what: str) -> bytes:
+def read_input(path: str | os.PathLike, limit: int, what: str, advice: str = "") -> bytes:
     r"""The bytes of the input file ``path``, or a :class:`~assistme_study.errors.DataError`
     when it holds more than ``limit`` bytes: before reading a regular file (by its size), as
     soon as reading passes the limit otherwise (a pipe); a device (``/dev/zero``) is
     refused before reading.
-    ``what`` names the kind of file in the message ("trial file", "circuit file").
+    ``what`` names the kind of file in the message ("trial file", "circuit file");
+    ``advice`` ends the message about a file over the limit with what to do about it, which
+    depends on the kind of file (trials can be split into several files, a circuit cannot).
 
     >>> import tempfile, os
     >>> p = os.path.join(tempfile.mkdtemp(), "t.csv")
@@ -178,7 +180,7 @@ def read_input(path: str | os.PathLike, limit: int, what: str) -> bytes:
             raise DataError(f"{name}: is a device, not a data file")
         if stat.S_ISREG(st.st_mode) and st.st_size > limit:
             raise DataError(f"{name}: {_size(st.st_size)}, more than the {_size(limit)} a "
-                            f"{what} may have; split it into several files")
+                            f"{what} may have" + (f"; {advice}" if advice else ""))
         parts, got = [], 0
         while True:
             try:

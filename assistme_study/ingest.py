@@ -171,7 +171,7 @@ def _read_rows(path: str) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
         raise DataError(f"{path}: is a directory, not a data file")
     from ._io import read_input
 
-    raw = read_input(path, MAX_FILE_BYTES, "trial file")
+    raw = read_input(path, MAX_FILE_BYTES, "trial file", advice="split it into several files")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

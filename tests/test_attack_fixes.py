@@ -457,7 +457,8 @@ def test_4_a_file_over_the_limit_is_refused_by_its_size(tmp_path, decoy):
     toml.write_bytes(b"name = 'x'\n" + b"#" * circuit.MAX_DOC_BYTES)
     msg = one_line(run_cli("simulate", "--circuit", toml, "--out", tmp_path / "o"))
     assert msg == (f"error: {toml}: 1,048,587 bytes, more than the 1,048,576 bytes a circuit "
-                   f"or pool file may have; split it into several files")
+                   f"file may have; a circuit is one file and a few KB hold one (the shipped "
+                   f"circuits are under 8 KB): is this the right file?")
     assert sorted(os.listdir(tmp_path)) == ["big.csv", "c.toml", "victim"]
 
 

@@ -10,6 +10,8 @@
 
 from __future__ import annotations
 
+import os
+from importlib import resources
 from pathlib import Path
 
 import pandas as pd
@@ -17,7 +19,10 @@ import pytest
 from clirun import run_cli
 
 import assistme_study as am
+from assistme_study import ingest
 from assistme_study.errors import ConvergenceWarning, SolverError
+from assistme_study.sim.circuit import SHIPPED_CIRCUITS
+from assistme_study.sim.pool import SHIPPED_POOLS
 from assistme_study.solver.costmap import UnconvergedMapsError
 
 ROOT = Path(__file__).parents[1]
@@ -114,5 +119,41 @@ def test_value_iteration_at_the_default_beta_still_writes_the_policy_iteration_m
     row = pd.read_csv(out / "summary.csv").iloc[0]
     assert row["J00"] == pytest.approx(52.807, abs=5e-4)   # spec/model.md, naughty, penalty
     assert row["J00"] == pytest.approx(am.solve("naughty", penalty=True).J00, abs=1e-8)
+
+
+# --------------------------------------------------------------------------------------------
+# 2. the advice of the size refusal fits the kind of file
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("kind", ["circuit", "pool"])
+def test_an_oversized_circuit_or_pool_is_not_told_to_be_split(tmp_path, kind):
+    big = tmp_path / "big.toml"
+    with open(big, "wb") as fh:     # the reviewer's 2,000,000 bytes, sparse
+        fh.truncate(2_000_000)
+    msg = one_line(run_cli("simulate", "--participants", 2, f"--{kind}", big, "--out",
+                           tmp_path / "s2"))
+    assert msg == (f"error: {big}: 2,000,000 bytes, more than the 1,048,576 bytes a {kind} "
+                   f"file may have; a {kind} is one file and a few KB hold one (the shipped "
+                   f"{kind}s are under 8 KB): is this the right file?")
+    assert "split" not in msg
+    assert sorted(os.listdir(tmp_path)) == ["big.toml"]
+
+
+def test_the_shipped_circuits_and_pools_are_under_8_kb():
+    """What the refusal above says of them."""
+    data = resources.files("assistme_study.sim").joinpath("data")
+    sizes = {p.name: len(p.read_bytes()) for p in data.iterdir() if p.name.endswith(".toml")}
+    names = {*(f"{c}.toml" for c in SHIPPED_CIRCUITS),
+             *(f"{p}.toml" for p in SHIPPED_POOLS)}
+    assert names <= set(sizes)
+    assert max(sizes.values()) < 8 * 1024, sizes
+
+
+def test_an_oversized_trial_file_is_still_told_to_be_split(tmp_path):
+    big = tmp_path / "t.csv"
+    with open(big, "wb") as fh:
+        fh.write(b"participant,condition,time_s,collisions\n")
+        fh.truncate(ingest.MAX_FILE_BYTES + 1)
+    msg = one_line(run_cli("analyse", big))
+    assert msg.endswith("a trial file may have; split it into several files")
 
 

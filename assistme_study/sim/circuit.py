@@ -203,22 +203,26 @@ def _depth(doc) -> int:
     return deepest
 
 
-def _read_doc(path: str) -> tuple[dict, str | None]:
+def _read_doc(path: str, kind: str = "circuit") -> tuple[dict, str | None]:
     """Parse a TOML or JSON file (by extension; ``.json`` is JSON, anything else TOML).
 
-    Tables and arrays nested deeper than :data:`MAX_DEPTH` are refused (one line), before the
-    parser or a message's ``repr`` could run out of stack."""
-    doc, text = _parse_doc(path)
+    ``kind`` (``"circuit"`` or ``"pool"``) names the file in the message about a file over
+    :data:`MAX_DOC_BYTES`. Tables and arrays nested deeper than :data:`MAX_DEPTH` are refused
+    (one line), before the parser or a message's ``repr`` could run out of stack."""
+    doc, text = _parse_doc(path, kind)
     if _depth(doc) > MAX_DEPTH:
         raise DataError(f"{path}: tables or arrays nested more than {MAX_DEPTH} deep; no key "
                         f"of a circuit or pool file needs that")
     return doc, text
 
 
-def _parse_doc(path: str) -> tuple[dict, str | None]:
+def _parse_doc(path: str, kind: str = "circuit") -> tuple[dict, str | None]:
     from .._io import read_input
 
-    raw = read_input(path, MAX_DOC_BYTES, "circuit or pool file")
+    # one circuit (one pool) is one file: splitting it is no way out, unlike a trial file
+    raw = read_input(path, MAX_DOC_BYTES, f"{kind} file",
+                     advice=f"a {kind} is one file and a few KB hold one (the shipped "
+                            f"{kind}s are under 8 KB): is this the right file?")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -472,5 +476,5 @@ def load_circuit(circuit: str | os.PathLike | Circuit = "study") -> Circuit:
     elif not os.path.exists(path):
         raise DataError(f"{path}: no such circuit file (shipped circuits: "
                         f"{', '.join(SHIPPED_CIRCUITS)})")
-    doc, text = _read_doc(path)
+    doc, text = _read_doc(path, "circuit")
     return circuit_from_dict(doc, source=path, text=text)

@@ -269,7 +269,7 @@ def load_pool(pool: str | os.PathLike | Pool = "experienced") -> Pool:
         path = str(resources.files("assistme_study.sim").joinpath("data", f"{path}.toml"))
     elif not os.path.exists(path):
         raise DataError(f"{path}: no such pool file (shipped pools: {', '.join(SHIPPED_POOLS)})")
-    doc, text = _read_doc(path)
+    doc, text = _read_doc(path, "pool")
     return pool_from_dict(doc, source=path, text=text)
 
 
