@@ -317,13 +317,19 @@ def tukey_hinges(x: Sequence[float]) -> tuple[float, float]:
     --------
     >>> tukey_hinges([142, 142, 143, 177])
     (142.0, 160.0)
+
+    Values near the float range do not overflow (the medians of x / s, s a power of two):
+
+    >>> tukey_hinges([1e308, 1.5e308, 1.7e308, 1.7e308])
+    (1.25e+308, 1.7e+308)
     """
     s = np.sort(np.asarray(x, dtype=float))
     n = s.size
     if n == 0:
         return math.nan, math.nan
     half = (n + 1) // 2
-    return float(np.median(s[:half])), float(np.median(s[n - half:]))
+    u, sc = _unit(s)        # the mean of two middle values: no overflow near 1e308
+    return float(sc * np.median(u[:half])), float(sc * np.median(u[n - half:]))
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,12 @@
 
 from __future__ import annotations
 
+import json
 import os
+import re
+import statistics
+import warnings
+from fractions import Fraction
 from importlib import resources
 from pathlib import Path
 
@@ -24,6 +29,7 @@ from assistme_study.errors import ConvergenceWarning, SolverError
 from assistme_study.sim.circuit import SHIPPED_CIRCUITS
 from assistme_study.sim.pool import SHIPPED_POOLS
 from assistme_study.solver.costmap import UnconvergedMapsError
+from assistme_study.stats import tukey_hinges
 
 ROOT = Path(__file__).parents[1]
 LONG = str(ROOT / "data" / "paper_trials_long.csv")
@@ -155,5 +161,90 @@ def test_an_oversized_trial_file_is_still_told_to_be_split(tmp_path):
         fh.truncate(ingest.MAX_FILE_BYTES + 1)
     msg = one_line(run_cli("analyse", big))
     assert msg.endswith("a trial file may have; split it into several files")
+
+
+# --------------------------------------------------------------------------------------------
+# 3. alpha near the float range: no overflow warning, no 309-digit numbers
+# 4. a newline in an output folder's name: the success line stays one line
+# --------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def report_1e308(tmp_path_factory):
+    """One report at alpha = 1e308 into a folder whose name holds a newline (both findings
+    on one run: a report takes seconds)."""
+    out = tmp_path_factory.mktemp("r") / "r308\nx"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)    # an overflow fails the run
+        r = run_cli("report", LONG, "--alpha", "1e308", "--out", out, "-q")
+    return out, r
+
+
+def test_report_at_alpha_1e308_leaks_no_overflow_warning(report_1e308):
+    _, r = report_1e308
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ""
+
+
+def _hl(d: list[Fraction]) -> float:
+    """Median of the Walsh averages (d_i + d_j)/2, i <= j, in exact arithmetic."""
+    w = [(d[i] + d[j]) / 2 for i in range(len(d)) for j in range(i, len(d))]
+    return float(statistics.median(w))
+
+
+def test_report_at_alpha_1e308_prints_large_estimates_in_scientific_form(report_1e308):
+    out, r = report_1e308
+    md = (out / "report.md").read_text(encoding="utf-8")
+    html = (out / "report.html").read_text(encoding="utf-8")
+    doc = json.loads((out / "report.json").read_text(encoding="utf-8"))
+    for text in (md, html, json.dumps(doc, ensure_ascii=False)):
+        assert not re.search(r"\d{17}", text)       # no number written out digit by digit
+    # the NA - ASC shift of the scores t + 1e308 c, computed here exactly from the trials
+    t = pd.read_csv(LONG, keep_default_na=False)     # "NA" is a condition here
+    t["score"] = [Fraction(x) + Fraction(1e308) * int(c)
+                  for x, c in zip(t["time_s"], t["collisions"], strict=True)]
+    wide = t.pivot(index="participant", columns="condition", values="score")
+    hl = _hl(list(wide["NA"] - wide["ASC"]))
+    assert hl > 1e307
+    assert f"NA \u2212 ASC: HL = {hl:.2e} s" in md        # 5.00e+307, not 309 digits
+    assert "RB \u2212 ASC: HL = 10.50 s" in md             # ordinary numbers as before
+
+
+def test_tukey_hinges_near_the_float_range_do_not_overflow():
+    x = [1.7e308, 1e308, 1.75e308, 1.5e308]     # two values in each half: their mean
+    s = sorted(Fraction(v) for v in x)      # exact medians of the lower and upper halves
+    half = (len(s) + 1) // 2
+    want = (float(statistics.median(s[:half])), float(statistics.median(s[-half:])))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert tukey_hinges(x) == want
+    assert tukey_hinges([142, 142, 143, 177]) == (142.0, 160.0)   # Tukey's rule
+
+
+@pytest.mark.parametrize(("x", "places", "want"), [
+    (5e307, 2, "5.00e+307"),
+    (-1.25e20, 1, "-1.3e+20"),          # a half away from zero, as in fixed point
+    (2.5e15, 0, "3e+15"),
+    (1e15, 2, "1.00e+15"),
+    (999999999999999.0, 0, "999999999999999"),    # below 1e15: fixed point as before
+    (123456.785, 2, "123456.79"),
+    (-35.25, 1, "-35.3"),
+])
+def test_fixed_writes_very_large_numbers_in_scientific_form(x, places, want):
+    from assistme_study.report.tables import fixed
+
+    assert fixed(x, places) == want
+
+
+def test_apa_number_and_fmt_of_very_large_numbers():
+    from assistme_study.report.apa import effect_apa, number
+    from assistme_study.report.tables import fmt
+
+    assert number(-5e307) == "\u22125.00e+307"
+    assert number(12.5) == "12.50"
+    row = {"hl_estimate": 5e307, "ci_low": -31.0, "ci_high": 1e308, "ci_level": 0.875,
+           "rank_biserial": 0.4, "n_nonzero": 4}
+    assert effect_apa(row, " s") == ("HL = 5.00e+307 s, 87.5% CI [\u221231.00, 1.00e+308], "
+                                     "r_rb = .40 (4 non-zero differences)")
+    assert fmt(5e307) == "5e+307"
+    assert fmt(137.25) == "137.25"
 
 

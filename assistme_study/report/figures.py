@@ -73,7 +73,7 @@ def plot_scores(result, metric: str = "score", ax=None, *, whisker: float | None
 
     from .._plotstyle import palette
     from ..errors import ParameterError
-    from ..stats import tukey_hinges
+    from ..stats import _unit, tukey_hinges
     from .tables import visible  # labels are data: a tab or line break is shown, not drawn
 
     if not (hasattr(result, "metrics") and hasattr(result, "conditions")):
@@ -90,11 +90,12 @@ def plot_scores(result, metric: str = "score", ax=None, *, whisker: float | None
     stats = []
     for c in conds:
         x = np.sort(scores.loc[scores["condition"] == c, metric].to_numpy(dtype=float))
+        u, sc = _unit(x)    # statistics of x / s, s a power of two: no overflow near 1e308
         lo, hi = (tukey_hinges(x) if rule == "tukey" else
-                  (float(np.percentile(x, 25)), float(np.percentile(x, 75))))
+                  (float(sc * np.percentile(u, 25)), float(sc * np.percentile(u, 75))))
         step = w * (hi - lo)
         inside = x[(x >= lo - step) & (x <= hi + step)]
-        stats.append({"med": float(np.median(x)), "q1": lo, "q3": hi,
+        stats.append({"med": float(sc * np.median(u)), "q1": lo, "q3": hi,
                       "whislo": float(inside.min()), "whishi": float(inside.max()),
                       "fliers": x[(x < lo - step) | (x > hi + step)], "label": visible(c)})
     with theme():

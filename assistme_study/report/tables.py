@@ -30,6 +30,11 @@ _P_STAT = {"pvalue": "statistic", "p_adj": "statistic", "f_pvalue": "f_statistic
            "posthoc_min_p": "posthoc_degenerate"}
 
 
+#: From this magnitude on :func:`fixed` writes scientific notation: a double's units digit is
+#: no longer exact above 2**53 (about 9.0e15), and 1e308 in fixed point is 309 digits.
+FIXED_MAX = 1e15
+
+
 def fixed(x: float, places: int) -> str:
     """``x`` with ``places`` decimals, a half rounded away from zero on the decimal value
     (the APA convention, and what a reader rounding the printed table by hand gets):
@@ -37,15 +42,24 @@ def fixed(x: float, places: int) -> str:
     ``'2.67'``: the binary double below 2.675 and round-half-even). The decimal value is the
     shortest text that reads back as the same double (``repr``). Every fixed-point number of
     the report, the text output and the APA strings goes through here; never ``-0``.
+    Magnitudes of :data:`FIXED_MAX` and above are written in scientific notation with
+    ``places`` decimals in the mantissa (the same rounding), not as hundreds of digits.
 
     >>> fixed(-35.25, 1), fixed(-22.75, 1), fixed(0.125, 2), fixed(-0.04, 1)
     ('-35.3', '-22.8', '0.13', '0.0')
+    >>> fixed(5e307, 2), fixed(-1.25e20, 1), fixed(999999999999999.0, 0)
+    ('5.00e+307', '-1.3e+20', '999999999999999')
     """
     from decimal import ROUND_HALF_UP, Context, Decimal
 
     x = float(x)
     if not math.isfinite(x):
         return f"{x:.{places}f}"
+    if abs(x) >= FIXED_MAX:
+        from decimal import localcontext
+
+        with localcontext(Context(prec=400, rounding=ROUND_HALF_UP)):
+            return f"{Decimal(repr(x)):.{places}e}"
     q = Decimal(repr(x)).quantize(Decimal(1).scaleb(-places), rounding=ROUND_HALF_UP,
                                   context=Context(prec=400))
     if q == 0:
