@@ -421,13 +421,13 @@ def calibrate(files, out, conditions, circuit, controller_set, seed, budget, sim
         if bar is not None:
             bar.__exit__(None, None, None)
     files_w = res.write(out)
-    click.echo(f"wrote {', '.join(files_w)} to {out}")
+    click.echo(f"wrote {', '.join(files_w)} to {_visible_path(out)}")
     for r in res.parameters.itertuples(index=False):
         click.echo(f"{r.parameter} = {r.estimate:.4g} (95 % {r.lo:.4g} to {r.hi:.4g})")
     for line in res.statements():
         click.echo(line)
     for note in res.notes:
-        click.echo(f"note: {note}", err=True)
+        click.echo(_one_line(f"note: {note}"), err=True)
 
 
 @cli.command()
@@ -727,7 +727,7 @@ def solve(driver, penalty, both, beta, refine, method, terminal, refine_support,
 
     click.echo(markdown_table(summary))
     kinds = ".npz and .csv" if csv else ".npz"
-    click.echo(f"\nwrote {len(summary)} maps ({kinds}) and summary.csv to {out} "
+    click.echo(f"\nwrote {len(summary)} maps ({kinds}) and summary.csv to {_visible_path(out)} "
                f"(solver: {describe(backend)}; seconds: run time, not written)")
 
 
@@ -799,13 +799,13 @@ def controller(driver, threshold, beta, delta, gate, fallback, foot, refine, var
                                profile=profile, timing=timing, contact_limit=contact_limit,
                                certify=certify_)
     for note in written["notes"]:
-        click.echo(f"note: {note}", err=True)
+        click.echo(_one_line(f"note: {note}"), err=True)
     if "certified" in written:
         for line in written["certified"].lines():
             click.echo(line)
     for key in ("csv", "header", "json", "certificate", "evaluation_csv"):
         if key in written:
-            click.echo(f"wrote {written[key]}")
+            click.echo(f"wrote {_visible_path(written[key])}")
     if "evaluation" in written:
         from .report.tables import markdown_table
 
@@ -869,9 +869,9 @@ def simulate(participants, seed, pool, circuit, rate, latency, controller_set, w
         if bar is not None:
             bar.__exit__(None, None, None)
     files = res.write(out)
-    click.echo(f"wrote {len(files)} files to {out}")
+    click.echo(f"wrote {len(files)} files to {_visible_path(out)}")
     for note in res.notes:
-        click.echo(f"note: {note}", err=True)
+        click.echo(_one_line(f"note: {note}"), err=True)
 
 
 @cli.command()
@@ -902,7 +902,7 @@ def report(files, alpha, metric, p_adjust, strict, aggregate, conditions, outlie
                        progress=None if quiet else lambda m: click.echo(m, err=True))
     nt, nf = len(ctx.tables), len(ctx.figures)
     click.echo(f"wrote {nt} table{'s' * (nt != 1)}, {nf} figure{'s' * (nf != 1)}, report.md, "
-               f"report.html and report.json to {out}")
+               f"report.html and report.json to {_visible_path(out)}")
 
 
 @cli.command()

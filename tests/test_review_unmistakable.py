@@ -248,3 +248,53 @@ def test_apa_number_and_fmt_of_very_large_numbers():
     assert fmt(137.25) == "137.25"
 
 
+def test_report_success_line_shows_a_newline_in_its_folder(report_1e308):
+    out, r = report_1e308
+    assert r.stdout.splitlines() == [
+        f"wrote 20 tables, 3 figures, report.md, report.html and report.json to "
+        f"{out.parent}/r308\\nx"]
+
+
+def test_solve_success_line_shows_a_newline_in_its_folder(tmp_path):
+    r = run_cli("solve", "--driver", "naughty", "--out", tmp_path / "sv\nx")
+    assert r.returncode == 0, r.stderr
+    last = r.stdout.splitlines()[-1]
+    assert last.startswith(f"wrote 2 maps (.npz and .csv) and summary.csv to {tmp_path}/sv\\nx ")
+    assert (tmp_path / "sv\nx" / "summary.csv").is_file()
+
+
+def test_simulate_success_line_shows_a_newline_in_its_folder(tmp_path):
+    r = run_cli("simulate", "--participants", 2, "--out", tmp_path / "si\nx")
+    assert r.returncode == 0, r.stderr
+    assert re.fullmatch(rf"wrote \d+ files to {re.escape(str(tmp_path))}/si\\nx\n", r.stdout)
+
+
+def test_controller_success_lines_show_a_newline_in_their_folder(tmp_path):
+    r = run_cli("controller", "--out", tmp_path / "c\nx")
+    assert r.returncode == 0, r.stderr
+    wrote = [x for x in r.stdout.splitlines() if x.startswith("wrote ")]
+    assert wrote == [f"wrote {tmp_path}/c\\nx/{name}"
+                     for name in ("boundary.csv", "asc_boundary.h", "controller.json")]
+
+
+def test_calibrate_success_line_shows_a_newline_in_its_folder(tmp_path, monkeypatch):
+    """The calibration itself takes about 20 s; the line is the CLI's, so a stand-in result
+    that writes into the folder as the real one does checks it."""
+    from assistme_study.sim import calibrate
+
+    class Result:
+        parameters = pd.DataFrame(columns=["parameter", "estimate", "lo", "hi"])
+        notes = ("a note naming\nthe folder",)
+
+        def write(self, out):
+            os.makedirs(out)
+            return ["pool.toml"]
+
+        def statements(self):
+            return []
+
+    monkeypatch.setattr(calibrate, "calibrate_pool", lambda *a, **k: Result())
+    r = run_cli("calibrate", LONG, "--out", tmp_path / "cal\nx")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == f"wrote pool.toml to {tmp_path}/cal\\nx\n"
+    assert r.stderr == "note: a note naming\\nthe folder\n"     # notes are one line too
