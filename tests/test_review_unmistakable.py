@@ -298,3 +298,26 @@ def test_calibrate_success_line_shows_a_newline_in_its_folder(tmp_path, monkeypa
     assert r.returncode == 0, r.stderr
     assert r.stdout == f"wrote pool.toml to {tmp_path}/cal\\nx\n"
     assert r.stderr == "note: a note naming\\nthe folder\n"     # notes are one line too
+
+
+def test_box_plot_of_scores_near_the_float_range_draws_without_overflow(tmp_path):
+    """Every NA trial with one collision at alpha = 1e308: the box's median, the mean of two
+    scores near 1e308, overflowed in np.median; the box stats are now of x / 2^k."""
+    import matplotlib.pyplot as plt
+
+    rows = ["participant,condition,time_s,collisions"]
+    for i in range(1, 5):
+        rows += [f"{i},NA,{100 + i},1", f"{i},RB,{140 + i},0", f"{i},ASC,{130 + 2 * i},0"]
+    f = tmp_path / "t.csv"
+    f.write_text("\n".join(rows) + "\n")
+    res = am.analyse(am.load_trials(str(f)), alpha=1e308)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        ax = am.plot_scores(res, "score")
+    try:
+        box = [c for c in ax.get_children() if type(c).__name__ == "PathPatch"][0]
+        top = box.get_path().vertices[:, 1].max()
+        # the NA scores are 1e308 + t: every hinge and the median of them is 1e308
+        assert top == pytest.approx(1e308, rel=1e-12)
+    finally:
+        plt.close(ax.figure)
