@@ -121,3 +121,30 @@ def run_cli(*args, cwd=None, env=None) -> subprocess.CompletedProcess:
                 code = 1
     return subprocess.CompletedProcess(["assistme-study", *args], code,
                                        out.getvalue() + raw[1], err.getvalue() + raw[2])
+
+
+def tree(folder) -> dict:
+    """Everything below ``folder``, never through a link: rel -> bytes | ('link', target) |
+    '<dir>'."""
+    from pathlib import Path
+
+    out = {}
+    if not os.path.lexists(folder):
+        return out
+    for base, dirs, files in os.walk(folder):
+        for name in sorted(dirs + files):
+            p = Path(base) / name
+            rel = str(p.relative_to(folder))
+            out[rel] = (("link", os.readlink(p)) if p.is_symlink() else
+                        "<dir>" if p.is_dir() else p.read_bytes())
+    return out
+
+
+def one_line(r, code: int = 2) -> str:
+    """The single ``error: ...`` line of a refused run (exit ``code``, no traceback)."""
+    assert r.returncode == code, (r.returncode, r.stdout[-500:], r.stderr)
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("error: "), lines[0]
+    return lines[0]

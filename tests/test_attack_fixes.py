@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from clirun import run_cli
+from clirun import one_line, run_cli, tree
 
 import assistme_study as am
 from assistme_study.errors import ParameterError
@@ -24,30 +24,6 @@ from assistme_study.errors import ParameterError
 ROOT = Path(__file__).parents[1]
 LONG = str(ROOT / "data" / "paper_trials_long.csv")
 HEADER = "participant,condition,time_s,collisions\n"
-
-
-def tree(folder: Path) -> dict:
-    """Everything below ``folder``, never through a link: rel -> bytes | ('link', target) |
-    '<dir>'."""
-    out = {}
-    if not os.path.lexists(folder):
-        return out
-    for root, dirs, files in os.walk(folder):
-        for name in sorted(dirs + files):
-            p = Path(root) / name
-            rel = str(p.relative_to(folder))
-            out[rel] = (("link", os.readlink(p)) if p.is_symlink() else
-                        "<dir>" if p.is_dir() else p.read_bytes())
-    return out
-
-
-def one_line(r, code: int = 2) -> str:
-    assert r.returncode == code, (r.returncode, r.stdout[-500:], r.stderr)
-    assert "Traceback" not in r.stderr
-    lines = r.stderr.splitlines()
-    assert len(lines) == 1, r.stderr
-    assert lines[0].startswith("error: "), lines[0]
-    return lines[0]
 
 
 @pytest.fixture

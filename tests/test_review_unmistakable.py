@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from clirun import run_cli
+from clirun import one_line, run_cli
 
 import assistme_study as am
 from assistme_study import ingest
@@ -33,15 +33,6 @@ from assistme_study.stats import tukey_hinges
 
 ROOT = Path(__file__).parents[1]
 LONG = str(ROOT / "data" / "paper_trials_long.csv")
-
-
-def one_line(r, code: int = 2) -> str:
-    assert r.returncode == code, (r.returncode, r.stdout[-500:], r.stderr)
-    assert "Traceback" not in r.stderr
-    lines = r.stderr.splitlines()
-    assert len(lines) == 1, r.stderr
-    assert lines[0].startswith("error: "), lines[0]
-    return lines[0]
 
 
 def tree(folder: Path) -> dict:
