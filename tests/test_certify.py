@@ -637,3 +637,16 @@ def test_price_line_says_where_the_full_stick_run_ends(paper_maps):
     assert gap > 0.05
     line = next(x for x in cert.lines() if x.startswith("price"))
     assert line.endswith(f"at rest {gap:.3g} m from it")
+
+
+def test_maps_of_another_chair_than_the_profile_are_refused_naming_both(paper_maps):
+    """Paper-grid maps (0.536 m/s) with the deployed profile (0.715 m/s) failed deep in the
+    recursion ('too steep for the hold bound'); the refusal names both top speeds."""
+    from assistme_study.control.certified import chair_profile
+
+    dep = chair_profile("deployed")
+    assert dep.v_max == pytest.approx(0.715, abs=1e-9)           # the issue: 0.715 m/s
+    with pytest.raises(ParameterError, match=r"top speed of 0\.536.* m/s, the profile's is "
+                                             r"0\.715.* m/s"):
+        asc_boundary(paper_maps, profile="deployed")
+    assert asc_boundary(paper_maps, profile="paper").certified_boundary is not None

@@ -442,7 +442,14 @@ def _profile_of(maps: MapPair, profile):
     from .certified import ChairProfile, chair_profile
 
     if profile is not None:
-        return chair_profile(profile)
+        prof = chair_profile(profile)
+        if not math.isclose(prof.v_max, maps.plant.v_max, rel_tol=1e-9, abs_tol=1e-12):
+            raise ParameterError(
+                f"profile: the maps were solved for a top speed of {maps.plant.v_max:g} m/s, "
+                f"the profile's is {prof.v_max:g} m/s; a boundary is built from maps of its "
+                f"own chair: solve them with that profile's parameters (e.g. "
+                f"converged_maps(driver, params=chair_profile(...).params))")
+        return prof
     paper = ChairProfile.paper()
     if math.isclose(maps.plant.v_max, paper.v_max, rel_tol=0, abs_tol=1e-12):
         return paper
