@@ -516,16 +516,7 @@ def _trials_source(trials) -> _Source:
 
 def _pool_source(pool, *, pool_size: int, seed: int) -> _Source:
     """Adapter to the simulated pool: one large pool simulated once, then resampled."""
-    try:
-        from .sim import simulate_study
-    except ImportError as exc:
-        if getattr(exc, "name", None) is None or str(exc.name).startswith(
-                "assistme_study.sim"):
-            raise ParameterError(
-                "pool: the simulated participant pool (assistme_study.sim) is not part of "
-                "this installation; resample a real study instead (--from FILES / trials=)"
-            ) from None
-        raise
+    simulate_study = _sim("simulate_study")
     study = simulate_study(participants=pool_size, seed=seed, pool=pool)
     frame = study.trials.to_frame()
     name = _pool_name(pool)
@@ -1390,9 +1381,13 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
 # --------------------------------------------------------------------------------------------
 # a calibrated pool: power integrated over its parameters' uncertainty
 # --------------------------------------------------------------------------------------------
-def _load_pool(pool):
+def _sim(name: str):
+    """``assistme_study.sim.<name>``, or a ParameterError where the simulator is not installed
+    (an ImportError from inside it is raised as it is)."""
     try:
-        from .sim import load_pool
+        import importlib
+
+        return getattr(importlib.import_module("assistme_study.sim"), name)
     except ImportError as exc:
         if getattr(exc, "name", None) is None or str(exc.name).startswith(
                 "assistme_study.sim"):
@@ -1401,7 +1396,10 @@ def _load_pool(pool):
                 "this installation; resample a real study instead (--from FILES / trials=)"
             ) from None
         raise
-    return load_pool(pool)
+
+
+def _load_pool(pool):
+    return _sim("load_pool")(pool)
 
 
 def _has_uncertainty(pool) -> bool:

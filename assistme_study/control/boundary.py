@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import ParameterError
+from .certified import interp_lists
 from .regions import FEASIBLE, MapPair, SafetyAreas, safety_areas
 
 __all__ = [
@@ -199,13 +200,7 @@ class TableBoundary(_BoundaryMixin):
             return self.v_top
         if s <= 0.0:
             return float(self.v[0])
-        import bisect
-
-        xs, vs = self._lists()
-        j = bisect.bisect_right(xs, s)
-        x0, x1, v0, v1 = xs[j - 1], xs[j], vs[j - 1], vs[j]
-        slope = (v1 - v0) / (x1 - x0)  # the operation order of numpy.interp
-        return slope * (s - x0) + v0
+        return interp_lists(*self._lists(), s)
 
     def _lists(self):
         cache = self.__dict__.get("_cache")

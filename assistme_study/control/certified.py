@@ -82,6 +82,14 @@ import numpy as np
 
 from ..errors import ParameterError
 
+
+def interp_lists(xs: list, vs: list, s: float) -> float:
+    """``numpy.interp(s, xs, vs)`` for one float strictly inside ``xs``, without array
+    overhead (the same operation order, so the same float)."""
+    j = bisect.bisect_right(xs, s)
+    x0, x1, v0, v1 = xs[j - 1], xs[j], vs[j - 1], vs[j]
+    return (v1 - v0) / (x1 - x0) * (s - x0) + v0
+
 __all__ = [
     "ChairProfile",
     "PROFILES",
@@ -409,10 +417,7 @@ class CertifiedBoundary:
             return self.v_top
         if s <= 0:
             return float(self.v[0])
-        xs, vs = self._lists()
-        j = bisect.bisect_right(xs, s)
-        x0, x1, v0, v1 = xs[j - 1], xs[j], vs[j - 1], vs[j]
-        return (v1 - v0) / (x1 - x0) * (s - x0) + v0
+        return interp_lists(*self._lists(), s)
 
     def _lists(self):
         cache = self.__dict__.get("_cache")

@@ -333,18 +333,10 @@ def memory_estimate(grid, backend: str) -> int:
 
 
 def _memory_limit() -> int | None:
-    """Memory available to this process (bytes): MemAvailable, else physical memory."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
-        return None
+    """Memory available to this process (bytes): :func:`assistme_study._limits.memory_available`."""
+    from .._limits import memory_available
+
+    return memory_available()
 
 
 def _check_memory(grid, backend: str) -> None:
