@@ -17,7 +17,7 @@ import warnings
 
 import click
 
-from . import __version__
+from ._version import __version__
 from .errors import AssistmeError
 
 __all__ = ["main", "cli"]
@@ -103,7 +103,7 @@ class _DiscardStream(_ClosedStream):
 def _one_line(text: str) -> str:
     """A message as one line: a newline or a control character in it (a file name, a label)
     written out as ``visible`` does."""
-    from .report.tables import visible
+    from ._text import visible
 
     return visible(text)
 
@@ -150,7 +150,7 @@ def _exit_interrupted(exc: BaseException) -> None:
 
 def _visible_path(path) -> str:
     """A path as one line of text (a newline or a control character in it shown escaped)."""
-    from .report.tables import visible
+    from ._text import visible
 
     return visible(str(path))
 

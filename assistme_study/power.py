@@ -560,8 +560,8 @@ def _check_label(label: str, where: str) -> str:
     """A condition label given on the command line or in code: at most 200 characters
     (as in a data file), without control characters (a line break, a tab), and not starting
     like a spreadsheet formula (``= + - @``, unless a plain number: ingestion's rule)."""
+    from ._text import visible
     from .ingest import _FORMULA_START, _PLAIN_NUMBER, MAX_LABEL
-    from .report.tables import visible
 
     if len(label) > MAX_LABEL:
         raise ParameterError(f"{where}: a label of {len(label):,} characters; labels are "
@@ -2216,7 +2216,7 @@ def format_text(res: PowerResult, width: int | None = None) -> str:
     terminal's); a table wider than it is printed one row per block instead. Labels from
     the data are shown with their control characters written out (``\\n``, ``\\t``).
     """
-    from .report.tables import visible
+    from ._text import visible
 
     what = "size (rejection rate under H0)" if res.null else "power"
     out: list[str] = []

@@ -39,7 +39,7 @@ def number(x: float, places: int = 2) -> str:
     x = float(x)
     if math.isinf(x):
         return "\u221e" if x > 0 else _MINUS + "\u221e"
-    from .tables import fixed
+    from .._text import fixed
 
     return _sign(fixed(x, places))      # halves away from zero, never "-0.00"
 
@@ -71,7 +71,7 @@ def p_apa(p: float, *, name: str = "p") -> str:
 
 def _df(x: float) -> str:
     """Degrees of freedom: whole numbers as such, fractional (corrected) with two decimals."""
-    from .tables import fixed
+    from .._text import fixed
 
     return str(int(x)) if float(x) == int(x) else fixed(x, 2)
 

@@ -50,7 +50,7 @@ def _html_table(frame) -> str:
     shown = shown.map(lambda v: visible(v) if isinstance(v, str) else v)
     return html_table(shown)
 
-__all__ = ["build_report", "paper_comparison", "paper_design", "main", "ReportContext",
+__all__ = ["build_report", "paper_comparison", "paper_design", "ReportContext",
            "SECTIONS",
            "COMPARISONS", "register_section", "study_section", "available_sections"]
 
@@ -499,7 +499,7 @@ def _sha256(path: str) -> str:
 
 def _about(ctx: ReportContext, sections: Sequence[str]) -> tuple[list[str], list[str], dict]:
     """The record of what made this report: inputs (with checksums), options, versions."""
-    from .. import __version__
+    from .._version import __version__
     from ..solver._fast import describe
 
     inputs = [{"file": os.path.basename(p), "sha256": _sha256(p)} for p in ctx.data
@@ -700,11 +700,3 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
     ctx.out = target
     ctx.figures = [os.path.join(target, os.path.relpath(p, stage_dir)) for p in ctx.figures]
     return ctx
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m assistme_study.report ARGS`` is ``assistme-study report ARGS``."""
-    from ..cli import main as cli_main
-
-    cli_main(["report", *(sys.argv[1:] if argv is None else argv)])
-    return 0

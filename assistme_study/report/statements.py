@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from .tables import fixed, fmt
+from .._text import fixed, fmt
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd

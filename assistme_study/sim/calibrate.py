@@ -107,7 +107,7 @@ def moment_texts(moment: str, value: float, lo: float, hi: float) -> tuple[str, 
     """``value`` and the interval ``[lo, hi]`` as printed in a sentence: at the moment's
     decimals (:data:`_MOMENT_PLACES`), more where fewer would make a value outside the
     interval print equal to its end (so the printed numbers never contradict the verdict)."""
-    from ..report.tables import fixed
+    from .._text import fixed
 
     places = _MOMENT_PLACES.get(moment, 2)
     inside = lo <= value <= hi
@@ -502,7 +502,7 @@ class CalibrationResult:
         for r in m[m["role"] == "prediction"].itertuples(index=False):
             if r.simulated_in_study_interval is None:
                 continue
-            from ..report.tables import fixed
+            from .._text import fixed
 
             what = _MOMENT_WORDS.get(r.moment, r.moment)
             verdict = "inside" if r.simulated_in_study_interval else "outside"
