@@ -6,10 +6,10 @@ import time
 
 import numpy as np
 
-from .boundary import PowerBoundary
-from .controllers import ASC, NA, Observation
+from ..control.boundary import PowerBoundary
+from ..control.controllers import ASC, NA, Observation
 
-__all__ = ["controller_bench", "certified_bench", "certified_section"]
+__all__ = ["controller_bench", "certified_bench", "certified_section", "controller_section"]
 
 
 def _median_of(fn, repeat: int, number: int) -> float:
@@ -41,7 +41,7 @@ def controller_bench(n_samples: int = 1_000_000, maps=None) -> list[tuple[str, s
     list of (label, value) rows, values formatted with units.
     """
     if maps is not None:
-        from .boundary import asc_boundary
+        from ..control.boundary import asc_boundary
 
         boundary = asc_boundary(maps).table
     else:
@@ -59,7 +59,7 @@ def controller_bench(n_samples: int = 1_000_000, maps=None) -> list[tuple[str, s
     t_many = _median_of(lambda: ctrl.command_many(s, v, vd, wd), repeat=5, number=1)
     # the closed loop: chair-like (10 Hz, sensors, latency) against the MDP-step baseline,
     # both 200 episodes x 60 s of the naughty child with the same controller
-    from .closedloop import evaluate_on_chair
+    from ..control.closedloop import evaluate_on_chair
 
     loop_kw = {"n_episodes": 200, "horizon_s": 60.0}
     t_mdp = _median_of(lambda: evaluate_on_chair({"ASC": ctrl}, ["naughty"], mdp_step=True,
@@ -88,10 +88,10 @@ def certified_bench(n_samples: int = 1_000_000, repeat: int = 5) -> list[tuple[s
     The maps are solved once first (so "from cached maps" is timed), the cache being the
     user's (or ``$ASSISTME_STUDY_CACHE``).
     """
-    from .boundary import asc_boundary
-    from .certificate import certify
-    from .converged import converged_maps
-    from .regions import MapPair
+    from ..control.boundary import asc_boundary
+    from ..control.certificate import certify
+    from ..control.converged import converged_maps
+    from ..control.regions import MapPair
 
     converged_maps("naughty")  # solve and cache once (not timed)
     paper_maps = MapPair.from_solver("naughty")
@@ -139,5 +139,20 @@ def certified_section(ctx: dict) -> str:
              "Targets: certifying a boundary from cached maps <= 1 s; the certified "
              "controller's `command_many` at 10^6 samples within 2x of the paper variant's "
              "(same run).", "", "| measurement | value |", "|---|---|"]
+    lines += [f"| {label} | {value} |" for label, value in rows]
+    return "\n".join([*lines, ""])
+
+
+def controller_section(ctx: dict) -> str:
+    """Cost of the controllers' control law (issue 4 §7)."""
+    from ..control import MapPair
+
+    n = 100_000 if ctx.get("quick") else 1_000_000
+    rows = controller_bench(n_samples=n, maps=MapPair.from_solver("naughty"))
+    lines = ["## Controller (issue 4 §7)", "",
+             "The ASC of the naughty child's maps (boundary table of the default threshold). "
+             "Targets: one `command` call well under 1 ms (the deployed node runs at sensor "
+             "rate on a Raspberry Pi 3B+); vectorised form >= 1e6 samples/s.", "",
+             "| measurement | value |", "|---|---|"]
     lines += [f"| {label} | {value} |" for label, value in rows]
     return "\n".join([*lines, ""])

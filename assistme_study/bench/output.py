@@ -23,7 +23,7 @@ def _manifest(n: int) -> dict:
 
 
 def _run(n: int) -> float:
-    from ._io import MANIFEST, output_dir
+    from .._io import MANIFEST, output_dir
 
     root = Path(tempfile.mkdtemp(prefix="io-bench-"))
     try:

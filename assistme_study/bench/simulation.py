@@ -43,7 +43,7 @@ def _cpu_timed(fn, repeats):
 
 def simulation_section(ctx: dict) -> str:
     """Markdown for BENCHMARKS.md (``ctx``: ``quick``, ``repeats``)."""
-    from .study import default_controllers, simulate_study
+    from ..sim.study import default_controllers, simulate_study
 
     quick = bool(ctx.get("quick"))
     n = 20 if quick else 100
@@ -93,7 +93,7 @@ def _calibration_lines() -> list[str]:
     """Calibration of the bundled study (issue 20 §7, target <= 60 s)."""
     import os
 
-    from .calibrate import calibrate_pool
+    from ..sim.calibrate import calibrate_pool
 
     here = os.path.join(os.path.dirname(__file__), "..", "..", "data", "paper_trials_long.csv")
     if not os.path.exists(here):
@@ -111,8 +111,8 @@ def _calibration_lines() -> list[str]:
 
 def dask_lines(participants: int = DASK_PARTICIPANTS, workers: int = 2) -> list[str]:
     """``simulate_study(participants, workers=2)`` on a local Dask cluster (issue 20 §6)."""
-    from ._dask import dask_available
-    from .study import simulate_study
+    from ..sim._dask import dask_available
+    from ..sim.study import simulate_study
 
     if not dask_available():
         return ["(Dask not installed: the Dask run is skipped)", ""]

@@ -21,7 +21,7 @@ def _study(b: int, k: int, seed: int = 0):
     import numpy as np
     import pandas as pd
 
-    from .ingest import trials_from_frame
+    from ..ingest import trials_from_frame
 
     rng = np.random.default_rng(seed)
     conds = ["NA", "RB", "ASC"] if k == 3 else [f"c{j}" for j in range(k)]
@@ -49,7 +49,7 @@ def _mc_per_block(values, n_resamples: int, seed: int) -> float:
     """Baseline: Monte Carlo by permuting every block's ranks (the previous method)."""
     import numpy as np
 
-    from .stats import _rank_rows
+    from ..stats import _rank_rows
 
     r2 = _rank_rows(values)
     b, k = r2.shape
@@ -70,9 +70,9 @@ def stats_section(ctx: dict) -> str:
     """Markdown section: the statistics at scale."""
     from pathlib import Path
 
-    from . import analysis as an
-    from .ingest import load_trials
-    from .stats import block_matrix, exact_friedman_pvalue
+    from .. import analysis as an
+    from ..ingest import load_trials
+    from ..stats import block_matrix, exact_friedman_pvalue
 
     quick = bool(ctx.get("quick"))
     reps = 1 if quick else min(3, int(ctx.get("repeats", 3)))
@@ -81,7 +81,7 @@ def stats_section(ctx: dict) -> str:
              f"{reps} run(s). Target: 10,000 x 3 under 5 s, no warning (notes instead).", "",
              "| study | call | seconds | exact-p method | warnings | notes |",
              "|---|---|---|---|---|---|"]
-    paper = Path(__file__).parents[1] / "data" / "paper_trials_long.csv"
+    paper = Path(__file__).parents[2] / "data" / "paper_trials_long.csv"
     cases = []
     if paper.exists():
         cases.append(("paper 4 x 3", load_trials(paper), {}))

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ._timing import median_time as _median
+from .._timing import median_time as _median
 
 __all__ = ["power_bench_section"]
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "paper_trials_long.csv"
+DATA = Path(__file__).resolve().parents[2] / "data" / "paper_trials_long.csv"
 
 
 def _baseline_one(v: np.ndarray):
@@ -44,11 +44,19 @@ def _baseline_one(v: np.ndarray):
 
 def power_bench_section(ctx: dict) -> str:
     """Markdown section (see the module docstring)."""
-    from . import batch
-    from .power import power
-
     quick = ctx.get("quick", False)
     repeats = 1 if quick else max(3, min(ctx.get("repeats", 5), 5))
+    lines = ["## Power analysis (issue 14 §2)", "", *_batched_lines(quick, repeats),
+             *_sweep_lines(quick, repeats),
+             f"| CPUs visible | {os.cpu_count()} |", "", *_exact_ties_lines(repeats)]
+    return "\n".join([*lines, ""])
+
+
+def _batched_lines(quick: bool, repeats: int) -> list[str]:
+    """The batched statistics of many simulated studies against a loop over pingouin and
+    scikit-posthocs (the same numbers, checked on a subset)."""
+    from ..stats import batch
+
     S = 10_000 if quick else 100_000
     subset = 20 if quick else 200
     rng = np.random.default_rng(14)
@@ -76,20 +84,7 @@ def power_bench_section(ctx: dict) -> str:
             diff_p = max(diff_p, float(np.max(np.abs(m.to_numpy()[i, j] - c["pvalue"][s]))))
     t_base = statistics.median(per) * S
     ratio = t_base / t_ours
-
-    def sweep():   # the default sweep, its null distributions built anew each run
-        batch._DISTS.clear()
-        return power(str(DATA))
-
-    def mc_sweep():   # the same sizes, every one simulated (one round of 2000 studies)
-        batch._DISTS.clear()
-        return power(str(DATA), method="monte-carlo", max_studies=2000)
-
-    t_sweep, sweep_times, res = _median(sweep, repeats)
-    t_mc, mc_times, mc = _median(mc_sweep, repeats)
-    methods = ", ".join(f"{m}: {c}" for m, c in res.rows["method"].value_counts().items())
-    lines = [
-        "## Power analysis (issue 14 §2)", "",
+    return [
         f"Batched statistics: {S:,} simulated studies of 20 participants x 3 conditions "
         f"(standard normal, seed 14) through `batch.friedman_batch` (chi-square, "
         f"Iman-Davenport F, exact p by one null distribution per tie pattern) and "
@@ -106,7 +101,27 @@ def power_bench_section(ctx: dict) -> str:
         f"| speed-up | {ratio:.0f}x ({'meets' if ratio >= 100 else 'MISSES'} the 100x "
         f"target) |",
         f"| max abs difference on the subset: chi-square / Conover p | {diff_q:.1e} / "
-        f"{diff_p:.1e} |", "",
+        f"{diff_p:.1e} |", ""]
+
+
+def _sweep_lines(quick: bool, repeats: int) -> list[str]:
+    """The default sweep of ``power --from`` and the same sizes simulated, in-process and
+    (unless quick) on a 2-worker Dask cluster."""
+    from ..stats import batch
+    from ..power import power
+
+    def sweep():   # the default sweep, its null distributions built anew each run
+        batch._DISTS.clear()
+        return power(str(DATA))
+
+    def mc_sweep():   # the same sizes, every one simulated (one round of 2000 studies)
+        batch._DISTS.clear()
+        return power(str(DATA), method="monte-carlo", max_studies=2000)
+
+    t_sweep, sweep_times, res = _median(sweep, repeats)
+    t_mc, mc_times, mc = _median(mc_sweep, repeats)
+    methods = ", ".join(f"{m}: {c}" for m, c in res.rows["method"].value_counts().items())
+    lines = [
         f"Default sweep: `assistme-study power --from {DATA.relative_to(DATA.parents[1])}` "
         f"({len(res.participants)} sizes x {len(res.metrics)} metrics, tests "
         f"{', '.join(res.tests)}; rows by method: {methods}; engine {res.engine}), and the "
@@ -121,23 +136,20 @@ def power_bench_section(ctx: dict) -> str:
         f"({', '.join(f'{t:.2f}' for t in mc_times)}) — "
         f"{'meets' if t_mc < 20 else 'MISSES'} the 20 s target |",
     ]
-    if not quick:
-        try:
-            import distributed  # noqa: F401
-        except ImportError:
-            lines.append("| Monte Carlo sweep, Dask LocalCluster of 2 workers | (dask not "
-                         "installed) |")
-        else:
-            t0 = time.perf_counter()
-            r2 = power(str(DATA), workers=2, method="monte-carlo", max_studies=2000)
-            t_dask = time.perf_counter() - t0
-            same = r2.rows.equals(mc.rows)
-            lines.append(f"| Monte Carlo sweep, Dask LocalCluster of 2 worker processes, "
-                         f"cluster start included (s, one run) | {t_dask:.2f}; same numbers "
-                         f"as in-process: {'yes' if same else 'NO'} |")
-    lines.append(f"| CPUs visible | {os.cpu_count()} |")
-    lines += ["", *_exact_ties_lines(repeats)]
-    return "\n".join([*lines, ""])
+    if quick:
+        return lines
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return [*lines, "| Monte Carlo sweep, Dask LocalCluster of 2 workers | (dask not "
+                "installed) |"]
+    t0 = time.perf_counter()
+    r2 = power(str(DATA), workers=2, method="monte-carlo", max_studies=2000)
+    t_dask = time.perf_counter() - t0
+    same = r2.rows.equals(mc.rows)
+    return [*lines, f"| Monte Carlo sweep, Dask LocalCluster of 2 worker processes, "
+            f"cluster start included (s, one run) | {t_dask:.2f}; same numbers "
+            f"as in-process: {'yes' if same else 'NO'} |"]
 
 
 def integer_study(participants: int = 10, conditions: int = 4, seed: int = 21):
@@ -146,7 +158,7 @@ def integer_study(participants: int = 10, conditions: int = 4, seed: int = 21):
     case of issue 21."""
     import pandas as pd
 
-    from .ingest import trials_from_frame
+    from ..ingest import trials_from_frame
 
     rng = np.random.default_rng(seed)
     lam = np.linspace(1.5, 0.4, conditions)
@@ -159,8 +171,8 @@ def integer_study(participants: int = 10, conditions: int = 4, seed: int = 21):
 
 def _exact_ties_lines(repeats: int) -> list[str]:
     """Issue 21 §6: the exact test with k = 4 and ties against the chi-square run."""
-    from . import batch
-    from .power import power
+    from ..stats import batch
+    from ..power import power
 
     trials = integer_study()
     kw = dict(participants=[8, 12, 16], studies=2000, metrics="collisions", seed=1)
