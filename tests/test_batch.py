@@ -10,8 +10,7 @@ from frames import to_long
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from assistme_study import batch
-from assistme_study.stats import durbin_conover, exact_friedman_pvalue, friedman
+from assistme_study.stats import batch, durbin_conover, exact_friedman_pvalue, friedman
 
 
 def close(a, b):

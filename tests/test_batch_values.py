@@ -17,8 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from assistme_study import batch
-from assistme_study.stats import conover_arrays, exact_friedman_pvalue, friedman_arrays
+from assistme_study.stats import batch, conover_arrays, exact_friedman_pvalue, friedman_arrays
 
 SETTINGS = settings(max_examples=30, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])

@@ -19,8 +19,7 @@ from brute import friedman_exact_p, sign_flip_exact_p
 from frames import to_long
 from scipy.stats import rankdata
 
-from assistme_study import batch
-from assistme_study.stats import exact_friedman_pvalue, paired_posthoc, sign_flip_pvalue
+from assistme_study.stats import batch, exact_friedman_pvalue, paired_posthoc, sign_flip_pvalue
 
 
 def _centred_t(sums, b, k):

@@ -30,7 +30,7 @@ def trials_of(blocks, conds=("NA", "RB", "ASC")):
 
 
 def chi2_and_exact(x):
-    """(chi-square p, exact p) of one (n, k) study, without assistme_study.batch."""
+    """(chi-square p, exact p) of one (n, k) study, without assistme_study.stats.batch."""
     x = np.asarray(x, dtype=float)
     if np.all(x == x[:, :1]):             # every block tied: no evidence (p = 1)
         return 1.0, 1.0

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from clirun import run_cli
 
-from assistme_study import batch
+from assistme_study.stats import batch
 
 
 def _permutation_p(x: np.ndarray, rng, n_perm: int) -> float:

@@ -53,7 +53,7 @@ def many_conditions(k):
 
 
 def test_monte_carlo_pvalues_inside_an_enumeration_are_said():
-    from assistme_study import batch
+    from assistme_study.stats import batch
 
     res = pw.power(many_conditions(14), participants=[4], tests="exact", metrics="time")
     assert (res.rows.method == "exact").all()

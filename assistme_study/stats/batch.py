@@ -12,7 +12,8 @@ Every function here takes a ``(studies, participants, conditions)`` array (any l
   :func:`~assistme_study.stats.durbin_conover`).
 
 The blocks are ranked once, with the ranking of :mod:`assistme_study.stats` itself
-(``stats._rank_rows``: doubled average ranks, so a change of its tie rule carries over here).
+(``stats.ranks._rank_rows``: doubled average ranks, so a change of its tie rule carries over
+here).
 
 The exact test at scale
 -----------------------
@@ -52,7 +53,9 @@ import threading
 
 import numpy as np
 
-from .stats import _check_p_adjust, _rank_rows
+from ._common import _unique_apply
+from .adjust import _check_p_adjust, adjust_batch
+from .ranks import _rank_rows
 
 __all__ = ["ranks", "friedman_batch", "conover_batch", "adjust_batch", "exact_pvalues",
            "null_distribution", "MAX_CELLS", "N_RESAMPLES"]
@@ -65,7 +68,7 @@ N_RESAMPLES = 20_000
 
 
 def ranks(values: np.ndarray) -> np.ndarray:
-    """Doubled average ranks within each block (exact integers), as :mod:`.stats` ranks."""
+    """Doubled average ranks within each block (exact integers), as :mod:`.ranks` ranks."""
     return _rank_rows(np.asarray(values, dtype=float))
 
 
@@ -120,15 +123,6 @@ def friedman_batch(values: np.ndarray, *, exact: bool = True, r2: np.ndarray | N
         out["exact_pvalue"], out["exact_method"] = exact_pvalues(
             values, r2=r2, max_cells=max_cells, n_resamples=n_resamples, seed=seed)
     return out
-
-
-def _unique_apply(fn, x: np.ndarray) -> np.ndarray:
-    """``fn`` evaluated once per distinct value of ``x`` (rank statistics repeat a lot)."""
-    x = np.asarray(x, dtype=float)
-    if x.size < 64:
-        return np.asarray(fn(x), dtype=float)
-    u, inv = np.unique(x, return_inverse=True)
-    return np.asarray(fn(u), dtype=float)[inv.reshape(x.shape)]
 
 
 # --------------------------------------------------------------------------------------------
@@ -581,38 +575,6 @@ def conover_batch(values: np.ndarray, *, p_adjust: str | None = "none",
                                                  fin))
     return {"statistic": t, "pvalue": p, "p_adj": adjust_batch(p, method, statistic=t, k=k),
             "df": df, "degenerate": degenerate}
-
-
-def adjust_batch(p: np.ndarray, method: str, *, statistic=None, k: int | None = None):
-    """Adjust the last axis of ``p`` (one family of comparisons per row), as
-    :func:`~assistme_study.stats.adjust_pvalues` does for one family."""
-    from scipy import stats
-
-    method = _check_p_adjust(method)
-    p = np.asarray(p, dtype=float)
-    m = p.shape[-1]
-    if method == "none":
-        return p.copy()
-    if method == "bonferroni":
-        return np.minimum(p * m, 1.0)
-    if method == "single-step":
-        q = np.sqrt(2.0) * np.asarray(statistic, dtype=float)
-        inf = np.isinf(q)
-        return np.where(inf, 0.0, _unique_apply(
-            lambda x: stats.studentized_range.sf(x, k, np.inf), np.where(inf, 0.0, q)))
-    order = np.argsort(p, axis=-1, kind="stable")
-    ps = np.take_along_axis(p, order, axis=-1)
-    if method == "holm":
-        adj = np.maximum.accumulate(ps * np.arange(m, 0, -1), axis=-1)
-    else:  # fdr_bh
-        # p / (i / m), the order of operations of statsmodels' fdrcorrection: bit-identical,
-        # so that a p_adj landing on the level is decided as statsmodels decides it
-        adj = np.minimum.accumulate((ps / (np.arange(1, m + 1) / m))[..., ::-1],
-                                    axis=-1)[..., ::-1]
-    adj = np.minimum(adj, 1.0)
-    out = np.empty_like(adj)
-    np.put_along_axis(out, order, adj, axis=-1)
-    return out
 
 
 def _n_pairs(k: int) -> int:
