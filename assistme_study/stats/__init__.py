@@ -24,8 +24,8 @@ The package, bottom up (an arrow only points down; no module imports the package
   uses; :mod:`._common` -- argument checks and exact power-of-two scaling;
 * :mod:`.blocks` -- long data to complete ``(b, k)`` blocks;
 * :mod:`.adjust` -- p-value adjustment (one family, or a batch of families);
-* :mod:`.describe`, :mod:`.normality` -- descriptives and the parametric assumption;
-* :mod:`.friedman` -- Friedman's test, its exact p-value and Kendall's W interval;
+* :mod:`.descriptives`, :mod:`.normality_test` -- descriptives and the parametric assumption;
+* :mod:`.friedman_test` -- Friedman's test, its exact p-value and Kendall's W interval;
 * :mod:`.posthoc` -- Durbin-Conover; :mod:`.paired` -- exact signed-rank and sign-flip tests;
   :mod:`.effects` -- Hodges-Lehmann and the other paired effect sizes;
 * :mod:`.parametric` -- the repeated-measures ANOVA and paired t tests beside them;
@@ -47,14 +47,14 @@ from .adjust import adjust_pvalues as adjust_pvalues
 from .blocks import _complete_blocks as _complete_blocks
 from .blocks import _groups as _groups
 from .blocks import block_matrix
-from .describe import describe, tukey_hinges
+from .descriptives import describe, tukey_hinges
 from .effects import HL_EXACT_TIES_MAX_N as HL_EXACT_TIES_MAX_N
 from .effects import EffectsResult, hodges_lehmann, paired_effects
 from .effects import _cles as _cles
 from .effects import _walsh_order_stats as _walsh_order_stats
 from .effects import _walsh_positive_null as _walsh_positive_null
-from .friedman import W_CAP_LEVEL as W_CAP_LEVEL
-from .friedman import (
+from .friedman_test import W_CAP_LEVEL as W_CAP_LEVEL
+from .friedman_test import (
     FriedmanResult,
     exact_friedman_pvalue,
     friedman,
@@ -62,12 +62,12 @@ from .friedman import (
     kendall_w_interval,
     kendall_w_upper_bound,
 )
-from .friedman import _exact_plan as _exact_plan
-from .friedman import _mc_budget_ok as _mc_budget_ok
-from .friedman import _ncx2_lambda as _ncx2_lambda
-from .friedman import _w_interval_from_statistic as _w_interval_from_statistic
-from .normality import SHAPIRO_MAX_N as SHAPIRO_MAX_N
-from .normality import NormalityResult, normality
+from .friedman_test import _exact_plan as _exact_plan
+from .friedman_test import _mc_budget_ok as _mc_budget_ok
+from .friedman_test import _ncx2_lambda as _ncx2_lambda
+from .friedman_test import _w_interval_from_statistic as _w_interval_from_statistic
+from .normality_test import SHAPIRO_MAX_N as SHAPIRO_MAX_N
+from .normality_test import NormalityResult, normality
 from .paired import _SIGNED_RANK_WORK as _SIGNED_RANK_WORK
 from .paired import POSTHOC, paired_posthoc, sign_flip_pvalue, signed_rank_null
 from .paired import SIGN_FLIP_EXACT_MAX_N as SIGN_FLIP_EXACT_MAX_N

@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import ParameterError
 from ._common import _check_frame, _check_str, _unit
 from .blocks import _groups
-from .describe import tukey_hinges
+from .descriptives import tukey_hinges
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
