@@ -503,8 +503,13 @@ class _Worklist:
         return self.reached_tops(), (steps, sweeps), False
 
 
-def _fixed_point(grid: _Grid, d_run: int, U, stop_above):
-    """The worklist's least fixed point for command bounds ``U`` (clipped, rounded up)."""
+def _round(caps, grid: _Grid, d_run: int, travel, check: bool, stop_above):
+    """One round: the command bounds for the travel bound ``travel`` (refused if not a
+    monotone limiter, with ``check``), clipped and rounded up, and their least fixed point:
+    ``(reach_top, (steps, sweeps), aborted)``."""
+    U, S, V = caps.of(travel)
+    if check:
+        caps.check(U, S, V)
     U = grid.quantise_up(np.clip(U, grid.v_lo, grid.v_hi))
     return _Worklist(grid, U, d_run).run(stop_above)
 
@@ -524,11 +529,8 @@ def _kleene(caps, grid: _Grid, d_run: int, *, guess, check: bool, stop_above,
     complete = True
     done = False
     if guess is not None:
-        U, S, V = caps.of(guess)
-        if check:
-            caps.check(U, S, V)
-            check = False
-        reach_top, sw, aborted = _fixed_point(grid, d_run, U, stop_above)
+        reach_top, sw, aborted = _round(caps, grid, d_run, guess, check, stop_above)
+        check = False
         rounds += 1
         total_sweeps += sw[0]
         done = not aborted and bool(np.all(grid.speeds(reach_top) <= guess))
@@ -536,11 +538,8 @@ def _kleene(caps, grid: _Grid, d_run: int, *, guess, check: bool, stop_above,
         top_speed = np.zeros(grid.J)
         while True:
             rounds += 1
-            U, S, V = caps.of(top_speed)
-            if check:
-                caps.check(U, S, V)
-                check = False
-            reach_top, sw, aborted = _fixed_point(grid, d_run, U, stop_above)
+            reach_top, sw, aborted = _round(caps, grid, d_run, top_speed, check, stop_above)
+            check = False
             total_sweeps += sw[0]
             if aborted:
                 complete = False
@@ -551,8 +550,8 @@ def _kleene(caps, grid: _Grid, d_run: int, *, guess, check: bool, stop_above,
             top_speed = np.maximum(top_speed, new_speed)
             if rounds >= max_rounds:
                 # not converged: one last round with the largest travel (sound)
-                U = caps.of(np.full(grid.J, grid.v_hi))[0]
-                reach_top, sw, aborted = _fixed_point(grid, d_run, U, stop_above)
+                reach_top, sw, aborted = _round(caps, grid, d_run, np.full(grid.J, grid.v_hi),
+                                                False, stop_above)
                 total_sweeps += sw[0]
                 complete = not aborted
                 break
