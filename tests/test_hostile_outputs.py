@@ -191,7 +191,7 @@ def test_a_full_disk_when_the_manifest_is_written_leaves_the_folder_as_it_was(
     t = tmp_path / "t"
     assert run_cli("analyse", LONG, "--out", t, "--format", "json").returncode == 0
     before = tree(t)
-    real = _io._fs.write
+    real = _io.fs._fs.write
     writes = []
 
     def full(name, data, dir_fd):
@@ -202,7 +202,7 @@ def test_a_full_disk_when_the_manifest_is_written_leaves_the_folder_as_it_was(
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(name, data, dir_fd)
 
-    monkeypatch.setattr(_io._fs, "write", full)
+    monkeypatch.setattr(_io.fs._fs, "write", full)
     msg = one_line(run_cli("analyse", WIDE_PAPER(tmp_path), "--out", t, "--format", "json"))
     assert msg == f"error: cannot write {t / MANIFEST}: No space left on device"
     assert len(writes) == 3  # the rollback put the earlier manifest back
@@ -219,7 +219,7 @@ def test_a_crash_in_the_middle_of_a_commit_is_rolled_back_by_the_next_run(tmp_pa
     t = tmp_path / "t"
     assert run_cli("analyse", LONG, "--out", t, "--format", "json").returncode == 0
     before = tree(t)
-    real = _io._fs.rename
+    real = _io.fs._fs.rename
     calls = []
 
     class Killed(BaseException):
@@ -231,8 +231,9 @@ def test_a_crash_in_the_middle_of_a_commit_is_rolled_back_by_the_next_run(tmp_pa
             raise Killed
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(_io._fs, "rename", die)
-    monkeypatch.setattr(_io, "_rollback", lambda *a, **k: None)  # a dead process does nothing
+    monkeypatch.setattr(_io.fs._fs, "rename", die)
+    # a dead process does nothing
+    monkeypatch.setattr(_io.journal, "_rollback", lambda *a, **k: None)
     def run():
         with output_dir(t, kind="analyse") as stage:
             for name in before:
@@ -259,7 +260,7 @@ def test_rollback_restores_the_exact_earlier_bytes(tmp_path, decoy, monkeypatch)
             (stage / n).write_text(f"old {n}\n")
     (t / "user.txt").write_text("mine\n")
     before = tree(t)
-    real = _io._fs.rename
+    real = _io.fs._fs.rename
     new = {"a.csv": b"new a.csv\n", "c.csv": b"new c.csv\n", "d.csv": b"new d.csv\n"}
     for k in range(1, 20):  # die at every rename of the commit in turn
         calls = []
@@ -270,8 +271,8 @@ def test_rollback_restores_the_exact_earlier_bytes(tmp_path, decoy, monkeypatch)
                 raise KeyboardInterrupt  # then every later step is refused too
             return real(*args, **kwargs)
 
-        monkeypatch.setattr(_io._fs, "rename", die)
-        monkeypatch.setattr(_io, "_rollback", lambda *a, **k: None)
+        monkeypatch.setattr(_io.fs._fs, "rename", die)
+        monkeypatch.setattr(_io.journal, "_rollback", lambda *a, **k: None)
         try:
             with output_dir(t, kind="analyse") as stage:
                 for n in new:
@@ -754,7 +755,7 @@ def test_a_folder_swapped_for_a_link_after_the_check_is_still_not_followed(tmp_p
     with output_dir(t, kind="report") as stage:
         (stage / "tables").mkdir()
         (stage / "tables" / "a.csv").write_text("old\n")
-    real_lstat = _io._lstat
+    real_lstat = _io.fs._lstat
 
     def swapped(name, dir_fd):
         st = real_lstat(name, dir_fd)
@@ -768,7 +769,7 @@ def test_a_folder_swapped_for_a_link_after_the_check_is_still_not_followed(tmp_p
             (stage / "tables").mkdir()
             (stage / "tables" / "a.csv").write_text("new\n")
 
-    monkeypatch.setattr(_io, "_lstat", swapped)
+    monkeypatch.setattr(_io.fs, "_lstat", swapped)
     with pytest.raises(OutputError, match=r"tables: is a symbolic link"):
         run()
     assert (tmp_path / "moved" / "a.csv").read_text() == "old\n"

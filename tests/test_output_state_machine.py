@@ -13,7 +13,7 @@ would, with ``tidy_output_dir``):
   the run with its bytes, a manifest listing those and no other, nothing half-moved.
 
 Runs are in this process with tiny files, so several hundred sequences take seconds.
-Failures go through the one seam every change of the folder passes, ``_io._fs``: "raise"
+Failures go through the one seam every change of the folder passes, ``_io.fs._fs``: "raise"
 makes one call fail with ``ENOSPC`` (the run cleans up after itself), "crash" makes that call
 and every later one fail, as a ``SIGKILL`` would leave the folder (only the kernel's release
 of the lock and of descriptors happens), "sigterm" sends this process a real SIGTERM at that
@@ -68,12 +68,12 @@ class _Crash(BaseException):
 
 
 class _Injector:
-    """Counts the calls through ``_io._fs``; fails the ``at``-th one ("raise": that one with
+    """Counts the calls through ``_io.fs._fs``; fails the ``at``-th one ("raise": that one with
     ENOSPC; "crash": that one and every later one)."""
 
     def __init__(self, mode: str | None, at: int):
         self.mode, self.at, self.n, self.dead = mode, at, 0, False
-        self.real = _io._fs
+        self.real = _io.fs._fs
 
     def __getattr__(self, name):
         op = getattr(self.real, name)
@@ -135,7 +135,7 @@ class OutputFolder(RuleBasedStateMachine):
         self.runs = 0
 
     def teardown(self):
-        _io._fs = _io._FileSystem()
+        _io.fs._fs = _io.fs._FileSystem()
         shutil.rmtree(self.root, ignore_errors=True)
 
     def _tidy(self) -> None:
@@ -170,7 +170,7 @@ class OutputFolder(RuleBasedStateMachine):
         self._tidy()  # (the run does this first: an earlier forged journal is undone)
         before = _snap(self.target)
         inj = _Injector(fail if fail in ("raise", "crash", "sigterm") else None, at)
-        _io._fs = inj
+        _io.fs._fs = inj
         outcome = "ok"
         old_handler = signal.signal(signal.SIGTERM, _terminated)
         try:
@@ -189,7 +189,7 @@ class OutputFolder(RuleBasedStateMachine):
         except KeyboardInterrupt:  # SIGTERM, as the command line turns it into one
             outcome = "crashed"  # (cleaned up in-process; the checks are the same)
         finally:
-            _io._fs = inj.real
+            _io.fs._fs = inj.real
             signal.signal(signal.SIGTERM, old_handler)
         if outcome == "ok" and (inj.mode is None or inj.n < inj.at):
             assert not [n for n in os.listdir(self.root) if ".tmp-" in n or n.endswith(".lock")]
