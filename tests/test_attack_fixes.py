@@ -266,12 +266,12 @@ def test_5_sigterm_while_printing_after_the_commit(tmp_path, decoy, monkeypatch)
     import signal
     import threading
 
-    from assistme_study import cli
+    from assistme_study.cli import study  # analyse prints its text through study._print_text
 
     def term(*args, **kwargs):
         signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
 
-    monkeypatch.setattr(cli, "_print_text", term)
+    monkeypatch.setattr(study, "_print_text", term)
     r = run_cli("analyse", LONG, "--out", tmp_path / "o")
     assert r.returncode == 0, r.stderr
     assert r.stderr.startswith(f"warning: terminated (SIGTERM) after {tmp_path / 'o'} was "
