@@ -157,7 +157,7 @@ def _commit_new(place: _Place, pfd: int, stage: _Stage, kind: str,
 
 def _commit_in_place(place: _Place, pfd: int, tfd: int, stage: _Stage, kind: str,
                      files: dict[str, str], inputs, memo: dict | None = None) -> None:
-    """Move the staged files into an existing target under a journal (see the module notes)."""
+    """Move the staged files into an existing target under a journal (see the package notes)."""
     dirs = _Dirs(tfd, place.display)
     try:
         old = _read_manifest(tfd, place.display, memo)

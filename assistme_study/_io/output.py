@@ -46,8 +46,8 @@ def output_dir(target: str | os.PathLike, *, kind: str | None = None,
     name that the manifest does not vouch for is refused. Nothing is written through a
     symbolic link. When the block raises (bad input, a full disk, an interrupt) the staging
     folder is removed and ``target`` is left exactly as it was; an ``OSError`` names the path
-    in ``target``, not the temporary one. See the module's notes for the whole state machine
-    and for what is not covered.
+    in ``target``, not the temporary one. See the notes of :mod:`assistme_study._io` for the
+    whole state machine and for what is not covered.
 
     ``kind`` names the command whose output this is (``"analyse"``, ``"simulate"``, ...;
     default ``"output"``): a folder that holds another command's output (by its manifest) is
