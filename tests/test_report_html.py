@@ -1,4 +1,5 @@
-"""report.html survives being e-mailed: self-contained, alt text, notes, and it renders.
+"""report.html reads from its folder: figures linked from figures/ (each PNG stored once), alt
+text, notes, and it renders.
 
 The rendering test opens the file in headless Chromium (Debian's ``chromium``); it is skipped
 with a reason when the browser is not installed (``.ci/run`` installs it).
@@ -36,15 +37,21 @@ def page(tmp_path_factory):
     return tmp / "r"
 
 
-def test_html_is_self_contained_with_alt_text(page):
+def test_html_links_the_figures_of_its_folder_with_alt_text(page):
     text = (page / "report.html").read_text(encoding="utf-8")
     imgs = re.findall(r"<img\b[^>]*>", text)
     assert len(imgs) == 2                                 # one box plot per metric
+    md = (page / "report.md").read_text(encoding="utf-8")
     for tag in imgs:
-        assert 'src="data:image/png;base64,' in tag
+        src = re.search(r'src="([^"]+)"', tag).group(1)
+        assert re.fullmatch(r"figures/[a-z_]+\.png", src), src
+        assert (page / src).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"]({src})" in md                          # the same file as the Markdown's
         alt = re.search(r'alt="([^"]+)"', tag)
         assert alt and len(alt.group(1)) > 20
-    assert not re.search(r'(src|href)="(?!data:)[^"#]', text)  # nothing to fetch
+    assert "base64" not in text                           # stored once, not embedded
+    # nothing to fetch from outside the folder
+    assert not re.search(r'(src|href)="(?!figures/)[^"#]', text)
 
 
 def test_html_carries_the_notes_and_readable_headings(page):
@@ -66,7 +73,7 @@ def test_html_carries_the_notes_and_readable_headings(page):
                                              "is not installed; .ci/run installs it")
 def test_html_renders_in_chromium_and_every_image_loads(page, tmp_path):
     html_file = page / "report.html"
-    probe = tmp_path / "probe.html"
+    probe = page / "probe.html"   # beside report.html: the figures are linked from its folder
     # every image must load and decode completely: drawn on a canvas, its last pixel row is
     # opaque (the figures have an opaque background; a truncated file leaves it transparent)
     script = ("<script>window.addEventListener('load', () => {"
@@ -84,6 +91,7 @@ def test_html_renders_in_chromium_and_every_image_loads(page, tmp_path):
                                                                    script + "</body>"),
                      encoding="utf-8")
     common = [CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
+              "--allow-file-access-from-files",   # a canvas may read the folder's images
               "--window-size=1280,2400", "--virtual-time-budget=5000"]
     dom = subprocess.run([*common, "--dump-dom", probe.as_uri()], capture_output=True,
                          text=True, timeout=120, check=True).stdout

@@ -5,12 +5,15 @@ the default), ``maps`` (cost maps by policy iteration), ``controller`` (the ASC 
 them), ``simulation`` and ``power``. Each is a function ``section(ctx) -> (markdown, html)``
 in its own module, imported only when asked for. The output folder is written all or nothing
 (:func:`assistme_study._io.output_dir`) and holds no timings or dates: the same inputs and
-seed give the same bytes.
+seed give the same bytes, on any machine: every float of its tables is written to
+:data:`~assistme_study.report.tables.DIGITS` significant digits
+(:func:`~assistme_study.report.tables.carried`), below the last bits that another BLAS or
+summation order changes. Each figure is stored once, in ``figures/``; report.md and
+report.html link it there.
 """
 
 from __future__ import annotations
 
-import base64
 import hashlib
 import html
 import math
@@ -24,9 +27,12 @@ from typing import TYPE_CHECKING, Any
 
 from .._io import write_csv, write_text
 from .tables import (
+    DIGITS,
     analysis_text_tables,
+    carried_frame,
     fmt,
     html_table,
+    json_text,
     markdown_table,
     md_inline,
     md_notes,
@@ -192,9 +198,11 @@ class ReportContext:
         return os.path.join(self.out, "figures")
 
     def table(self, name: str, frame) -> None:
-        """Keep ``frame`` as ``tables/<name>.csv``."""
+        """Keep ``frame`` as ``tables/<name>.csv``, each float at the precision it carries
+        (:func:`~assistme_study.report.tables.carried_frame`); ``tables[name]`` keeps it
+        whole."""
         self.tables[name] = frame
-        write_csv(os.path.join(self.tables_dir, f"{name}.csv"), frame)
+        write_csv(os.path.join(self.tables_dir, f"{name}.csv"), carried_frame(frame))
 
     def figure(self, name: str, alt: str | None = None) -> str:
         """The path to write figure ``name`` to (``.png``; an ``.svg`` may go beside it),
@@ -367,12 +375,8 @@ def _extra_tables(res) -> list[tuple[str, pd.DataFrame]]:
     return [(k, v) for k, v in res.tables().items() if k not in basic]
 
 
-def study_section(ctx: ReportContext) -> tuple[str, str]:
-    """The analysis of the given trials: computed statements, figures, every table."""
-    from ..analysis import sensitivity_notes
-    from .figures import write_scores
-    from .statements import study_statements
-
+def _keep_study_tables(ctx: ReportContext) -> None:
+    """Keep the analysis' tables, its alpha sensitivity and (when apart) its break-points."""
     res, sens = ctx.analysis, ctx.sensitivity
     for name, frame in res.tables().items():
         ctx.table(name, frame)
@@ -380,6 +384,15 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
     bps = ctx.breakpoints
     if bps is not None and bps is not sens:
         ctx.table("alpha_breakpoints", bps)
+
+
+def _study_findings(ctx: ReportContext) -> tuple[list[str], pd.DataFrame | None, str]:
+    """The computed statements of the study, with the paper comparison (kept as a table) and
+    its title when ``compare`` names the paper."""
+    from ..analysis import sensitivity_notes
+    from .statements import study_statements
+
+    res, sens, bps = ctx.analysis, ctx.sensitivity, ctx.breakpoints
     statements = study_statements(res, None if "alpha_from" in sens.columns else sens)
     if bps is not None and len(bps):
         statements += sensitivity_notes(bps)
@@ -393,10 +406,16 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
         statements += _paper_statements(comp, design)
         if design is not None and not design["same_data"]:
             comp_title = "The paper's numbers beside this study's (same design, other data)"
+    return statements, comp, comp_title
+
+
+def _study_figures(ctx: ReportContext) -> list[str]:
+    """One box plot per metric, written; their paths relative to the report folder."""
+    from .figures import MAX_COLOURED, box_method, write_scores
+
+    res = ctx.analysis
     figs = []
     for metric in res.metrics:
-        from .figures import MAX_COLOURED, box_method
-
         norm = res[metric].normality
         who = ("each participant's values joined by a line" if len(res.participants)
                <= MAX_COLOURED else "each participant's values joined by a grey line, the "
@@ -405,6 +424,13 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
                f"; {box_method(norm.outlier_rule, norm.whisker)}")
         path = write_scores(res, ctx.figure(f"{metric}_boxplot.png", alt), metric)
         figs.append(os.path.relpath(path, ctx.out).replace(os.sep, "/"))
+    return figs
+
+
+def _study_head(ctx: ReportContext, statements: list[str],
+                figs: list[str]) -> tuple[list[str], list[str]]:
+    """The section's opening (Markdown and HTML lines): the data, what they show, figures."""
+    res = ctx.analysis
     inputs = ", ".join(os.path.basename(p) for p in ctx.data)
     md = ["## Study analysis", "",
           md_inline(f"Data: {inputs}; conditions {', '.join(res.conditions)}; "
@@ -421,15 +447,31 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
            *[f'<figure><img src="{html.escape(f)}" alt="{_h(ctx.alt[f])}" '
              f'style="width:100%;max-width:48em"><figcaption>{_h(ctx.alt[f])}'
              f'</figcaption></figure>' for f in figs]]
-    from .apa import apa_lines
-    from .tables import order_titles
+    return md, htm
 
+
+def _study_apa(res) -> tuple[list[str], list[str]]:
+    """The results in APA style, one list per metric (Markdown and HTML lines)."""
+    from .apa import apa_lines
+
+    md: list[str] = []
+    htm: list[str] = []
     for title, lines in apa_lines(res):
         what = title.replace(": APA", "")
         head = f"Results in APA style, {what[:1].lower()}{what[1:]}"
         md += [f"### {md_inline(head)}", "", *[f"- {md_inline(x)}" for x in lines], ""]
         htm += [f"<h3>{_h(head)}</h3><ul>",
                 *[f"<li>{_h(x)}</li>" for x in lines], "</ul>"]
+    return md, htm
+
+
+def _study_tables_text(res, sens, comp, comp_title: str) -> tuple[list[str], list[str]]:
+    """The paper comparison, the alpha sensitivity and every test table with its notes
+    (Markdown and HTML lines)."""
+    from .tables import order_titles
+
+    md: list[str] = []
+    htm: list[str] = []
     if comp is not None:
         md += [f"### {comp_title}", "", markdown_table(comp), ""]
         htm += [f"<h3>{_h(comp_title)}</h3>", _html_table(comp)]
@@ -448,7 +490,17 @@ def study_section(ctx: ReportContext) -> tuple[str, str]:
         title = titles.get(name) or _humanise(name)
         md += [f"#### {md_inline(title)}", "", markdown_table(frame), ""]
         htm += [f"<h4>{_h(title)}</h4>", _html_table(frame)]
-    return "\n".join(md), "\n".join(htm)
+    return md, htm
+
+
+def study_section(ctx: ReportContext) -> tuple[str, str]:
+    """The analysis of the given trials: computed statements, figures, every table."""
+    _keep_study_tables(ctx)
+    statements, comp, comp_title = _study_findings(ctx)
+    md, htm = _study_head(ctx, statements, _study_figures(ctx))
+    apa_md, apa_htm = _study_apa(ctx.analysis)
+    rest_md, rest_htm = _study_tables_text(ctx.analysis, ctx.sensitivity, comp, comp_title)
+    return "\n".join(md + apa_md + rest_md), "\n".join(htm + apa_htm + rest_htm)
 
 
 def _section_functions(names: Sequence[str]) -> list[tuple[str, Callable]]:
@@ -526,28 +578,27 @@ _STYLE = ("body{font-family:system-ui,sans-serif;max-width:64em;margin:auto;padd
           "figure.wide{width:min(96vw,100em);margin-left:50%;transform:translateX(-50%)}"
           ".note{font-size:90%;color:#444;border-left:3px solid #ccc;padding-left:.6em}")
 
+#: What the page heads say about precision (the tables' cells are rounded for reading).
+_PRECISION_MD = (f"Numbers are rounded here only; `tables/*.csv` hold each number to "
+                 f"{DIGITS} significant digits.")
+_PRECISION_HTML = (f"Numbers are rounded here only; the CSV tables hold each number to "
+                   f"{DIGITS} significant digits.")
+
 _IMG = re.compile(r'<img\b([^>]*?)\bsrc="([^"]+)"([^>]*)>')
 
 
-def _embed(htm: str, stage: str, alt: dict) -> str:
-    """Replace each local image by a data URI (self-contained HTML) and give it alt text."""
+def _images(htm: str, stage: str, alt: dict) -> str:
+    """Give each image its alt text and the page's width; a local image stays a link to its
+    file in the report folder (``figures/*.png``), so each PNG is stored once."""
 
     def repl(m: re.Match) -> str:
         before, src, after = m.group(1), html.unescape(m.group(2)), m.group(3)
-        path = os.path.join(stage, *src.split("/"))
         attrs = before + after
-        if os.path.isfile(path):
-            mime = "image/svg+xml" if src.endswith(".svg") else "image/png"
-            with open(path, "rb") as fh:
-                data = base64.b64encode(fh.read()).decode("ascii")
-            new_src = f"data:{mime};base64,{data}"
-        else:
-            new_src = html.escape(src)
         if "alt=" not in attrs:
             text = alt.get(src) or _humanise(os.path.splitext(os.path.basename(src))[0])
             attrs += f' alt="{_h(text)}"'
         attrs = re.sub(r'\swidth="\d+"', ' style="width:100%;max-width:48em"', attrs)
-        return f'<img src="{new_src}"{attrs}>'
+        return f'<img src="{html.escape(src)}"{attrs}>'
 
     return _IMG.sub(repl, htm)
 
@@ -572,8 +623,10 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
         Trial files (long, wide or log CSV, read by :func:`assistme_study.load_trials`), or
         a trial table already loaded.
     out : str
-        Output folder: ``report.md``, ``report.html`` (self-contained), ``report.json`` (the
-        record of inputs and options), ``tables/*.csv`` and ``figures/*.png|svg``.
+        Output folder: ``report.md``, ``report.html`` (both link the figures in
+        ``figures/``: keep the folder together), ``report.json`` (the record of inputs and
+        options), ``tables/*.csv`` (each float to :data:`~assistme_study.report.tables.DIGITS`
+        significant digits) and ``figures/*.png|svg``.
     sections : sequence of str
         Names from :data:`SECTIONS`; ``("study",)`` by default; ``"all"``: every section
         installed (:func:`available_sections`).
@@ -597,50 +650,93 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
     ParameterError, DataError
         Bad options or input; nothing is written then.
     """
-    import json
+    sections = _resolve_sections(sections)
+    compare = _check_compare(compare)
+    chosen = _section_functions(sections)
+    trials, files = _load(data, aggregate, conditions)
+    if "paper" in compare:
+        _check_paper_design(trials)
+    from .._limits import check_report
 
-    from .._io import output_dir
-    from ..analysis import alpha_breakpoints, alpha_sensitivity, analyse
-    from ..errors import IncompleteBlocksWarning, ParameterError
-    from ..ingest import TrialTable, load_trials
+    check_report(len(trials.participants), ", ".join(files) or "data")
+    auto = isinstance(alphas, str) and alphas == "auto"
+    res, sens, breakpoints = _analyse(trials, alpha=alpha, alphas=alphas, auto=auto,
+                                      metrics=metrics, p_adjust=p_adjust, strict=strict,
+                                      outlier_rule=outlier_rule, seed=seed, posthoc=posthoc)
+    options = _options(res, posthoc=posthoc, aggregate=aggregate, strict=strict,
+                       outlier_rule=outlier_rule, alphas=alphas, auto=auto, seed=seed)
+    target = os.fspath(out)
+    ctx = ReportContext(out=target, data=files, alpha=res.alpha,
+                        alphas=("auto",) if auto else tuple(alphas),
+                        seed=seed, trials=trials, analysis=res, sensitivity=sens,
+                        options=options, compare=compare, progress=progress,
+                        notes=list(res.notes), breakpoints=breakpoints,
+                        sections=tuple(name for name, _ in chosen))
+    _write_report(ctx, chosen, sections, files)
+    return ctx
+
+
+def _resolve_sections(sections: Sequence[str]) -> list[str]:
+    """The section names asked for, once each and in order; ``"all"``: every one installed."""
+    from ..errors import ParameterError
 
     sections = list(dict.fromkeys(sections))
     if "all" in sections:
         sections = available_sections()
     if not sections:
         raise ParameterError("sections: none given")
+    return sections
+
+
+def _check_compare(compare: Sequence[str]) -> tuple:
+    """``compare`` as a tuple, each name one of :data:`COMPARISONS`."""
+    from ..errors import ParameterError
+
     compare = tuple(compare)
     for c in compare:
         if c not in COMPARISONS:
             raise ParameterError(f"compare must be one of {', '.join(COMPARISONS)}, got {c!r}")
-    chosen = _section_functions(sections)
-    files: list[str] = []
+    return compare
+
+
+def _load(data, aggregate, conditions) -> tuple[Any, list[str]]:
+    """The trial table of ``data`` (a table already loaded, or files read) and the files."""
+    from ..errors import DataError, ParameterError
+    from ..ingest import TrialTable, load_trials
+
     if isinstance(data, TrialTable):
-        trials = data
-    else:
-        files = [os.fspath(p) for p in ([data] if isinstance(data, str | os.PathLike)
-                                        else data)]
-        if not files:
-            raise ParameterError("no input files")
-        trials = load_trials(files, aggregate=aggregate,
-                             conditions=list(conditions) if conditions else None)
-        if len(trials.conditions) < 2:
-            from ..errors import DataError
+        return data, []
+    files = [os.fspath(p) for p in ([data] if isinstance(data, str | os.PathLike) else data)]
+    if not files:
+        raise ParameterError("no input files")
+    trials = load_trials(files, aggregate=aggregate,
+                         conditions=list(conditions) if conditions else None)
+    if len(trials.conditions) < 2:
+        raise DataError(f"{', '.join(files)}: only one condition "
+                        f"({', '.join(trials.conditions)}); the analysis compares at "
+                        f"least 2")
+    return trials, files
 
-            raise DataError(f"{', '.join(files)}: only one condition "
-                            f"({', '.join(trials.conditions)}); the analysis compares at "
-                            f"least 2")
-    if "paper" in compare:
-        design = paper_design(trials)
-        if not design["same_design"]:
-            raise ParameterError(
-                f"--compare paper: the paper's numbers describe its own design (conditions "
-                f"{', '.join(PAPER_CONDITIONS)}, {len(PAPER_TRIALS)} participants); these data "
-                f"differ: {'; '.join(design['differs'])}")
-    from .._limits import check_report
 
-    check_report(len(trials.participants), ", ".join(files) or "data")
-    auto = isinstance(alphas, str) and alphas == "auto"
+def _check_paper_design(trials) -> None:
+    """Refuse ``--compare paper`` for data of another design than the paper's."""
+    from ..errors import ParameterError
+
+    design = paper_design(trials)
+    if not design["same_design"]:
+        raise ParameterError(
+            f"--compare paper: the paper's numbers describe its own design (conditions "
+            f"{', '.join(PAPER_CONDITIONS)}, {len(PAPER_TRIALS)} participants); these data "
+            f"differ: {'; '.join(design['differs'])}")
+
+
+def _analyse(trials, *, alpha, alphas, auto: bool, metrics, p_adjust, strict, outlier_rule,
+             seed, posthoc):
+    """The analysis, its alpha-sensitivity table and the exact break-point table (None
+    without the score)."""
+    from ..analysis import alpha_breakpoints, alpha_sensitivity, analyse
+    from ..errors import IncompleteBlocksWarning
+
     res = analyse(trials, alpha=alpha, metrics=metrics, p_adjust=p_adjust, strict=strict,
                   outlier_rule=outlier_rule, seed=seed, posthoc=posthoc,
                   sensitivity="auto" if auto else None)
@@ -652,19 +748,27 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
         sens = breakpoints if auto else alpha_sensitivity(trials, alphas, p_adjust=p_adjust,
                                                           strict=strict, seed=seed,
                                                           posthoc=posthoc)
+    return res, sens, breakpoints
+
+
+def _options(res, *, posthoc, aggregate, strict, outlier_rule, alphas, auto: bool,
+             seed) -> dict:
+    """The analysis options as the report records them (those not given left out)."""
     options = {"alpha": res.alpha, "metrics": ",".join(res.metrics), "p_adjust": res.p_adjust,
                "posthoc": posthoc, "conditions": ",".join(res.conditions),
                "aggregate": aggregate, "strict": strict, "outliers": outlier_rule,
                "sensitivity": "auto" if auto else ",".join(fmt(a) for a in alphas),
                "seed": seed}
-    options = {k: v for k, v in options.items() if v is not None}
-    target = os.fspath(out)
-    ctx = ReportContext(out=target, data=files, alpha=res.alpha,
-                        alphas=("auto",) if auto else tuple(alphas),
-                        seed=seed, trials=trials, analysis=res, sensitivity=sens,
-                        options=options, compare=compare, progress=progress,
-                        notes=list(res.notes), breakpoints=breakpoints,
-                        sections=tuple(name for name, _ in chosen))
+    return {k: v for k, v in options.items() if v is not None}
+
+
+def _write_report(ctx: ReportContext, chosen, sections: Sequence[str],
+                  files: list[str]) -> None:
+    """Run the sections into a staging folder and write report.md, report.html and
+    report.json beside their tables and figures; ``ctx`` then points at the final folder."""
+    from .._io import output_dir
+
+    target = ctx.out
     with output_dir(target, kind="report", inputs=files) as stage:
         ctx.out = str(stage)
         md_parts, html_parts = [], []
@@ -675,28 +779,33 @@ def build_report(data: Sequence[str] | Any, out: str, *, sections: Sequence[str]
             html_parts.append(htm)
         about_md, about_html, record = _about(ctx, sections)
         notes = list(dict.fromkeys(ctx.notes))
-        head_md = ["# Study report", "",
-                   "Numbers are rounded here only; `tables/*.csv` hold full precision.", ""]
-        if notes:
-            head_md += ["## Notes", "", *[f"- {md_inline(x)}" for x in notes], ""]
-        tail_md = ["## About this report", "", *[f"- {md_inline(x)}" for x in about_md], ""]
-        write_text(os.path.join(stage, "report.md"),
-                   "\n".join(head_md + md_parts + tail_md).rstrip() + "\n")
-        body = "\n".join(html_parts)
-        page = ["<!doctype html><html lang='en'><head><meta charset='utf-8'>"
-                "<meta name='viewport' content='width=device-width, initial-scale=1'>"
-                f"<title>Study report</title><style>{_STYLE}</style></head><body>",
-                "<h1>Study report</h1>",
-                "<p>Numbers are rounded here only; the CSV tables hold full precision.</p>"]
-        if notes:
-            page += ["<h2>Notes</h2><ul>", *[f"<li>{_h(x)}</li>" for x in notes],
-                     "</ul>"]
-        page += [_embed(body, ctx.out, ctx.alt), "<h2>About this report</h2><ul>",
-                 *[f"<li>{x}</li>" for x in about_html], "</ul></body></html>"]
-        write_text(os.path.join(stage, "report.html"), "\n".join(page) + "\n")
-        write_text(os.path.join(stage, "report.json"),
-                   json.dumps(record, indent=1, sort_keys=True, default=str) + "\n")
+        write_text(os.path.join(stage, "report.md"), _page_markdown(md_parts, notes, about_md))
+        write_text(os.path.join(stage, "report.html"),
+                   _page_html(ctx, html_parts, notes, about_html))
+        write_text(os.path.join(stage, "report.json"), json_text(record))
     stage_dir = ctx.out
     ctx.out = target
     ctx.figures = [os.path.join(target, os.path.relpath(p, stage_dir)) for p in ctx.figures]
-    return ctx
+
+
+def _page_markdown(parts: list[str], notes: list[str], about: list[str]) -> str:
+    """report.md: the heading, the notes, the sections and the record of what made it."""
+    head = ["# Study report", "", _PRECISION_MD, ""]
+    if notes:
+        head += ["## Notes", "", *[f"- {md_inline(x)}" for x in notes], ""]
+    tail = ["## About this report", "", *[f"- {md_inline(x)}" for x in about], ""]
+    return "\n".join(head + parts + tail).rstrip() + "\n"
+
+
+def _page_html(ctx: ReportContext, parts: list[str], notes: list[str],
+               about: list[str]) -> str:
+    """report.html: the same page as report.md, its figures linked from ``figures/``."""
+    page = ["<!doctype html><html lang='en'><head><meta charset='utf-8'>"
+            "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+            f"<title>Study report</title><style>{_STYLE}</style></head><body>",
+            "<h1>Study report</h1>", f"<p>{_PRECISION_HTML}</p>"]
+    if notes:
+        page += ["<h2>Notes</h2><ul>", *[f"<li>{_h(x)}</li>" for x in notes], "</ul>"]
+    page += [_images("\n".join(parts), ctx.out, ctx.alt), "<h2>About this report</h2><ul>",
+             *[f"<li>{x}</li>" for x in about], "</ul></body></html>"]
+    return "\n".join(page) + "\n"

@@ -1,14 +1,23 @@
-"""Rounding and rendering of result tables (text, Markdown, HTML).
+"""Rounding and rendering of result tables (text, Markdown, HTML, and the files written).
 
 This is the only place numbers get rounded: results keep full precision, the renderers format
 them. Infinite statistics print as ``inf``; missing values as ``—``; p-values of exactly zero
 from a degenerate test print as ``0 (degenerate)`` so a reader does not take them for
 "p < .001" evidence.
+
+A float written to a file (CSV, JSON) or shown in a table goes first through :func:`carried`:
+:data:`DIGITS` significant digits, the precision a computed number carries. Its last bits
+depend on the machine (BLAS, numpy's summation order); rounded, the same report gives the
+same bytes everywhere. Table headers show :data:`COLUMN_LABELS` (readable names); the files
+keep the raw column names.
 """
 
 from __future__ import annotations
 
 import html
+import json
+import math
+import numbers
 from typing import TYPE_CHECKING, Any
 
 from .._text import (  # noqa: F401 - re-exported: the report's cell formatting
@@ -24,32 +33,152 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..analysis import StudyAnalysis
 
 __all__ = ["fmt", "fixed", "md_inline", "visible", "markdown_table", "html_table",
+           "DIGITS", "carried", "carried_frame", "json_text", "COLUMN_LABELS", "label",
            "analysis_markdown", "analysis_text_tables", "analysis_notes", "add_notes",
            "md_notes"]
+
+
+#: Significant digits of a float written to a report file: far below any measured resolution
+#: of a study (a time in ms of a 1,000 s trial has 7), far above a double's machine-dependent
+#: last bits (a double holds 15-17).
+DIGITS = 10
+
+
+def carried(value: Any) -> Any:
+    """``value`` at the precision it carries: a float rounded to :data:`DIGITS` significant
+    digits (an integral float below 2**53 kept exact, NaN and infinities as they are); lists,
+    tuples and dicts element by element; anything else unchanged.
+
+    The one rounding of every float the report writes (:func:`carried_frame` for the CSV
+    tables, :func:`json_text`, the cells of :func:`markdown_table` and :func:`html_table`),
+    so a result whose last bits differ on another machine gives the same bytes.
+
+    >>> carried(0.4502331615011634), carried(0.45023316150116320), carried(137.24999999999997)
+    (0.4502331615, 0.4502331615, 137.25)
+    >>> carried([1e-20 / 3, 2.0, "x"]), carried(float("inf")), carried(True)
+    ([3.333333333e-21, 2.0, 'x'], inf, True)
+    """
+    if isinstance(value, numbers.Real) and not isinstance(value, numbers.Integral):
+        x = float(value)   # a Python or numpy float (bools and ints are Integral)
+        if not math.isfinite(x) or (x == int(x) and abs(x) < 2**53):
+            return x
+        return float(f"{x:.{DIGITS - 1}e}")
+    if isinstance(value, list | tuple):
+        return type(value)(carried(v) for v in value)
+    if isinstance(value, dict):
+        return {k: carried(v) for k, v in value.items()}
+    return value
+
+
+def carried_frame(frame: pd.DataFrame) -> pd.DataFrame:
+    """A copy of ``frame`` with every float cell :func:`carried` (float columns and floats in
+    object columns); other columns, the index and the column names as they are."""
+    out = frame.copy()
+    for i in range(out.shape[1]):
+        if out.dtypes.iloc[i].kind in ("f", "O"):
+            out.isetitem(i, out.iloc[:, i].map(carried))
+    return out
+
+
+def json_text(doc: Any) -> str:
+    """``doc`` as the report's JSON text: floats :func:`carried`, keys sorted, one space of
+    indent, a final newline (values JSON cannot hold written as ``str``)."""
+    return json.dumps(carried(doc), indent=1, sort_keys=True, default=str) + "\n"
+
+
+#: Column name -> the header a reader sees in Markdown and HTML tables; a name not here is
+#: shown as it is. The CSV and JSON files keep the raw names (code reads them).
+COLUMN_LABELS: dict[str, str] = {
+    # descriptives and normality
+    "sd": "SD", "q1": "Q1", "q3": "Q3", "W": "Shapiro-Wilk W", "pvalue": "p",
+    "skewness_se": "skewness SE",
+    # Friedman's test
+    "statistic": "statistic", "kendall_w": "Kendall's W",
+    "kendall_w_ci_low": "W CI, low", "kendall_w_ci_high": "W CI, high",
+    "kendall_w_ci_level": "W CI level", "f_statistic": "F (Iman-Davenport)",
+    "f_df1": "F df1", "f_df2": "F df2", "f_pvalue": "F p", "exact_pvalue": "exact p",
+    "exact_method": "exact p method", "posthoc_min_p": "smallest post-hoc p",
+    "posthoc_degenerate": "post-hoc degenerate",
+    # pairwise comparisons and effect sizes
+    "p_adj": "p (adjusted)", "median_difference": "median difference",
+    "hl_estimate": "Hodges-Lehmann estimate", "ci_low": "CI, low", "ci_high": "CI, high",
+    "ci_level": "CI level", "ci_method": "CI method", "rank_biserial": "rank-biserial r",
+    "n_nonzero": "non-zero differences", "cles": "CLES",
+    # repeated-measures ANOVA
+    "eps": "Greenhouse-Geisser epsilon", "W_spher": "Mauchly's W",
+    "p_spher": "sphericity p", "p_gg": "p (Greenhouse-Geisser)", "ng2": "generalised eta²",
+    "np2": "partial eta²",
+    # the paper comparison
+    "agrees_to_1e-3": "agrees to 1e-3",
+    # simulated trials, controllers and maps (units after the name)
+    "time_mean_s": "mean time (s)", "time_median_s": "median time (s)",
+    "collisions_per_trial": "collisions per trial",
+    "share_trials_with_collision": "share of trials with a collision",
+    "impact_speed_median_mps": "median impact speed (m/s)",
+    "impact_speed_p90_mps": "90th percentile impact speed (m/s)",
+    "impact_median_mps": "median impact speed (m/s)",
+    "impact_p90_mps": "90th percentile impact speed (m/s)",
+    "impact_max_mps": "largest impact speed (m/s)",
+    "worst_contact_mps": "worst contact speed (m/s)",
+    "sampled_worst_mps": "worst sampled contact speed (m/s)",
+    "contact_limit_mps": "contact speed limit (m/s)",
+    "mean_time_to_stop_s": "mean time to stop (s)", "median_stop_gap_m": "median stop gap (m)",
+    "rest_gap_m": "gap at rest (m)", "mean_reduced_share": "mean reduced share",
+    "mean_reduced_distance_m": "mean reduced distance (m)", "reduced_share": "reduced share",
+    "mean_J_s": "mean J (s)", "J00_s": "J(0, 0) (s)", "residual_s": "residual (s)",
+    "n_states": "states", "excluded_states": "excluded states",
+    "x_A_m": "x_A (m)", "x_F_m": "x_F (m)", "tau_s": "tau (s)", "delta_s_m": "delta_s (m)",
+    "assist_depth_m": "assist depth (m)", "usability_cost_m": "usability cost (m)",
+    "safety_se": "safety SE", "price_extra_s": "extra time (s)",
+    "margin_latency_s": "latency margin (s)", "margin_speed_error_mps": "speed error margin (m/s)",
+    # power
+    "n_80": "n for 80 % power", "n_90": "n for 90 % power",
+    "bound_80": "80 % bound", "bound_90": "90 % bound",
+    "size_at_smallest_n": "size at the smallest n", "size_max": "largest size",
+    "n_size_above_level": "n with size above the level",
+}
+
+
+def label(column: object, labels: dict[str, str] | None = None) -> str:
+    """The header of ``column``: its entry in ``labels`` (:data:`COLUMN_LABELS` when None),
+    else the name as it is (as text)."""
+    table = COLUMN_LABELS if labels is None else labels
+    return table.get(column, str(column)) if isinstance(column, str) else str(column)
 
 
 def _md_cell(text: object) -> str:
     return md_inline(text)
 
 
-def markdown_table(df: pd.DataFrame) -> str:
-    """A GitHub-flavoured Markdown table (no extra dependency); labels in the header and the
-    cells are escaped (:func:`md_inline`, which writes ``|`` as ``\\|``)."""
+def _cells(df: pd.DataFrame) -> list[list[str]]:
+    """Each row's cells as shown: each value :func:`carried`, then :func:`fmt` by column."""
     cols = list(df.columns)
-    lines = ["| " + " | ".join(_md_cell(c) for c in cols) + " |",
-             "|" + "|".join("---" for _ in cols) + "|"]
+    rows = []
     for row in df.to_dict(orient="records"):
-        lines.append("| " + " | ".join(_md_cell(fmt(row[c], c, row=row)) for c in cols) + " |")
+        row = {c: carried(v) for c, v in row.items()}
+        rows.append([fmt(row[c], c, row=row) for c in cols])
+    return rows
+
+
+def markdown_table(df: pd.DataFrame, labels: dict[str, str] | None = None) -> str:
+    """A GitHub-flavoured Markdown table (no extra dependency); headers from ``labels``
+    (:data:`COLUMN_LABELS` by default, :func:`label`); labels in the header and the cells
+    are escaped (:func:`md_inline`, which writes ``|`` as ``\\|``)."""
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(_md_cell(label(c, labels)) for c in cols) + " |",
+             "|" + "|".join("---" for _ in cols) + "|"]
+    for cells in _cells(df):
+        lines.append("| " + " | ".join(_md_cell(x) for x in cells) + " |")
     return "\n".join(lines)
 
 
-def html_table(df: pd.DataFrame) -> str:
+def html_table(df: pd.DataFrame, labels: dict[str, str] | None = None) -> str:
+    """An HTML table; headers from ``labels`` (:data:`COLUMN_LABELS` by default,
+    :func:`label`), headers and cells escaped."""
     cols = list(df.columns)
-    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in cols)
-    body = "".join(
-        "<tr>" + "".join(f"<td>{html.escape(fmt(row[c], c, row=row))}</td>" for c in cols)
-        + "</tr>"
-        for row in df.to_dict(orient="records"))
+    head = "".join(f"<th>{html.escape(label(c, labels))}</th>" for c in cols)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(x)}</td>" for x in cells) + "</tr>"
+                   for cells in _cells(df))
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
