@@ -36,7 +36,12 @@ def fixed(x: float, places: int) -> str:
     the report, the text output and the APA strings goes through here; never ``-0``.
     Magnitudes of :data:`FIXED_MAX` and above are written in scientific notation with
     ``places`` decimals in the mantissa (the same rounding), not as hundreds of digits.
+    Below that, ``x`` is first read at 10 significant digits (what the report's tables carry),
+    so a half that only the last bits of one machine's arithmetic moved (``-25.249999999999996``
+    for ``-25.25``) rounds the same on every machine.
 
+    >>> fixed(-25.249999999999996, 1), fixed(-25.25, 1), fixed(0.3049999999, 2)
+    ('-25.3', '-25.3', '0.30')
     >>> fixed(-35.25, 1), fixed(-22.75, 1), fixed(0.125, 2), fixed(-0.04, 1)
     ('-35.3', '-22.8', '0.13', '0.0')
     >>> fixed(5e307, 2), fixed(-1.25e20, 1), fixed(999999999999999.0, 0)
@@ -52,6 +57,8 @@ def fixed(x: float, places: int) -> str:
 
         with localcontext(Context(prec=400, rounding=ROUND_HALF_UP)):
             return f"{Decimal(repr(x)):.{places}e}"
+    if abs(x) < 10.0 ** (9 - places) and x != int(x):
+        x = float(f"{x:.9e}")  # a half made by the last bits: decided at 10 digits
     q = Decimal(repr(x)).quantize(Decimal(1).scaleb(-places), rounding=ROUND_HALF_UP,
                                   context=Context(prec=400))
     if q == 0:

@@ -160,11 +160,7 @@ def test_study_section_same_bytes_in_another_summation_order(tmp_path):
 #: APA strings' and statements' rounding, below the report) rounds it to -25.2 instead of
 #: -25.3. The remedy is in ``_text.fixed`` (decide a half at 10 significant digits, as
 #: :func:`carried` does); strict, so this marker goes when that lands.
-_HALF = pytest.mark.xfail(strict=True, reason="_text.fixed rounds a half made by the last "
-                                              "bits (HL = -25.25 s one ulp off)")
-
-
-@pytest.mark.parametrize("source", [pytest.param("paper", marks=_HALF), "study"])
+@pytest.mark.parametrize("source", ["paper", "study"])
 def test_study_section_same_bytes_under_last_bit_noise(tmp_path, source):
     """Each trial time one ulp off (two seeds): every table, JSON, Markdown and HTML file is
     the same bytes. The box plots draw the raw times, and a time one ulp off can move
