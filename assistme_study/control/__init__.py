@@ -18,21 +18,12 @@ from .boundary import (
     map_boundary,
 )
 from .certificate import Certificate, certify, price_of
-from .certified import (
-    DEFAULT_CONTACT_LIMIT,
-    PROFILES,
-    CertifiedBoundary,
-    ChairProfile,
-    SensorBounds,
-    certify_boundary,
-    chair_profile,
-)
+from .certified import DEFAULT_CONTACT_LIMIT, CertifiedBoundary, SensorBounds, certify_boundary
 from .closedloop import (
     HIT_THRESHOLDS,
     WORST_CASE_DRIVERS,
     ChairEpisodes,
     ClosedLoopResult,
-    chair_plant,
     closed_loop,
     closed_loop_frame,
     evaluate_on_chair,
@@ -52,9 +43,8 @@ from .controllers import (
     load_controller,
     save_controller,
 )
-from .converged import CONVERGED_REFINE, continuous_x_A, converged_maps, default_threshold
+from .converged import continuous_x_A, default_threshold
 from .evaluation import (
-    AUTHORS_V_MAX_DEPLOYED,
     boundary_variants,
     choose_default,
     compare_variants,
@@ -63,8 +53,17 @@ from .evaluation import (
     x_A_against_tau,
 )
 from .export import build_controller_boundary, write_controller
+from .maps import CONVERGED_REFINE, MapPair, converged_maps
 from .measurement import ControlTiming, RangeSensor, SpeedSensor, quantise
-from .regions import MapPair, PlantParams, SafetyAreas, safety_areas
+from .profiles import (
+    AUTHORS_V_MAX_DEPLOYED,
+    PROFILES,
+    ChairProfile,
+    PlantParams,
+    chair_plant,
+    chair_profile,
+)
+from .regions import SafetyAreas, safety_areas
 from .sensors import RANGE_MAX, RANGE_MIN, RangeHold, hold_last_valid, valid_ranges
 from .twod import ASC2D, SensorLayout, distance_to_go, parabola_arc_length
 

@@ -25,7 +25,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import ParameterError
-from .certified import interp_lists
+from .certified import DEFAULT_CONTACT_LIMIT, certify_boundary, interp_lists
+from .converged import continuous_x_A, default_threshold
+from .profiles import ChairProfile, chair_profile
 from .regions import FEASIBLE, MapPair, SafetyAreas, safety_areas
 
 __all__ = [
@@ -409,8 +411,6 @@ def asc_boundary(
         if paper:
             threshold = DEFAULT_THRESHOLD
         else:
-            from .converged import default_threshold
-
             if areas is None:
                 areas = safety_areas(maps, delta=delta)
             threshold, _ = default_threshold(maps, profile=_profile_of(maps, profile),
@@ -423,8 +423,6 @@ def asc_boundary(
     b = replace(b, variant=variant, notes=tuple(notes) + b.notes)
     if not certify:
         return b
-    from .certified import DEFAULT_CONTACT_LIMIT, certify_boundary
-
     cb = certify_boundary(b, profile=_profile_of(maps, profile), timing=timing,
                           speed_sensor=speed_sensor, range_sensor=range_sensor,
                           contact_limit=DEFAULT_CONTACT_LIMIT if contact_limit is None
@@ -434,8 +432,6 @@ def asc_boundary(
 
 def _profile_of(maps: MapPair, profile):
     """The profile a boundary of ``maps`` is certified for: given, or the maps' top speed."""
-    from .certified import ChairProfile, chair_profile
-
     if profile is not None:
         prof = chair_profile(profile)
         if not math.isclose(prof.v_max, maps.plant.v_max, rel_tol=1e-9, abs_tol=1e-12):
@@ -611,8 +607,6 @@ def map_boundary(
     if x_A_rule == "row":
         x_A_level = _row_crossing(x, j0[-1], tau)
     elif x_A_rule == "continuous":
-        from .converged import continuous_x_A
-
         x_A_level = continuous_x_A(maps, tau, areas)
     else:
         raise ParameterError(f"x_A_rule must be 'row' or 'continuous', got {x_A_rule!r}")

@@ -81,6 +81,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import ParameterError
+from .measurement import ControlTiming, RangeSensor, SpeedSensor
+from .profiles import PROFILES, ChairProfile, chair_plant, chair_profile
 
 
 def interp_lists(xs: list, vs: list, s: float) -> float:
@@ -120,89 +122,6 @@ BOUND_SD = 4.0
 TRAVEL_SLACK = 1.5
 #: Knot spacing (m) of the certified boundary table.
 _KNOT = 0.002
-
-
-# ----------------------------------------------------------------------------- profiles
-
-
-@dataclass(frozen=True)
-class ChairProfile:
-    """A drive profile of the chair: its physical parameters and top speed.
-
-    Parameters
-    ----------
-    name : str
-    params : WheelchairParams
-        The vehicle (``v_max`` is the profile's forward speed).
-    boundary_depth : float or None
-        The depth ``d_max - x_A`` (m) of the boundary that profile deployed (0.85 m for the
-        authors' node), or None.
-    front_sensors : int
-        Front range sensors whose nearest valid reading is the distance (1-D: every sensor sees
-        the obstacle, so their error bounds are those of one; a loss needs all of them lost).
-    notes : tuple of str
-
-    Examples
-    --------
-    >>> round(chair_profile("deployed").v_max, 3), round(chair_profile("paper").v_max, 6)
-    (0.715, 0.536448)
-    """
-
-    name: str
-    params: object
-    boundary_depth: float | None = None
-    front_sensors: int = 1
-    notes: tuple[str, ...] = ()
-
-    @property
-    def v_max(self) -> float:
-        return float(self.params.v_max)
-
-    @classmethod
-    def paper(cls) -> ChairProfile:
-        """The paper's grid: 1.2 mph = 0.536448 m/s forward, -0.8 mph backward."""
-        from ..solver.params import WheelchairParams
-
-        return cls(name="paper", params=WheelchairParams())
-
-    @classmethod
-    def deployed(cls) -> ChairProfile:
-        """The authors' deployed node: 0.715 m/s (1.6 mph), boundary depth 0.85 m, range
-        0.040-2.838 m, the nearest of the two front sensors."""
-        from ..solver.params import WheelchairParams
-        from .evaluation import AUTHORS_V_MAX_DEPLOYED
-
-        return cls(name="deployed", params=WheelchairParams(v_max=AUTHORS_V_MAX_DEPLOYED),
-                   boundary_depth=0.85, front_sensors=2,
-                   notes=("the authors' node took the nearest valid reading of front sensors "
-                          "2 and 3; in 1-D both see the obstacle, so the error bounds are one "
-                          "sensor's and a loss needs both lost",))
-
-    def to_dict(self) -> dict:
-        return {"name": self.name, "v_max": self.v_max, "v_min": float(self.params.v_min),
-                "range_min": float(self.params.range_min),
-                "range_max": float(self.params.range_max),
-                "boundary_depth": self.boundary_depth, "front_sensors": self.front_sensors}
-
-
-#: The named profiles.
-PROFILES = ("paper", "deployed")
-
-
-def chair_profile(profile=None) -> ChairProfile:
-    """Resolve ``"paper"`` / ``"deployed"`` / a :class:`ChairProfile` / ``WheelchairParams``."""
-    from ..solver.params import WheelchairParams
-
-    if profile is None or profile == "paper":
-        return ChairProfile.paper()
-    if profile == "deployed":
-        return ChairProfile.deployed()
-    if isinstance(profile, ChairProfile):
-        return profile
-    if isinstance(profile, WheelchairParams):
-        return ChairProfile(name=f"custom (v_max {profile.v_max:g} m/s)", params=profile)
-    raise ParameterError(f"profile must be one of {PROFILES}, a ChairProfile or "
-                         f"WheelchairParams, got {profile!r}")
 
 
 # ----------------------------------------------------------------------------- sensor bounds
@@ -268,8 +187,6 @@ class SensorBounds:
         ``loss_run`` defaults to the range sensor's ``max_loss_run`` if it has one, else
         :data:`DEFAULT_LOSS_RUN` for a sensor that loses samples and 0 for one that does not.
         """
-        from .measurement import RangeSensor
-
         ev = 0.0 if speed_sensor is None else speed_sensor.error_bound
         rs = RangeSensor.ideal() if range_sensor is None else range_sensor
         if loss_run is None:
@@ -676,9 +593,6 @@ def certify_boundary(upper=None, *, profile=None, timing=None, speed_sensor="def
     >>> cb.admissibility_violation() <= 0, round(cb.delta_s, 2)
     (True, 0.66)
     """
-    from .closedloop import chair_plant
-    from .measurement import ControlTiming, RangeSensor, SpeedSensor
-
     prof = chair_profile(profile)
     timing = ControlTiming() if timing is None else timing
     if bounds is None:

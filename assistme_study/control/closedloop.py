@@ -38,7 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
-from .regions import PlantParams
+from .measurement import ControlTiming, RangeSensor, SpeedSensor
+from .profiles import PlantParams, chair_plant, chair_profile
+from .sensors import nearest_distance, valid_ranges
 
 __all__ = [
     "ClosedLoopResult",
@@ -239,22 +241,6 @@ class ChairEpisodes:
         return float(np.mean(self.impact_speed > threshold))
 
 
-def chair_plant(params=None, timing=None) -> PlantParams:
-    """The spec §2 model at the control period of ``timing`` (σ1, σ2 re-derived, same track).
-
-    The track (``x_lo``, ``x_hi``, speed limits) is the paper's grid at its own ``dt``; only
-    σ1, σ2 and ``dt`` change with the control rate (:meth:`ControlTiming.plant`).
-    """
-    from .measurement import ControlTiming
-
-    timing = ControlTiming() if timing is None else timing
-    base = PlantParams.from_solver(params)
-    p = timing.plant(params)
-    from dataclasses import replace
-
-    return replace(base, sigma1=float(p.sigma1), sigma2=float(p.sigma2), dt=float(p.dt))
-
-
 def simulate_chair(
     controller,
     demands: np.ndarray,
@@ -352,8 +338,6 @@ def simulate_chair_many(
     losses); the controller gets the nearest of their held readings, as the authors' node did
     with its two front sensors. A range sensor with ``max_loss_run`` never loses more samples
     in a row: the next one is read without loss."""
-    from .sensors import nearest_distance, valid_ranges
-
     d = np.asarray(demands, dtype=float)
     if d.ndim != 2:
         raise ParameterError("demands must have shape (n_episodes, n_draws)")
@@ -587,14 +571,11 @@ def evaluate_on_chair(
     import pandas as pd
 
     from ..solver.params import WheelchairParams
-    from .measurement import ControlTiming, RangeSensor, SpeedSensor
 
     if int(n_episodes) < 1:
         raise ParameterError(f"n_episodes must be >= 1, got {n_episodes!r}")
     n_front = 1
     if profile is not None:
-        from .certified import chair_profile
-
         prof = chair_profile(profile)
         params, n_front = prof.params, int(prof.front_sensors)
     params = WheelchairParams() if params is None else params

@@ -51,6 +51,7 @@ import numpy as np
 from .._io import write_text
 from ..errors import DataError, ParameterError
 from .boundary import PowerBoundary, TableBoundary
+from .certified import CertifiedBoundary, certified_command
 
 __all__ = [
     "Observation",
@@ -168,8 +169,6 @@ def limit_command(distance, v, v_d, omega_d, boundary, params: LimiterParams, pe
     v_r, omega_r : ndarray
     """
     if getattr(boundary, "certified", False):
-        from .certified import certified_command
-
         cb = getattr(boundary, "certified_boundary", None) or boundary
         return certified_command(distance, v, v_d, omega_d, cb, params, pending)
     if hasattr(boundary, "delta_s") and hasattr(boundary, "speed"):
@@ -277,8 +276,6 @@ def _limit_scalar(s: float, v: float, vd: float, wd: float, boundary, params: Li
     if vd <= 0:
         return vd, wd
     if getattr(boundary, "certified", False):
-        from .certified import certified_command
-
         cb = getattr(boundary, "certified_boundary", None) or boundary
         a, b = certified_command(s, v, vd, wd, cb, params)
         return float(a), float(b)
@@ -430,8 +427,6 @@ def save_controller(controller, path) -> Path:
 def _boundary_from_dict(d: dict):
     kind = d.get("kind")
     if kind == "certified":
-        from .certified import CertifiedBoundary
-
         return CertifiedBoundary.from_dict(d)
     if kind == "table":
         return TableBoundary(s=d["s"], v=d["v"], v_top=d["v_top"])

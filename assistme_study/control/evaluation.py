@@ -14,10 +14,12 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from ..errors import ParameterError
-from .boundary import DEFAULT_THRESHOLD, FEET, asc_boundary
+from .boundary import DEFAULT_THRESHOLD, FEET, _row_crossing, asc_boundary
 from .closedloop import HIT_THRESHOLDS, evaluate_on_chair
 from .controllers import ASC, LimiterParams
-from .regions import MapPair
+from .converged import continuous_x_A
+from .profiles import AUTHORS_V_MAX_DEPLOYED
+from .regions import FEASIBLE, MapPair, safety_areas
 
 __all__ = [
     "AUTHORS_V_MAX_DEPLOYED",
@@ -28,9 +30,6 @@ __all__ = [
     "grid_convergence",
     "x_A_against_tau",
 ]
-
-#: The forward speed of the profile the authors' node ran with in the study (spec §7), m/s.
-AUTHORS_V_MAX_DEPLOYED = 0.715
 
 _FOOT_LABEL = {
     "none": "edge + threshold (paper's construction)",
@@ -197,10 +196,6 @@ def x_A_against_tau(maps: MapPair, taus: Sequence[float]):
         ``tau_s, x_A_row_m, x_A_continuous_m`` (NaN where tau does not place A).
     """
     import pandas as pd
-
-    from .boundary import _row_crossing
-    from .converged import continuous_x_A
-    from .regions import FEASIBLE, safety_areas
 
     areas = safety_areas(maps)
     j0 = np.where(areas.label == FEASIBLE, maps.J_nopen, np.nan)

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from ..errors import ParameterError
+from .maps import MapPair
+from .profiles import PlantParams
 
 __all__ = [
     "PlantParams",
@@ -41,183 +42,6 @@ LABEL_NAMES = {
     TERMINAL: "terminal",
     EXCLUDED: "excluded",
 }
-
-
-@dataclass(frozen=True)
-class PlantParams:
-    """The longitudinal model of spec §2, as the controllers and the closed loop need it.
-
-    Parameters
-    ----------
-    sigma1, sigma2 : float
-        Discrete-time speed-loop coefficients (spec §1; derived by the solver, not typed here).
-    dt : float
-        Sampling time in seconds.
-    x_lo, x_hi : float
-        Ends of the circuit (m); the obstacle is at ``x_hi``.
-    v_lo, v_hi : float
-        Speed limits of the grid / power module (m/s).
-    v_max : float
-        Profile maximum forward speed (m/s), the top of every speed boundary.
-    """
-
-    sigma1: float
-    sigma2: float
-    dt: float
-    x_lo: float
-    x_hi: float
-    v_lo: float
-    v_hi: float
-    v_max: float
-
-    def __post_init__(self) -> None:
-        for name in ("sigma1", "sigma2", "dt", "x_lo", "x_hi", "v_lo", "v_hi", "v_max"):
-            value = getattr(self, name)
-            if not math.isfinite(value):
-                raise ParameterError(f"{name} must be finite, got {value!r}")
-        if self.dt <= 0:
-            raise ParameterError(f"dt must be > 0, got {self.dt!r}")
-        if not self.x_hi > self.x_lo:
-            raise ParameterError(f"x_hi must be > x_lo, got {self.x_hi!r} <= {self.x_lo!r}")
-        if not self.v_lo < 0 < self.v_hi:
-            raise ParameterError(f"need v_lo < 0 < v_hi, got {self.v_lo!r}, {self.v_hi!r}")
-        if self.v_max <= 0:
-            raise ParameterError(f"v_max must be > 0, got {self.v_max!r}")
-
-    @classmethod
-    def from_solver(cls, params: Any = None, *, refine: int = 1) -> PlantParams:
-        """From the solver's ``WheelchairParams`` (default: the paper's) and its grid."""
-        from ..solver.grid import make_grid
-        from ..solver.params import WheelchairParams
-
-        p = WheelchairParams() if params is None else params
-        g = make_grid(p, refine=refine)
-        return cls(
-            sigma1=float(p.sigma1),
-            sigma2=float(p.sigma2),
-            dt=float(p.dt),
-            x_lo=float(g.x[0]),
-            x_hi=float(g.x[-1]),
-            v_lo=float(g.v[0]),
-            v_hi=float(g.v[-1]),
-            v_max=float(p.v_max),
-        )
-
-    @classmethod
-    def from_costmap(cls, costmap: Any) -> PlantParams:
-        """Take sigma1, sigma2, dt, v_max and the grid limits from a solver ``CostMap``."""
-        p = costmap.params
-        x = np.asarray(costmap.x, dtype=float)
-        v = np.asarray(costmap.v, dtype=float)
-        return cls(
-            sigma1=float(p.sigma1),
-            sigma2=float(p.sigma2),
-            dt=float(p.dt),
-            x_lo=float(x[0]),
-            x_hi=float(x[-1]),
-            v_lo=float(v[0]),
-            v_hi=float(v[-1]),
-            v_max=float(p.v_max),
-        )
-
-
-@dataclass(frozen=True)
-class MapPair:
-    """One driver's cost maps without and with penalty on a common ``(v, x)`` grid.
-
-    Parameters
-    ----------
-    x : ndarray, shape (n_x,)
-        Increasing distance grid (m); the obstacle and the terminal state are at ``x[-1]``.
-    v : ndarray, shape (n_v,)
-        Increasing speed grid (m/s) containing 0.
-    J_nopen, J_pen : ndarray, shape (n_v, n_x)
-        Expected cost (s) without / with penalty; NaN where the solver excluded a state.
-    beta : float
-        The penalty factor of ``J_pen`` (the paper's beta, default 10).
-    plant : PlantParams
-        Model parameters (for ``dt``, ``v_max`` and the closed loop).
-    driver : str
-        Name of the driver model, for labels.
-    """
-
-    x: np.ndarray
-    v: np.ndarray
-    J_nopen: np.ndarray
-    J_pen: np.ndarray
-    beta: float
-    plant: PlantParams
-    driver: str = "custom"
-
-    def __post_init__(self) -> None:
-        x = np.asarray(self.x, dtype=float)
-        v = np.asarray(self.v, dtype=float)
-        j0 = np.asarray(self.J_nopen, dtype=float)
-        j1 = np.asarray(self.J_pen, dtype=float)
-        if x.ndim != 1 or x.size < 3 or np.any(np.diff(x) <= 0):
-            raise ParameterError("x must be an increasing 1-D grid of at least 3 points")
-        if v.ndim != 1 or v.size < 3 or np.any(np.diff(v) <= 0):
-            raise ParameterError("v must be an increasing 1-D grid of at least 3 points")
-        if not (v[0] < 0 < v[-1]) or np.min(np.abs(v)) > 1e-9 * np.ptp(v):
-            raise ParameterError("v must contain 0 and speeds of both signs")
-        for name, arr in (("J_nopen", j0), ("J_pen", j1)):
-            if arr.shape != (v.size, x.size):
-                raise ParameterError(
-                    f"{name} must have shape (n_v, n_x) = {(v.size, x.size)}, got {arr.shape}"
-                )
-        if not math.isfinite(self.beta) or self.beta < 1:
-            raise ParameterError(f"beta must be >= 1, got {self.beta!r}")
-        for name, arr in (("x", x), ("v", v), ("J_nopen", j0), ("J_pen", j1)):
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-
-    @property
-    def i_v0(self) -> int:
-        """Row index of ``v = 0``."""
-        return int(np.argmin(np.abs(self.v)))
-
-    @classmethod
-    def from_costmaps(cls, no_penalty: Any, penalty: Any, *, beta: float | None = None) -> MapPair:
-        """Build from two solver ``CostMap`` objects of the same driver and grid.
-
-        ``beta`` defaults to the penalty map's ``beta`` attribute (or 10 if it has none).
-        """
-        if not np.array_equal(no_penalty.x, penalty.x) or not np.array_equal(
-            no_penalty.v, penalty.v
-        ):
-            raise ParameterError("the two cost maps must share the same x and v grids")
-        if beta is None:
-            beta = float(getattr(penalty, "beta", 10.0))
-        drv = getattr(penalty, "driver", "custom")
-        name = drv if isinstance(drv, str) else str(getattr(drv, "name", "custom"))
-        return cls(
-            x=np.asarray(no_penalty.x, dtype=float),
-            v=np.asarray(no_penalty.v, dtype=float),
-            J_nopen=np.asarray(no_penalty.J, dtype=float),
-            J_pen=np.asarray(penalty.J, dtype=float),
-            beta=float(beta),
-            plant=PlantParams.from_costmap(no_penalty),
-            driver=name,
-        )
-
-    @classmethod
-    def from_solver(
-        cls, driver: Any = "naughty", *, beta: float = 10.0, **solve_kw: Any
-    ) -> MapPair:
-        """Solve both maps of ``driver`` with :func:`assistme_study.solver.solve` and pair them."""
-        from ..solver import solve
-
-        j0 = solve(driver=driver, penalty=False, beta=beta, **solve_kw)
-        j1 = solve(driver=driver, penalty=True, beta=beta, **solve_kw)
-        return cls.from_costmaps(j0, j1, beta=beta)
-
-    @classmethod
-    def converged(cls, driver: Any = "naughty", **kw: Any) -> MapPair:
-        """Grid-converged maps, solved once and cached
-        (:func:`~assistme_study.control.converged.converged_maps`)."""
-        from .converged import converged_maps
-
-        return converged_maps(driver, **kw)
 
 
 @dataclass(frozen=True)
