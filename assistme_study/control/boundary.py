@@ -563,8 +563,43 @@ def map_boundary(
     x, v = maps.x, maps.v
     v_top = float(maps.plant.v_max)
     pos = np.flatnonzero(v > 0)
-    feas = areas.label[pos] == FEASIBLE  # rows: increasing positive speeds
     notes = []
+    edge = _feasibility_edge(maps, areas, pos, v_top, notes)
+    x_F, knots_x, knots_v = _edge_knots(x, edge, v_top, notes)
+    x_C = float(x[-1])
+    j0 = np.where(areas.label == FEASIBLE, maps.J_nopen, np.nan)
+    tau_lo, tau_hi = _threshold_range(x, j0[-1], x_F)
+    level_x = np.array([_row_crossing(x, j0[i], tau) for i in pos])
+    x_A_level, x_A = _place_A(maps, areas, j0, tau, x_F, x_A_rule, notes)
+    edge_table = _stretched_edge(knots_x, knots_v, x_A, x_C, v_top)
+    table, kappa = _apply_foot(edge_table, foot, maps.plant, latency_steps, v_top, x_C, x_A,
+                               notes)
+    return AscBoundary(
+        table=table,
+        edge_table=edge_table,
+        cap_slope=float(kappa) if foot in ("linear", "braking") else math.inf,
+        foot=foot,
+        threshold_range=(tau_lo, tau_hi),
+        threshold=tau,
+        x_A=float(x_A),
+        x_C=x_C,
+        x_A_level=float(x_A_level),
+        x_F=x_F,
+        edge_x=x.copy(),
+        edge_v=edge,
+        level_v=v[pos].copy(),
+        level_x=level_x,
+        areas=areas,
+        notes=tuple(notes),
+    )
+
+
+def _feasibility_edge(maps: MapPair, areas: SafetyAreas, pos: np.ndarray, v_top: float,
+                      notes: list) -> np.ndarray:
+    """Ingredient 1: per column the highest positive grid speed below which every state is
+    feasible, 0 at the terminal column, made non-increasing in ``x`` by a running minimum."""
+    x, v = maps.x, maps.v
+    feas = areas.label[pos] == FEASIBLE  # rows: increasing positive speeds
     edge = np.empty(x.size)
     for j in range(x.size):
         bad = np.flatnonzero(~feas[:, j])
@@ -577,7 +612,13 @@ def map_boundary(
     if edge[-1] != 0.0:
         notes.append("the terminal column had feasible positive speeds; its edge set to 0")
         edge[-1] = 0.0
-    edge = np.minimum.accumulate(edge)
+    return np.minimum.accumulate(edge)
+
+
+def _edge_knots(x: np.ndarray, edge: np.ndarray, v_top: float,
+                notes: list) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(x_F, knots_x, knots_v)``: where the edge leaves ``v_top`` and the edge from there
+    to C (from ``x_lo`` at ``v_top`` when the edge is below it everywhere)."""
     top = np.flatnonzero(edge >= v_top)
     if top.size == 0:
         notes.append("the feasibility edge is below v_top in every column; x_F = x_lo")
@@ -589,10 +630,11 @@ def map_boundary(
         x_F = float(x[jf])
         knots_x = x[jf:]
         knots_v = edge[jf:]
-    x_C = float(x[-1])
+    return x_F, knots_x, knots_v
 
-    j0 = np.where(areas.label == FEASIBLE, maps.J_nopen, np.nan)
-    top_row = j0[-1]
+
+def _threshold_range(x: np.ndarray, top_row: np.ndarray, x_F: float) -> tuple[float, float]:
+    """The taus for which the top row's level set places A (``threshold_range``)."""
     fin = np.isfinite(top_row) & (x <= x_F + 1e-12)
     if np.any(fin):
         # tau places A by the level set iff the top row stays <= tau from some x <= x_F on:
@@ -603,7 +645,14 @@ def map_boundary(
         tau_hi = float(np.nanmax(top_row[np.isfinite(top_row)]))
     else:
         tau_lo = tau_hi = math.nan
-    level_x = np.array([_row_crossing(x, j0[i], tau) for i in pos])
+    return tau_lo, tau_hi
+
+
+def _place_A(maps: MapPair, areas: SafetyAreas, j0: np.ndarray, tau: float, x_F: float,
+             x_A_rule: str, notes: list) -> tuple[float, float]:
+    """Ingredient 2: ``(x_A_level, x_A)``, the level set's crossing of the top speed row by
+    ``x_A_rule`` and A itself (``x_F`` when the crossing is missing or beyond it)."""
+    x = maps.x
     if x_A_rule == "row":
         x_A_level = _row_crossing(x, j0[-1], tau)
     elif x_A_rule == "continuous":
@@ -621,6 +670,13 @@ def map_boundary(
         x_A = x_F
     else:
         x_A = x_A_level
+    return x_A_level, x_A
+
+
+def _stretched_edge(knots_x: np.ndarray, knots_v: np.ndarray, x_A: float, x_C: float,
+                    v_top: float) -> TableBoundary:
+    """The edge stretched affinely from ``[x_F, x_C]`` onto ``[x_A, x_C]``, as a table in
+    the distance to go (the boundary of ingredients 1 and 2)."""
     # pre-images of the edge knots under the affine stretch [x_A, x_C] -> [x_F, x_C]
     if x_C - knots_x[0] <= 0:
         raise ParameterError("degenerate feasibility edge (no room before the terminal state)")
@@ -629,8 +685,13 @@ def map_boundary(
     v_tab = knots_v[::-1].astype(float)
     s_tab[0] = 0.0
     keep = np.r_[True, np.diff(s_tab) > 1e-12]
-    edge_table = TableBoundary(s=s_tab[keep], v=v_tab[keep], v_top=v_top)
-    plant = maps.plant
+    return TableBoundary(s=s_tab[keep], v=v_tab[keep], v_top=v_top)
+
+
+def _apply_foot(edge_table: TableBoundary, foot: str, plant, latency_steps: int, v_top: float,
+                x_C: float, x_A: float, notes: list) -> tuple[TableBoundary, float]:
+    """Ingredient 3: ``(table, kappa)``, the edge boundary capped by ``foot`` near C and the
+    slope of the linear or braking cap (the critical-damping slope for the other feet)."""
     kappa = (1.0 - plant.sigma1) ** 2 / (4.0 * plant.sigma2 * plant.dt)
     table = edge_table
     if foot == "braking":
@@ -661,24 +722,7 @@ def map_boundary(
                 f"{foot} cap {kappa:.4f} 1/s: the boundary reaches v_top only "
                 f"{s_top:.3f} m before C (x = {x_C - s_top:.3f} m), earlier than the "
                 f"threshold's A at x = {x_A:.3f} m; tau no longer sets where assistance starts")
-    return AscBoundary(
-        table=table,
-        edge_table=edge_table,
-        cap_slope=float(kappa) if foot in ("linear", "braking") else math.inf,
-        foot=foot,
-        threshold_range=(tau_lo, tau_hi),
-        threshold=tau,
-        x_A=float(x_A),
-        x_C=x_C,
-        x_A_level=float(x_A_level),
-        x_F=x_F,
-        edge_x=x.copy(),
-        edge_v=edge,
-        level_v=v[pos].copy(),
-        level_x=level_x,
-        areas=areas,
-        notes=tuple(notes),
-    )
+    return table, kappa
 
 
 @dataclass(frozen=True)
