@@ -596,11 +596,7 @@ def certify_boundary(upper=None, *, profile=None, timing=None, speed_sensor="def
     prof = chair_profile(profile)
     timing = ControlTiming() if timing is None else timing
     if bounds is None:
-        ss = SpeedSensor() if speed_sensor == "default" else speed_sensor
-        rs = RangeSensor() if range_sensor == "default" else range_sensor
-        if rs is not None:
-            rs = replace(rs, r_min=float(prof.params.range_min), r_max=float(prof.params.range_max))
-        bounds = SensorBounds.from_sensors(ss, rs)
+        bounds = _default_bounds(prof, speed_sensor, range_sensor)
     limit = _check_limit(contact_limit)
     b0 = 0.5 * limit if b0 is None else float(b0)
     if not (math.isfinite(b0) and 0 < b0 <= limit):
@@ -613,6 +609,45 @@ def certify_boundary(upper=None, *, profile=None, timing=None, speed_sensor="def
     v_top = v_hi
     if upper is not None and not (hasattr(upper, "speed") and hasattr(upper, "delta_s")):
         raise ParameterError("upper must be a boundary with speed(s) and delta_s")
+    xs, vs, cut = _largest_admissible(upper, b0=b0, limit=limit, knot=knot, sigma1=s1, dt=dt,
+                                      v_top=v_top)
+    v_arr = np.asarray(vs)
+    v_arr[-1] = v_top
+    s_arr = np.asarray(xs)
+    tmp = CertifiedBoundary(s=s_arr, v=v_arr, v_top=v_top, sigma1=s1, sigma2=plant.sigma2,
+                            dt=dt, v_lo=plant.v_lo, v_hi=v_hi,
+                            latency_steps=timing.latency_steps, bounds=bounds,
+                            contact_limit=limit, s_stale=0.0, profile=prof)
+    # the hold bounds need f(s) = s - travel(s) dt increasing (a monotone limiter)
+    if TRAVEL_SLACK * tmp.max_slope * dt >= 1.0:  # pragma: no cover - B is far flatter
+        raise ParameterError(
+            f"the boundary is too steep for the hold bound at dt = {dt:g} s (slope "
+            f"{tmp.max_slope:.3g} 1/s)")
+    s_z = _stale_threshold(tmp)
+    notes = []
+    if s_arr[-1] > bounds.r_max - bounds.range_error:
+        notes.append(f"the certified boundary's depth {s_arr[-1]:.3f} m exceeds the sensor's "
+                     f"range {bounds.r_max:g} m minus its error; the certificate assumes a "
+                     f"valid reading from before the assist region")
+    return replace(tmp, s_stale=float(s_z), upper=upper, cut=np.asarray(cut),
+                   rate_hz=timing.rate_hz, latency_s=timing.latency_s, notes=tuple(notes))
+
+
+def _default_bounds(prof: ChairProfile, speed_sensor, range_sensor) -> SensorBounds:
+    """The bounds of the given sensors (``"default"``: the documented models; the range
+    sensor's valid range set to the profile's)."""
+    ss = SpeedSensor() if speed_sensor == "default" else speed_sensor
+    rs = RangeSensor() if range_sensor == "default" else range_sensor
+    if rs is not None:
+        rs = replace(rs, r_min=float(prof.params.range_min), r_max=float(prof.params.range_max))
+    return SensorBounds.from_sensors(ss, rs)
+
+
+def _largest_admissible(upper, *, b0: float, limit: float, knot: float, sigma1: float,
+                        dt: float, v_top: float) -> tuple[list, list, list]:
+    """The recursion of :func:`certify_boundary`'s Notes: knots ``(s, B, cut)`` of the largest
+    admissible boundary under ``upper`` (``cut``: (BE) or the contact limit lowered it)."""
+    s1 = sigma1
     up_depth = math.inf if upper is None else float(upper.delta_s)
 
     def upper_at(s: float) -> float:
@@ -662,26 +697,7 @@ def certify_boundary(upper=None, *, profile=None, timing=None, speed_sensor="def
         cut.append(b < min(upper_at(s_i), v_top) - 1e-12)
         xs.append(s_i)
         vs.append(min(b, v_top))
-    v_arr = np.asarray(vs)
-    v_arr[-1] = v_top
-    s_arr = np.asarray(xs)
-    tmp = CertifiedBoundary(s=s_arr, v=v_arr, v_top=v_top, sigma1=s1, sigma2=plant.sigma2,
-                            dt=dt, v_lo=plant.v_lo, v_hi=v_hi,
-                            latency_steps=timing.latency_steps, bounds=bounds,
-                            contact_limit=limit, s_stale=0.0, profile=prof)
-    # the hold bounds need f(s) = s - travel(s) dt increasing (a monotone limiter)
-    if TRAVEL_SLACK * tmp.max_slope * dt >= 1.0:  # pragma: no cover - B is far flatter
-        raise ParameterError(
-            f"the boundary is too steep for the hold bound at dt = {dt:g} s (slope "
-            f"{tmp.max_slope:.3g} 1/s)")
-    s_z = _stale_threshold(tmp)
-    notes = []
-    if s_arr[-1] > bounds.r_max - bounds.range_error:
-        notes.append(f"the certified boundary's depth {s_arr[-1]:.3f} m exceeds the sensor's "
-                     f"range {bounds.r_max:g} m minus its error; the certificate assumes a "
-                     f"valid reading from before the assist region")
-    return replace(tmp, s_stale=float(s_z), upper=upper, cut=np.asarray(cut),
-                   rate_hz=timing.rate_hz, latency_s=timing.latency_s, notes=tuple(notes))
+    return xs, vs, cut
 
 
 def _check_limit(value) -> float:
