@@ -358,45 +358,19 @@ def simulate_chair_many(
         raise ParameterError(f"front_sensors must be >= 1, got {front_sensors!r}")
     x = np.full(shape, plant.x_lo)
     v = np.zeros(shape)
-    held = np.full((k_s, *shape), np.nan)
-    run = np.zeros((k_s, *shape), dtype=np.int64)
-    max_run = getattr(range_sensor, "max_loss_run", None)
+    ranges = None if range_sensor is None else _HeldRanges(range_sensor, k_s, shape)
     queue = [np.zeros(shape) for _ in range(lat)]
-    impact = np.zeros(shape)
-    t_contact = np.full(shape, np.nan)
-    t_stop = np.full(shape, np.nan)
-    gap = np.full(shape, np.nan)
-    red_dist = np.zeros(shape)
-    red_steps = np.zeros(shape)
-    first_red = np.full(shape, np.nan)
+    out = _Outcomes(shape, plant, stop_tol=stop_tol, stop_distance=stop_distance)
     v_r = np.empty(shape)
     wants = [bool(pending) and getattr(c, "pending_steps", 0) > 0 for c in controllers]
     for k in range(k_max):
         vd = d[:, k // hold]
         s_true = plant.x_hi - x
-        if range_sensor is not None:
-            for i in range(k_s):
-                r, lost = range_sensor.measure_parts(s_true, shared)
-                if max_run is not None:
-                    lost = np.where(run[i] >= max_run, 0, lost)
-                    run[i] = np.where(lost > 0, run[i] + 1, 0)
-                r = np.where(lost == 1, 0.0, np.where(lost == 2, np.nan, r))
-                ok = valid_ranges(r, r_min=range_sensor.r_min, r_max=range_sensor.r_max)
-                held[i] = np.where(ok, r, held[i])
-            s_meas = held[0] if k_s == 1 else nearest_distance(held, axis=0)
-        else:
-            s_meas = s_true
+        s_meas = s_true if ranges is None else ranges.read(s_true, shared)
         v_meas = v if speed_sensor is None else speed_sensor.measure(v, shared)
-        for c, ctrl in enumerate(controllers):
-            if wants[c]:
-                q = np.stack([p[c] for p in queue], axis=-1) if lat else np.zeros((n, 0))
-                v_r[c] = ctrl.command_many(s_meas[c], v_meas[c], vd, 0.0, pending=q)[0]
-            else:
-                v_r[c] = ctrl.command_many(s_meas[c], v_meas[c], vd, 0.0)[0]
+        _command_all(controllers, wants, queue, s_meas, v_meas, vd, v_r)
         reduced = (vd > 0) & (v_r < vd - 1e-12)
-        red_steps += reduced & np.isnan(t_stop)
-        first = reduced & np.isnan(first_red)
-        first_red[first] = s_true[first]
+        out.note_reduction(reduced, s_true)
         if lat:
             queue.append(v_r.copy())
             cmd = queue.pop(0)
@@ -404,23 +378,97 @@ def simulate_chair_many(
             cmd = v_r
         req = np.clip(cmd, plant.v_lo, plant.v_hi)
         x_new = np.clip(x + v * dt, plant.x_lo, plant.x_hi)
-        red_dist += np.where(reduced, np.abs(x_new - x), 0.0)
-        x = x_new
-        v = np.clip(plant.sigma1 * v + plant.sigma2 * req, plant.v_lo, plant.v_hi)
-        t = (k + 1) * dt
-        at = x >= plant.x_hi
-        impact = np.where(at, np.maximum(impact, v), impact)
-        new = at & np.isnan(t_contact)
-        t_contact[new] = t
-        stop = (np.abs(v) <= stop_tol) & (plant.x_hi - x <= stop_distance) & np.isnan(t_stop)
-        t_stop[stop] = t
-        gap[stop] = (plant.x_hi - x)[stop]
-    periods = np.where(np.isnan(t_stop), k_max, np.round(np.nan_to_num(t_stop) / dt))
-    share = red_steps / periods
-    return [ChairEpisodes(impact_speed=impact[c], time_to_contact=t_contact[c],
-                          time_to_stop=t_stop[c], stop_gap=gap[c],
-                          reduced_distance=red_dist[c], reduced_share=share[c],
-                          first_reduction=first_red[c]) for c in range(n_c)]
+        v_new = np.clip(plant.sigma1 * v + plant.sigma2 * req, plant.v_lo, plant.v_hi)
+        out.note_step(reduced, x, x_new, v_new, (k + 1) * dt)
+        x, v = x_new, v_new
+    return out.episodes(k_max)
+
+
+class _HeldRanges:
+    """The front range sensors' readings, each held at its last valid value as the node does
+    (NaN until the first); a sensor with ``max_loss_run`` never loses more samples in a row."""
+
+    def __init__(self, sensor, n_sensors: int, shape: tuple[int, int]):
+        self.sensor = sensor
+        self.held = np.full((n_sensors, *shape), np.nan)
+        self.run = np.zeros((n_sensors, *shape), dtype=np.int64)
+        self.max_run = getattr(sensor, "max_loss_run", None)
+
+    def read(self, s_true: np.ndarray, shared) -> np.ndarray:
+        """Read every sensor once at the true distances ``s_true``; the nearest held reading."""
+        rs, held, run, max_run = self.sensor, self.held, self.run, self.max_run
+        for i in range(held.shape[0]):
+            r, lost = rs.measure_parts(s_true, shared)
+            if max_run is not None:
+                lost = np.where(run[i] >= max_run, 0, lost)
+                run[i] = np.where(lost > 0, run[i] + 1, 0)
+            r = np.where(lost == 1, 0.0, np.where(lost == 2, np.nan, r))
+            ok = valid_ranges(r, r_min=rs.r_min, r_max=rs.r_max)
+            held[i] = np.where(ok, r, held[i])
+        return held[0] if held.shape[0] == 1 else nearest_distance(held, axis=0)
+
+
+def _command_all(controllers: Sequence[object], wants: list[bool], queue: list[np.ndarray],
+                 s_meas: np.ndarray, v_meas: np.ndarray, vd: np.ndarray,
+                 v_r: np.ndarray) -> None:
+    """Each controller's forward command for its row of measurements, into ``v_r``; one that
+    predicts with its pending commands gets the ``queue`` (oldest first)."""
+    n = vd.shape[0]
+    for c, ctrl in enumerate(controllers):
+        if wants[c]:
+            q = np.stack([p[c] for p in queue], axis=-1) if queue else np.zeros((n, 0))
+            v_r[c] = ctrl.command_many(s_meas[c], v_meas[c], vd, 0.0, pending=q)[0]
+        else:
+            v_r[c] = ctrl.command_many(s_meas[c], v_meas[c], vd, 0.0)[0]
+
+
+class _Outcomes:
+    """What :func:`simulate_chair_many` records per controller x episode while it runs (the
+    fields of :class:`ChairEpisodes` as they accumulate)."""
+
+    def __init__(self, shape: tuple[int, int], plant: PlantParams, *, stop_tol: float,
+                 stop_distance: float):
+        self.plant, self.stop_tol, self.stop_distance = plant, stop_tol, stop_distance
+        self.impact = np.zeros(shape)
+        self.t_contact = np.full(shape, np.nan)
+        self.t_stop = np.full(shape, np.nan)
+        self.gap = np.full(shape, np.nan)
+        self.red_dist = np.zeros(shape)
+        self.red_steps = np.zeros(shape)
+        self.first_red = np.full(shape, np.nan)
+
+    def note_reduction(self, reduced: np.ndarray, s_true: np.ndarray) -> None:
+        """Count a reduced period (before the stop) and the distance to go at the first."""
+        self.red_steps += reduced & np.isnan(self.t_stop)
+        first = reduced & np.isnan(self.first_red)
+        self.first_red[first] = s_true[first]
+
+    def note_step(self, reduced: np.ndarray, x: np.ndarray, x_new: np.ndarray,
+                  v_new: np.ndarray, t: float) -> None:
+        """The distance travelled under a reduced command, the impact speed, the first
+        contact and the first stop of the step to ``(x_new, v_new)`` at time ``t``."""
+        plant = self.plant
+        self.red_dist += np.where(reduced, np.abs(x_new - x), 0.0)
+        at = x_new >= plant.x_hi
+        self.impact = np.where(at, np.maximum(self.impact, v_new), self.impact)
+        new = at & np.isnan(self.t_contact)
+        self.t_contact[new] = t
+        stop = ((np.abs(v_new) <= self.stop_tol) & (plant.x_hi - x_new <= self.stop_distance)
+                & np.isnan(self.t_stop))
+        self.t_stop[stop] = t
+        self.gap[stop] = (plant.x_hi - x_new)[stop]
+
+    def episodes(self, k_max: int) -> list[ChairEpisodes]:
+        """One :class:`ChairEpisodes` per controller (the reduced share up to the stop)."""
+        t_stop = self.t_stop
+        periods = np.where(np.isnan(t_stop), k_max, np.round(np.nan_to_num(t_stop)
+                                                              / self.plant.dt))
+        share = self.red_steps / periods
+        return [ChairEpisodes(impact_speed=self.impact[c], time_to_contact=self.t_contact[c],
+                              time_to_stop=t_stop[c], stop_gap=self.gap[c],
+                              reduced_distance=self.red_dist[c], reduced_share=share[c],
+                              first_reduction=self.first_red[c])
+                for c in range(self.impact.shape[0])]
 
 
 def _nanstat(fn, a: np.ndarray) -> float:
@@ -570,10 +618,58 @@ def evaluate_on_chair(
     """
     import pandas as pd
 
-    from ..solver.params import WheelchairParams
-
     if int(n_episodes) < 1:
         raise ParameterError(f"n_episodes must be >= 1, got {n_episodes!r}")
+    cs = _chair_setting(profile, params, timing, speed_sensor, range_sensor, horizon_s,
+                        mdp_step, stop_tol=stop_tol, stop_distance=stop_distance)
+    if not isinstance(controllers, Mapping):
+        controllers = {c.name: c for c in controllers}
+    n_draws = int(math.ceil(horizon_s / cs.params.dt - 1e-9))
+    n_steps = n_draws * cs.hold
+    rows = []
+    for i, drv in enumerate(drivers):
+        if isinstance(drv, str) and drv in WORST_CASE_DRIVERS:
+            rows += _worst_case_rows(controllers, drv, i, cs, n_steps, n_episodes=n_episodes,
+                                     seed=seed, thresholds=thresholds)
+        else:
+            rows += _stochastic_rows(controllers, drv, i, cs, n_draws, n_episodes=n_episodes,
+                                     seed=seed, thresholds=thresholds)
+    return pd.DataFrame(rows)
+
+
+@dataclass(frozen=True)
+class _ChairSetting:
+    """How :func:`evaluate_on_chair` runs the loop: the vehicle, its model at the control
+    period, the periods per demand draw and of latency, the sensors (None: true values), the
+    number of front range sensors, what counts as a stop, and the setting's label."""
+
+    params: object
+    plant: PlantParams
+    hold: int
+    latency: int
+    speed_sensor: object
+    range_sensor: object
+    front_sensors: int
+    stop_tol: float
+    stop_distance: float
+    label: str
+
+    def run(self, built: list, demands: np.ndarray, hold_steps: int,
+            rng: np.random.Generator) -> list[ChairEpisodes]:
+        """:func:`simulate_chair_many` of ``built`` in this setting."""
+        return simulate_chair_many(built, demands, self.plant, hold_steps=hold_steps,
+                                   latency_steps=self.latency, speed_sensor=self.speed_sensor,
+                                   range_sensor=self.range_sensor, rng=rng,
+                                   stop_tol=self.stop_tol, stop_distance=self.stop_distance,
+                                   front_sensors=self.front_sensors)
+
+
+def _chair_setting(profile, params, timing, speed_sensor, range_sensor, horizon_s: float,
+                   mdp_step: bool, *, stop_tol: float, stop_distance: float) -> _ChairSetting:
+    """The loop of :func:`evaluate_on_chair`'s arguments (the MDP step, or the chair's timing
+    and sensors), its parameters checked."""
+    from ..solver.params import WheelchairParams
+
     n_front = 1
     if profile is not None:
         prof = chair_profile(profile)
@@ -599,46 +695,52 @@ def evaluate_on_chair(
         setting = (f"{timing.rate_hz:g} Hz, latency {timing.latency_s:g} s, "
                    f"{'sensor' if ss is not None else 'true'} speed, "
                    f"{'sensor' if rs is not None else 'true'} range")
-    if not isinstance(controllers, Mapping):
-        controllers = {c.name: c for c in controllers}
-    n_draws = int(math.ceil(horizon_s / params.dt - 1e-9))
-    n_steps = n_draws * hold
+    return _ChairSetting(params=params, plant=plant, hold=hold, latency=lat, speed_sensor=ss,
+                         range_sensor=rs, front_sensors=n_front, stop_tol=stop_tol,
+                         stop_distance=stop_distance, label=setting)
+
+
+def _build(controllers: Mapping[str, object], driver: str) -> list:
+    """The controllers for ``driver`` (a ``driver_name -> controller`` callable is called)."""
+    return [c(driver) if callable(c) and not hasattr(c, "command_many") else c
+            for c in controllers.values()]
+
+
+def _worst_case_rows(controllers: Mapping[str, object], drv: str, i: int, cs: _ChairSetting,
+                     n_steps: int, *, n_episodes: int, seed: int, thresholds) -> list[dict]:
+    """Rows of the worst-case driver ``drv`` (the ``i``-th driver): one per demand case and
+    controller; re-press rows name the worst schedule."""
+    plant = cs.plant
     rows = []
-    names = list(controllers)
-    for i, drv in enumerate(drivers):
-        if isinstance(drv, str) and drv in WORST_CASE_DRIVERS:
-            cases = worst_case_demands(drv, float(params.v_max), n_steps, every=REPRESS_EVERY,
-                                       until=int(round(REPRESS_UNTIL_S / plant.dt)))
-            for j, (label, dem, info) in enumerate(cases):
-                built = [c(label) if callable(c) and not hasattr(c, "command_many") else c
-                         for c in controllers.values()]
-                reps = 1 if drv == "re-press" else int(n_episodes)
-                d = np.repeat(dem, reps, axis=0)
-                rng = np.random.default_rng([int(seed), i, 1, j])
-                eps = simulate_chair_many(built, d, plant, hold_steps=1, latency_steps=lat,
-                                          speed_sensor=ss, range_sensor=rs, rng=rng,
-                                          stop_tol=stop_tol, stop_distance=stop_distance,
-                                          front_sensors=n_front)
-                for cname, ep in zip(names, eps, strict=True):
-                    row = {"driver": label, "controller": cname, "setting": setting,
-                           "demand": drv, "seed": int(seed), **_episode_row(ep, thresholds)}
-                    if info is not None:
-                        w = int(np.argmax(ep.impact_speed))
-                        row["worst_release_s"] = info[w][0] * plant.dt
-                        row["worst_off_s"] = info[w][1] * plant.dt
-                    rows.append(row)
-            continue
-        name, values, probs = _driver_dist(drv)
-        demands = np.random.default_rng([int(seed), i]).choice(
-            values, size=(int(n_episodes), n_draws), p=probs)
-        built = [c(name) if callable(c) and not hasattr(c, "command_many") else c
-                 for c in controllers.values()]
-        rng = np.random.default_rng([int(seed), i, 1])
-        eps = simulate_chair_many(built, demands, plant, hold_steps=hold, latency_steps=lat,
-                                  speed_sensor=ss, range_sensor=rs, rng=rng, stop_tol=stop_tol,
-                                  stop_distance=stop_distance, front_sensors=n_front)
-        for cname, ep in zip(names, eps, strict=True):
-            rows.append({"driver": name, "controller": cname, "setting": setting,
-                         "demand": "stochastic", "seed": int(seed),
-                         **_episode_row(ep, thresholds)})
-    return pd.DataFrame(rows)
+    cases = worst_case_demands(drv, float(cs.params.v_max), n_steps, every=REPRESS_EVERY,
+                               until=int(round(REPRESS_UNTIL_S / plant.dt)))
+    for j, (label, dem, info) in enumerate(cases):
+        built = _build(controllers, label)
+        reps = 1 if drv == "re-press" else int(n_episodes)
+        d = np.repeat(dem, reps, axis=0)
+        rng = np.random.default_rng([int(seed), i, 1, j])
+        eps = cs.run(built, d, 1, rng)
+        for cname, ep in zip(list(controllers), eps, strict=True):
+            row = {"driver": label, "controller": cname, "setting": cs.label,
+                   "demand": drv, "seed": int(seed), **_episode_row(ep, thresholds)}
+            if info is not None:
+                w = int(np.argmax(ep.impact_speed))
+                row["worst_release_s"] = info[w][0] * plant.dt
+                row["worst_off_s"] = info[w][1] * plant.dt
+            rows.append(row)
+    return rows
+
+
+def _stochastic_rows(controllers: Mapping[str, object], drv, i: int, cs: _ChairSetting,
+                     n_draws: int, *, n_episodes: int, seed: int, thresholds) -> list[dict]:
+    """Rows of the stochastic driver model ``drv`` (the ``i``-th driver), one per controller,
+    on common demands and sensor noise."""
+    name, values, probs = _driver_dist(drv)
+    demands = np.random.default_rng([int(seed), i]).choice(
+        values, size=(int(n_episodes), n_draws), p=probs)
+    built = _build(controllers, name)
+    rng = np.random.default_rng([int(seed), i, 1])
+    eps = cs.run(built, demands, cs.hold, rng)
+    return [{"driver": name, "controller": cname, "setting": cs.label,
+             "demand": "stochastic", "seed": int(seed), **_episode_row(ep, thresholds)}
+            for cname, ep in zip(list(controllers), eps, strict=True)]
