@@ -90,8 +90,7 @@ def certified_bench(n_samples: int = 1_000_000, repeat: int = 5) -> list[tuple[s
     """
     from ..control.boundary import asc_boundary
     from ..control.certificate import certify
-    from ..control.converged import converged_maps
-    from ..control.regions import MapPair
+    from ..control.maps import MapPair, converged_maps
 
     converged_maps("naughty")  # solve and cache once (not timed)
     paper_maps = MapPair.from_solver("naughty")

@@ -28,9 +28,9 @@ from .certified import (
     DEFAULT_CONTACT_LIMIT,
     SensorBounds,
     _check_limit,
-    chair_profile,
 )
 from .margins import PRICE_DISTANCE, PRICE_REACH, _margins, price_of
+from .profiles import chair_profile
 from .reachability import REL, Reach, worst_case_contact  # noqa: F401  (Reach: re-exported)
 
 __all__ = ["Certificate", "certify", "worst_case_contact", "PRICE_DISTANCE", "PRICE_REACH"]
@@ -234,8 +234,8 @@ def certify(controller, *, profile=None, timing=None, speed_sensor="default",
     >>> c.safe, round(c.worst_contact, 2)
     (False, 0.53)
     """
-    from .closedloop import chair_plant
     from .measurement import ControlTiming
+    from .profiles import chair_plant
 
     prof = chair_profile(profile)
     timing = ControlTiming() if timing is None else timing

@@ -12,7 +12,7 @@ from ..errors import ParameterError
 from .boundary import AscBoundary, BoundaryFit, asc_boundary, fit_power_boundary
 from .certified import TRAVEL_SLACK as _TRAVEL_SLACK
 from .controllers import ASC, LimiterParams, save_controller
-from .regions import MapPair
+from .maps import MapPair
 
 __all__ = ["boundary_csv", "boundary_c_header", "certified_c_header",
            "build_controller_boundary", "write_controller"]
@@ -313,7 +313,7 @@ def build_controller_boundary(
         outside the range that places A.
     """
     from .boundary import VARIANTS
-    from .converged import CONVERGED_REFINE, converged_maps
+    from .maps import CONVERGED_REFINE, converged_maps
 
     if variant not in VARIANTS:
         raise ParameterError(f"variant must be one of {VARIANTS}, got {variant!r}")
@@ -337,7 +337,7 @@ def build_controller_boundary(
             refine = 1 if variant == "paper" else CONVERGED_REFINE
         params = None
         if profile is not None:
-            from .certified import chair_profile
+            from .profiles import chair_profile
 
             params = chair_profile(profile).params
         maps = converged_maps(driver, refine=int(refine), beta=beta, params=params)

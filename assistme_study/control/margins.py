@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .certified import chair_profile
+from .profiles import chair_profile
 from .reachability import worst_case_contact
 
 __all__ = ["PRICE_DISTANCE", "PRICE_REACH", "price_of"]
@@ -23,8 +23,8 @@ PRICE_REACH = 0.3
 
 def _margins(controller, prof, timing, bounds, limit, kw, safe_now) -> dict:
     """Bisection on the certificate, one tolerance at a time (others at the certified ones)."""
-    from .closedloop import chair_plant
     from .measurement import ControlTiming
+    from .profiles import chair_plant
 
     def safe_with(latency_steps=None, speed_error=None, loss_run=None) -> bool:
         d = timing.latency_steps if latency_steps is None else latency_steps
@@ -98,9 +98,9 @@ def price_of(controller, profile=None, timing=None, *, distance: float = PRICE_D
     """Time at full stick from rest ``distance`` m before the obstacle until within ``reach``
     m of it, with ``controller`` and without assistance (perfect sensing, the timing's latency);
     and where the chair comes to rest."""
-    from .closedloop import chair_plant
     from .controllers import NA
     from .measurement import ControlTiming
+    from .profiles import chair_plant
 
     prof = chair_profile(profile)
     timing = ControlTiming() if timing is None else timing
