@@ -958,42 +958,6 @@ def pool_toml(pool: Pool, *, header: str = "") -> str:
     return "\n".join(lines)
 
 
-def check_calibration_table(doc, where, kinds) -> dict:
-    """Validate a pool file's ``[calibration]`` table (used by :func:`~.pool.pool_from_dict`)."""
-    from .pool import TRAITS
-
-    if not isinstance(doc, dict):
-        raise where.error("calibration", f"expected a table, got {doc!r}")
-    params = doc.get("parameters", {})
-    if not isinstance(params, dict):
-        raise where.error("calibration", "parameters must be a table")
-    for pname, p in params.items():
-        if not isinstance(p, dict) or p.get("trait") not in TRAITS \
-                or p.get("scale") not in ("linear", "log"):
-            raise where.error("calibration", f"parameter {pname!r} must give a trait, a field "
-                                             f"and a scale (linear or log)")
-        for k in ("estimate", "lo", "hi", "bound_lo", "bound_hi"):
-            v = p.get(k)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise where.error("calibration", f"parameter {pname!r}: {k} must be a number, "
-                                                 f"got {v!r}")
-        if p["scale"] == "log" and min(p["estimate"], p["bound_lo"]) <= 0:
-            raise where.error("calibration", f"parameter {pname!r}: a log-scale parameter "
-                                             f"must be > 0")
-        for _, _, traits in kinds:
-            spec = traits.get(p["trait"])
-            if not isinstance(spec, dict) or p.get("field") not in spec:
-                raise where.error("calibration", f"parameter {pname!r}: trait {p['trait']} has "
-                                                 f"no field {p.get('field')!r} to vary")
-    cov = doc.get("covariance")
-    if cov is not None:
-        a = np.asarray(cov, dtype=float) if isinstance(cov, list) else None
-        if a is None or a.shape != (len(params), len(params)) or not np.all(np.isfinite(a)):
-            raise where.error("calibration", f"covariance must be a {len(params)} x "
-                                             f"{len(params)} matrix of numbers")
-    return doc
-
-
 def draw_pool(pool: Pool, rng: np.random.Generator) -> Pool:
     """A pool with its calibrated parameters drawn from the calibration's uncertainty.
 

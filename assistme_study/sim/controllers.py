@@ -23,7 +23,7 @@ r"""Controller sets for the simulator: the study's controllers as deployed, or t
   sensors on the front edge, 0.20 m apart, both facing ahead (the node does not give their
   mounting: our choice).
 
-``"toolkit"`` -- today's default set (:func:`~assistme_study.sim.study.default_controllers`):
+``"toolkit"`` -- today's default set (:func:`default_controllers`):
 NA, RB, and ASC with the certified boundary on the naughty child's converged maps, each
 wrapped in :class:`~assistme_study.control.twod.ASC2D` over the three front sensors (-45, 0, 45
 degrees), on the model's profile (0.536 m/s). RB sees the paper's parabolic distance to go;
@@ -46,6 +46,7 @@ from ..errors import ParameterError
 from .engine import Chair
 
 __all__ = ["CONTROLLER_SETS", "ControllerSet", "controller_set", "paper_controllers",
+           "default_controllers",
            "NODE_DELTA_S", "NODE_V_MAX", "NODE_OMEGA_MAX", "NODE_V_MIN", "PAPER_CHAIR"]
 
 CONTROLLER_SETS = ("paper", "toolkit")
@@ -86,6 +87,23 @@ def paper_controllers() -> dict[str, Any]:
     return {"NA": NA(), "RB": RB(delta_s=NODE_DELTA_S, v_top=NODE_V_MAX, params=p),
             "ASC": ASC(PowerBoundary(delta_s=NODE_DELTA_S, exponent=2.0, v_top=NODE_V_MAX),
                        params=p)}
+
+
+def default_controllers() -> dict[str, Any]:
+    """The three controllers of the study, built through the public API as on the chair.
+
+    NA: ``am.NA()``; RB: ``am.RB()`` (linear limiter, 0.85 m); ASC: ``am.ASC`` with the
+    toolkit's certified boundary of :func:`~assistme_study.control.boundary.asc_boundary` on
+    the naughty child's grid-converged maps (:func:`~assistme_study.control.converged.
+    converged_maps`, solved once and cached: the toolkit's default controller, as
+    ``assistme-study controller`` builds it). On the simulated chair (``distance="2d"``) the
+    certified ASC runs the certified 2-D law of :class:`~assistme_study.control.ASC2D`
+    (corridor distance, the pending commands it sent, the turn left to the driver except where
+    it could sweep the footprint into an echo); RB the paper's parabolic distance to go.
+    """
+    from ..control import ASC, NA, RB, asc_boundary, converged_maps
+
+    return {"NA": NA(), "RB": RB(), "ASC": ASC(asc_boundary(converged_maps("naughty")))}
 
 
 @dataclass(frozen=True)
@@ -139,8 +157,6 @@ def controller_set(name: str) -> ControllerSet:
                    "m/s, exact law, no reading -> demand unchanged) and RB as its linear "
                    "variant; chair profile 0.715 m/s, 1.0 rad/s",))
     if name == "toolkit":
-        from .study import default_controllers
-
         return ControllerSet(name="toolkit", controllers=default_controllers(), distance="2d",
                              chair=Chair())
     raise ParameterError(f"controller_set must be one of {', '.join(CONTROLLER_SETS)}, got "

@@ -179,6 +179,40 @@ def _spec(w: _Where, key: str, value):
     return out
 
 
+def check_calibration_table(doc, where, kinds) -> dict:
+    """Validate a pool file's ``[calibration]`` table (used by :func:`pool_from_dict`)."""
+    if not isinstance(doc, dict):
+        raise where.error("calibration", f"expected a table, got {doc!r}")
+    params = doc.get("parameters", {})
+    if not isinstance(params, dict):
+        raise where.error("calibration", "parameters must be a table")
+    for pname, p in params.items():
+        if not isinstance(p, dict) or p.get("trait") not in TRAITS \
+                or p.get("scale") not in ("linear", "log"):
+            raise where.error("calibration", f"parameter {pname!r} must give a trait, a field "
+                                             f"and a scale (linear or log)")
+        for k in ("estimate", "lo", "hi", "bound_lo", "bound_hi"):
+            v = p.get(k)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise where.error("calibration", f"parameter {pname!r}: {k} must be a number, "
+                                                 f"got {v!r}")
+        if p["scale"] == "log" and min(p["estimate"], p["bound_lo"]) <= 0:
+            raise where.error("calibration", f"parameter {pname!r}: a log-scale parameter "
+                                             f"must be > 0")
+        for _, _, traits in kinds:
+            spec = traits.get(p["trait"])
+            if not isinstance(spec, dict) or p.get("field") not in spec:
+                raise where.error("calibration", f"parameter {pname!r}: trait {p['trait']} has "
+                                                 f"no field {p.get('field')!r} to vary")
+    cov = doc.get("covariance")
+    if cov is not None:
+        a = np.asarray(cov, dtype=float) if isinstance(cov, list) else None
+        if a is None or a.shape != (len(params), len(params)) or not np.all(np.isfinite(a)):
+            raise where.error("calibration", f"covariance must be a {len(params)} x "
+                                             f"{len(params)} matrix of numbers")
+    return doc
+
+
 def pool_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None) -> Pool:
     """Validate a parsed pool document (see the module docstring)."""
     w = _Where(source, text)
@@ -239,8 +273,6 @@ def pool_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None
         raise w.error("kind", f"duplicate kind names {names}")
     calibration = None
     if "calibration" in doc:
-        from .calibrate import check_calibration_table
-
         calibration = check_calibration_table(doc["calibration"], w, kinds)
     return Pool(name=name, description=desc, kinds=tuple(kinds), practice=float(practice),
                 source=source, calibration=calibration)

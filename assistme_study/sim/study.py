@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from .circuit import Circuit, load_circuit
+from .controllers import default_controllers
 from .engine import LOG_COLUMNS, Chair, DriveSpec, run_trials, yaw_time_constant
 from .pool import TRAITS, Pool, draw_participant, load_pool
 
@@ -39,23 +40,6 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["simulate_study", "SimulationResult", "default_controllers", "CONDITIONS"]
 
 CONDITIONS = ("NA", "RB", "ASC")
-
-
-def default_controllers() -> dict[str, Any]:
-    """The three controllers of the study, built through the public API as on the chair.
-
-    NA: ``am.NA()``; RB: ``am.RB()`` (linear limiter, 0.85 m); ASC: ``am.ASC`` with the
-    toolkit's certified boundary of :func:`~assistme_study.control.boundary.asc_boundary` on
-    the naughty child's grid-converged maps (:func:`~assistme_study.control.converged.
-    converged_maps`, solved once and cached: the toolkit's default controller, as
-    ``assistme-study controller`` builds it). On the simulated chair (``distance="2d"``) the
-    certified ASC runs the certified 2-D law of :class:`~assistme_study.control.ASC2D`
-    (corridor distance, the pending commands it sent, the turn left to the driver except where
-    it could sweep the footprint into an echo); RB the paper's parabolic distance to go.
-    """
-    from ..control import ASC, NA, RB, asc_boundary, converged_maps
-
-    return {"NA": NA(), "RB": RB(), "ASC": ASC(asc_boundary(converged_maps("naughty")))}
 
 
 @dataclass(frozen=True)
