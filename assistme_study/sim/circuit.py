@@ -291,6 +291,59 @@ def _inside(size, x, y) -> bool:
     return 0.0 <= x <= size[0] and 0.0 <= y <= size[1]
 
 
+def _obstacles(w: _Where, doc: dict, size, sx: float, sy: float) -> list:
+    """The ``[[obstacle]]`` rectangles, each inside the arena and clear of the start:
+    ``[(name, (x0, y0, x1, y1)), ...]``."""
+    obstacles = []
+    obs = doc.get("obstacle", [])
+    if not isinstance(obs, list):
+        raise w.error("obstacle", "expected an array of tables ([[obstacle]])")
+    for i, o in enumerate(obs):
+        key = f"obstacle[{i}]"
+        if not isinstance(o, dict):
+            raise w.error(key, f"expected a table, got {_brief(o)}")
+        extra = sorted(set(o) - {"name", "rect"})
+        if extra:
+            raise w.error(f"{key}.{extra[0]}", "unknown key (expected name, rect)")
+        r = _vector(w, f"{key}.rect", o.get("rect"), 4)
+        if not (r[0] < r[2] and r[1] < r[3]):
+            raise w.error(f"{key}.rect", f"expected x0 < x1 and y0 < y1, got {list(r)}")
+        if not (_inside(size, r[0], r[1]) and _inside(size, r[2], r[3])):
+            raise w.error(f"{key}.rect", f"rectangle {list(r)} is not inside the arena "
+                                         f"{list(size)}")
+        if r[0] <= sx <= r[2] and r[1] <= sy <= r[3]:
+            raise w.error(f"{key}.rect", f"the start ({sx}, {sy}) lies inside this obstacle")
+        oname = o.get("name", f"obstacle{i + 1}")
+        if not isinstance(oname, str) or not oname or len(oname) > MAX_NAME:
+            raise w.error(f"{key}.name", f"expected a non-empty string of at most {MAX_NAME} "
+                                         f"characters, got {_brief(oname)}")
+        obstacles.append((oname, r))
+    return obstacles
+
+
+def _route(w: _Where, doc: dict, size, obstacles) -> dict:
+    """The ``[route]`` legs (outbound, inbound), their waypoints inside the arena and
+    outside every obstacle."""
+    route = _table(w, doc, "route")
+    legs = {}
+    for leg in ("outbound", "inbound"):
+        pts = route.get(leg)
+        key = f"route.{leg}"
+        if not isinstance(pts, list) or not pts:
+            raise w.error(key, f"expected a non-empty list of [x, y] waypoints, got {_brief(pts)}")
+        out = []
+        for p in pts:
+            x, y = _vector(w, key, p, 2)
+            if not _inside(size, x, y):
+                raise w.error(key, f"waypoint [{x}, {y}] lies outside the arena {list(size)}")
+            for oname, r in obstacles:
+                if r[0] <= x <= r[2] and r[1] <= y <= r[3]:
+                    raise w.error(key, f"waypoint [{x}, {y}] lies inside obstacle '{oname}'")
+            out.append((x, y))
+        legs[leg] = tuple(out)
+    return legs
+
+
 def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None) -> Circuit:
     """Validate a parsed circuit document (see the module docstring for the keys)."""
     w = _Where(source, text)
@@ -320,47 +373,8 @@ def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = N
                                     f"{MAX_HEADING_DEG:g}]")
     if not _inside(size, sx, sy):
         raise w.error("start.pose", f"start ({sx}, {sy}) lies outside the arena {list(size)}")
-    obstacles = []
-    obs = doc.get("obstacle", [])
-    if not isinstance(obs, list):
-        raise w.error("obstacle", "expected an array of tables ([[obstacle]])")
-    for i, o in enumerate(obs):
-        key = f"obstacle[{i}]"
-        if not isinstance(o, dict):
-            raise w.error(key, f"expected a table, got {_brief(o)}")
-        extra = sorted(set(o) - {"name", "rect"})
-        if extra:
-            raise w.error(f"{key}.{extra[0]}", "unknown key (expected name, rect)")
-        r = _vector(w, f"{key}.rect", o.get("rect"), 4)
-        if not (r[0] < r[2] and r[1] < r[3]):
-            raise w.error(f"{key}.rect", f"expected x0 < x1 and y0 < y1, got {list(r)}")
-        if not (_inside(size, r[0], r[1]) and _inside(size, r[2], r[3])):
-            raise w.error(f"{key}.rect", f"rectangle {list(r)} is not inside the arena "
-                                         f"{list(size)}")
-        if r[0] <= sx <= r[2] and r[1] <= sy <= r[3]:
-            raise w.error(f"{key}.rect", f"the start ({sx}, {sy}) lies inside this obstacle")
-        oname = o.get("name", f"obstacle{i + 1}")
-        if not isinstance(oname, str) or not oname or len(oname) > MAX_NAME:
-            raise w.error(f"{key}.name", f"expected a non-empty string of at most {MAX_NAME} "
-                                         f"characters, got {_brief(oname)}")
-        obstacles.append((oname, r))
-    route = _table(w, doc, "route")
-    legs = {}
-    for leg in ("outbound", "inbound"):
-        pts = route.get(leg)
-        key = f"route.{leg}"
-        if not isinstance(pts, list) or not pts:
-            raise w.error(key, f"expected a non-empty list of [x, y] waypoints, got {_brief(pts)}")
-        out = []
-        for p in pts:
-            x, y = _vector(w, key, p, 2)
-            if not _inside(size, x, y):
-                raise w.error(key, f"waypoint [{x}, {y}] lies outside the arena {list(size)}")
-            for oname, r in obstacles:
-                if r[0] <= x <= r[2] and r[1] <= y <= r[3]:
-                    raise w.error(key, f"waypoint [{x}, {y}] lies inside obstacle '{oname}'")
-            out.append((x, y))
-        legs[leg] = tuple(out)
+    obstacles = _obstacles(w, doc, size, sx, sy)
+    legs = _route(w, doc, size, obstacles)
     radii = {}
     for zone in ("goal", "home"):
         t = _table(w, doc, zone, required=False)

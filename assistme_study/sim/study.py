@@ -382,6 +382,73 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
 
     from ..ingest import trials_from_frame
 
+    workers, scheduler, capped = _check_options(participants, seed, workers, scheduler,
+                                                chunk_size, distance, max_time_s)
+    spec, circ, pl, conds, run_ctrls, set_name = _setup(
+        pool=pool, circuit=circuit, rate_hz=rate_hz, latency_s=latency_s,
+        controllers=controllers, controller_set=controller_set, conditions=conditions,
+        range_sensor=range_sensor, speed_sensor=speed_sensor, chair=chair, params=params,
+        distance=distance, max_time_s=max_time_s)
+    from .._limits import check_simulation
+    from .circuit import check_fits
+
+    check_simulation(int(participants), len(conds), spec.timing.rate_hz, float(max_time_s),
+                     logs=bool(logs))
+    check_fits(circ, rear=spec.chair.rear, front=spec.chair.front,
+               half_width=spec.chair.half_width)
+    n_c = len(conds)
+    people, row_traits, row_seeds, row_meta = _draw_rows(pl, seed, range(participants), conds,
+                                                         spec.v_max)
+    n = len(row_seeds)
+    cond_idx = np.array([conds.index(m[1]) for m in row_meta])
+    traits = {t: np.array(v) for t, v in row_traits.items()}
+
+    dask = workers is not None or scheduler is not None
+    batches = _batches(participants, n_c, n, chunk_size=chunk_size, dask=dask,
+                       vectorise=vectorise)
+    jobs = []
+    for rows in batches:
+        sub_tr = {t: v[rows] for t, v in traits.items()}
+        rows_of = [np.flatnonzero(cond_idx[rows] == c) for c in range(n_c)]
+        jobs.append((sub_tr, rows_of, [row_seeds[r] for r in rows]))
+    if dask:
+        from ._dask import run_batches
+
+        per = int(chunk_size)
+        outs = run_batches(spec, circ, run_ctrls, jobs, record_inputs=record_inputs,
+                           workers=workers, scheduler=scheduler, timeout=timeout,
+                           processes=processes, keep_log=logs,
+                           progress=(None if progress is None else
+                                     lambda d: progress(min(d * per * n_c, n), n)))
+    else:
+        outs = _run_in_process(spec, circ, run_ctrls, jobs, batches, n=n, progress=progress,
+                               record_inputs=record_inputs, logs=logs)
+    results = {}
+    for out, rows in zip(outs, batches, strict=True):
+        for local, r in enumerate(rows):
+            results[int(r)] = (out, local)
+    logs_df, summary, contacts, bounds = _assemble(results, row_meta, people, n_c=n_c,
+                                                   dt=spec.timing.dt, circ=circ,
+                                                   chair=spec.chair, logs=logs)
+    notes = _study_notes(capped, pl, summary, max_time_s)
+    table = trials_from_frame(summary, conditions=conds, name="<simulation>")
+    if notes:
+        table = replace(table, notes=tuple(table.notes) + tuple(notes))
+    settings = {"participants": participants, "conditions": list(conds), "rate_hz": rate_hz,
+                "latency_s": latency_s, "distance": distance, "max_time_s": max_time_s,
+                "circuit": circ.name, "pool": pl.name, "controller_set": set_name,
+                "logs": bool(logs), "_log_bounds": bounds}
+    if record_inputs:
+        settings["_inputs"] = {(row_meta[r][0], row_meta[r][1]):
+                               results[r][0].inputs[results[r][1]] for r in range(n)}
+    return SimulationResult(trials=table, logs=logs_df, pool=pd.DataFrame(people),
+                            contacts=contacts, summary=summary, circuit=circ, pool_spec=pl,
+                            seed=int(seed), settings=settings, notes=tuple(notes))
+
+
+def _check_options(participants, seed, workers, scheduler, chunk_size, distance, max_time_s):
+    """Refuse impossible run options; the workers capped at the machine's cores:
+    ``(workers, scheduler, notes)``."""
     if isinstance(participants, bool) or not isinstance(participants, int | np.integer) \
             or participants < 1:
         raise ParameterError(f"participants must be an integer >= 1, got {participants!r}")
@@ -409,68 +476,47 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
     if not (isinstance(max_time_s, int | float) and math.isfinite(max_time_s)
             and max_time_s > 0):
         raise ParameterError(f"max_time_s must be a number > 0, got {max_time_s!r}")
-    spec, circ, pl, conds, run_ctrls, set_name = _setup(
-        pool=pool, circuit=circuit, rate_hz=rate_hz, latency_s=latency_s,
-        controllers=controllers, controller_set=controller_set, conditions=conditions,
-        range_sensor=range_sensor, speed_sensor=speed_sensor, chair=chair, params=params,
-        distance=distance, max_time_s=max_time_s)
-    from .._limits import check_simulation
-    from .circuit import check_fits
+    return workers, scheduler, capped
 
-    check_simulation(int(participants), len(conds), spec.timing.rate_hz, float(max_time_s),
-                     logs=bool(logs))
-    check_fits(circ, rear=spec.chair.rear, front=spec.chair.front,
-               half_width=spec.chair.half_width)
-    n_c = len(conds)
-    people, row_traits, row_seeds, row_meta = _draw_rows(pl, seed, range(participants), conds,
-                                                         spec.v_max)
-    n = len(row_seeds)
-    cond_idx = np.array([conds.index(m[1]) for m in row_meta])
-    traits = {t: np.array(v) for t, v in row_traits.items()}
 
-    dask = workers is not None or scheduler is not None
+def _batches(participants, n_c, n, *, chunk_size, dask, vectorise) -> list[np.ndarray]:
+    """The rows (participant-major, ``n_c`` per participant) of each batch the runner
+    advances together."""
     if dask:  # participants in chunks (each keeps its own seeds: the same trials)
         per = int(chunk_size)
-        batches = [np.arange(i * n_c, min(i + per, participants) * n_c)
-                   for i in range(0, participants, per)]
-    elif vectorise:
-        batches = [np.arange(n)]
-    else:
-        batches = [np.arange(i * n_c, (i + 1) * n_c) for i in range(participants)]
-    jobs = []
-    for rows in batches:
-        sub_tr = {t: v[rows] for t, v in traits.items()}
-        rows_of = [np.flatnonzero(cond_idx[rows] == c) for c in range(n_c)]
-        jobs.append((sub_tr, rows_of, [row_seeds[r] for r in rows]))
-    results = {}
-    if dask:
-        from ._dask import run_batches
+        return [np.arange(i * n_c, min(i + per, participants) * n_c)
+                for i in range(0, participants, per)]
+    if vectorise:
+        return [np.arange(n)]
+    return [np.arange(i * n_c, (i + 1) * n_c) for i in range(participants)]
 
-        outs = run_batches(spec, circ, run_ctrls, jobs, record_inputs=record_inputs,
-                           workers=workers, scheduler=scheduler, timeout=timeout,
-                           processes=processes, keep_log=logs,
-                           progress=(None if progress is None else
-                                     lambda d: progress(min(d * per * n_c, n), n)))
-    else:
-        outs = []
-        done_so_far = 0
-        for (sub_tr, rows_of, seeds_b), rows in zip(jobs, batches, strict=True):
-            def prog(d, total, base=done_so_far):
-                if progress is not None:
-                    progress(base + d, n)
 
-            outs.append(run_trials(spec, circ, sub_tr, run_ctrls, rows_of, seeds_b,
-                                   progress=prog, record_inputs=record_inputs,
-                                   keep_log=logs))
-            done_so_far += rows.size
-    for out, rows in zip(outs, batches, strict=True):
-        for local, r in enumerate(rows):
-            results[int(r)] = (out, local)
-    # assemble
+def _run_in_process(spec, circ, run_ctrls, jobs, batches, *, n, progress, record_inputs,
+                    logs) -> list:
+    """Run the batches one after the other in this process (progress over all of them)."""
+    outs = []
+    done_so_far = 0
+    for (sub_tr, rows_of, seeds_b), rows in zip(jobs, batches, strict=True):
+        def prog(d, total, base=done_so_far):
+            if progress is not None:
+                progress(base + d, n)
+
+        outs.append(run_trials(spec, circ, sub_tr, run_ctrls, rows_of, seeds_b,
+                               progress=prog, record_inputs=record_inputs,
+                               keep_log=logs))
+        done_so_far += rows.size
+    return outs
+
+
+def _assemble(results, row_meta, people, *, n_c, dt, circ, chair, logs):
+    """The runner's rows as tables: ``(logs, summary, contacts, log_bounds)``, the contacts
+    classified where the samples are kept."""
+    import pandas as pd
+
+    n = len(row_meta)
     summary_rows, log_parts, contact_rows = [], [], []
     bounds = {}
     pos = 0
-    dt = spec.timing.dt
     names = circ.rect_names
     for r in range(n):
         out, local = results[r]
@@ -511,9 +557,14 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
     from .contacts import classify_contacts  # which part met what, sensed or not (issue 19)
 
     if keep:
-        contacts = classify_contacts(contacts, logs, circ, spec.chair, dt)
+        contacts = classify_contacts(contacts, logs, circ, chair, dt)
     else:  # the poses are in the samples, which logs=False does not keep
         contacts["kind"] = "not classified (logs=False)"
+    return logs, summary, contacts, bounds
+
+
+def _study_notes(capped, pl, summary, max_time_s) -> list[str]:
+    """The study's notes: capped workers, an illustrative pool, unfinished trials."""
     notes = list(capped)
     if pl.calibration is None:
         notes.append(f"pool {pl.name!r} is illustrative: it is not calibrated to any data")
@@ -523,16 +574,4 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
                      f"were stopped there: " + ", ".join(
                          f"{p}/{c}" for p, c in zip(unfinished["participant"],
                                                     unfinished["condition"], strict=True)))
-    table = trials_from_frame(summary, conditions=conds, name="<simulation>")
-    if notes:
-        table = replace(table, notes=tuple(table.notes) + tuple(notes))
-    settings = {"participants": participants, "conditions": list(conds), "rate_hz": rate_hz,
-                "latency_s": latency_s, "distance": distance, "max_time_s": max_time_s,
-                "circuit": circ.name, "pool": pl.name, "controller_set": set_name,
-                "logs": bool(keep), "_log_bounds": bounds}
-    if record_inputs:
-        settings["_inputs"] = {(row_meta[r][0], row_meta[r][1]):
-                               results[r][0].inputs[results[r][1]] for r in range(n)}
-    return SimulationResult(trials=table, logs=logs, pool=pd.DataFrame(people),
-                            contacts=contacts, summary=summary, circuit=circ, pool_spec=pl,
-                            seed=int(seed), settings=settings, notes=tuple(notes))
+    return notes
