@@ -291,6 +291,18 @@ def _inside(size, x, y) -> bool:
     return 0.0 <= x <= size[0] and 0.0 <= y <= size[1]
 
 
+def _name_and_description(w: _Where, doc: dict, default: str) -> tuple[str, str]:
+    """A circuit's or pool's ``name`` (``default`` if not given) and ``description``."""
+    name = doc.get("name", default)
+    if not isinstance(name, str) or not name or len(name) > MAX_NAME:
+        raise w.error("name", f"expected a non-empty string of at most {MAX_NAME} characters, "
+                              f"got {_brief(name)}")
+    desc = doc.get("description", "")
+    if not isinstance(desc, str):
+        raise w.error("description", f"expected a string, got {_brief(desc)}")
+    return name, desc
+
+
 def _obstacles(w: _Where, doc: dict, size, sx: float, sy: float) -> list:
     """The ``[[obstacle]]`` rectangles, each inside the arena and clear of the start:
     ``[(name, (x0, y0, x1, y1)), ...]``."""
@@ -350,13 +362,7 @@ def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = N
     unknown = sorted(set(doc) - _TOP_KEYS)
     if unknown:
         raise w.error(unknown[0], f"unknown key (expected one of {', '.join(sorted(_TOP_KEYS))})")
-    name = doc.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name or len(name) > MAX_NAME:
-        raise w.error("name", f"expected a non-empty string of at most {MAX_NAME} characters, "
-                              f"got {_brief(name)}")
-    desc = doc.get("description", "")
-    if not isinstance(desc, str):
-        raise w.error("description", f"expected a string, got {_brief(desc)}")
+    name, desc = _name_and_description(w, doc, Path(source).stem)
     trips = doc.get("round_trips", 4)
     if isinstance(trips, int) and not isinstance(trips, bool) and trips > MAX_ROUND_TRIPS:
         raise w.error("round_trips", f"expected at most {MAX_ROUND_TRIPS}, got {_brief(trips)}")

@@ -66,7 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DataError
-from .circuit import MAX_NAME, _brief, _read_doc, _Where
+from .circuit import MAX_NAME, _brief, _name_and_description, _read_doc, _Where
 
 __all__ = ["Pool", "load_pool", "TRAITS", "SHIPPED_POOLS", "draw_participant"]
 
@@ -220,13 +220,7 @@ def pool_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None
     extra = sorted(set(doc) - allowed)
     if extra:
         raise w.error(extra[0], f"unknown key (expected one of {', '.join(sorted(allowed))})")
-    name = doc.get("name", os.path.splitext(os.path.basename(source))[0])
-    if not isinstance(name, str) or not name or len(name) > MAX_NAME:
-        raise w.error("name", f"expected a non-empty string of at most {MAX_NAME} characters, "
-                              f"got {_brief(name)}")
-    desc = doc.get("description", "")
-    if not isinstance(desc, str):
-        raise w.error("description", f"expected a string, got {_brief(desc)}")
+    name, desc = _name_and_description(w, doc, os.path.splitext(os.path.basename(source))[0])
     practice = doc.get("practice", 0.0)
     if isinstance(practice, bool) or not isinstance(practice, int | float) \
             or not (0 <= practice < 1):
