@@ -17,7 +17,8 @@ One control period ``dt = 1 / rate_hz`` (default 10 Hz), in this order:
    bad echoes; no echo beyond 2.838 m); the chair keeps the last valid reading of each sensor,
    as the authors' node did. The speed goes through
    :class:`~assistme_study.control.measurement.SpeedSensor` (encoder noise, quantisation).
-2. **Driver** (:func:`driver_demand`): pure pursuit along the route, own slowing, wobble,
+2. **Driver** (:func:`_steer`, :func:`_demand`, :func:`_lapse_and_react`,
+   :func:`_back_off`): pure pursuit along the route, own slowing, wobble,
    lapses, reaction delay; at a goal the driver stops and dwells; after a contact the driver
    backs off.
 3. **Controller**: the condition's controller exactly as on the chair, through
