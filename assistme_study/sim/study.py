@@ -406,11 +406,7 @@ def simulate_study(participants: int = 4, *, seed: int = 0,
     dask = workers is not None or scheduler is not None
     batches = _batches(participants, n_c, n, chunk_size=chunk_size, dask=dask,
                        vectorise=vectorise)
-    jobs = []
-    for rows in batches:
-        sub_tr = {t: v[rows] for t, v in traits.items()}
-        rows_of = [np.flatnonzero(cond_idx[rows] == c) for c in range(n_c)]
-        jobs.append((sub_tr, rows_of, [row_seeds[r] for r in rows]))
+    jobs = _jobs(batches, traits, cond_idx, row_seeds, n_c)
     if dask:
         from ._dask import run_batches
 
@@ -489,6 +485,16 @@ def _batches(participants, n_c, n, *, chunk_size, dask, vectorise) -> list[np.nd
     if vectorise:
         return [np.arange(n)]
     return [np.arange(i * n_c, (i + 1) * n_c) for i in range(participants)]
+
+
+def _jobs(batches, traits, cond_idx, row_seeds, n_c) -> list[tuple]:
+    """Each batch's traits, rows per condition and seeds, as the runner takes them."""
+    jobs = []
+    for rows in batches:
+        sub_tr = {t: v[rows] for t, v in traits.items()}
+        rows_of = [np.flatnonzero(cond_idx[rows] == c) for c in range(n_c)]
+        jobs.append((sub_tr, rows_of, [row_seeds[r] for r in rows]))
+    return jobs
 
 
 def _run_in_process(spec, circ, run_ctrls, jobs, batches, *, n, progress, record_inputs,
