@@ -291,35 +291,21 @@ def _inside(size, x, y) -> bool:
     return 0.0 <= x <= size[0] and 0.0 <= y <= size[1]
 
 
-def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None) -> Circuit:
-    """Validate a parsed circuit document (see the module docstring for the keys)."""
-    w = _Where(source, text)
-    unknown = sorted(set(doc) - _TOP_KEYS)
-    if unknown:
-        raise w.error(unknown[0], f"unknown key (expected one of {', '.join(sorted(_TOP_KEYS))})")
-    name = doc.get("name", Path(source).stem)
+def _name_and_description(w: _Where, doc: dict, default: str) -> tuple[str, str]:
+    """A circuit's or pool's ``name`` (``default`` if not given) and ``description``."""
+    name = doc.get("name", default)
     if not isinstance(name, str) or not name or len(name) > MAX_NAME:
         raise w.error("name", f"expected a non-empty string of at most {MAX_NAME} characters, "
                               f"got {_brief(name)}")
     desc = doc.get("description", "")
     if not isinstance(desc, str):
         raise w.error("description", f"expected a string, got {_brief(desc)}")
-    trips = doc.get("round_trips", 4)
-    if isinstance(trips, int) and not isinstance(trips, bool) and trips > MAX_ROUND_TRIPS:
-        raise w.error("round_trips", f"expected at most {MAX_ROUND_TRIPS}, got {_brief(trips)}")
-    if isinstance(trips, bool) or not isinstance(trips, int) or trips < 1:
-        raise w.error("round_trips", f"expected an integer >= 1, got {_brief(trips)}")
-    arena = _table(w, doc, "arena")
-    size = _vector(w, "arena.size", arena.get("size"), 2)
-    if min(size) <= 0:
-        raise w.error("arena.size", f"expected positive sizes, got {list(size)}")
-    start_t = _table(w, doc, "start")
-    sx, sy, sh = _vector(w, "start.pose", start_t.get("pose"), 3)
-    if abs(sh) > MAX_HEADING_DEG:
-        raise w.error("start.pose", f"heading {sh:g} deg must be in [-{MAX_HEADING_DEG:g}, "
-                                    f"{MAX_HEADING_DEG:g}]")
-    if not _inside(size, sx, sy):
-        raise w.error("start.pose", f"start ({sx}, {sy}) lies outside the arena {list(size)}")
+    return name, desc
+
+
+def _obstacles(w: _Where, doc: dict, size, sx: float, sy: float) -> list:
+    """The ``[[obstacle]]`` rectangles, each inside the arena and clear of the start:
+    ``[(name, (x0, y0, x1, y1)), ...]``."""
     obstacles = []
     obs = doc.get("obstacle", [])
     if not isinstance(obs, list):
@@ -344,6 +330,12 @@ def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = N
             raise w.error(f"{key}.name", f"expected a non-empty string of at most {MAX_NAME} "
                                          f"characters, got {_brief(oname)}")
         obstacles.append((oname, r))
+    return obstacles
+
+
+def _route(w: _Where, doc: dict, size, obstacles) -> dict:
+    """The ``[route]`` legs (outbound, inbound), their waypoints inside the arena and
+    outside every obstacle."""
     route = _table(w, doc, "route")
     legs = {}
     for leg in ("outbound", "inbound"):
@@ -361,6 +353,34 @@ def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = N
                     raise w.error(key, f"waypoint [{x}, {y}] lies inside obstacle '{oname}'")
             out.append((x, y))
         legs[leg] = tuple(out)
+    return legs
+
+
+def circuit_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None) -> Circuit:
+    """Validate a parsed circuit document (see the module docstring for the keys)."""
+    w = _Where(source, text)
+    unknown = sorted(set(doc) - _TOP_KEYS)
+    if unknown:
+        raise w.error(unknown[0], f"unknown key (expected one of {', '.join(sorted(_TOP_KEYS))})")
+    name, desc = _name_and_description(w, doc, Path(source).stem)
+    trips = doc.get("round_trips", 4)
+    if isinstance(trips, int) and not isinstance(trips, bool) and trips > MAX_ROUND_TRIPS:
+        raise w.error("round_trips", f"expected at most {MAX_ROUND_TRIPS}, got {_brief(trips)}")
+    if isinstance(trips, bool) or not isinstance(trips, int) or trips < 1:
+        raise w.error("round_trips", f"expected an integer >= 1, got {_brief(trips)}")
+    arena = _table(w, doc, "arena")
+    size = _vector(w, "arena.size", arena.get("size"), 2)
+    if min(size) <= 0:
+        raise w.error("arena.size", f"expected positive sizes, got {list(size)}")
+    start_t = _table(w, doc, "start")
+    sx, sy, sh = _vector(w, "start.pose", start_t.get("pose"), 3)
+    if abs(sh) > MAX_HEADING_DEG:
+        raise w.error("start.pose", f"heading {sh:g} deg must be in [-{MAX_HEADING_DEG:g}, "
+                                    f"{MAX_HEADING_DEG:g}]")
+    if not _inside(size, sx, sy):
+        raise w.error("start.pose", f"start ({sx}, {sy}) lies outside the arena {list(size)}")
+    obstacles = _obstacles(w, doc, size, sx, sy)
+    legs = _route(w, doc, size, obstacles)
     radii = {}
     for zone in ("goal", "home"):
         t = _table(w, doc, zone, required=False)

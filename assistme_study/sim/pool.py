@@ -66,7 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DataError
-from .circuit import MAX_NAME, _brief, _read_doc, _Where
+from .circuit import MAX_NAME, _brief, _name_and_description, _read_doc, _Where
 
 __all__ = ["Pool", "load_pool", "TRAITS", "SHIPPED_POOLS", "draw_participant"]
 
@@ -179,6 +179,40 @@ def _spec(w: _Where, key: str, value):
     return out
 
 
+def check_calibration_table(doc, where, kinds) -> dict:
+    """Validate a pool file's ``[calibration]`` table (used by :func:`pool_from_dict`)."""
+    if not isinstance(doc, dict):
+        raise where.error("calibration", f"expected a table, got {doc!r}")
+    params = doc.get("parameters", {})
+    if not isinstance(params, dict):
+        raise where.error("calibration", "parameters must be a table")
+    for pname, p in params.items():
+        if not isinstance(p, dict) or p.get("trait") not in TRAITS \
+                or p.get("scale") not in ("linear", "log"):
+            raise where.error("calibration", f"parameter {pname!r} must give a trait, a field "
+                                             f"and a scale (linear or log)")
+        for k in ("estimate", "lo", "hi", "bound_lo", "bound_hi"):
+            v = p.get(k)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise where.error("calibration", f"parameter {pname!r}: {k} must be a number, "
+                                                 f"got {v!r}")
+        if p["scale"] == "log" and min(p["estimate"], p["bound_lo"]) <= 0:
+            raise where.error("calibration", f"parameter {pname!r}: a log-scale parameter "
+                                             f"must be > 0")
+        for _, _, traits in kinds:
+            spec = traits.get(p["trait"])
+            if not isinstance(spec, dict) or p.get("field") not in spec:
+                raise where.error("calibration", f"parameter {pname!r}: trait {p['trait']} has "
+                                                 f"no field {p.get('field')!r} to vary")
+    cov = doc.get("covariance")
+    if cov is not None:
+        a = np.asarray(cov, dtype=float) if isinstance(cov, list) else None
+        if a is None or a.shape != (len(params), len(params)) or not np.all(np.isfinite(a)):
+            raise where.error("calibration", f"covariance must be a {len(params)} x "
+                                             f"{len(params)} matrix of numbers")
+    return doc
+
+
 def pool_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None) -> Pool:
     """Validate a parsed pool document (see the module docstring)."""
     w = _Where(source, text)
@@ -186,13 +220,7 @@ def pool_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None
     extra = sorted(set(doc) - allowed)
     if extra:
         raise w.error(extra[0], f"unknown key (expected one of {', '.join(sorted(allowed))})")
-    name = doc.get("name", os.path.splitext(os.path.basename(source))[0])
-    if not isinstance(name, str) or not name or len(name) > MAX_NAME:
-        raise w.error("name", f"expected a non-empty string of at most {MAX_NAME} characters, "
-                              f"got {_brief(name)}")
-    desc = doc.get("description", "")
-    if not isinstance(desc, str):
-        raise w.error("description", f"expected a string, got {_brief(desc)}")
+    name, desc = _name_and_description(w, doc, os.path.splitext(os.path.basename(source))[0])
     practice = doc.get("practice", 0.0)
     if isinstance(practice, bool) or not isinstance(practice, int | float) \
             or not (0 <= practice < 1):
@@ -239,8 +267,6 @@ def pool_from_dict(doc: dict, *, source: str = "<dict>", text: str | None = None
         raise w.error("kind", f"duplicate kind names {names}")
     calibration = None
     if "calibration" in doc:
-        from .calibrate import check_calibration_table
-
         calibration = check_calibration_table(doc["calibration"], w, kinds)
     return Pool(name=name, description=desc, kinds=tuple(kinds), practice=float(practice),
                 source=source, calibration=calibration)
