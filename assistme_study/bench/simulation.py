@@ -43,7 +43,8 @@ def _cpu_timed(fn, repeats):
 
 def simulation_section(ctx: dict) -> str:
     """Markdown for BENCHMARKS.md (``ctx``: ``quick``, ``repeats``)."""
-    from ..sim.study import default_controllers, simulate_study
+    from ..sim.controllers import default_controllers
+    from ..sim.study import simulate_study
 
     quick = bool(ctx.get("quick"))
     n = 20 if quick else 100
