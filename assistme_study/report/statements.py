@@ -507,18 +507,12 @@ def _not_computable_why(res: StudyAnalysis, metric: str, row: dict) -> str:
     return _values_why((w[a] - w[b]).to_numpy(), unit, "difference")
 
 
-def _normality(res: StudyAnalysis, metric: str) -> list[str]:
-    """Normality and outliers of one metric, from its normality table: what Shapiro-Wilk
-    says (never evidence *for* normality from a test that does not reject), which conditions
-    are skewed beyond the table's limit and which have outliers: together exactly the
-    reasons the table's verdict is "no"; then the checks of the parametric alternative."""
-    from .apa import number
-
+def _shapiro_sentence(res: StudyAnalysis, metric: str, records: list[dict],
+                      rows: list[dict]) -> list[str]:
+    """What Shapiro-Wilk says of each condition's values (rejects, does not reject, or cannot
+    be computed, and why), never evidence *for* normality."""
     nres = res[metric].normality
-    t = nres.table
     level = nres.alpha
-    records = t.to_dict(orient="records")
-    rows = [r for r in records if isinstance(r["pvalue"], float) and math.isfinite(r["pvalue"])]
     off = [str(r["condition"]) for r in records if r["normal"] == "not computable"]
     w = _wide(res, metric)
     unit = _UNITS.get(metric, "")
@@ -543,62 +537,97 @@ def _normality(res: StudyAnalysis, metric: str) -> list[str]:
         out.append(_say("normality-not-computable", metric,
                         f"Shapiro-Wilk cannot be computed for {metric} in any condition: "
                         f"{off_why}."))
-    limit = nres.skew_limit
-    skewed = [r for r in rows if math.isfinite(r["skewness"]) and abs(r["skewness"]) > limit]
-    if skewed:
-        out.append(_say("skewed", metric,
-                        f"The skewness of {metric} is beyond the normality table's limit "
-                        f"|G1| \u2264 {fmt(limit)} for "
-                        + _join([f"{r['condition']} (G1 = {number(r['skewness'])}, "
-                                 f"SE {number(r['skewness_se'])})" for r in skewed])
-                        + "; the table does not count "
-                        + ("this condition" if len(skewed) == 1 else "these conditions")
-                        + " as normal."))
-    outl = [(r["condition"], r["outliers"]) for r in records if len(r["outliers"])]
-    if outl:
-        rule = {"tukey": "Tukey's", "quantile": "type-7 quartile"}.get(nres.outlier_rule,
-                                                                    nres.outlier_rule)
-        out.append(_say("outliers", metric,
-                        f"Outliers of {metric} ({rule} fences, {fmt(nres.whisker)} steps): "
-                        + "; ".join(f"{c}: {', '.join(fmt(v) for v in vals)}" for c, vals in outl)
-                        + ("; the normality table does not count "
-                           + ("this condition" if len(outl) == 1 else "these conditions")
-                           + " as normal.")))
-    chk = res[metric].parametric_checks
-    if chk is not None and len(chk):
-        recs = chk.to_dict(orient="records")
-        rejected = [r for r in recs if r["normal"] is False]
-        blank = [r for r in recs if r["normal"] is not True and r["normal"] is not False]
-        if rejected:
-            out.append(_say("parametric-not-reported", metric,
-                            "The parametric alternative is not reported for "
-                            f"{metric}: Shapiro-Wilk's check of what the repeated-measures "
-                            "ANOVA and the paired t tests assume normal rejects normality of "
-                            + _join([f"{_check_name(r['check'])} ({_p(r['pvalue'])})"
-                                     for r in rejected])
-                            + "; read the rank tests."))
-        if blank:
-            why = _join([f"{_check_name(r['check'])} ({_not_computable_why(res, metric, r)})"
-                         for r in blank])
-            out.append(_say("parametric-not-computable", metric,
-                            (f"Shapiro-Wilk's check cannot be computed for {why}."
-                             if rejected else
-                             "The parametric alternative is not reported for "
-                             f"{metric}: Shapiro-Wilk's check of what the repeated-measures "
-                             "ANOVA and the paired t tests assume normal cannot be computed "
-                             f"for {why}; read the rank tests.")
-                            + (" This is a check of the paired differences and residuals, "
-                               "not of each condition's values above."
-                               if rows else "")))
-        if not rejected and not blank:
-            n = int(chk["n"].iloc[1]) if len(chk) > 1 else int(chk["n"].iloc[0])
-            out.append(_say("parametric-reported", metric,
-                            f"Shapiro-Wilk does not reject normality of the rm-ANOVA residuals or "
-                            f"of any pair's differences of {metric} (smallest "
-                            f"{_p(float(chk['pvalue'].min()))}); with {n} differences per pair "
-                            f"the check has little power: the parametric alternative is reported "
-                            f"beside the rank tests, not instead of them."))
     return out
+
+
+def _skew_sentence(res: StudyAnalysis, metric: str, rows: list[dict]) -> list[str]:
+    """The conditions whose skewness is beyond the normality table's limit."""
+    from .apa import number
+
+    limit = res[metric].normality.skew_limit
+    skewed = [r for r in rows if math.isfinite(r["skewness"]) and abs(r["skewness"]) > limit]
+    if not skewed:
+        return []
+    return [_say("skewed", metric,
+                 f"The skewness of {metric} is beyond the normality table's limit "
+                 f"|G1| \u2264 {fmt(limit)} for "
+                 + _join([f"{r['condition']} (G1 = {number(r['skewness'])}, "
+                          f"SE {number(r['skewness_se'])})" for r in skewed])
+                 + "; the table does not count "
+                 + ("this condition" if len(skewed) == 1 else "these conditions")
+                 + " as normal.")]
+
+
+def _outlier_sentence(res: StudyAnalysis, metric: str, records: list[dict]) -> list[str]:
+    """The conditions with outliers beyond the boxplot fences, and their values."""
+    nres = res[metric].normality
+    outl = [(r["condition"], r["outliers"]) for r in records if len(r["outliers"])]
+    if not outl:
+        return []
+    rule = {"tukey": "Tukey's", "quantile": "type-7 quartile"}.get(nres.outlier_rule,
+                                                                nres.outlier_rule)
+    return [_say("outliers", metric,
+                 f"Outliers of {metric} ({rule} fences, {fmt(nres.whisker)} steps): "
+                 + "; ".join(f"{c}: {', '.join(fmt(v) for v in vals)}" for c, vals in outl)
+                 + ("; the normality table does not count "
+                    + ("this condition" if len(outl) == 1 else "these conditions")
+                    + " as normal."))]
+
+
+def _parametric_check_sentences(res: StudyAnalysis, metric: str,
+                                rows: list[dict]) -> list[str]:
+    """Whether the parametric alternative is reported: Shapiro-Wilk on the rm-ANOVA
+    residuals and the pairs' differences (rejected, not computable and why, or passed)."""
+    chk = res[metric].parametric_checks
+    if chk is None or not len(chk):
+        return []
+    out = []
+    recs = chk.to_dict(orient="records")
+    rejected = [r for r in recs if r["normal"] is False]
+    blank = [r for r in recs if r["normal"] is not True and r["normal"] is not False]
+    if rejected:
+        out.append(_say("parametric-not-reported", metric,
+                        "The parametric alternative is not reported for "
+                        f"{metric}: Shapiro-Wilk's check of what the repeated-measures "
+                        "ANOVA and the paired t tests assume normal rejects normality of "
+                        + _join([f"{_check_name(r['check'])} ({_p(r['pvalue'])})"
+                                 for r in rejected])
+                        + "; read the rank tests."))
+    if blank:
+        why = _join([f"{_check_name(r['check'])} ({_not_computable_why(res, metric, r)})"
+                     for r in blank])
+        out.append(_say("parametric-not-computable", metric,
+                        (f"Shapiro-Wilk's check cannot be computed for {why}."
+                         if rejected else
+                         "The parametric alternative is not reported for "
+                         f"{metric}: Shapiro-Wilk's check of what the repeated-measures "
+                         "ANOVA and the paired t tests assume normal cannot be computed "
+                         f"for {why}; read the rank tests.")
+                        + (" This is a check of the paired differences and residuals, "
+                           "not of each condition's values above."
+                           if rows else "")))
+    if not rejected and not blank:
+        n = int(chk["n"].iloc[1]) if len(chk) > 1 else int(chk["n"].iloc[0])
+        out.append(_say("parametric-reported", metric,
+                        f"Shapiro-Wilk does not reject normality of the rm-ANOVA residuals or "
+                        f"of any pair's differences of {metric} (smallest "
+                        f"{_p(float(chk['pvalue'].min()))}); with {n} differences per pair "
+                        f"the check has little power: the parametric alternative is reported "
+                        f"beside the rank tests, not instead of them."))
+    return out
+
+
+def _normality(res: StudyAnalysis, metric: str) -> list[str]:
+    """Normality and outliers of one metric, from its normality table: what Shapiro-Wilk
+    says (never evidence *for* normality from a test that does not reject), which conditions
+    are skewed beyond the table's limit and which have outliers: together exactly the
+    reasons the table's verdict is "no"; then the checks of the parametric alternative."""
+    records = res[metric].normality.table.to_dict(orient="records")
+    rows = [r for r in records if isinstance(r["pvalue"], float) and math.isfinite(r["pvalue"])]
+    return (_shapiro_sentence(res, metric, records, rows)
+            + _skew_sentence(res, metric, rows)
+            + _outlier_sentence(res, metric, records)
+            + _parametric_check_sentences(res, metric, rows))
 
 
 def sensitivity_statements(sens: pd.DataFrame | None) -> list[str]:
