@@ -11,6 +11,7 @@ from __future__ import annotations
 import html
 import math
 import os
+from dataclasses import dataclass
 
 from .build import ReportContext, register_section
 from .tables import fmt, html_table, markdown_table
@@ -126,13 +127,11 @@ def certificate_sentences(certs: dict, cert_tab, worst) -> list[str]:
     return text
 
 
-def _certified_part(ctx: ReportContext):
-    """The certified default and its certificate, the comparison controllers' certificates,
-    the worst-case drivers on both profiles and the paper variant's failure modes.
-
-    Returns (sentences, {table name: frame}, controllers by label)."""
-    import pandas as pd
-
+def _certified_controllers() -> dict:
+    """The controllers whose certificates the section shows, by profile then label: the
+    toolkit default, the paper variant, RB, the authors' N=2 node and NA on the paper
+    profile; the deployed profile's default and the authors' node (made admissible and as
+    deployed)."""
     from ..control import (
         ASC,
         AUTHORS_V_MAX_DEPLOYED,
@@ -141,14 +140,10 @@ def _certified_part(ctx: ReportContext):
         LimiterParams,
         MapPair,
         PowerBoundary,
-        RangeSensor,
         SpeedSensor,
         asc_boundary,
-        certify,
         certify_boundary,
-        chair_plant,
         chair_profile,
-        evaluate_on_chair,
     )
     from ..control.converged import converged_maps
 
@@ -169,6 +164,14 @@ def _certified_part(ctx: ReportContext):
         ctrls["deployed"] = {TOOLKIT_DEP_LABEL: ASC(tk_dep),
                              NODE_CERT_LABEL: ASC(certify_boundary(node, profile=dep)),
                              NODE_LABEL: ASC(node, LimiterParams(blend=0.0)), NA_LABEL: NA()}
+    return ctrls
+
+
+def _certificates(ctrls: dict) -> dict:
+    """Each controller's certificate, (profile, label) -> Certificate, with margins and
+    price only for a safe one (memoised)."""
+    from ..control import certify
+
     key = ("certificates", MARGINS, PROFILES_SHOWN)
     if key not in _MEMO:
         certs = {}
@@ -179,9 +182,16 @@ def _certified_part(ctx: ReportContext):
                     first = certify(c, profile=prof, margins=MARGINS, price=True, name=label)
                 certs[(prof, label)] = first
         _MEMO[key] = certs
-    certs = _MEMO[key]
-    # worst-case drivers, with sensors that keep to the certified bounds
-    bounds = next(iter(certs.values())).bounds
+    return _MEMO[key]
+
+
+def _worst_case_runs(ctx: ReportContext, ctrls: dict, bounds):
+    """The worst-case drivers' rows on every profile, with sensors that keep to the
+    certified ``bounds`` (memoised; a copy)."""
+    import pandas as pd
+
+    from ..control import RangeSensor, SpeedSensor, evaluate_on_chair
+
     ss = SpeedSensor(truncate=True)
     rs = RangeSensor(truncate=True, max_loss_run=bounds.loss_run)
     key = ("worst", ctx.seed, N_WORST, PROFILES_SHOWN)
@@ -191,7 +201,14 @@ def _certified_part(ctx: ReportContext):
                               n_episodes=N_WORST, speed_sensor=ss, range_sensor=rs,
                               seed=ctx.seed).assign(profile=prof)
             for prof, group in ctrls.items()], ignore_index=True)
-    worst = _MEMO[key].copy()
+    return _MEMO[key].copy()
+
+
+def _certificate_table(certs: dict, worst):
+    """One row per certificate: its bound and limit, the worst-case drivers' largest contact
+    speed, its margins and its price."""
+    import pandas as pd
+
     cert_rows = []
     for (prof, label), c in certs.items():
         sim = worst[(worst["profile"] == prof) & (worst["controller"] == label)]
@@ -204,9 +221,15 @@ def _certified_part(ctx: ReportContext):
             "margin_speed_error_mps": m.get("speed_error_mps"),
             "margin_loss_run": m.get("loss_run"),
             "price_extra_s": p.get("extra_time_s"), "rest_gap_m": p.get("rest_gap_m")})
-    cert_tab = pd.DataFrame(cert_rows)
-    text = certificate_sentences(certs, cert_tab, worst)
-    # the paper variant's failure modes, computed
+    return pd.DataFrame(cert_rows)
+
+
+def _paper_failure_sentences(worst, paper_b) -> list[str]:
+    """The paper variant's failure modes on the worst-case drivers, and their cause when its
+    quadratic foot is steeper at A than the chair can brake."""
+    from ..control import chair_plant
+
+    text = []
     pv = worst[(worst["profile"] == "paper") & (worst["controller"] == PAPER_LABEL)]
     const = pv[pv["driver"].str.startswith("constant")].copy()
     const["v_d"] = [float(d.split()[1]) for d in const["driver"]]
@@ -229,6 +252,20 @@ def _certified_part(ctx: ReportContext):
             f"brake at {fmt(1 / p10.dt)} Hz ((1 - sigma1)/dt = {fmt(brake)} 1/s) and its law "
             f"commands v_bnd(s) as if the speed were at its request (steady state), so the "
             f"chair lags its boundary; the certified law uses the speed loop itself.")
+    return text
+
+
+def _certified_part(ctx: ReportContext):
+    """The certified default and its certificate, the comparison controllers' certificates,
+    the worst-case drivers on both profiles and the paper variant's failure modes.
+
+    Returns (sentences, {table name: frame}, controllers by label)."""
+    ctrls = _certified_controllers()
+    certs = _certificates(ctrls)
+    worst = _worst_case_runs(ctx, ctrls, next(iter(certs.values())).bounds)
+    cert_tab = _certificate_table(certs, worst)
+    text = certificate_sentences(certs, cert_tab, worst)
+    text += _paper_failure_sentences(worst, ctrls["paper"][PAPER_LABEL].boundary)
     return text, {"control_certificates": cert_tab, "control_worst_case": worst}, ctrls
 
 
@@ -238,44 +275,24 @@ def _max_demand() -> float:
     return float(max(max(driver_model(d).values) for d in ("expert", "naughty", "blind")))
 
 
-@register_section
-def control_section(ctx: ReportContext) -> tuple[str, str]:
-    """The controller built on the naughty child's maps, judged as the chair would run it."""
+@dataclass(frozen=True)
+class _Areas:
+    """The naughty child's maps, the paper variant's boundary on them and its safety areas."""
+
+    maps: object
+    b: object
+    areas: object
+    counts: dict
+    edge_top_x: float
+
+
+def _safety_areas(ctx: ReportContext) -> _Areas:
+    """The paper variant on the naughty maps and its safety areas (tables
+    control_safety_areas, control_obstacle_edge, control_boundary)."""
     import pandas as pd
 
-    from ..control import (
-        ASC,
-        AUTHORS_V_MAX_DEPLOYED,
-        DEFAULT_FOOT,
-        FEET,
-        HIT_THRESHOLDS,
-        NA,
-        RB,
-        LimiterParams,
-        MapPair,
-        PowerBoundary,
-        RangeSensor,
-        SpeedSensor,
-        asc_boundary,
-        boundary_variants,
-        chair_plant,
-        choose_default,
-        compare_variants,
-        evaluate_on_chair,
-        fit_power_boundary,
-        grid_convergence,
-        plots,
-        threshold_sweep,
-        x_A_against_tau,
-    )
-    from ..control.converged import CONVERGED_REFINE, converged_maps
-    from ..solver.params import WheelchairParams
-    from ..solver.sweeps import demand_mix_sweep, snap_mechanism
+    from ..control import MapPair, asc_boundary
 
-    cert_text, cert_tables, cert_ctrls = _certified_part(ctx)
-    for name, frame in cert_tables.items():
-        ctx.table(name, frame)
-    max_demand = _max_demand()
     maps = MapPair.from_solver("naughty")
     b = asc_boundary(maps, variant="paper")  # the paper variant (its construction's analysis)
     areas = b.areas
@@ -288,9 +305,28 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
                                                     columns=["v_mps", "x_min_m"]))
     ctx.table("control_boundary", pd.DataFrame(
         {"s_m": b.table.s, "x_m": b.x_C - b.table.s, "v_bnd_mps": b.table.v}))
+    return _Areas(maps, b, areas, counts, edge_top_x)
 
-    # ---------------------------------------------------------------- boundary variants
-    v_top = maps.plant.v_max
+
+@dataclass(frozen=True)
+class _Variants:
+    """The boundary of each foot, their table, and the paper variant's power fits."""
+
+    feet: dict
+    table: object
+    fit: object
+    edge_fit: object
+
+
+def _boundary_variants(ctx: ReportContext, a: _Areas) -> _Variants:
+    """Each foot's boundary on the naughty maps (depth, share on the map edge, power fit) and
+    the power fits of the paper variant and of its edge (tables control_boundary_variants,
+    control_boundary_fits)."""
+    import pandas as pd
+
+    from ..control import FEET, asc_boundary, fit_power_boundary
+
+    maps, b = a.maps, a.b
     feet = {f: asc_boundary(maps, foot=f, variant="paper") for f in FEET}
     s_grid = [i * 0.005 for i in range(1, int(b.x_C / 0.005))]
     var_rows = []
@@ -317,8 +353,51 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
          "delta_s_m": edge_fit.delta_s, "N": edge_fit.exponent, "rmse_mps": edge_fit.rmse,
          "max_abs_error_mps": edge_fit.max_abs_error,
          "authors_N2_rmse_mps": edge_fit.authors_rmse}]))
+    return _Variants(feet, variants, fit, edge_fit)
 
-    # ---------------------------------------------------------------- chair-like closed loop
+
+@dataclass(frozen=True)
+class _Loop:
+    """The sampled drivers' closed loop: its rows, the variants' summary and the feet rule's
+    pick, with what the sentences and figures need of its set-up."""
+
+    rows: object
+    summary: object
+    loop: object
+    short: object
+    pick: dict
+    candidates: dict
+    default_label: str
+    hit_cols: list
+    setting: str
+    authors: object
+    tol: float
+
+
+def _closed_loop(ctx: ReportContext, a: _Areas, cert_ctrls: dict) -> _Loop:
+    """The sampled stochastic drivers against every controller as on the chair, plus the
+    MDP-step rows, and the feet rule's pick (memoised; tables control_closed_loop,
+    control_variant_summary)."""
+    import pandas as pd
+
+    from ..control import (
+        ASC,
+        AUTHORS_V_MAX_DEPLOYED,
+        DEFAULT_FOOT,
+        HIT_THRESHOLDS,
+        NA,
+        RB,
+        LimiterParams,
+        PowerBoundary,
+        SpeedSensor,
+        boundary_variants,
+        choose_default,
+        compare_variants,
+        evaluate_on_chair,
+    )
+
+    maps, b = a.maps, a.b
+    v_top = maps.plant.v_max
     tol = SpeedSensor().tolerance
     exact = LimiterParams(blend=0.0)
     exact_tol = LimiterParams(blend=0.0, speed_tol=tol)
@@ -348,8 +427,15 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
                   "impact_p90_mps", "impact_max_mps", "mean_time_to_stop_s",
                   "mean_reduced_distance_m", "mean_reduced_share"]]
     setting = rows["setting"].iloc[0]
+    return _Loop(rows, summary, loop, short, pick, candidates, default_label, hit_cols,
+                 setting, authors, tol)
 
-    # ---------------------------------------------------------------- tau / driver sweep
+
+def _threshold_sweep(ctx: ReportContext, maps) -> tuple:
+    """The tau / driver sweep on every driver's maps, own driver only (memoised; table
+    control_threshold_sweep), and the paper variant's boundary at each swept tau."""
+    from ..control import MapPair, asc_boundary, threshold_sweep
+
     all_maps = {d: MapPair.from_solver(d) for d in ("expert", "naughty", "blind")}
     key = ("sweep", ctx.seed, N_SWEEP, SWEEP_TAUS)
     if key not in _MEMO:
@@ -359,8 +445,17 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
     ctx.table("control_threshold_sweep", sweep)
     sweep_bnd = {f"tau = {t:g} s": asc_boundary(maps, threshold=t, variant="paper")
                  for t in SWEEP_TAUS}
+    return sweep, sweep_bnd
 
-    # ---------------------------------------------------------------- grid convergence
+
+def _grid_convergence(ctx: ReportContext) -> tuple:
+    """x_A of both variants against the grid refinement r, and against tau on the coarsest
+    and the finest grid (tables control_grid_convergence, control_x_A_against_tau)."""
+    import pandas as pd
+
+    from ..control import grid_convergence, x_A_against_tau
+    from ..control.converged import converged_maps
+
     by_r = {int(r): converged_maps("naughty", refine=int(r)) for r in REFINES}
     conv = pd.concat([grid_convergence("naughty", REFINES, maps_by_refine=by_r),
                       grid_convergence("naughty", REFINES, maps_by_refine=by_r,
@@ -370,52 +465,66 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
     x_tau = pd.concat([x_A_against_tau(by_r[r], X_A_TAUS).assign(refine=r)
                        for r in (min(REFINES), max(REFINES))], ignore_index=True)
     ctx.table("control_x_A_against_tau", x_tau)
+    return conv, x_tau
 
-    # ---------------------------------------------------------------- drivers' ordering
-    mix = demand_mix_sweep()
-    ctx.table("control_driver_ordering", mix)
-    snap = snap_mechanism()
 
+def _figures(ctx: ReportContext, a: _Areas, v: _Variants, lp: _Loop, sweep,
+             sweep_bnd: dict) -> list[str]:
+    """The section's figures, as paths relative to the report folder."""
+    from ..control import RB, plots
+
+    b = a.b
     figs = [
-        plots.plot_safety_areas(areas, ctx.figure("control_safety_areas.png")),
+        plots.plot_safety_areas(a.areas, ctx.figure("control_safety_areas.png")),
         plots.plot_threshold_plane(b, ctx.figure("control_threshold_plane.png")),
         plots.plot_boundary_variants(
-            {**{f"foot: {f}": bf for f, bf in feet.items()},
-             "authors N=2, 0.85 m": authors, "RB linear": RB().boundary},
+            {**{f"foot: {f}": bf for f, bf in v.feet.items()},
+             "authors N=2, 0.85 m": lp.authors, "RB linear": RB().boundary},
             ctx.figure("control_boundary_variants.png")),
         plots.plot_threshold_sweep(sweep, sweep_bnd, ctx.figure("control_threshold_sweep.png")),
-        plots.plot_boundary_fits(b, fit, ctx.figure("control_boundary_fits.png"),
-                                 edge_fit=edge_fit),
+        plots.plot_boundary_fits(b, v.fit, ctx.figure("control_boundary_fits.png"),
+                                 edge_fit=v.edge_fit),
         plots.plot_joystick_scaling(ctx.figure("control_joystick_scaling.png")),
     ]
-    rel = [os.path.relpath(p, ctx.out) for p in figs]
+    return [os.path.relpath(p, ctx.out) for p in figs]
 
-    # ---------------------------------------------------------------- computed sentences
-    text = []
-    counts_txt = ", ".join(f"{k} {v}" for k, v in counts.items())
-    text.append(
+
+def _areas_sentence(a: _Areas) -> str:
+    """The safety areas' plateau, delta, state counts and the obstacle edge at top speed."""
+    areas = a.areas
+    counts_txt = ", ".join(f"{k} {v}" for k, v in a.counts.items())
+    return (
         f"Safety areas from the naughty child's two maps: D = J_penalty - J_no-penalty sits on "
         f"a plateau of {fmt(areas.plateau)} s; a state is unsafe where D exceeds it by more "
         f"than delta = {fmt(areas.delta)} s. States: {counts_txt}. The obstacle area's edge at "
-        f"the top speed row is at x = {fmt(edge_top_x)} m.")
-    text.extend(cert_text)
-    text.append(
-        "ASC2D (the 2-D chair) keeps the 1-D certificate for a frontal obstacle when: it lies "
-        "in a sensor's cone within its valid range from before the assist region on (sensed), "
-        "and is the object that sensor's echo comes from, with the reading's errors within the "
-        "certified bounds; the chair drives straight at it (omega = 0 over the approach, so the "
-        "distance it travels is the 1-D travel); and the footprint's front edge is where it "
-        "meets it. The certified ASC (the toolkit controller set's) is given the corridor "
-        "distance: how far the footprint can drive along its heading, and along the headings "
-        "its yaw turns through before it can stop, before it can touch any place the echoes can "
-        "come from, which is never more than the front edge's true distance; its turn is "
-        "limited only where the turned footprint would lack room to stop before an echo, never "
-        "below a creep at which the front corners move at the contact limit. The paper's "
-        "parabolic distance to go (RB, the paper variant) holds the first condition for a face "
-        "perpendicular to the heading across the front edge, because the axis sensor's point "
-        "lies on the heading. Contacts outside these conditions (lateral, outside every sensor "
-        "cone, at a corner) are classified in the simulated studies' contacts.csv.")
-    vt = variants.set_index("foot")
+        f"the top speed row is at x = {fmt(a.edge_top_x)} m.")
+
+
+#: When ASC2D keeps the 1-D certificate (the conditions of its construction).
+_ASC2D_CONDITIONS = (
+    "ASC2D (the 2-D chair) keeps the 1-D certificate for a frontal obstacle when: it lies "
+    "in a sensor's cone within its valid range from before the assist region on (sensed), "
+    "and is the object that sensor's echo comes from, with the reading's errors within the "
+    "certified bounds; the chair drives straight at it (omega = 0 over the approach, so the "
+    "distance it travels is the 1-D travel); and the footprint's front edge is where it "
+    "meets it. The certified ASC (the toolkit controller set's) is given the corridor "
+    "distance: how far the footprint can drive along its heading, and along the headings "
+    "its yaw turns through before it can stop, before it can touch any place the echoes can "
+    "come from, which is never more than the front edge's true distance; its turn is "
+    "limited only where the turned footprint would lack room to stop before an echo, never "
+    "below a creep at which the front corners move at the contact limit. The paper's "
+    "parabolic distance to go (RB, the paper variant) holds the first condition for a face "
+    "perpendicular to the heading across the front edge, because the axis sensor's point "
+    "lies on the heading. Contacts outside these conditions (lateral, outside every sensor "
+    "cone, at a corner) are classified in the simulated studies' contacts.csv.")
+
+
+def _variant_sentences(a: _Areas, v: _Variants) -> list[str]:
+    """Each foot's assistance depth and share on the map edge; what the linear cap and the
+    quadratic foot do."""
+    b, feet = a.b, v.feet
+    text = []
+    vt = v.table.set_index("foot")
     lin = vt.loc["linear"]
     text.append(
         f"Boundary variants (table control_boundary_variants), all from the naughty maps at "
@@ -437,10 +546,20 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         f"map edge: it follows the map edge on {_pct(q['share_on_map_edge'])} of its depth "
         f"and its least-squares closed form has N = {fmt(q['fit_N'])}, x_A = "
         f"{fmt(q['fit_x_A_m'])} m; the maps shape it through A (tau on J_nopen) and the edge.")
+    return text
+
+
+def _closed_loop_sentences(lp: _Loop, max_demand: float) -> list[str]:
+    """The sampled drivers' hit rates, the feet rule's comparison and winner, the speed
+    tolerance's effect on the exact law and the authors' node as deployed."""
+    from ..control import AUTHORS_V_MAX_DEPLOYED, DEFAULT_FOOT, HIT_THRESHOLDS
+
+    rows, tol, pick, default_label = lp.rows, lp.tol, lp.pick, lp.default_label
+    text = []
     text.append(
-        f"Sampled stochastic drivers, closed loop as on the chair ({setting}; the driver model "
-        f"draws v_d every 0.5 s; {N_EPISODES} seeded episodes per driver x controller; hit = "
-        f"touching the obstacle faster than the threshold; RB and the ramped ASCs of the "
+        f"Sampled stochastic drivers, closed loop as on the chair ({lp.setting}; the driver "
+        f"model draws v_d every 0.5 s; {N_EPISODES} seeded episodes per driver x controller; "
+        f"hit = touching the obstacle faster than the threshold; RB and the ramped ASCs of the "
         f"paper's construction use its law, a 0.05 m/s ramp, with the speed sensor's tolerance "
         f"{fmt(tol)} m/s; the MDP-step perfect-sensing case is kept as separate rows). These "
         f"drivers demand at most {fmt(max_demand)} m/s, so their hit rates say nothing about "
@@ -449,8 +568,8 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         f"; RB: {_rate_list(rows, RB_LABEL, 'hit_rate_0.05')}; paper variant: "
         f"{_rate_list(rows, default_label, 'hit_rate_0.05')}; toolkit default: "
         f"{_rate_list(rows, TOOLKIT_LABEL, 'hit_rate_0.05')}.")
-    srt = summary.set_index("controller")
-    cand = srt.loc[[*candidates, AUTHORS_LABEL]]
+    srt = lp.summary.set_index("controller")
+    cand = srt.loc[[*lp.candidates, AUTHORS_LABEL]]
     text.append(
         "Among the feet of the paper's construction, by the rule safety first on the sampled "
         "drivers (mean over the thresholds "
@@ -480,34 +599,56 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
         f"N = 2, exact law, control rate) hits at 0.02 / 0.05 / 0.10 m/s with worst-driver "
         f"rates {_pct(nd['worst_hit_rate_0.02'])} / {_pct(nd['worst_hit_rate_0.05'])} / "
         f"{_pct(nd['worst_hit_rate_0.1'])}.")
+    return text
+
+
+def _blind_zone_sentence(b, lp: _Loop) -> list[str]:
+    """Which limiters keep pushing against the obstacle in the sensor's blind zone (their
+    v_bnd at r_min above the rest tolerance) and which rest."""
+    from ..control import RB, RangeSensor
+
+    rows = lp.rows
     # blind zone: inside 0.040 m the node holds the last valid reading, so the limit stays at
     # v_bnd(r_min) there; a limiter whose v_bnd(r_min) exceeds the rest tolerance keeps pushing
     r_min = RangeSensor().r_min
-    lim = {RB_LABEL: RB().boundary, PAPER_LABEL: b, AUTHORS_LABEL: authors}
+    lim = {RB_LABEL: RB().boundary, PAPER_LABEL: b, AUTHORS_LABEL: lp.authors}
     pushing = [(k, float(bb.speed(r_min))) for k, bb in lim.items()
                if float(bb.speed(r_min)) > STOP_TOL]
     resting = [(k, float(bb.speed(r_min))) for k, bb in lim.items()
                if float(bb.speed(r_min)) <= STOP_TOL]
-    if pushing:
-        text.append(
-            f"Sensor blind zone: readings below {fmt(r_min)} m are invalid and the last valid "
-            f"one is held, so at the wall the limit stays at v_bnd({fmt(r_min)} m): "
-            + ", ".join(f"{k} {fmt(v)} m/s (stop rate {_rate_list(rows, k, 'stop_rate')})"
-                        for k, v in pushing)
-            + f", above the {fmt(STOP_TOL)} m/s rest tolerance: a chair there keeps pushing "
-            f"against the obstacle until the driver lets go; "
-            + ", ".join(f"{k} {fmt(v)} m/s" for k, v in resting) + " rest.")
+    if not pushing:
+        return []
+    return [
+        f"Sensor blind zone: readings below {fmt(r_min)} m are invalid and the last valid "
+        f"one is held, so at the wall the limit stays at v_bnd({fmt(r_min)} m): "
+        + ", ".join(f"{k} {fmt(v)} m/s (stop rate {_rate_list(rows, k, 'stop_rate')})"
+                    for k, v in pushing)
+        + f", above the {fmt(STOP_TOL)} m/s rest tolerance: a chair there keeps pushing "
+        f"against the obstacle until the driver lets go; "
+        + ", ".join(f"{k} {fmt(v)} m/s" for k, v in resting) + " rest."]
+
+
+def _speed_loop_sentence() -> list[str]:
+    """Whether the chair's re-derived speed loop is the model's loop sampled more often."""
+    from ..control import chair_plant
+    from ..solver.params import WheelchairParams
+
     p_model, p_ctl = WheelchairParams(), chair_plant()
     k_steps = round(p_model.dt / p_ctl.dt)
-    if not math.isclose(p_ctl.sigma1 ** k_steps, p_model.sigma1, rel_tol=1e-3):
-        text.append(
-            f"The re-derived speed loop is not the model's loop sampled more often: "
-            f"sigma1({fmt(p_ctl.dt)} s)^{k_steps} = {fmt(p_ctl.sigma1 ** k_steps)} against "
-            f"sigma1({fmt(p_model.dt)} s) = {fmt(p_model.sigma1)} (the derivation is not an "
-            f"exact discretisation), so the chair rows differ from the MDP-step rows by the "
-            f"vehicle's response as well as by sensing and timing.")
-    # sweep sentences
-    own = sweep[sweep["maps_driver"] == sweep["driver"]]
+    if math.isclose(p_ctl.sigma1 ** k_steps, p_model.sigma1, rel_tol=1e-3):
+        return []
+    return [
+        f"The re-derived speed loop is not the model's loop sampled more often: "
+        f"sigma1({fmt(p_ctl.dt)} s)^{k_steps} = {fmt(p_ctl.sigma1 ** k_steps)} against "
+        f"sigma1({fmt(p_model.dt)} s) = {fmt(p_model.sigma1)} (the derivation is not an "
+        f"exact discretisation), so the chair rows differ from the MDP-step rows by the "
+        f"vehicle's response as well as by sensing and timing."]
+
+
+def _sweep_sentences(own) -> list[str]:
+    """For each maps driver whose tau places A: how A and the reduced-demand distance move
+    over the sweep, and the taus without a sampled hit (own driver)."""
+    text = []
     placed = own[own["tau_places_A"]]
     for mdrv, g in placed.groupby("maps_driver", sort=False):
         safe = g[g["hit_rate_0.05"] == 0]
@@ -520,6 +661,15 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
                 f"{fmt(lo['mean_reduced_distance_m'])} to {fmt(hi['mean_reduced_distance_m'])} "
                 f"m; no sampled hit at 0.05 m/s (own stochastic driver) for tau in {{"
                 + ", ".join(fmt(t) for t in safe["tau_s"]) + "} s.")
+    return text
+
+
+def _convergence_sentences(b, conv, x_tau) -> list[str]:
+    """How x_F, the paper variant's A and the toolkit's tau move with the grid, and the jump
+    of A between tau = 7.00 and 7.05 s on the coarsest grid."""
+    from ..control.converged import CONVERGED_REFINE
+
+    text = []
     cp = conv[conv["variant"] == "paper"].set_index("refine")
     ck = conv[conv["variant"] == "toolkit"].set_index("refine")
     r_lo = int(cp.index.min())
@@ -543,6 +693,13 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
             f"7.05 s the top row's crossing jumps by {fmt(jr)} m (a step of the staircase J "
             f"has on the grid), the continuous A (plateau centres of J, linear between) moves "
             f"by {fmt(jc)} m.")
+    return text
+
+
+def _ordering_sentences(ctx: ReportContext, mix, snap: dict) -> list[str]:
+    """The snapping mechanism and the two-point driver's mean J against its share of fast
+    draws, and whether that orders the drivers."""
+    text = []
     proper = mix[mix["proper"]]
     improper = mix[~mix["proper"]]
     text.append(
@@ -565,11 +722,17 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
             + ("; the paper's ordering of the drivers (naughty child fastest) cannot be "
                "reproduced from its published definitions." if "paper" in ctx.compare
                else "."))
+    return text
 
+
+def _render(ctx: ReportContext, text: list[str], rel: list[str], cert_tables: dict,
+            v: _Variants, lp: _Loop, own, conv, x_tau, mix) -> tuple[str, str]:
+    """The section's Markdown and HTML: its sentences, figures and tables."""
     cert_tab = cert_tables["control_certificates"]
     wc = cert_tables["control_worst_case"]
     wc_short = wc[["profile", "driver", "controller", "hit_rate_0.02", "hit_rate_0.05",
                    "impact_max_mps", "median_stop_gap_m", "mean_time_to_stop_s"]]
+    variants, short, summary = v.table, lp.short, lp.summary
     md = ["## Assist-as-needed controller (ASC)", "", *[f"- {t}" for t in text], "",
           *[f"![{os.path.basename(r)}]({r})" for r in rel], "",
           "### Certificates (worst case over every demand sequence)", "",
@@ -583,7 +746,7 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
           "### Variant summary (the feet rule's inputs)", "", markdown_table(summary), "",
           "### Threshold / driver sweep (own driver)", "",
           markdown_table(own[["maps_driver", "tau_s", "tau_places_A", "x_A_m", "delta_s_m",
-                              *hit_cols, "mean_time_to_stop_s", "mean_reduced_distance_m",
+                              *lp.hit_cols, "mean_time_to_stop_s", "mean_reduced_distance_m",
                               "mean_reduced_share"]]), "",
           "### Drivers' ordering: two-point driver sweep", "", markdown_table(mix), ""]
     htm = ["<h2>Assist-as-needed controller (ASC)</h2><ul>",
@@ -599,3 +762,29 @@ def control_section(ctx: ReportContext) -> tuple[str, str]:
            "<h3>Threshold / driver sweep</h3>", html_table(own),
            "<h3>Drivers' ordering</h3>", html_table(mix)]
     return "\n".join(md), "\n".join(htm)
+
+
+@register_section
+def control_section(ctx: ReportContext) -> tuple[str, str]:
+    """The controller built on the naughty child's maps, judged as the chair would run it."""
+    from ..solver.sweeps import demand_mix_sweep, snap_mechanism
+
+    cert_text, cert_tables, cert_ctrls = _certified_part(ctx)
+    for name, frame in cert_tables.items():
+        ctx.table(name, frame)
+    max_demand = _max_demand()
+    a = _safety_areas(ctx)
+    v = _boundary_variants(ctx, a)
+    lp = _closed_loop(ctx, a, cert_ctrls)
+    sweep, sweep_bnd = _threshold_sweep(ctx, a.maps)
+    conv, x_tau = _grid_convergence(ctx)
+    mix = demand_mix_sweep()  # the drivers' ordering
+    ctx.table("control_driver_ordering", mix)
+    snap = snap_mechanism()
+    rel = _figures(ctx, a, v, lp, sweep, sweep_bnd)
+    own = sweep[sweep["maps_driver"] == sweep["driver"]]
+    text = [_areas_sentence(a), *cert_text, _ASC2D_CONDITIONS,
+            *_variant_sentences(a, v), *_closed_loop_sentences(lp, max_demand),
+            *_blind_zone_sentence(a.b, lp), *_speed_loop_sentence(), *_sweep_sentences(own),
+            *_convergence_sentences(a.b, conv, x_tau), *_ordering_sentences(ctx, mix, snap)]
+    return _render(ctx, text, rel, cert_tables, v, lp, own, conv, x_tau, mix)
