@@ -145,7 +145,7 @@ def _certified_controllers() -> dict:
         certify_boundary,
         chair_profile,
     )
-    from ..control.converged import converged_maps
+    from ..control.maps import converged_maps
 
     tol = SpeedSensor().tolerance
     ramp = LimiterParams(speed_tol=tol)
@@ -454,7 +454,7 @@ def _grid_convergence(ctx: ReportContext) -> tuple:
     import pandas as pd
 
     from ..control import grid_convergence, x_A_against_tau
-    from ..control.converged import converged_maps
+    from ..control.maps import converged_maps
 
     by_r = {int(r): converged_maps("naughty", refine=int(r)) for r in REFINES}
     conv = pd.concat([grid_convergence("naughty", REFINES, maps_by_refine=by_r),
@@ -667,7 +667,7 @@ def _sweep_sentences(own) -> list[str]:
 def _convergence_sentences(b, conv, x_tau) -> list[str]:
     """How x_F, the paper variant's A and the toolkit's tau move with the grid, and the jump
     of A between tau = 7.00 and 7.05 s on the coarsest grid."""
-    from ..control.converged import CONVERGED_REFINE
+    from ..control.maps import CONVERGED_REFINE
 
     text = []
     cp = conv[conv["variant"] == "paper"].set_index("refine")

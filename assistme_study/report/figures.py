@@ -159,7 +159,7 @@ def contact_points(sim) -> tuple:
     """
     import numpy as np
 
-    from ..sim.engine import Chair
+    from ..sim.geometry import Chair
 
     c = sim.contacts
     if not len(c):

@@ -38,7 +38,7 @@ PAPER_TABLE = {"NA": [(111, 0), (125, 1), (102, 0), (110, 1)],
 
 def _free_ahead(res) -> np.ndarray:
     """True free distance straight ahead of the chair's front edge at every logged sample."""
-    from ..sim.engine import Chair, ray_cast
+    from ..sim.geometry import Chair, ray_cast
 
     lg = res.logs
     ch = Chair()
@@ -206,7 +206,7 @@ def _turn_cuts(res, window_s: float = 2.0) -> dict:
 def _validation_sentences(pool) -> list[str]:
     """For a calibrated pool: each predicted moment of its calibration against the
     calibration study's own 95 % interval (from the pool file's validation table)."""
-    from ..sim.calibrate import _MOMENT_WORDS, moment_texts
+    from ..sim.calibrate.moments import _MOMENT_WORDS, moment_texts
 
     cal = pool.calibration or {}
     val = cal.get("validation") or {}
