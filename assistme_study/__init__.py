@@ -57,7 +57,7 @@ _EXPORTS = {
     "simulate_study": "sim", "SimulationResult": "sim", "load_circuit": "sim",
     "load_pool": "sim",
     # study planning
-    "power": "power", "PowerResult": "power", "Effect": "power",
+    "power": "planning", "PowerResult": "planning", "Effect": "planning",
     # report
     "build_report": "report",
     # figures: each draws on a matplotlib Axes and returns it
@@ -83,9 +83,7 @@ def __getattr__(name: str):
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'assistme_study' has no attribute {name!r}")
-    mod = importlib.import_module(f".{module}", __name__)
-    # a name that is also its module's name (``power``) is that module, made callable there
-    value = mod if name == module else getattr(mod, name)
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
     globals()[name] = value
     return value
 
@@ -138,7 +136,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
         UnfinishedTrialsWarning,
     )
     from .ingest import TrialTable, load_trials, trials_from_frame
-    from .power import Effect, PowerResult, power
+    from .planning import Effect, PowerResult, power
     from .report import build_report
     from .report.apa import study_apa
     from .report.figures import plot_scores, plot_trajectories

@@ -587,7 +587,7 @@ def test_readme_says_where_the_alpha_range_is_stated():
 def test_power_section_names_the_simulated_pool_not_its_placeholder():
     from types import SimpleNamespace
 
-    from assistme_study.power import _trials_source
+    from assistme_study.planning.sources import _trials_source
     from assistme_study.report.power_section import _source_text
     from assistme_study.report.simulation_section import SEED
 

@@ -12,8 +12,9 @@ import pytest
 from scipy.stats import rankdata
 
 import assistme_study as am
-from assistme_study import power as pw
+from assistme_study import planning as pw
 from assistme_study.errors import DataError, ParameterError
+from assistme_study.planning import cache, engines, options
 from assistme_study.stats import durbin_conover, exact_friedman_pvalue, friedman
 
 PAPER = "data/paper_trials_long.csv"
@@ -170,7 +171,7 @@ def test_sizes_are_independent_of_the_other_sizes_in_the_sweep(method):
 
 
 def test_json_keys_and_am_power_callable_after_module_import():
-    import assistme_study.power  # noqa: F401 - makes the package attribute the module
+    import assistme_study.planning  # noqa: F401 - the module of the function, not am.power
 
     res = am.power(PAPER, participants=[4, 6], studies=20, max_studies=20, seed=1)
     d = res.to_dict()
@@ -206,7 +207,7 @@ def test_cache_resumes_an_interrupted_sweep(tmp_path, monkeypatch):
         calls.append(a[2:4])
         return real(*a)
 
-    monkeypatch.setattr(pw, "run_chunk", counting)
+    monkeypatch.setattr(engines, "run_chunk", counting)
 
     def stop(done, total):
         if done == 3:
@@ -410,7 +411,7 @@ def test_results_do_not_depend_on_the_order_chunks_finish(monkeypatch):
         for spec, key in reversed(tasks):
             done_cb(key, pw.run_chunk(spec, self.data, *key))
 
-    monkeypatch.setattr(pw._Local, "run", backwards)
+    monkeypatch.setattr(engines._Local, "run", backwards)
     other = pw.power(integer_study(), **kw)
     assert json.dumps(other.to_dict(), sort_keys=True) == json.dumps(ref.to_dict(),
                                                                      sort_keys=True)
@@ -466,13 +467,13 @@ def test_an_edited_chunk_is_never_reused(tmp_path, edit):
         doc["params"] = "0" * 64
     elif edit == "extra":
         doc["counts"][0].append([0, 0, 0])
-        doc["checksum"] = pw._checksum(doc["params"], doc["counts"], doc["exact_method"])
+        doc["checksum"] = cache._checksum(doc["params"], doc["counts"], doc["exact_method"])
     elif edit == "counts":          # other valid counts: only the checksum shows the edit
         rej = doc["counts"][0][0][0]
         doc["counts"][0][0] = [rej + 1, rej + 1, 0] if rej < 20 else [19, 19, 0]
     else:                           # checksum recomputed, but 21 rejections of 20 studies
         doc["counts"][0][0] = [21, 21, 0]
-        doc["checksum"] = pw._checksum(doc["params"], doc["counts"], doc["exact_method"])
+        doc["checksum"] = cache._checksum(doc["params"], doc["counts"], doc["exact_method"])
     f.write_text(json.dumps(doc))
     res = pw.power(PAPER, cache=tmp_path, **kw)
     pd.testing.assert_frame_equal(res.rows, ref.rows)
@@ -509,15 +510,15 @@ def test_workers_above_the_cores_are_capped_with_a_note(monkeypatch):
     # the cluster is not started here (the CLI test starts a real one): the engine records
     # the workers it was given and runs the chunks in this process
     pytest.importorskip("distributed")
-    monkeypatch.setattr(pw, "cores", lambda: 2)
+    monkeypatch.setattr(options, "cores", lambda: 2)
     asked = []
 
-    class Recorder(pw._Local):
+    class Recorder(engines._Local):
         def __init__(self, *, workers, **_):
             asked.append(workers)
             self.label = f"recorded ({workers})"
 
-    monkeypatch.setattr(pw, "_Dask", Recorder)
+    monkeypatch.setattr(engines, "_Dask", Recorder)
     kw = dict(participants=[4], studies=20, max_studies=20, chunk_size=10, seed=1,
               metrics="collisions", tests="chi2", method="monte-carlo")
     res = pw.power(PAPER, workers=1000, **kw)

@@ -192,7 +192,7 @@ def test_from_several_files_with_aggregate():
     assert dup.returncode == 2 and "--aggregate" in dup.stderr
     r = run("power", "--from", *files, "--aggregate", "mean", *SMALL, "--format", "json",
             "--metric", "time", "--test", "chi2")
-    from assistme_study.power import power
+    from assistme_study.planning import power
 
     single = power(LONG, participants=[4, 6], studies=40, chunk_size=20, metrics="time",
                    tests="chi2")
@@ -222,17 +222,17 @@ def test_workers_above_the_cores_are_capped_not_a_hang(monkeypatch):
     # --workers 1000 used to start 1000 worker processes and hang: capped at the cores, with
     # a note (the engine is recorded, not started, here; test_power starts real clusters)
     pytest.importorskip("distributed")
-    import assistme_study.power as pw
+    from assistme_study.planning import engines, options
 
     asked = []
 
-    class Recorder(pw._Local):
+    class Recorder(engines._Local):
         def __init__(self, *, workers, **_):
             asked.append(workers)
             self.label = f"dask LocalCluster ({workers} worker{'s' * (workers > 1)})"
 
-    monkeypatch.setattr(pw, "cores", lambda: 1)
-    monkeypatch.setattr(pw, "_Dask", Recorder)
+    monkeypatch.setattr(options, "cores", lambda: 1)
+    monkeypatch.setattr(engines, "_Dask", Recorder)
     r = run("power", "--from", LONG, "--participants", "4", "--studies", "20",
             "--chunk-size", "10", *MC, "--metric", "collisions", "--test", "chi2",
             "--workers", "1000", "--format", "json", "-q")

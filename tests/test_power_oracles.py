@@ -14,7 +14,7 @@ import pytest
 from scipy import stats
 
 import assistme_study as am
-from assistme_study import power as pw
+from assistme_study import planning as pw
 from assistme_study.stats import exact_friedman_pvalue
 
 PAPER = "data/paper_trials_long.csv"

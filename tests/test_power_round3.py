@@ -9,7 +9,9 @@ import pandas as pd
 import pytest
 
 import assistme_study as am
-from assistme_study import power as pw
+from assistme_study import planning as pw
+from assistme_study.planning import decide, options
+from assistme_study.planning.draws import _has_uncertainty
 
 PAPER = "data/paper_trials_long.csv"
 
@@ -77,7 +79,7 @@ def brute_exact_p_all_alike(ranks, n):
                                           ((1.5, 1.5, 3.5, 3.5), 3), ((1, 2, 3, 4), 2)])
 def test_perfect_pvalue_is_the_exact_permutation_p(ranks, n):
     r2 = (2 * np.array([[ranks] * n], dtype=float)).astype(np.int64)
-    got = float(pw._perfect_pvalue(r2)[0])
+    got = float(decide._perfect_pvalue(r2)[0])
     assert got == pytest.approx(brute_exact_p_all_alike(ranks, n), rel=1e-12)
 
 
@@ -188,9 +190,9 @@ def test_pool_without_uncertainty_gives_the_fixed_pools_answer(sim):
     # an uncalibrated pool is used as it is (the same test as a zero covariance)
     from dataclasses import replace
 
-    assert not pw._has_uncertainty(replace(sim.load_pool("experienced"), calibration=None))
-    assert not pw._has_uncertainty(sim.load_pool("impaired"))
-    assert pw._has_uncertainty(sim.load_pool("experienced"))
+    assert not _has_uncertainty(replace(sim.load_pool("experienced"), calibration=None))
+    assert not _has_uncertainty(sim.load_pool("impaired"))
+    assert _has_uncertainty(sim.load_pool("experienced"))
 
 
 def test_pool_uncertainty_refusals():
@@ -331,13 +333,13 @@ def test_participants_message_gives_the_range():
     assert r.stderr.strip() == ("error: participants: 99,999,999,999,999,999,999,999 per study "
                                 "is above the cap of 10,000 (one chunk of 250 such studies "
                                 "would need at least "
-                                + pw._bytes_text(250 * 99999999999999999999999 * 2 * 100)
+                                + options._bytes_text(250 * 99999999999999999999999 * 2 * 100)
                                 + " of memory)")
     for bad in ([1], [2.5], ["x"], [True]):
         with pytest.raises(am.ParameterError, match="participants must be whole numbers from "
                                                     "2 to 10,000"):
             pw.power(PAPER, participants=bad)
-    assert pw._check_sizes([4.0, "6", np.int64(8)]) == (4, 6, 8)
+    assert options._check_sizes([4.0, "6", np.int64(8)]) == (4, 6, 8)
 
 
 @pytest.mark.parametrize(("args", "msg"), [

@@ -5,7 +5,7 @@ power printed so that a value below a target never reads as the target, ``n_high
 import pytest
 
 import assistme_study as am
-from assistme_study import power as pw
+from assistme_study import planning as pw
 
 PAPER = "data/paper_trials_long.csv"
 

@@ -43,7 +43,7 @@ def test_power_options_are_validated(kwargs, match):
 
 
 def test_power_text_with_a_target_reached_only_by_its_point_estimate():
-    from assistme_study.power import format_text
+    from assistme_study.planning import format_text
 
     # collisions / exact at n = 12: power >= 0.8 but the interval's lower end is not
     res = am.power("data/paper_trials_long.csv", participants=[4, 8, 12], studies=200,
