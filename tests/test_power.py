@@ -196,6 +196,31 @@ def test_json_keys_and_am_power_callable_after_module_import():
     assert d["tests"] == list(pw.TESTS) and d["metrics"] == list(pw.METRIC_NAMES)
 
 
+def test_am_power_is_a_plain_function_with_its_signature_and_docstring():
+    # issue 23: am.power was a module made callable, help() showed the module and
+    # (*args, **kwargs); now it is the function itself, and assistme_study.power is gone
+    import importlib
+    import inspect
+    import pydoc
+
+    assert am.power is pw.power and inspect.isfunction(am.power)
+    params = inspect.signature(am.power).parameters
+    assert list(params)[:3] == ["trials", "pool", "effect"]
+    assert {"participants", "studies", "max_studies", "seed", "null", "tests", "metrics",
+            "pool_draws", "log"} <= set(params)
+    assert params["seed"].default == 1 and params["studies"].default == 2000
+    assert params["participants"].kind is inspect.Parameter.KEYWORD_ONLY
+    assert not any(p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD) for p in params.values())
+    text = pydoc.render_doc(am.power, renderer=pydoc.plaintext)
+    assert "function power in module assistme_study.planning" in text
+    assert "participants: 'Sequence[int]' = (4, 6, 8, 12, 16, 24, 32)" in text
+    assert "seed: 'int' = 1" in text and "pool_draws: 'int' = 10" in text
+    assert "Power (or, with ``null=True``, size) of Friedman's and Conover's tests." in text
+    assert "Parameters" in text and "Returns" in text and "*args" not in text
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("assistme_study.power")
+
+
 def test_cache_resumes_an_interrupted_sweep(tmp_path, monkeypatch):
     kw = dict(participants=[4, 6], studies=100, chunk_size=25, seed=3, metrics="collisions",
               method="monte-carlo", max_studies=100)

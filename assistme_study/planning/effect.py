@@ -102,15 +102,37 @@ class Effect:
     def resolved(self) -> dict:
         """Validated parameters: ``conditions, means, sd, correlation, collisions, scale,
         kendall_w`` (the population W of the times); raises ParameterError naming the key."""
-        def finite(v, key):
-            try:
-                x = float(v)
-            except (TypeError, ValueError):
-                raise ParameterError(f"effect: {key} must be a number, got {v!r}") from None
-            if not math.isfinite(x):
-                raise ParameterError(f"effect: {key} must be finite, got {v!r}")
-            return x
+        k = self._n_conditions()
+        conds = self._conditions(k)
+        sd = _finite(self.sd, "sd")
+        if sd <= 0 or sd > 1e6:
+            raise ParameterError(f"effect: sd must be in (0, 1e6] seconds, got {self.sd!r}")
+        rho = _finite(self.correlation, "correlation")
+        if not -1.0 / (k - 1) < rho < 1:
+            raise ParameterError(f"effect: correlation must be in ({-1.0 / (k - 1):.4g}, 1) "
+                                 f"for {k} conditions, got {self.correlation!r}")
+        means = (np.array([_finite(m, "means") for m in self.means]) if self.means is not None
+                 else None)
+        if means is not None and np.abs(means).max() > 1e6:
+            raise ParameterError("effect: means must be within +-1e6 seconds")
+        rates = (np.array([_finite(r, "collisions") for r in self.collisions])
+                 if self.collisions is not None else np.zeros(k))
+        if (rates < 0).any() or (rates > 1000).any():
+            raise ParameterError(f"effect: collisions (Poisson rates per condition) must be "
+                                 f"in [0, 1000], got {', '.join(f'{r:g}' for r in rates)}")
+        scale = 1.0
+        if self.kendall_w is not None:
+            means, scale = _scaled_means(self.kendall_w, means, sd, rho, k)
+        elif means is None:
+            means = np.full(k, 100.0)
+        return {"conditions": conds, "means": means, "sd": sd, "correlation": rho,
+                "collisions": rates, "scale": scale, "given_means": self.means is not None,
+                "target_w": None if self.kendall_w is None else float(self.kendall_w),
+                "kendall_w": _population_w(means - means.mean(), sd, rho)}
 
+    def _n_conditions(self) -> int:
+        """How many conditions the effect has: the agreed length of ``means``,
+        ``collisions``, ``conditions`` and ``k`` (2 to 12)."""
         sizes = {}
         for key in ("means", "collisions", "conditions"):
             v = getattr(self, key)
@@ -134,58 +156,55 @@ class Effect:
             raise ParameterError(f"effect: need at least 2 conditions, got {k}")
         if k > 12:
             raise ParameterError(f"effect: at most 12 conditions, got {k}")
+        return k
+
+    def _conditions(self, k: int) -> tuple[str, ...]:
+        """The condition labels, checked (default ``c1, c2, ...``)."""
         conds = (tuple(_check_label(str(c), "effect: conditions") for c in self.conditions)
                  if self.conditions is not None else tuple(f"c{j + 1}" for j in range(k)))
         if len(set(conds)) != k or any(not c for c in conds):
             raise ParameterError(f"effect: conditions must be {k} distinct labels, got "
                                  f"{', '.join(conds)}")
-        sd = finite(self.sd, "sd")
-        if sd <= 0 or sd > 1e6:
-            raise ParameterError(f"effect: sd must be in (0, 1e6] seconds, got {self.sd!r}")
-        rho = finite(self.correlation, "correlation")
-        if not -1.0 / (k - 1) < rho < 1:
-            raise ParameterError(f"effect: correlation must be in ({-1.0 / (k - 1):.4g}, 1) "
-                                 f"for {k} conditions, got {self.correlation!r}")
-        means = (np.array([finite(m, "means") for m in self.means]) if self.means is not None
-                 else None)
-        if means is not None and np.abs(means).max() > 1e6:
-            raise ParameterError("effect: means must be within +-1e6 seconds")
-        rates = (np.array([finite(r, "collisions") for r in self.collisions])
-                 if self.collisions is not None else np.zeros(k))
-        if (rates < 0).any() or (rates > 1000).any():
-            raise ParameterError(f"effect: collisions (Poisson rates per condition) must be "
-                                 f"in [0, 1000], got {', '.join(f'{r:g}' for r in rates)}")
-        scale = 1.0
-        if self.kendall_w is not None:
-            w = finite(self.kendall_w, "kendall_w")
-            if not 0 < w < 1:
-                raise ParameterError(f"effect: kendall_w must be in (0, 1), got "
-                                     f"{self.kendall_w!r}")
-            shape = (means - means.mean()) if means is not None else (
-                np.arange(k, dtype=float) - (k - 1) / 2) * sd
-            if not np.any(shape != 0):
-                raise ParameterError("effect: kendall_w needs means that are not all equal "
-                                     "(they give the effect's shape)")
-            top = _population_w(shape * 1e9, sd, rho)
-            if w >= top - 1e-9:
-                raise ParameterError(f"effect: kendall_w {w:g} is not reachable with means "
-                                     f"of this shape (at most {top:.4g}: equal means stay "
-                                     f"tied)")
-            from scipy.optimize import brentq
+        return conds
 
-            hi = 1.0
-            while _population_w(shape * hi, sd, rho) < w:
-                hi *= 2.0
-            scale = brentq(lambda f: _population_w(shape * f, sd, rho) - w, 0.0, hi,
-                           xtol=1e-14, rtol=1e-14)
-            centre = means.mean() if means is not None else 100.0
-            means = centre + shape * scale
-        elif means is None:
-            means = np.full(k, 100.0)
-        return {"conditions": conds, "means": means, "sd": sd, "correlation": rho,
-                "collisions": rates, "scale": scale, "given_means": self.means is not None,
-                "target_w": None if self.kendall_w is None else float(self.kendall_w),
-                "kendall_w": _population_w(means - means.mean(), sd, rho)}
+
+def _finite(v, key: str) -> float:
+    """``v`` as a finite float; a ParameterError naming the effect's ``key`` otherwise."""
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ParameterError(f"effect: {key} must be a number, got {v!r}") from None
+    if not math.isfinite(x):
+        raise ParameterError(f"effect: {key} must be finite, got {v!r}")
+    return x
+
+
+def _scaled_means(kendall_w, means, sd: float, rho: float, k: int):
+    """``(means, scale)``: the means whose differences (the given means' shape, or equally
+    spaced ones) are scaled so that the population Kendall's W of the times is ``kendall_w``."""
+    w = _finite(kendall_w, "kendall_w")
+    if not 0 < w < 1:
+        raise ParameterError(f"effect: kendall_w must be in (0, 1), got "
+                             f"{kendall_w!r}")
+    shape = (means - means.mean()) if means is not None else (
+        np.arange(k, dtype=float) - (k - 1) / 2) * sd
+    if not np.any(shape != 0):
+        raise ParameterError("effect: kendall_w needs means that are not all equal "
+                             "(they give the effect's shape)")
+    top = _population_w(shape * 1e9, sd, rho)
+    if w >= top - 1e-9:
+        raise ParameterError(f"effect: kendall_w {w:g} is not reachable with means "
+                             f"of this shape (at most {top:.4g}: equal means stay "
+                             f"tied)")
+    from scipy.optimize import brentq
+
+    hi = 1.0
+    while _population_w(shape * hi, sd, rho) < w:
+        hi *= 2.0
+    scale = brentq(lambda f: _population_w(shape * f, sd, rho) - w, 0.0, hi,
+                   xtol=1e-14, rtol=1e-14)
+    centre = means.mean() if means is not None else 100.0
+    return centre + shape * scale, scale
 
 
 def _population_w(means, sd: float, rho: float) -> float:

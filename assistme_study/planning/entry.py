@@ -68,7 +68,7 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     level : float
         Significance level in (0, 1); a study rejects when p <= level.
     seed : int
-        Seed of every random stream (see the module notes).
+        Seed of every random stream (see the notes of :mod:`assistme_study.planning`).
     null : bool
         Permute the condition labels within each block: H0 holds, the rate is the size.
     p_adjust : str

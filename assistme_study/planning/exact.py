@@ -74,7 +74,7 @@ def _compositions(n: int, V: int) -> np.ndarray:
 
 def _log_probabilities(d: np.ndarray, group: np.ndarray, M: np.ndarray, size: np.ndarray,
                        uncertainty: str) -> np.ndarray:
-    """log P(composition) for the rows of ``d`` (see the module notes)."""
+    """log P(composition) for the rows of ``d`` (see :mod:`assistme_study.planning`)."""
     from scipy.special import gammaln
 
     n = int(d[0].sum())

@@ -12,6 +12,25 @@ from .sources import _Source
 
 def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame, plan,
            undecided, max_studies, studies, adaptive) -> list[str]:
+    """The notes of a finished sweep, in this order: how the source ranks the conditions,
+    what the source stands for, the degenerate studies, the exact enumerations, the Monte
+    Carlo rounds, and the exact test's Monte Carlo fallbacks."""
+    mc = sorted({n for (n, m_), (kind, _) in plan.items() if kind == "monte-carlo"})
+    out = _ranking_notes(src, metrics, alpha, null)
+    out += _source_notes(src, uncertainty)
+    out += _degenerate_notes(frame, null)
+    out += _enumeration_notes(plan, metrics, frame, exact_method, mc)
+    if adaptive and mc:
+        out += _rounds_notes(frame, mc, undecided, max_studies, studies)
+    mcx = {n: m_ for n, m_ in exact_method.items() if m_ != "exact"}
+    if mcx:
+        out.append("exact test: " + "; ".join(f"n = {n}: {m_}" for n, m_ in mcx.items()))
+    return out
+
+
+def _ranking_notes(src: _Source, metrics, alpha, null) -> list[str]:
+    """A metric whose every source participant ranks the conditions alike (or ties them
+    all): the resampled studies can do no other."""
     from .. import batch
 
     out = []
@@ -25,6 +44,13 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
                            f"describes a population in which nobody ranks them otherwise")
             elif bool(f["all_tied"][0]):
                 out.append(f"{metric}: every source block is tied; no test can reject")
+    return out
+
+
+def _source_notes(src: _Source, uncertainty) -> list[str]:
+    """What the studies are drawn from: the assumed effect's population W, or how the
+    source's participants stand for the population (``source_uncertainty``)."""
+    out = []
     if src.kind == "effect":
         e = src.effect
         if e["given_means"] and e["target_w"] is not None:
@@ -52,6 +78,13 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
         out.append(f"source uncertainty: none; studies resample the {B} {what} participants "
                    f"with equal weights, as if they were the population, so the intervals "
                    f"cover Monte Carlo error only")
+    return out
+
+
+def _degenerate_notes(frame, null) -> list[str]:
+    """Per metric, the share of studies in which every participant ranks the conditions
+    alike (Kendall's W = 1), and how Iman-Davenport and Conover decide them."""
+    out = []
     deg = frame[(frame["degenerate_rate"] > 0) & frame["test"].isin(["iman-davenport",
                                                                       "conover"])]
     for metric, g in deg.groupby("metric", sort=False):
@@ -75,7 +108,13 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
         out.append(f"{metric}: the share of studies in which every participant ranks the "
                    f"conditions alike (Kendall's W = 1, zero rank variance) is {where}; "
                    + "; ".join(said))
-    mc = sorted({n for (n, m_), (kind, _) in plan.items() if kind == "monte-carlo"})
+    return out
+
+
+def _enumeration_notes(plan, metrics, frame, exact_method, mc) -> list[str]:
+    """Where the power is an exact enumeration of every composition (and whether the exact
+    test's p-values there are Monte Carlo estimates)."""
+    out = []
     ex = {metric: [n for (n, m_), (kind, _) in sorted(plan.items())
                    if m_ == metric and kind == "exact"] for metric in metrics}
     if any(ex.values()):
@@ -92,20 +131,23 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
         else:
             out.append(f"exact enumeration of every composition of the study (no Monte Carlo "
                        f"error): {where}" + ("; Monte Carlo studies elsewhere" if mc else ""))
-    if adaptive and mc:
-        grown = sorted(n for n in mc if frame.loc[(frame.n == n) & (frame.method ==
-                                                  "monte-carlo"), "studies"].max() > studies)
-        if grown:
-            out.append(f"Monte Carlo studies were added (in seeded rounds, up to "
-                       f"{max_studies:,}) until every interval lay on one side of 80% and "
-                       f"90%, at n = {', '.join(map(str, grown))}")
-        und = sorted(n for n, u in undecided.items() if u)
-        if und:
-            out.append(f"at n = {', '.join(map(str, und))} some interval still contains a "
-                       f"target after {max_studies:,} studies (undecided)")
-    mcx = {n: m_ for n, m_ in exact_method.items() if m_ != "exact"}
-    if mcx:
-        out.append("exact test: " + "; ".join(f"n = {n}: {m_}" for n, m_ in mcx.items()))
+    return out
+
+
+def _rounds_notes(frame, mc, undecided, max_studies, studies) -> list[str]:
+    """The sizes at which Monte Carlo rounds were added, and those still undecided at the
+    cap."""
+    out = []
+    grown = sorted(n for n in mc if frame.loc[(frame.n == n) & (frame.method ==
+                                              "monte-carlo"), "studies"].max() > studies)
+    if grown:
+        out.append(f"Monte Carlo studies were added (in seeded rounds, up to "
+                   f"{max_studies:,}) until every interval lay on one side of 80% and "
+                   f"90%, at n = {', '.join(map(str, grown))}")
+    und = sorted(n for n, u in undecided.items() if u)
+    if und:
+        out.append(f"at n = {', '.join(map(str, und))} some interval still contains a "
+                   f"target after {max_studies:,} studies (undecided)")
     return out
 
 
