@@ -46,6 +46,38 @@ def test_wilson_matches_statsmodels():
         assert float(hi) == pytest.approx(ref[1], abs=1e-12)
 
 
+def test_rounds_notes_name_exactly_the_sizes_that_grew_and_stayed_undecided():
+    # the notes on the Monte Carlo rounds hold only where their condition does: a size grew
+    # past the first round when its Wilson interval (statsmodels) held a target; undecided
+    # when it still does at the cap; no such note where the first round decided every size
+    from statsmodels.stats.proportion import proportion_confint
+
+    def straddles(rejections, studies):
+        lo, hi = proportion_confint(rejections, studies, alpha=0.05, method="wilson")
+        return any(lo < t <= hi for t in (0.8, 0.9))
+
+    kw = dict(participants=[2, 4, 6, 8, 12, 24], studies=100, max_studies=400, seed=3,
+              tests="chi2", method="monte-carlo")
+    res = pw.power(PAPER, metrics="collisions", **kw)
+    rows = res.rows.sort_values("n")
+    grown = [int(r.n) for r in rows.itertuples() if r.studies > 100]
+    undecided = [int(r.n) for r in rows.itertuples()
+                 if r.studies == 400 and straddles(r.rejections, r.studies)]
+    assert grown and undecided and len(grown) < len(rows)     # the case tests both notes
+    assert all(not straddles(r.rejections, r.studies) for r in rows.itertuples()
+               if r.studies < 400)
+    said = [n for n in res.notes if n.startswith(("Monte Carlo studies were added", "at n ="))]
+    assert said == [f"Monte Carlo studies were added (in seeded rounds, up to 400) until every "
+                    f"interval lay on one side of 80% and 90%, at n = "
+                    f"{', '.join(map(str, grown))}",
+                    f"at n = {', '.join(map(str, undecided))} some interval still contains a "
+                    f"target after 400 studies (undecided)"]
+    decided = pw.power(PAPER, metrics="time", **kw)
+    assert (decided.rows.studies == 100).all()
+    assert all(not straddles(r.rejections, 100) for r in decided.rows.itertuples())
+    assert not [n for n in decided.notes if "seeded rounds" in n or "undecided" in n]
+
+
 def long_of(x, conds):
     b, k = x.shape
     return pd.DataFrame({"participant": np.repeat(np.arange(b), k),
