@@ -60,6 +60,36 @@ def _power_over_draws(args: dict, pool, draws: int,
     for f in frames[1:]:  # pragma: no cover - one sweep layout for every draw
         if not f[key].equals(frames[0][key]):
             raise RuntimeError("pool draws gave different sweep layouts")
+    out = _mean_rows(frames, key, draws)
+    draw_rows = pd.concat([f[key].assign(draw=d, power=f["power"].to_numpy(float),
+                                          method=f["method"].to_numpy())
+                           for d, f in enumerate(frames)], ignore_index=True)
+    exact_method: dict = {}
+    for r in results:
+        for n, m_ in r.exact_method.items():
+            _merge_method(exact_method, n, m_)
+    notes = _draw_notes(results, params, pool, args, out)
+    name = _pool_name(args["pool"])
+    source = (f"simulated pool {name} ({int(args['pool_size'])} participants per draw, seed "
+              f"{seed}), its calibrated parameters drawn {draws} times from the "
+              f"calibration's uncertainty, resampled")
+    return PowerResult(rows=out, min_n=_min_n_frame(out, r0.participants), level=r0.level,
+                       alpha=r0.alpha, tests=r0.tests, metrics=r0.metrics,
+                       participants=r0.participants, studies=r0.studies, seed=r0.seed,
+                       engine=next((r.engine for r in results if r.engine.startswith(
+                           ("local", "dask"))), r0.engine),
+                       null=r0.null, p_adjust=r0.p_adjust, source=source,
+                       conditions=r0.conditions, exact_method=exact_method,
+                       notes=tuple(notes), source_uncertainty=r0.source_uncertainty,
+                       max_studies=r0.max_studies, pool_uncertainty="calibration",
+                       pool_draws=tuple(params), draw_rows=draw_rows)
+
+
+def _mean_rows(frames: list, key: list[str], draws: int):
+    """The rows of the draws' sweeps (``frames``, one layout ``key``) combined: powers and
+    intervals averaged, counts summed, with the spread of the draws' powers."""
+    import pandas as pd
+
     p = np.stack([f["power"].to_numpy(float) for f in frames])          # (D, rows)
     out = frames[0][key].copy()
     all_exact = np.all(np.stack([f["method"].to_numpy() == "exact" for f in frames]), axis=0)
@@ -90,28 +120,7 @@ def _power_over_draws(args: dict, pool, draws: int,
     out["power_draws_min"] = p.min(axis=0)
     out["power_draws_max"] = p.max(axis=0)
     out = out.reset_index(drop=True)
-    draw_rows = pd.concat([f[key].assign(draw=d, power=f["power"].to_numpy(float),
-                                          method=f["method"].to_numpy())
-                           for d, f in enumerate(frames)], ignore_index=True)
-    exact_method: dict = {}
-    for r in results:
-        for n, m_ in r.exact_method.items():
-            _merge_method(exact_method, n, m_)
-    notes = _draw_notes(results, params, pool, args, out)
-    name = _pool_name(args["pool"])
-    source = (f"simulated pool {name} ({int(args['pool_size'])} participants per draw, seed "
-              f"{seed}), its calibrated parameters drawn {draws} times from the "
-              f"calibration's uncertainty, resampled")
-    return PowerResult(rows=out, min_n=_min_n_frame(out, r0.participants), level=r0.level,
-                       alpha=r0.alpha, tests=r0.tests, metrics=r0.metrics,
-                       participants=r0.participants, studies=r0.studies, seed=r0.seed,
-                       engine=next((r.engine for r in results if r.engine.startswith(
-                           ("local", "dask"))), r0.engine),
-                       null=r0.null, p_adjust=r0.p_adjust, source=source,
-                       conditions=r0.conditions, exact_method=exact_method,
-                       notes=tuple(notes), source_uncertainty=r0.source_uncertainty,
-                       max_studies=r0.max_studies, pool_uncertainty="calibration",
-                       pool_draws=tuple(params), draw_rows=draw_rows)
+    return out
 
 
 def _draw_notes(results, params, pool, args, rows) -> list[str]:
