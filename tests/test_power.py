@@ -12,8 +12,9 @@ import pytest
 from scipy.stats import rankdata
 
 import assistme_study as am
-from assistme_study import power as pw
+from assistme_study import planning as pw
 from assistme_study.errors import DataError, ParameterError
+from assistme_study.planning import cache, engines, options
 from assistme_study.stats import durbin_conover, exact_friedman_pvalue, friedman
 
 PAPER = "data/paper_trials_long.csv"
@@ -43,6 +44,38 @@ def test_wilson_matches_statsmodels():
         ref = proportion_confint(x, n, alpha=0.05, method="wilson")
         assert float(lo) == pytest.approx(ref[0], abs=1e-12)
         assert float(hi) == pytest.approx(ref[1], abs=1e-12)
+
+
+def test_rounds_notes_name_exactly_the_sizes_that_grew_and_stayed_undecided():
+    # the notes on the Monte Carlo rounds hold only where their condition does: a size grew
+    # past the first round when its Wilson interval (statsmodels) held a target; undecided
+    # when it still does at the cap; no such note where the first round decided every size
+    from statsmodels.stats.proportion import proportion_confint
+
+    def straddles(rejections, studies):
+        lo, hi = proportion_confint(rejections, studies, alpha=0.05, method="wilson")
+        return any(lo < t <= hi for t in (0.8, 0.9))
+
+    kw = dict(participants=[2, 4, 6, 8, 12, 24], studies=100, max_studies=400, seed=3,
+              tests="chi2", method="monte-carlo")
+    res = pw.power(PAPER, metrics="collisions", **kw)
+    rows = res.rows.sort_values("n")
+    grown = [int(r.n) for r in rows.itertuples() if r.studies > 100]
+    undecided = [int(r.n) for r in rows.itertuples()
+                 if r.studies == 400 and straddles(r.rejections, r.studies)]
+    assert grown and undecided and len(grown) < len(rows)     # the case tests both notes
+    assert all(not straddles(r.rejections, r.studies) for r in rows.itertuples()
+               if r.studies < 400)
+    said = [n for n in res.notes if n.startswith(("Monte Carlo studies were added", "at n ="))]
+    assert said == [f"Monte Carlo studies were added (in seeded rounds, up to 400) until every "
+                    f"interval lay on one side of 80% and 90%, at n = "
+                    f"{', '.join(map(str, grown))}",
+                    f"at n = {', '.join(map(str, undecided))} some interval still contains a "
+                    f"target after 400 studies (undecided)"]
+    decided = pw.power(PAPER, metrics="time", **kw)
+    assert (decided.rows.studies == 100).all()
+    assert all(not straddles(r.rejections, 100) for r in decided.rows.itertuples())
+    assert not [n for n in decided.notes if "seeded rounds" in n or "undecided" in n]
 
 
 def long_of(x, conds):
@@ -170,7 +203,7 @@ def test_sizes_are_independent_of_the_other_sizes_in_the_sweep(method):
 
 
 def test_json_keys_and_am_power_callable_after_module_import():
-    import assistme_study.power  # noqa: F401 - makes the package attribute the module
+    import assistme_study.planning  # noqa: F401 - the module of the function, not am.power
 
     res = am.power(PAPER, participants=[4, 6], studies=20, max_studies=20, seed=1)
     d = res.to_dict()
@@ -195,6 +228,31 @@ def test_json_keys_and_am_power_callable_after_module_import():
     assert d["tests"] == list(pw.TESTS) and d["metrics"] == list(pw.METRIC_NAMES)
 
 
+def test_am_power_is_a_plain_function_with_its_signature_and_docstring():
+    # issue 23: am.power was a module made callable, help() showed the module and
+    # (*args, **kwargs); now it is the function itself, and assistme_study.power is gone
+    import importlib
+    import inspect
+    import pydoc
+
+    assert am.power is pw.power and inspect.isfunction(am.power)
+    params = inspect.signature(am.power).parameters
+    assert list(params)[:3] == ["trials", "pool", "effect"]
+    assert {"participants", "studies", "max_studies", "seed", "null", "tests", "metrics",
+            "pool_draws", "log"} <= set(params)
+    assert params["seed"].default == 1 and params["studies"].default == 2000
+    assert params["participants"].kind is inspect.Parameter.KEYWORD_ONLY
+    assert not any(p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD) for p in params.values())
+    text = pydoc.render_doc(am.power, renderer=pydoc.plaintext)
+    assert "function power in module assistme_study.planning" in text
+    assert "participants: 'Sequence[int]' = (4, 6, 8, 12, 16, 24, 32)" in text
+    assert "seed: 'int' = 1" in text and "pool_draws: 'int' = 10" in text
+    assert "Power (or, with ``null=True``, size) of Friedman's and Conover's tests." in text
+    assert "Parameters" in text and "Returns" in text and "*args" not in text
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("assistme_study.power")
+
+
 def test_cache_resumes_an_interrupted_sweep(tmp_path, monkeypatch):
     kw = dict(participants=[4, 6], studies=100, chunk_size=25, seed=3, metrics="collisions",
               method="monte-carlo", max_studies=100)
@@ -206,7 +264,7 @@ def test_cache_resumes_an_interrupted_sweep(tmp_path, monkeypatch):
         calls.append(a[2:4])
         return real(*a)
 
-    monkeypatch.setattr(pw, "run_chunk", counting)
+    monkeypatch.setattr(engines, "run_chunk", counting)
 
     def stop(done, total):
         if done == 3:
@@ -410,7 +468,7 @@ def test_results_do_not_depend_on_the_order_chunks_finish(monkeypatch):
         for spec, key in reversed(tasks):
             done_cb(key, pw.run_chunk(spec, self.data, *key))
 
-    monkeypatch.setattr(pw._Local, "run", backwards)
+    monkeypatch.setattr(engines._Local, "run", backwards)
     other = pw.power(integer_study(), **kw)
     assert json.dumps(other.to_dict(), sort_keys=True) == json.dumps(ref.to_dict(),
                                                                      sort_keys=True)
@@ -466,13 +524,13 @@ def test_an_edited_chunk_is_never_reused(tmp_path, edit):
         doc["params"] = "0" * 64
     elif edit == "extra":
         doc["counts"][0].append([0, 0, 0])
-        doc["checksum"] = pw._checksum(doc["params"], doc["counts"], doc["exact_method"])
+        doc["checksum"] = cache._checksum(doc["params"], doc["counts"], doc["exact_method"])
     elif edit == "counts":          # other valid counts: only the checksum shows the edit
         rej = doc["counts"][0][0][0]
         doc["counts"][0][0] = [rej + 1, rej + 1, 0] if rej < 20 else [19, 19, 0]
     else:                           # checksum recomputed, but 21 rejections of 20 studies
         doc["counts"][0][0] = [21, 21, 0]
-        doc["checksum"] = pw._checksum(doc["params"], doc["counts"], doc["exact_method"])
+        doc["checksum"] = cache._checksum(doc["params"], doc["counts"], doc["exact_method"])
     f.write_text(json.dumps(doc))
     res = pw.power(PAPER, cache=tmp_path, **kw)
     pd.testing.assert_frame_equal(res.rows, ref.rows)
@@ -509,15 +567,15 @@ def test_workers_above_the_cores_are_capped_with_a_note(monkeypatch):
     # the cluster is not started here (the CLI test starts a real one): the engine records
     # the workers it was given and runs the chunks in this process
     pytest.importorskip("distributed")
-    monkeypatch.setattr(pw, "cores", lambda: 2)
+    monkeypatch.setattr(options, "cores", lambda: 2)
     asked = []
 
-    class Recorder(pw._Local):
+    class Recorder(engines._Local):
         def __init__(self, *, workers, **_):
             asked.append(workers)
             self.label = f"recorded ({workers})"
 
-    monkeypatch.setattr(pw, "_Dask", Recorder)
+    monkeypatch.setattr(engines, "_Dask", Recorder)
     kw = dict(participants=[4], studies=20, max_studies=20, chunk_size=10, seed=1,
               metrics="collisions", tests="chi2", method="monte-carlo")
     res = pw.power(PAPER, workers=1000, **kw)
