@@ -107,7 +107,7 @@ def _batched_lines(quick: bool, repeats: int) -> list[str]:
 def _sweep_lines(quick: bool, repeats: int) -> list[str]:
     """The default sweep of ``power --from`` and the same sizes simulated, in-process and
     (unless quick) on a 2-worker Dask cluster."""
-    from ..power import power
+    from ..planning import power
     from ..stats import batch
 
     def sweep():   # the default sweep, its null distributions built anew each run
@@ -171,7 +171,7 @@ def integer_study(participants: int = 10, conditions: int = 4, seed: int = 21):
 
 def _exact_ties_lines(repeats: int) -> list[str]:
     """Issue 21 §6: the exact test with k = 4 and ties against the chi-square run."""
-    from ..power import power
+    from ..planning import power
     from ..stats import batch
 
     trials = integer_study()

@@ -95,7 +95,7 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
           source_uncertainty, method, null, p_adjust, pairs, fmt, out, workers, scheduler,
           cache, chunk_size, timeout, quiet) -> None:
     """Power (or size, with --null): how many participants the next study needs."""
-    from ..power import power as run
+    from ..planning import power as run
 
     sizes = _sample_sizes(participants)
     a, agg, conds, _ = _parse_study(alpha, aggregate, conditions, "0")
@@ -129,7 +129,7 @@ def power(files, participants, studies, max_studies, alpha, metric, test, level,
     if fmt == "json":  # rendered before anything is written: a failure writes nothing
         text = json.dumps(doc, indent=2, allow_nan=False)
     else:
-        from ..power import format_text
+        from ..planning import format_text
 
         text = format_text(res, width=_text_width())
     if out:
@@ -201,7 +201,7 @@ def _load_source(paths, effect, agg, conds):
 
         source = load_trials(paths, aggregate=agg, conditions=conds)
     elif effect:
-        from ..power import Effect
+        from ..planning import Effect
 
         eff = Effect.parse(effect, conditions=conds)
     return source, eff

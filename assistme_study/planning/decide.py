@@ -62,7 +62,7 @@ def _decide(spec: dict, v: np.ndarray, r2: np.ndarray):
     from evidence). Iman-Davenport's F is infinite there too, but W = 1 is the largest
     statistic the ranks allow: such a study is decided by its exact permutation p
     (:func:`_perfect_pvalue`), the top of the ordering F approximates, not by F's p = 0."""
-    from .. import batch
+    from ..stats import batch
 
     tests, level = spec["tests"], spec["level"]
     pair_i = np.array([i for i, _, _ in spec["pairs"]], dtype=np.int64)

@@ -133,7 +133,7 @@ def power(trials: TrialTable | str | Sequence[str] | None = None, *, pool=None, 
     -----
     The chi-square and Iman-Davenport p-values are their asymptotic approximations; the
     exact p-value comes from each tie pattern's null distribution, built once and looked up
-    (:func:`assistme_study.batch.exact_pvalues`, which names any Monte Carlo fallback). The
+    (:func:`assistme_study.stats.batch.exact_pvalues`, which names any Monte Carlo fallback). The
     interval is Wilson's 95% score interval on the rejection count; it covers the Monte Carlo
     error only. ``source_uncertainty`` covers how much the source's participants could
     differ from the population's, under the assumption that they are a sample of it; neither

@@ -92,7 +92,7 @@ def _log_probabilities(d: np.ndarray, group: np.ndarray, M: np.ndarray, size: np
 def _exact_counts(spec: dict, blocks: np.ndarray, n: int, metric: str) -> dict:
     """Exact ``[power, power_excluding_degenerate, degenerate_rate]`` per column of one metric
     at size ``n``, by enumerating compositions."""
-    from .. import batch
+    from ..stats import batch
 
     v = _metric_values(blocks, metric, spec["alpha"])
     r2 = batch.ranks(v)
@@ -126,7 +126,7 @@ def _exact_counts(spec: dict, blocks: np.ndarray, n: int, metric: str) -> dict:
 def _plan_exact(spec: dict, blocks, n: int, metric: str) -> int | None:
     """Compositions of the exact enumeration of (n, metric), or None when there is no finite
     source."""
-    from .. import batch
+    from ..stats import batch
 
     if blocks is None:
         return None

@@ -55,7 +55,7 @@ def run_chunk(spec: dict, data, n: int, chunk: int, m: int) -> dict:
     per metric], "exact_method": str}`` for the metrics ``spec["metrics"]``; ``data`` is the
     source's blocks (B, k, 2) or an effect's parameters. See :func:`_draw` for the streams.
     """
-    from .. import batch
+    from ..stats import batch
 
     if spec["kind"] == "effect":
         k = len(data["conditions"])

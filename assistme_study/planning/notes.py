@@ -31,7 +31,7 @@ def _notes(src: _Source, metrics, alpha, exact_method, null, uncertainty, frame,
 def _ranking_notes(src: _Source, metrics, alpha, null) -> list[str]:
     """A metric whose every source participant ranks the conditions alike (or ties them
     all): the resampled studies can do no other."""
-    from .. import batch
+    from ..stats import batch
 
     out = []
     if src.blocks is not None and not null:

@@ -4,7 +4,7 @@ For the resampled reference study (and the simulated ``impaired`` pool when
 ``assistme_study.sim`` is installed): power curves with Wilson intervals, one line per metric
 and test; the table of the smallest n reaching 80% / 90% power (with how it is bounded) and
 each test's size under H0 beside it. Sizes with few compositions are enumerated exactly, the
-others simulated in seeded rounds until decided (see :mod:`assistme_study.power`). Every
+others simulated in seeded rounds until decided (see :mod:`assistme_study.planning`). Every
 sentence is computed from the results and printed only when it holds.
 """
 
@@ -101,7 +101,7 @@ def _min_n_table(res, size):
 def _bars_text(res) -> str:
     """What the figure's error bars are, by what ran: Wilson 95% intervals of the Monte
     Carlo sizes; enumerated sizes are exact and drawn without a bar."""
-    from ..power import _mc_pvalue_sizes
+    from ..planning import _mc_pvalue_sizes
 
     rows = res.rows
     exact = rows["method"] == "exact"
@@ -128,7 +128,7 @@ def _plot(res, path, title):
 
 
 def _draw_plot(res, path, title):
-    from ..power import _planning_power
+    from ..planning import _planning_power
     from .figures import new_figure, save_figure
     from .tables import visible
 
@@ -176,7 +176,7 @@ class _Shown(str):
 def _size_text(x, level) -> str:
     """A size beside the level: 4 significant decimals like the other tables, more where
     rounding would read a size above (or below) the level as the level itself."""
-    from ..power import format_power
+    from ..planning import format_power
 
     return format_power(x, thresholds=(level,), digits=4, strip=True)
 
@@ -228,7 +228,7 @@ def _sentences(res, table):
 def power_section(ctx) -> tuple[str, str]:
     """Power curves and minimum sample sizes; returns (markdown, html)."""
     from ..errors import AssistmeError
-    from ..power import power
+    from ..planning import power
 
     md = ["## Planning the next study: power", ""]
     htm = ["<h2>Planning the next study: power</h2>"]
