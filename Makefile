@@ -27,7 +27,7 @@ REPORT_SOURCES := $(shell find assistme_study -name '*.py' -o -name '*.c' -o -na
 report: reports/report.md
 
 reports/report.md: $(STAMP) $(REPORT_DATA) $(REPORT_SOURCES)
-	$(PY) -m assistme_study.report $(REPORT_DATA) --out reports --sections all --compare paper
+	$(PY) -m assistme_study report $(REPORT_DATA) --out reports --sections all --compare paper
 
 bench: install
 	$(PY) -m assistme_study.bench --out BENCHMARKS.md

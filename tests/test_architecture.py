@@ -17,8 +17,9 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "assistme_study"
 
 #: rooms (a top-level module or sub-package) from the bottom up; a room may import only rooms
-#: on lower floors. The facade (``assistme_study/__init__.py``) and the ``__main__`` entry
-#: points stand on top of everything.
+#: on lower floors. The facade (``assistme_study/__init__.py``) and the package's ``__main__``
+#: (``python -m assistme_study``) stand on top of everything; every other entry point lives in
+#: its own room (``python -m assistme_study.bench``, ``python -m assistme_study.cli``).
 LAYERS: list[tuple[str, ...]] = [
     ("errors", "_version"),
     ("_limits", "_timing", "_text"),
@@ -96,9 +97,16 @@ def _room(module: str) -> str:
 
 
 def _floor(module: str) -> int:
-    if module == "assistme_study" or module.endswith(".__main__"):
+    if module in ("assistme_study", "assistme_study.__main__"):
         return TOP
     return FLOOR[_room(module)]
+
+
+def _floor_or_none(module: str) -> int | None:
+    try:
+        return _floor(module)
+    except KeyError:
+        return None
 
 
 def test_every_room_has_a_floor():
@@ -110,8 +118,7 @@ def test_every_room_has_a_floor():
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_imports_point_down(module):
     """An import leaves its room only for a lower floor; the facade is imported by nothing."""
-    if module not in EDGES or (module != "assistme_study" and _room(module) not in FLOOR
-                               and not module.endswith(".__main__")):
+    if _floor_or_none(module) is None:
         pytest.skip("a room without a floor (test_every_room_has_a_floor says which)")
     up = sorted(t for t in EDGES[module]
                 if _room(t) != _room(module) and _floor(t) >= _floor(module))
