@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ast
 import pathlib
+import re
 
 import pytest
 
@@ -120,9 +121,25 @@ def test_imports_point_down(module):
     """An import leaves its room only for a lower floor; the facade is imported by nothing."""
     if _floor_or_none(module) is None:
         pytest.skip("a room without a floor (test_every_room_has_a_floor says which)")
-    up = sorted(t for t in EDGES[module]
-                if _room(t) != _room(module) and _floor(t) >= _floor(module))
+    up = _upward(module, EDGES)
     assert not up, f"{module} imports from its floor or above: {up}"
+
+
+def _upward(module: str, edges: dict[str, set[str]]) -> list[str]:
+    """The imports of ``module`` that leave its room for its own floor or a higher one."""
+    return sorted(t for t in edges[module]
+                  if _room(t) != _room(module) and _floor(t) >= _floor(module))
+
+
+def test_layer_check_finds_a_planted_upward_import():
+    """The checker itself: stats importing the report, or the facade, is found; the report
+    importing stats is not."""
+    planted = {"assistme_study.stats.ranks": {"assistme_study.report.tables",
+                                              "assistme_study", "assistme_study.errors"},
+               "assistme_study.report.tables": {"assistme_study.stats.ranks"}}
+    assert _upward("assistme_study.stats.ranks", planted) == ["assistme_study",
+                                                              "assistme_study.report.tables"]
+    assert _upward("assistme_study.report.tables", planted) == []
 
 
 def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
@@ -206,3 +223,18 @@ def test_no_function_over_80_lines(module):
                   if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)
                   and _code_lines(n) > MAX_FUNCTION_LINES)
     assert not long, f"{module}: {long}"
+
+
+def test_readme_names_every_module_once_in_how_the_code_is_organised():
+    """README.md's "How the code is organised" has one line per module: every module of the
+    package is named there (a new module cannot be added without its line)."""
+    readme = (ROOT.parent / "README.md").read_text(encoding="utf-8")
+    part = readme.split("## How the code is organised", 1)[1].split("\n## ", 1)[0]
+    part = part.split("One line per module", 1)[1].split("Where new things go", 1)[0]
+    named = [line_name for line in part.splitlines() if line.lstrip().startswith("- ")
+             for line_name in re.findall(r"`((?:[a-z_]+/)*[a-z_]+\.py)`",
+                                         line.split(" — ")[0])]
+    files = {str(p.relative_to(ROOT)) for p in MODULES.values()}
+    assert sorted(files - set(named)) == []
+    assert sorted(set(named) - files) == []
+    assert len(named) == len(set(named))
