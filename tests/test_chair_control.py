@@ -393,3 +393,22 @@ def test_many_controllers_at_once_equal_separate_runs():
         alone = simulate_chair(c, d, p, rng=np.random.default_rng(7), **kw)
         for field in ("impact_speed", "time_to_stop", "reduced_distance", "reduced_share"):
             np.testing.assert_array_equal(getattr(ep, field), getattr(alone, field))
+
+
+def test_certified_law_in_a_loop_without_latency_has_no_pending_commands():
+    # a loop at the model step (no latency) hands the law an empty column of pending
+    # commands: the law must treat it as none in flight (it crashed reshaping (n, 0)), i.e.
+    # give exactly what it gives without pending commands
+    from assistme_study.control.certified import certify_boundary
+
+    asc = ASC(certify_boundary())
+    s = np.linspace(0.05, 2.0, 40)
+    v = np.linspace(0.0, 0.5, 40)
+    vd = np.full(40, 0.536)
+    empty = asc.command_many(s, v, vd, 0.0, pending=np.zeros((40, 0)))[0]
+    none = asc.command_many(s, v, vd, 0.0)[0]
+    np.testing.assert_array_equal(empty, none)
+    assert (none < vd).any()  # the law does limit somewhere on this grid
+    df = evaluate_on_chair({"ASC": ASC(asc_boundary(MapPair.from_solver("naughty")))},
+                           ("naughty",), mdp_step=True, n_episodes=20, seed=0)
+    assert len(df) == 1 and np.isfinite(df["impact_max_mps"]).all()

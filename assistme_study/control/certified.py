@@ -736,7 +736,10 @@ def certified_command(distance, v, v_d, omega_d, boundary: CertifiedBoundary, pa
         q = np.asarray(pending, dtype=float)
         if q.ndim == 0:
             raise ParameterError("pending must have the commands along its last axis")
-        q = np.broadcast_to(q, shape + q.shape[-1:]).reshape(-1, q.shape[-1])
+        if q.shape[-1] == 0:  # a loop without latency (mdp_step, latency 0) has none in
+            q = None          # flight: the law without pending commands, which is safe for any
+        else:
+            q = np.broadcast_to(q, shape + q.shape[-1:]).reshape(-1, q.shape[-1])
 
     v_r = np.array(flat(vd), dtype=float)
     w_r = np.array(flat(wd), dtype=float)
