@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING
 
 from ._version import __version__
 
-#: public name -> defining module (explicit re-exports, resolved on first access)
+#: public name -> the module or sub-package it is imported from (explicit re-exports, resolved
+#: on first access)
 _EXPORTS = {
     # errors
     "AssistmeError": "errors", "DataError": "errors", "ParameterError": "errors",
@@ -74,7 +75,7 @@ __all__ = ["__version__", *_EXPORTS]
 
 
 #: Sub-packages reachable as attributes (``am.solver.backend_status()``), imported on first use.
-_SUBPACKAGES = ("solver", "control", "report")
+_SUBPACKAGES = ("stats", "analysis", "solver", "control", "sim", "planning", "report")
 
 
 def __getattr__(name: str):

@@ -14,7 +14,6 @@ from typing import TYPE_CHECKING
 from ..errors import DataError, IncompleteBlocksWarning, ParameterError
 from ..scoring import DEFAULT_ALPHA, check_alpha, score_table
 from ..stats import (
-    _check_p_adjust,
     check_seed,
     describe,
     durbin_conover,
@@ -25,6 +24,7 @@ from ..stats import (
     parametric_alternative,
     parametric_checks,
 )
+from ..stats.adjust import _check_p_adjust
 from .checks import (
     _check_alphas,
     _check_finite_scores,
@@ -318,13 +318,8 @@ def alpha_breakpoints(trials: TrialTable, *, strict: bool = False, seed: int | N
     import numpy as np
     import pandas as pd
 
-    from ..stats import (
-        _rank_rows,
-        block_matrix,
-        exact_friedman_pvalue,
-        friedman_arrays,
-        resolve_ties,
-    )
+    from ..stats import block_matrix, exact_friedman_pvalue, friedman_arrays, resolve_ties
+    from ..stats.ranks import _rank_rows
 
     trials = _check_trials(trials, "alpha_breakpoints")
     seed = check_seed(seed)
@@ -365,7 +360,7 @@ def alpha_breakpoints(trials: TrialTable, *, strict: bool = False, seed: int | N
     m = len(alphas)
     # exact p per interval only where it is cheap: the exact enumeration is feasible, or
     # there are few intervals (each Monte Carlo p costs n_resamples draws)
-    from ..stats import _exact_plan
+    from ..stats.friedman_test import _exact_plan
 
     do_exact = exact and (_exact_plan(b, k, 1_000_000)[0] or m <= 50)
     rows = []

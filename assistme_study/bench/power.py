@@ -177,7 +177,7 @@ def _exact_ties_lines(repeats: int) -> list[str]:
     trials = integer_study()
     kw = dict(participants=[8, 12, 16], studies=2000, metrics="collisions", seed=1)
     out = ["Exact p for k >= 4 with ties (issue 21 §6): `power` on a 10 x 4 study with integer "
-           "collisions (`power_bench.integer_study()`, seeded), n = 8, 12, 16, 2000 Monte "
+           "collisions (`bench.power.integer_study()`, seeded), n = 8, 12, 16, 2000 Monte "
            "Carlo studies each (`max_studies=2000`: one round, as the issue measured), metric "
            "collisions; the exact test's null distributions (and their state spaces) built "
            f"anew in every run; median of {repeats}. Measured as the issue did (the command "

@@ -49,7 +49,7 @@ def _mc_per_block(values, n_resamples: int, seed: int) -> float:
     """Baseline: Monte Carlo by permuting every block's ranks (the previous method)."""
     import numpy as np
 
-    from ..stats import _rank_rows
+    from ..stats.ranks import _rank_rows
 
     r2 = _rank_rows(values)
     b, k = r2.shape

@@ -1,4 +1,4 @@
-"""Command line: ``assistme-study analyse|solve|controller|simulate|report``.
+"""Command line: ``assistme-study analyse|report|solve|controller|simulate|calibrate|power``.
 
 A thin front end over the functions a notebook calls. Heavy libraries are imported inside the
 commands, so ``assistme-study --help`` starts instantly. Bad input (a malformed file, an

@@ -27,8 +27,9 @@ import numpy as np
 from ..errors import ParameterError
 from .certified import DEFAULT_CONTACT_LIMIT, certify_boundary, interp_lists
 from .converged import continuous_x_A, default_threshold
+from .maps import MapPair
 from .profiles import ChairProfile, chair_profile
-from .regions import FEASIBLE, MapPair, SafetyAreas, safety_areas
+from .regions import FEASIBLE, SafetyAreas, safety_areas
 
 __all__ = [
     "TableBoundary",
@@ -368,7 +369,7 @@ def asc_boundary(
     ----------
     maps : MapPair
         The driver's maps without and with penalty. The toolkit's default controller uses
-        grid-converged maps (:func:`~assistme_study.control.converged.converged_maps`).
+        grid-converged maps (:func:`~assistme_study.control.maps.converged_maps`).
     threshold : float, optional
         tau (s) on the no-penalty map. Default: ``variant="paper"``: 7 s
         (:data:`DEFAULT_THRESHOLD`); ``"toolkit"``: the rule of

@@ -44,7 +44,7 @@ class Certificate:
     ----------
     controller : str
     profile : dict
-        The chair profile (:class:`~assistme_study.control.certified.ChairProfile`).
+        The chair profile (:class:`~assistme_study.control.profiles.ChairProfile`).
     rate_hz, latency_s : float
         The control timing; the latency is simulated as ``latency_steps`` whole periods.
     latency_steps : int

@@ -18,8 +18,9 @@ from .boundary import DEFAULT_THRESHOLD, FEET, _row_crossing, asc_boundary
 from .closedloop import HIT_THRESHOLDS, evaluate_on_chair
 from .controllers import ASC, LimiterParams
 from .converged import continuous_x_A
+from .maps import MapPair
 from .profiles import AUTHORS_V_MAX_DEPLOYED
-from .regions import FEASIBLE, MapPair, safety_areas
+from .regions import FEASIBLE, safety_areas
 
 __all__ = [
     "AUTHORS_V_MAX_DEPLOYED",
@@ -153,7 +154,7 @@ def grid_convergence(driver="naughty", refines: Sequence[int] = (1, 2, 4), *,
     construction moves with the grid; ``variant="toolkit"`` with ``threshold=None`` applies the
     default rule on each grid (A where a chair at top speed must start braking), so the rows
     show the threshold that rule needs on each grid. ``maps_by_refine`` may pass solved maps
-    (e.g. cached :func:`~assistme_study.control.converged.converged_maps`).
+    (e.g. cached :func:`~assistme_study.control.maps.converged_maps`).
 
     Returns
     -------

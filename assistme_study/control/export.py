@@ -298,7 +298,7 @@ def build_controller_boundary(
     ----------
     refine : int, optional
         Grid refinement of the maps (ignored if ``maps`` is given). Default: the converged
-        maps (:data:`~assistme_study.control.converged.CONVERGED_REFINE`, cached) for the
+        maps (:data:`~assistme_study.control.maps.CONVERGED_REFINE`, cached) for the
         toolkit variant, the paper's grid (1) for ``variant="paper"``.
     variant : {"toolkit", "paper"}
         See :func:`~assistme_study.control.boundary.asc_boundary`.

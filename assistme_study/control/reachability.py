@@ -610,7 +610,7 @@ def worst_case_contact(controller, plant, *, latency_steps: int, bounds: SensorB
     ----------
     controller : object with ``command_many(distance, v, v_d, omega_d)``
     plant : PlantParams
-        The loop at the control period (:func:`~assistme_study.control.closedloop.chair_plant`).
+        The loop at the control period (:func:`~assistme_study.control.profiles.chair_plant`).
     latency_steps : int
     bounds : SensorBounds
     v_max, v_min : float

@@ -12,7 +12,7 @@ import numpy as np
 from .._dask import check_scheduler, cores, dask_available
 from ..errors import ParameterError
 from ..scoring import check_alpha
-from ..stats import _check_p_adjust
+from ..stats.adjust import _check_p_adjust
 from .common import (
     _BYTES_PER_CELL,
     CHUNK_MEMORY,

@@ -1,4 +1,6 @@
-"""Figures and tables from results; the only place numbers get rounded."""
+"""Figures, tables and computed sentences from results: the report (`build_report`).
+
+Numbers are rounded for display here and in :mod:`assistme_study._text`, never in the results."""
 
 from .build import (
     COMPARISONS,

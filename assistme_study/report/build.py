@@ -235,8 +235,8 @@ class ReportContext:
 
 
 def register_section(fn):
-    """Kept for section modules that decorate their function; sections are chosen by name
-    in :data:`SECTIONS`, so this only returns ``fn``."""
+    """Returns ``fn`` unchanged (kept for code that decorated its section with it): a section
+    is chosen by name in :data:`SECTIONS`, which is what makes it one."""
     return fn
 
 

@@ -13,7 +13,7 @@ import math
 import os
 from dataclasses import dataclass
 
-from .build import ReportContext, register_section
+from .build import ReportContext
 from .tables import fmt, html_table, markdown_table
 
 __all__ = ["control_section"]
@@ -764,7 +764,6 @@ def _render(ctx: ReportContext, text: list[str], rel: list[str], cert_tables: di
     return "\n".join(md), "\n".join(htm)
 
 
-@register_section
 def control_section(ctx: ReportContext) -> tuple[str, str]:
     """The controller built on the naughty child's maps, judged as the chair would run it."""
     from ..solver.sweeps import demand_mix_sweep, snap_mechanism

@@ -73,7 +73,8 @@ def plot_scores(result, metric: str = "score", ax=None, *, whisker: float | None
 
     from .._plotstyle import palette
     from ..errors import ParameterError
-    from ..stats import _unit, tukey_hinges
+    from ..stats import tukey_hinges
+    from ..stats._common import _unit
     from .tables import visible  # labels are data: a tab or line break is shown, not drawn
 
     if not (hasattr(result, "metrics") and hasattr(result, "conditions")):
@@ -155,7 +156,7 @@ def contact_points(sim) -> tuple:
 
     ``sim`` is a :class:`~assistme_study.sim.SimulationResult`; returns ``(x, y)`` arrays in
     metres, one entry per row of ``sim.contacts``. The heading is the logged one at the
-    contact's sample; the footprint is :class:`~assistme_study.sim.engine.Chair`'s.
+    contact's sample; the footprint is :class:`~assistme_study.sim.geometry.Chair`'s.
     """
     import numpy as np
 

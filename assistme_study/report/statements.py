@@ -189,7 +189,7 @@ def _mean_ranks(res: StudyAnalysis, metric: str) -> dict[str, float]:
     values, as Friedman's and Conover's tests rank them; 1 = lowest)."""
     import numpy as np
 
-    from ..stats import _rank_rows
+    from ..stats.ranks import _rank_rows
 
     wide = _wide(res, metric).dropna()
     if not len(wide):
@@ -231,7 +231,7 @@ def _disagreement(res: StudyAnalysis, metric: str, means: dict[str, float],
 
 def _nonzero_pairs(res: StudyAnalysis, metric: str, a: str, b: str) -> int:
     """How many participants' values of a and b differ (what an exact paired test uses)."""
-    from ..stats import _diffs, _pairs
+    from ..stats.paired import _diffs, _pairs
 
     wide = _wide(res, metric).dropna()
     vals = wide[[a, b]].to_numpy(dtype=float)

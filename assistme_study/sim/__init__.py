@@ -17,9 +17,10 @@
 """
 
 from .circuit import SHIPPED_CIRCUITS, Circuit, load_circuit
-from .engine import Chair
+from .controllers import default_controllers
+from .geometry import Chair
 from .pool import SHIPPED_POOLS, TRAITS, Pool, load_pool
-from .study import CONDITIONS, SimulationResult, default_controllers, simulate_study
+from .study import CONDITIONS, SimulationResult, simulate_study
 
 __all__ = [
     "CONDITIONS",

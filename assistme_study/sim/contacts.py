@@ -13,7 +13,7 @@ Every contact of a simulated study is classified (column ``kind`` of ``contacts.
   footprint.
 
 The geometry: at the pose before the blocked move (the logged pose at the contact's time)
-the closest pair of points between the footprint (a rectangle, :class:`~.engine.Chair`) and
+the closest pair of points between the footprint (a rectangle, :class:`~.geometry.Chair`) and
 the obstacle's rectangle is computed exactly (vertex-to-edge distances both ways); the chair's
 point of the pair says which part touched, the obstacle's point is the point of contact.
 """
@@ -99,7 +99,7 @@ def classify_contact(pose, rect, chair, *, approach_pose=None) -> str:
 
     Examples
     --------
-    >>> from assistme_study.sim.engine import Chair
+    >>> from assistme_study.sim.geometry import Chair
     >>> c = Chair()
     >>> classify_contact((0.0, 0.0, 0.0), (0.76, -1.0, 1.0, 1.0), c,
     ...                  approach_pose=(-0.5, 0.0, 0.0))

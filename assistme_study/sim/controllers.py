@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import ParameterError
-from .engine import Chair
+from .geometry import Chair
 
 __all__ = ["CONTROLLER_SETS", "ControllerSet", "controller_set", "paper_controllers",
            "default_controllers",

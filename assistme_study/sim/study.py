@@ -29,7 +29,8 @@ import numpy as np
 from ..errors import ParameterError
 from .circuit import Circuit, load_circuit
 from .controllers import default_controllers
-from .engine import LOG_COLUMNS, Chair, DriveSpec, run_trials, yaw_time_constant
+from .engine import LOG_COLUMNS, DriveSpec, run_trials, yaw_time_constant
+from .geometry import Chair
 from .pool import TRAITS, Pool, draw_participant, load_pool
 
 if TYPE_CHECKING:  # pragma: no cover

@@ -35,24 +35,14 @@ The package, bottom up (an arrow only points down; no module imports the package
 
 from __future__ import annotations
 
-from ._common import _check_frame as _check_frame
-from ._common import _check_positive_int as _check_positive_int
-from ._common import _check_str as _check_str
-from ._common import _pow2 as _pow2
-from ._common import _unit as _unit
 from ._common import check_seed
 from .adjust import P_ADJUST
-from .adjust import _check_p_adjust as _check_p_adjust
 from .adjust import adjust_pvalues as adjust_pvalues
-from .blocks import _complete_blocks as _complete_blocks
-from .blocks import _groups as _groups
 from .blocks import block_matrix
 from .descriptives import describe, tukey_hinges
 from .effects import HL_EXACT_TIES_MAX_N as HL_EXACT_TIES_MAX_N
 from .effects import EffectsResult, hodges_lehmann, paired_effects
-from .effects import _cles as _cles
-from .effects import _walsh_order_stats as _walsh_order_stats
-from .effects import _walsh_positive_null as _walsh_positive_null
+from .effects import _walsh_order_stats as _walsh_order_stats  # (tests)
 from .friedman_test import W_CAP_LEVEL as W_CAP_LEVEL
 from .friedman_test import (
     FriedmanResult,
@@ -62,24 +52,16 @@ from .friedman_test import (
     kendall_w_interval,
     kendall_w_upper_bound,
 )
-from .friedman_test import _exact_plan as _exact_plan
-from .friedman_test import _mc_budget_ok as _mc_budget_ok
-from .friedman_test import _ncx2_lambda as _ncx2_lambda
-from .friedman_test import _w_interval_from_statistic as _w_interval_from_statistic
+from .friedman_test import (  # (tests)
+    _w_interval_from_statistic as _w_interval_from_statistic,
+)
 from .normality_test import SHAPIRO_MAX_N as SHAPIRO_MAX_N
 from .normality_test import NormalityResult, normality
-from .paired import _SIGNED_RANK_WORK as _SIGNED_RANK_WORK
 from .paired import POSTHOC, paired_posthoc, sign_flip_pvalue, signed_rank_null
 from .paired import SIGN_FLIP_EXACT_MAX_N as SIGN_FLIP_EXACT_MAX_N
-from .paired import _diffs as _diffs
-from .paired import _pairs as _pairs
-from .paired import _signed_rank_z as _signed_rank_z
-from .paired import _wilcoxon as _wilcoxon
 from .parametric import ParametricResult, parametric_alternative, parametric_checks
 from .posthoc import PosthocResult, conover_arrays, durbin_conover
-from .posthoc import _conover_degenerate_notes as _conover_degenerate_notes
 from .ranks import TIE_RTOL, resolve_ties
-from .ranks import _rank_rows as _rank_rows
 
 __all__ = [
     "describe",

@@ -73,7 +73,7 @@ optimiser).
 """
 from ..pool import check_calibration_table
 from .fit import calibrate_pool
-from .moments import _MOMENT_WORDS, MOMENTS, moment_texts  # noqa: F401 (the report imports them here)
+from .moments import MOMENTS
 from .params import PARAMETERS
 from .poolfile import draw_pool, pool_toml
 from .result import CalibrationResult

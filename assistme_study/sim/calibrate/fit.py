@@ -71,9 +71,10 @@ def calibrate_pool(trials, *, conditions: Sequence[str] = ("NA",),
 
     Notes
     -----
-    See the module docstring for the moments, the method and the uncertainty. A participant
-    missing a calibration condition is left out of that condition's moments; an unfinished
-    trial (``completed = 0``, stopped at the cap) enters with its capped time and is noted.
+    See :mod:`assistme_study.sim.calibrate` for the moments, the method and the uncertainty.
+    A participant missing a calibration condition is left out of that condition's moments; an
+    unfinished trial (``completed = 0``, stopped at the cap) enters with its capped time and is
+    noted.
     """
     import pandas as pd
 
