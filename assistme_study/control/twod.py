@@ -43,8 +43,8 @@ FAN = FAN_STEP * np.arange(1, 37)
 
 def yaw_time_constant(params=None) -> float:
     """Time constant (s) of the chair's turn-rate response, the wheels' differential mode of
-    the spec's model (see :func:`assistme_study.sim.engine.yaw_time_constant`, which this
-    computes).
+    the spec's model. The simulator's :func:`assistme_study.sim.engine.yaw_time_constant`
+    calls this one; its docstring derives the formula from the spec's two wheel equations.
 
     Examples
     --------
