@@ -180,3 +180,18 @@ def test_study_section_same_bytes_under_last_bit_noise(tmp_path, source):
     for other in outs[1:]:
         assert sorted(other) == sorted(outs[0])
         assert [k for k in outs[0] if outs[0][k] != other[k]] == []
+
+
+def test_labels_of_the_command_line_tables_and_the_closed_loop_thresholds():
+    # solve and controller print Markdown tables with these columns; every threshold of the
+    # closed loop's contact shares gets its speed in the header, an unknown name stays raw
+    from assistme_study.control.closedloop import HIT_THRESHOLDS
+    from assistme_study.report.tables import label, markdown_table
+
+    assert label("J00") == "J(0, 0) (s)" and label("mean_J") == "mean J (s)"
+    for th in HIT_THRESHOLDS:
+        assert label(f"hit_rate_{th:g}") == f"share with contact above {th:g} m/s"
+    assert label("hit_rate_x") == "hit_rate_x" and label("mean_NA") == "mean_NA"
+    assert label("J00", labels={}) == "J00"  # an explicit map replaces the default one
+    head = markdown_table(pd.DataFrame({"J00": [1.0], "hit_rate_0.05": [0.5]})).splitlines()[0]
+    assert head == "| J(0, 0) (s) | share with contact above 0.05 m/s |"

@@ -18,6 +18,7 @@ import html
 import json
 import math
 import numbers
+import re
 from typing import TYPE_CHECKING, Any
 
 from .._text import (  # noqa: F401 - re-exported: the report's cell formatting
@@ -98,7 +99,7 @@ COLUMN_LABELS: dict[str, str] = {
     "kendall_w_ci_level": "W CI level", "f_statistic": "F (Iman-Davenport)",
     "f_df1": "F df1", "f_df2": "F df2", "f_pvalue": "F p", "exact_pvalue": "exact p",
     "exact_method": "exact p method", "posthoc_min_p": "smallest post-hoc p",
-    "posthoc_degenerate": "post-hoc degenerate",
+    "posthoc_degenerate": "post-hoc degenerate", "posthoc": "pairwise test",
     # pairwise comparisons and effect sizes
     "p_adj": "p (adjusted)", "median_difference": "median difference",
     "hl_estimate": "Hodges-Lehmann estimate", "ci_low": "CI, low", "ci_high": "CI, high",
@@ -125,7 +126,8 @@ COLUMN_LABELS: dict[str, str] = {
     "mean_time_to_stop_s": "mean time to stop (s)", "median_stop_gap_m": "median stop gap (m)",
     "rest_gap_m": "gap at rest (m)", "mean_reduced_share": "mean reduced share",
     "mean_reduced_distance_m": "mean reduced distance (m)", "reduced_share": "reduced share",
-    "mean_J_s": "mean J (s)", "residual_s": "residual (s)",
+    "mean_J_s": "mean J (s)", "mean_J": "mean J (s)", "J00": "J(0, 0) (s)",
+    "residual_s": "residual (s)", "hit_rate_se": "contact share SE",
     "n_states": "states", "excluded_states": "excluded states",
     "x_A_m": "x_A (m)", "tau_s": "tau (s)", "delta_s_m": "delta_s (m)",
     "assist_depth_m": "assist depth (m)", "usability_cost_m": "usability cost (m)",
@@ -138,11 +140,21 @@ COLUMN_LABELS: dict[str, str] = {
 }
 
 
+#: ``hit_rate_0.02``: the closed loop's share of episodes that meet the obstacle faster than
+#: that speed (m/s)
+_HIT_RATE = re.compile(r"hit_rate_(\d+(?:\.\d+)?)")
+
+
 def label(column: object, labels: dict[str, str] | None = None) -> str:
     """The header of ``column``: its entry in ``labels`` (:data:`COLUMN_LABELS` when None),
     else the name as it is (as text)."""
     table = COLUMN_LABELS if labels is None else labels
-    return table.get(column, str(column)) if isinstance(column, str) else str(column)
+    if not isinstance(column, str):
+        return str(column)
+    if column in table:
+        return table[column]
+    hit = _HIT_RATE.fullmatch(column) if labels is None else None
+    return f"share with contact above {hit.group(1)} m/s" if hit else column
 
 
 def _md_cell(text: object) -> str:
