@@ -1,8 +1,9 @@
 """Rounding and rendering of result tables (text, Markdown, HTML, and the files written).
 
-This is the only place numbers get rounded: results keep full precision, the renderers format
-them. Infinite statistics print as ``inf``; missing values as ``—``; p-values of exactly zero
-from a degenerate test print as ``0 (degenerate)`` so a reader does not take them for
+Results keep full precision; numbers are rounded only when shown, here and by the cell
+formatting of :mod:`assistme_study._text` (``fixed``, ``fmt``) it re-exports. Infinite
+statistics print as ``inf``; missing values as ``—``; p-values of exactly zero from a
+degenerate test print as ``0 (degenerate)`` so a reader does not take them for
 "p < .001" evidence.
 
 A float written to a file (CSV, JSON) or shown in a table goes first through :func:`carried`:
