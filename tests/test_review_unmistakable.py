@@ -291,6 +291,41 @@ def test_calibrate_success_line_shows_a_newline_in_its_folder(tmp_path, monkeypa
     assert r.stderr == "note: a note naming\\nthe folder\n"     # notes are one line too
 
 
+def test_calibrate_on_a_terminal_hands_its_progress_bar_to_the_calibration(tmp_path,
+                                                                          monkeypatch):
+    """On a terminal, calibrate showed a bar the calibration was never given (it stayed at
+    0 %); the stand-in calibration must receive ``progress`` and its calls must draw."""
+    import clirun
+
+    from assistme_study.sim import calibrate
+
+    seen = []
+
+    class Result:
+        parameters = pd.DataFrame(columns=["parameter", "estimate", "lo", "hi"])
+        notes = ()
+
+        def write(self, out):
+            os.makedirs(out)
+            return ["pool.toml"]
+
+        def statements(self):
+            return []
+
+    def stand_in(*a, progress=None, **k):
+        seen.append(progress)
+        progress(5, 10)
+        progress(10, 10)
+        return Result()
+
+    monkeypatch.setattr(calibrate, "calibrate_pool", stand_in)
+    monkeypatch.setattr(clirun._Stream, "isatty", lambda self: True, raising=False)
+    r = run_cli("calibrate", LONG, "--out", tmp_path / "cal")
+    assert r.returncode == 0, r.stderr
+    assert len(seen) == 1 and callable(seen[0])
+    assert "calibrating" in r.stderr and "100%" in r.stderr
+
+
 def test_box_plot_of_scores_near_the_float_range_draws_without_overflow(tmp_path):
     """Every NA trial with one collision at alpha = 1e308: the box's median, the mean of two
     scores near 1e308, overflowed in np.median; the box stats are now of x / 2^k."""

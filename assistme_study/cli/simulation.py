@@ -2,12 +2,28 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 import click
 
 from .guard import _handle_errors, _one_line, _visible_path
 from .options import _Number
+
+
+@contextlib.contextmanager
+def _terminal_bar(length: int, label: str):
+    """A click progress bar on stderr when it is a terminal: yields ``progress(done, total)``
+    for the work (None otherwise), and closes the bar however the work ends."""
+    if not sys.stderr.isatty():
+        yield None
+        return
+    with click.progressbar(length=length, label=label, file=sys.stderr) as bar:
+        def progress(done, total):
+            bar.length = total
+            bar.update(done - bar.pos)
+
+        yield progress
 
 
 @click.command()
@@ -41,22 +57,10 @@ def calibrate(files, out, conditions, circuit, controller_set, seed, budget, sim
 
     conds = [c.strip() for c in conditions.split(",") if c.strip()]
     table = load_trials(list(files))
-    bar = None
-    progress = None
-    if sys.stderr.isatty():
-        bar = click.progressbar(length=1, label="calibrating", file=sys.stderr)
-        bar.__enter__()
-
-        def progress(done, total, bar=bar):
-            bar.length = total
-            bar.update(done - bar.pos)
-    try:
+    with _terminal_bar(1, "calibrating") as progress:
         res = calibrate_pool(table, conditions=conds, circuit=circuit,
                              controller_set=controller_set, seed=seed, budget=budget,
-                             simulated=simulated, bootstrap=bootstrap)
-    finally:
-        if bar is not None:
-            bar.__exit__(None, None, None)
+                             simulated=simulated, bootstrap=bootstrap, progress=progress)
     files_w = res.write(out)
     click.echo(f"wrote {', '.join(files_w)} to {_visible_path(out)}")
     for r in res.parameters.itertuples(index=False):
@@ -100,23 +104,11 @@ def simulate(participants, seed, pool, circuit, rate, latency, controller_set, w
     """
     from ..sim import simulate_study
 
-    bar = None
-    progress = None
-    if sys.stderr.isatty():
-        bar = click.progressbar(length=participants * 3, label="simulating", file=sys.stderr)
-        bar.__enter__()
-
-        def progress(done, total, bar=bar):
-            bar.length = total
-            bar.update(done - bar.pos)
-    try:
+    with _terminal_bar(participants * 3, "simulating") as progress:
         res = simulate_study(participants, seed=seed, pool=pool, circuit=circuit,
                              rate_hz=rate, latency_s=latency, progress=progress,
                              controller_set=controller_set, workers=workers,
                              scheduler=scheduler, chunk_size=chunk_size)
-    finally:
-        if bar is not None:
-            bar.__exit__(None, None, None)
     files = res.write(out)
     click.echo(f"wrote {len(files)} files to {_visible_path(out)}")
     for note in res.notes:
